@@ -1,0 +1,13 @@
+# Paper experiment 1 (Figs 5–6): pure swarm aggregation. Four boats start at rest at random
+# places; ug is a constant 1 m/s at course 90° (East), no path following.
+name: paper-exp1-aggregation
+home: {lat: 44.4056, lon: 8.9463}
+duration_s: 60
+seed: 3
+fleet:
+  count: 4
+  start: {kind: random, center_m: [0, 0], radius_m: 15, heading_deg: 90}
+swarm: {alpha: 1.0, beta: 2.0, eta_m: 3.0, k_mps: 0.5, inner: barrier}
+guidance: {speed_mps: 1.0}
+path: {kind: course, course_deg: 90}
+vehicle: {model: dynamic}

@@ -1,0 +1,22 @@
+# Paper experiment 5a (Fig. 13): noise and current, boats starting abreast (parallel).
+name: paper-exp5-parallel
+home: {lat: 44.4056, lon: 8.9463}      # Genoa harbour (CNR-ISSIA), origin of local NED
+duration_s: 120                         # upper bound; the mission ends when the path is done
+seed: 7
+fleet:
+  count: 4
+  start: {kind: parallel, center_m: [-10, 0], spacing_m: 8, heading_deg: 90}
+swarm: {alpha: 1.0, beta: 2.0, eta_m: 3.0, k_mps: 0.5, inner: barrier, range_m: null}
+guidance: {speed_mps: 1.0, k_rho: 1.0, k_nu: 0.3, approach_angle_deg: 60, rate_hz: 10}
+path:
+  # x(τ) = 8 sin(2πτ) fitted by least squares with x(0) = x(1) = 0, y(τ) = 60 τ, τ ∈ [0, 1]:
+  # length 69.5 m, max curvature 0.090 1/m (radius 11.1 m) — see docs/reproduction.md
+  kind: polynomial
+  x: [0.0, 45.839, 75.09, -758.753, 1063.039, -425.216, 0.001]
+  y: [0.0, 60.0]
+vehicle: {model: dynamic}
+disturbance:
+  speed_sigma_mps: 0.05
+  heading_sigma_rad: 0.01
+  noise_period_s: 0.1
+  current: {speed_mps: 0.25, direction_deg: 0}   # towards North

@@ -1,0 +1,131 @@
+"""`fleetctl`: thin command line over the package. Parse, call, map errors to exit codes.
+
+Exit codes (SPEC.md): 0 done, 1 the mission ran but failed (each reason named), 2 bad input.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from pathlib import Path as FsPath
+from typing import Sequence
+
+from missionfile import ConfigError, Mission, load_mission
+
+EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
+
+
+class BadInput(Exception):
+    """A one-line message for the user; exit code 2."""
+
+
+def _load(path: str, seed: int | None = None) -> Mission:
+    mission = load_mission(path)
+    if seed is not None:
+        if seed < 0:
+            raise BadInput(f"--seed: must be >= 0, got {seed}")
+        mission = dataclasses.replace(mission, seed=seed)
+    return mission
+
+
+def _feasibility(mission: Mission, allow_infeasible: bool = False):
+    from fleetctl.guidance.feasibility import check
+    from fleetctl.sim.batch import path_for
+
+    try:
+        path = path_for(mission)
+    except ValueError as exc:
+        key = "path.turn_radius_m" if mission.path.kind == "waypoints" else "path"
+        raise ConfigError(mission.source, key, str(exc)) from None
+    feas = check(mission, path)
+    if not feas.feasible and not allow_infeasible:
+        raise ConfigError(
+            mission.source,
+            "path",
+            f"infeasible for this fleet: max curvature {feas.max_curvature_per_m:.4f} 1/m exceeds the limit "
+            f"{feas.limit_per_m:.4f} 1/m (boat {feas.boat_max_curvature_per_m:.4f} 1/m, formation radius "
+            f"{feas.formation_radius_m:.2f} m); use --allow-infeasible to fly it anyway",
+        )
+    return path, feas
+
+
+def cmd_check_path(args: argparse.Namespace) -> int:
+    mission = _load(args.mission)
+    path, feas = _feasibility(mission, allow_infeasible=True)
+    print(f"mission:              {mission.name} ({mission.source})")
+    print(f"path:                 {path.kind}, length {path.length_m:.2f} m")
+    print(f"max path curvature:   {feas.max_curvature_per_m:.4f} 1/m")
+    print(f"boat max curvature:   {feas.boat_max_curvature_per_m:.4f} 1/m (r_max / u*)")
+    print(f"formation radius L:   {feas.formation_radius_m:.2f} m ({mission.count} boats, d_eq {mission.swarm.d_eq_m:.2f} m)")
+    print(f"fleet curvature limit: {feas.limit_per_m:.4f} 1/m")
+    print(f"verdict:              {'feasible' if feas.feasible else 'INFEASIBLE'}")
+    return EXIT_OK if feas.feasible else EXIT_BAD_INPUT
+
+
+def cmd_simulate(args: argparse.Namespace) -> int:
+    from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+    from fleetctl.report.run_folder import default_out_dir
+    from fleetctl.sim.run import run_simulation
+
+    mission = _load(args.mission, args.seed)
+    _feasibility(mission, args.allow_infeasible)
+    out = FsPath(args.out) if args.out else default_out_dir(mission)
+    with Progress(
+        TextColumn("[bold]simulate[/] {task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"), TimeRemainingColumn(),
+        transient=True, disable=not sys.stderr.isatty(),
+    ) as bar:
+        task = bar.add_task(mission.name, total=1.0)
+        outcome = run_simulation(
+            mission, out, command="simulate", progress=lambda k, total: bar.update(task, completed=k / max(total, 1))
+        )
+    s = outcome.summary
+    print(
+        f"{mission.name}: collisions {s['collisions']}, centroid cross-track RMS {s['centroid_cross_track_rms_m']:.3f} m "
+        f"(max {s['centroid_cross_track_max_m']:.3f}), progress {s['path_progress']:.3f}, "
+        f"min distance {s['min_pair_distance_m']:.2f} m, duration {s['duration_s']:.1f} s"
+        if s["min_pair_distance_m"] is not None
+        else f"{mission.name}: progress {s['path_progress']:.3f}, duration {s['duration_s']:.1f} s"
+    )
+    print(f"report: {out}/summary.json, {out}/trajectory.png, {out}/profiles.png, {out}/telemetry.csv")
+    for why in outcome.failures:
+        print(f"FAILED: {why}", file=sys.stderr)
+    return EXIT_FAILED if outcome.failures else EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="fleetctl", description="Swarm-based path following for cooperative USVs.")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    s = sub.add_parser("simulate", help="full-information in-process simulation of a mission")
+    s.add_argument("mission", help="mission YAML file")
+    s.add_argument("--out", help="run folder (default runs/<name>-<timestamp>/)")
+    s.add_argument("--seed", type=int, help="override the mission's seed")
+    s.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
+    s.set_defaults(func=cmd_simulate)
+
+    c = sub.add_parser("check-path", help="path length, curvature and the fleet's curvature limit")
+    c.add_argument("mission", help="mission YAML file")
+    c.set_defaults(func=cmd_check_path)
+    return p
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.func(args))
+    except ConfigError as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except BadInput as exc:
+        print(str(exc), file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,72 @@
+"""The combined law (paper §VIII, eqs 28–30): swarm term plus the common guidance velocity,
+turned into the speed and heading setpoints an autopilot takes. Vectorised over ``(...)``."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from missionfile import GuidanceParams, SwarmParams
+
+from .path_following import TargetLaw, guidance_velocity, target_law
+from .paths import Path
+from .swarm import swarm_velocity
+
+
+@dataclass(frozen=True)
+class Command:
+    """One guidance step for every boat of a batch of fleets."""
+
+    speed_mps: np.ndarray  # (..., n)  ‖ẋ_i‖
+    heading_rad: np.ndarray  # (..., n)  atan2 of ẋ_i, from North towards East
+    velocity_mps: np.ndarray  # (..., n, 2)  ẋ_i = us_i + ug (eq. 28)
+    swarm_mps: np.ndarray  # (..., n, 2)  us_i (eq. 14)
+    target: TargetLaw  # fields (...)
+
+
+def to_setpoints(velocity_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Speed ‖v‖ and heading atan2(v_E, v_N) of ``(..., 2)`` velocities."""
+    return np.hypot(velocity_mps[..., 0], velocity_mps[..., 1]), np.arctan2(velocity_mps[..., 1], velocity_mps[..., 0])
+
+
+def command(
+    positions_m: np.ndarray,
+    velocities_mps: np.ndarray,
+    s_m: np.ndarray,
+    path: Path,
+    swarm: SwarmParams,
+    guidance: GuidanceParams,
+    *,
+    mask: np.ndarray | None = None,
+    present: np.ndarray | None = None,
+    follow: bool = True,
+) -> Command:
+    """The whole law for boats ``(..., n, 2)`` with velocities ``(..., n, 2)`` and target s ``(...)``.
+
+    ``mask (..., n, n)``: who hears whom (network, range); ``present (..., n)``: which boats take
+    part in the centroid (an agent's view: itself and the neighbours it hears; default all).
+    The forward-motion constraint (eq. 30) holds because the mission parser enforces
+    k < u*, so ‖us_i‖ < k < ‖ug‖.
+    """
+    if present is None:
+        w = np.ones(positions_m.shape[:-1])
+    else:
+        w = present.astype(float)
+    count = np.maximum(w.sum(-1), 1.0)[..., None]
+    centroid = (positions_m * w[..., None]).sum(-2) / count  # x̄, the barycentre of §III
+    us = swarm_velocity(positions_m, swarm, mask)  # eq. 14
+    if guidance.centroid_velocity == "measured":
+        vbar = (velocities_mps * w[..., None]).sum(-2) / count
+        law = target_law(path, s_m, centroid, vbar, guidance, follow)
+    else:
+        # commanded: ψ* does not depend on U or β, so the centroid's commanded velocity
+        # mean(us) + ug can be formed first and fed back into eq. 24 without a loop
+        law0 = target_law(path, s_m, centroid, np.zeros_like(centroid), guidance, follow)
+        ug0 = guidance_velocity(law0.psi_star_rad, guidance.speed_mps)
+        vbar = (us * w[..., None]).sum(-2) / count + ug0
+        law = target_law(path, s_m, centroid, vbar, guidance, follow)
+    ug = guidance_velocity(law.psi_star_rad, guidance.speed_mps)  # eq. 29
+    v = us + ug[..., None, :]  # eq. 28
+    speed, heading = to_setpoints(v)
+    return Command(speed_mps=speed, heading_rad=heading, velocity_mps=v, swarm_mps=us, target=law)

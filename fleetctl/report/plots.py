@@ -1,0 +1,103 @@
+"""The plots of a run folder: trajectory.png (the paper's Figs 5/7) and profiles.png (Figs 6/8).
+
+Drawn the way the paper draws them: East (y) to the right, North (x) up, metres, equal aspect.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path as FsPath
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from fleetctl.guidance.paths import Path  # noqa: E402
+
+COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive"]
+
+
+def _colour(i: int) -> str:
+    return COLOURS[i % len(COLOURS)]
+
+
+def plot_trajectory(out: FsPath, positions_m: np.ndarray, path: Path, title: str, vehicle_ids: list[int] | None = None) -> FsPath:
+    """Boats' tracks, the centroid (dotted), the path (dashed), start (o) and end (▲) markers.
+    ``positions_m (T, n, 2)``, NaN where a boat was not in the fleet."""
+    T, n = positions_m.shape[:2]
+    ids = vehicle_ids or list(range(1, n + 1))
+    fig, ax = plt.subplots(figsize=(8, 6.5))
+    sp = path.position(np.linspace(0, path.length_m, 600))
+    ax.plot(sp[:, 1], sp[:, 0], "k--", lw=1.2, label="path")
+    for i in range(n):
+        tr = positions_m[:, i]
+        ok = np.isfinite(tr[:, 0])
+        if not ok.any():
+            continue
+        ax.plot(tr[ok, 1], tr[ok, 0], color=_colour(i), lw=1.0, label=f"boat {ids[i]}")
+        first, last = tr[ok][0], tr[ok][-1]
+        ax.plot(first[1], first[0], "o", color=_colour(i), ms=6)
+        ax.plot(last[1], last[0], "^", color=_colour(i), ms=7)
+    with np.errstate(invalid="ignore"):
+        c = np.nanmean(positions_m, axis=1)
+    ax.plot(c[:, 1], c[:, 0], "k:", lw=1.6, label="centroid")
+    ax.set_xlabel("y (East) [m]")
+    ax.set_ylabel("x (North) [m]")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.grid(True, alpha=0.3)
+    ax.set_title(title)
+    ax.legend(loc="best", fontsize=8)
+    fig.tight_layout()
+    dest = out / "trajectory.png"
+    fig.savefig(dest, dpi=110)
+    plt.close(fig)
+    return dest
+
+
+def plot_profiles(
+    out: FsPath,
+    t_s: np.ndarray,
+    speed_mps: np.ndarray,
+    heading_rad: np.ndarray,
+    speed_ref_mps: np.ndarray,
+    heading_ref_rad: np.ndarray,
+    title: str,
+    vehicle_ids: list[int] | None = None,
+) -> FsPath:
+    """Speed and heading of each boat (blue) against their references (red), ``(T, n)``."""
+    T, n = speed_mps.shape
+    ids = vehicle_ids or list(range(1, n + 1))
+    rows = min(n, 8)
+    fig, axes = plt.subplots(rows, 2, figsize=(11, 1.7 * rows + 1), sharex=True, squeeze=False)
+    for i in range(rows):
+        a_u, a_p = axes[i]
+        a_u.plot(t_s, speed_ref_mps[:, i], color="tab:red", lw=0.9, label="reference")
+        a_u.plot(t_s, speed_mps[:, i], color="tab:blue", lw=1.0, label="actual")
+        a_u.set_ylabel(f"u{ids[i]} [m/s]")
+        a_u.grid(True, alpha=0.3)
+        href = np.degrees(_unwrap_nan(heading_ref_rad[:, i]))
+        hact = np.degrees(_unwrap_nan(heading_rad[:, i]))
+        a_p.plot(t_s, href, color="tab:red", lw=0.9)
+        a_p.plot(t_s, hact, color="tab:blue", lw=1.0)
+        a_p.set_ylabel(f"ψ{ids[i]} [deg]")
+        a_p.grid(True, alpha=0.3)
+    axes[0, 0].legend(loc="lower right", fontsize=8)
+    axes[-1, 0].set_xlabel("time [s]")
+    axes[-1, 1].set_xlabel("time [s]")
+    if n > rows:
+        axes[0, 1].set_title(f"(first {rows} of {n} boats)", fontsize=8)
+    fig.suptitle(title)
+    fig.tight_layout()
+    dest = out / "profiles.png"
+    fig.savefig(dest, dpi=100)
+    plt.close(fig)
+    return dest
+
+
+def _unwrap_nan(a: np.ndarray) -> np.ndarray:
+    out = np.full_like(a, np.nan)
+    ok = np.isfinite(a)
+    if ok.any():
+        out[ok] = np.unwrap(a[ok])
+    return out

@@ -1,0 +1,176 @@
+"""The in-process batch simulator: many independent runs of a fleet stepped at once in numpy.
+
+Full information (every boat sees every other within the swarm's range R, or whatever
+``link_mask`` delivers), exactly the laws of fleetctl.guidance and the boat of vehicle_sim.
+Arrays carry a leading run dimension B: positions ``(B, n, 2)``, target ``(B,)``.
+
+Timing mirrors the HIL fleet: the boats' plant and loops at ``vehicle.physics_dt_s``, guidance
+(setpoints, virtual target) at ``guidance.rate_hz`` held in between, disturbances drawn every
+``disturbance.noise_period_s``. A single run is a batch of one.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from fleetctl.guidance import paths as paths_mod
+from fleetctl.guidance.combined import command
+from fleetctl.guidance.path_following import advance_target
+from fleetctl.guidance.paths import Path
+from fleetctl.guidance.swarm import collisions_entered, pairwise
+from missionfile import Mission
+from vehicle_sim.disturbance import boat_keys, draw_disturbance
+from vehicle_sim.model import BoatState, heading, step
+
+from .start import initial_poses
+
+LinkMask = Callable[[float, np.ndarray], np.ndarray]  # (t_s, positions (B, n, 2)) → (B, n, n) bool
+Progress = Callable[[int, int], None]
+
+
+@dataclass
+class BatchResult:
+    """What a batch produced. Recorded arrays (``record=True``) are sampled at the guidance rate."""
+
+    path: Path
+    t_s: np.ndarray  # (T,)
+    positions_m: np.ndarray | None  # (T, B, n, 2)
+    speed_mps: np.ndarray | None  # (T, B, n) surge speed
+    heading_rad: np.ndarray | None  # (T, B, n)
+    speed_ref_mps: np.ndarray | None  # (T, B, n)
+    heading_ref_rad: np.ndarray | None  # (T, B, n)
+    s_m: np.ndarray | None  # (T, B)
+    collisions: np.ndarray  # (B,) pair entries into d ≤ 2η
+    min_pair_distance_m: np.ndarray  # (B,)
+    done_s: np.ndarray  # (B,) time the path was done, nan if not
+    final_s_m: np.ndarray  # (B,)
+    duration_s: float  # emulated time simulated
+
+
+def path_for(mission: Mission) -> Path:
+    """The mission's path; a ``course`` starts at the fleet's start centre and is long enough."""
+    st = mission.start
+    origin = tuple(np.mean(st.positions_m, axis=0)) if st.kind == "explicit" else st.center_m
+    length = mission.guidance.speed_mps * mission.duration_s * 1.5 + 10.0
+    return paths_mod.from_spec(mission.path, origin_m=origin, course_length_m=length)
+
+
+def run_seeds_for(mission: Mission, runs: int) -> np.ndarray:
+    """Seeds of runs 0..runs−1 of a mission: run 0 uses the mission's seed itself."""
+    return mission.seed + np.arange(runs, dtype=np.int64) * 1_000_003
+
+
+def simulate(
+    mission: Mission,
+    runs: int = 1,
+    *,
+    run_seeds: np.ndarray | None = None,
+    current_ne_mps: np.ndarray | None = None,
+    position_sigma_m: np.ndarray | None = None,
+    link_mask: LinkMask | None = None,
+    record: bool = True,
+    stop_when_done: bool = True,
+    progress: Progress | None = None,
+) -> BatchResult:
+    """Simulate ``runs`` independent runs of ``mission``.
+
+    ``current_ne_mps (B, 2)`` and ``position_sigma_m (B,)`` override the mission's current and
+    σd per run (Monte Carlo sets); ``run_seeds (B,)`` fix each run's start and noise.
+    """
+    seeds = run_seeds_for(mission, runs) if run_seeds is None else np.asarray(run_seeds, dtype=np.int64)
+    B, n = len(seeds), mission.count
+    boat, dist, gd = mission.vehicle, mission.disturbance, mission.guidance
+    if any(v.boat is not None for v in mission.vehicles):
+        raise ValueError("per-boat vehicle parameters are a HIL feature; the batch simulator uses one boat model")
+    path = path_for(mission)
+    follow = mission.path.kind != "course"
+    dt = boat.physics_dt_s
+    n_guid = max(1, round(1.0 / (gd.rate_hz * dt)))
+    n_noise = max(1, round(dist.noise_period_s / dt))
+    dt_guid = n_guid * dt
+    steps = int(math.ceil(mission.duration_s / dt - 1e-9))
+
+    pos0, head0 = initial_poses(mission, seeds)
+    state = BoatState.at_rest(pos0[..., 0], pos0[..., 1], head0)
+    keys = boat_keys(seeds, n)
+    current = np.broadcast_to(
+        np.asarray(dist.current.velocity_ne if current_ne_mps is None else current_ne_mps, float), (B, 2)
+    )[:, None, :]
+    sigma_pos = dist.position_sigma_m if position_sigma_m is None else np.asarray(position_sigma_m, float)[:, None]
+
+    s = np.zeros(B)
+    speed_ref = np.zeros((B, n))
+    heading_ref = head0.copy()
+    speed_noise = heading_noise = np.zeros((B, n))
+    _, d_prev = pairwise(state.position_m)
+    collisions = np.zeros(B, dtype=np.int64)
+    iu = np.triu_indices(n, 1)
+    min_d = d_prev[:, iu[0], iu[1]].min(axis=1) if n > 1 else np.full(B, np.inf)
+    done_s = np.full(B, np.nan)
+    end_point = path.position(path.length_m)
+    rec: dict[str, list[np.ndarray]] = {k: [] for k in ("t", "pos", "u", "psi", "uref", "psiref", "s")}
+
+    k = 0
+    for k in range(steps):
+        t = k * dt
+        if k % n_guid == 0:
+            positions = state.position_m
+            mask = link_mask(t, positions) if link_mask is not None else None
+            cmd = command(positions, state.velocity_mps, s, path, mission.swarm, gd, mask=mask, follow=follow)
+            speed_ref, heading_ref = cmd.speed_mps, cmd.heading_rad
+            active = np.isnan(done_s)
+            centroid = positions.mean(axis=1)
+            finished = active & (s >= path.length_m - 1e-9) & (
+                np.hypot(*(centroid - end_point).T) <= gd.end_tolerance_m
+            )
+            done_s = np.where(finished, t, done_s)
+            if record:
+                rec["t"].append(np.float64(t))
+                rec["pos"].append(positions)
+                rec["u"].append(state.u_mps.copy())
+                rec["psi"].append(heading(state))
+                rec["uref"].append(speed_ref)
+                rec["psiref"].append(heading_ref)
+                rec["s"].append(s.copy())
+            if stop_when_done and not np.any(np.isnan(done_s)):
+                break
+            s = advance_target(s, cmd.target.s_dot_mps, dt_guid, path.length_m)
+        if k % n_noise == 0:
+            speed_noise, heading_noise, kick = draw_disturbance(
+                keys, k // n_noise, dist.speed_sigma_mps, dist.heading_sigma_rad, sigma_pos
+            )
+            if np.any(kick):
+                state.x_m = state.x_m + kick[..., 0]  # Table I: positions perturbed by N(0, σd)
+                state.y_m = state.y_m + kick[..., 1]
+        state = step(state, speed_ref, heading_ref, boat, dt, current, speed_noise, heading_noise)
+        _, d_now = pairwise(state.position_m)
+        active = np.isnan(done_s)
+        if n > 1:
+            collisions += np.where(active, collisions_entered(d_prev, d_now, mission.swarm.eta_m), 0)
+            min_d = np.where(active, np.minimum(min_d, d_now[:, iu[0], iu[1]].min(axis=1)), min_d)
+        d_prev = d_now
+        if progress is not None and k % 50 == 0:
+            progress(k, steps)
+    if progress is not None:
+        progress(steps, steps)
+    stacked = {key: np.stack(v) for key, v in rec.items()} if record and rec["t"] else {}
+    duration = float(np.nanmax(done_s)) if not np.any(np.isnan(done_s)) else steps * dt
+    return BatchResult(
+        path=path,
+        t_s=stacked.get("t", np.zeros(0)),
+        positions_m=stacked.get("pos"),
+        speed_mps=stacked.get("u"),
+        heading_rad=stacked.get("psi"),
+        speed_ref_mps=stacked.get("uref"),
+        heading_ref_rad=stacked.get("psiref"),
+        s_m=stacked.get("s"),
+        collisions=collisions,
+        min_pair_distance_m=min_d,
+        done_s=done_s,
+        final_s_m=s,
+        duration_s=duration,
+    )

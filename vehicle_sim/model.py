@@ -1,0 +1,121 @@
+"""The boat: surge/yaw dynamics of eq. 3 with the inner loops of eqs 4–7, or the paper's
+simpler closed-loop transfer functions, and the planar kinematics with sea current and noise.
+
+Pure numpy, vectorised over any leading shape (one boat, a fleet ``(n,)``, a batch of fleets
+``(B, n)``): the emulator steps one boat, the batch simulator thousands, through this one
+function. Frame: local NED plane (x North, y East), heading from North towards East.
+
+Integrator: fixed-step semi-implicit (symplectic) Euler at ``physics_dt_s`` (default 0.02 s):
+velocities first, then heading and position with the new velocities. The loops are discrete
+at the same step, as on an autopilot. With the fastest designed pole at 1.5 rad/s, p·dt = 0.03,
+so the discretisation moves the closed-loop poles by about 1.5 % (measured in
+tests/test_boat.py); RK4 would cost four plant evaluations a step for accuracy the noise and
+the controller's own sampling do not need.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from missionfile import BoatParams
+
+from .control import surge_thrust, wrap_angle, yaw_moment
+
+
+@dataclass
+class BoatState:
+    """State of one or many boats; every field has the same shape ``(...)``.
+
+    ``psi_rad`` is continuous (not wrapped) inside the model; use :func:`heading` to report it.
+    For ``model: dynamic`` ``i_u`` is the speed loop's integral and ``i_psi`` the heading loop's
+    state w; for ``model: transfer_function`` they hold u̇ and ṙ of the closed-loop filters.
+    ``vn_mps, ve_mps`` is the last step's ground velocity (what GLOBAL_POSITION_INT reports).
+    """
+
+    x_m: np.ndarray
+    y_m: np.ndarray
+    psi_rad: np.ndarray
+    u_mps: np.ndarray
+    r_rps: np.ndarray
+    i_u: np.ndarray
+    i_psi: np.ndarray
+    vn_mps: np.ndarray
+    ve_mps: np.ndarray
+
+    @classmethod
+    def at_rest(cls, x_m: np.ndarray, y_m: np.ndarray, psi_rad: np.ndarray) -> "BoatState":
+        x, y, psi = np.broadcast_arrays(*(np.asarray(v, float) for v in (x_m, y_m, psi_rad)))
+        z = np.zeros_like(x)
+        return cls(x.copy(), y.copy(), psi.copy(), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(), z.copy())
+
+    def copy(self) -> "BoatState":
+        return BoatState(*(np.array(getattr(self, f.name), copy=True) for f in fields(self)))
+
+    @property
+    def position_m(self) -> np.ndarray:
+        """``(..., 2)`` North, East."""
+        return np.stack([self.x_m, self.y_m], axis=-1)
+
+    @property
+    def velocity_mps(self) -> np.ndarray:
+        """``(..., 2)`` ground velocity North, East."""
+        return np.stack([self.vn_mps, self.ve_mps], axis=-1)
+
+
+def heading(state: BoatState) -> np.ndarray:
+    """Heading wrapped to (−π, π]."""
+    return wrap_angle(state.psi_rad)
+
+
+def surge_accel(u: np.ndarray, tau: np.ndarray, p: BoatParams) -> np.ndarray:
+    """u̇ from m u̇ = k_u u + k_u|u| u|u| + τ (eq. 3, surge)."""
+    return (p.surge_linear_drag_nspm * u + p.surge_quadratic_drag_ns2pm2 * u * np.abs(u) + tau) / p.surge_mass_kg
+
+
+def yaw_accel(r: np.ndarray, moment: np.ndarray, p: BoatParams) -> np.ndarray:
+    """ṙ from I ṙ = k_r r + k_r|r| r|r| + N (eq. 3, yaw)."""
+    return (p.yaw_linear_drag_nmsprad * r + p.yaw_quadratic_drag_nms2prad2 * r * np.abs(r) + moment) / p.yaw_inertia_kgm2
+
+
+def step(
+    s: BoatState,
+    speed_ref_mps: np.ndarray,
+    heading_ref_rad: np.ndarray,
+    p: BoatParams,
+    dt_s: float,
+    current_ne_mps: np.ndarray | tuple[float, float] = (0.0, 0.0),
+    speed_noise_mps: np.ndarray | float = 0.0,
+    heading_noise_rad: np.ndarray | float = 0.0,
+) -> BoatState:
+    """Advance the boats by one fixed step with the given references held over it.
+
+    ``current_ne_mps``: sea current ``(..., 2)`` or a pair; the noises add to the surge speed and
+    the heading in the kinematics only (the paper's experiment 3), so the boat reports its true
+    state and the loops never see the noise directly.
+    """
+    u_ref = np.clip(speed_ref_mps, 0.0, p.max_speed_mps)
+    if p.model == "dynamic":
+        tau, i_u = surge_thrust(s.u_mps, u_ref, s.i_u, p, dt_s)  # eq. 4
+        moment, i_psi = yaw_moment(s.psi_rad, s.r_rps, heading_ref_rad, s.i_psi, p, dt_s)  # eq. 6
+        u = s.u_mps + surge_accel(s.u_mps, tau, p) * dt_s  # eq. 3
+        r = s.r_rps + yaw_accel(s.r_rps, moment, p) * dt_s  # eq. 3
+    else:
+        # closed loops as linear transfer functions (the paper's simulation, §IX):
+        # u/u* = ω0²/(s² + 2σs + ω0²), ω0² = σ² + ωn² (eq. 5); ψ/ψ* of eq. 7 with a triple pole
+        sig, w0sq = p.speed_loop_sigma_ps, p.speed_loop_sigma_ps**2 + p.speed_loop_omega_n_rps**2
+        i_u = s.i_u + (w0sq * (u_ref - s.u_mps) - 2.0 * sig * s.i_u) * dt_s
+        u = s.u_mps + i_u * dt_s
+        pole = p.heading_loop_pole_rps
+        jerk = pole**3 * wrap_angle(heading_ref_rad - s.psi_rad) - 3 * pole**2 * s.r_rps - 3 * pole * s.i_psi
+        i_psi = s.i_psi + jerk * dt_s
+        r_max = p.max_yaw_rate_rps
+        r = np.clip(s.r_rps + i_psi * dt_s, -r_max, r_max)
+    psi = s.psi_rad + r * dt_s
+    cn, ce = np.asarray(current_ne_mps, float)[..., 0], np.asarray(current_ne_mps, float)[..., 1]
+    u_k = u + speed_noise_mps
+    psi_k = psi + heading_noise_rad
+    vn = u_k * np.cos(psi_k) + cn  # ẋ = u cos ψ + c_N
+    ve = u_k * np.sin(psi_k) + ce  # ẏ = u sin ψ + c_E
+    return BoatState(s.x_m + vn * dt_s, s.y_m + ve * dt_s, psi, u, r, i_u, i_psi, vn, ve)
