@@ -1,0 +1,410 @@
+"""One boat's link to the fleet over Zenoh: state out, neighbours' states in, who is alive.
+
+    from comms.link import FleetLink, EmulatedClock
+    link = FleetLink(3, fleet="demo", network=mission.network, seed=mission.seed,
+                     clock=EmulatedClock(epoch_wall_s, speedup), listen=[...], connect=[...])
+    try:
+        while running:
+            link.publish_if_due(x_m=..., y_m=..., vn_mps=..., ve_mps=..., heading_rad=...,
+                                s_m=..., s_dot_mps=..., flags=FLAG_ARMED | FLAG_GUIDED)
+            for event in link.poll():          # joined / left / stale / fresh, never blocks
+                ...
+            states = link.neighbours()          # fresh neighbours' latest states
+    finally:
+        link.close()
+
+Key expressions (``<fleet>`` a name without ``/``, ``<id>`` the boat's decimal id):
+
+- ``usvfleet/<fleet>/state/<id>`` — the boat's :class:`comms.payload.StateMsg`;
+- ``usvfleet/<fleet>/alive/<id>`` — its liveliness token, held for the session's life.
+
+Receive path: Zenoh's callback thread validates the payload (bad ones are counted by reason and
+dropped), applies the degradation model of the receiving link (:class:`comms.degradation.
+LinkModel`), and either delivers at once or queues the message until its (wall) release time;
+a small worker thread releases the queue. Delivery discards a message older than the last one
+delivered from that boat (reordering by jitter). Nothing in this module blocks the caller.
+
+Times: ``t_s`` and every timeout of the mission file are emulated (mission) time, given by an
+:class:`EmulatedClock` shared by the fleet (the same epoch and speedup in every process); the
+model's latency is emulated too and is waited for as ``latency / speedup`` of wall time. The
+Zenoh lease is wall-clock, Zenoh's own.
+"""
+
+from __future__ import annotations
+
+import heapq
+import itertools
+import math
+import threading
+import time
+from collections import Counter
+from dataclasses import dataclass, field, replace
+from pathlib import Path
+from typing import Any, Mapping, Sequence
+
+import zenoh
+
+from missionfile.schema import NetworkParams
+
+from .degradation import LatencyHistogram, LinkModel, LinkStats, network_summary
+from .payload import PayloadError, StateMsg, decode, encode
+from .zenoh_config import fleet_config
+
+__all__ = [
+    "KEY_ROOT",
+    "EmulatedClock",
+    "FleetLink",
+    "LinkEvent",
+    "Neighbour",
+    "alive_key",
+    "state_key",
+]
+
+KEY_ROOT = "usvfleet"
+
+
+def state_key(fleet: str, vehicle_id: int | str) -> str:
+    """``usvfleet/<fleet>/state/<id>`` (``"*"`` as id for a subscription to all)."""
+    return f"{KEY_ROOT}/{fleet}/state/{vehicle_id}"
+
+
+def alive_key(fleet: str, vehicle_id: int | str) -> str:
+    """``usvfleet/<fleet>/alive/<id>`` (``"*"`` as id for a subscription to all)."""
+    return f"{KEY_ROOT}/{fleet}/alive/{vehicle_id}"
+
+
+@dataclass(frozen=True)
+class EmulatedClock:
+    """Mission time: ``(time.time() - epoch_wall_s) * speedup`` [emulated s].
+
+    Every process of a fleet gets the same epoch and speedup, so their ``t_s`` agree (on one
+    machine exactly; across boats as well as their clocks are synchronised, e.g. by GPS/NTP).
+    """
+
+    epoch_wall_s: float = field(default_factory=time.time)
+    speedup: float = 1.0
+
+    def now_s(self) -> float:
+        return (time.time() - self.epoch_wall_s) * self.speedup
+
+
+@dataclass(frozen=True)
+class Neighbour:
+    """The latest delivered state of another boat, as seen at ``now_s`` (emulated)."""
+
+    state: StateMsg
+    age_s: float  # now_s − state.t_s [emulated s]
+    fresh: bool  # age_s ≤ network.stale_after_s
+    alive: bool  # its liveliness token is present
+    delivered_wall_s: float  # when it was delivered (time.time())
+
+
+@dataclass(frozen=True)
+class LinkEvent:
+    """Something changed about a neighbour. ``kind``: ``joined`` / ``left`` (liveliness token
+    appeared / disappeared) or ``stale`` / ``fresh`` (its state aged past ``stale_after_s`` /
+    a fresh one arrived again)."""
+
+    kind: str
+    vehicle_id: int
+    t_s: float  # emulated time it was noticed
+    wall_s: float
+
+
+@dataclass
+class _Peer:
+    """Receive-side bookkeeping of one neighbour (guarded by FleetLink._lock)."""
+
+    stats: LinkStats
+    last: StateMsg | None = None
+    delivered_wall_s: float = 0.0
+    fresh: bool = False
+    alive: bool = False
+    seg_first: int = -1  # current run of sequence numbers (a restart starts a new one)
+    seg_last: int = -1
+    sent_before: int = 0  # messages of earlier runs
+
+
+def _copy_stats(s: LinkStats) -> LinkStats:
+    latency = LatencyHistogram()
+    latency.merge(s.latency)
+    return replace(s, dropped=Counter(s.dropped), latency=latency)
+
+
+class FleetLink:
+    """A boat's Zenoh session to its fleet. Always :meth:`close` it (``finally`` or ``with``).
+
+    vehicle_id: this boat (1..65535). fleet: name in the key expressions. network: the
+    mission's ``network:`` section (degradation, state rate, stale timeout, lease). seed: the
+    mission seed (``network.seed`` wins when set). clock: the fleet's mission clock (default: a
+    new one with ``speedup``). listen / connect / mode / zenoh_overrides: see
+    :func:`comms.zenoh_config.fleet_config`; or a ready ``zenoh_config``.
+    """
+
+    def __init__(
+        self,
+        vehicle_id: int,
+        *,
+        fleet: str = "default",
+        network: NetworkParams = NetworkParams(),
+        seed: int = 0,
+        speedup: float = 1.0,
+        clock: EmulatedClock | None = None,
+        listen: Sequence[str] = (),
+        connect: Sequence[str] = (),
+        mode: str = "peer",
+        zenoh_overrides: Mapping[str, Any] | str | Path | None = None,
+        zenoh_config: zenoh.Config | None = None,
+    ) -> None:
+        if not 1 <= vehicle_id <= 0xFFFF:
+            raise ValueError(f"vehicle_id must be in 1..65535, got {vehicle_id}")
+        if "/" in fleet or "*" in fleet or not fleet:
+            raise ValueError(f"fleet must be a non-empty name without '/' or '*', got {fleet!r}")
+        self.vehicle_id = vehicle_id
+        self.fleet = fleet
+        self.network = network
+        self.clock = clock if clock is not None else EmulatedClock(speedup=speedup)
+        self.model = LinkModel(network, network.seed if network.seed is not None else seed)
+        self.invalid: Counter = Counter()  # dropped payloads by reason (short, version, ...)
+        self._lock = threading.Lock()
+        self._wake = threading.Condition(self._lock)
+        self._peers: dict[int, _Peer] = {}
+        self._events: list[LinkEvent] = []
+        self._pending: list[tuple[float, int, StateMsg]] = []  # (release wall s, tiebreak, msg)
+        self._tiebreak = itertools.count()
+        self._own_xy: tuple[float, float] | None = None
+        self._seq = 0
+        self._last_publish_t_s = -math.inf
+        self._closed = False
+        self._entities: list[Any] = []
+        self._worker = threading.Thread(target=self._release_loop, name=f"fleetlink-{vehicle_id}", daemon=True)
+
+        if zenoh_config is None:
+            zenoh_config = fleet_config(listen=listen, connect=connect, mode=mode, lease_s=network.lease_s, overrides=zenoh_overrides)
+        self._session = zenoh.open(zenoh_config)
+        try:
+            s = self._session
+            self._publisher = s.declare_publisher(state_key(fleet, vehicle_id))
+            self._entities.append(self._publisher)
+            self._entities.append(s.declare_subscriber(state_key(fleet, "*"), self._on_state, allowed_origin=zenoh.Locality.REMOTE))
+            self._entities.append(s.liveliness().declare_subscriber(alive_key(fleet, "*"), self._on_alive, history=True))
+            self._entities.append(s.liveliness().declare_token(alive_key(fleet, vehicle_id)))
+            self._worker.start()
+        except BaseException:
+            self.close()
+            raise
+
+    # ------------------------------------------------------------------ context manager
+    def __enter__(self) -> "FleetLink":
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # ------------------------------------------------------------------ sending
+    def publish(
+        self,
+        *,
+        x_m: float,
+        y_m: float,
+        vn_mps: float = 0.0,
+        ve_mps: float = 0.0,
+        heading_rad: float = 0.0,
+        s_m: float = 0.0,
+        s_dot_mps: float = 0.0,
+        flags: int = 0,
+        t_s: float | None = None,
+    ) -> StateMsg:
+        """Publish this boat's state now. ``t_s``: sample time (default: the clock's now).
+
+        Stamps id, the next sequence number and the wall-clock send time; remembers the position
+        for the range model of incoming messages. Returns the message sent.
+        """
+        msg = StateMsg(
+            vehicle_id=self.vehicle_id,
+            seq=self._seq,
+            t_s=self.clock.now_s() if t_s is None else t_s,
+            wall_s=time.time(),
+            x_m=x_m,
+            y_m=y_m,
+            vn_mps=vn_mps,
+            ve_mps=ve_mps,
+            heading_rad=heading_rad,
+            s_m=s_m,
+            s_dot_mps=s_dot_mps,
+            flags=flags,
+        )
+        self._own_xy = (x_m, y_m)
+        self._publisher.put(encode(msg))
+        self._seq = (self._seq + 1) & 0xFFFFFFFF
+        self._last_publish_t_s = msg.t_s
+        return msg
+
+    def publish_if_due(self, **state: float) -> StateMsg | None:
+        """:meth:`publish` if ``1 / network.state_rate_hz`` (emulated) has passed since the last."""
+        now = state.get("t_s")
+        now = self.clock.now_s() if now is None else now
+        if now - self._last_publish_t_s < 1.0 / self.network.state_rate_hz:
+            return None
+        return self.publish(**{**state, "t_s": now})  # type: ignore[arg-type]
+
+    # ------------------------------------------------------------------ receiving (Zenoh threads)
+    def _peer(self, vid: int) -> _Peer:
+        p = self._peers.get(vid)
+        if p is None:
+            p = self._peers[vid] = _Peer(LinkStats(src=vid, dst=self.vehicle_id))
+        return p
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        arrival = time.time()
+        try:
+            msg, _trailer = decode(sample.payload.to_bytes())
+            if str(sample.key_expr).rsplit("/", 1)[-1] != str(msg.vehicle_id):
+                raise PayloadError("id_mismatch", "payload id differs from the key expression's")
+        except PayloadError as exc:
+            with self._lock:
+                self.invalid[exc.reason] += 1
+            return
+        if msg.vehicle_id == self.vehicle_id:
+            return
+        with self._lock:
+            if self._closed:
+                return
+            peer = self._peer(msg.vehicle_id)
+            self._count_sent(peer, msg.seq)
+            peer.stats.arrived += 1
+            own = self._own_xy
+            distance = 0.0 if own is None else math.hypot(msg.x_m - own[0], msg.y_m - own[1])
+            verdict = self.model.decide(msg.vehicle_id, self.vehicle_id, msg.t_s, distance)
+            if not verdict.delivered:
+                peer.stats.dropped[verdict.cause.label] += 1
+            elif verdict.delay_ms <= 0.0:
+                self._deliver(peer, msg, arrival)
+            else:
+                release = arrival + verdict.delay_ms / 1000.0 / self.clock.speedup
+                heapq.heappush(self._pending, (release, next(self._tiebreak), msg))
+                self._wake.notify()
+
+    @staticmethod
+    def _count_sent(peer: _Peer, seq: int) -> None:
+        """Infer how many the sender published from its sequence numbers (TCP keeps order, so a
+        number not above the last one means the sender restarted)."""
+        if peer.seg_first < 0 or seq <= peer.seg_last:
+            if peer.seg_first >= 0:
+                peer.sent_before += peer.seg_last - peer.seg_first + 1
+            peer.seg_first = seq
+        peer.seg_last = seq
+        peer.stats.sent = peer.sent_before + peer.seg_last - peer.seg_first + 1
+
+    def _deliver(self, peer: _Peer, msg: StateMsg, wall_s: float) -> None:
+        """Make ``msg`` the neighbour's latest state unless it is older (caller holds the lock)."""
+        last = peer.last
+        # Older = lower sequence number *and* not later in time; a restarted sender counts from 0
+        # again but its samples are later.
+        if last is not None and msg.seq <= last.seq and msg.t_s <= last.t_s:
+            peer.stats.dropped["reordered"] += 1
+            return
+        peer.last = msg
+        peer.delivered_wall_s = wall_s
+        peer.stats.delivered += 1
+        peer.stats.latency.add(max(0.0, wall_s - msg.wall_s) * 1000.0 * self.clock.speedup)
+
+    def _release_loop(self) -> None:
+        """Worker: deliver queued (delayed) messages at their release time."""
+        with self._lock:
+            while not self._closed:
+                now = time.time()
+                while self._pending and self._pending[0][0] <= now:
+                    _, _, msg = heapq.heappop(self._pending)
+                    self._deliver(self._peer(msg.vehicle_id), msg, now)
+                timeout = self._pending[0][0] - now if self._pending else None
+                self._wake.wait(timeout)
+
+    def _on_alive(self, sample: zenoh.Sample) -> None:
+        try:
+            vid = int(str(sample.key_expr).rsplit("/", 1)[-1])
+        except ValueError:
+            return
+        if vid == self.vehicle_id:
+            return
+        joined = sample.kind == zenoh.SampleKind.PUT
+        with self._lock:
+            if self._closed:
+                return
+            peer = self._peer(vid)
+            if peer.alive != joined:
+                peer.alive = joined
+                self._events.append(LinkEvent("joined" if joined else "left", vid, self.clock.now_s(), time.time()))
+
+    # ------------------------------------------------------------------ the caller's view
+    def poll(self) -> list[LinkEvent]:
+        """Events since the last poll (liveliness changes, staleness transitions). Never blocks.
+
+        Staleness is evaluated here, against the clock: call it every guidance step.
+        """
+        now = self.clock.now_s()
+        with self._lock:
+            for vid, peer in self._peers.items():
+                if peer.last is None:
+                    continue
+                fresh = now - peer.last.t_s <= self.network.stale_after_s
+                if fresh != peer.fresh:
+                    peer.fresh = fresh
+                    self._events.append(LinkEvent("fresh" if fresh else "stale", vid, now, time.time()))
+            events, self._events = self._events, []
+        return events
+
+    def neighbours(self, include_stale: bool = False) -> dict[int, Neighbour]:
+        """Latest delivered state of each other boat, by id; only fresh ones unless asked."""
+        now = self.clock.now_s()
+        out = {}
+        with self._lock:
+            for vid, p in self._peers.items():
+                if p.last is None:
+                    continue
+                age = now - p.last.t_s
+                fresh = age <= self.network.stale_after_s
+                if fresh or include_stale:
+                    out[vid] = Neighbour(p.last, age, fresh, p.alive, p.delivered_wall_s)
+        return out
+
+    def alive(self) -> frozenset[int]:
+        """Ids of the other boats whose liveliness token is present."""
+        with self._lock:
+            return frozenset(v for v, p in self._peers.items() if p.alive)
+
+    def stats(self) -> dict[int, LinkStats]:
+        """Per incoming link (by sender id) counters, copied."""
+        with self._lock:
+            return {v: _copy_stats(p.stats) for v, p in self._peers.items()}
+
+    def stats_dict(self) -> dict:
+        """JSON-friendly: ``{"vehicle_id", "links": [LinkStats.to_dict()...], "invalid", "summary"}``."""
+        links = list(self.stats().values())
+        with self._lock:
+            invalid = dict(self.invalid)
+        return {
+            "vehicle_id": self.vehicle_id,
+            "links": [s.to_dict() for s in links],
+            "invalid": invalid,
+            "summary": network_summary(links),
+        }
+
+    # ------------------------------------------------------------------ closing
+    def close(self) -> None:
+        """Undeclare everything and close the session (idempotent). Always call it."""
+        with self._lock:
+            if self._closed:
+                return
+            self._closed = True
+            self._wake.notify_all()
+        if self._worker.is_alive():
+            self._worker.join(timeout=2.0)
+        # Undeclare first: a process still holding a callback subscriber can hang at exit.
+        for entity in reversed(self._entities):
+            try:
+                entity.undeclare()
+            except Exception:  # noqa: BLE001 - closing must go on whatever one entity says
+                pass
+        self._entities.clear()
+        self._session.close()
