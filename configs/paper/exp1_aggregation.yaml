@@ -10,4 +10,13 @@ fleet:
 swarm: {alpha: 1.0, beta: 2.0, eta_m: 3.0, k_mps: 0.5, inner: barrier}
 guidance: {speed_mps: 1.0}
 path: {kind: course, course_deg: 90}
-vehicle: {model: dynamic}
+vehicle:
+  # The paper simulates its boats as closed-loop linear transfer functions (§IX) without giving
+  # their poles. Figs 5–6 settle only when those loops are fast compared with the swarm law's
+  # stiffness near equilibrium (≈ 4 1/s): 12 rad/s here. configs/otter/ flies the same
+  # experiments with the Otter-class dynamic boat, where the formation keeps a limit cycle
+  # (docs/reproduction.md).
+  model: transfer_function
+  heading_loop_pole_rps: 12.0
+  speed_loop_sigma_ps: 12.0
+  speed_loop_omega_n_rps: 0.0

@@ -14,7 +14,16 @@ path:
   kind: polynomial
   x: [0.0, 45.839, 75.09, -758.753, 1063.039, -425.216, 0.001]
   y: [0.0, 60.0]
-vehicle: {model: dynamic}
+vehicle:
+  # The paper simulates its boats as closed-loop linear transfer functions (§IX) without giving
+  # their poles. Figs 5–6 settle only when those loops are fast compared with the swarm law's
+  # stiffness near equilibrium (≈ 4 1/s): 12 rad/s here. configs/otter/ flies the same
+  # experiments with the Otter-class dynamic boat, where the formation keeps a limit cycle
+  # (docs/reproduction.md).
+  model: transfer_function
+  heading_loop_pole_rps: 12.0
+  speed_loop_sigma_ps: 12.0
+  speed_loop_omega_n_rps: 0.0
 disturbance:
   speed_sigma_mps: 0.05
   heading_sigma_rad: 0.01
