@@ -138,7 +138,9 @@ class FleetLink:
     mission's ``network:`` section (degradation, state rate, stale timeout, lease). seed: the
     mission seed (``network.seed`` wins when set). clock: the fleet's mission clock (default: a
     new one with ``speedup``). listen / connect / mode / zenoh_overrides: see
-    :func:`comms.zenoh_config.fleet_config`; or a ready ``zenoh_config``.
+    :func:`comms.zenoh_config.fleet_config`; or a ready ``zenoh_config``. degrade: apply the
+    degradation model (False on real boats, whose network degrades by itself: validation,
+    ordering, staleness and statistics stay).
     """
 
     def __init__(
@@ -155,6 +157,7 @@ class FleetLink:
         mode: str = "peer",
         zenoh_overrides: Mapping[str, Any] | str | Path | None = None,
         zenoh_config: zenoh.Config | None = None,
+        degrade: bool = True,
     ) -> None:
         if not 1 <= vehicle_id <= 0xFFFF:
             raise ValueError(f"vehicle_id must be in 1..65535, got {vehicle_id}")
@@ -164,7 +167,7 @@ class FleetLink:
         self.fleet = fleet
         self.network = network
         self.clock = clock if clock is not None else EmulatedClock(speedup=speedup)
-        self.model = LinkModel(network, network.seed if network.seed is not None else seed)
+        self.model = LinkModel(network, network.seed if network.seed is not None else seed) if degrade else None
         self.invalid: Counter = Counter()  # dropped payloads by reason (short, version, ...)
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
@@ -275,6 +278,9 @@ class FleetLink:
             peer.stats.arrived += 1
             own = self._own_xy
             distance = 0.0 if own is None else math.hypot(msg.x_m - own[0], msg.y_m - own[1])
+            if self.model is None:
+                self._deliver(peer, msg, arrival)
+                return
             verdict = self.model.decide(msg.vehicle_id, self.vehicle_id, msg.t_s, distance)
             if not verdict.delivered:
                 peer.stats.dropped[verdict.cause.label] += 1

@@ -10,7 +10,7 @@ SIGTERM / SIGINT — always through ``FleetLink.close()``.
 Spec keys: ``role`` (``boat`` | ``bad`` | ``router``), ``id``, ``fleet``, ``listen``,
 ``connect``, ``mode``, ``network`` (a mission file's ``network:`` section), ``n`` (fleet size
 for that section's checks), ``epoch``, ``speedup``, ``rate_hz`` (wall), ``duration_s`` (wall),
-``count``, ``expect_arrived``, ``linger_s`` (keep receiving after the last message), ``start_m`` / ``velocity_mps``
+``count``, ``expect_arrived``, ``linger_s``, ``degrade``, ``warmup_s`` (keep receiving after the last message), ``start_m`` / ``velocity_mps``
 (the boat moves on a straight line in emulated time).
 """
 
@@ -45,7 +45,8 @@ def emit(**obj: object) -> None:
 
 def network_params(section: dict, n: int) -> NetworkParams:
     """The ``network:`` section through the one mission-file parser."""
-    raw = {"name": "t", "fleet": {"count": n}, "path": {"kind": "course", "course_deg": 90}, "network": section}
+    fleet = {"count": n, "start": {"kind": "parallel"}}  # any start: only the network section matters
+    raw = {"name": "t", "fleet": fleet, "path": {"kind": "course", "course_deg": 90}, "network": section}
     return parse_mission(raw).network
 
 
@@ -67,17 +68,20 @@ def run_boat(spec: dict) -> None:
         listen=spec.get("listen", ()),
         connect=spec.get("connect", ()),
         mode=spec.get("mode", "peer"),
+        degrade=spec.get("degrade", True),
     )
     try:
         emit(ready=spec["id"])
         sent = 0
-        next_t = time.time() + spec.get("warmup_s", 0.0)
+        next_t = first_t = time.time() + spec.get("warmup_s", 0.0)
+        last_t = first_t
         while time.time() < end:
             now = time.time()
             if now >= next_t and (count is None or sent < count):
                 t = clock.now_s()
                 link.publish(x_m=x0 + vx * t, y_m=y0 + vy * t, vn_mps=vx, ve_mps=vy, t_s=t)
                 sent += 1
+                last_t = now
                 next_t += period
                 if count is not None and sent == count:
                     end = min(end, time.time() + spec.get("linger_s", 1.0))
@@ -89,7 +93,7 @@ def run_boat(spec: dict) -> None:
                     break
             time.sleep(max(0.0, min(next_t - time.time(), 0.005)))
         states = {vid: asdict(nb.state) for vid, nb in link.neighbours(include_stale=True).items()}
-        emit(final=link.stats_dict(), published=sent, neighbours=states, alive=sorted(link.alive()))
+        emit(final=link.stats_dict(), published=sent, publish_s=last_t - first_t, neighbours=states, alive=sorted(link.alive()))
     finally:
         link.close()
 
