@@ -1,0 +1,202 @@
+"""MAVLink link helpers shared by both ends of a boat's link: the emulator (``vehicle_sim``)
+and the guidance agent (``fleetctl``), or any ground-station tool.
+
+- connection strings in pymavlink form (``udpin:HOST:PORT`` listens and answers whoever talks
+  to it; ``udpout:HOST:PORT`` pushes to a listener) and the default port of a boat;
+- opening a MAVLink 2 connection (dialect ``ardupilotmega``) with a given source system and
+  component;
+- MAVLink 2 signing from a 32-byte key (hex on the command line, or a key file), with an
+  ``allow_unsigned`` callback that refuses every unsigned message.
+
+It imports neither ``fleetctl`` nor ``vehicle_sim`` (the layering rule of SPEC.md).
+
+Port rule: boat ``sysid`` listens on UDP ``14550 + 10·sysid + offset`` (offset 0..9), so boat 1
+is on 14560, boat 2 on 14570, ...; offset 0 is the onboard computer's (agent's) endpoint, the
+other offsets are free for extra endpoints of the same boat (e.g. a ground station on +1). Port
+14550 itself stays free for a ground station (its conventional port).
+"""
+
+from __future__ import annotations
+
+import os
+
+os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 framing; must precede the import of mavutil
+
+import re
+import socket
+import time
+from pathlib import Path
+from typing import Callable
+
+from pymavlink import mavutil
+
+__all__ = [
+    "BASE_PORT",
+    "COMP_AUTOPILOT",
+    "COMP_ONBOARD",
+    "GCS_SYSID",
+    "KEY_BYTES",
+    "SigningError",
+    "allow_unsigned_never",
+    "boat_port",
+    "default_connection",
+    "free_udp_port",
+    "load_key_file",
+    "local_address",
+    "open_connection",
+    "parse_connection",
+    "parse_key_hex",
+    "setup_signing",
+    "signing_timestamp",
+]
+
+BASE_PORT = 14550
+PORT_STRIDE = 10
+COMP_AUTOPILOT = 1  # MAV_COMP_ID_AUTOPILOT1
+COMP_ONBOARD = 191  # MAV_COMP_ID_ONBOARD_COMPUTER: the guidance agent
+GCS_SYSID = 255
+KEY_BYTES = 32  # MAVLink 2 signing secret: 32 bytes (SHA-256 key)
+
+_CONN_RE = re.compile(r"^(udpin|udpout):([^:\s]+):(\d{1,5})$")
+_SIGNING_EPOCH_S = 1420070400  # 2015-01-01T00:00:00Z, the MAVLink signing time origin
+
+
+class SigningError(ValueError):
+    """A signing key that is not 32 bytes of hex, or an unreadable key file."""
+
+
+def boat_port(sysid: int, offset: int = 0) -> int:
+    """Default UDP port of boat ``sysid`` (1..254): ``14550 + 10·sysid + offset``, offset 0..9."""
+    if not 1 <= sysid <= 254:
+        raise ValueError(f"system id must be in 1..254, got {sysid}")
+    if not 0 <= offset < PORT_STRIDE:
+        raise ValueError(f"port offset must be in 0..{PORT_STRIDE - 1}, got {offset}")
+    return BASE_PORT + PORT_STRIDE * sysid + offset
+
+
+def default_connection(sysid: int, host: str = "127.0.0.1", offset: int = 0) -> str:
+    """The emulator's listening endpoint when none is given, e.g. ``udpin:127.0.0.1:14560``."""
+    return f"udpin:{host}:{boat_port(sysid, offset)}"
+
+
+def parse_connection(conn: str) -> tuple[str, str, int]:
+    """``'udpin:127.0.0.1:14560'`` → ``('udpin', '127.0.0.1', 14560)``; ValueError otherwise.
+
+    Only the two UDP forms are accepted: they are what the fleet uses, and refusing the rest
+    here gives one clear message instead of a pymavlink error deep inside."""
+    m = _CONN_RE.match(conn.strip())
+    if not m:
+        raise ValueError(f"bad MAVLink connection {conn!r}: expected udpin:HOST:PORT or udpout:HOST:PORT")
+    kind, host, port = m.group(1), m.group(2), int(m.group(3))
+    low = 0 if kind == "udpin" else 1  # udpin:HOST:0 lets the kernel choose a free port
+    if not low <= port <= 65535:
+        raise ValueError(f"bad MAVLink connection {conn!r}: port must be in {low}..65535")
+    return kind, host, port
+
+
+def local_address(conn: mavutil.mavfile) -> tuple[str, int]:
+    """The (host, port) a UDP connection is bound to (the real port of ``udpin:HOST:0``)."""
+    return conn.port.getsockname()[:2]
+
+
+def free_udp_port(host: str = "127.0.0.1") -> int:
+    """A UDP port the kernel says is free now (for tests and launchers; racy by nature)."""
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind((host, 0))
+        return s.getsockname()[1]
+
+
+def open_connection(
+    conn: str, source_system: int, source_component: int, udp_timeout_s: float = 0.0
+) -> mavutil.mavfile:
+    """Open a MAVLink 2 (``ardupilotmega``) connection sending as (source_system, source_component).
+
+    Raises ValueError for a bad string and OSError (errno EADDRINUSE) when a ``udpin`` port is
+    taken: pymavlink binds with SO_REUSEADDR, which on Linux lets two UDP sockets share a port
+    silently, so the port is probed first with a plain bind. ``udp_timeout_s`` (wall seconds,
+    udpin only): stop sending to a peer silent for that long, as long as another one talks
+    (0: answer every peer ever heard). The socket is non-blocking; ``robust_parsing`` makes
+    garbage come back as BAD_DATA rather than as exceptions."""
+    kind, host, port = parse_connection(conn)
+    if kind == "udpin" and port != 0:
+        with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as probe:
+            probe.bind((host, port))
+    m = mavutil.mavlink_connection(
+        conn,
+        source_system=source_system,
+        source_component=source_component,
+        dialect="ardupilotmega",
+        robust_parsing=True,
+        udp_timeout=udp_timeout_s,
+    )
+    m.robust_parsing = True
+    m.mav.robust_parsing = True
+    return m
+
+
+def parse_key_hex(text: str) -> bytes:
+    """A 32-byte signing key from 64 hex digits (optionally ``0x``-prefixed, spaces ignored)."""
+    t = "".join(text.split()).lower()
+    if t.startswith("0x"):
+        t = t[2:]
+    try:
+        key = bytes.fromhex(t)
+    except ValueError:
+        raise SigningError("signing key must be hexadecimal (64 hex digits = 32 bytes)") from None
+    if len(key) != KEY_BYTES:
+        raise SigningError(f"signing key must be {KEY_BYTES} bytes (64 hex digits), got {len(key)} bytes")
+    return key
+
+
+def load_key_file(path: str | Path) -> bytes:
+    """A signing key from a file: 64 hex digits (text), or exactly 32 raw bytes."""
+    try:
+        raw = Path(path).read_bytes()
+    except OSError as exc:
+        raise SigningError(f"cannot read signing key file {path}: {exc.strerror or exc}") from None
+    if len(raw) == KEY_BYTES:
+        try:
+            return parse_key_hex(raw.decode("ascii"))
+        except (UnicodeDecodeError, SigningError):
+            return raw  # 32 raw bytes that are not hex text
+    try:
+        return parse_key_hex(raw.decode("ascii"))
+    except UnicodeDecodeError:
+        raise SigningError(f"signing key file {path}: neither 64 hex digits nor 32 raw bytes") from None
+
+
+def signing_timestamp(now_s: float | None = None) -> int:
+    """MAVLink signing timestamp: 10 µs units since 2015-01-01 UTC (wall clock)."""
+    t = time.time() if now_s is None else now_s
+    return max(0, int((t - _SIGNING_EPOCH_S) * 100_000))
+
+
+def allow_unsigned_never(mav: object, msg_id: int) -> bool:
+    """``allow_unsigned_callback`` that accepts nothing unsigned (nor badly signed)."""
+    return False
+
+
+def setup_signing(
+    conn: mavutil.mavfile,
+    key: bytes,
+    *,
+    sign_outgoing: bool = True,
+    allow_unsigned: Callable[[object, int], bool] | None = allow_unsigned_never,
+    link_id: int = 0,
+    initial_timestamp: int | None = None,
+) -> None:
+    """Turn MAVLink 2 signing on for ``conn`` with a 32-byte ``key``.
+
+    With the default ``allow_unsigned`` every unsigned or badly signed incoming message is
+    dropped by the parser (it comes back as BAD_DATA 'Invalid signature') and counted in
+    ``conn.mav.signing`` (``badsig_count``, ``reject_count``). ``allow_unsigned=None`` accepts
+    unsigned messages (pymavlink's default) while still checking signed ones."""
+    if len(key) != KEY_BYTES:
+        raise SigningError(f"signing key must be {KEY_BYTES} bytes, got {len(key)}")
+    conn.setup_signing(
+        bytes(key),
+        sign_outgoing=sign_outgoing,
+        allow_unsigned_callback=allow_unsigned,
+        initial_timestamp=signing_timestamp() if initial_timestamp is None else initial_timestamp,
+        link_id=link_id,
+    )

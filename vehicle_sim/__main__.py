@@ -1,0 +1,194 @@
+"""``vehicle-sim``: one boat that speaks MAVLink like an ArduPilot Rover boat.
+
+    vehicle-sim --sysid N [--home LAT,LON] [--start X,Y,HEADING_DEG] [--mavlink CONN ...]
+                [--speedup F] [--signing-key HEX | --signing-key-file PATH] [--tlog PATH]
+                [--mission MISSION.yaml] [--gcs-failsafe S] [--ready-file PATH]
+                [--stats-file PATH] [--duration S]
+
+Thin: parse, build the objects, run the loop. Bad input → one line on stderr and exit 2.
+On start it prints one line, flushed: ``READY udpin:127.0.0.1:14560 [more endpoints]``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import errno
+import math
+import os
+import signal
+import sys
+import time
+from typing import Sequence
+
+import numpy as np
+
+from comms.mavlink import SigningError, default_connection, load_key_file, parse_connection, parse_key_hex, setup_signing
+from missionfile import BoatParams, ConfigError, Disturbance, Home, load_mission
+
+from .autopilot import Autopilot, AutopilotParams
+from .disturbance import boat_keys
+from .endpoint import Counters, Endpoint, MavlinkVehicle, Tlog, write_json_atomic
+from .sim_loop import LoopStats, Plant, run
+
+STATS_EVERY_S = 2.0  # wall seconds between stats-file writes
+
+
+class UsageError(Exception):
+    """Bad input: reported as one line, exit code 2."""
+
+
+def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
+    try:
+        vals = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise UsageError(f"{what}: expected {n} comma-separated numbers, got {text!r}") from None
+    if len(vals) != n or not all(math.isfinite(v) for v in vals):
+        raise UsageError(f"{what}: expected {n} comma-separated finite numbers, got {text!r}")
+    return vals
+
+
+def parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="vehicle-sim", description="One emulated boat speaking MAVLink 2 like ArduPilot Rover.")
+    ap.add_argument("--sysid", type=int, required=True, help="MAVLink system id of the boat (1..254)")
+    ap.add_argument("--home", help="LAT,LON of the local NED origin (degrees; default: the mission's home)")
+    ap.add_argument("--start", default="0,0,0", help="X,Y,HEADING_DEG start pose in local NED (m, m, deg from North)")
+    ap.add_argument("--mavlink", action="append", default=[], metavar="CONN", help="udpin:HOST:PORT or udpout:HOST:PORT (repeatable)")
+    ap.add_argument("--speedup", type=float, default=1.0, help="emulated time runs F times faster than the wall clock")
+    ap.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key, 64 hex digits")
+    ap.add_argument("--signing-key-file", metavar="PATH", help="file holding the signing key (hex text or 32 raw bytes)")
+    ap.add_argument("--tlog", metavar="PATH", help="record every message in and out to this .tlog")
+    ap.add_argument("--mission", metavar="YAML", help="boat parameters, home and disturbances from a mission file")
+    ap.add_argument("--gcs-failsafe", type=float, metavar="S", help="GCS failsafe: no GCS heartbeat for S emulated s → HOLD")
+    ap.add_argument("--ready-file", metavar="PATH", help="write {pid, sysid, endpoints} as JSON here once listening")
+    ap.add_argument("--stats-file", metavar="PATH", help="write counters as JSON here every few seconds and at exit")
+    ap.add_argument("--duration", type=float, metavar="S", help="exit after S emulated seconds (default: run until signalled)")
+    return ap
+
+
+def build(args: argparse.Namespace) -> tuple[MavlinkVehicle, Plant, list[Endpoint], Tlog | None, float]:
+    if not 1 <= args.sysid <= 254:
+        raise UsageError(f"--sysid must be in 1..254, got {args.sysid}")
+    if not (math.isfinite(args.speedup) and 0 < args.speedup <= 10000):
+        raise UsageError(f"--speedup must be in (0, 10000], got {args.speedup}")
+    if args.gcs_failsafe is not None and not (math.isfinite(args.gcs_failsafe) and args.gcs_failsafe > 0):
+        raise UsageError(f"--gcs-failsafe must be > 0 s, got {args.gcs_failsafe}")
+    x, y, hdg = _floats(args.start, 3, "--start")
+    boat, home, dist, key = BoatParams(), Home(), Disturbance(), None
+    if args.mission:
+        mission = load_mission(args.mission)
+        boat, home, dist = mission.boat(args.sysid), mission.home, mission.disturbance
+        # boat i's key does not depend on the fleet size, so boats beyond fleet.count still work
+        key = boat_keys(mission.seed, max(mission.count, args.sysid))[..., args.sysid - 1]
+    if args.home:
+        lat, lon = _floats(args.home, 2, "--home")
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            raise UsageError(f"--home: latitude must be in [-90, 90] and longitude in [-180, 180], got {args.home!r}")
+        home = Home(lat=lat, lon=lon, alt_m=home.alt_m)
+    signing = None
+    if args.signing_key and args.signing_key_file:
+        raise UsageError("give --signing-key or --signing-key-file, not both")
+    try:
+        if args.signing_key:
+            signing = parse_key_hex(args.signing_key)
+        elif args.signing_key_file:
+            signing = load_key_file(args.signing_key_file)
+    except SigningError as exc:
+        raise UsageError(str(exc)) from None
+    conns = args.mavlink or [default_connection(args.sysid)]
+    for c in conns:
+        try:
+            parse_connection(c)
+        except ValueError as exc:
+            raise UsageError(str(exc)) from None
+
+    wall0 = time.time()
+    tlog = Tlog(args.tlog, wall0) if args.tlog else None
+    counters = Counters()
+    endpoints: list[Endpoint] = []
+    try:
+        for c in conns:
+            endpoints.append(Endpoint(c, args.sysid, counters, tlog))
+    except OSError as exc:
+        for e in endpoints:
+            e.close()
+        why = "port in use" if exc.errno == errno.EADDRINUSE else (exc.strerror or str(exc))
+        raise UsageError(f"cannot open MAVLink endpoint {c}: {why}") from None
+    if signing is not None:
+        for e in endpoints:
+            setup_signing(e.conn, signing)
+    plant = Plant(boat, x, y, math.radians(hdg), dist, None if key is None else np.uint64(key))
+    ap_params = AutopilotParams(
+        max_speed_mps=boat.max_speed_mps, setpoint_timeout_s=boat.setpoint_timeout_s, gcs_failsafe_timeout_s=args.gcs_failsafe
+    )
+    autopilot = Autopilot(ap_params, heading_rad=plant.heading_rad, t_s=0.0)
+    vehicle = MavlinkVehicle(args.sysid, autopilot, plant, home, endpoints, counters)
+    return vehicle, plant, endpoints, tlog, wall0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    args = parser().parse_args(argv)
+    try:
+        vehicle, plant, endpoints, tlog, wall0 = build(args)
+    except (UsageError, ConfigError) as exc:
+        print(f"vehicle-sim: error: {exc}", file=sys.stderr, flush=True)
+        return 2
+
+    stop = {"flag": False}
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+
+    addresses = [e.address for e in endpoints]
+    print("READY " + " ".join(addresses), flush=True)
+    if args.ready_file:
+        write_json_atomic(args.ready_file, {"pid": os.getpid(), "sysid": args.sysid, "endpoints": addresses})
+
+    loop_stats = LoopStats()
+    by_fd = {e.fileno(): e for e in endpoints}
+    last_stats = [time.monotonic()]
+
+    def extra() -> dict:
+        return {
+            "speedup": args.speedup,
+            "wall_s": round(time.time() - wall0, 3),
+            "physics_steps": loop_stats.steps,
+            "max_lag_s": round(loop_stats.max_lag_s, 4),
+            "cpu_s": round(time.process_time(), 3),
+            "tlog_records": tlog.records if tlog else 0,
+        }
+
+    def on_idle() -> None:
+        if tlog is not None:
+            tlog.maybe_flush()
+        if args.stats_file and time.monotonic() - last_stats[0] >= STATS_EVERY_S:
+            write_json_atomic(args.stats_file, vehicle.stats(plant.t_s, extra()))
+            last_stats[0] = time.monotonic()
+
+    try:
+        run(
+            plant,
+            args.speedup,
+            control=vehicle.control,
+            after_step=vehicle.service_streams,
+            on_readable=lambda fds: vehicle.handle_readable(plant.t_s, set(fds)),
+            fds=lambda: list(by_fd),
+            should_stop=lambda: stop["flag"],
+            on_idle=on_idle,
+            until_t_s=args.duration,
+            stats=loop_stats,
+        )
+    finally:
+        if args.stats_file:
+            write_json_atomic(args.stats_file, vehicle.stats(plant.t_s, extra()))
+        if tlog is not None:
+            tlog.close()
+        for e in endpoints:
+            e.close()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
