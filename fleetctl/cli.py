@@ -94,6 +94,56 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     return EXIT_FAILED if outcome.failures else EXIT_OK
 
 
+def cmd_montecarlo(args: argparse.Namespace) -> int:
+    """Table I (§IX-A): sets of runs against σd, all in one numpy batch; writes table.json/md/png."""
+    import time
+
+    from rich.console import Console
+    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
+
+    from fleetctl.report.run_folder import default_out_dir
+    from fleetctl.report.table1 import write_table
+    from fleetctl.sim.montecarlo import DEFAULT_SIGMAS, run_table
+
+    if args.runs < 1:
+        raise BadInput(f"--runs: must be >= 1, got {args.runs}")
+    if args.sigmas is None:
+        sigmas = list(DEFAULT_SIGMAS)
+    else:
+        try:
+            sigmas = [float(v) for v in args.sigmas.split(",")]
+        except ValueError:
+            raise BadInput(f"--sigmas: expected comma-separated numbers like 0.025,0.08, got {args.sigmas!r}") from None
+        if not all(0 <= v <= 5 for v in sigmas):
+            raise BadInput(f"--sigmas: each sigma_d must be in [0, 5], got {args.sigmas!r}")
+        if len({round(v * 1e6) for v in sigmas}) != len(sigmas):
+            raise BadInput(f"--sigmas: values must be distinct, got {args.sigmas!r}")
+    if args.noise_period is not None and not 0 < args.noise_period <= 10:
+        raise BadInput(f"--noise-period: must be in (0, 10] s, got {args.noise_period:g}")
+    mission = _load(args.mission, args.seed)
+    if args.noise_period is not None:
+        mission = dataclasses.replace(mission, disturbance=dataclasses.replace(mission.disturbance, noise_period_s=args.noise_period))
+    _feasibility(mission, args.allow_infeasible)
+    out = FsPath(args.out) if args.out else default_out_dir(mission)
+    total = len(sigmas) * args.runs
+    t0 = time.perf_counter()
+    with Progress(
+        TextColumn("[bold]montecarlo[/] {task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
+        TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True), transient=True,
+    ) as bar:
+        task = bar.add_task(f"{mission.name}: {total} runs", total=1.0)
+        table = run_table(mission, sigmas, args.runs, progress=lambda share: bar.update(task, completed=share))
+    files = write_table(out, table, mission, command="montecarlo")
+    print(f"{mission.name}: {total} runs ({len(sigmas)} sets x {args.runs}) in {time.perf_counter() - t0:.1f} s")
+    for r in table.rows:
+        print(
+            f"  sigma_d {r.sigma_d:<6g} mean {r.mean_collisions:7.3f}  std {r.std_collisions:7.3f}  max {r.max_collisions:4d}  "
+            f"share {r.share_with_collision:.3f}  path done {r.share_path_done:.3f}"
+        )
+    print(f"report: {files['json']}, {files['md']}, {files['png']}")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fleetctl", description="Swarm-based path following for cooperative USVs.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -108,6 +158,16 @@ def build_parser() -> argparse.ArgumentParser:
     c = sub.add_parser("check-path", help="path length, curvature and the fleet's curvature limit")
     c.add_argument("mission", help="mission YAML file")
     c.set_defaults(func=cmd_check_path)
+
+    mc = sub.add_parser("montecarlo", help="the paper's Table I: collisions per run against sigma_d, many runs at once")
+    mc.add_argument("mission", help="mission YAML file (e.g. configs/paper/table1_montecarlo.yaml)")
+    mc.add_argument("--runs", type=int, default=1000, help="runs per sigma_d set (default 1000, as the paper)")
+    mc.add_argument("--sigmas", help="comma-separated sigma_d sets (default 0.025,0.08,0.14,0.2,0.25)")
+    mc.add_argument("--seed", type=int, help="override the mission's seed")
+    mc.add_argument("--noise-period", type=float, help="override disturbance.noise_period_s (sensitivity studies)")
+    mc.add_argument("--out", help="output folder (default runs/<name>-<timestamp>/)")
+    mc.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
+    mc.set_defaults(func=cmd_montecarlo)
     return p
 
 

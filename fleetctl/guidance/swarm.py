@@ -75,13 +75,28 @@ def swarm_velocity(positions: np.ndarray, p: SwarmParams, mask: np.ndarray | Non
     return saturate(interaction_sum(positions, p, mask), p.k_mps)
 
 
-def collisions_entered(d_prev: np.ndarray, d_now: np.ndarray, eta_m: float) -> np.ndarray:
-    """Pairs (i < j) that entered d ≤ 2η between two samples (Table I's collision), ``(...,)`` int."""
+def pair_distances(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
+    """Distances of the pairs i < j, ``(..., n(n−1)/2)`` in ``np.triu_indices`` order, from the
+    North and East coordinates ``(..., n)``. The cheap form of :func:`pairwise` for checks at
+    every physics step (a sixth of the work for n = 4: no offsets, no diagonal, no lower half)."""
+    i, j = np.triu_indices(x_m.shape[-1], 1)
+    dx, dy = x_m[..., i] - x_m[..., j], y_m[..., i] - y_m[..., j]
+    return np.sqrt(dx * dx + dy * dy)
+
+
+def pairs_entered(d_prev: np.ndarray, d_now: np.ndarray, eta_m: float) -> np.ndarray:
+    """Pairs that entered d ≤ 2η between two samples (Table I's collision), ``(...,)`` int, from
+    pair distances ``(..., P)`` (:func:`pair_distances`)."""
     two_eta = 2.0 * eta_m
+    return ((d_now <= two_eta) & (d_prev > two_eta)).sum(axis=-1)
+
+
+def collisions_entered(d_prev: np.ndarray, d_now: np.ndarray, eta_m: float) -> np.ndarray:
+    """Pairs (i < j) that entered d ≤ 2η between two samples (Table I's collision), ``(...,)`` int,
+    from distance matrices ``(..., n, n)``."""
     n = d_now.shape[-1]
     iu = np.triu_indices(n, 1)
-    entered = (d_now[..., iu[0], iu[1]] <= two_eta) & (d_prev[..., iu[0], iu[1]] > two_eta)
-    return entered.sum(axis=-1)
+    return pairs_entered(d_prev[..., iu[0], iu[1]], d_now[..., iu[0], iu[1]], eta_m)
 
 
 def algebraic_connectivity(mask: np.ndarray) -> np.ndarray:

@@ -21,7 +21,7 @@ from fleetctl.guidance import paths as paths_mod
 from fleetctl.guidance.combined import command
 from fleetctl.guidance.path_following import advance_target
 from fleetctl.guidance.paths import Path
-from fleetctl.guidance.swarm import collisions_entered, pairwise
+from fleetctl.guidance.swarm import pair_distances, pairs_entered
 from missionfile import Mission
 from vehicle_sim.disturbance import boat_keys, draw_disturbance
 from vehicle_sim.model import BoatState, heading, step
@@ -48,6 +48,7 @@ class BatchResult:
     min_pair_distance_m: np.ndarray  # (B,)
     done_s: np.ndarray  # (B,) time the path was done, nan if not
     final_s_m: np.ndarray  # (B,)
+    final_positions_m: np.ndarray  # (B, n, 2) when the simulation stopped
     duration_s: float  # emulated time simulated
 
 
@@ -106,10 +107,11 @@ def simulate(
     speed_ref = np.zeros((B, n))
     heading_ref = head0.copy()
     speed_noise = heading_noise = np.zeros((B, n))
-    _, d_prev = pairwise(state.position_m)
+    # pair distances (B, n(n−1)/2), checked at every physics step: a pair entering d ≤ 2η
+    # between two guidance ticks still counts (Table I)
+    d_prev = pair_distances(state.x_m, state.y_m)
     collisions = np.zeros(B, dtype=np.int64)
-    iu = np.triu_indices(n, 1)
-    min_d = d_prev[:, iu[0], iu[1]].min(axis=1) if n > 1 else np.full(B, np.inf)
+    min_d = d_prev.min(axis=1) if n > 1 else np.full(B, np.inf)
     done_s = np.full(B, np.nan)
     end_point = path.position(path.length_m)
     rec: dict[str, list[np.ndarray]] = {k: [] for k in ("t", "pos", "u", "psi", "uref", "psiref", "s")}
@@ -147,11 +149,11 @@ def simulate(
                 state.x_m = state.x_m + kick[..., 0]  # Table I: positions perturbed by N(0, σd)
                 state.y_m = state.y_m + kick[..., 1]
         state = step(state, speed_ref, heading_ref, boat, dt, current, speed_noise, heading_noise)
-        _, d_now = pairwise(state.position_m)
+        d_now = pair_distances(state.x_m, state.y_m)
         active = np.isnan(done_s)
         if n > 1:
-            collisions += np.where(active, collisions_entered(d_prev, d_now, mission.swarm.eta_m), 0)
-            min_d = np.where(active, np.minimum(min_d, d_now[:, iu[0], iu[1]].min(axis=1)), min_d)
+            collisions += np.where(active, pairs_entered(d_prev, d_now, mission.swarm.eta_m), 0)
+            min_d = np.where(active, np.minimum(min_d, d_now.min(axis=1)), min_d)
         d_prev = d_now
         if progress is not None and k % 50 == 0:
             progress(k, steps)
@@ -172,5 +174,6 @@ def simulate(
         min_pair_distance_m=min_d,
         done_s=done_s,
         final_s_m=s,
+        final_positions_m=state.position_m,
         duration_s=duration,
     )

@@ -1,0 +1,201 @@
+"""The Monte Carlo of the paper's Table I (§IX-A): collisions per run against the sea state σd.
+
+Protocol (§IX-A): every run tracks the mission's path; at the start of a run a sea current is
+drawn, direction U[0, π/2] and intensity |N(0, σd)|, constant for the whole run; during the run
+every boat's position is perturbed by N(0, σd) on each axis at every draw (one draw every
+``disturbance.noise_period_s``, the choice the paper leaves open: docs/reproduction.md). A
+collision is a pair entering d ≤ 2η, counted at every physics step. Per set of runs: mean μc,
+standard deviation σc and maximum of the collisions per run, and the share of runs with any.
+
+All the runs of all the sets are one batch dimension B = sets × runs (in chunks, to bound
+memory) of :func:`fleetctl.sim.batch.simulate`: the same laws and boat as every other run,
+no second simulator. Each run's seed depends only on (mission seed, σd, run index), so a row
+is the same whichever other sets are computed beside it and however the batch is chunked.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, replace
+from typing import Callable, Sequence
+
+import numpy as np
+
+from missionfile import Mission
+
+from .batch import simulate
+
+DEFAULT_SIGMAS: tuple[float, ...] = (0.025, 0.08, 0.14, 0.20, 0.25)  # Table I's five sets
+PAPER_RUNS = 1000  # simulations per set in Table I
+# Table I of the paper: σd → (μc, σc) collisions per run
+PAPER_TABLE1: dict[float, tuple[float, float]] = {
+    0.025: (0.0, 0.0),
+    0.08: (0.0, 0.0),
+    0.14: (0.1370, 0.6298),
+    0.20: (2.5990, 2.9204),
+    0.25: (8.8600, 6.0326),
+}
+# work per chunk in boat-pair entries B·n²: the guidance's (B, n, n, 2) temporaries stay near
+# 10 MB each; for n = 4 that is B = 40 960 (the whole table in one batch)
+CHUNK_PAIR_BUDGET = 655_360
+
+Progress = Callable[[float], None]  # share of the work done, 0..1
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Every run of a Monte Carlo, flattened along one batch axis B."""
+
+    sigma_d: np.ndarray  # (B,) σd of the run's set [m per draw, m/s of current]
+    set_index: np.ndarray  # (B,) index into the sigmas
+    run_seeds: np.ndarray  # (B,) int64, the run's start and noise
+    current_ne_mps: np.ndarray  # (B, 2) the run's sea current, North and East
+
+
+@dataclass(frozen=True)
+class Row:
+    """One set of Table I."""
+
+    sigma_d: float
+    runs: int
+    mean_collisions: float  # μc
+    std_collisions: float  # σc (sample standard deviation, ddof = 1)
+    max_collisions: int
+    share_with_collision: float  # runs with at least one collision / runs
+    mean_min_pair_distance_m: float  # the closest approach, averaged over the set's runs
+    share_path_done: float  # runs whose fleet finished the path within duration_s
+
+    def as_dict(self) -> dict[str, float | int]:
+        return {k: getattr(self, k) for k in self.__dataclass_fields__}
+
+
+@dataclass(frozen=True)
+class Table:
+    rows: list[Row]
+    collisions: np.ndarray  # (sets, runs) collisions of every run
+    min_pair_distance_m: np.ndarray  # (sets, runs)
+    wall_time_s: float
+    chunk_runs: int  # runs per batch.simulate call
+
+
+def run_seed(mission_seed: int, sigma_d: float, run: int) -> int:
+    """The seed of run ``run`` of the set ``sigma_d``: a hash of the three, in [0, 2⁶³)."""
+    key = [int(mission_seed), int(round(sigma_d * 1e6)), int(run)]  # σd in µm: exact for any table
+    return int(np.random.SeedSequence(key).generate_state(1, np.uint64)[0] >> np.uint64(1))
+
+
+def draw_current(seed: int, sigma_d: float) -> tuple[float, float]:
+    """The run's sea current (North, East) m/s: direction U[0, π/2], intensity |N(0, σd)| (§IX-A).
+
+    Directions are measured from North towards East (SPEC.md), which maps the paper's angle from
+    its x axis unchanged. Drawn from the run's own generator, so a run alone or in a batch gets
+    the same current."""
+    rng = np.random.default_rng([seed, 0xC022E7])
+    direction = rng.uniform(0.0, math.pi / 2)
+    speed = abs(rng.normal(0.0, sigma_d))
+    return speed * math.cos(direction), speed * math.sin(direction)
+
+
+def plan(mission: Mission, sigmas: Sequence[float], runs: int) -> Plan:
+    """Seeds and currents of ``runs`` runs for each σd in ``sigmas``; B = len(sigmas) · runs,
+    set-major (run r of set k at index k · runs + r)."""
+    if runs < 1:
+        raise ValueError(f"runs must be >= 1, got {runs}")
+    sig = np.repeat(np.asarray(sigmas, float), runs)
+    sets = np.repeat(np.arange(len(sigmas)), runs)
+    seeds = np.array([run_seed(mission.seed, s, r) for s in sigmas for r in range(runs)], dtype=np.int64)
+    current = np.array([draw_current(int(sd), float(s)) for sd, s in zip(seeds, sig)]).reshape(-1, 2)
+    return Plan(sigma_d=sig, set_index=sets, run_seeds=seeds, current_ne_mps=current)
+
+
+def default_chunk(mission: Mission) -> int:
+    """Runs per batch.simulate call for this fleet size (memory bound, see CHUNK_PAIR_BUDGET)."""
+    return max(1, CHUNK_PAIR_BUDGET // (mission.count * mission.count))
+
+
+def simulate_plan(
+    mission: Mission, p: Plan, *, chunk_runs: int | None = None, progress: Progress | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Collisions ``(B,)`` and closest approach ``(B,)``, done_s ``(B,)`` of every run of a plan."""
+    B = len(p.run_seeds)
+    chunk = chunk_runs or default_chunk(mission)
+    collisions = np.zeros(B, dtype=np.int64)
+    min_d = np.zeros(B)
+    done_s = np.zeros(B)
+    starts = range(0, B, chunk)
+    for c, lo in enumerate(starts):
+        hi = min(lo + chunk, B)
+
+        def step_progress(k: int, steps: int, c: int = c) -> None:
+            if progress is not None:
+                progress((c + k / max(steps, 1)) / len(starts))
+
+        r = simulate(
+            mission,
+            hi - lo,
+            run_seeds=p.run_seeds[lo:hi],
+            current_ne_mps=p.current_ne_mps[lo:hi],
+            position_sigma_m=p.sigma_d[lo:hi],
+            record=False,
+            progress=step_progress,
+        )
+        collisions[lo:hi], min_d[lo:hi], done_s[lo:hi] = r.collisions, r.min_pair_distance_m, r.done_s
+    if progress is not None:
+        progress(1.0)
+    return collisions, min_d, done_s
+
+
+def summarise(sigma_d: float, collisions: np.ndarray, min_d: np.ndarray, done_s: np.ndarray) -> Row:
+    """Table I's statistics of one set from its runs' collisions ``(R,)``."""
+    c = np.asarray(collisions)
+    return Row(
+        sigma_d=float(sigma_d),
+        runs=int(c.size),
+        mean_collisions=float(c.mean()),
+        std_collisions=float(c.std(ddof=1)) if c.size > 1 else 0.0,
+        max_collisions=int(c.max()),
+        share_with_collision=float(np.mean(c > 0)),
+        mean_min_pair_distance_m=float(np.mean(min_d)),
+        share_path_done=float(np.mean(np.isfinite(done_s))),
+    )
+
+
+def protocol_mission(mission: Mission) -> Mission:
+    """The mission as Table I runs it: the current and σd come from the protocol per run, so the
+    mission's own current and position σ are cleared (its speed/heading noise stays)."""
+    d = replace(mission.disturbance, position_sigma_m=0.0, current=replace(mission.disturbance.current, speed_mps=0.0))
+    return replace(mission, disturbance=d)
+
+
+def run_table(
+    mission: Mission,
+    sigmas: Sequence[float] = DEFAULT_SIGMAS,
+    runs: int = PAPER_RUNS,
+    *,
+    chunk_runs: int | None = None,
+    progress: Progress | None = None,
+) -> Table:
+    """Table I for ``mission``: ``runs`` runs for each σd, all in one batch (chunked)."""
+    t0 = time.perf_counter()
+    m = protocol_mission(mission)
+    p = plan(m, sigmas, runs)
+    collisions, min_d, done_s = simulate_plan(m, p, chunk_runs=chunk_runs, progress=progress)
+    shape = (len(sigmas), runs)
+    c, d, done = collisions.reshape(shape), min_d.reshape(shape), done_s.reshape(shape)
+    rows = [summarise(s, c[k], d[k], done[k]) for k, s in enumerate(sigmas)]
+    return Table(
+        rows=rows,
+        collisions=c,
+        min_pair_distance_m=d,
+        wall_time_s=time.perf_counter() - t0,
+        chunk_runs=chunk_runs or default_chunk(m),
+    )
+
+
+def paper_row(sigma_d: float) -> tuple[float, float] | None:
+    """The paper's (μc, σc) for this σd, or None if Table I has no such set."""
+    for s, v in PAPER_TABLE1.items():
+        if abs(s - sigma_d) < 1e-9:
+            return v
+    return None
