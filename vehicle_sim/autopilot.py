@@ -104,7 +104,7 @@ class AutopilotParams:
     setpoint_timeout_s: float = 3.0  # [GUID_TIMEOUT] speed/heading setpoints older than this: stop
     cruise_speed_mps: float = 1.0  # [WP_SPEED] speed towards a position target (and in LOITER)
     wp_radius_m: float = 2.0  # [WP_RADIUS] a position target is reached within this distance
-    approach_gain_ps: float = 0.5  # speed ≤ gain·distance near a target, so the boat slows down [1/s]
+    approach_gain_ps: float = 0.25  # speed ≤ gain·distance near a target: slows within cruise/gain = 4 m [1/s]
     loiter_radius_m: float = 2.0  # [LOIT_RADIUS] LOITER/reached targets: drift beyond this → return
     gcs_failsafe_timeout_s: float | None = None  # [FS_GCS_ENABLE, FS_GCS_TIMEOUT] None = off
     init_time_s: float = 0.5  # INITIALISING lasts this long after boot (emulated)

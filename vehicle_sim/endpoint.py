@@ -164,6 +164,7 @@ class Endpoint:
         self.tlog = tlog
         self.interval_s: dict[str, float | None] = {name: 1.0 / hz for name, hz in DEFAULT_RATES_HZ.items()}
         self.next_due: dict[str, float] = {name: 0.0 for name in DEFAULT_RATES_HZ}
+        self.aligned = False  # stream schedule not yet started (no peer so far)
 
     def fileno(self) -> int:
         return self.conn.port.fileno()
@@ -333,6 +334,12 @@ class MavlinkVehicle:
         for ep in self.endpoints:
             if not ep.has_peer:
                 continue
+            if not ep.aligned:
+                # first peer: start every stream on its own grid (time_boot_ms multiples of the interval)
+                for name, interval in ep.interval_s.items():
+                    if interval is not None:
+                        ep.next_due[name] = math.ceil(t_s / interval - 1e-9) * interval
+                ep.aligned = True
             for name, interval in ep.interval_s.items():
                 if interval is None or t_s + 1e-9 < ep.next_due[name]:
                     continue
