@@ -177,6 +177,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             fds=lambda: list(by_fd),
             should_stop=lambda: stop["flag"],
             on_idle=on_idle,
+            next_due=vehicle.next_due,
             until_t_s=args.duration,
             stats=loop_stats,
         )

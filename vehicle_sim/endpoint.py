@@ -349,6 +349,19 @@ class MavlinkVehicle:
                 nxt = ep.next_due[name] + interval
                 ep.next_due[name] = nxt if nxt > t_s else t_s + interval  # no bursts after a pause
 
+    def next_due(self, t_s: float, max_idle_s: float = 0.25) -> float:
+        """Emulated time of the next stream message due (at most ``max_idle_s`` ahead, so events
+        such as the setpoint timeout leave within that even with every stream off)."""
+        due = t_s + max_idle_s
+        for ep in self.endpoints:
+            if ep.has_peer and ep.aligned:
+                for name, interval in ep.interval_s.items():
+                    if interval is not None:
+                        due = min(due, ep.next_due[name])
+            elif ep.has_peer:
+                return t_s  # a new peer: align its streams at the next step
+        return due
+
     def statustext(self, severity: int, text: str, t_s: float) -> None:
         for ep in self.endpoints:
             ep.send(ep.mav.statustext_encode(severity, text.encode()[:50]), t_s)

@@ -3,9 +3,10 @@ fixed-step loop that runs it ``speedup`` times faster than the wall clock (:func
 
 Emulated time is derived from the wall clock, never accumulated: t = (monotonic − start)·F.
 The loop steps the physics until it has caught up with t, then sleeps in ``select()`` on the
-endpoints' sockets until the next step's wall deadline, so it neither drifts nor busy-polls
-(at 1× a boat costs well under 2 % of a core: docs/benchmarks.md). Messages that arrive
-while it sleeps are handled at once, at the emulated time of the latest step.
+endpoints' sockets until the wall deadline of the next message due out, so it neither drifts
+nor busy-polls (at 1× a boat costs under 2 % of a core: docs/benchmarks.md). A message that
+arrives while it sleeps wakes it: the physics catches up to the arrival's emulated time and
+the message is handled then.
 """
 
 from __future__ import annotations
@@ -103,6 +104,7 @@ def run(
     fds: Callable[[], Sequence[int]],
     should_stop: Callable[[], bool],
     on_idle: Callable[[], None] = lambda: None,
+    next_due: Callable[[float], float] | None = None,
     until_t_s: float | None = None,
     max_catch_up_steps: int = 50,
     stats: LoopStats | None = None,
@@ -112,8 +114,12 @@ def run(
     Each physics step: ``control(t)`` gives the (speed, heading) references at the step's
     emulated time t, the plant steps, then ``after_step(t + dt)`` (telemetry that fell due).
     ``on_readable(fds)`` is called when sockets have data, ``on_idle()`` once per wake-up
-    (flushing, stats). At most ``max_catch_up_steps`` steps run between two socket polls, so
-    an overloaded machine delays emulated time but never starves the link; the lag behind
+    (flushing, stats). ``next_due(t)`` gives the emulated time of the next thing that must
+    leave on time (a telemetry message): the loop sleeps until then and runs the physics steps
+    in between in one batch, each at its own emulated time, so results do not change but the
+    wake-ups drop from 50/s to about the telemetry rate (the CPU cost at 1× is wake-ups, not
+    physics). Without it, the loop wakes every physics step. At most ``max_catch_up_steps``
+    steps run between two socket polls, so an overloaded machine delays emulated time but never starves the link; the lag behind
     the deadline is recorded in ``max_lag_s``.
     """
     st = stats or LoopStats()
@@ -124,7 +130,8 @@ def run(
     def done() -> bool:
         return until_t_s is not None and plant.t_s >= until_t_s - 1e-9
 
-    while not should_stop() and not done():
+    def catch_up() -> int:
+        """Step the physics up to the wall clock's emulated time (bounded); the number of steps."""
         now_e = (time.monotonic() - start) * speedup  # emulated seconds since the loop began
         n = 0
         while (plant.k - k0 + 1) * dt <= now_e and n < max_catch_up_steps and not done():
@@ -134,11 +141,19 @@ def run(
             n += 1
         st.steps += n
         st.max_lag_s = max(st.max_lag_s, now_e - (plant.k - k0) * dt)
+        return n
+
+    while not should_stop() and not done():
+        n = catch_up()
         on_idle()
-        deadline = start + (plant.k - k0 + 1) * dt / speedup
+        wake_e = (plant.k - k0 + 1) * dt
+        if next_due is not None:
+            wake_e = max(wake_e, next_due(plant.t_s) - k0 * dt)
+        deadline = start + wake_e / speedup
         timeout = max(0.0, deadline - time.monotonic()) if n < max_catch_up_steps else 0.0
         readable, _, _ = select.select(list(fds()), [], [], timeout)
         st.wakeups += 1
         if readable:
+            catch_up()  # so a message is handled at the emulated time it arrived
             on_readable(readable)
     return st
