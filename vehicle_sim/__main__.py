@@ -142,9 +142,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     signal.signal(signal.SIGTERM, on_signal)
 
     addresses = [e.address for e in endpoints]
-    print("READY " + " ".join(addresses), flush=True)
-    if args.ready_file:
+    if args.ready_file:  # before the READY line, so whoever reads that line finds the file
         write_json_atomic(args.ready_file, {"pid": os.getpid(), "sysid": args.sysid, "endpoints": addresses})
+    print("READY " + " ".join(addresses), flush=True)
 
     loop_stats = LoopStats()
     by_fd = {e.fileno(): e for e in endpoints}

@@ -249,8 +249,11 @@ def test_garbage_and_mutated_datagrams_never_stop_the_boat(emulator) -> None:
     finally:
         sock.close()
     assert n >= 10000
-    g.heartbeat()
-    assert g.command(176, 1, GUIDED).result == 0  # still answering
+    g.collect(0.5)  # let it drain what the kernel kept
+    # a datagram the kernel dropped while the boat's socket buffer was full is lost, as UDP
+    # goes: a ground station retries a command (MAVProxy does), so do we
+    acks = [g.command(176, 1, GUIDED, timeout=2.0) for _ in range(3)]
+    assert any(a is not None and a.result == 0 for a in acks)  # still answering
     assert e.proc.poll() is None
     e.stop()
     s = e.stats()
@@ -356,3 +359,25 @@ def test_sigterm_and_sigint_exit_cleanly(emulator) -> None:
         assert g.wait("HEARTBEAT", timeout=10) is not None
         assert e.stop(sig) == 0
         assert e.stats()["rx_messages"] >= 1
+
+
+def test_udpout_pushes_to_a_listening_ground_station_and_ready_file(emulator, tmp_path) -> None:
+    import json
+
+    from comms.mavlink import free_udp_port, open_connection
+
+    port = free_udp_port()
+    gs = open_connection(f"udpin:127.0.0.1:{port}", 255, 190)
+    try:
+        ready = tmp_path / "ready.json"
+        e = emulator("--mavlink", "udpin:127.0.0.1:0", "--mavlink", f"udpout:127.0.0.1:{port}", "--ready-file", str(ready), sysid=6)
+        assert e.ready[1] == f"udpout:127.0.0.1:{port}"
+        info = json.loads(ready.read_text())
+        assert info["sysid"] == 6 and info["pid"] == e.proc.pid and info["endpoints"] == e.ready
+        hb = gs.recv_match(type="HEARTBEAT", blocking=True, timeout=5)  # pushed without being asked
+        assert hb is not None and hb.get_srcSystem() == 6
+        gs.mav.command_long_send(6, 1, 176, 0, 1, GUIDED, 0, 0, 0, 0, 0)  # and it answers there
+        ack = gs.recv_match(type="COMMAND_ACK", blocking=True, timeout=5)
+        assert ack is not None and ack.result == 0
+    finally:
+        gs.close()
