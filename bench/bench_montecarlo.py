@@ -10,7 +10,7 @@ Measures, in one process and one sitting (so that ratios share the machine's loa
    extrapolated per run; the loop's collisions are checked equal to the batch's;
 3. runs/s against batch size B (the first B runs of the plan, whole path);
 4. runs/s against fleet size n = 4, 8, 16, 32 (the same protocol, σd = 0.14, start disc scaled
-   so the boats fit);
+   so the boats fit, one batch of the Monte Carlo's chunk size 4096/n runs);
 5. peak memory: tracemalloc peak of one batch.simulate call against B (the per-step temporaries
    dominate; record=False keeps nothing per step), and the process's max RSS.
 The load average (other engineers share this 2-core machine) is recorded with every figure.
@@ -35,7 +35,7 @@ REPO = FsPath(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from fleetctl.sim.batch import simulate  # noqa: E402
-from fleetctl.sim.montecarlo import DEFAULT_SIGMAS, plan, protocol_mission, run_table  # noqa: E402
+from fleetctl.sim.montecarlo import DEFAULT_SIGMAS, default_chunk, plan, protocol_mission, run_table  # noqa: E402
 from missionfile import load_mission  # noqa: E402
 
 CONFIG = REPO / "configs" / "paper" / "table1_montecarlo.yaml"
@@ -97,7 +97,12 @@ def bench_batch_sizes(mission, sizes: list[int]) -> list[dict]:
         t0 = time.perf_counter()
         r = run_plan(m, p, 0, B)
         wall = time.perf_counter() - t0
-        out.append({"B": B, "wall_s": round(wall, 2), "runs_per_s": round(B / wall, 1), "sim_s": r.duration_s, "load": l0})
+        # run_s_per_s: emulated run-seconds stepped per wall second (a batch steps every run until
+        # its slowest is done, so this separates per-step throughput from straggler effects)
+        out.append({
+            "B": B, "wall_s": round(wall, 2), "runs_per_s": round(B / wall, 1), "sim_s": r.duration_s,
+            "run_s_per_s": round(B * r.duration_s / wall), "load": l0,
+        })
         print(f"  B={B:5d}: {wall:6.2f} s, {B / wall:7.1f} runs/s (load {l0})", file=sys.stderr)
     return out
 
@@ -107,21 +112,23 @@ def fleet_mission(mission, n: int):
     return dataclasses.replace(mission, count=n, start=st)
 
 
-def bench_fleet_sizes(mission, sizes: list[int], runs: int) -> list[dict]:
+def bench_fleet_sizes(mission, sizes: list[int], runs: int | None) -> list[dict]:
+    """runs/s for n boats, σd = 0.14, one batch of the Monte Carlo's default chunk (or ``runs``)."""
     out = []
     for n in sizes:
         m = protocol_mission(fleet_mission(mission, n))
-        p = plan(m, [0.14], runs)
+        runs_n = runs or default_chunk(m)
+        p = plan(m, [0.14], runs_n)
         l0 = load()
         t0 = time.perf_counter()
-        r = run_plan(m, p, 0, runs)
+        r = run_plan(m, p, 0, runs_n)
         wall = time.perf_counter() - t0
         out.append({
-            "n": n, "B": runs, "wall_s": round(wall, 2), "runs_per_s": round(runs / wall, 2),
-            "boat_steps_per_s": round(runs * n * r.duration_s / m.vehicle.physics_dt_s / wall), "sim_s": r.duration_s,
+            "n": n, "B": runs_n, "wall_s": round(wall, 2), "runs_per_s": round(runs_n / wall, 2),
+            "boat_steps_per_s": round(runs_n * n * r.duration_s / m.vehicle.physics_dt_s / wall), "sim_s": r.duration_s,
             "share_done": float(np.mean(np.isfinite(r.done_s))), "load": l0,
         })
-        print(f"  n={n:3d}: {wall:6.2f} s for {runs} runs ({r.duration_s:.0f} s each), {runs / wall:6.2f} runs/s", file=sys.stderr)
+        print(f"  n={n:3d}: {wall:6.2f} s for {runs_n} runs ({r.duration_s:.0f} s each), {runs_n / wall:6.2f} runs/s", file=sys.stderr)
     return out
 
 
@@ -144,7 +151,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=1000, help="runs per set for the full table")
     ap.add_argument("--loop-runs", type=int, default=50, help="runs of the per-run loop (extrapolated)")
-    ap.add_argument("--fleet-runs", type=int, default=100, help="runs per fleet size")
+    ap.add_argument("--fleet-runs", type=int, default=None, help="runs per fleet size (default: one Monte Carlo chunk, 4096/n)")
     ap.add_argument("--out", default=str(REPO / "runs" / "bench-montecarlo.json"))
     args = ap.parse_args()
     mission = load_mission(CONFIG)

@@ -7,8 +7,8 @@ every boat's position is perturbed by N(0, σd) on each axis at every draw (one 
 collision is a pair entering d ≤ 2η, counted at every physics step. Per set of runs: mean μc,
 standard deviation σc and maximum of the collisions per run, and the share of runs with any.
 
-All the runs of all the sets are one batch dimension B = sets × runs (in chunks, to bound
-memory) of :func:`fleetctl.sim.batch.simulate`: the same laws and boat as every other run,
+All the runs of all the sets are one batch dimension B = sets × runs (in chunks of a few
+thousand boats, the fastest size) of :func:`fleetctl.sim.batch.simulate`: the same laws and boat as every other run,
 no second simulator. Each run's seed depends only on (mission seed, σd, run index), so a row
 is the same whichever other sets are computed beside it and however the batch is chunked.
 """
@@ -36,9 +36,12 @@ PAPER_TABLE1: dict[float, tuple[float, float]] = {
     0.20: (2.5990, 2.9204),
     0.25: (8.8600, 6.0326),
 }
-# work per chunk in boat-pair entries B·n²: the guidance's (B, n, n, 2) temporaries stay near
-# 10 MB each; for n = 4 that is B = 40 960 (the whole table in one batch)
-CHUNK_PAIR_BUDGET = 655_360
+# boats per batch.simulate call, B·n. A batch steps until its slowest run is done, and the
+# strongest currents (|N(0, 0.25)| reaches 0.9 m/s) leave a few fleets unable to finish the
+# path, holding their whole batch to duration_s; chunks confine such a run to its own chunk,
+# while below ≈ 500 runs per call the per-step Python overhead starts to dominate. For n = 4:
+# chunks of 1024 runs, 13.5 s for the full table against 17.2 s in one batch (docs/benchmarks.md)
+CHUNK_BOATS = 4096
 
 Progress = Callable[[float], None]  # share of the work done, 0..1
 
@@ -110,8 +113,8 @@ def plan(mission: Mission, sigmas: Sequence[float], runs: int) -> Plan:
 
 
 def default_chunk(mission: Mission) -> int:
-    """Runs per batch.simulate call for this fleet size (memory bound, see CHUNK_PAIR_BUDGET)."""
-    return max(1, CHUNK_PAIR_BUDGET // (mission.count * mission.count))
+    """Runs per batch.simulate call for this fleet size (see CHUNK_BOATS)."""
+    return max(1, CHUNK_BOATS // mission.count)
 
 
 def simulate_plan(
