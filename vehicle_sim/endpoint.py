@@ -21,6 +21,7 @@ os.environ["MAVLINK20"] = "1"  # MAVLink 2 framing: must be set before pymavlink
 import json
 import math
 import struct
+import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
@@ -108,6 +109,7 @@ class Counters:
     setpoints_accepted: int = 0
     setpoints_ignored: int = 0  # not armed in GUIDED, unsupported mask/frame, NaN
     setpoint_timeouts: int = 0
+    handler_errors: int = 0  # exceptions while handling a valid message (a bug; first one on stderr)
 
 
 class Tlog:
@@ -376,6 +378,10 @@ class MavlinkVehicle:
                     self.handle(msg, ep, t_s)
                 except (ValueError, OverflowError, TypeError, struct.error):
                     self.c.garbage += 1  # a field we could not use (out of range for a reply...)
+                except Exception as exc:  # a bug must not sink the boat: count it, say it once
+                    self.c.handler_errors += 1
+                    if self.c.handler_errors == 1:
+                        print(f"vehicle-sim: warning: {msg.get_type()} not handled: {exc!r}", file=sys.stderr, flush=True)
 
     def _for_us(self, msg: mavlink.MAVLink_message) -> bool:
         ok = msg.target_system in (0, self.sysid) and getattr(msg, "target_component", 0) in (0, COMP_AUTOPILOT)
