@@ -16,9 +16,13 @@ $(STAMP): $(BIN)/python pyproject.toml
 
 venv: $(STAMP)
 
+# the paper's experiment 2 flown over MAVLink and Zenoh: 4 emulator + 4 agent processes
+# (SPEEDUP=1 for real time; the in-process reference is `fleetctl simulate` of the same file)
+SPEEDUP ?= 5
+MISSION ?= configs/paper/exp2_path_following.yaml
 mission: $(STAMP)
-	$(BIN)/fleetctl simulate configs/paper/exp2_path_following.yaml --out runs/paper-exp2
-	@echo "report: runs/paper-exp2/summary.json, runs/paper-exp2/trajectory.png, runs/paper-exp2/profiles.png"
+	$(BIN)/fleetctl mission $(MISSION) --speedup $(SPEEDUP) --out runs/paper-exp2-mission
+	@echo "report: runs/paper-exp2-mission/ (summary.json, trajectory.png, profiles.png, network.png, vehicle_*.tlog)"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -180,6 +180,9 @@ class FleetLink:
         self._last_publish_t_s = -math.inf
         self._closed = False
         self._entities: list[Any] = []
+        # mission start on the fleet clock: partitions are scheduled in mission time (t − t0),
+        # and the supervisor tells every agent t0 when the fleet starts
+        self.t0_s = 0.0
         self._worker = threading.Thread(target=self._release_loop, name=f"fleetlink-{vehicle_id}", daemon=True)
 
         if zenoh_config is None:
@@ -281,7 +284,7 @@ class FleetLink:
             if self.model is None:
                 self._deliver(peer, msg, arrival)
                 return
-            verdict = self.model.decide(msg.vehicle_id, self.vehicle_id, msg.t_s, distance)
+            verdict = self.model.decide(msg.vehicle_id, self.vehicle_id, msg.t_s - self.t0_s, distance)
             if not verdict.delivered:
                 peer.stats.dropped[verdict.cause.label] += 1
             elif verdict.delay_ms <= 0.0:

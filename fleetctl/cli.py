@@ -144,6 +144,74 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_mission(args: argparse.Namespace) -> int:
+    from fleetctl.mission import run_mission
+    from fleetctl.report.live import MissionProgress
+    from fleetctl.report.run_folder import default_out_dir
+
+    if args.speedup <= 0 or args.speedup > 100:
+        raise BadInput(f"--speedup: must be in (0, 100], got {args.speedup:g}")
+    if args.gcs:
+        from comms.mavlink import parse_connection
+
+        try:
+            parse_connection(args.gcs)
+        except ValueError as exc:
+            raise BadInput(f"--gcs: {exc}") from None
+    mission = _load(args.mission, args.seed)
+    _feasibility(mission, args.allow_infeasible)
+    out = FsPath(args.out) if args.out else default_out_dir(mission)
+    with MissionProgress(mission) as live:
+        outcome = run_mission(
+            mission, out, speedup=args.speedup, gcs=args.gcs, launch=not args.no_launch,
+            zenoh_connect=tuple(args.zenoh_connect), progress=live.update, log=live.log,
+        )
+    s = outcome.summary
+    net = s["network"]
+    print(
+        f"{mission.name}: collisions {s['collisions']}, centroid cross-track RMS {_fmt(s['centroid_cross_track_rms_m'])} m, "
+        f"progress {_fmt(s['path_progress'])}, min distance {_fmt(s['min_pair_distance_m'])} m, "
+        f"network delivered {net.get('delivered', 0)}/{net.get('sent', 0)}, setpoints {s['setpoints']['rate_hz']:.1f} Hz per boat"
+        + (" (partial)" if s["partial"] else "")
+    )
+    print(f"report: {out}/summary.json, {out}/trajectory.png, {out}/profiles.png, {out}/network.png, tlogs: {', '.join(s['tlogs'])}")
+    for why in outcome.failures:
+        print(f"FAILED: {why}", file=sys.stderr)
+    if s["partial"]:
+        return 130
+    return EXIT_FAILED if outcome.failures else EXIT_OK
+
+
+def _fmt(v: float | None) -> str:
+    return "n/a" if v is None else f"{v:.3f}"
+
+
+def cmd_agent(args: argparse.Namespace) -> int:
+    from comms.mavlink import SigningError, load_key_file, parse_connection
+    from fleetctl.agent import AgentConfig, run_agent
+
+    mission = _load(args.mission)
+    if not 1 <= args.boat <= mission.count:
+        raise BadInput(f"--boat: must be in 1..{mission.count} (fleet.count of {mission.source}), got {args.boat}")
+    try:
+        parse_connection(args.mavlink)
+    except ValueError as exc:
+        raise BadInput(f"--mavlink: {exc}") from None
+    key = None
+    if args.signing_key_file:
+        try:
+            key = load_key_file(args.signing_key_file)
+        except SigningError as exc:
+            raise BadInput(f"--signing-key-file: {exc}") from None
+    cfg = AgentConfig(
+        mission=mission, boat=args.boat, mavlink=args.mavlink, fleet=args.fleet,
+        listen=tuple(args.zenoh_listen), connect=tuple(args.zenoh_connect), zenoh_mode=args.zenoh_mode,
+        zenoh_overrides=args.zenoh_config, epoch_wall_s=args.epoch if args.epoch is not None else 0.0,
+        speedup=args.speedup, signing_key=key, degrade=not args.no_degrade,
+    )
+    return run_agent(cfg, FsPath(args.stats_file) if args.stats_file else None)
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fleetctl", description="Swarm-based path following for cooperative USVs.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -154,6 +222,33 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--seed", type=int, help="override the mission's seed")
     s.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
     s.set_defaults(func=cmd_simulate)
+
+    m = sub.add_parser("mission", help="fly a mission over MAVLink and Zenoh: one emulator and one agent process per boat")
+    m.add_argument("mission", help="mission YAML file")
+    m.add_argument("--out", help="run folder (default runs/<name>-<timestamp>/)")
+    m.add_argument("--speedup", type=float, default=1.0, help="emulated time runs F times faster than the wall clock")
+    m.add_argument("--gcs", metavar="CONN", help="also push every boat's MAVLink to this ground-station endpoint (udpout:HOST:PORT)")
+    m.add_argument("--no-launch", action="store_true", help="launch nothing: supervise agents and autopilots running elsewhere")
+    m.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to (repeatable)")
+    m.add_argument("--seed", type=int, help="override the mission's seed")
+    m.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
+    m.set_defaults(func=cmd_mission)
+
+    a = sub.add_parser("agent", help="one boat's guidance agent (its onboard computer)")
+    a.add_argument("--mission", required=True, help="mission YAML file")
+    a.add_argument("--boat", type=int, required=True, help="boat id (MAVLink system id), 1..fleet.count")
+    a.add_argument("--mavlink", required=True, metavar="CONN", help="the autopilot: udpout:HOST:PORT (or udpin:HOST:PORT)")
+    a.add_argument("--fleet", default="default", help="fleet name in the Zenoh key expressions")
+    a.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
+    a.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT")
+    a.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer")
+    a.add_argument("--zenoh-config", metavar="JSON5", help="Zenoh configuration overrides (file)")
+    a.add_argument("--epoch", type=float, help="wall time (Unix s) of the fleet clock's zero (default 0: the clock is Unix time)")
+    a.add_argument("--speedup", type=float, default=1.0)
+    a.add_argument("--signing-key-file", metavar="PATH", help="MAVLink 2 signing key (sign setpoints and commands)")
+    a.add_argument("--stats-file", metavar="PATH", help="write link statistics here at exit")
+    a.add_argument("--no-degrade", action="store_true", help="do not apply the mission's network model (real radios)")
+    a.set_defaults(func=cmd_agent)
 
     c = sub.add_parser("check-path", help="path length, curvature and the fleet's curvature limit")
     c.add_argument("mission", help="mission YAML file")

@@ -101,3 +101,30 @@ def _unwrap_nan(a: np.ndarray) -> np.ndarray:
     if ok.any():
         out[ok] = np.unwrap(a[ok])
     return out
+
+
+def plot_network(
+    out: FsPath, t_s: np.ndarray, heard_fraction: np.ndarray, lambda2: np.ndarray, title: str, vehicle_ids: list[int] | None = None
+) -> FsPath:
+    """Link quality (share of the other boats each agent heard, ``(T, n)``) and the algebraic
+    connectivity λ2 of the communication graph (§III), ``(T,)``, over time."""
+    T, n = heard_fraction.shape
+    ids = vehicle_ids or list(range(1, n + 1))
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
+    for i in range(n):
+        a1.plot(t_s, heard_fraction[:, i], color=_colour(i), lw=0.9, label=f"boat {ids[i]}")
+    a1.set_ylabel("neighbours heard [share]")
+    a1.set_ylim(-0.05, 1.05)
+    a1.grid(True, alpha=0.3)
+    a1.legend(loc="lower right", fontsize=8, ncol=min(n, 4))
+    a2.plot(t_s, lambda2, color="k", lw=1.0)
+    a2.axhline(0.0, color="tab:red", lw=0.8, ls="--")
+    a2.set_ylabel("λ2 (algebraic connectivity)")
+    a2.set_xlabel("time [s]")
+    a2.grid(True, alpha=0.3)
+    fig.suptitle(title)
+    fig.tight_layout()
+    dest = out / "network.png"
+    fig.savefig(dest, dpi=100)
+    plt.close(fig)
+    return dest

@@ -28,12 +28,13 @@ def failures_of(figures: dict[str, Any], path_kind: str, progress_needed: float 
     """The reasons a finished run failed, each named (SPEC.md exit code 1)."""
     why = []
     if figures["collisions"]:
-        why.append(f"{figures['collisions']} collision(s): pairs entered d <= 2*eta (min distance {figures['min_pair_distance_m']:.2f} m)")
+        why.append(f"{figures['collisions']} collision(s): pairs entered d <= 2*eta (min distance {figures['min_pair_distance_m'] or 0:.2f} m)")
     if path_kind != "course":
         if figures["convergence_time_s"] is None:
             why.append("the centroid never converged to the path (|cross-track| < 1 m to the end)")
-        if (figures["path_progress"] or 0.0) < progress_needed:
-            why.append(f"path not done: progress {figures['path_progress']:.2f}")
+        progress = figures["path_progress"] or 0.0
+        if progress < progress_needed:
+            why.append(f"path not done: progress {progress:.2f}")
     return why
 
 

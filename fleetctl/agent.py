@@ -1,0 +1,329 @@
+"""One boat's guidance agent: the process on its onboard computer (docs/agent.md).
+
+Every guidance tick (``guidance.rate_hz``, emulated) it
+1. reads its autopilot (own position and velocity from GLOBAL_POSITION_INT, mode, armed);
+2. publishes its state to the fleet over Zenoh (comms.link) and reads the neighbours it hears,
+   each extrapolated by its velocity over its age (latency is measured, not assumed away);
+3. reconciles the fleet's shared virtual target (below) and, when flying, runs the one law of
+   fleetctl.guidance on its own view of the fleet: the swarm term over the neighbours it hears,
+   the centroid of itself and them, the target's eqs 24/27, eqs 28–29;
+4. sends the speed + heading setpoint (SET_POSITION_TARGET_LOCAL_NED, type_mask 2535);
+5. reports its telemetry to the supervisor (fleetctl.fleet_protocol).
+
+The shared virtual target: every agent integrates its own ṡ, and every tick replaces its s by
+the mean of its own value and its flying neighbours' values, each advanced by that neighbour's
+ṡ over the message's age. With every boat heard this keeps all agents on one s; a boat that
+hears nobody follows the path on its own; groups split by a partition drift apart and average
+back when it heals; an agent that (re)joins adopts the median of its neighbours' values at once.
+"""
+
+from __future__ import annotations
+
+import math
+import queue
+import signal
+import statistics
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path as FsPath
+from typing import Any
+
+import numpy as np
+import zenoh
+
+from comms.link import EmulatedClock, FleetLink
+from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_PATH_DONE
+from fleetctl.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
+from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, telemetry_key
+from fleetctl.guidance.combined import command as guidance_command
+from fleetctl.guidance.path_following import advance_target
+from fleetctl.sim.batch import path_for
+from missionfile import Mission
+
+AUTOPILOT_STALE_S = 1.5  # emulated: an own position older than this is not steered on
+LINK_STATS_EVERY_S = 2.0  # emulated: how often the link statistics ride along the telemetry
+
+
+@dataclass(frozen=True)
+class AgentConfig:
+    mission: Mission
+    boat: int
+    mavlink: str  # the autopilot's connection string (udpout:HOST:PORT to an emulator / a boat)
+    fleet: str = "default"
+    listen: tuple[str, ...] = ()
+    connect: tuple[str, ...] = ()
+    zenoh_mode: str = "peer"
+    zenoh_overrides: str | None = None
+    epoch_wall_s: float = field(default_factory=time.time)
+    speedup: float = 1.0
+    signing_key: bytes | None = None
+    degrade: bool = True  # apply the mission's network model on receipt (off on real radios)
+
+
+def extrapolate(x: float, y: float, vn: float, ve: float, age_s: float) -> tuple[float, float]:
+    """Dead-reckon a reported position over its age (bounded: never more than 2 s)."""
+    a = min(max(age_s, 0.0), 2.0)
+    return x + vn * a, y + ve * a
+
+
+def reconcile_target(own_s: float | None, neighbour_s: list[float]) -> float | None:
+    """The shared-target rule of the module docstring: adopt the median when (re)joining,
+    otherwise the mean of own and neighbours' age-advanced values."""
+    if own_s is None:
+        return statistics.median(neighbour_s) if neighbour_s else None
+    return (own_s + sum(neighbour_s)) / (1 + len(neighbour_s))
+
+
+class Agent:
+    def __init__(self, cfg: AgentConfig) -> None:
+        self.cfg = cfg
+        m = cfg.mission
+        self.mission = m
+        self.path = path_for(m)
+        self.follow = m.path.kind != "course"
+        self.period_s = 1.0 / m.guidance.rate_hz
+        self.clock = EmulatedClock(cfg.epoch_wall_s, cfg.speedup)
+        self.phase = "connecting"
+        self.t0_s: float | None = None
+        self.s: float | None = None
+        self.s_dot = 0.0
+        self.speed_ref = math.nan
+        self.heading_ref = math.nan
+        self.heard: tuple[int, ...] = ()
+        self._commands: queue.Queue[Command] = queue.Queue()
+        self._stop = threading.Event()
+        self._last_rearm_s = -math.inf
+        self._resume_phase = "ready"
+        self._last_stats_s = -math.inf
+        self._done_seqs: dict[int, Ack] = {}
+        self.log: list[str] = []
+        self.ap = AutopilotLink(cfg.mavlink, cfg.boat, m.home, signing_key=cfg.signing_key, speedup=cfg.speedup)
+        self.link: FleetLink | None = None
+        self._cmd_sub: Any = None
+        self._ack_pub: Any = None
+        self._tel_pub: Any = None
+
+    # ------------------------------------------------------------------ set-up / tear-down
+    def open(self) -> None:
+        cfg = self.cfg
+        self.link = FleetLink(
+            cfg.boat, fleet=cfg.fleet, network=self.mission.network, seed=self.mission.seed, clock=self.clock,
+            listen=cfg.listen, connect=cfg.connect, mode=cfg.zenoh_mode, zenoh_overrides=cfg.zenoh_overrides, degrade=cfg.degrade,
+        )
+        session = self.link._session  # one Zenoh session per boat carries both protocols
+        self._cmd_sub = session.declare_subscriber(cmd_key(cfg.fleet, cfg.boat), self._on_command)
+        self._ack_pub = session.declare_publisher(ack_key(cfg.fleet, cfg.boat))
+        self._tel_pub = session.declare_publisher(telemetry_key(cfg.fleet, cfg.boat))
+
+    def close(self) -> None:
+        for ent in (self._cmd_sub, self._ack_pub, self._tel_pub):
+            if ent is not None:
+                try:
+                    ent.undeclare()
+                except Exception:  # noqa: BLE001 - closing goes on
+                    pass
+        if self.link is not None:
+            self.link.close()
+        self.ap.close()
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    def _on_command(self, sample: zenoh.Sample) -> None:
+        c = Command.decode(sample.payload.to_bytes())
+        if c is not None:
+            self._commands.put(c)
+
+    # ------------------------------------------------------------------ the loop
+    def run(self) -> None:
+        next_tick = time.monotonic()
+        wall_period = self.period_s / self.cfg.speedup
+        while not self._stop.is_set():
+            self.tick()
+            next_tick += wall_period
+            delay = next_tick - time.monotonic()
+            if delay > 0:
+                self._stop.wait(delay)
+            else:
+                next_tick = time.monotonic()  # overran: do not try to catch up in a burst
+
+    def autopilot_ok(self) -> bool:
+        own = self.ap.own
+        if own is None:
+            return False
+        age = (time.time() - own.received_wall_s) * self.cfg.speedup
+        return age < AUTOPILOT_STALE_S and self.ap.autopilot_age_wall_s() * self.cfg.speedup < 3.0
+
+    def tick(self) -> None:
+        ap, link = self.ap, self.link
+        assert link is not None
+        ap.pump()
+        ap.heartbeat(1.0 / self.cfg.speedup)  # 1 Hz emulated
+        for ev in link.poll():
+            self.log.append(f"{ev.t_s:.2f} {ev.kind} {ev.vehicle_id}")
+        while not self._commands.empty() and not self._stop.is_set():
+            self._handle(self._commands.get_nowait())
+        now = self.clock.now_s()
+        ok = self.autopilot_ok()
+        if self.phase == "connecting" and ok:
+            self._ready()
+        if not ok and self.phase not in ("connecting",):
+            if self.phase != "lost_autopilot":
+                self.log.append(f"{now:.2f} autopilot lost")
+                self._resume_phase = self.phase
+            self.phase = "lost_autopilot"
+        elif ok and self.phase == "lost_autopilot":
+            self.phase = self._resume_phase
+            self.log.append(f"{now:.2f} autopilot back")
+        nbrs = link.neighbours()
+        flying = self.phase == "flying"
+        if ok:
+            own = ap.own
+            assert own is not None
+            flags = (FLAG_ARMED if ap.armed else 0) | (FLAG_GUIDED if flying and ap.mode == MODE_GUIDED else 0)
+            if self.s is not None and self.s >= self.path.length_m:
+                flags |= FLAG_PATH_DONE
+            link.publish_if_due(
+                x_m=own.x_m, y_m=own.y_m, vn_mps=own.vn_mps, ve_mps=own.ve_mps, heading_rad=own.heading_rad,
+                s_m=self.s if self.s is not None else 0.0, s_dot_mps=self.s_dot, flags=flags, t_s=now,
+            )
+        if flying and ok:
+            self._guide(now, nbrs)
+        else:
+            self.heard = tuple(sorted(nbrs))
+        self._report(now)
+
+    def _guide(self, now: float, nbrs: dict) -> None:
+        ap = self.ap
+        own = ap.own
+        assert own is not None
+        if not (ap.armed and ap.mode == MODE_GUIDED):
+            # the autopilot came back (restarted) or someone changed its mode: take it back,
+            # at most every 2 s emulated so that a refusing autopilot is not flooded
+            if now - self._last_rearm_s > 2.0:
+                self._last_rearm_s = now
+                try:
+                    ap.set_mode(MODE_GUIDED)
+                    ap.arm(True)
+                    self.log.append(f"{now:.2f} re-armed in GUIDED")
+                except CommandFailed as exc:
+                    self.log.append(f"{now:.2f} {exc}")
+            return
+        own_age = (time.time() - own.received_wall_s) * self.cfg.speedup
+        ids = [self.cfg.boat]
+        pos = [extrapolate(own.x_m, own.y_m, own.vn_mps, own.ve_mps, own_age)]
+        vel = [(own.vn_mps, own.ve_mps)]
+        s_est = []
+        for vid, nb in sorted(nbrs.items()):
+            st = nb.state
+            ids.append(vid)
+            pos.append(extrapolate(st.x_m, st.y_m, st.vn_mps, st.ve_mps, nb.age_s))
+            vel.append((st.vn_mps, st.ve_mps))
+            if st.flags & FLAG_GUIDED:
+                s_est.append(min(st.s_m + st.s_dot_mps * max(nb.age_s, 0.0), self.path.length_m))
+        self.heard = tuple(ids[1:])
+        s = reconcile_target(self.s, s_est)
+        self.s = 0.0 if s is None else s
+        cmd = guidance_command(
+            np.asarray(pos), np.asarray(vel), np.asarray(self.s), self.path, self.mission.swarm, self.mission.guidance, follow=self.follow,
+        )
+        self.speed_ref = float(cmd.speed_mps[0])
+        self.heading_ref = float(cmd.heading_rad[0])
+        ap.send_speed_heading(self.speed_ref, self.heading_ref, own.time_boot_ms)
+        self.s_dot = float(cmd.target.s_dot_mps)
+        self.s = float(advance_target(np.asarray(self.s), cmd.target.s_dot_mps, self.period_s, self.path.length_m))
+
+    def _ready(self) -> None:
+        self.phase = "ready"
+        try:  # GLOBAL_POSITION_INT at the guidance rate (a real Rover's SR rates are lower)
+            self.ap.set_message_interval(MSG_GLOBAL_POSITION_INT, self.mission.guidance.rate_hz)
+        except CommandFailed as exc:
+            self.log.append(str(exc))
+
+    def _handle(self, c: Command) -> None:
+        if c.seq in self._done_seqs:  # a retry of a command already done: answer again
+            self._publish_ack(self._done_seqs[c.seq])
+            return
+        ok, detail = True, ""
+        try:
+            if c.verb in ("arm", "hold", "disarm") and self.phase in ("connecting", "lost_autopilot"):
+                raise CommandFailed(f"boat {self.cfg.boat}: no autopilot heard")
+            if c.verb == "arm":
+                self.ap.set_mode(MODE_GUIDED)
+                self.ap.arm(True)
+                if self.phase != "flying":
+                    self.phase = "armed"
+            elif c.verb == "go":
+                if c.t0_s is None:
+                    raise CommandFailed("go needs t0_s")
+                self.t0_s = c.t0_s
+                if self.link is not None:
+                    self.link.t0_s = c.t0_s
+                self.phase = "flying"
+            elif c.verb == "hold":
+                self.phase = "holding"
+                self.speed_ref = 0.0
+                self.ap.set_mode(MODE_HOLD)
+            elif c.verb == "disarm":
+                self.ap.arm(False)
+                self.phase = "disarmed"
+            elif c.verb == "quit":
+                self._stop.set()
+        except CommandFailed as exc:
+            ok, detail = False, str(exc)
+        ack = Ack(seq=c.seq, verb=c.verb, ok=ok, detail=detail)
+        if ok:
+            self._done_seqs[c.seq] = ack
+        self._publish_ack(ack)
+
+    def _publish_ack(self, ack: Ack) -> None:
+        if self._ack_pub is not None:
+            self._ack_pub.put(ack.encode())
+
+    def _report(self, now: float) -> None:
+        own = self.ap.own
+        link_stats: dict[str, Any] = {}
+        if now - self._last_stats_s >= LINK_STATS_EVERY_S and self.link is not None:
+            self._last_stats_s = now
+            link_stats = self.link.stats_dict()
+        age = math.inf if own is None else (time.time() - own.received_wall_s) * self.cfg.speedup
+        t = Telemetry(
+            vehicle_id=self.cfg.boat, t_s=now, phase=self.phase,
+            x_m=own.x_m if own else math.nan, y_m=own.y_m if own else math.nan,
+            vn_mps=own.vn_mps if own else math.nan, ve_mps=own.ve_mps if own else math.nan,
+            heading_rad=own.heading_rad if own else math.nan,
+            speed_ref_mps=self.speed_ref, heading_ref_rad=self.heading_ref,
+            s_m=self.s if self.s is not None else math.nan, s_dot_mps=self.s_dot, heard=self.heard,
+            armed=self.ap.armed, mode=self.ap.mode, setpoints_sent=self.ap.setpoints_sent,
+            autopilot_age_s=age, link=link_stats,
+        )
+        if self._tel_pub is not None:
+            self._tel_pub.put(t.encode())
+
+
+def run_agent(cfg: AgentConfig, stats_file: FsPath | None = None) -> int:
+    """Run an agent until SIGINT/SIGTERM or a ``quit`` command; always closes cleanly."""
+    agent = Agent(cfg)
+
+    def _signal(*_: object) -> None:
+        agent.stop()
+
+    signal.signal(signal.SIGTERM, _signal)
+    signal.signal(signal.SIGINT, _signal)
+    try:
+        agent.open()
+        print(f"AGENT {cfg.boat} READY", flush=True)
+        agent.run()
+    finally:
+        if stats_file is not None and agent.link is not None:
+            import json
+
+            doc = {"vehicle_id": cfg.boat, "setpoints_sent": agent.ap.setpoints_sent, "log": agent.log[-200:], **agent.link.stats_dict()}
+            tmp = stats_file.with_suffix(".tmp")
+            tmp.write_text(json.dumps(doc, indent=1))
+            tmp.replace(stats_file)
+        agent.close()
+    return 0
+

@@ -1,0 +1,162 @@
+"""The agent's side of its boat's MAVLink link: what an onboard computer does with an ArduPilot
+Rover (or our emulator, which must not be told apart): heartbeats, message intervals, GUIDED and
+arming with COMMAND_ACKs checked and retried, speed-and-heading setpoints, and the boat's own
+state from GLOBAL_POSITION_INT converted to the mission's local NED frame with pymap3d.
+
+Nothing here blocks for long: :meth:`AutopilotLink.pump` reads whatever has arrived; the command
+helpers wait for their ACK for a bounded time, pumping meanwhile.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass
+
+import pymap3d
+
+from comms.mavlink import COMP_AUTOPILOT, COMP_ONBOARD, open_connection, setup_signing
+from missionfile import Home
+
+from pymavlink import mavutil  # noqa: E402  (comms.mavlink set MAVLink 2 before this import)
+
+MODE_HOLD, MODE_GUIDED = 4, 15  # Rover custom_mode numbers
+MAV_CMD_DO_SET_MODE = 176
+MAV_CMD_COMPONENT_ARM_DISARM = 400
+MAV_CMD_SET_MESSAGE_INTERVAL = 511
+MSG_GLOBAL_POSITION_INT = 33
+MASK_VELOCITY_YAW = 2535  # vx, vy + yaw: speed from the velocity, heading from yaw (SPEC.md)
+MAV_FRAME_LOCAL_NED = 1
+SAFETY_ARMED = 128
+
+
+@dataclass(frozen=True)
+class OwnState:
+    """The boat as its autopilot reports it, in the mission's local NED frame."""
+
+    x_m: float
+    y_m: float
+    vn_mps: float
+    ve_mps: float
+    heading_rad: float
+    time_boot_ms: int
+    received_wall_s: float  # time.time() at receipt
+
+
+class CommandFailed(RuntimeError):
+    pass
+
+
+class AutopilotLink:
+    """One MAVLink 2 connection to boat ``sysid``'s autopilot, as its onboard computer (comp 191)."""
+
+    def __init__(self, conn: str, sysid: int, home: Home, *, signing_key: bytes | None = None, speedup: float = 1.0) -> None:
+        self.sysid = sysid
+        self.home = home
+        self.speedup = speedup
+        self.mav = open_connection(conn, source_system=sysid, source_component=COMP_ONBOARD)
+        if signing_key is not None:
+            # sign what we send; accept only signed messages from the autopilot
+            setup_signing(self.mav, signing_key)
+        self.own: OwnState | None = None
+        self.heartbeat_wall_s = 0.0
+        self.mode = -1
+        self.armed = False
+        self.system_status = 0
+        self.statustext: list[str] = []
+        self._acks: dict[int, int] = {}  # command → last result
+        self._last_hb_sent = 0.0
+        self.setpoints_sent = 0
+
+    # ------------------------------------------------------------------ receiving
+    def pump(self) -> int:
+        """Read every message that has arrived; returns how many."""
+        count = 0
+        while True:
+            msg = self.mav.recv_match(blocking=False)
+            if msg is None:
+                return count
+            count += 1
+            if msg.get_srcSystem() != self.sysid:
+                continue
+            kind = msg.get_type()
+            if kind == "HEARTBEAT" and msg.get_srcComponent() == COMP_AUTOPILOT:
+                self.heartbeat_wall_s = time.time()
+                self.mode = int(msg.custom_mode)
+                self.armed = bool(msg.base_mode & SAFETY_ARMED)
+                self.system_status = int(msg.system_status)
+            elif kind == "GLOBAL_POSITION_INT":
+                n, e, _ = pymap3d.geodetic2ned(msg.lat * 1e-7, msg.lon * 1e-7, self.home.alt_m, self.home.lat, self.home.lon, self.home.alt_m)
+                hdg = math.radians(msg.hdg / 100.0) if msg.hdg != 65535 else math.atan2(msg.vy, msg.vx)
+                self.own = OwnState(
+                    x_m=float(n), y_m=float(e), vn_mps=msg.vx / 100.0, ve_mps=msg.vy / 100.0,
+                    heading_rad=math.atan2(math.sin(hdg), math.cos(hdg)), time_boot_ms=int(msg.time_boot_ms),
+                    received_wall_s=time.time(),
+                )
+            elif kind == "COMMAND_ACK":
+                self._acks[int(msg.command)] = int(msg.result)
+            elif kind == "STATUSTEXT":
+                self.statustext.append(str(msg.text))
+                del self.statustext[:-50]
+
+    def autopilot_age_wall_s(self) -> float:
+        """Wall seconds since the last autopilot heartbeat (inf before the first)."""
+        return math.inf if self.heartbeat_wall_s == 0 else time.time() - self.heartbeat_wall_s
+
+    # ------------------------------------------------------------------ sending
+    def heartbeat(self, period_wall_s: float = 1.0) -> None:
+        """The onboard computer's HEARTBEAT, at most every ``period_wall_s`` (feeds FS_GCS-like failsafes)."""
+        now = time.time()
+        if now - self._last_hb_sent >= period_wall_s:
+            self.mav.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
+            self._last_hb_sent = now
+
+    def _command(self, command: int, params: tuple[float, ...], timeout_wall_s: float) -> int | None:
+        self._acks.pop(command, None)
+        p = (list(params) + [0.0] * 7)[:7]
+        self.mav.mav.command_long_send(self.sysid, COMP_AUTOPILOT, command, 0, *p)
+        end = time.time() + timeout_wall_s
+        while time.time() < end:
+            self.pump()
+            if command in self._acks:
+                return self._acks.pop(command)
+            time.sleep(0.005)
+        return None
+
+    def command(self, command: int, params: tuple[float, ...], *, retries: int = 5, timeout_wall_s: float | None = None) -> None:
+        """COMMAND_LONG until ACCEPTED; CommandFailed naming the result (or the silence) otherwise."""
+        timeout = timeout_wall_s if timeout_wall_s is not None else max(0.3, 1.0 / self.speedup)
+        last: int | None = None
+        for _ in range(retries):
+            last = self._command(command, params, timeout)
+            if last == 0:
+                return
+            if last in (2, 3):  # DENIED / UNSUPPORTED will not change by asking again
+                break
+        what = "no COMMAND_ACK" if last is None else f"COMMAND_ACK result {last}"
+        raise CommandFailed(f"boat {self.sysid}: command {command} failed: {what}")
+
+    def set_mode(self, mode: int) -> None:
+        self.command(MAV_CMD_DO_SET_MODE, (1, mode))  # param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+
+    def arm(self, arm: bool = True) -> None:
+        self.command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,))
+
+    def set_message_interval(self, msg_id: int, rate_hz: float) -> None:
+        # the interval is in emulated time on our emulator (and wall time on a real boat)
+        self.command(MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / rate_hz))
+
+    def send_speed_heading(self, speed_mps: float, heading_rad: float, time_boot_ms: int = 0) -> None:
+        """SET_POSITION_TARGET_LOCAL_NED, type_mask 2535: velocity gives the speed, yaw the heading."""
+        vx, vy = speed_mps * math.cos(heading_rad), speed_mps * math.sin(heading_rad)
+        self.mav.mav.set_position_target_local_ned_send(
+            time_boot_ms, self.sysid, COMP_AUTOPILOT, MAV_FRAME_LOCAL_NED, MASK_VELOCITY_YAW,
+            0.0, 0.0, 0.0, vx, vy, 0.0, 0.0, 0.0, 0.0, heading_rad, 0.0,
+        )
+        self.setpoints_sent += 1
+
+    def close(self) -> None:
+        try:
+            self.mav.close()
+        except OSError:
+            pass

@@ -1,0 +1,151 @@
+"""The supervisor ↔ agent protocol over Zenoh (beside comms' boat-to-boat state messages).
+
+The mission supervisor never talks MAVLink to a boat: each autopilot has one MAVLink peer, its
+agent (SPEC.md). The supervisor commands agents and listens to them on these key expressions:
+
+- ``usvfleet/<fleet>/cmd/<id>`` — supervisor → agent: ``{"seq", "verb", ...}``; verbs
+  ``arm`` (GUIDED + arm, ACKs checked), ``go`` (start guidance; carries ``t0_s``, the fleet
+  clock's mission start), ``hold`` (HOLD, setpoints stop), ``disarm``, ``quit``;
+- ``usvfleet/<fleet>/ack/<id>`` — agent → supervisor: ``{"seq", "verb", "ok", "detail"}``;
+- ``usvfleet/<fleet>/telemetry/<id>`` — agent → supervisor, at the guidance rate: what the agent
+  sees and commands (:class:`Telemetry`), the source of the run folder's recordings.
+
+Payloads are small JSON objects: commands are rare and telemetry is for people and recorders,
+so readability beats bytes here (the 10 Hz boat-to-boat state stays binary, comms/payload.py).
+Every decoder validates and returns None for anything malformed: a stranger's garbage is
+counted by the caller, never a crash.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+from comms.link import KEY_ROOT
+
+VERBS = ("arm", "go", "hold", "disarm", "quit")
+PHASES = ("connecting", "ready", "arming", "armed", "flying", "holding", "disarmed", "lost_autopilot")
+
+
+def cmd_key(fleet: str, vehicle_id: int | str) -> str:
+    return f"{KEY_ROOT}/{fleet}/cmd/{vehicle_id}"
+
+
+def ack_key(fleet: str, vehicle_id: int | str) -> str:
+    return f"{KEY_ROOT}/{fleet}/ack/{vehicle_id}"
+
+
+def telemetry_key(fleet: str, vehicle_id: int | str) -> str:
+    return f"{KEY_ROOT}/{fleet}/telemetry/{vehicle_id}"
+
+
+def key_id(key: str) -> int | None:
+    """The boat id at the end of a key expression, or None."""
+    try:
+        return int(str(key).rsplit("/", 1)[-1])
+    except ValueError:
+        return None
+
+
+@dataclass(frozen=True)
+class Command:
+    seq: int
+    verb: str
+    t0_s: float | None = None  # "go": mission start on the fleet clock [emulated s]
+
+    def encode(self) -> bytes:
+        return json.dumps(asdict(self)).encode()
+
+    @staticmethod
+    def decode(buf: bytes) -> "Command | None":
+        d = _json(buf)
+        if d is None or d.get("verb") not in VERBS or not isinstance(d.get("seq"), int):
+            return None
+        t0 = d.get("t0_s")
+        if t0 is not None and not _finite(t0):
+            return None
+        return Command(seq=d["seq"], verb=d["verb"], t0_s=t0)
+
+
+@dataclass(frozen=True)
+class Ack:
+    seq: int
+    verb: str
+    ok: bool
+    detail: str = ""
+
+    def encode(self) -> bytes:
+        return json.dumps(asdict(self)).encode()
+
+    @staticmethod
+    def decode(buf: bytes) -> "Ack | None":
+        d = _json(buf)
+        if d is None or not isinstance(d.get("seq"), int) or not isinstance(d.get("ok"), bool):
+            return None
+        return Ack(seq=d["seq"], verb=str(d.get("verb", "")), ok=d["ok"], detail=str(d.get("detail", ""))[:500])
+
+
+@dataclass(frozen=True)
+class Telemetry:
+    """One agent's view at one guidance tick. Times on the fleet clock (emulated)."""
+
+    vehicle_id: int
+    t_s: float
+    phase: str
+    x_m: float = math.nan
+    y_m: float = math.nan
+    vn_mps: float = math.nan
+    ve_mps: float = math.nan
+    heading_rad: float = math.nan
+    speed_ref_mps: float = math.nan
+    heading_ref_rad: float = math.nan
+    s_m: float = math.nan
+    s_dot_mps: float = 0.0
+    heard: tuple[int, ...] = ()  # fresh neighbours used this tick (the communication graph)
+    armed: bool = False
+    mode: int = -1  # the autopilot's custom_mode (Rover numbers)
+    setpoints_sent: int = 0
+    autopilot_age_s: float = math.inf  # how old the newest autopilot position is [emulated s]
+    link: dict[str, Any] = field(default_factory=dict)  # FleetLink.stats_dict(), every few seconds
+
+    def encode(self) -> bytes:
+        d = asdict(self)
+        return json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}).encode()
+
+    @staticmethod
+    def decode(buf: bytes) -> "Telemetry | None":
+        d = _json(buf)
+        if d is None:
+            return None
+        try:
+            num = {k: (math.nan if d.get(k) is None else float(d[k])) for k in (
+                "x_m", "y_m", "vn_mps", "ve_mps", "heading_rad", "speed_ref_mps", "heading_ref_rad", "s_m")}
+            return Telemetry(
+                vehicle_id=int(d["vehicle_id"]),
+                t_s=float(d["t_s"]),
+                phase=str(d["phase"]),
+                s_dot_mps=float(d.get("s_dot_mps") or 0.0),
+                heard=tuple(int(v) for v in d.get("heard", ())),
+                armed=bool(d.get("armed", False)),
+                mode=int(d.get("mode", -1)),
+                setpoints_sent=int(d.get("setpoints_sent", 0)),
+                autopilot_age_s=math.inf if d.get("autopilot_age_s") is None else float(d["autopilot_age_s"]),
+                link=d.get("link") if isinstance(d.get("link"), dict) else {},
+                **num,
+            )
+        except (KeyError, TypeError, ValueError):
+            return None
+
+
+def _json(buf: bytes) -> dict | None:
+    try:
+        d = json.loads(bytes(buf).decode())
+    except (UnicodeDecodeError, ValueError):
+        return None
+    return d if isinstance(d, dict) else None
+
+
+def _finite(v: Any) -> bool:
+    return isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v)

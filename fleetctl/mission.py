@@ -1,0 +1,612 @@
+"""`fleetctl mission`: launch, arm, fly, inject faults, stop and summarise a HIL fleet.
+
+Per boat i it launches (unless the mission's ``vehicles:`` give boat i a MAVLink connection of
+its own, or ``--no-launch``) one ``vehicle-sim`` process — the autopilot — and one
+``fleetctl agent`` process — the onboard computer. It talks to the agents only, over Zenoh
+(fleetctl.fleet_protocol), as a ground station would talk to its companion computers; it records
+what they report into the run folder of SPEC.md. Timing is the fleet clock (emulated time).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from dataclasses import dataclass, field, replace
+from pathlib import Path as FsPath
+from typing import Any, Callable
+
+import numpy as np
+import zenoh
+
+from comms.degradation import LinkStats, network_summary
+from comms.link import EmulatedClock
+from comms.mavlink import free_udp_port
+from comms.zenoh_config import fleet_config, free_tcp_port
+from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, key_id, telemetry_key
+from fleetctl.guidance.swarm import algebraic_connectivity
+from fleetctl.report.plots import plot_network, plot_profiles, plot_trajectory
+from fleetctl.report.run_folder import write_summary, write_telemetry
+from fleetctl.sim.batch import path_for
+from fleetctl.sim.metrics import fleet_metrics
+from fleetctl.sim.run import failures_of
+from fleetctl.sim.start import initial_poses
+from missionfile import Mission
+
+SAMPLE_S = 0.1  # emulated: the recording grid of telemetry.csv and the metrics
+LOST_AFTER_S = 3.0  # emulated: a boat whose agent or autopilot is silent this long is lost
+READY_TIMEOUT_WALL_S = 30.0
+ACK_TIMEOUT_WALL_S = 5.0
+
+
+@dataclass
+class BoatProcs:
+    """The processes and endpoints of one boat (None where it is not ours to launch)."""
+
+    vid: int
+    mavlink: str  # what the agent connects to
+    zenoh_listen: str
+    emulator: subprocess.Popen | None = None
+    agent: subprocess.Popen | None = None
+    launch_emulator: bool = True
+    emulator_starts: int = 0
+    agent_starts: int = 0
+
+
+@dataclass
+class Recorder:
+    """What the supervisor hears: every agent's telemetry, thread-safe."""
+
+    n: int
+    lock: threading.Lock = field(default_factory=threading.Lock)
+    samples: dict[int, list[Telemetry]] = field(default_factory=dict)
+    latest: dict[int, Telemetry] = field(default_factory=dict)
+    latest_wall: dict[int, float] = field(default_factory=dict)
+    acks: dict[tuple[int, int], Ack] = field(default_factory=dict)
+    link_stats: dict[int, dict] = field(default_factory=dict)
+    invalid: int = 0
+
+    def on_telemetry(self, sample: zenoh.Sample) -> None:
+        t = Telemetry.decode(sample.payload.to_bytes())
+        vid = key_id(str(sample.key_expr))
+        if t is None or vid is None or t.vehicle_id != vid or not 1 <= vid <= self.n:
+            with self.lock:
+                self.invalid += 1
+            return
+        with self.lock:
+            self.samples.setdefault(vid, []).append(t)
+            self.latest[vid] = t
+            self.latest_wall[vid] = time.time()
+            if t.link:
+                self.link_stats[vid] = t.link
+
+    def on_ack(self, sample: zenoh.Sample) -> None:
+        a = Ack.decode(sample.payload.to_bytes())
+        vid = key_id(str(sample.key_expr))
+        if a is not None and vid is not None:
+            with self.lock:
+                self.acks[(vid, a.seq)] = a
+
+
+class MissionError(RuntimeError):
+    """The mission could not go on (a boat never reported, a command was refused)."""
+
+
+class Supervisor:
+    def __init__(
+        self,
+        mission: Mission,
+        out: FsPath,
+        *,
+        speedup: float = 1.0,
+        gcs: str | None = None,
+        launch: bool = True,
+        fleet: str | None = None,
+        zenoh_connect: tuple[str, ...] = (),
+        log: Callable[[str], None] = print,
+    ) -> None:
+        self.mission = mission
+        self.out = out
+        self.speedup = speedup
+        self.gcs = gcs
+        self.launch = launch
+        self.fleet = fleet or f"{mission.name}-{os.getpid()}".replace("/", "_").replace("*", "_")
+        self.log = log
+        self.path = path_for(mission)
+        # the fleet clock: every process gets this epoch and speedup
+        self.clock = EmulatedClock(time.time(), speedup)
+        self.t0_s: float | None = None
+        self.recorder = Recorder(mission.count)
+        self.events: list[dict[str, Any]] = []
+        self._seq = 0
+        self._stop = threading.Event()
+        self.partial = False
+        self.boats: dict[int, BoatProcs] = {}
+        self.zenoh_listen = f"tcp/127.0.0.1:{free_tcp_port()}"
+        self.zenoh_connect = zenoh_connect
+        self._session: zenoh.Session | None = None
+        self._entities: list[Any] = []
+        self.lost: set[int] = set()
+        self.t_end_s: float | None = None  # mission time the flight ended (end, interruption)
+        pos, head = initial_poses(mission, np.array([mission.seed]))
+        self.start_pose = {i + 1: (float(pos[0, i, 0]), float(pos[0, i, 1]), math.degrees(head[0, i])) for i in range(mission.count)}
+
+    # ------------------------------------------------------------------ time
+    def mission_time(self) -> float:
+        return self.clock.now_s() - (self.t0_s if self.t0_s is not None else self.clock.now_s())
+
+    def event(self, kind: str, boat: int | None = None, detail: str = "") -> None:
+        t = round(self.mission_time(), 2) if self.t0_s is not None else None
+        self.events.append({"t_s": t, "kind": kind, "boat": boat, "detail": detail})
+        self.log(f"[{'' if t is None else f'{t:7.1f} s'}] {kind}{'' if boat is None else f' boat {boat}'}{': ' + detail if detail else ''}")
+
+    # ------------------------------------------------------------------ processes
+    def _emulator_cmd(self, b: BoatProcs, start: tuple[float, float, float]) -> list[str]:
+        _, host, port = b.mavlink.split(":")
+        tag = "" if b.emulator_starts == 0 else f".restart{b.emulator_starts}"
+        cmd = [
+            sys.executable, "-m", "vehicle_sim", "--sysid", str(b.vid), "--mission", self.mission.source,
+            f"--start={start[0]:.3f},{start[1]:.3f},{start[2]:.2f}", "--mavlink", f"udpin:{host}:{port}",
+            "--speedup", f"{self.speedup:g}", "--tlog", str(self.out / f"vehicle_{b.vid}{tag}.tlog"),
+            "--stats-file", str(self.out / f"vehicle_{b.vid}{tag}.stats.json"),
+        ]
+        if self.gcs:
+            cmd += ["--mavlink", self.gcs]
+        return cmd
+
+    def _agent_cmd(self, b: BoatProcs) -> list[str]:
+        others = [o.zenoh_listen for o in self.boats.values() if o.vid != b.vid]
+        cmd = [
+            sys.executable, "-m", "fleetctl", "agent", "--mission", self.mission.source, "--boat", str(b.vid),
+            "--mavlink", b.mavlink.replace("udpin:", "udpout:", 1), "--fleet", self.fleet,
+            "--epoch", repr(self.clock.epoch_wall_s), "--speedup", f"{self.speedup:g}",
+            "--zenoh-listen", b.zenoh_listen, "--zenoh-connect", self.zenoh_listen,
+            "--stats-file", str(self.out / f"agent_{b.vid}.stats.json"),
+        ]
+        for o in others:
+            cmd += ["--zenoh-connect", o]
+        return cmd
+
+    def _spawn(self, cmd: list[str], logname: str) -> subprocess.Popen:
+        logf = (self.out / "logs").joinpath(logname).open("ab")
+        # own session: a Ctrl-C in the terminal reaches the supervisor only, which then puts
+        # every boat in HOLD before ending the processes in order
+        return subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+
+    def start_emulator(self, b: BoatProcs, start: tuple[float, float, float]) -> None:
+        b.emulator = self._spawn(self._emulator_cmd(b, start), f"vehicle_{b.vid}.log")
+        b.emulator_starts += 1
+
+    def start_agent(self, b: BoatProcs) -> None:
+        b.agent = self._spawn(self._agent_cmd(b), f"agent_{b.vid}.log")
+        b.agent_starts += 1
+
+    def launch_fleet(self) -> None:
+        (self.out / "logs").mkdir(parents=True, exist_ok=True)
+        overrides = {v.id: v for v in self.mission.vehicles}
+        for vid in range(1, self.mission.count + 1):
+            ov = overrides.get(vid)
+            own_conn = ov.mavlink if ov is not None and ov.mavlink else None
+            self.boats[vid] = BoatProcs(
+                vid=vid,
+                mavlink=own_conn or f"udpin:127.0.0.1:{free_udp_port()}",
+                zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}",
+                launch_emulator=own_conn is None,
+            )
+        if not self.launch:
+            return
+        for b in self.boats.values():
+            if b.launch_emulator:
+                self.start_emulator(b, self.start_pose[b.vid])
+        for b in self.boats.values():
+            self.start_agent(b)
+
+    def kill(self, proc: subprocess.Popen | None, sig: int = signal.SIGKILL) -> None:
+        if proc is not None and proc.poll() is None:
+            try:
+                os.kill(proc.pid, sig)
+            except ProcessLookupError:
+                pass
+
+    def reap_all(self, grace_wall_s: float = 2.0) -> list[str]:
+        """SIGTERM every process we started, then SIGKILL what is left after the grace; returns
+        what had to be killed."""
+        procs = [(f"agent {b.vid}", b.agent) for b in self.boats.values()] + [(f"vehicle {b.vid}", b.emulator) for b in self.boats.values()]
+        for _, p in procs:
+            self.kill(p, signal.SIGTERM)
+        end = time.time() + grace_wall_s
+        forced = []
+        for name, p in procs:
+            if p is None:
+                continue
+            try:
+                p.wait(timeout=max(0.05, end - time.time()))
+            except subprocess.TimeoutExpired:
+                forced.append(name)
+                self.kill(p)
+                p.wait(timeout=2.0)
+        return forced
+
+    # ------------------------------------------------------------------ Zenoh
+    def open_session(self) -> None:
+        cfg = fleet_config(listen=[self.zenoh_listen], connect=list(self.zenoh_connect), lease_s=self.mission.network.lease_s)
+        self._session = zenoh.open(cfg)
+        s = self._session
+        self._entities.append(s.declare_subscriber(telemetry_key(self.fleet, "*"), self.recorder.on_telemetry))
+        self._entities.append(s.declare_subscriber(ack_key(self.fleet, "*"), self.recorder.on_ack))
+        self._pubs = {vid: s.declare_publisher(cmd_key(self.fleet, vid)) for vid in range(1, self.mission.count + 1)}
+        self._entities.extend(self._pubs.values())
+
+    def close_session(self) -> None:
+        for e in reversed(self._entities):
+            try:
+                e.undeclare()
+            except Exception:  # noqa: BLE001 - closing goes on
+                pass
+        self._entities.clear()
+        if self._session is not None:
+            self._session.close()
+            self._session = None
+
+    def send(self, vids: list[int], verb: str, *, t0_s: float | None = None, timeout_wall_s: float = ACK_TIMEOUT_WALL_S) -> dict[int, Ack | None]:
+        """Send a command to some agents, re-sending every 0.3 s until each has acknowledged."""
+        self._seq += 1
+        seq = self._seq
+        payload = Command(seq=seq, verb=verb, t0_s=t0_s).encode()
+        pending, got = set(vids), {}
+        end = time.time() + timeout_wall_s
+        last_sent = 0.0
+        while pending and time.time() < end:
+            if time.time() - last_sent > 0.3:
+                for vid in pending:
+                    self._pubs[vid].put(payload)
+                last_sent = time.time()
+            time.sleep(0.01)
+            with self.recorder.lock:
+                for vid in list(pending):
+                    a = self.recorder.acks.get((vid, seq))
+                    if a is not None:
+                        got[vid] = a
+                        pending.discard(vid)
+        for vid in pending:
+            got[vid] = None
+        return got
+
+    # ------------------------------------------------------------------ phases
+    def wait_ready(self, timeout_wall_s: float = READY_TIMEOUT_WALL_S) -> None:
+        end = time.time() + timeout_wall_s
+        while time.time() < end and not self._stop.is_set():
+            with self.recorder.lock:
+                phases = {vid: t.phase for vid, t in self.recorder.latest.items()}
+            if all(phases.get(v) not in (None, "connecting") for v in self.boats):
+                return
+            for b in self.boats.values():
+                for name, p in (("vehicle-sim", b.emulator), ("agent", b.agent)):
+                    if p is not None and p.poll() is not None:
+                        raise MissionError(f"boat {b.vid}: its {name} process exited with code {p.returncode} before the mission (see {self.out}/logs/)")
+            time.sleep(0.05)
+        with self.recorder.lock:
+            silent = [v for v in self.boats if self.recorder.latest.get(v) is None]
+            no_ap = [v for v in self.boats if v not in silent and self.recorder.latest[v].phase == "connecting"]
+        parts = []
+        if silent:
+            parts.append(f"no agent reported for boat(s) {', '.join(map(str, silent))}")
+        if no_ap:
+            parts.append(f"no autopilot heard by the agent of boat(s) {', '.join(map(str, no_ap))}")
+        raise MissionError(f"fleet not ready after {timeout_wall_s:g} s: " + "; ".join(parts or ["interrupted"]))
+
+    def arm_and_go(self) -> None:
+        vids = sorted(self.boats)
+        acks = self.send(vids, "arm")
+        bad = {v: a for v, a in acks.items() if a is None or not a.ok}
+        if bad:
+            raise MissionError("arming failed: " + "; ".join(f"boat {v}: {'no answer' if a is None else a.detail}" for v, a in bad.items()))
+        self.t0_s = self.clock.now_s()
+        acks = self.send(vids, "go", t0_s=self.t0_s)
+        missing = [v for v, a in acks.items() if a is None or not a.ok]
+        if missing:
+            raise MissionError(f"go not acknowledged by boat(s) {missing}")
+        self.event("go", detail=f"{len(vids)} boats armed in GUIDED")
+
+    def apply_fault(self, f: Any) -> None:
+        b = self.boats[f.target]
+        if f.action == "kill_vehicle":
+            self.kill(b.emulator)
+            self.event("kill_vehicle", f.target, "autopilot process killed (SIGKILL)")
+        elif f.action == "restart_vehicle":
+            with self.recorder.lock:
+                last = self.recorder.latest.get(f.target)
+            pose = self.start_pose[f.target]
+            if last is not None and math.isfinite(last.x_m):
+                pose = (last.x_m, last.y_m, math.degrees(last.heading_rad))
+            if b.emulator is not None:
+                b.emulator.wait(timeout=2.0)
+            self.start_emulator(b, pose)
+            self.event("restart_vehicle", f.target, f"autopilot restarted at ({pose[0]:.1f}, {pose[1]:.1f})")
+        elif f.action == "kill_agent":
+            self.kill(b.agent)
+            self.event("kill_agent", f.target, "agent process killed (SIGKILL)")
+        elif f.action == "restart_agent":
+            if b.agent is not None:
+                b.agent.wait(timeout=2.0)
+            self.start_agent(b)
+            self.event("restart_agent", f.target, "agent restarted")
+
+    def watch_boats(self, now_wall: float) -> None:
+        """Lost / rejoined events; and a restarted agent is brought back into the flight."""
+        with self.recorder.lock:
+            latest = dict(self.recorder.latest)
+            walls = dict(self.recorder.latest_wall)
+        for vid in self.boats:
+            t = latest.get(vid)
+            silent_s = (now_wall - walls.get(vid, 0.0)) * self.speedup
+            in_fleet = t is not None and silent_s < LOST_AFTER_S and t.autopilot_age_s < LOST_AFTER_S
+            if not in_fleet and vid not in self.lost:
+                self.lost.add(vid)
+                why = "agent silent" if silent_s >= LOST_AFTER_S else "autopilot silent"
+                self.event("lost", vid, why)
+            elif in_fleet and t.phase in ("ready", "armed") and self.t0_s is not None:
+                # a restarted agent: arm it and send it the mission start again
+                a = self.send([vid], "arm", timeout_wall_s=2.0).get(vid)
+                if a is not None and a.ok:
+                    self.send([vid], "go", t0_s=self.t0_s, timeout_wall_s=2.0)
+            elif in_fleet and vid in self.lost and t.phase == "flying":
+                self.lost.discard(vid)
+                self.event("rejoined", vid)
+
+    def fleet_done(self) -> bool:
+        with self.recorder.lock:
+            latest = [t for v, t in self.recorder.latest.items() if v not in self.lost]
+        if not latest:
+            return False
+        s = max((t.s_m for t in latest if math.isfinite(t.s_m)), default=0.0)
+        pts = np.array([(t.x_m, t.y_m) for t in latest if math.isfinite(t.x_m)])
+        if s < self.path.length_m - 1e-6 or len(pts) == 0:
+            return False
+        end = self.path.position(self.path.length_m)
+        return float(np.hypot(*(pts.mean(axis=0) - end))) <= self.mission.guidance.end_tolerance_m
+
+    def stop(self) -> None:
+        self._stop.set()
+
+    # ------------------------------------------------------------------ the run
+    def fly(self, progress: Callable[[dict[str, Any]], None] | None = None) -> None:
+        try:
+            self._fly(progress)
+        finally:
+            self.t_end_s = self.mission_time()
+
+    def _fly(self, progress: Callable[[dict[str, Any]], None] | None) -> None:
+        faults = sorted(self.mission.faults, key=lambda f: f.at_s)
+        while not self._stop.is_set():
+            t = self.mission_time()
+            while faults and faults[0].at_s <= t:
+                self.apply_fault(faults.pop(0))
+            self.watch_boats(time.time())
+            if t >= self.mission.duration_s:
+                self.event("end", detail=f"duration {self.mission.duration_s:g} s reached")
+                return
+            if self.fleet_done():
+                self.event("end", detail="path done")
+                return
+            if progress is not None:
+                progress(self.status())
+            self._stop.wait(max(0.02, 0.25 / self.speedup))
+        self.partial = True
+        self.event("interrupted", detail="stopped before the end; every boat put in HOLD")
+
+    def status(self) -> dict[str, Any]:
+        with self.recorder.lock:
+            latest = {v: t for v, t in self.recorder.latest.items() if v not in self.lost}
+        pts = np.array([(t.x_m, t.y_m) for t in latest.values() if math.isfinite(t.x_m)])
+        s = max((t.s_m for t in latest.values() if math.isfinite(t.s_m)), default=0.0)
+        xt = float(self.path.cross_track(pts.mean(axis=0))) if len(pts) else math.nan
+        dmin = math.nan
+        if len(pts) > 1:
+            d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
+            dmin = float(d[np.triu_indices(len(pts), 1)].min())
+        heard = [len(t.heard) / max(self.mission.count - 1, 1) for t in latest.values()]
+        return {
+            "t_s": self.mission_time(), "progress": s / self.path.length_m, "cross_track_m": xt, "min_distance_m": dmin,
+            "link_quality": float(np.mean(heard)) if heard else math.nan, "alive": len(latest), "count": self.mission.count,
+        }
+
+    def land(self) -> None:
+        """Every boat to HOLD and disarmed (best effort, bounded), then quit the agents."""
+        vids = [v for v in self.boats if v not in self.lost]
+        if self._session is None or not vids:
+            return
+        hold = self.send(vids, "hold", timeout_wall_s=1.5)
+        refused = [v for v, a in hold.items() if a is None or not a.ok]
+        if refused:
+            self.event("hold_not_confirmed", detail=f"boat(s) {refused}")
+        self.send([v for v in vids if v not in refused], "disarm", timeout_wall_s=1.0)
+        self.send(vids, "quit", timeout_wall_s=0.5)
+
+
+# ------------------------------------------------------------------------------------------
+# Recordings → run folder
+# ------------------------------------------------------------------------------------------
+def resample(rec: Recorder, n: int, t0_s: float, t_end_s: float) -> dict[str, np.ndarray]:
+    """Agents' telemetry on a common grid of SAMPLE_S (mission time), NaN where a boat had no
+    sample in the last 2 grid steps."""
+    grid = np.arange(0.0, max(t_end_s, SAMPLE_S) + 1e-9, SAMPLE_S)
+    T = len(grid)
+    fields = ("x_m", "y_m", "vn_mps", "ve_mps", "heading_rad", "speed_ref_mps", "heading_ref_rad", "s_m")
+    out = {f: np.full((T, n), np.nan) for f in fields}
+    heard = np.zeros((T, n, n), bool)
+    phase_flying = np.zeros((T, n), bool)
+    with rec.lock:
+        samples = {v: list(s) for v, s in rec.samples.items()}
+    for vid, ss in samples.items():
+        ts = np.array([s.t_s - t0_s for s in ss])
+        if len(ts) == 0:
+            continue
+        idx = np.searchsorted(ts, grid, side="right") - 1
+        ok = (idx >= 0) & (grid - ts[np.maximum(idx, 0)] <= 2 * SAMPLE_S + 1e-9)
+        for k in np.flatnonzero(ok):
+            s = ss[idx[k]]
+            if not s.phase == "flying":
+                continue
+            phase_flying[k, vid - 1] = True
+            for f in fields:
+                out[f][k, vid - 1] = getattr(s, f)
+            for j in s.heard:
+                if 1 <= j <= n:
+                    heard[k, vid - 1, j - 1] = True
+    out["t_s"] = grid
+    out["heard"] = heard
+    out["flying"] = phase_flying & np.isfinite(out["x_m"])
+    return out
+
+
+def summarise_network(rec: Recorder, agent_stats: dict[int, dict]) -> dict[str, Any]:
+    links: list[LinkStats] = []
+    invalid = 0
+    with rec.lock:
+        merged = {**rec.link_stats, **agent_stats}
+    for doc in merged.values():
+        links.extend(LinkStats.from_dict(d) for d in doc.get("links", []))
+        invalid += sum(doc.get("invalid", {}).values())
+    s = network_summary(links)
+    s["invalid_payloads"] = invalid
+    return s
+
+
+@dataclass(frozen=True)
+class MissionOutcome:
+    summary: dict[str, Any]
+    failures: list[str]
+    out: FsPath
+
+
+def write_run_folder(sup: Supervisor, wall_s: float, command: str) -> MissionOutcome:
+    m, out = sup.mission, sup.out
+    t_end = sup.t_end_s if sup.t_end_s is not None else (sup.mission_time() if sup.t0_s is not None else 0.0)
+    r = resample(sup.recorder, m.count, sup.t0_s if sup.t0_s is not None else 0.0, t_end)
+    flying = r["flying"]
+    speed = np.hypot(r["vn_mps"], r["ve_mps"])  # ground speed, what GLOBAL_POSITION_INT reports
+    pos = np.stack([r["x_m"], r["y_m"]], axis=-1)
+    pos = np.where(flying[..., None], pos, np.nan)
+    ok_rows = flying.any(axis=1)
+    agent_stats = {}
+    for b in sup.boats.values():
+        f = out / f"agent_{b.vid}.stats.json"
+        if f.exists():
+            try:
+                agent_stats[b.vid] = json.loads(f.read_text())
+            except ValueError:
+                pass
+    network = summarise_network(sup.recorder, agent_stats)
+    sent = {}
+    with sup.recorder.lock:
+        for vid, t in sup.recorder.latest.items():
+            sent[vid] = t.setpoints_sent
+    for vid, doc in agent_stats.items():
+        sent[vid] = max(sent.get(vid, 0), int(doc.get("setpoints_sent", 0)))
+    fly_time = max(t_end, 1e-9)
+    setpoints = {
+        "sent": int(sum(sent.values())),
+        "rate_hz": round(float(np.mean([v / fly_time for v in sent.values()])) if sent else 0.0, 3),
+        "nominal_rate_hz": m.guidance.rate_hz,
+        "per_boat": {str(k): v for k, v in sorted(sent.items())},
+    }
+    # the fleet's target: the furthest any flying agent has it (they agree within a few cm)
+    s_fly = np.where(flying & np.isfinite(r["s_m"]), r["s_m"], -np.inf).max(axis=1)
+    s_fleet = np.maximum.accumulate(np.where(np.isfinite(s_fly), s_fly, 0.0)) if len(s_fly) else np.zeros(0)
+    if ok_rows.any():
+        figures = fleet_metrics(r["t_s"][ok_rows], np.nan_to_num(pos[ok_rows]), s_fleet[ok_rows], sup.path, m.swarm.eta_m, alive=flying[ok_rows])
+    else:
+        figures = {k: None for k in ("centroid_cross_track_rms_m", "centroid_cross_track_max_m", "convergence_time_s",
+                                     "min_pair_distance_m", "final_mean_neighbour_distance_m")}
+        figures.update(collisions=0, path_progress=0.0, duration_s=0.0)
+    lambda2 = algebraic_connectivity(r["heard"]) if m.count > 1 else np.zeros(len(r["t_s"]))
+    title = f"{m.name} (mission, ×{sup.speedup:g})"
+    ids = list(range(1, m.count + 1))
+    write_telemetry(out, r["t_s"], pos, speed, r["heading_rad"], r["speed_ref_mps"], r["heading_ref_rad"], ids)
+    if ok_rows.any():
+        plot_trajectory(out, pos[ok_rows], sup.path, title, ids)
+        plot_profiles(out, r["t_s"][ok_rows], speed[ok_rows], r["heading_rad"][ok_rows], r["speed_ref_mps"][ok_rows], r["heading_ref_rad"][ok_rows], title, ids)
+        heard_frac = r["heard"].sum(axis=2) / max(m.count - 1, 1)
+        plot_network(out, r["t_s"][ok_rows], np.where(flying, heard_frac, np.nan)[ok_rows], lambda2[ok_rows], title, ids)
+    lost_at_end = sorted(sup.lost)
+    fails = [] if sup.partial else failures_of(figures, m.path.kind)
+    for vid in lost_at_end:
+        fails.append(f"boat {vid} lost: not in the fleet at the end")
+    tlogs = sorted(p.name for p in out.glob("*.tlog"))
+    extra = {
+        "mode": "mission",
+        "partial": sup.partial,
+        "speedup": sup.speedup,
+        "failures": fails,
+        "events": sup.events,
+        "network": network,
+        "setpoints": setpoints,
+        "lost_boats": lost_at_end,
+        "algebraic_connectivity_min": round(float(np.min(lambda2[ok_rows])), 4) if ok_rows.any() else None,
+        "tlogs": tlogs,
+        "path_length_m": round(sup.path.length_m, 3),
+        "fleet": sup.fleet,
+    }
+    write_summary(out, figures, m, command=command, wall_time_s=wall_s, extra=extra)
+    return MissionOutcome(summary={**figures, **extra}, failures=fails, out=out)
+
+
+def run_mission(
+    mission: Mission,
+    out: FsPath,
+    *,
+    speedup: float = 1.0,
+    gcs: str | None = None,
+    launch: bool = True,
+    zenoh_connect: tuple[str, ...] = (),
+    progress: Callable[[dict[str, Any]], None] | None = None,
+    log: Callable[[str], None] = print,
+    command: str = "mission",
+) -> MissionOutcome:
+    """Fly a mission end to end. Ctrl-C (SIGINT) or SIGTERM: every boat to HOLD, recordings
+    flushed, a summary marked partial, every process reaped."""
+    t_wall = time.perf_counter()
+    out.mkdir(parents=True, exist_ok=True)
+    sup = Supervisor(mission, out, speedup=speedup, gcs=gcs, launch=launch, zenoh_connect=zenoh_connect, log=log)
+    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+
+    def _interrupt(*_: object) -> None:
+        sup.partial = True
+        sup.stop()
+
+    for sig in previous:
+        signal.signal(sig, _interrupt)
+    error: MissionError | None = None
+    try:
+        sup.open_session()
+        sup.launch_fleet()
+        sup.wait_ready()
+        if not sup._stop.is_set():
+            sup.arm_and_go()
+            sup.fly(progress)
+    except MissionError as exc:
+        error = exc
+        sup.event("error", detail=str(exc))
+    finally:
+        try:
+            sup.land()
+        finally:
+            try:
+                forced = sup.reap_all()
+                if forced:
+                    sup.event("killed", detail=f"did not exit on SIGTERM: {', '.join(forced)}")
+                outcome = write_run_folder(sup, time.perf_counter() - t_wall, command)
+            finally:
+                # always: a session left open with callback subscribers hangs the interpreter at exit
+                sup.close_session()
+                for sig, h in previous.items():
+                    signal.signal(sig, h)
+    if error is not None:
+        outcome.failures.insert(0, str(error))
+    return outcome
