@@ -49,13 +49,20 @@ class BoatProcs:
     """The processes and endpoints of one boat (None where it is not ours to launch)."""
 
     vid: int
-    mavlink: str  # what the agent connects to
+    mavlink: str  # the autopilot's endpoint: our emulator's udpin, or the mission's connection
     zenoh_listen: str
     emulator: subprocess.Popen | None = None
     agent: subprocess.Popen | None = None
     launch_emulator: bool = True
     emulator_starts: int = 0
     agent_starts: int = 0
+    history: list[tuple[str, int]] = field(default_factory=list)  # (name, pid) of every process started
+
+    @property
+    def agent_mavlink(self) -> str:
+        """What the agent connects with: to our emulator's udpin it pushes (udpout); a mission's
+        own connection string is used as written (udpin to let a real autopilot push to it)."""
+        return self.mavlink.replace("udpin:", "udpout:", 1) if self.launch_emulator else self.mavlink
 
 
 @dataclass
@@ -163,7 +170,7 @@ class Supervisor:
         others = [o.zenoh_listen for o in self.boats.values() if o.vid != b.vid]
         cmd = [
             sys.executable, "-m", "fleetctl", "agent", "--mission", self.mission.source, "--boat", str(b.vid),
-            "--mavlink", b.mavlink.replace("udpin:", "udpout:", 1), "--fleet", self.fleet,
+            "--mavlink", b.agent_mavlink, "--fleet", self.fleet,
             "--epoch", repr(self.clock.epoch_wall_s), "--speedup", f"{self.speedup:g}",
             "--zenoh-listen", b.zenoh_listen, "--zenoh-connect", self.zenoh_listen,
             "--stats-file", str(self.out / f"agent_{b.vid}.stats.json"),
@@ -181,10 +188,12 @@ class Supervisor:
     def start_emulator(self, b: BoatProcs, start: tuple[float, float, float]) -> None:
         b.emulator = self._spawn(self._emulator_cmd(b, start), f"vehicle_{b.vid}.log")
         b.emulator_starts += 1
+        b.history.append((f"vehicle-sim {b.vid}", b.emulator.pid))
 
     def start_agent(self, b: BoatProcs) -> None:
         b.agent = self._spawn(self._agent_cmd(b), f"agent_{b.vid}.log")
         b.agent_starts += 1
+        b.history.append((f"agent {b.vid}", b.agent.pid))
 
     def launch_fleet(self) -> None:
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
@@ -552,6 +561,8 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str) -> MissionOut
         "tlogs": tlogs,
         "path_length_m": round(sup.path.length_m, 3),
         "fleet": sup.fleet,
+        "zenoh_endpoint": sup.zenoh_listen,
+        "processes": [{"name": name, "pid": pid} for b in sup.boats.values() for name, pid in b.history],
     }
     write_summary(out, figures, m, command=command, wall_time_s=wall_s, extra=extra)
     return MissionOutcome(summary={**figures, **extra}, failures=fails, out=out)

@@ -1,0 +1,242 @@
+"""`fleetctl mission` end to end: real emulator and agent processes, real UDP and Zenoh.
+
+Every mission runs accelerated (--speedup 5) and ends by itself; every process the supervisor
+started is checked to be gone afterwards.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from _support import CONFIGS, PYTHON, REPO, cli_env
+
+os.environ.setdefault("MAVLINK20", "1")
+from pymavlink import mavutil  # noqa: E402
+
+EXP2 = CONFIGS / "paper/exp2_path_following.yaml"
+
+
+def fleetctl(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run([PYTHON, "-m", "fleetctl", *args], capture_output=True, text=True, timeout=timeout, cwd=REPO, env=cli_env())
+
+
+def alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    # a zombie of ours would still answer kill(0); the supervisor reaps, so check the state
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def assert_all_reaped(summary: dict) -> None:
+    assert summary["processes"], "the supervisor recorded no processes"
+    left = [p for p in summary["processes"] if alive(p["pid"])]
+    assert not left, f"left running: {left}"
+
+
+def centroid_track(run: Path) -> tuple[np.ndarray, np.ndarray]:
+    with (run / "telemetry.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    by_t: dict[float, list[tuple[float, float]]] = {}
+    for r in rows:
+        by_t.setdefault(round(float(r["t_s"]), 2), []).append((float(r["x_m"]), float(r["y_m"])))
+    t = np.array(sorted(by_t))
+    c = np.array([np.mean(by_t[k], axis=0) for k in t])
+    return t, c
+
+
+def tlog_types(path: Path) -> dict[str, int]:
+    m = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
+    counts: dict[str, int] = {}
+    while True:
+        msg = m.recv_match()
+        if msg is None:
+            break
+        counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+    return counts
+
+
+def mission_file(tmp: Path, **overrides: object) -> Path:
+    raw = yaml.safe_load(EXP2.read_text())
+    raw.update(overrides)
+    f = tmp / "mission.yaml"
+    f.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return f
+
+
+def test_exp2_flown_over_mavlink_and_zenoh_matches_simulate(tmp_path: Path) -> None:
+    hil, sim = tmp_path / "hil", tmp_path / "sim"
+    r = fleetctl("mission", str(EXP2), "--speedup", "5", "--out", str(hil))
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = json.loads((hil / "summary.json").read_text())
+    assert s["collisions"] == 0
+    assert s["centroid_cross_track_rms_m"] < 1.0
+    assert s["path_progress"] >= 0.95
+    assert s["partial"] is False and s["failures"] == []
+    assert s["network"]["sent"] > 0 and s["network"]["delivered"] == s["network"]["sent"]
+    assert 9.0 <= s["setpoints"]["rate_hz"] <= 10.5  # the nominal 10 Hz, in emulated time
+    for i in range(1, 5):
+        types = tlog_types(hil / f"vehicle_{i}.tlog")
+        assert types.get("GLOBAL_POSITION_INT", 0) > 300
+        assert types.get("SET_POSITION_TARGET_LOCAL_NED", 0) > 300
+    for f in ("trajectory.png", "profiles.png", "network.png", "telemetry.csv"):
+        assert (hil / f).stat().st_size > 1000
+    assert_all_reaped(s)
+    # the same file in process: the centroid tracks agree
+    assert fleetctl("simulate", str(EXP2), "--out", str(sim)).returncode == 0
+    th, ch = centroid_track(hil)
+    ts, cs = centroid_track(sim)
+    t = th[(th >= ts[0]) & (th <= min(th[-1], ts[-1]))]
+    ci = np.stack([np.interp(t, th, ch[:, k]) for k in range(2)], axis=1)
+    cj = np.stack([np.interp(t, ts, cs[:, k]) for k in range(2)], axis=1)
+    rms = float(np.sqrt(np.mean(np.sum((ci - cj) ** 2, axis=1))))
+    assert rms < 1.5, f"centroid tracks differ by {rms:.2f} m RMS"
+
+
+@pytest.mark.parametrize("network", [{"dropout": 0.3}, {"latency_ms": 200, "jitter_ms": 50}], ids=["dropout30", "latency200"])
+def test_safe_link_degradation_has_no_collision(tmp_path: Path, network: dict) -> None:
+    f = mission_file(tmp_path, network=network)
+    r = fleetctl("mission", str(f), "--speedup", "5", "--out", str(tmp_path / "run"))
+    s = json.loads((tmp_path / "run/summary.json").read_text())
+    assert s["collisions"] == 0, s["failures"]
+    assert s["path_progress"] >= 0.95
+    net = s["network"]
+    if "dropout" in network:
+        lost = 1 - net["delivered"] / net["sent"]
+        assert 0.25 < lost < 0.35
+    else:
+        assert 150 < net["latency_p50_ms"] < 260
+    assert r.returncode == 0, s["failures"]
+    assert_all_reaped(s)
+
+
+def _fault_mission(tmp: Path) -> Path:
+    raw = {
+        "name": "faults",
+        "duration_s": 60,
+        "seed": 5,
+        "fleet": {"count": 4, "start": {"kind": "parallel", "center_m": [0, -5], "spacing_m": 8, "heading_deg": 90}},
+        "path": {"kind": "line", "start_m": [0, 0], "end_m": [0, 200]},
+        "vehicle": {"model": "transfer_function", "heading_loop_pole_rps": 12, "speed_loop_sigma_ps": 12, "speed_loop_omega_n_rps": 0},
+        "faults": [
+            {"at_s": 8, "kill_agent": 2},
+            {"at_s": 18, "restart_agent": 2},
+            {"at_s": 24, "kill_vehicle": 3},
+            {"at_s": 32, "restart_vehicle": 3},
+            {"at_s": 40, "kill_vehicle": 4},
+        ],
+    }
+    f = tmp / "faults.yaml"
+    f.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return f
+
+
+def test_faults_boats_lost_and_rejoined(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    r = fleetctl("mission", str(_fault_mission(tmp_path)), "--speedup", "5", "--out", str(run))
+    s = json.loads((run / "summary.json").read_text())
+    assert r.returncode == 1  # boat 4 is lost at the end
+    assert s["lost_boats"] == [4]
+    assert any("boat 4 lost" in f for f in s["failures"])
+    kinds = [(e["kind"], e["boat"]) for e in s["events"]]
+    for k in [("kill_agent", 2), ("lost", 2), ("restart_agent", 2), ("rejoined", 2), ("kill_vehicle", 3), ("lost", 3),
+              ("restart_vehicle", 3), ("rejoined", 3), ("kill_vehicle", 4), ("lost", 4)]:
+        assert k in kinds, f"{k} missing from {kinds}"
+    # the rest of the fleet went on and re-formed: the target kept moving to the end of the run
+    # and boats 1-3 end together. (Not asserted: collisions. The swarm term cannot brake, since
+    # ‖us‖ < ‖ug‖ by eq. 30, so a boat rejoining from behind can come close to one restarted at
+    # rest ahead of it; docs/agent.md.)
+    assert s["duration_s"] > 55
+    assert s["path_progress"] > 0.18  # 200 m path, 60 s at 1 m/s (less the start)
+    t, c = centroid_track(run)
+    with (run / "telemetry.csv").open() as fh:
+        last = {}
+        for row in csv.DictReader(fh):
+            last[int(row["vehicle"])] = (float(row["t_s"]), float(row["x_m"]), float(row["y_m"]))
+    ends = np.array([last[i][1:] for i in (1, 2, 3)])
+    assert all(last[i][0] > 55 for i in (1, 2, 3))
+    assert np.max(np.linalg.norm(ends - ends.mean(axis=0), axis=1)) < 10.0
+    # boat 2 without its agent: the emulator's setpoint timeout stops it (ground speed from its tlog)
+    m = mavutil.mavlink_connection(str(run / "vehicle_2.tlog"), dialect="ardupilotmega")
+    speeds = []
+    while (msg := m.recv_match(type=["GLOBAL_POSITION_INT", "STATUSTEXT"])) is not None:
+        if msg.get_type() == "GLOBAL_POSITION_INT":
+            speeds.append((msg.time_boot_ms / 1000.0, np.hypot(msg.vx, msg.vy) / 100.0))
+    speeds_a = np.array(speeds)
+    go_boot = speeds_a[np.argmax(speeds_a[:, 1] > 0.3), 0]  # boot time the boat started moving
+    kill = go_boot + 8.0
+    stopped = speeds_a[(speeds_a[:, 0] > kill + 3.0 + 4.0) & (speeds_a[:, 0] < kill + 9.0), 1]
+    moving_before = speeds_a[(speeds_a[:, 0] > kill - 3.0) & (speeds_a[:, 0] < kill), 1]
+    assert moving_before.mean() > 0.7
+    assert len(stopped) and stopped.max() < 0.15, "boat 2 did not stop after its agent died"
+    assert (run / "vehicle_3.restart1.tlog").exists()
+    assert_all_reaped(s)
+
+
+def test_ctrl_c_external_autopilot_and_gcs_forwarding(tmp_path: Path) -> None:
+    """A boat with its own autopilot (started here, as a real boat would be), every boat's
+    MAVLink pushed to a ground-station port, then Ctrl-C mid-flight."""
+    from comms.mavlink import free_udp_port
+
+    gcs_port, ext_port = free_udp_port(), free_udp_port()
+    ext = subprocess.Popen(
+        [PYTHON, "-m", "vehicle_sim", "--sysid", "2", "--start=0,-5,90", "--mavlink", f"udpin:127.0.0.1:{ext_port}", "--speedup", "5",
+         "--mission", str(EXP2), "--stats-file", str(tmp_path / "ext.stats.json")],
+        cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    gcs = mavutil.mavlink_connection(f"udpin:127.0.0.1:{gcs_port}", dialect="ardupilotmega")
+    try:
+        assert ext.stdout.readline().startswith("READY")
+        raw = yaml.safe_load(EXP2.read_text())
+        raw["fleet"]["count"] = 3
+        raw["fleet"]["start"] = {"kind": "explicit", "positions_m": [[0, -13], [0, -5], [0, 3]], "headings_deg": [90, 90, 90]}
+        raw["vehicles"] = [{"id": 2, "mavlink": f"udpout:127.0.0.1:{ext_port}"}]
+        f = tmp_path / "m.yaml"
+        f.write_text(yaml.safe_dump(raw, sort_keys=False))
+        run = tmp_path / "run"
+        p = subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(f), "--speedup", "5", "--out", str(run), "--gcs", f"udpout:127.0.0.1:{gcs_port}"],
+                             cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        seen: set[int] = set()
+        end = time.time() + 40
+        while time.time() < end and seen != {1, 3}:  # boats 1 and 3 are ours: forwarded to the GCS
+            msg = gcs.recv_match(type="HEARTBEAT", blocking=True, timeout=0.5)
+            if msg is not None:
+                seen.add(msg.get_srcSystem())
+        assert seen == {1, 3}
+        time.sleep(4.0)  # fly a little (20 s emulated)
+        t0 = time.time()
+        p.send_signal(signal.SIGINT)
+        out, err = p.communicate(timeout=15)
+        took = time.time() - t0
+        assert took < 5.0, f"Ctrl-C took {took:.1f} s"
+        assert p.returncode == 130, err[-2000:]
+        s = json.loads((run / "summary.json").read_text())
+        assert s["partial"] is True
+        assert any(e["kind"] == "interrupted" for e in s["events"])
+        assert {p_["name"] for p_ in s["processes"]} == {"vehicle-sim 1", "vehicle-sim 3", "agent 1", "agent 2", "agent 3"}
+        assert_all_reaped(s)
+        for i in (1, 3):
+            assert tlog_types(run / f"vehicle_{i}.tlog").get("SET_POSITION_TARGET_LOCAL_NED", 0) > 20
+        # the external autopilot was flown by its agent, then put in HOLD and disarmed
+        time.sleep(2.5)
+        st = json.loads((tmp_path / "ext.stats.json").read_text())
+        assert st["setpoints_accepted"] > 20
+        assert st["mode"] in ("HOLD", 4) and st["armed"] is False
+    finally:
+        gcs.close()
+        ext.send_signal(signal.SIGTERM)
+        ext.wait(timeout=10)
