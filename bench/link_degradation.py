@@ -27,7 +27,7 @@ CONDITIONS: list[tuple[str, dict]] = [
     ("latency 200 ms ± 50 ms", {"latency_ms": 200, "jitter_ms": 50}),
     ("burst loss (GE 0.05 / 0.3)", {"burst": {"p_good_to_bad": 0.05, "p_bad_to_good": 0.3}}),
     ("range 30 m", {"range_m": 30}),
-    ("partition 20 s ({1,2} | {3,4})", {"partitions": [{"from_s": 20, "to_s": 40, "groups": [[1, 2], [3, 4]]}]}),
+    ("partition 20 s ({1,2} vs {3,4})", {"partitions": [{"from_s": 20, "to_s": 40, "groups": [[1, 2], [3, 4]]}]}),
 ]
 
 
