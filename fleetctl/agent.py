@@ -237,8 +237,12 @@ class Agent:
 
     def _ready(self) -> None:
         self.phase = "ready"
-        try:  # GLOBAL_POSITION_INT at the guidance rate (a real Rover's SR rates are lower)
-            self.ap.set_message_interval(MSG_GLOBAL_POSITION_INT, self.mission.guidance.rate_hz)
+        # GLOBAL_POSITION_INT at twice the guidance rate: the swarm law is stiff (≈ 4 1/s near
+        # equilibrium) and every 50 ms of own-position age shows as formation jitter; at 1× the
+        # rate the HIL speeds oscillated twice as much as at 2× (docs/agent.md). A real Rover's
+        # SR stream rates are lower by default: this asks for what the agent needs.
+        try:
+            self.ap.set_message_interval(MSG_GLOBAL_POSITION_INT, 2 * self.mission.guidance.rate_hz)
         except CommandFailed as exc:
             self.log.append(str(exc))
 
