@@ -111,11 +111,19 @@ def test_kernel_loss_and_partition_match_the_in_app_model(netns_pair, nodes, por
         for vid, other in ((1, 2), (2, 1)):
             node = group[vid]
             stale, fresh = _times(node, "stale", other), _times(node, "fresh", other)
-            # 20 % loss: no stale neighbour (over TCP the loss becomes delay, not silence)
-            assert not [t for t in stale if t < PART_FROM], (kind, vid, stale)
+            # 20 % loss: over TCP the loss becomes delay, not silence (SPEC.md: p99 ≈ 1.6 s), so
+            # a retransmission back-off may age the neighbour past the 1 s stale timeout for a
+            # moment; the in-app Bernoulli model never does. Either way it must come back fresh
+            # at once, never be lost for long, and the liveliness token must hold (below).
+            cut = [t for t in stale if PART_FROM - STALE_S <= t < PART_TO and not [f for f in fresh if t < f < PART_TO]]
+            transient = [t for t in stale if t < PART_TO and t not in cut]
+            if kind == "app":
+                assert not transient, (kind, vid, stale)
+            for t in transient:
+                assert [f for f in fresh if t < f <= t + 2.0], (kind, vid, "stale without recovery", stale, fresh)
+            assert len(transient) <= 2, (kind, vid, stale)
             # partition: stale within the stale timeout of the last state through (under 20 %
             # loss that one may be a few samples before the cut)
-            cut = [t for t in stale if t >= PART_FROM]
             assert cut and PART_FROM + STALE_S - 0.5 <= cut[0] <= PART_FROM + STALE_S + 0.5, (kind, stale)
             # heal: fresh again (the kernel path first has to reconnect the TCP session)
             back = [t for t in fresh if t >= PART_TO]
@@ -125,6 +133,8 @@ def test_kernel_loss_and_partition_match_the_in_app_model(netns_pair, nodes, por
                 assert link["dropped"]["dropout"] / link["arrived"] == pytest.approx(0.2, abs=0.06)
 
     for vid, other in ((1, 2), (2, 1)):
+        # 20 % loss keeps the liveliness token: no left before the partition
+        assert not [t for t in _times(real[vid], "left", other) if t < PART_FROM], _times(real[vid], "left", other)
         # the real partition outlasts the lease: Zenoh drops the token, and brings it back on heal
         left, joined = _times(real[vid], "left", other), _times(real[vid], "joined", other)
         assert [t for t in left if PART_FROM < t <= PART_FROM + LEASE_S + 1.0], left
