@@ -22,7 +22,8 @@ from fleetctl.guidance.combined import command
 from fleetctl.guidance.path_following import advance_target
 from fleetctl.guidance.paths import Path
 from fleetctl.guidance.swarm import pair_distances, pairs_entered
-from missionfile import Mission
+from comms.degradation import BatchLinkModel
+from missionfile import Mission, NetworkParams
 from vehicle_sim.disturbance import boat_keys, draw_disturbance
 from vehicle_sim.model import BoatState, heading, step
 
@@ -50,6 +51,13 @@ class BatchResult:
     final_s_m: np.ndarray  # (B,)
     final_positions_m: np.ndarray  # (B, n, 2) when the simulation stopped
     duration_s: float  # emulated time simulated
+
+
+def degrades(net: NetworkParams) -> bool:
+    """Whether a mission's ``network:`` section can keep a state from a neighbour (latency and
+    jitter only delay it: the batch simulator does not model them)."""
+    return bool(net.dropout or net.burst or net.range_m is not None or net.partitions or any(
+        link.dropout or link.burst for link in net.links))
 
 
 def path_for(mission: Mission) -> Path:
@@ -95,6 +103,13 @@ def simulate(
     dt_guid = n_guid * dt
     steps = int(math.ceil(mission.duration_s / dt - 1e-9))
 
+    if link_mask is None and degrades(mission.network):
+        # the mission's network model, the same one the HIL agents apply on receipt, decides
+        # who hears whom at each guidance step (the swarm term); the centroid and the target
+        # stay full-information here, so this is the best a degraded fleet can do
+        net = mission.network
+        model = BatchLinkModel(net, n, seed=net.seed if net.seed is not None else mission.seed, batch_shape=(B,))
+        link_mask = model.mask
     pos0, head0 = initial_poses(mission, seeds)
     state = BoatState.at_rest(pos0[..., 0], pos0[..., 1], head0)
     keys = boat_keys(seeds, n)
