@@ -158,6 +158,8 @@ class FleetLink:
         zenoh_overrides: Mapping[str, Any] | str | Path | None = None,
         zenoh_config: zenoh.Config | None = None,
         degrade: bool = True,
+        session: zenoh.Session | None = None,
+        subscribe_states: bool = True,
     ) -> None:
         if not 1 <= vehicle_id <= 0xFFFF:
             raise ValueError(f"vehicle_id must be in 1..65535, got {vehicle_id}")
@@ -185,14 +187,22 @@ class FleetLink:
         self.t0_s = 0.0
         self._worker = threading.Thread(target=self._release_loop, name=f"fleetlink-{vehicle_id}", daemon=True)
 
-        if zenoh_config is None:
-            zenoh_config = fleet_config(listen=listen, connect=connect, mode=mode, lease_s=network.lease_s, overrides=zenoh_overrides)
-        self._session = zenoh.open(zenoh_config)
+        # session: a Zenoh session shared by several boats of one process (not ours to close);
+        # then the states of boats in the same session arrive locally, and with
+        # subscribe_states=False the owner's one subscriber hands each state to :meth:`receive`
+        self._owns_session = session is None
+        if session is None:
+            if zenoh_config is None:
+                zenoh_config = fleet_config(listen=listen, connect=connect, mode=mode, lease_s=network.lease_s, overrides=zenoh_overrides)
+            session = zenoh.open(zenoh_config)
+        self._session = session
         try:
             s = self._session
             self._publisher = s.declare_publisher(state_key(fleet, vehicle_id))
             self._entities.append(self._publisher)
-            self._entities.append(s.declare_subscriber(state_key(fleet, "*"), self._on_state, allowed_origin=zenoh.Locality.REMOTE))
+            if subscribe_states:
+                origin = zenoh.Locality.REMOTE if self._owns_session else zenoh.Locality.ANY
+                self._entities.append(s.declare_subscriber(state_key(fleet, "*"), self._on_state, allowed_origin=origin))
             self._entities.append(s.liveliness().declare_subscriber(alive_key(fleet, "*"), self._on_alive, history=True))
             self._entities.append(s.liveliness().declare_token(alive_key(fleet, vehicle_id)))
             self._worker.start()
@@ -262,10 +272,15 @@ class FleetLink:
         return p
 
     def _on_state(self, sample: zenoh.Sample) -> None:
-        arrival = time.time()
+        self.receive(sample.payload.to_bytes(), str(sample.key_expr), time.time())
+
+    def receive(self, buf: bytes, key_expr: str, arrival: float) -> None:
+        """One state message ``buf`` as it came off the network on ``key_expr`` at wall time
+        ``arrival``: validated, authenticated, degraded, delivered (Zenoh's thread, or the shared
+        subscriber of a process holding several boats)."""
         try:
-            msg, _trailer = decode(sample.payload.to_bytes())
-            if str(sample.key_expr).rsplit("/", 1)[-1] != str(msg.vehicle_id):
+            msg, _trailer = decode(buf)
+            if key_expr.rsplit("/", 1)[-1] != str(msg.vehicle_id):
                 raise PayloadError("id_mismatch", "payload id differs from the key expression's")
         except PayloadError as exc:
             with self._lock:
@@ -416,4 +431,5 @@ class FleetLink:
             except Exception:  # noqa: BLE001 - closing must go on whatever one entity says
                 pass
         self._entities.clear()
-        self._session.close()
+        if self._owns_session:
+            self._session.close()

@@ -33,6 +33,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_PATH_DONE
 from fleetctl.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
@@ -42,6 +43,8 @@ from fleetctl.guidance.path_following import advance_target
 from fleetctl.sim.batch import path_for
 from missionfile import Mission
 
+# ATTITUDE, GPS_RAW_INT, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS: not read by the agent
+UNREAD_STREAMS = (30, 24, 32, 74, 1)
 AUTOPILOT_STALE_S = 1.5  # emulated: an own position older than this is not steered on
 LINK_STATS_EVERY_S = 2.0  # emulated: how often the link statistics ride along the telemetry
 
@@ -77,8 +80,13 @@ def reconcile_target(own_s: float | None, neighbour_s: list[float]) -> float | N
 
 
 class Agent:
-    def __init__(self, cfg: AgentConfig) -> None:
+    def __init__(self, cfg: AgentConfig, session: zenoh.Session | None = None) -> None:
         self.cfg = cfg
+        self._shared_session = session  # several boats in one process share it (fleetctl.agent_host)
+        # publish → used by this agent's guidance, per neighbour state (emulated ms; docs/benchmarks.md)
+        self.use_latency = LatencyHistogram()
+        self.setpoint_latency = LatencyHistogram()  # own position received → setpoint sent (wall ms)
+        self._used_seq: dict[int, int] = {}
         m = cfg.mission
         self.mission = m
         self.path = path_for(m)
@@ -111,6 +119,7 @@ class Agent:
         self.link = FleetLink(
             cfg.boat, fleet=cfg.fleet, network=self.mission.network, seed=self.mission.seed, clock=self.clock,
             listen=cfg.listen, connect=cfg.connect, mode=cfg.zenoh_mode, zenoh_overrides=cfg.zenoh_overrides, degrade=cfg.degrade,
+            session=self._shared_session, subscribe_states=self._shared_session is None,
         )
         session = self.link._session  # one Zenoh session per boat carries both protocols
         self._cmd_sub = session.declare_subscriber(cmd_key(cfg.fleet, cfg.boat), self._on_command)
@@ -138,16 +147,9 @@ class Agent:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> None:
-        next_tick = time.monotonic()
-        wall_period = self.period_s / self.cfg.speedup
-        while not self._stop.is_set():
-            self.tick()
-            next_tick += wall_period
-            delay = next_tick - time.monotonic()
-            if delay > 0:
-                self._stop.wait(delay)
-            else:
-                next_tick = time.monotonic()  # overran: do not try to catch up in a burst
+        from fleetctl.agent_host import tick_loop  # one loop serves one agent or a process of them
+
+        tick_loop([self], self._stop)
 
     def autopilot_ok(self) -> bool:
         own = self.ap.own
@@ -223,6 +225,9 @@ class Agent:
             vel.append((st.vn_mps, st.ve_mps))
             if st.flags & FLAG_GUIDED:
                 s_est.append(min(st.s_m + st.s_dot_mps * max(nb.age_s, 0.0), self.path.length_m))
+            if self._used_seq.get(vid) != st.seq:  # first use of this state
+                self._used_seq[vid] = st.seq
+                self.use_latency.add(max(0.0, time.time() - st.wall_s) * 1000.0 * self.cfg.speedup)
         self.heard = tuple(ids[1:])
         s = reconcile_target(self.s, s_est)
         self.s = 0.0 if s is None else s
@@ -232,6 +237,7 @@ class Agent:
         self.speed_ref = float(cmd.speed_mps[0])
         self.heading_ref = float(cmd.heading_rad[0])
         ap.send_speed_heading(self.speed_ref, self.heading_ref, own.time_boot_ms)
+        self.setpoint_latency.add((time.time() - own.received_wall_s) * 1000.0)
         self.s_dot = float(cmd.target.s_dot_mps)
         self.s = float(advance_target(np.asarray(self.s), cmd.target.s_dot_mps, self.period_s, self.path.length_m))
 
@@ -243,6 +249,10 @@ class Agent:
         # SR stream rates are lower by default: this asks for what the agent needs.
         try:
             self.ap.set_message_interval(MSG_GLOBAL_POSITION_INT, 2 * self.mission.guidance.rate_hz)
+            # streams the agent never reads carry nothing new for it: off on its link only (a
+            # ground station's endpoint keeps its own rates)
+            for msg_id in UNREAD_STREAMS:
+                self.ap.stop_stream(msg_id)
         except CommandFailed as exc:
             self.log.append(str(exc))
 
@@ -322,12 +332,24 @@ def run_agent(cfg: AgentConfig, stats_file: FsPath | None = None) -> int:
         agent.run()
     finally:
         if stats_file is not None and agent.link is not None:
-            import json
-
-            doc = {"vehicle_id": cfg.boat, "setpoints_sent": agent.ap.setpoints_sent, "log": agent.log[-200:], **agent.link.stats_dict()}
-            tmp = stats_file.with_suffix(".tmp")
-            tmp.write_text(json.dumps(doc, indent=1))
-            tmp.replace(stats_file)
+            write_agent_stats(agent, stats_file)
         agent.close()
     return 0
+
+
+def write_agent_stats(agent: Agent, stats_file: FsPath) -> None:
+    """The agent's stats file (atomic): setpoints, its log, its link's statistics and its two
+    latency histograms (``use_latency``: neighbour state published → used, emulated ms;
+    ``setpoint_latency``: own position received → setpoint sent, wall ms)."""
+    import json
+
+    assert agent.link is not None
+    doc = {
+        "vehicle_id": agent.cfg.boat, "setpoints_sent": agent.ap.setpoints_sent, "log": agent.log[-200:], **agent.link.stats_dict(),
+        "use_latency": agent.use_latency.to_dict(), "setpoint_latency": agent.setpoint_latency.to_dict(),
+    }
+    tmp = stats_file.with_suffix(".tmp")
+    tmp.write_text(json.dumps(doc, indent=1))
+    tmp.replace(stats_file)
+
 

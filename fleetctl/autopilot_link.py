@@ -146,6 +146,10 @@ class AutopilotLink:
         # the interval is in emulated time on our emulator (and wall time on a real boat)
         self.command(MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, 1e6 / rate_hz))
 
+    def stop_stream(self, msg_id: int) -> None:
+        """MAV_CMD_SET_MESSAGE_INTERVAL with interval −1: this link stops receiving ``msg_id``."""
+        self.command(MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, -1.0))
+
     def send_speed_heading(self, speed_mps: float, heading_rad: float, time_boot_ms: int = 0) -> None:
         """SET_POSITION_TARGET_LOCAL_NED, type_mask 2535: velocity gives the speed, yaw the heading."""
         vx, vy = speed_mps * math.cos(heading_rad), speed_mps * math.sin(heading_rad)

@@ -164,7 +164,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
     with MissionProgress(mission) as live:
         outcome = run_mission(
             mission, out, speedup=args.speedup, gcs=args.gcs, launch=not args.no_launch,
-            zenoh_connect=tuple(args.zenoh_connect), progress=live.update, log=live.log,
+            zenoh_connect=tuple(args.zenoh_connect), progress=live.update, log=live.log, layout=_layout(args, mission),
         )
     s = outcome.summary
     net = s["network"]
@@ -182,13 +182,45 @@ def cmd_mission(args: argparse.Namespace) -> int:
     return EXIT_FAILED if outcome.failures else EXIT_OK
 
 
+def _layout(args: argparse.Namespace, mission: Mission):
+    """`fleetctl mission`'s process and network layout (fleetctl/launch.py), checked."""
+    from fleetctl.launch import Layout
+
+    if args.boats_per_process < 1:
+        raise BadInput(f"--boats-per-process: must be >= 1, got {args.boats_per_process}")
+    if args.boats_per_process > 1 and mission.faults:
+        raise BadInput("--boats-per-process > 1: faults kill and restart one boat's processes; fly faults with one boat per process")
+    fleet = args.fleet or ("default" if args.no_launch else None)  # `fleetctl agent`'s default fleet
+    return Layout(args.boats_per_process, args.zenoh_topology, args.epoch, fleet, args.zenoh_listen)
+
+
 def _fmt(v: float | None) -> str:
     return "n/a" if v is None else f"{v:.3f}"
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
+    from fleetctl.agent import run_agent
+
+    return run_agent(agent_config(args), FsPath(args.stats_file) if args.stats_file else None)
+
+
+def cmd_agents(groups: list[list[str]]) -> int:
+    """`fleetctl agent A ::: B ...`: several boats' agents in one process, each group the
+    arguments of one `fleetctl agent` (fleetctl.agent_host)."""
+    from fleetctl.agent_host import run_agents
+
+    parser = build_parser()
+    parsed = [parser.parse_args(["agent", *g]) for g in groups]
+    try:
+        return run_agents([agent_config(a) for a in parsed], [FsPath(a.stats_file) if a.stats_file else None for a in parsed])
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+
+
+def agent_config(args: argparse.Namespace):
+    """The parsed arguments of one `fleetctl agent` → its AgentConfig (BadInput if bad)."""
     from comms.mavlink import SigningError, load_key_file, parse_connection
-    from fleetctl.agent import AgentConfig, run_agent
+    from fleetctl.agent import AgentConfig
 
     mission = _load(args.mission)
     if not 1 <= args.boat <= mission.count:
@@ -209,7 +241,7 @@ def cmd_agent(args: argparse.Namespace) -> int:
         zenoh_overrides=args.zenoh_config, epoch_wall_s=args.epoch if args.epoch is not None else 0.0,
         speedup=args.speedup, signing_key=key, degrade=not args.no_degrade,
     )
-    return run_agent(cfg, FsPath(args.stats_file) if args.stats_file else None)
+    return cfg
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -230,6 +262,13 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--gcs", metavar="CONN", help="also push every boat's MAVLink to this ground-station endpoint (udpout:HOST:PORT)")
     m.add_argument("--no-launch", action="store_true", help="launch nothing: supervise agents and autopilots running elsewhere")
     m.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to (repeatable)")
+    m.add_argument("--zenoh-listen", metavar="ENDPOINT", help="the supervisor's Zenoh endpoint (default: a free loopback port)")
+    m.add_argument("--boats-per-process", type=int, default=1, metavar="K",
+                   help="K boats' emulators in one process and their agents in another (default 1; docs/benchmarks.md)")
+    m.add_argument("--zenoh-topology", choices=("auto", "mesh", "router"), default="auto",
+                   help="agents as peers in a full mesh, or clients of the supervisor's router (auto: router above 16 agent processes)")
+    m.add_argument("--fleet", help="fleet name in the key expressions (default: <mission>-<pid>; 'default' with --no-launch)")
+    m.add_argument("--epoch", type=float, help="fleet clock zero, Unix s (default: now; 0 with --no-launch, as `fleetctl agent`)")
     m.add_argument("--seed", type=int, help="override the mission's seed")
     m.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
     m.set_defaults(func=cmd_mission)
@@ -267,10 +306,21 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
+    from vehicle_sim.multi import SEPARATOR, split_groups
+
+    argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
-    args = parser.parse_args(argv)
+    if argv[:1] == ["agent"] and SEPARATOR in argv:  # several boats in one process
+        try:
+            groups = split_groups(argv[1:])
+        except ValueError as exc:
+            parser.error(str(exc))
+        run = lambda: cmd_agents(groups)  # noqa: E731
+    else:
+        args = parser.parse_args(argv)
+        run = lambda: args.func(args)  # noqa: E731
     try:
-        return int(args.func(args))
+        return int(run())
     except ConfigError as exc:
         print(str(exc), file=sys.stderr)
         return EXIT_BAD_INPUT

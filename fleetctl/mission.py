@@ -30,6 +30,7 @@ from comms.mavlink import free_udp_port
 from comms.zenoh_config import fleet_config, free_tcp_port
 from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, key_id, telemetry_key
 from fleetctl.guidance.swarm import algebraic_connectivity
+from fleetctl.launch import Layout, launch_groups, resolve_topology, share_group_endpoints
 from fleetctl.report.plots import plot_network, plot_profiles, plot_trajectory
 from fleetctl.report.run_folder import write_summary, write_telemetry
 from fleetctl.sim.batch import path_for
@@ -116,8 +117,11 @@ class Supervisor:
         fleet: str | None = None,
         zenoh_connect: tuple[str, ...] = (),
         log: Callable[[str], None] = print,
+        layout: Layout = Layout(),
     ) -> None:
         self.mission = mission
+        self.boats_per_process = layout.boats_per_process
+        self.topology = resolve_topology(layout.topology, mission.count, layout.boats_per_process)
         self.out = out
         self.speedup = speedup
         self.gcs = gcs
@@ -126,7 +130,7 @@ class Supervisor:
         self.log = log
         self.path = path_for(mission)
         # the fleet clock: every process gets this epoch and speedup
-        self.clock = EmulatedClock(time.time(), speedup)
+        self.clock = EmulatedClock(layout.fleet_epoch(launch), speedup)
         self.t0_s: float | None = None
         self.recorder = Recorder(mission.count)
         self.events: list[dict[str, Any]] = []
@@ -134,7 +138,7 @@ class Supervisor:
         self._stop = threading.Event()
         self.partial = False
         self.boats: dict[int, BoatProcs] = {}
-        self.zenoh_listen = f"tcp/127.0.0.1:{free_tcp_port()}"
+        self.zenoh_listen = layout.zenoh_listen or f"tcp/127.0.0.1:{free_tcp_port()}"
         self.zenoh_connect = zenoh_connect
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
@@ -167,12 +171,17 @@ class Supervisor:
         return cmd
 
     def _agent_cmd(self, b: BoatProcs) -> list[str]:
-        others = [o.zenoh_listen for o in self.boats.values() if o.vid != b.vid]
+        # mesh: listen, connect to the supervisor and every other agent process; router: a
+        # client of the supervisor's router (fleetctl/launch.py)
+        others = sorted({o.zenoh_listen for o in self.boats.values() if o.zenoh_listen != b.zenoh_listen})
+        if self.topology == "router":
+            others = []
         cmd = [
             sys.executable, "-m", "fleetctl", "agent", "--mission", self.mission.source, "--boat", str(b.vid),
             "--mavlink", b.agent_mavlink, "--fleet", self.fleet,
             "--epoch", repr(self.clock.epoch_wall_s), "--speedup", f"{self.speedup:g}",
-            "--zenoh-listen", b.zenoh_listen, "--zenoh-connect", self.zenoh_listen,
+            *(["--zenoh-mode", "client"] if self.topology == "router" else ["--zenoh-listen", b.zenoh_listen]),
+            "--zenoh-connect", self.zenoh_listen,
             "--stats-file", str(self.out / f"agent_{b.vid}.stats.json"),
         ]
         for o in others:
@@ -209,6 +218,10 @@ class Supervisor:
             )
         if not self.launch:
             return
+        if self.boats_per_process > 1:
+            share_group_endpoints(self)
+            launch_groups(self)
+            return
         for b in self.boats.values():
             if b.launch_emulator:
                 self.start_emulator(b, self.start_pose[b.vid])
@@ -226,6 +239,7 @@ class Supervisor:
         """SIGTERM every process we started, then SIGKILL what is left after the grace; returns
         what had to be killed."""
         procs = [(f"agent {b.vid}", b.agent) for b in self.boats.values()] + [(f"vehicle {b.vid}", b.emulator) for b in self.boats.values()]
+        procs = list({id(p): (name, p) for name, p in reversed(procs)}.values())[::-1]  # a process of several boats once
         for _, p in procs:
             self.kill(p, signal.SIGTERM)
         end = time.time() + grace_wall_s
@@ -243,7 +257,8 @@ class Supervisor:
 
     # ------------------------------------------------------------------ Zenoh
     def open_session(self) -> None:
-        cfg = fleet_config(listen=[self.zenoh_listen], connect=list(self.zenoh_connect), lease_s=self.mission.network.lease_s)
+        mode = "router" if self.topology == "router" else "peer"
+        cfg = fleet_config(listen=[self.zenoh_listen], connect=list(self.zenoh_connect), mode=mode, lease_s=self.mission.network.lease_s)
         self._session = zenoh.open(cfg)
         s = self._session
         self._entities.append(s.declare_subscriber(telemetry_key(self.fleet, "*"), self.recorder.on_telemetry))
@@ -579,12 +594,13 @@ def run_mission(
     progress: Callable[[dict[str, Any]], None] | None = None,
     log: Callable[[str], None] = print,
     command: str = "mission",
+    layout: Layout = Layout(),
 ) -> MissionOutcome:
     """Fly a mission end to end. Ctrl-C (SIGINT) or SIGTERM: every boat to HOLD, recordings
     flushed, a summary marked partial, every process reaped."""
     t_wall = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
-    sup = Supervisor(mission, out, speedup=speedup, gcs=gcs, launch=launch, zenoh_connect=zenoh_connect, log=log)
+    sup = Supervisor(mission, out, speedup=speedup, gcs=gcs, launch=launch, zenoh_connect=zenoh_connect, log=log, layout=layout, fleet=layout.fleet)
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
 
     def _interrupt(*_: object) -> None:

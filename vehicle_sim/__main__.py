@@ -125,6 +125,19 @@ def build(args: argparse.Namespace) -> tuple[MavlinkVehicle, Plant, list[Endpoin
     return vehicle, plant, endpoints, tlog, wall0
 
 
+def stats_extra(speedup: float, wall0: float, loop_stats: LoopStats, tlog: Tlog | None, boats_in_process: int = 1) -> dict:
+    """The loop's part of the stats file (``cpu_s`` is the whole process's, shared by its boats)."""
+    return {
+        "speedup": speedup,
+        "wall_s": round(time.time() - wall0, 3),
+        "physics_steps": loop_stats.steps,
+        "max_lag_s": round(loop_stats.max_lag_s, 4),
+        "cpu_s": round(time.process_time(), 3),
+        "boats_in_process": boats_in_process,
+        "tlog_records": tlog.records if tlog else 0,
+    }
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
@@ -151,14 +164,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     last_stats = [time.monotonic()]
 
     def extra() -> dict:
-        return {
-            "speedup": args.speedup,
-            "wall_s": round(time.time() - wall0, 3),
-            "physics_steps": loop_stats.steps,
-            "max_lag_s": round(loop_stats.max_lag_s, 4),
-            "cpu_s": round(time.process_time(), 3),
-            "tlog_records": tlog.records if tlog else 0,
-        }
+        return stats_extra(args.speedup, wall0, loop_stats, tlog)
 
     def on_idle() -> None:
         if tlog is not None:

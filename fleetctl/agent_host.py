@@ -1,0 +1,163 @@
+"""Several boats' guidance agents in one process, and the tick loop every agent runs.
+
+``fleetctl agent BOAT_ARGS [::: BOAT_ARGS ...]``: each ``BOAT_ARGS`` is the argument list of one
+``fleetctl agent`` (``--mission M --boat 3 --mavlink udpout:... --stats-file ...``). The boats of
+a process share
+
+- one Zenoh session (the first boat's ``--zenoh-*`` options, with every boat's listen and
+  connect endpoints): a process is one participant of the fleet network however many boats it
+  holds, so the mesh (or the router's client count) grows with processes, not boats;
+- one subscriber to ``state/*``, which hands each state to every local boat's
+  :class:`comms.link.FleetLink` (:meth:`~comms.link.FleetLink.receive`): one Zenoh callback per
+  message and process instead of one per message and boat;
+- one loop (:func:`tick_loop`): a ``select()`` over every boat's MAVLink socket.
+
+The tick is driven by the autopilot: an agent ticks as soon as a new GLOBAL_POSITION_INT has
+arrived (requested at the guidance rate), so the setpoint answers the position within the
+tick's own computing time instead of up to a period later; without one it ticks on its period
+(``1.25 /`` the rate: a boat still connecting, or whose autopilot is silent, keeps reporting).
+"""
+
+from __future__ import annotations
+
+import select
+import signal
+import sys
+import threading
+import time
+from dataclasses import dataclass
+from pathlib import Path as FsPath
+from typing import TYPE_CHECKING, Sequence
+
+import zenoh
+
+from comms.link import state_key
+from comms.zenoh_config import fleet_config
+from vehicle_sim.multi import SEPARATOR, split_groups  # noqa: F401  (one grammar for both kinds of process)
+
+if TYPE_CHECKING:
+    from fleetctl.agent import Agent, AgentConfig
+
+FALLBACK_PERIODS = 1.25  # without a new position, tick after this many periods
+MIN_PERIODS = 0.75  # never tick twice within this share of a period (positions come at 2× the rate)
+MAX_SELECT_WALL_S = 0.05  # wake at least this often to see a stop request
+
+
+@dataclass
+class _Due:
+    """When one agent last ticked, and on which position (wall s, time_boot_ms)."""
+
+    last_tick_wall: float = 0.0
+    last_boot_ms: int = -1
+
+
+def _new_position(agent: "Agent", due: _Due) -> bool:
+    own = agent.ap.own
+    return own is not None and own.time_boot_ms != due.last_boot_ms
+
+
+def tick_loop(agents: Sequence["Agent"], stop: threading.Event) -> None:
+    """Tick every agent until ``stop`` is set, each on its autopilot's positions (module doc).
+
+    ``stop``: set by a signal handler or by a ``quit`` command (each agent's own stop event is
+    also honoured: an agent that was told to quit stops ticking, the others go on).
+    """
+    dues = [_Due() for _ in agents]
+    fd_index = {a.ap.mav.fd: k for k, a in enumerate(agents) if getattr(a.ap.mav, "fd", None) is not None}
+    while not stop.is_set():
+        live = [k for k, a in enumerate(agents) if not a._stop.is_set()]
+        if not live:
+            return
+        now = time.monotonic()
+        # the next fallback deadline over the live agents
+        wake = min(dues[k].last_tick_wall + FALLBACK_PERIODS * agents[k].period_s / agents[k].cfg.speedup for k in live)
+        timeout = min(max(0.0, wake - now), MAX_SELECT_WALL_S)
+        fds = [fd for fd, k in fd_index.items() if k in live]
+        readable, _, _ = select.select(fds, [], [], timeout) if fds else ([], [], time.sleep(timeout))
+        for fd in readable:
+            agents[fd_index[fd]].ap.pump()
+        now = time.monotonic()
+        for k in live:
+            a, d = agents[k], dues[k]
+            wall_period = a.period_s / a.cfg.speedup
+            since = now - d.last_tick_wall
+            if (since >= MIN_PERIODS * wall_period and _new_position(a, d)) or since >= FALLBACK_PERIODS * wall_period:
+                d.last_tick_wall = time.monotonic()  # the tick's start: the position's arrival
+                a.tick()
+                d.last_boot_ms = a.ap.own.time_boot_ms if a.ap.own is not None else -1
+
+
+class SharedStates:
+    """One ``state/*`` subscriber of a process, feeding every local boat's link."""
+
+    def __init__(self, session: zenoh.Session, fleet: str, agents: Sequence["Agent"]) -> None:
+        self.agents = list(agents)
+        self._sub = session.declare_subscriber(state_key(fleet, "*"), self._on_state)
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        arrival = time.time()
+        buf, key = sample.payload.to_bytes(), str(sample.key_expr)
+        for a in self.agents:
+            if a.link is not None:
+                a.link.receive(buf, key, arrival)
+
+    def close(self) -> None:
+        try:
+            self._sub.undeclare()
+        except Exception:  # noqa: BLE001 - closing goes on
+            pass
+
+
+def shared_session(cfgs: Sequence["AgentConfig"]) -> zenoh.Session:
+    """One Zenoh session for the boats of a process: the first boat's mode and overrides, every
+    boat's listen and connect endpoints (duplicates once)."""
+    first = cfgs[0]
+    listen = list(dict.fromkeys(e for c in cfgs for e in c.listen))
+    connect = list(dict.fromkeys(e for c in cfgs for e in c.connect))
+    cfg = fleet_config(
+        listen=listen, connect=connect, mode=first.zenoh_mode, lease_s=first.mission.network.lease_s, overrides=first.zenoh_overrides
+    )
+    return zenoh.open(cfg)
+
+
+def run_agents(cfgs: Sequence["AgentConfig"], stats_files: Sequence[FsPath | None]) -> int:
+    """Run several agents in this process until SIGINT/SIGTERM or every one was told to quit;
+    always closes cleanly (each agent's stats file written, the shared session closed last)."""
+    from fleetctl.agent import Agent, write_agent_stats
+
+    fleets = {c.fleet for c in cfgs}
+    if len(fleets) != 1:
+        raise ValueError(f"the boats of one process must be in one fleet, got {sorted(fleets)}")
+    if len({c.boat for c in cfgs}) != len(cfgs):
+        raise ValueError("two agents for the same boat")
+    stop = threading.Event()
+
+    def _signal(*_: object) -> None:
+        stop.set()
+
+    signal.signal(signal.SIGTERM, _signal)
+    signal.signal(signal.SIGINT, _signal)
+    session = shared_session(cfgs)
+    agents = [Agent(c, session=session) for c in cfgs]
+    shared: SharedStates | None = None
+    try:
+        for a in agents:
+            a.open()
+        shared = SharedStates(session, cfgs[0].fleet, agents)
+        print(f"AGENT {','.join(str(c.boat) for c in cfgs)} READY", flush=True)
+        tick_loop(agents, stop)
+    finally:
+        if shared is not None:
+            shared.close()
+        for a, f in zip(agents, stats_files):
+            if f is not None and a.link is not None:
+                write_agent_stats(a, f)
+            a.close()
+        session.close()
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover - `fleetctl agent A ::: B` is the way in
+    from fleetctl.cli import main
+
+    sys.exit(main(["agent", *sys.argv[1:]]))

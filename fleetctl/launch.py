@@ -1,0 +1,111 @@
+"""How the supervisor lays a fleet out in processes and on the Zenoh network.
+
+- ``--boats-per-process K``: boats 1..n in groups of K consecutive ids; per group one
+  ``python -m vehicle_sim.multi`` (its emulators) and one ``fleetctl agent A ::: B ...`` (its
+  agents, one shared Zenoh session). K = 1 (the default) is one process per emulator and per
+  agent, as a real fleet is: the commands of a group are exactly the one-boat commands joined
+  by ``:::``, so every option a boat gets alone (keys, tlog, stats) it gets in a group.
+- Topology: ``mesh`` (every agent process a peer, listening on its own port, connected to the
+  supervisor and every other agent process) or ``router`` (the supervisor's session is a
+  Zenoh router; every agent process is a client of it). ``auto``: router above
+  :data:`MESH_MAX_PARTICIPANTS` agent processes, where a full mesh of Python peers saturates two
+  cores (SPEC.md: ≈ 20 peers fine, 40 saturated).
+"""
+
+from __future__ import annotations
+
+import sys
+import time
+from dataclasses import dataclass
+from typing import TYPE_CHECKING, Sequence
+
+if TYPE_CHECKING:
+    from fleetctl.mission import BoatProcs, Supervisor
+
+MESH_MAX_PARTICIPANTS = 16
+TOPOLOGIES = ("auto", "mesh", "router")
+from vehicle_sim.multi import SEPARATOR  # noqa: E402  (one grammar for both kinds of process)
+
+
+@dataclass(frozen=True)
+class Layout:
+    """Where a mission's boats run and how the fleet's processes meet.
+
+    boats_per_process: K (above). topology: ``auto``, ``mesh`` or ``router``. epoch: the fleet
+    clock's zero [Unix s]; None: now when the supervisor launches the fleet (it hands the epoch
+    to every process it starts), 0 with ``--no-launch`` (the fleet clock is then Unix time, what
+    ``fleetctl agent`` uses by default, so agents started by hand on other computers agree with
+    the supervisor as long as their clocks are synchronised, e.g. by NTP or GPS). fleet: the
+    name in the key expressions (None: the supervisor's default). zenoh_listen: the
+    supervisor's endpoint (None: a free loopback port).
+    """
+
+    boats_per_process: int = 1
+    topology: str = "auto"
+    epoch: float | None = None
+    fleet: str | None = None
+    zenoh_listen: str | None = None
+
+    def fleet_epoch(self, launch: bool) -> float:
+        """The fleet clock's epoch [Unix s] (see the class docstring)."""
+        if self.epoch is not None:
+            return self.epoch
+        return time.time() if launch else 0.0
+
+
+def groups_of(vids: Sequence[int], k: int) -> list[list[int]]:
+    """Consecutive groups of at most ``k`` ids: ``groups_of([1..5], 2)`` → ``[[1, 2], [3, 4], [5]]``."""
+    if k < 1:
+        raise ValueError(f"boats per process must be >= 1, got {k}")
+    v = list(vids)
+    return [v[i : i + k] for i in range(0, len(v), k)]
+
+
+def resolve_topology(topology: str, n: int, k: int) -> str:
+    """``mesh`` or ``router`` for n boats in processes of k (``auto``: by the participant count)."""
+    if topology not in TOPOLOGIES:
+        raise ValueError(f"topology must be one of {', '.join(TOPOLOGIES)}, got {topology!r}")
+    if topology != "auto":
+        return topology
+    return "router" if len(groups_of(range(n), k)) > MESH_MAX_PARTICIPANTS else "mesh"
+
+
+def group_command(cmds: Sequence[list[str]], head: list[str], new_head: list[str]) -> list[str]:
+    """One process's command for several boats: each one-boat command with its ``head``
+    (interpreter and module) dropped, joined by ``:::`` after ``new_head``."""
+    out = list(new_head)
+    for k, c in enumerate(cmds):
+        if c[: len(head)] != head:
+            raise ValueError(f"unexpected command head {c[:len(head)]}, wanted {head}")
+        out += ([SEPARATOR] if k else []) + c[len(head) :]
+    return out
+
+
+def share_group_endpoints(sup: "Supervisor") -> None:
+    """The boats of one agent process share its Zenoh session: one listen endpoint per group."""
+    for group in groups_of(sorted(sup.boats), sup.boats_per_process):
+        for vid in group[1:]:
+            sup.boats[vid].zenoh_listen = sup.boats[group[0]].zenoh_listen
+
+
+def _name(kind: str, boats: Sequence["BoatProcs"]) -> str:
+    return f"{kind} {boats[0].vid}" if len(boats) == 1 else f"{kind} {boats[0].vid}-{boats[-1].vid}"
+
+
+def launch_groups(sup: "Supervisor") -> None:
+    """Start one emulator process and one agent process per group of boats."""
+    py = sys.executable
+    for group in groups_of(sorted(sup.boats), sup.boats_per_process):
+        boats = [sup.boats[v] for v in group]
+        emus = [b for b in boats if b.launch_emulator]
+        if emus:
+            cmd = group_command([sup._emulator_cmd(b, sup.start_pose[b.vid]) for b in emus], [py, "-m", "vehicle_sim"], [py, "-m", "vehicle_sim.multi"])
+            p = sup._spawn(cmd, f"vehicles_{emus[0].vid}-{emus[-1].vid}.log")
+            for b in emus:
+                b.emulator, b.emulator_starts = p, b.emulator_starts + 1
+            emus[0].history.append((_name("vehicle-sim", emus), p.pid))
+        head = [py, "-m", "fleetctl", "agent"]
+        p = sup._spawn(group_command([sup._agent_cmd(b) for b in boats], head, head), f"agents_{boats[0].vid}-{boats[-1].vid}.log")
+        for b in boats:
+            b.agent, b.agent_starts = p, b.agent_starts + 1
+        boats[0].history.append((_name("agent", boats), p.pid))
