@@ -46,6 +46,7 @@ import zenoh
 
 from missionfile.schema import NetworkParams
 
+from .auth import DEFAULT_WINDOW_S, StateAuthenticator
 from .degradation import LatencyHistogram, LinkModel, LinkStats, network_summary
 from .payload import PayloadError, StateMsg, decode, encode
 from .zenoh_config import fleet_config
@@ -140,7 +141,11 @@ class FleetLink:
     new one with ``speedup``). listen / connect / mode / zenoh_overrides: see
     :func:`comms.zenoh_config.fleet_config`; or a ready ``zenoh_config``. degrade: apply the
     degradation model (False on real boats, whose network degrades by itself: validation,
-    ordering, staleness and statistics stay).
+    ordering, staleness and statistics stay). fleet_key: the fleet's 32-byte key; with it every
+    state sent carries a MAC (comms.auth) and every state received must carry a valid one, be
+    within ``auth_window_s`` (emulated) of this clock and be newer than the sender's last:
+    the rest is dropped and counted in :attr:`invalid` (``unauthenticated``, ``bad_mac``,
+    ``time_window``, ``replayed``) before the degradation model. None: no MAC, as before.
     """
 
     def __init__(
@@ -158,6 +163,8 @@ class FleetLink:
         zenoh_overrides: Mapping[str, Any] | str | Path | None = None,
         zenoh_config: zenoh.Config | None = None,
         degrade: bool = True,
+        fleet_key: bytes | None = None,
+        auth_window_s: float = DEFAULT_WINDOW_S,
         session: zenoh.Session | None = None,
         subscribe_states: bool = True,
     ) -> None:
@@ -171,6 +178,7 @@ class FleetLink:
         self.clock = clock if clock is not None else EmulatedClock(speedup=speedup)
         self.model = LinkModel(network, network.seed if network.seed is not None else seed) if degrade else None
         self.invalid: Counter = Counter()  # dropped payloads by reason (short, version, ...)
+        self._auth = StateAuthenticator(fleet_key, fleet, auth_window_s) if fleet_key is not None else None
         self._lock = threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._peers: dict[int, _Peer] = {}
@@ -251,7 +259,8 @@ class FleetLink:
             flags=flags,
         )
         self._own_xy = (x_m, y_m)
-        self._publisher.put(encode(msg))
+        block = encode(msg)
+        self._publisher.put(block + self._auth.trailer(block) if self._auth is not None else block)
         self._seq = (self._seq + 1) & 0xFFFFFFFF
         self._last_publish_t_s = msg.t_s
         return msg
@@ -286,10 +295,16 @@ class FleetLink:
             with self._lock:
                 self.invalid[exc.reason] += 1
             return
-        if msg.vehicle_id == self.vehicle_id:
-            return
         with self._lock:
             if self._closed:
+                return
+            if self._auth is not None:
+                # authenticity, freshness and order before anything else looks at the message
+                why = self._auth.check(buf, msg.vehicle_id, msg.seq, msg.t_s, self.clock.now_s())
+                if why is not None:
+                    self.invalid[why] += 1
+                    return
+            if msg.vehicle_id == self.vehicle_id:
                 return
             peer = self._peer(msg.vehicle_id)
             self._count_sent(peer, msg.seq)
@@ -409,6 +424,7 @@ class FleetLink:
             invalid = dict(self.invalid)
         return {
             "vehicle_id": self.vehicle_id,
+            "authenticated": self._auth is not None,
             "links": [s.to_dict() for s in links],
             "invalid": invalid,
             "summary": network_summary(links),

@@ -22,9 +22,12 @@ import os
 
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 framing; must precede the import of mavutil
 
+import hashlib
+import hmac
 import re
 import socket
 import time
+import types
 from pathlib import Path
 from typing import Callable
 
@@ -47,6 +50,7 @@ __all__ = [
     "parse_connection",
     "parse_key_hex",
     "setup_signing",
+    "signature_matches",
     "signing_timestamp",
 ]
 
@@ -59,6 +63,7 @@ KEY_BYTES = 32  # MAVLink 2 signing secret: 32 bytes (SHA-256 key)
 
 _CONN_RE = re.compile(r"^(udpin|udpout):([^:\s]+):(\d{1,5})$")
 _SIGNING_EPOCH_S = 1420070400  # 2015-01-01T00:00:00Z, the MAVLink signing time origin
+_NEW_STREAM_SLACK = 6_000_000  # 60 s in 10 µs units: how far behind ours a new stream may start (pymavlink's)
 
 
 class SigningError(ValueError):
@@ -176,6 +181,39 @@ def allow_unsigned_never(mav: object, msg_id: int) -> bool:
     return False
 
 
+def signature_matches(frame: bytes | bytearray, key: bytes) -> bool:
+    """Whether a signed MAVLink 2 ``frame`` carries the right signature for ``key`` (its
+    timestamp aside): SHA-256(key ‖ frame without the 6 signature bytes), first 6 bytes."""
+    if len(frame) < 13 + 12:
+        return False
+    sig = hashlib.sha256(bytes(key) + bytes(frame[:-6])).digest()[:6]
+    return hmac.compare_digest(sig, bytes(frame[-6:]))
+
+
+def _check_signature(mav: object, msgbuf: bytearray, src_system: int, src_component: int) -> bool:
+    """MAVLink 2 signature check in the order of the MAVLink spec: signature, then timestamp.
+
+    Replaces pymavlink's ``MAVLink.check_signature`` on our connections: pymavlink stores a
+    stream's timestamp *before* checking the signature, so one forged frame carrying the agent's
+    (link, system, component) and a far-future timestamp makes every genuine frame after it
+    "old" — a stranger without the key could stop a boat. Here only a frame whose signature
+    verifies moves the stream's timestamp. A valid signature with a timestamp not above the
+    stream's last (or, for a new stream, more than 60 s behind ours) is a replay, counted in
+    ``mav.signing.replayed``."""
+    signing = mav.signing  # type: ignore[attr-defined]
+    if not signature_matches(msgbuf, signing.secret_key):
+        return False
+    timestamp = int.from_bytes(bytes(msgbuf[-12:-6]), "little")
+    stream = (msgbuf[-13], src_system, src_component)
+    last = signing.stream_timestamps.get(stream)
+    if (timestamp <= last) if last is not None else (timestamp + _NEW_STREAM_SLACK < signing.timestamp):
+        signing.replayed = getattr(signing, "replayed", 0) + 1
+        return False
+    signing.stream_timestamps[stream] = timestamp
+    signing.timestamp = max(signing.timestamp, timestamp)
+    return True
+
+
 def setup_signing(
     conn: mavutil.mavfile,
     key: bytes,
@@ -190,9 +228,11 @@ def setup_signing(
     With the default ``allow_unsigned`` every unsigned or badly signed incoming message is
     dropped by the parser (it comes back as BAD_DATA 'Invalid signature') and counted in
     ``conn.mav.signing`` (``badsig_count``, ``reject_count``). ``allow_unsigned=None`` accepts
-    unsigned messages (pymavlink's default) while still checking signed ones."""
+    unsigned messages (pymavlink's default) while still checking signed ones. Signatures are
+    checked by :func:`_check_signature` (forged frames cannot move a stream's timestamp)."""
     if len(key) != KEY_BYTES:
         raise SigningError(f"signing key must be {KEY_BYTES} bytes, got {len(key)}")
+    conn.mav.check_signature = types.MethodType(_check_signature, conn.mav)
     conn.setup_signing(
         bytes(key),
         sign_outgoing=sign_outgoing,

@@ -38,6 +38,7 @@ from comms.link import EmulatedClock, FleetLink
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_PATH_DONE
 from fleetctl.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
 from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, telemetry_key
+from fleetctl.keys import mission_fleet_key
 from fleetctl.guidance.combined import command as guidance_command
 from fleetctl.guidance.path_following import advance_target
 from fleetctl.sim.batch import path_for
@@ -61,7 +62,8 @@ class AgentConfig:
     zenoh_overrides: str | None = None
     epoch_wall_s: float = field(default_factory=time.time)
     speedup: float = 1.0
-    signing_key: bytes | None = None
+    signing_key: bytes | None = None  # MAVLink 2 signing with the autopilot (docs/security.md)
+    fleet_key: bytes | None = None  # MAC on fleet states (comms.auth); None: unauthenticated
     degrade: bool = True  # apply the mission's network model on receipt (off on real radios)
 
 
@@ -119,6 +121,7 @@ class Agent:
         self.link = FleetLink(
             cfg.boat, fleet=cfg.fleet, network=self.mission.network, seed=self.mission.seed, clock=self.clock,
             listen=cfg.listen, connect=cfg.connect, mode=cfg.zenoh_mode, zenoh_overrides=cfg.zenoh_overrides, degrade=cfg.degrade,
+            fleet_key=cfg.fleet_key or mission_fleet_key(self.mission), auth_window_s=self.mission.security.fleet_time_window_s,
             session=self._shared_session, subscribe_states=self._shared_session is None,
         )
         session = self.link._session  # one Zenoh session per boat carries both protocols
@@ -351,5 +354,4 @@ def write_agent_stats(agent: Agent, stats_file: FsPath) -> None:
     tmp = stats_file.with_suffix(".tmp")
     tmp.write_text(json.dumps(doc, indent=1))
     tmp.replace(stats_file)
-
 

@@ -160,6 +160,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
             raise BadInput(f"--gcs: {exc}") from None
     mission = _load(args.mission, args.seed)
     _feasibility(mission, args.allow_infeasible)
+    _check_keys(mission)
     out = FsPath(args.out) if args.out else default_out_dir(mission)
     with MissionProgress(mission) as live:
         outcome = run_mission(
@@ -196,6 +197,42 @@ def _layout(args: argparse.Namespace, mission: Mission):
 
 def _fmt(v: float | None) -> str:
     return "n/a" if v is None else f"{v:.3f}"
+
+
+def _check_keys(mission: Mission) -> None:
+    """Every key file the mission names exists, holds a key and is owner-only (exit 2 if not)."""
+    from fleetctl.keys import KeyFileError
+    from fleetctl.security import check_keys
+
+    try:
+        check_keys(mission)
+    except KeyFileError as exc:
+        raise BadInput(f"{mission.source}: security: {exc}") from None
+
+
+def _fleet_key(path: str | None) -> bytes | None:
+    """The fleet state key from its file (None: states unauthenticated)."""
+    from fleetctl.keys import KeyFileError, read_key_file
+
+    if path is None:
+        return None
+    try:
+        return read_key_file(path)
+    except KeyFileError as exc:
+        raise BadInput(f"fleet key: {exc}") from None
+
+
+def cmd_keys(args: argparse.Namespace) -> int:
+    """`fleetctl keys fleet|boats`: new key files, mode 0600; prints their paths, never the keys."""
+    from fleetctl.keys import KeyFileError, write_boat_keys, write_fleet_key
+
+    try:
+        paths = [write_fleet_key(args.out, overwrite=args.force)] if args.which == "fleet" else write_boat_keys(args.count, args.out, overwrite=args.force)
+    except KeyFileError as exc:
+        raise BadInput(str(exc)) from None
+    for p in paths:
+        print(p)
+    return EXIT_OK
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
@@ -235,11 +272,12 @@ def agent_config(args: argparse.Namespace):
             key = load_key_file(args.signing_key_file)
         except SigningError as exc:
             raise BadInput(f"--signing-key-file: {exc}") from None
+    fleet_key = _fleet_key(args.fleet_key_file or mission.security.fleet_key_file)
     cfg = AgentConfig(
         mission=mission, boat=args.boat, mavlink=args.mavlink, fleet=args.fleet,
         listen=tuple(args.zenoh_listen), connect=tuple(args.zenoh_connect), zenoh_mode=args.zenoh_mode,
         zenoh_overrides=args.zenoh_config, epoch_wall_s=args.epoch if args.epoch is not None else 0.0,
-        speedup=args.speedup, signing_key=key, degrade=not args.no_degrade,
+        speedup=args.speedup, signing_key=key, fleet_key=fleet_key, degrade=not args.no_degrade,
     )
     return cfg
 
@@ -285,9 +323,17 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--epoch", type=float, help="wall time (Unix s) of the fleet clock's zero (default 0: the clock is Unix time)")
     a.add_argument("--speedup", type=float, default=1.0)
     a.add_argument("--signing-key-file", metavar="PATH", help="MAVLink 2 signing key (sign setpoints and commands)")
+    a.add_argument("--fleet-key-file", metavar="PATH", help="fleet state key (default: the mission's security.fleet_key_file)")
     a.add_argument("--stats-file", metavar="PATH", help="write link statistics here at exit")
     a.add_argument("--no-degrade", action="store_true", help="do not apply the mission's network model (real radios)")
     a.set_defaults(func=cmd_agent)
+
+    k = sub.add_parser("keys", help="generate key files (mode 0600): the fleet state key, or per-boat MAVLink signing keys")
+    k.add_argument("which", choices=("fleet", "boats"), help="fleet: DIR/fleet.key; boats: DIR/boat_1.key .. boat_N.key")
+    k.add_argument("--out", required=True, metavar="DIR", help="folder for the key files (created with mode 0700)")
+    k.add_argument("--count", type=int, default=1, help="boats: how many (ids 1..N)")
+    k.add_argument("--force", action="store_true", help="replace existing key files")
+    k.set_defaults(func=cmd_keys)
 
     c = sub.add_parser("check-path", help="path length, curvature and the fleet's curvature limit")
     c.add_argument("mission", help="mission YAML file")

@@ -33,6 +33,7 @@ from fleetctl.guidance.swarm import algebraic_connectivity
 from fleetctl.launch import Layout, launch_groups, resolve_topology, share_group_endpoints
 from fleetctl.report.plots import plot_network, plot_profiles, plot_trajectory
 from fleetctl.report.run_folder import write_summary, write_telemetry
+from fleetctl.security import RunKeys, provision, security_summary
 from fleetctl.sim.batch import path_for
 from fleetctl.sim.metrics import fleet_metrics
 from fleetctl.sim.run import failures_of
@@ -138,6 +139,7 @@ class Supervisor:
         self._stop = threading.Event()
         self.partial = False
         self.boats: dict[int, BoatProcs] = {}
+        self.keys = RunKeys()  # MAVLink key files per boat (docs/security.md), set by launch_fleet
         self.zenoh_listen = layout.zenoh_listen or f"tcp/127.0.0.1:{free_tcp_port()}"
         self.zenoh_connect = zenoh_connect
         self._session: zenoh.Session | None = None
@@ -165,7 +167,7 @@ class Supervisor:
             f"--start={start[0]:.3f},{start[1]:.3f},{start[2]:.2f}", "--mavlink", f"udpin:{host}:{port}",
             "--speedup", f"{self.speedup:g}", "--tlog", str(self.out / f"vehicle_{b.vid}{tag}.tlog"),
             "--stats-file", str(self.out / f"vehicle_{b.vid}{tag}.stats.json"),
-        ]
+        ] + self.keys.signing_args(b.vid)
         if self.gcs:
             cmd += ["--mavlink", self.gcs]
         return cmd
@@ -186,7 +188,7 @@ class Supervisor:
         ]
         for o in others:
             cmd += ["--zenoh-connect", o]
-        return cmd
+        return cmd + self.keys.signing_args(b.vid)
 
     def _spawn(self, cmd: list[str], logname: str) -> subprocess.Popen:
         logf = (self.out / "logs").joinpath(logname).open("ab")
@@ -216,6 +218,8 @@ class Supervisor:
                 zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}",
                 launch_emulator=own_conn is None,
             )
+        self.keys = provision(self.mission, self.boats)
+        self.write_fleet_file()
         if not self.launch:
             return
         if self.boats_per_process > 1:
@@ -227,6 +231,17 @@ class Supervisor:
                 self.start_emulator(b, self.start_pose[b.vid])
         for b in self.boats.values():
             self.start_agent(b)
+
+    def write_fleet_file(self) -> None:
+        """``fleet.json`` in the run folder at launch: how a tool joins this fleet while it flies
+        (fleet name, Zenoh endpoints, clock, each boat's MAVLink endpoint). No keys: those stay
+        in their files."""
+        doc = {
+            "fleet": self.fleet, "zenoh_endpoints": [self.zenoh_listen] + [b.zenoh_listen for b in self.boats.values()],
+            "epoch_wall_s": self.clock.epoch_wall_s, "speedup": self.speedup,
+            "mavlink": {str(b.vid): b.mavlink for b in self.boats.values()},
+        }
+        (self.out / "fleet.json").write_text(json.dumps(doc, indent=1))
 
     def kill(self, proc: subprocess.Popen | None, sig: int = signal.SIGKILL) -> None:
         if proc is not None and proc.poll() is None:
@@ -578,6 +593,7 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str) -> MissionOut
         "fleet": sup.fleet,
         "zenoh_endpoint": sup.zenoh_listen,
         "processes": [{"name": name, "pid": pid} for b in sup.boats.values() for name, pid in b.history],
+        "security": security_summary(out, m, sup.boats),
     }
     write_summary(out, figures, m, command=command, wall_time_s=wall_s, extra=extra)
     return MissionOutcome(summary={**figures, **extra}, failures=fails, out=out)
@@ -626,6 +642,7 @@ def run_mission(
         finally:
             try:
                 forced = sup.reap_all()
+                sup.keys.close()  # a run's own keys die with it
                 if forced:
                     sup.event("killed", detail=f"did not exit on SIGTERM: {', '.join(forced)}")
                 outcome = write_run_folder(sup, time.perf_counter() - t_wall, command)

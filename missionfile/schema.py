@@ -222,8 +222,23 @@ class NetworkParams:
 
 @dataclass(frozen=True)
 class Security:
-    mavlink_signing: bool = False
-    fleet_key_file: str | None = None
+    """Who may steer a boat and who may speak for one (docs/security.md).
+
+    Key paths are resolved against the mission file's folder. With ``mavlink_signing`` and no
+    key given, the mission launcher makes fresh per-boat keys for the run (outside the run folder).
+    """
+
+    mavlink_signing: bool = False  # agents sign setpoints and commands; autopilots refuse the rest
+    mavlink_key_file: str | None = None  # one MAVLink key for every boat
+    mavlink_key_dir: str | None = None  # per-boat keys: <dir>/boat_<id>.key (`fleetctl keys boats`)
+    fleet_key_file: str | None = None  # the fleet key: every state message carries a MAC
+    fleet_time_window_s: float = 5.0  # emulated: a state further than this from the receiver's clock is dropped
+
+    def mavlink_key_path(self, vehicle_id: int) -> str | None:
+        """The MAVLink key file of boat ``vehicle_id`` (None: not given in the mission)."""
+        if self.mavlink_key_dir is not None:
+            return str(Path(self.mavlink_key_dir) / f"boat_{vehicle_id}.key")
+        return self.mavlink_key_file
 
 
 @dataclass(frozen=True)
@@ -318,7 +333,7 @@ def parse_mission(raw: Any, file: str = "<memory>") -> Mission:
     vehicle = _boat(top.sub("vehicle"), BoatParams())
     disturbance = _disturbance(top.sub("disturbance"))
     network = _network(top.sub("network"), count)
-    security = _security(top.sub("security"))
+    security = _security(top.sub("security"), file)
     vehicles = tuple(_vehicle_override(top.item("vehicles", i, v), count, vehicle) for i, v in enumerate(top.list("vehicles")))
     ids = [v.id for v in vehicles]
     if len(set(ids)) != len(ids):
@@ -576,8 +591,25 @@ def _network(s: Section, count: int) -> NetworkParams:
     return n
 
 
-def _security(s: Section) -> Security:
-    sec = Security(mavlink_signing=s.bool("mavlink_signing", False), fleet_key_file=s.str("fleet_key_file", None))
+def _security(s: Section, file: str) -> Security:
+    base = Path(file).parent if file != "<memory>" else Path.cwd()
+
+    def path(name: str) -> str | None:
+        # relative to the mission file, so the agents (which re-read it) find the same file
+        v = s.str(name, None)
+        return None if v is None else str((base / Path(v).expanduser()).resolve())
+
+    sec = Security(
+        mavlink_signing=s.bool("mavlink_signing", False),
+        mavlink_key_file=path("mavlink_key_file"),
+        mavlink_key_dir=path("mavlink_key_dir"),
+        fleet_key_file=path("fleet_key_file"),
+        fleet_time_window_s=s.float("fleet_time_window_s", Security.fleet_time_window_s, gt=0, le=3600),
+    )
+    if sec.mavlink_key_file and sec.mavlink_key_dir:
+        raise s.error("mavlink_key_dir", "give mavlink_key_file (one key) or mavlink_key_dir (per boat), not both")
+    if (sec.mavlink_key_file or sec.mavlink_key_dir) and not sec.mavlink_signing:
+        raise s.error("mavlink_signing", "a MAVLink key is given but mavlink_signing is false")
     s.done()
     return sec
 

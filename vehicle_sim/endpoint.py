@@ -38,6 +38,7 @@ from comms.mavlink import (
     open_connection,
     parse_connection,
     setup_signing,
+    signature_matches,
 )
 from missionfile import Home
 
@@ -103,7 +104,8 @@ class Counters:
     unknown_msg: int = 0  # valid framing, message id not in the dialect
     nan_fields: int = 0  # NaN or infinite values in fields that are read
     unsigned_rejected: int = 0  # signing on: unsigned frames dropped
-    bad_signature: int = 0  # signing on: signed with another key (or replayed)
+    bad_signature: int = 0  # signing on: signed with another key (or forged)
+    replayed: int = 0  # signing on: our key's signature with an old timestamp (a replay)
     wrong_target: int = 0  # commands/setpoints for another system or component, ignored
     commands: int = 0  # COMMAND_LONG/COMMAND_INT/SET_MODE handled
     setpoints_accepted: int = 0
@@ -226,7 +228,9 @@ class Endpoint:
                 if "signature" in reason:
                     raw = bytes(m.data)
                     signed = len(raw) > 2 and raw[0] == mavlink.PROTOCOL_MARKER_V2 and raw[2] & mavlink.MAVLINK_IFLAG_SIGNED
-                    if signed:
+                    if signed and mav.signing.secret_key and signature_matches(raw, mav.signing.secret_key):
+                        c.replayed += 1  # our key's signature, an old timestamp: a recording played back
+                    elif signed:
                         c.bad_signature += 1
                     else:
                         c.unsigned_rejected += 1
