@@ -47,13 +47,15 @@ MAX_SELECT_WALL_S = 0.05  # wake at least this often to see a stop request
 class _Due:
     """When one agent last ticked, and on which position (wall s, time_boot_ms)."""
 
-    last_tick_wall: float = 0.0
+    last_tick_wall: float = 0.0  # time.time()
     last_boot_ms: int = -1
 
 
-def _new_position(agent: "Agent", due: _Due) -> bool:
+def _fresh_position(agent: "Agent", due: _Due, min_wall_s: float) -> bool:
+    """A position not yet ticked on that *arrived* at least ``min_wall_s`` after the last tick
+    (one that arrived earlier was skipped on purpose and would be stale by now)."""
     own = agent.ap.own
-    return own is not None and own.time_boot_ms != due.last_boot_ms
+    return own is not None and own.time_boot_ms != due.last_boot_ms and own.received_wall_s - due.last_tick_wall >= min_wall_s
 
 
 def tick_loop(agents: Sequence["Agent"], stop: threading.Event) -> None:
@@ -68,7 +70,7 @@ def tick_loop(agents: Sequence["Agent"], stop: threading.Event) -> None:
         live = [k for k, a in enumerate(agents) if not a._stop.is_set()]
         if not live:
             return
-        now = time.monotonic()
+        now = time.time()  # wall clock: the positions' arrival times are time.time()
         # the next fallback deadline over the live agents
         wake = min(dues[k].last_tick_wall + FALLBACK_PERIODS * agents[k].period_s / agents[k].cfg.speedup for k in live)
         timeout = min(max(0.0, wake - now), MAX_SELECT_WALL_S)
@@ -76,13 +78,12 @@ def tick_loop(agents: Sequence["Agent"], stop: threading.Event) -> None:
         readable, _, _ = select.select(fds, [], [], timeout) if fds else ([], [], time.sleep(timeout))
         for fd in readable:
             agents[fd_index[fd]].ap.pump()
-        now = time.monotonic()
         for k in live:
             a, d = agents[k], dues[k]
             wall_period = a.period_s / a.cfg.speedup
-            since = now - d.last_tick_wall
-            if (since >= MIN_PERIODS * wall_period and _new_position(a, d)) or since >= FALLBACK_PERIODS * wall_period:
-                d.last_tick_wall = time.monotonic()  # the tick's start: the position's arrival
+            now = time.time()
+            if _fresh_position(a, d, MIN_PERIODS * wall_period) or now - d.last_tick_wall >= FALLBACK_PERIODS * wall_period:
+                d.last_tick_wall = now
                 a.tick()
                 d.last_boot_ms = a.ap.own.time_boot_ms if a.ap.own is not None else -1
 
