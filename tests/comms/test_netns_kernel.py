@@ -130,7 +130,9 @@ def test_kernel_loss_and_partition_match_the_in_app_model(netns_pair, nodes, por
             assert back and back[0] <= PART_TO + (4.0 if kind == "real" else 0.5), (kind, fresh)
             link = [l for l in finals[(kind, vid)]["final"]["links"] if l["src"] == other][0]
             if kind == "app":
-                assert link["dropped"]["dropout"] / link["arrived"] == pytest.approx(0.2, abs=0.06)
+                # a partition is decided before dropout: its messages never reach the coin
+                eligible = link["arrived"] - link["dropped"].get("partition", 0)
+                assert link["dropped"]["dropout"] / eligible == pytest.approx(0.2, abs=0.06)
 
     for vid, other in ((1, 2), (2, 1)):
         # 20 % loss keeps the liveliness token: no left before the partition
