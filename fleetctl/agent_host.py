@@ -82,7 +82,13 @@ def tick_loop(agents: Sequence["Agent"], stop: threading.Event) -> None:
             a, d = agents[k], dues[k]
             wall_period = a.period_s / a.cfg.speedup
             now = time.time()
-            if _fresh_position(a, d, MIN_PERIODS * wall_period) or now - d.last_tick_wall >= FALLBACK_PERIODS * wall_period:
+            if _fresh_position(a, d, MIN_PERIODS * wall_period):
+                # timed from the position's arrival, not from when this process got to it, so
+                # a tick started late (other boats of the process first) does not skip the next
+                assert a.ap.own is not None
+                d.last_tick_wall = a.ap.own.received_wall_s
+                a.tick()
+            elif now - d.last_tick_wall >= FALLBACK_PERIODS * wall_period:
                 d.last_tick_wall = now
                 a.tick()
                 d.last_boot_ms = a.ap.own.time_boot_ms if a.ap.own is not None else -1

@@ -1,0 +1,66 @@
+"""Several boats per process: `fleetctl mission --boats-per-process K`, in both Zenoh topologies.
+
+Six boats in two emulator processes and two agent processes (one shared Zenoh session each),
+accelerated, against the same mission flown by `fleetctl simulate`.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import pytest
+import yaml
+
+from _support import CONFIGS
+from test_mission_hil import alive, assert_all_reaped, centroid_track, fleetctl
+
+from fleetctl.launch import group_command, groups_of, resolve_topology
+
+
+def test_groups_and_topology() -> None:
+    assert groups_of([1, 2, 3, 4, 5], 2) == [[1, 2], [3, 4], [5]]
+    assert resolve_topology("auto", 64, 16) == "mesh"  # 4 agent processes
+    assert resolve_topology("auto", 32, 1) == "router"
+    assert group_command([["py", "-m", "x", "a"], ["py", "-m", "x", "b"]], ["py", "-m", "x"], ["py", "-m", "y"]) == ["py", "-m", "y", "a", ":::", "b"]
+
+
+@pytest.mark.parametrize("topology", ["router", "mesh"])
+def test_six_boats_in_two_processes(tmp_path: Path, topology: str) -> None:
+    raw = yaml.safe_load((CONFIGS / "scale_32.yaml").read_text())
+    raw["fleet"]["count"] = 6
+    raw["fleet"]["start"]["radius_m"] = 15
+    raw["duration_s"] = 40
+    f = tmp_path / "six.yaml"
+    f.write_text(yaml.safe_dump(raw, sort_keys=False))
+    run = tmp_path / "run"
+    r = fleetctl("mission", str(f), "--speedup", "5", "--boats-per-process", "3", "--zenoh-topology", topology, "--out", str(run))
+    s = json.loads((run / "summary.json").read_text())
+    assert r.returncode in (0, 1), r.stderr[-2000:]
+    assert s["collisions"] == 0 and not s["lost_boats"], s["failures"]
+    assert {p["name"] for p in s["processes"]} == {"vehicle-sim 1-3", "vehicle-sim 4-6", "agent 1-3", "agent 4-6"}
+    assert s["network"]["delivered"] == s["network"]["sent"] > 0
+    assert 9.0 <= s["setpoints"]["rate_hz"] <= 10.5
+    for i in range(1, 7):  # every boat keeps its own recordings
+        assert (run / f"vehicle_{i}.tlog").stat().st_size > 10_000
+        st = json.loads((run / f"vehicle_{i}.stats.json").read_text())
+        assert st["boats_in_process"] == 3 and st["setpoints_accepted"] > 100
+    assert_all_reaped(s)
+    assert fleetctl("simulate", str(f), "--out", str(tmp_path / "sim")).returncode in (0, 1)
+    th, ch = centroid_track(run)
+    ts, cs = centroid_track(tmp_path / "sim")
+    import numpy as np
+
+    t = th[(th >= ts[0]) & (th <= min(th[-1], ts[-1]))]
+    d = np.stack([np.interp(t, th, ch[:, k]) - np.interp(t, ts, cs[:, k]) for k in range(2)], 1)
+    assert float(np.sqrt(np.mean(np.sum(d**2, 1)))) < 1.5
+
+
+def test_faults_need_one_boat_per_process(tmp_path: Path) -> None:
+    raw = yaml.safe_load((CONFIGS / "scale_32.yaml").read_text())
+    raw["faults"] = [{"at_s": 5, "kill_agent": 2}]
+    f = tmp_path / "f.yaml"
+    f.write_text(yaml.safe_dump(raw, sort_keys=False))
+    r = fleetctl("mission", str(f), "--boats-per-process", "4", "--out", str(tmp_path / "run"))
+    assert r.returncode == 2 and "faults" in r.stderr
