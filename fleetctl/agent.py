@@ -183,7 +183,9 @@ class Agent:
             self.phase = self._resume_phase
             self.log.append(f"{now:.2f} autopilot back")
         nbrs = link.neighbours()
-        flying = self.phase == "flying"
+        # the supervisor's go carries a mission start a little ahead, so that every boat
+        # starts at the same instant of the fleet clock rather than when the command arrives
+        flying = self.phase == "flying" and (self.t0_s is None or now >= self.t0_s)
         if ok:
             own = ap.own
             assert own is not None

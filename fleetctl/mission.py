@@ -44,6 +44,7 @@ SAMPLE_S = 0.1  # emulated: the recording grid of telemetry.csv and the metrics
 LOST_AFTER_S = 3.0  # emulated: a boat whose agent or autopilot is silent this long is lost
 READY_TIMEOUT_WALL_S = 30.0
 ACK_TIMEOUT_WALL_S = 5.0
+GO_LEAD_WALL_S = 0.3  # the mission starts this long after the go is sent
 
 
 @dataclass
@@ -345,7 +346,9 @@ class Supervisor:
         bad = {v: a for v, a in acks.items() if a is None or not a.ok}
         if bad:
             raise MissionError("arming failed: " + "; ".join(f"boat {v}: {'no answer' if a is None else a.detail}" for v, a in bad.items()))
-        self.t0_s = self.clock.now_s()
+        # start a moment ahead (0.3 s of wall time) so the go reaches every agent first and all
+        # boats start on the same tick of the fleet clock, as the batch simulator's do
+        self.t0_s = self.clock.now_s() + GO_LEAD_WALL_S * self.speedup
         acks = self.send(vids, "go", t0_s=self.t0_s)
         missing = [v for v, a in acks.items() if a is None or not a.ok]
         if missing:
