@@ -42,7 +42,7 @@ from comms.link import state_key  # noqa: E402
 from comms.mavlink import setup_signing  # noqa: E402
 from comms.payload import FLAG_GUIDED, PayloadError, StateMsg, decode, encode  # noqa: E402
 from comms.zenoh_config import fleet_config  # noqa: E402
-from fleetctl.fleet_protocol import telemetry_key  # noqa: E402
+from fleetctl.fleet_protocol import Telemetry, telemetry_key  # noqa: E402
 
 FAKE_ID = 9
 FAKE_OFFSET_M = (0.0, 20.0)  # (North, East) from the fleet's centroid
@@ -105,8 +105,13 @@ class Rogue:
 
     def on_telemetry(self, sample: zenoh.Sample) -> None:
         vid = int(str(sample.key_expr).rsplit("/", 1)[-1])
+        t = Telemetry.decode(sample.payload.to_bytes())
+        if t is None:
+            return
+        # when the agent ticked (its own stamp on the fleet clock), not when this busy process
+        # got round to reading it: the flood loop here must not count against the agents
         with self.lock:
-            self.ticks.setdefault(vid, []).append(time.time())
+            self.ticks.setdefault(vid, []).append(self.epoch + t.t_s / self.speedup)
 
     # ---------------------------------------------------------------- attacks
     def publish_fake(self, seq: int) -> None:

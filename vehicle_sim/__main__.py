@@ -138,6 +138,18 @@ def stats_extra(speedup: float, wall0: float, loop_stats: LoopStats, tlog: Tlog 
     }
 
 
+def stop_on_signals() -> dict[str, bool]:
+    """SIGINT and SIGTERM set ``["flag"]``: the loop finishes its step, flushes and exits 0."""
+    stop = {"flag": False}
+
+    def on_signal(signum: int, frame: object) -> None:
+        stop["flag"] = True
+
+    signal.signal(signal.SIGINT, on_signal)
+    signal.signal(signal.SIGTERM, on_signal)
+    return stop
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
@@ -146,13 +158,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"vehicle-sim: error: {exc}", file=sys.stderr, flush=True)
         return 2
 
-    stop = {"flag": False}
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop["flag"] = True
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = stop_on_signals()
 
     addresses = [e.address for e in endpoints]
     if args.ready_file:  # before the READY line, so whoever reads that line finds the file

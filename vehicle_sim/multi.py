@@ -17,7 +17,6 @@ taken from the first boat. Prints one line, flushed, once every endpoint listens
 
 from __future__ import annotations
 
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -25,7 +24,7 @@ from typing import Sequence
 
 from missionfile import ConfigError
 
-from .__main__ import UsageError, build, parser, stats_extra
+from .__main__ import UsageError, build, parser, stats_extra, stop_on_signals
 from .endpoint import Endpoint, MavlinkVehicle, Tlog, write_json_atomic
 from .sim_loop import LoopStats, Plant, run
 
@@ -113,13 +112,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         print(f"vehicle-sim: error: {exc}", file=sys.stderr, flush=True)
         return 2
 
-    stop = {"flag": False}
-
-    def on_signal(signum: int, frame: object) -> None:
-        stop["flag"] = True
-
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    stop = stop_on_signals()
     speedup = arg_sets[0].speedup
     loop_stats = LoopStats()
     fd_boat = {e.fileno(): b for b in boats for e in b.endpoints}
