@@ -29,7 +29,7 @@ from comms.link import EmulatedClock
 from comms.mavlink import free_udp_port
 from comms.zenoh_config import fleet_config, free_tcp_port
 from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, key_id, telemetry_key
-from fleetctl.guidance.swarm import algebraic_connectivity
+from fleetctl.guidance.swarm import algebraic_connectivity, pair_distances
 from fleetctl.launch import Layout, launch_groups, resolve_topology, share_group_endpoints
 from fleetctl.report.plots import plot_network, plot_profiles, plot_trajectory
 from fleetctl.report.run_folder import write_summary, write_telemetry
@@ -401,13 +401,17 @@ class Supervisor:
                 self.lost.discard(vid)
                 self.event("rejoined", vid)
 
-    def fleet_done(self) -> bool:
+    def fleet_view(self) -> tuple[list[Telemetry], np.ndarray, float]:
+        """The boats in the fleet now: their latest telemetry, positions ``(m, 2)`` and the
+        furthest target s any of them holds."""
         with self.recorder.lock:
             latest = [t for v, t in self.recorder.latest.items() if v not in self.lost]
-        if not latest:
-            return False
+        pts = np.array([(t.x_m, t.y_m) for t in latest if math.isfinite(t.x_m)]).reshape(-1, 2)
         s = max((t.s_m for t in latest if math.isfinite(t.s_m)), default=0.0)
-        pts = np.array([(t.x_m, t.y_m) for t in latest if math.isfinite(t.x_m)])
+        return latest, pts, s
+
+    def fleet_done(self) -> bool:
+        _, pts, s = self.fleet_view()
         if s < self.path.length_m - 1e-6 or len(pts) == 0:
             return False
         end = self.path.position(self.path.length_m)
@@ -443,16 +447,10 @@ class Supervisor:
         self.event("interrupted", detail="stopped before the end; every boat put in HOLD")
 
     def status(self) -> dict[str, Any]:
-        with self.recorder.lock:
-            latest = {v: t for v, t in self.recorder.latest.items() if v not in self.lost}
-        pts = np.array([(t.x_m, t.y_m) for t in latest.values() if math.isfinite(t.x_m)])
-        s = max((t.s_m for t in latest.values() if math.isfinite(t.s_m)), default=0.0)
+        latest, pts, s = self.fleet_view()
         xt = float(self.path.cross_track(pts.mean(axis=0))) if len(pts) else math.nan
-        dmin = math.nan
-        if len(pts) > 1:
-            d = np.hypot(*(pts[:, None, :] - pts[None, :, :]).transpose(2, 0, 1))
-            dmin = float(d[np.triu_indices(len(pts), 1)].min())
-        heard = [len(t.heard) / max(self.mission.count - 1, 1) for t in latest.values()]
+        dmin = float(pair_distances(pts[:, 0], pts[:, 1]).min()) if len(pts) > 1 else math.nan
+        heard = [len(t.heard) / max(self.mission.count - 1, 1) for t in latest]
         return {
             "t_s": self.mission_time(), "progress": s / self.path.length_m, "cross_track_m": xt, "min_distance_m": dmin,
             "link_quality": float(np.mean(heard)) if heard else math.nan, "alive": len(latest), "count": self.mission.count,

@@ -48,11 +48,7 @@ def plot_trajectory(out: FsPath, positions_m: np.ndarray, path: Path, title: str
     ax.grid(True, alpha=0.3)
     ax.set_title(title)
     ax.legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    dest = out / "trajectory.png"
-    fig.savefig(dest, dpi=110)
-    plt.close(fig)
-    return dest
+    return _save(fig, out / "trajectory.png", dpi=110)
 
 
 def plot_profiles(
@@ -88,9 +84,12 @@ def plot_profiles(
     if n > rows:
         axes[0, 1].set_title(f"(first {rows} of {n} boats)", fontsize=8)
     fig.suptitle(title)
+    return _save(fig, out / "profiles.png")
+
+
+def _save(fig: plt.Figure, dest: FsPath, dpi: int = 100) -> FsPath:
     fig.tight_layout()
-    dest = out / "profiles.png"
-    fig.savefig(dest, dpi=100)
+    fig.savefig(dest, dpi=dpi)
     plt.close(fig)
     return dest
 
@@ -123,8 +122,4 @@ def plot_network(
     a2.set_xlabel("time [s]")
     a2.grid(True, alpha=0.3)
     fig.suptitle(title)
-    fig.tight_layout()
-    dest = out / "network.png"
-    fig.savefig(dest, dpi=100)
-    plt.close(fig)
-    return dest
+    return _save(fig, out / "network.png")

@@ -12,7 +12,7 @@ from typing import Any
 import numpy as np
 
 from fleetctl.guidance.paths import Path
-from fleetctl.guidance.swarm import pairwise
+from fleetctl.guidance.swarm import pairs_entered, pairwise
 
 CONVERGED_M = 1.0  # |cross-track| below this counts as on the path (SPEC.md)
 
@@ -29,9 +29,10 @@ def convergence_time(t_s: np.ndarray, cross_track_m: np.ndarray, tol_m: float = 
 def count_collisions(d_pairs: np.ndarray, eta_m: float) -> int:
     """Entries of any pair into d ≤ 2η over a ``(T, P)`` series of pair distances (a pair already
     inside at the first sample counts once)."""
-    inside = d_pairs <= 2 * eta_m
-    entries = inside[1:] & ~inside[:-1]
-    return int(entries.sum() + inside[0].sum()) if len(inside) else 0
+    if len(d_pairs) == 0:
+        return 0
+    # the simulator's own definition, applied between consecutive samples
+    return int(pairs_entered(d_pairs[:-1], d_pairs[1:], eta_m).sum() + (d_pairs[0] <= 2 * eta_m).sum())
 
 
 def fleet_metrics(
