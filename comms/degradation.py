@@ -58,6 +58,20 @@ __all__ = [
 ]
 
 
+def degrades(net: NetworkParams) -> bool:
+    """Whether a mission's ``network:`` section can keep a state from a neighbour (latency and
+    jitter only delay it: the batch simulator does not model them)."""
+    return bool(net.dropout or net.burst or net.range_m is not None or net.partitions or any(
+        link.dropout or link.burst for link in net.links))
+
+
+def passes_all(net: NetworkParams) -> bool:
+    """Whether the model delivers every message at once (no loss, no delay on any link): then a
+    receiver skips it, a fleet of 64 boats hands ≈ 40,000 states a second to its links."""
+    return not degrades(net) and not (net.latency_ms or net.jitter_ms or any(
+        link.latency_ms or link.jitter_ms for link in net.links))
+
+
 class Cause(IntEnum):
     """Why a message was not delivered (``DELIVERED`` = it was). ``SELF``: a mask's diagonal."""
 

@@ -47,7 +47,7 @@ import zenoh
 from missionfile.schema import NetworkParams
 
 from .auth import DEFAULT_WINDOW_S, StateAuthenticator
-from .degradation import LatencyHistogram, LinkModel, LinkStats, network_summary
+from .degradation import LatencyHistogram, LinkModel, LinkStats, network_summary, passes_all
 from .payload import PayloadError, StateMsg, decode, encode
 from .zenoh_config import fleet_config
 
@@ -57,7 +57,9 @@ __all__ = [
     "FleetLink",
     "LinkEvent",
     "Neighbour",
+    "SharedReceiver",
     "alive_key",
+    "decode_state",
     "state_key",
 ]
 
@@ -67,6 +69,15 @@ KEY_ROOT = "usvfleet"
 def state_key(fleet: str, vehicle_id: int | str) -> str:
     """``usvfleet/<fleet>/state/<id>`` (``"*"`` as id for a subscription to all)."""
     return f"{KEY_ROOT}/{fleet}/state/{vehicle_id}"
+
+
+def decode_state(buf: bytes, key_expr: str) -> StateMsg:
+    """The state in ``buf``, published on ``key_expr``; raises :class:`PayloadError` (with its
+    reason) for a malformed payload or one whose id is not the key expression's."""
+    msg, _trailer = decode(buf)
+    if key_expr.rsplit("/", 1)[-1] != str(msg.vehicle_id):
+        raise PayloadError("id_mismatch", "payload id differs from the key expression's")
+    return msg
 
 
 def alive_key(fleet: str, vehicle_id: int | str) -> str:
@@ -176,7 +187,8 @@ class FleetLink:
         self.fleet = fleet
         self.network = network
         self.clock = clock if clock is not None else EmulatedClock(speedup=speedup)
-        self.model = LinkModel(network, network.seed if network.seed is not None else seed) if degrade else None
+        # a network section that neither drops nor delays anything: no model to run per message
+        self.model = LinkModel(network, network.seed if network.seed is not None else seed) if degrade and not passes_all(network) else None
         self.invalid: Counter = Counter()  # dropped payloads by reason (short, version, ...)
         self._auth = StateAuthenticator(fleet_key, fleet, auth_window_s) if fleet_key is not None else None
         self._lock = threading.Lock()
@@ -285,15 +297,9 @@ class FleetLink:
 
     def receive(self, buf: bytes, key_expr: str, arrival: float) -> None:
         """One state message ``buf`` as it came off the network on ``key_expr`` at wall time
-        ``arrival``: validated, authenticated, degraded, delivered (Zenoh's thread, or the shared
-        subscriber of a process holding several boats)."""
-        try:
-            msg, _trailer = decode(buf)
-            if key_expr.rsplit("/", 1)[-1] != str(msg.vehicle_id):
-                raise PayloadError("id_mismatch", "payload id differs from the key expression's")
-        except PayloadError as exc:
-            with self._lock:
-                self.invalid[exc.reason] += 1
+        ``arrival``: validated, authenticated, degraded, delivered (Zenoh's thread)."""
+        msg = self.validate(buf, key_expr)
+        if msg is None:
             return
         with self._lock:
             if self._closed:
@@ -304,25 +310,47 @@ class FleetLink:
                 if why is not None:
                     self.invalid[why] += 1
                     return
-            if msg.vehicle_id == self.vehicle_id:
-                return
-            peer = self._peer(msg.vehicle_id)
-            self._count_sent(peer, msg.seq)
-            peer.stats.arrived += 1
-            own = self._own_xy
-            distance = 0.0 if own is None else math.hypot(msg.x_m - own[0], msg.y_m - own[1])
-            if self.model is None:
-                self._deliver(peer, msg, arrival)
-                return
-            verdict = self.model.decide(msg.vehicle_id, self.vehicle_id, msg.t_s - self.t0_s, distance)
-            if not verdict.delivered:
-                peer.stats.dropped[verdict.cause.label] += 1
-            elif verdict.delay_ms <= 0.0:
-                self._deliver(peer, msg, arrival)
-            else:
-                release = arrival + verdict.delay_ms / 1000.0 / self.clock.speedup
-                heapq.heappush(self._pending, (release, next(self._tiebreak), msg))
-                self._wake.notify()
+            self._accept_locked(msg, arrival)
+
+    def validate(self, buf: bytes, key_expr: str) -> StateMsg | None:
+        """The decoded state, or None (counted in :attr:`invalid` by reason)."""
+        try:
+            return decode_state(buf, key_expr)
+        except PayloadError as exc:
+            self.count_invalid(exc.reason)
+            return None
+
+    def count_invalid(self, reason: str) -> None:
+        with self._lock:
+            self.invalid[reason] += 1
+
+    def accept(self, msg: StateMsg, arrival: float) -> None:
+        """A state already validated and authenticated by the caller (:class:`SharedReceiver`,
+        which does both once per session for all its boats): degraded and delivered."""
+        with self._lock:
+            if not self._closed:
+                self._accept_locked(msg, arrival)
+
+    def _accept_locked(self, msg: StateMsg, arrival: float) -> None:
+        if msg.vehicle_id == self.vehicle_id:
+            return
+        peer = self._peer(msg.vehicle_id)
+        self._count_sent(peer, msg.seq)
+        peer.stats.arrived += 1
+        if self.model is None:
+            self._deliver(peer, msg, arrival)
+            return
+        own = self._own_xy
+        distance = 0.0 if own is None else math.hypot(msg.x_m - own[0], msg.y_m - own[1])
+        verdict = self.model.decide(msg.vehicle_id, self.vehicle_id, msg.t_s - self.t0_s, distance)
+        if not verdict.delivered:
+            peer.stats.dropped[verdict.cause.label] += 1
+        elif verdict.delay_ms <= 0.0:
+            self._deliver(peer, msg, arrival)
+        else:
+            release = arrival + verdict.delay_ms / 1000.0 / self.clock.speedup
+            heapq.heappush(self._pending, (release, next(self._tiebreak), msg))
+            self._wake.notify()
 
     @staticmethod
     def _count_sent(peer: _Peer, seq: int) -> None:
@@ -449,3 +477,57 @@ class FleetLink:
         self._entities.clear()
         if self._owns_session:
             self._session.close()
+
+
+class SharedReceiver:
+    """One ``state/*`` subscriber for the links of several boats that share a Zenoh session
+    (links made with ``session=..., subscribe_states=False``).
+
+    Each message is decoded, and its MAC and freshness checked, once for all of them; then
+    every link runs its own degradation model and bookkeeping (:meth:`FleetLink.accept`). A
+    rejected message is counted on every link, as if each had received it alone.
+    fleet_key / window_s: as the links' (None: unauthenticated fleet).
+    """
+
+    def __init__(
+        self,
+        session: zenoh.Session,
+        fleet: str,
+        links: Sequence[FleetLink],
+        *,
+        clock: EmulatedClock,
+        fleet_key: bytes | None = None,
+        window_s: float = DEFAULT_WINDOW_S,
+    ) -> None:
+        self.links = list(links)
+        self.clock = clock
+        self._auth = StateAuthenticator(fleet_key, fleet, window_s) if fleet_key is not None else None
+        self._auth_lock = threading.Lock()
+        self._sub = session.declare_subscriber(state_key(fleet, "*"), self._on_state)
+
+    def _reject(self, reason: str) -> None:
+        for link in self.links:
+            link.count_invalid(reason)
+
+    def _on_state(self, sample: zenoh.Sample) -> None:
+        arrival = time.time()
+        buf = sample.payload.to_bytes()
+        try:
+            msg = decode_state(buf, str(sample.key_expr))
+        except PayloadError as exc:
+            self._reject(exc.reason)
+            return
+        if self._auth is not None:
+            with self._auth_lock:
+                why = self._auth.check(buf, msg.vehicle_id, msg.seq, msg.t_s, self.clock.now_s())
+            if why is not None:
+                self._reject(why)
+                return
+        for link in self.links:
+            link.accept(msg, arrival)
+
+    def close(self) -> None:
+        try:
+            self._sub.undeclare()
+        except Exception:  # noqa: BLE001 - closing goes on
+            pass

@@ -46,8 +46,10 @@ from missionfile import Mission
 
 # ATTITUDE, GPS_RAW_INT, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS: not read by the agent
 UNREAD_STREAMS = (30, 24, 32, 74, 1)
+OWN_ROW = np.array([0])  # this boat's index in its own view (itself first, then the neighbours)
 AUTOPILOT_STALE_S = 1.5  # emulated: an own position older than this is not steered on
-LINK_STATS_EVERY_S = 2.0  # emulated: how often the link statistics ride along the telemetry
+LINK_STATS_EVERY_S = 2.0  # emulated: how often the link statistics ride along the telemetry,
+LINK_STATS_BOATS = 16  # ... stretched by n / this for bigger fleets (their size grows with n)
 
 
 @dataclass(frozen=True)
@@ -106,11 +108,12 @@ class Agent:
         self._stop = threading.Event()
         self._last_rearm_s = -math.inf
         self._resume_phase = "ready"
-        self._last_stats_s = -math.inf
+        self._last_stats_slot = -1
         self._done_seqs: dict[int, Ack] = {}
         self.log: list[str] = []
         self.ap = AutopilotLink(cfg.mavlink, cfg.boat, m.home, signing_key=cfg.signing_key, speedup=cfg.speedup)
         self.link: FleetLink | None = None
+        self.fleet_key: bytes | None = None  # set by open(): the config's or the mission's key file
         self._cmd_sub: Any = None
         self._ack_pub: Any = None
         self._tel_pub: Any = None
@@ -118,10 +121,11 @@ class Agent:
     # ------------------------------------------------------------------ set-up / tear-down
     def open(self) -> None:
         cfg = self.cfg
+        self.fleet_key = cfg.fleet_key or mission_fleet_key(self.mission)
         self.link = FleetLink(
             cfg.boat, fleet=cfg.fleet, network=self.mission.network, seed=self.mission.seed, clock=self.clock,
             listen=cfg.listen, connect=cfg.connect, mode=cfg.zenoh_mode, zenoh_overrides=cfg.zenoh_overrides, degrade=cfg.degrade,
-            fleet_key=cfg.fleet_key or mission_fleet_key(self.mission), auth_window_s=self.mission.security.fleet_time_window_s,
+            fleet_key=self.fleet_key, auth_window_s=self.mission.security.fleet_time_window_s,
             session=self._shared_session, subscribe_states=self._shared_session is None,
         )
         session = self.link._session  # one Zenoh session per boat carries both protocols
@@ -238,6 +242,7 @@ class Agent:
         self.s = 0.0 if s is None else s
         cmd = guidance_command(
             np.asarray(pos), np.asarray(vel), np.asarray(self.s), self.path, self.mission.swarm, self.mission.guidance, follow=self.follow,
+            rows=OWN_ROW,  # the swarm term of this boat only: O(n), not the O(n²) of everyone's
         )
         self.speed_ref = float(cmd.speed_mps[0])
         self.heading_ref = float(cmd.heading_rad[0])
@@ -304,8 +309,12 @@ class Agent:
     def _report(self, now: float) -> None:
         own = self.ap.own
         link_stats: dict[str, Any] = {}
-        if now - self._last_stats_s >= LINK_STATS_EVERY_S and self.link is not None:
-            self._last_stats_s = now
+        every_s = LINK_STATS_EVERY_S * max(1.0, self.mission.count / LINK_STATS_BOATS)
+        # each boat in its own slot of the period: the boats of one process do not all copy
+        # their statistics (n links each) in the same tick
+        slot = math.floor(now / every_s + (self.cfg.boat % LINK_STATS_BOATS) / LINK_STATS_BOATS)
+        if slot != self._last_stats_slot and self.link is not None:
+            self._last_stats_slot = slot
             link_stats = self.link.stats_dict()
         age = math.inf if own is None else (time.time() - own.received_wall_s) * self.cfg.speedup
         t = Telemetry(

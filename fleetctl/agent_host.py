@@ -7,9 +7,10 @@ a process share
 - one Zenoh session (the first boat's ``--zenoh-*`` options, with every boat's listen and
   connect endpoints): a process is one participant of the fleet network however many boats it
   holds, so the mesh (or the router's client count) grows with processes, not boats;
-- one subscriber to ``state/*``, which hands each state to every local boat's
-  :class:`comms.link.FleetLink` (:meth:`~comms.link.FleetLink.receive`): one Zenoh callback per
-  message and process instead of one per message and boat;
+- one subscriber to ``state/*`` (:class:`comms.link.SharedReceiver`), which decodes and
+  authenticates each state once and hands it to every local boat's
+  :class:`comms.link.FleetLink`: one Zenoh callback and one MAC check per message and process
+  instead of one per message and boat;
 - one loop (:func:`tick_loop`): a ``select()`` over every boat's MAVLink socket.
 
 The tick is driven by the autopilot: an agent ticks as soon as a new GLOBAL_POSITION_INT has
@@ -20,6 +21,7 @@ tick's own computing time instead of up to a period later; without one it ticks 
 
 from __future__ import annotations
 
+import gc
 import select
 import signal
 import sys
@@ -31,7 +33,7 @@ from typing import TYPE_CHECKING, Sequence
 
 import zenoh
 
-from comms.link import state_key
+from comms.link import SharedReceiver
 from comms.zenoh_config import fleet_config
 from vehicle_sim.multi import SEPARATOR, split_groups  # noqa: F401  (one grammar for both kinds of process)
 
@@ -64,6 +66,10 @@ def tick_loop(agents: Sequence["Agent"], stop: threading.Event) -> None:
     ``stop``: set by a signal handler or by a ``quit`` command (each agent's own stop event is
     also honoured: an agent that was told to quit stops ticking, the others go on).
     """
+    # what start-up allocated (pymavlink's dialect, numpy, zenoh, the mission) lives as long as
+    # the process: keep it out of the collector, whose full pass over it took ≈ 30 ms, a stall
+    # of every boat of the process at once (docs/benchmarks.md, "Scale")
+    gc.freeze()
     dues = [_Due() for _ in agents]
     fd_index = {a.ap.mav.fd: k for k, a in enumerate(agents) if getattr(a.ap.mav, "fd", None) is not None}
     while not stop.is_set():
@@ -92,27 +98,6 @@ def tick_loop(agents: Sequence["Agent"], stop: threading.Event) -> None:
                 d.last_tick_wall = now
                 a.tick()
                 d.last_boot_ms = a.ap.own.time_boot_ms if a.ap.own is not None else -1
-
-
-class SharedStates:
-    """One ``state/*`` subscriber of a process, feeding every local boat's link."""
-
-    def __init__(self, session: zenoh.Session, fleet: str, agents: Sequence["Agent"]) -> None:
-        self.agents = list(agents)
-        self._sub = session.declare_subscriber(state_key(fleet, "*"), self._on_state)
-
-    def _on_state(self, sample: zenoh.Sample) -> None:
-        arrival = time.time()
-        buf, key = sample.payload.to_bytes(), str(sample.key_expr)
-        for a in self.agents:
-            if a.link is not None:
-                a.link.receive(buf, key, arrival)
-
-    def close(self) -> None:
-        try:
-            self._sub.undeclare()
-        except Exception:  # noqa: BLE001 - closing goes on
-            pass
 
 
 def shared_session(cfgs: Sequence["AgentConfig"]) -> zenoh.Session:
@@ -146,11 +131,15 @@ def run_agents(cfgs: Sequence["AgentConfig"], stats_files: Sequence[FsPath | Non
     signal.signal(signal.SIGINT, _signal)
     session = shared_session(cfgs)
     agents = [Agent(c, session=session) for c in cfgs]
-    shared: SharedStates | None = None
+    shared: SharedReceiver | None = None
     try:
         for a in agents:
             a.open()
-        shared = SharedStates(session, cfgs[0].fleet, agents)
+        first = agents[0]
+        shared = SharedReceiver(
+            session, cfgs[0].fleet, [a.link for a in agents if a.link is not None], clock=first.clock,
+            fleet_key=first.fleet_key, window_s=first.mission.security.fleet_time_window_s,
+        )
         print(f"AGENT {','.join(str(c.boat) for c in cfgs)} READY", flush=True)
         tick_loop(agents, stop)
     finally:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import json
 import math
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
 from comms.link import KEY_ROOT
@@ -111,7 +111,8 @@ class Telemetry:
     link: dict[str, Any] = field(default_factory=dict)  # FleetLink.stats_dict(), every few seconds
 
     def encode(self) -> bytes:
-        d = asdict(self)
+        # shallow (not dataclasses.asdict, which deep-copies the link statistics every tick)
+        d = {f.name: getattr(self, f.name) for f in fields(self)}
         return json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}).encode()
 
     @staticmethod

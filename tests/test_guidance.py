@@ -100,3 +100,19 @@ def test_feasibility_check_on_arcs() -> None:
     tight = check(m, paths.arc((0, 0), 0.99 / limit, 0, 1.0))
     assert wide.feasible and not tight.feasible
     assert tight.limit_per_m == pytest.approx(limit)
+
+
+@pytest.mark.parametrize("centroid_velocity", ["measured", "commanded"])
+def test_command_rows_select_the_same_setpoints(centroid_velocity: str) -> None:
+    """rows=[0] (what an agent asks for) gives row 0 of the whole fleet's command."""
+    rng = np.random.default_rng(9)
+    x = rng.uniform(-10, 10, (6, 2))
+    v = rng.uniform(-1, 1, (6, 2))
+    path = paths.line((0.0, 0.0), (0.0, 50.0))
+    sw, gd = SwarmParams(range_m=9.0), GuidanceParams(centroid_velocity=centroid_velocity)
+    full = command(x, v, np.asarray(3.0), path, sw, gd)
+    one = command(x, v, np.asarray(3.0), path, sw, gd, rows=np.array([0]))
+    assert one.speed_mps.shape == (1,)
+    np.testing.assert_allclose(one.speed_mps[0], full.speed_mps[0], atol=1e-12)
+    np.testing.assert_allclose(one.heading_rad[0], full.heading_rad[0], atol=1e-12)
+    np.testing.assert_allclose(one.target.s_dot_mps, full.target.s_dot_mps, atol=1e-12)

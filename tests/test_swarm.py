@@ -118,3 +118,18 @@ def test_algebraic_connectivity() -> None:
     split = np.zeros((4, 4), bool)
     split[0, 1] = split[1, 0] = split[2, 3] = split[3, 2] = True
     assert algebraic_connectivity(split) == pytest.approx(0.0, abs=1e-12)
+
+
+@pytest.mark.parametrize("range_m", [None, 12.0])
+def test_rows_are_the_same_law_as_the_whole_fleet(range_m: float | None) -> None:
+    """An agent computes only its own row (rows=[k]); it must be that row of the fleet's sum,
+    with range and an adjacency mask, batched or not."""
+    rng = np.random.default_rng(5)
+    x = rng.uniform(-15, 15, (3, 9, 2))
+    adj = rng.random((3, 9, 9)) > 0.2
+    p = SwarmParams(inner="barrier", range_m=range_m)
+    full = interaction_sum(x, p, adj)
+    for k in (0, 4, 8):
+        np.testing.assert_allclose(interaction_sum(x, p, adj, rows=np.array([k]))[..., 0, :], full[..., k, :], atol=1e-12)
+    rows = np.array([2, 7])
+    np.testing.assert_allclose(swarm_velocity(x, p, adj, rows), swarm_velocity(x, p, adj)[..., rows, :], atol=1e-12)

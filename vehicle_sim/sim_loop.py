@@ -11,6 +11,7 @@ the message is handled then.
 
 from __future__ import annotations
 
+import gc
 import select
 import time
 from dataclasses import dataclass, field
@@ -123,6 +124,10 @@ def run(
     the deadline is recorded in ``max_lag_s``.
     """
     st = stats or LoopStats()
+    # everything allocated at start-up (pymavlink's dialect, numpy, the config) lives as long as
+    # the process: keep it out of the collector, whose full pass over it took ≈ 30 ms, a stall
+    # of every boat of the process at once
+    gc.freeze()
     dt = plant.dt_s
     k0 = plant.k
     start = time.monotonic()

@@ -41,6 +41,7 @@ def command(
     mask: np.ndarray | None = None,
     present: np.ndarray | None = None,
     follow: bool = True,
+    rows: np.ndarray | None = None,
 ) -> Command:
     """The whole law for boats ``(..., n, 2)`` with velocities ``(..., n, 2)`` and target s ``(...)``.
 
@@ -48,6 +49,9 @@ def command(
     part in the centroid (an agent's view: itself and the neighbours it hears; default all).
     The forward-motion constraint (eq. 30) holds because the mission parser enforces
     k < u*, so ‖us_i‖ < k < ‖ug‖.
+
+    ``rows (m,)``: compute the boats' setpoints only for these (an agent: ``[0]``, itself); the
+    centroid still takes every present boat. Speeds, headings, velocities are then ``(..., m)``.
     """
     if present is None:
         w = np.ones(positions_m.shape[:-1])
@@ -55,17 +59,21 @@ def command(
         w = present.astype(float)
     count = np.maximum(w.sum(-1), 1.0)[..., None]
     centroid = (positions_m * w[..., None]).sum(-2) / count  # x̄, the barycentre of §III
-    us = swarm_velocity(positions_m, swarm, mask)  # eq. 14
     if guidance.centroid_velocity == "measured":
+        us = swarm_velocity(positions_m, swarm, mask, rows)  # eq. 14
         vbar = (velocities_mps * w[..., None]).sum(-2) / count
         law = target_law(path, s_m, centroid, vbar, guidance, follow)
     else:
         # commanded: ψ* does not depend on U or β, so the centroid's commanded velocity
-        # mean(us) + ug can be formed first and fed back into eq. 24 without a loop
+        # mean(us) + ug can be formed first and fed back into eq. 24 without a loop; it needs
+        # every boat's us, so here ``rows`` only selects the output
+        us = swarm_velocity(positions_m, swarm, mask)  # eq. 14
         law0 = target_law(path, s_m, centroid, np.zeros_like(centroid), guidance, follow)
         ug0 = guidance_velocity(law0.psi_star_rad, guidance.speed_mps)
         vbar = (us * w[..., None]).sum(-2) / count + ug0
         law = target_law(path, s_m, centroid, vbar, guidance, follow)
+        if rows is not None:
+            us = us[..., rows, :]
     ug = guidance_velocity(law.psi_star_rad, guidance.speed_mps)  # eq. 29
     v = us + ug[..., None, :]  # eq. 28
     speed, heading = to_setpoints(v)

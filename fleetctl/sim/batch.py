@@ -22,8 +22,8 @@ from fleetctl.guidance.combined import command
 from fleetctl.guidance.path_following import advance_target
 from fleetctl.guidance.paths import Path
 from fleetctl.guidance.swarm import pair_distances, pairs_entered
-from comms.degradation import BatchLinkModel
-from missionfile import Mission, NetworkParams
+from comms.degradation import BatchLinkModel, degrades
+from missionfile import Mission
 from vehicle_sim.disturbance import boat_keys, draw_disturbance
 from vehicle_sim.model import BoatState, heading, step
 
@@ -51,13 +51,6 @@ class BatchResult:
     final_s_m: np.ndarray  # (B,)
     final_positions_m: np.ndarray  # (B, n, 2) when the simulation stopped
     duration_s: float  # emulated time simulated
-
-
-def degrades(net: NetworkParams) -> bool:
-    """Whether a mission's ``network:`` section can keep a state from a neighbour (latency and
-    jitter only delay it: the batch simulator does not model them)."""
-    return bool(net.dropout or net.burst or net.range_m is not None or net.partitions or any(
-        link.dropout or link.burst for link in net.links))
 
 
 def path_for(mission: Mission) -> Path:
