@@ -317,12 +317,39 @@ class LatencyHistogram:
     OFFSET = 300  # 10**-3 ms = 1 µs
     N_BINS = 901
 
+    PENDING_MAX = 4096  # latencies kept before they are binned
+
     def __init__(self) -> None:
-        self.counts = np.zeros(self.N_BINS, dtype=np.int64)
+        self._counts = np.zeros(self.N_BINS, dtype=np.int64)
+        # add() only appends: a receiver calls it for every delivery (≈ 10,000 a second in a
+        # process of 16 boats of a 64-boat fleet), and binning them in one numpy call when the
+        # counts are read costs a fraction of binning each one
+        self._pending: list[float] = []
 
     def add(self, latency_ms: float) -> None:
-        k = 0 if latency_ms <= 1e-3 else math.floor(math.log10(latency_ms) * self.BINS_PER_DECADE) + self.OFFSET + 1
-        self.counts[min(max(k, 0), self.N_BINS - 1)] += 1
+        self._pending.append(latency_ms)
+        if len(self._pending) >= self.PENDING_MAX:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self._pending:
+            return
+        v, self._pending = np.asarray(self._pending, dtype=np.float64), []
+        with np.errstate(divide="ignore", invalid="ignore"):
+            k = np.floor(np.log10(v) * self.BINS_PER_DECADE) + self.OFFSET + 1
+        k = np.where(v <= 1e-3, 0, np.nan_to_num(k, nan=0.0))
+        np.add.at(self._counts, np.clip(k, 0, self.N_BINS - 1).astype(np.intp), 1)
+
+    @property
+    def counts(self) -> np.ndarray:
+        """Count per bin, ``(N_BINS,)`` int64 (everything added so far)."""
+        self._flush()
+        return self._counts
+
+    @counts.setter
+    def counts(self, value: np.ndarray) -> None:
+        self._pending = []
+        self._counts = value
 
     def merge(self, other: "LatencyHistogram") -> None:
         self.counts += other.counts
@@ -343,7 +370,8 @@ class LatencyHistogram:
 
     def to_dict(self) -> dict[str, int]:
         """Sparse ``{bin: count}`` (JSON-friendly)."""
-        return {str(k): int(c) for k, c in enumerate(self.counts) if c}
+        nz = np.flatnonzero(self.counts)  # not a Python loop over all 901 bins: this rides along telemetry
+        return dict(zip(map(str, nz.tolist()), self.counts[nz].tolist()))
 
     @classmethod
     def from_dict(cls, d: dict[str, int]) -> "LatencyHistogram":

@@ -40,7 +40,7 @@ import time
 from collections import Counter
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any, Mapping, NamedTuple, Sequence
 
 import zenoh
 
@@ -100,9 +100,9 @@ class EmulatedClock:
         return (time.time() - self.epoch_wall_s) * self.speedup
 
 
-@dataclass(frozen=True)
-class Neighbour:
-    """The latest delivered state of another boat, as seen at ``now_s`` (emulated)."""
+class Neighbour(NamedTuple):
+    """The latest delivered state of another boat, as seen at ``now_s`` (emulated). A named
+    tuple: every agent builds one per neighbour per tick (64 × 64 × 10 a second at n = 64)."""
 
     state: StateMsg
     age_s: float  # now_s − state.t_s [emulated s]

@@ -49,7 +49,8 @@ UNREAD_STREAMS = (30, 24, 32, 74, 1)
 OWN_ROW = np.array([0])  # this boat's index in its own view (itself first, then the neighbours)
 AUTOPILOT_STALE_S = 1.5  # emulated: an own position older than this is not steered on
 LINK_STATS_EVERY_S = 2.0  # emulated: how often the link statistics ride along the telemetry,
-LINK_STATS_BOATS = 16  # ... stretched by n / this for bigger fleets (their size grows with n)
+LINK_STATS_BOATS = 8  # ... stretched by n / this for bigger fleets: they grow with n (≈ 7 ms and
+# 120 kB of JSON for 63 links), every 16 s at n = 64; the agents' stats files have the final ones
 
 
 @dataclass(frozen=True)
@@ -69,10 +70,13 @@ class AgentConfig:
     degrade: bool = True  # apply the mission's network model on receipt (off on real radios)
 
 
-def extrapolate(x: float, y: float, vn: float, ve: float, age_s: float) -> tuple[float, float]:
-    """Dead-reckon a reported position over its age (bounded: never more than 2 s)."""
-    a = min(max(age_s, 0.0), 2.0)
-    return x + vn * a, y + ve * a
+MAX_EXTRAPOLATION_S = 2.0  # emulated: a state is never dead-reckoned further than this
+
+
+def extrapolate_view(positions_m: np.ndarray, velocities_mps: np.ndarray, age_s: np.ndarray) -> np.ndarray:
+    """Dead-reckon reported positions ``(k, 2)`` by their velocities ``(k, 2)`` over their ages
+    ``(k,)`` [emulated s], each age bounded to [0, :data:`MAX_EXTRAPOLATION_S`]."""
+    return positions_m + velocities_mps * np.clip(age_s, 0.0, MAX_EXTRAPOLATION_S)[:, None]
 
 
 def reconcile_target(own_s: float | None, neighbour_s: list[float]) -> float | None:
@@ -222,26 +226,28 @@ class Agent:
                 except CommandFailed as exc:
                     self.log.append(f"{now:.2f} {exc}")
             return
-        own_age = (time.time() - own.received_wall_s) * self.cfg.speedup
-        ids = [self.cfg.boat]
-        pos = [extrapolate(own.x_m, own.y_m, own.vn_mps, own.ve_mps, own_age)]
-        vel = [(own.vn_mps, own.ve_mps)]
-        s_est = []
-        for vid, nb in sorted(nbrs.items()):
+        wall = time.time()
+        own_age = (wall - own.received_wall_s) * self.cfg.speedup
+        ids = sorted(nbrs)
+        # own row first, then the neighbours: x, y, vn, ve, s, ṡ, guided, age [emulated s]
+        rows = [(own.x_m, own.y_m, own.vn_mps, own.ve_mps, 0.0, 0.0, 0.0, own_age)]
+        for vid in ids:
+            nb = nbrs[vid]
             st = nb.state
-            ids.append(vid)
-            pos.append(extrapolate(st.x_m, st.y_m, st.vn_mps, st.ve_mps, nb.age_s))
-            vel.append((st.vn_mps, st.ve_mps))
-            if st.flags & FLAG_GUIDED:
-                s_est.append(min(st.s_m + st.s_dot_mps * max(nb.age_s, 0.0), self.path.length_m))
+            rows.append((st.x_m, st.y_m, st.vn_mps, st.ve_mps, st.s_m, st.s_dot_mps, float(st.flags & FLAG_GUIDED), nb.age_s))
             if self._used_seq.get(vid) != st.seq:  # first use of this state
                 self._used_seq[vid] = st.seq
-                self.use_latency.add(max(0.0, time.time() - st.wall_s) * 1000.0 * self.cfg.speedup)
-        self.heard = tuple(ids[1:])
+                self.use_latency.add(max(0.0, wall - st.wall_s) * 1000.0 * self.cfg.speedup)
+        view = np.array(rows)
+        vel = view[:, 2:4]
+        pos = extrapolate_view(view[:, 0:2], vel, view[:, 7])
+        guided = view[1:, 6] > 0
+        s_est = np.minimum(view[1:, 4] + view[1:, 5] * np.maximum(view[1:, 7], 0.0), self.path.length_m)[guided].tolist()
+        self.heard = tuple(ids)
         s = reconcile_target(self.s, s_est)
         self.s = 0.0 if s is None else s
         cmd = guidance_command(
-            np.asarray(pos), np.asarray(vel), np.asarray(self.s), self.path, self.mission.swarm, self.mission.guidance, follow=self.follow,
+            pos, vel, np.asarray(self.s), self.path, self.mission.swarm, self.mission.guidance, follow=self.follow,
             rows=OWN_ROW,  # the swarm term of this boat only: O(n), not the O(n²) of everyone's
         )
         self.speed_ref = float(cmd.speed_mps[0])
@@ -253,12 +259,15 @@ class Agent:
 
     def _ready(self) -> None:
         self.phase = "ready"
-        # GLOBAL_POSITION_INT at twice the guidance rate: the swarm law is stiff (≈ 4 1/s near
-        # equilibrium) and every 50 ms of own-position age shows as formation jitter; at 1× the
-        # rate the HIL speeds oscillated twice as much as at 2× (docs/agent.md). A real Rover's
-        # SR stream rates are lower by default: this asks for what the agent needs.
+        # GLOBAL_POSITION_INT at the guidance rate: the tick follows each position
+        # (fleetctl.agent_host), so the setpoint answers a position ≈ 1 ms old. The swarm law is
+        # stiff (≈ 4 1/s near equilibrium) and own-position age shows as formation jitter; when
+        # ticks ran on their own period, 2× the rate halved it, but with position-driven ticks 2×
+        # only doubles the messages (exp2 at --speedup 5: speed-reference std 0.030 m/s at 2×,
+        # 0.028 at 1×; docs/agent.md). A real Rover's SR rates are lower by default: this asks
+        # for what the agent needs.
         try:
-            self.ap.set_message_interval(MSG_GLOBAL_POSITION_INT, 2 * self.mission.guidance.rate_hz)
+            self.ap.set_message_interval(MSG_GLOBAL_POSITION_INT, self.mission.guidance.rate_hz)
             # streams the agent never reads carry nothing new for it: off on its link only (a
             # ground station's endpoint keeps its own rates)
             for msg_id in UNREAD_STREAMS:

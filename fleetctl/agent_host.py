@@ -41,7 +41,7 @@ if TYPE_CHECKING:
     from fleetctl.agent import Agent, AgentConfig
 
 FALLBACK_PERIODS = 1.25  # without a new position, tick after this many periods
-MIN_PERIODS = 0.75  # never tick twice within this share of a period (positions come at 2× the rate)
+MIN_PERIODS = 0.75  # never tick twice within this share of a period (an autopilot may send positions faster)
 MAX_SELECT_WALL_S = 0.05  # wake at least this often to see a stop request
 
 

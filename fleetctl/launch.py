@@ -92,18 +92,39 @@ def _name(kind: str, boats: Sequence["BoatProcs"]) -> str:
     return f"{kind} {boats[0].vid}" if len(boats) == 1 else f"{kind} {boats[0].vid}-{boats[-1].vid}"
 
 
-def launch_groups(sup: "Supervisor") -> None:
-    """Start one emulator process and one agent process per group of boats."""
+def emulator_groups(sup: "Supervisor") -> list[list["BoatProcs"]]:
+    """The boats whose emulators one process holds (K consecutive ids; only boats we launch)."""
+    out = []
+    for group in groups_of(sorted(sup.boats), sup.boats_per_process):
+        emus = [sup.boats[v] for v in group if sup.boats[v].launch_emulator]
+        if emus:
+            out.append(emus)
+    return out
+
+
+def start_emulator_group(sup: "Supervisor", emus: Sequence["BoatProcs"]) -> None:
+    """One ``vehicle_sim.multi`` process for the emulators of ``emus`` (one boat: the plain one)."""
+    if len(emus) == 1:
+        sup.start_emulator(emus[0], sup.start_pose[emus[0].vid])
+        return
+    py = sys.executable
+    cmd = group_command([sup._emulator_cmd(b, sup.start_pose[b.vid]) for b in emus], [py, "-m", "vehicle_sim"], [py, "-m", "vehicle_sim.multi"])
+    p = sup._spawn(cmd, emulator_log(emus))
+    for b in emus:
+        b.emulator, b.emulator_starts = p, b.emulator_starts + 1
+    emus[0].history.append((_name("vehicle-sim", emus), p.pid))
+
+
+def emulator_log(emus: Sequence["BoatProcs"]) -> str:
+    """The log file (in the run folder's logs/) of the process holding the emulators ``emus``."""
+    return f"vehicle_{emus[0].vid}.log" if len(emus) == 1 else f"vehicles_{emus[0].vid}-{emus[-1].vid}.log"
+
+
+def launch_agent_groups(sup: "Supervisor") -> None:
+    """Start one agent process per group of K boats."""
     py = sys.executable
     for group in groups_of(sorted(sup.boats), sup.boats_per_process):
         boats = [sup.boats[v] for v in group]
-        emus = [b for b in boats if b.launch_emulator]
-        if emus:
-            cmd = group_command([sup._emulator_cmd(b, sup.start_pose[b.vid]) for b in emus], [py, "-m", "vehicle_sim"], [py, "-m", "vehicle_sim.multi"])
-            p = sup._spawn(cmd, f"vehicles_{emus[0].vid}-{emus[-1].vid}.log")
-            for b in emus:
-                b.emulator, b.emulator_starts = p, b.emulator_starts + 1
-            emus[0].history.append((_name("vehicle-sim", emus), p.pid))
         head = [py, "-m", "fleetctl", "agent"]
         p = sup._spawn(group_command([sup._agent_cmd(b) for b in boats], head, head), f"agents_{boats[0].vid}-{boats[-1].vid}.log")
         for b in boats:

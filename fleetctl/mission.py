@@ -30,7 +30,9 @@ from comms.mavlink import free_udp_port
 from comms.zenoh_config import fleet_config, free_tcp_port
 from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, key_id, telemetry_key
 from fleetctl.guidance.swarm import algebraic_connectivity, pair_distances
-from fleetctl.launch import Layout, launch_groups, resolve_topology, share_group_endpoints
+from fleetctl.launch import (
+    Layout, emulator_groups, emulator_log, launch_agent_groups, resolve_topology, share_group_endpoints, start_emulator_group,
+)
 from fleetctl.report.plots import plot_network, plot_profiles, plot_trajectory
 from fleetctl.report.run_folder import write_summary, write_telemetry
 from fleetctl.security import RunKeys, provision, security_summary
@@ -225,13 +227,45 @@ class Supervisor:
             return
         if self.boats_per_process > 1:
             share_group_endpoints(self)
-            launch_groups(self)
+        self.start_emulators_listening()
+        if self.boats_per_process > 1:
+            launch_agent_groups(self)
             return
         for b in self.boats.values():
-            if b.launch_emulator:
-                self.start_emulator(b, self.start_pose[b.vid])
-        for b in self.boats.values():
             self.start_agent(b)
+
+    def start_emulators_listening(self, attempts: int = 3) -> None:
+        """Start every emulator process and wait until each prints READY (it listens), before
+        any agent starts. A free port is only free when asked (``free_udp_port``): a process
+        that lost its port to someone else in between is started again on fresh ports."""
+        todo = emulator_groups(self)
+        for attempt in range(attempts):
+            for emus in todo:
+                start_emulator_group(self, emus)
+            end = time.time() + READY_TIMEOUT_WALL_S
+            waiting, lost = list(todo), []
+            while waiting and time.time() < end and not self._stop.is_set():
+                for emus in list(waiting):
+                    text = (self.out / "logs" / emulator_log(emus)).read_text(errors="replace")
+                    if "READY" in text.rsplit("vehicle-sim: error", 1)[-1] and emus[0].emulator.poll() is None:
+                        waiting.remove(emus)
+                    elif emus[0].emulator.poll() is not None:
+                        waiting.remove(emus)
+                        if "port in use" not in text or attempt == attempts - 1:
+                            raise MissionError(f"boat {emus[0].vid}: its vehicle-sim process exited with code "
+                                               f"{emus[0].emulator.returncode} at start (see {self.out / 'logs' / emulator_log(emus)})")
+                        lost.append(emus)
+                time.sleep(0.05)
+            if waiting:
+                raise MissionError(f"boats {[e[0].vid for e in waiting]}: vehicle-sim not listening after {READY_TIMEOUT_WALL_S:.0f} s")
+            if not lost:
+                return
+            for emus in lost:
+                for b in emus:
+                    b.mavlink = f"udpin:127.0.0.1:{free_udp_port()}"
+                self.log(f"boats {emus[0].vid}-{emus[-1].vid}: MAVLink port taken by another program, starting on fresh ports")
+            self.write_fleet_file()
+            todo = lost
 
     def write_fleet_file(self) -> None:
         """``fleet.json`` in the run folder at launch: how a tool joins this fleet while it flies

@@ -64,3 +64,37 @@ def test_faults_need_one_boat_per_process(tmp_path: Path) -> None:
     f.write_text(yaml.safe_dump(raw, sort_keys=False))
     r = fleetctl("mission", str(f), "--boats-per-process", "4", "--out", str(tmp_path / "run"))
     assert r.returncode == 2 and "faults" in r.stderr
+
+
+@pytest.mark.parametrize("per_process", [1, 2])
+def test_a_port_taken_between_asking_and_binding_is_replaced(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, per_process: int) -> None:
+    """The launcher asks the kernel for free UDP ports, then the emulators bind them; another
+    program may bind one in between. Here a real socket holds the first port handed out: that
+    emulator process fails to bind, is started again on fresh ports, and the fleet flies."""
+    import socket
+
+    import fleetctl.mission as mission_mod
+    from comms.mavlink import free_udp_port
+    from missionfile import load_mission
+
+    squatter = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    squatter.bind(("127.0.0.1", 0))
+    handed = iter([squatter.getsockname()[1]])
+    monkeypatch.setattr(mission_mod, "free_udp_port", lambda: next(handed, None) or free_udp_port())
+    raw = yaml.safe_load((CONFIGS / "scale_32.yaml").read_text())
+    raw["fleet"]["count"], raw["fleet"]["start"]["radius_m"], raw["duration_s"] = 2, 10, 6
+    f = tmp_path / "two.yaml"
+    f.write_text(yaml.safe_dump(raw, sort_keys=False))
+    lines: list[str] = []
+    try:
+        outcome = mission_mod.run_mission(
+            load_mission(f), tmp_path / "run", speedup=5.0, log=lines.append,
+            layout=mission_mod.Layout(boats_per_process=per_process),
+        )
+    finally:
+        squatter.close()
+    assert any("port taken" in line for line in lines), lines
+    s = outcome.summary
+    assert s["setpoints"]["sent"] > 0 and not s["lost_boats"], outcome.failures
+    assert all(v > 0 for v in s["setpoints"]["per_boat"].values())
+    assert_all_reaped(s)
