@@ -11,7 +11,16 @@ import numpy as np
 
 from missionfile import SwarmParams
 
+from .neighbours import pairs_within
+
 _D_MIN_M = 1e-9  # below this two boats are coincident: the direction is undefined, g = 0
+# From this many boats, with a visibility range set, interaction_sum finds the neighbours with a
+# cell list (interaction_sum_pairs) instead of forming all n × n offsets. The cell list's fixed
+# cost (≈ 40 numpy calls, ≈ 100–150 µs) loses below this: one fleet with ≈ 6 neighbours per
+# boat, dense / cell = 0.75 at n = 64, 2.4 at 128 (bench/bench_neighbours.py, docs/benchmarks.md
+# "Neighbour search (cell list)") and, in a finer sweep, 0.91 at 80, 1.60 at 96. Batches of runs
+# amortise the fixed cost and cross over earlier; the threshold is on n only.
+CELL_LIST_MIN_N = 96
 
 
 def pairwise(positions: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -42,26 +51,98 @@ def interaction_gain(d: np.ndarray, p: SwarmParams) -> np.ndarray:
     return np.where(d > _D_MIN_M, gain, 0.0)
 
 
-def neighbour_mask(d: np.ndarray, range_m: float | None, adjacency: np.ndarray | None = None) -> np.ndarray:
-    """Who hears whom, ``(..., n, n)`` bool: within visibility range R (§III), never oneself,
-    and-ed with any given adjacency (dropout, partitions, a network model's delivery mask)."""
-    n = d.shape[-1]
-    mask = ~np.eye(n, dtype=bool)
+def neighbour_mask(
+    d: np.ndarray, range_m: float | None, adjacency: np.ndarray | None = None, rows: np.ndarray | None = None
+) -> np.ndarray:
+    """Who hears whom, ``(..., m, n)`` bool: within visibility range R (§III), never oneself,
+    and-ed with any given adjacency (dropout, partitions, a network model's delivery mask).
+
+    ``d (..., m, n)``: distances from the boats ``rows`` (default all: m = n) to every boat;
+    ``adjacency`` is ``(..., n, n)`` (its ``rows`` are taken) or already ``(..., m, n)``.
+    """
+    m, n = d.shape[-2:]
+    rows_ = np.arange(n) if rows is None else np.asarray(rows)
+    mask = rows_[:, None] != np.arange(n)[None, :]
     if range_m is not None:
         mask = mask & (d <= range_m)
     else:
         mask = np.broadcast_to(mask, d.shape)
     if adjacency is not None:
+        if rows is not None and adjacency.shape[-2] != m:
+            adjacency = adjacency[..., rows_, :]
         mask = mask & adjacency
     return mask
 
 
-def interaction_sum(positions: np.ndarray, p: SwarmParams, mask: np.ndarray | None = None) -> np.ndarray:
-    """S_i = Σ_{j∈N_i} g(x_i − x_j), ``(..., n, 2)`` (eqs 9, 12)."""
-    y, d = pairwise(positions)
-    m = neighbour_mask(d, p.range_m, mask)
+def interaction_sum(
+    positions: np.ndarray, p: SwarmParams, mask: np.ndarray | None = None, rows: np.ndarray | None = None
+) -> np.ndarray:
+    """S_i = Σ_{j∈N_i} g(x_i − x_j) for the boats i in ``rows`` (default all), ``(..., m, 2)``
+    (eqs 9, 12), from positions ``(..., n, 2)``.
+
+    ``rows``: an index array ``(m,)``. An agent needs only its own row: one row costs O(n)
+    instead of the O(n²) of the whole fleet, with the same arithmetic per pair.
+
+    The whole fleet (``rows`` None) of at least :data:`CELL_LIST_MIN_N` boats with a range R set
+    goes through :func:`interaction_sum_pairs` (a cell list: O(n + pairs in range)); the result
+    is the same to rounding (only the order of the additions differs).
+    """
+    if (
+        rows is None
+        and p.range_m is not None
+        and np.shape(positions)[-2] >= CELL_LIST_MIN_N
+        and np.isfinite(positions).all()  # the cell list needs finite positions; dense keeps NaN
+    ):
+        return interaction_sum_pairs(positions, p, mask)
+    if rows is None:
+        y, d = pairwise(positions)
+    else:
+        y = positions[..., rows, None, :] - positions[..., None, :, :]  # (..., m, n, 2)
+        d = np.sqrt(np.einsum("...k,...k->...", y, y))
+    m = neighbour_mask(d, p.range_m, mask, rows)
     gain = np.where(m, interaction_gain(d, p), 0.0)
     return -np.einsum("...ijk,...ij->...ik", y, gain)  # g(y) = −y [ga − gr − gca]
+
+
+def interaction_sum_pairs(positions: np.ndarray, p: SwarmParams, mask: np.ndarray | None = None) -> np.ndarray:
+    """S_i = Σ_{j∈N_i} g(x_i − x_j) for every boat, ``(..., n, 2)`` (eqs 9, 12): the sparse form
+    of :func:`interaction_sum`, over the pairs within the range R only.
+
+    ``positions (..., n, 2)``, finite; ``p.range_m`` must be set (without a range every boat is
+    a neighbour and the dense path is the right one). ``mask (..., n, n)``: the adjacency of
+    :func:`neighbour_mask`, broadcast against the positions' batch dimensions like the dense
+    path does; only its entries for the pairs in range are read.
+
+    N_i(t) = {j ≠ i : ‖x_i − x_j‖ ≤ R, mask[i, j]}: the pairs come from the cell list
+    (:func:`fleetctl.guidance.neighbours.pairs_within`, the dense path's distance test), g is
+    the same :func:`interaction_gain`, and the sum is accumulated per boat with ``np.bincount``.
+    O(n + pairs in range) memory and time per fleet instead of O(n²).
+    """
+    if p.range_m is None:
+        raise ValueError("interaction_sum_pairs needs swarm.range_m (without it every pair interacts)")
+    positions = np.asarray(positions, dtype=np.float64)
+    n = positions.shape[-2]
+    batch = positions.shape[:-2]
+    if mask is not None:
+        mask = np.asarray(mask)
+        # the dense path broadcasts the mask against the positions: so do we (no copy)
+        batch = np.broadcast_shapes(batch, mask.shape[:-2])
+        positions = np.broadcast_to(positions, batch + (n, 2))
+    b, i, j = pairs_within(positions, p.range_m)  # b indexes the flattened batch
+    if mask is not None:
+        at = (np.unravel_index(b, batch) if batch else ()) + (i, j)
+        heard = np.broadcast_to(mask, batch + (n, n))[at].astype(bool)  # mask[b, i, j] per pair
+        b, i, j = b[heard], i[heard], j[heard]
+    runs = int(np.prod(batch, dtype=np.int64))
+    flat = positions.reshape(runs, n, 2)
+    y = flat[b, i] - flat[b, j]  # (P, 2) the dense path's offsets and distances, pair by pair
+    d = np.sqrt(np.einsum("...k,...k->...", y, y))
+    minus_gain = -interaction_gain(d, p)  # g(y) = −y [ga − gr − gca]
+    row = b * n + i  # boat i of run b in the flattened (B n) list
+    size = runs * n
+    # bincount, not np.add.at: both accumulate repeated indices, bincount is the fast one
+    s = np.stack([np.bincount(row, weights=y[:, k] * minus_gain, minlength=size) for k in (0, 1)], axis=-1)
+    return s.astype(np.float64, copy=False).reshape(batch + (n, 2))  # empty bincount is int
 
 
 def saturate(s: np.ndarray, k_mps: float) -> np.ndarray:
@@ -70,9 +151,11 @@ def saturate(s: np.ndarray, k_mps: float) -> np.ndarray:
     return k_mps * s / (1.0 + norm)[..., None]
 
 
-def swarm_velocity(positions: np.ndarray, p: SwarmParams, mask: np.ndarray | None = None) -> np.ndarray:
-    """The aggregation term us_i of eq. 14 for every boat, ``(..., n, 2)`` m/s."""
-    return saturate(interaction_sum(positions, p, mask), p.k_mps)
+def swarm_velocity(
+    positions: np.ndarray, p: SwarmParams, mask: np.ndarray | None = None, rows: np.ndarray | None = None
+) -> np.ndarray:
+    """The aggregation term us_i of eq. 14 for every boat (or the boats ``rows``), ``(..., m, 2)`` m/s."""
+    return saturate(interaction_sum(positions, p, mask, rows), p.k_mps)
 
 
 def pair_distances(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
