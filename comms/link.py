@@ -125,22 +125,22 @@ class LinkEvent:
 
 @dataclass
 class _Peer:
-    """Receive-side bookkeeping of one neighbour (guarded by FleetLink._lock)."""
+    """Receive-side bookkeeping of one sender (guarded by FleetLink._lock). The links of one
+    process whose models pass everything share it (:class:`SharedReceiver`)."""
 
     stats: LinkStats
     last: StateMsg | None = None
     delivered_wall_s: float = 0.0
-    fresh: bool = False
-    alive: bool = False
     seg_first: int = -1  # current run of sequence numbers (a restart starts a new one)
     seg_last: int = -1
     sent_before: int = 0  # messages of earlier runs
 
 
-def _copy_stats(s: LinkStats) -> LinkStats:
+def _copy_stats(s: LinkStats, dst: int) -> LinkStats:
+    """A copy of ``s`` as the link into ``dst`` saw it (a shared peer's stats say its first link)."""
     latency = LatencyHistogram()
     latency.merge(s.latency)
-    return replace(s, dropped=Counter(s.dropped), latency=latency)
+    return replace(s, dst=dst, dropped=Counter(s.dropped), latency=latency)
 
 
 class FleetLink:
@@ -178,6 +178,7 @@ class FleetLink:
         auth_window_s: float = DEFAULT_WINDOW_S,
         session: zenoh.Session | None = None,
         subscribe_states: bool = True,
+        lock: threading.Lock | None = None,
     ) -> None:
         if not 1 <= vehicle_id <= 0xFFFF:
             raise ValueError(f"vehicle_id must be in 1..65535, got {vehicle_id}")
@@ -191,9 +192,13 @@ class FleetLink:
         self.model = LinkModel(network, network.seed if network.seed is not None else seed) if degrade and not passes_all(network) else None
         self.invalid: Counter = Counter()  # dropped payloads by reason (short, version, ...)
         self._auth = StateAuthenticator(fleet_key, fleet, auth_window_s) if fleet_key is not None else None
-        self._lock = threading.Lock()
+        # lock: one for the links of a process that share a SharedReceiver (it updates their
+        # common peers), else the link's own
+        self._lock = lock if lock is not None else threading.Lock()
         self._wake = threading.Condition(self._lock)
         self._peers: dict[int, _Peer] = {}
+        self._fresh: dict[int, bool] = {}  # per sender: fresh at the last poll (this link's events)
+        self._alive: dict[int, bool] = {}  # per boat: its liveliness token is present
         self._events: list[LinkEvent] = []
         self._pending: list[tuple[float, int, StateMsg]] = []  # (release wall s, tiebreak, msg)
         self._tiebreak = itertools.count()
@@ -398,9 +403,8 @@ class FleetLink:
         with self._lock:
             if self._closed:
                 return
-            peer = self._peer(vid)
-            if peer.alive != joined:
-                peer.alive = joined
+            if self._alive.get(vid, False) != joined:
+                self._alive[vid] = joined
                 self._events.append(LinkEvent("joined" if joined else "left", vid, self.clock.now_s(), time.time()))
 
     # ------------------------------------------------------------------ the caller's view
@@ -415,8 +419,8 @@ class FleetLink:
                 if peer.last is None:
                     continue
                 fresh = now - peer.last.t_s <= self.network.stale_after_s
-                if fresh != peer.fresh:
-                    peer.fresh = fresh
+                if fresh != self._fresh.get(vid, False):
+                    self._fresh[vid] = fresh
                     self._events.append(LinkEvent("fresh" if fresh else "stale", vid, now, time.time()))
             events, self._events = self._events, []
         return events
@@ -432,18 +436,18 @@ class FleetLink:
                 age = now - p.last.t_s
                 fresh = age <= self.network.stale_after_s
                 if fresh or include_stale:
-                    out[vid] = Neighbour(p.last, age, fresh, p.alive, p.delivered_wall_s)
+                    out[vid] = Neighbour(p.last, age, fresh, self._alive.get(vid, False), p.delivered_wall_s)
         return out
 
     def alive(self) -> frozenset[int]:
         """Ids of the other boats whose liveliness token is present."""
         with self._lock:
-            return frozenset(v for v, p in self._peers.items() if p.alive)
+            return frozenset(v for v, a in self._alive.items() if a)
 
     def stats(self) -> dict[int, LinkStats]:
         """Per incoming link (by sender id) counters, copied."""
         with self._lock:
-            return {v: _copy_stats(p.stats) for v, p in self._peers.items()}
+            return {v: _copy_stats(p.stats, self.vehicle_id) for v, p in self._peers.items()}
 
     def stats_dict(self) -> dict:
         """JSON-friendly: ``{"vehicle_id", "links": [LinkStats.to_dict()...], "invalid", "summary"}``."""
@@ -483,9 +487,13 @@ class SharedReceiver:
     """One ``state/*`` subscriber for the links of several boats that share a Zenoh session
     (links made with ``session=..., subscribe_states=False``).
 
-    Each message is decoded, and its MAC and freshness checked, once for all of them; then
-    every link runs its own degradation model and bookkeeping (:meth:`FleetLink.accept`). A
-    rejected message is counted on every link, as if each had received it alone.
+    Each message is decoded, and its MAC and freshness checked, once for all of them. Then,
+    when every link runs a degradation model, each link applies its own (:meth:`FleetLink.
+    accept`); when none does (the network section passes everything, or real radios) and the
+    links share one lock, the message is delivered once into a peer record the links share:
+    every boat of the process would see the same thing, and doing it once per link made the
+    work per process grow with (boats in the process) × n × rate. A rejected message is
+    counted on every link, as if each had received it alone.
     fleet_key / window_s: as the links' (None: unauthenticated fleet).
     """
 
@@ -503,6 +511,9 @@ class SharedReceiver:
         self.clock = clock
         self._auth = StateAuthenticator(fleet_key, fleet, window_s) if fleet_key is not None else None
         self._auth_lock = threading.Lock()
+        lock = self.links[0]._lock if self.links else None
+        self.shared = bool(self.links) and all(l.model is None and l._lock is lock for l in self.links)
+        self._peers: dict[int, _Peer] = {}
         self._sub = session.declare_subscriber(state_key(fleet, "*"), self._on_state)
 
     def _reject(self, reason: str) -> None:
@@ -523,8 +534,26 @@ class SharedReceiver:
             if why is not None:
                 self._reject(why)
                 return
+        if self.shared:
+            self._deliver_shared(msg, arrival)
+            return
         for link in self.links:
             link.accept(msg, arrival)
+
+    def _deliver_shared(self, msg: StateMsg, arrival: float) -> None:
+        first = self.links[0]
+        with first._lock:
+            if first._closed:
+                return
+            peer = self._peers.get(msg.vehicle_id)
+            if peer is None:
+                peer = self._peers[msg.vehicle_id] = _Peer(LinkStats(src=msg.vehicle_id, dst=first.vehicle_id))
+                for link in self.links:
+                    if link.vehicle_id != msg.vehicle_id:  # a boat is not its own neighbour
+                        link._peers[msg.vehicle_id] = peer
+            first._count_sent(peer, msg.seq)
+            peer.stats.arrived += 1
+            first._deliver(peer, msg, arrival)
 
     def close(self) -> None:
         try:

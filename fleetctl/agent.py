@@ -88,9 +88,10 @@ def reconcile_target(own_s: float | None, neighbour_s: list[float]) -> float | N
 
 
 class Agent:
-    def __init__(self, cfg: AgentConfig, session: zenoh.Session | None = None) -> None:
+    def __init__(self, cfg: AgentConfig, session: zenoh.Session | None = None, link_lock: threading.Lock | None = None) -> None:
         self.cfg = cfg
         self._shared_session = session  # several boats in one process share it (fleetctl.agent_host)
+        self._link_lock = link_lock  # ... and the lock of their links (comms.link.SharedReceiver)
         # publish → used by this agent's guidance, per neighbour state (emulated ms; docs/benchmarks.md)
         self.use_latency = LatencyHistogram()
         self.setpoint_latency = LatencyHistogram()  # own position received → setpoint sent (wall ms)
@@ -130,7 +131,7 @@ class Agent:
             cfg.boat, fleet=cfg.fleet, network=self.mission.network, seed=self.mission.seed, clock=self.clock,
             listen=cfg.listen, connect=cfg.connect, mode=cfg.zenoh_mode, zenoh_overrides=cfg.zenoh_overrides, degrade=cfg.degrade,
             fleet_key=self.fleet_key, auth_window_s=self.mission.security.fleet_time_window_s,
-            session=self._shared_session, subscribe_states=self._shared_session is None,
+            session=self._shared_session, subscribe_states=self._shared_session is None, lock=self._link_lock,
         )
         session = self.link._session  # one Zenoh session per boat carries both protocols
         self._cmd_sub = session.declare_subscriber(cmd_key(cfg.fleet, cfg.boat), self._on_command)

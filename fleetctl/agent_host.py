@@ -130,7 +130,8 @@ def run_agents(cfgs: Sequence["AgentConfig"], stats_files: Sequence[FsPath | Non
     signal.signal(signal.SIGTERM, _signal)
     signal.signal(signal.SIGINT, _signal)
     session = shared_session(cfgs)
-    agents = [Agent(c, session=session) for c in cfgs]
+    link_lock = threading.Lock()  # one for the boats' links: they share their peers' records
+    agents = [Agent(c, session=session, link_lock=link_lock) for c in cfgs]
     shared: SharedReceiver | None = None
     try:
         for a in agents:
