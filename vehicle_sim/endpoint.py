@@ -25,7 +25,7 @@ import sys
 import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
-from typing import IO
+from typing import IO, Callable
 
 import pymap3d
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
@@ -268,6 +268,8 @@ class MavlinkVehicle:
         self.c = counters
         self._geo_k = -1
         self._geo = (home.lat, home.lon, home.alt_m)
+        # set by a process holding several boats: fills set_geodetic() of all of them at once
+        self.geodetic_hook: Callable[[], None] | None = None
         self._last_ref = (0.0, plant.heading_rad)
         self._timeouts_seen = 0
 
@@ -280,7 +282,13 @@ class MavlinkVehicle:
         self.c.setpoints_accepted, self.c.setpoints_ignored = self.ap.setpoints_accepted, self.ap.setpoints_ignored
         return self._last_ref
 
+    def set_geodetic(self, k: int, lat_deg: float, lon_deg: float, alt_m: float) -> None:
+        """The boat's position at physics step ``k`` as latitude, longitude, altitude."""
+        self._geo, self._geo_k = (lat_deg, lon_deg, alt_m), k
+
     def _lat_lon_alt(self) -> tuple[float, float, float]:
+        if self._geo_k != self.plant.k and self.geodetic_hook is not None:
+            self.geodetic_hook()  # the boats of a process: one pymap3d call for all (vehicle_sim.multi)
         if self._geo_k != self.plant.k:
             x, y = self.plant.position_ne
             lat, lon, alt = pymap3d.ned2geodetic(x, y, 0.0, self.home.lat, self.home.lon, self.home.alt_m)

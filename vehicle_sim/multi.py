@@ -22,6 +22,9 @@ import time
 from dataclasses import dataclass
 from typing import Sequence
 
+import numpy as np
+import pymap3d
+
 from missionfile import ConfigError
 
 from .__main__ import UsageError, build, parser, stats_extra, stop_on_signals
@@ -59,6 +62,24 @@ class PlantGroup:
             raise UsageError(f"every boat of a process needs the same physics step, got {sorted(dts)}")
         self.boats = list(boats)
         self.dt_s = dts.pop()
+        homes = {b.vehicle.home for b in self.boats}
+        self._home = homes.pop() if len(homes) == 1 else None
+        self._geo_k = -1
+        if self._home is not None:
+            for b in self.boats:
+                b.vehicle.geodetic_hook = self._fill_geodetic
+
+    def _fill_geodetic(self) -> None:
+        """Every boat's latitude and longitude at this step in one vectorised pymap3d call: one
+        call per boat and position message was a quarter of a 16-boat process's time."""
+        if self._geo_k == self.k or self._home is None:
+            return
+        ne = np.array([b.plant.position_ne for b in self.boats], dtype=float)
+        h = self._home
+        lat, lon, alt = pymap3d.ned2geodetic(ne[:, 0], ne[:, 1], np.zeros(len(ne)), h.lat, h.lon, h.alt_m)
+        for b, la, lo, al in zip(self.boats, np.atleast_1d(lat).tolist(), np.atleast_1d(lon).tolist(), np.atleast_1d(alt).tolist()):
+            b.vehicle.set_geodetic(b.plant.k, la, lo, al)
+        self._geo_k = self.k
 
     @property
     def k(self) -> int:
@@ -69,9 +90,12 @@ class PlantGroup:
         return self.boats[0].plant.t_s
 
     def step(self, *_refs: float) -> None:
+        # every boat steps, then every boat's telemetry goes out: per boat the order of a lone
+        # one, and all positions of this step are there for one geodetic conversion
         for b in self.boats:
             speed_ref, heading_ref = b.vehicle.control(b.plant.t_s)
             b.plant.step(speed_ref, heading_ref)
+        for b in self.boats:
             b.vehicle.service_streams(b.plant.t_s)
 
     def next_due(self, t_s: float) -> float:
