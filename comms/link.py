@@ -42,6 +42,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Mapping, NamedTuple, Sequence
 
+import numpy as np
 import zenoh
 
 from missionfile.schema import NetworkParams
@@ -57,6 +58,7 @@ __all__ = [
     "FleetLink",
     "LinkEvent",
     "Neighbour",
+    "NeighbourView",
     "SharedReceiver",
     "alive_key",
     "decode_state",
@@ -109,6 +111,22 @@ class Neighbour(NamedTuple):
     fresh: bool  # age_s ≤ network.stale_after_s
     alive: bool  # its liveliness token is present
     delivered_wall_s: float  # when it was delivered (time.time())
+
+
+@dataclass(frozen=True)
+class NeighbourView:
+    """The fresh neighbours at one instant, ``k`` of them, ids ascending (:meth:`FleetLink.
+    neighbour_view`). Times emulated; positions North, East in the mission's local frame."""
+
+    ids: np.ndarray  # (k,) int
+    position_m: np.ndarray  # (k, 2) as reported, not advanced
+    velocity_mps: np.ndarray  # (k, 2)
+    s_m: np.ndarray  # (k,) their virtual target
+    s_dot_mps: np.ndarray  # (k,)
+    flags: np.ndarray  # (k,) int, comms.payload FLAG_*
+    age_s: np.ndarray  # (k,) now − t_s
+    seq: np.ndarray  # (k,) int
+    wall_s: np.ndarray  # (k,) when each was sent (time.time())
 
 
 @dataclass(frozen=True)
@@ -438,6 +456,24 @@ class FleetLink:
                 if fresh or include_stale:
                     out[vid] = Neighbour(p.last, age, fresh, self._alive.get(vid, False), p.delivered_wall_s)
         return out
+
+    def neighbour_view(self) -> "NeighbourView":
+        """The fresh neighbours' latest states as arrays, ids ascending: what a guidance tick
+        reads, in one pass and without an object per neighbour (:meth:`neighbours` has them)."""
+        now = self.clock.now_s()
+        stale = self.network.stale_after_s
+        with self._lock:
+            rows = [
+                (vid, p.last.x_m, p.last.y_m, p.last.vn_mps, p.last.ve_mps, p.last.s_m, p.last.s_dot_mps, p.last.flags,
+                 now - p.last.t_s, p.last.seq, p.last.wall_s)
+                for vid, p in self._peers.items() if p.last is not None and now - p.last.t_s <= stale
+            ]
+        rows.sort()
+        a = np.array(rows, dtype=np.float64).reshape(len(rows), 11)
+        return NeighbourView(
+            ids=a[:, 0].astype(np.int64), position_m=a[:, 1:3], velocity_mps=a[:, 3:5], s_m=a[:, 5], s_dot_mps=a[:, 6],
+            flags=a[:, 7].astype(np.int64), age_s=a[:, 8], seq=a[:, 9].astype(np.int64), wall_s=a[:, 10],
+        )
 
     def alive(self) -> frozenset[int]:
         """Ids of the other boats whose liveliness token is present."""

@@ -34,7 +34,7 @@ import numpy as np
 import zenoh
 
 from comms.degradation import LatencyHistogram
-from comms.link import EmulatedClock, FleetLink
+from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_PATH_DONE
 from fleetctl.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
 from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, telemetry_key
@@ -191,7 +191,7 @@ class Agent:
         elif ok and self.phase == "lost_autopilot":
             self.phase = self._resume_phase
             self.log.append(f"{now:.2f} autopilot back")
-        nbrs = link.neighbours()
+        view = link.neighbour_view()
         # the supervisor's go carries a mission start a little ahead, so that every boat
         # starts at the same instant of the fleet clock rather than when the command arrives
         flying = self.phase == "flying" and (self.t0_s is None or now >= self.t0_s)
@@ -206,12 +206,12 @@ class Agent:
                 s_m=self.s if self.s is not None else 0.0, s_dot_mps=self.s_dot, flags=flags, t_s=now,
             )
         if flying and ok:
-            self._guide(now, nbrs)
+            self._guide(now, view)
         else:
-            self.heard = tuple(sorted(nbrs))
+            self.heard = tuple(view.ids.tolist())
         self._report(now)
 
-    def _guide(self, now: float, nbrs: dict) -> None:
+    def _guide(self, now: float, view: NeighbourView) -> None:
         ap = self.ap
         own = ap.own
         assert own is not None
@@ -229,22 +229,14 @@ class Agent:
             return
         wall = time.time()
         own_age = (wall - own.received_wall_s) * self.cfg.speedup
-        ids = sorted(nbrs)
-        # own row first, then the neighbours: x, y, vn, ve, s, ṡ, guided, age [emulated s]
-        rows = [(own.x_m, own.y_m, own.vn_mps, own.ve_mps, 0.0, 0.0, 0.0, own_age)]
-        for vid in ids:
-            nb = nbrs[vid]
-            st = nb.state
-            rows.append((st.x_m, st.y_m, st.vn_mps, st.ve_mps, st.s_m, st.s_dot_mps, float(st.flags & FLAG_GUIDED), nb.age_s))
-            if self._used_seq.get(vid) != st.seq:  # first use of this state
-                self._used_seq[vid] = st.seq
-                self.use_latency.add(max(0.0, wall - st.wall_s) * 1000.0 * self.cfg.speedup)
-        view = np.array(rows)
-        vel = view[:, 2:4]
-        pos = extrapolate_view(view[:, 0:2], vel, view[:, 7])
-        guided = view[1:, 6] > 0
-        s_est = np.minimum(view[1:, 4] + view[1:, 5] * np.maximum(view[1:, 7], 0.0), self.path.length_m)[guided].tolist()
-        self.heard = tuple(ids)
+        # the view: itself first, then the fresh neighbours, ids ascending
+        pos = np.vstack([[own.x_m, own.y_m], view.position_m])
+        vel = np.vstack([[own.vn_mps, own.ve_mps], view.velocity_mps])
+        pos = extrapolate_view(pos, vel, np.concatenate([[own_age], view.age_s]))
+        guided = (view.flags & FLAG_GUIDED) != 0
+        s_est = np.minimum(view.s_m + view.s_dot_mps * np.maximum(view.age_s, 0.0), self.path.length_m)[guided].tolist()
+        self._note_first_use(view, wall)
+        self.heard = tuple(view.ids.tolist())
         s = reconcile_target(self.s, s_est)
         self.s = 0.0 if s is None else s
         cmd = guidance_command(
@@ -257,6 +249,14 @@ class Agent:
         self.setpoint_latency.add((time.time() - own.received_wall_s) * 1000.0)
         self.s_dot = float(cmd.target.s_dot_mps)
         self.s = float(advance_target(np.asarray(self.s), cmd.target.s_dot_mps, self.period_s, self.path.length_m))
+
+    def _note_first_use(self, view: NeighbourView, wall_s: float) -> None:
+        """Publish → use latency of every neighbour state used for the first time (emulated ms)."""
+        last = self._used_seq
+        for vid, seq, sent in zip(view.ids.tolist(), view.seq.tolist(), view.wall_s.tolist()):
+            if last.get(vid) != seq:
+                last[vid] = seq
+                self.use_latency.add(max(0.0, wall_s - sent) * 1000.0 * self.cfg.speedup)
 
     def _ready(self) -> None:
         self.phase = "ready"
