@@ -8,8 +8,12 @@ one-process-per-boat layout (peer mesh) at a size it still manages. Figures per 
 
 - on time: per boat, setpoints whose own position → setpoint time was within the control
   deadline, over the nominal count (guidance.rate_hz × the flown emulated time); the worst boat;
-- deadline misses: setpoints later than the deadline (half a guidance period: the next
-  position is due), over all setpoints sent;
+- deadline misses: setpoints later than the deadline, over all setpoints sent. The deadline is
+  the next position's arrival: one guidance period, since the agents ask for
+  GLOBAL_POSITION_INT at the guidance rate and tick on each (a setpoint later than that
+  answers a position already replaced). The stricter share later than half a period is
+  reported too (``late_half_period``; it was the deadline when positions came at twice the
+  rate);
 - CPU per boat: CPU seconds of every process the supervisor started (emulators and agents),
   per wall second and boat; the supervisor's own CPU apart; peak RSS summed, per boat.
 """
@@ -28,7 +32,7 @@ from _fleetrun import REPO, fly, histogram, loadavg, share_above
 
 from comms.degradation import LatencyHistogram
 
-DEADLINE_PERIODS = 0.5
+DEADLINE_PERIODS = 1.0
 
 
 def figures(n: int, k: int, out: Path, summary: dict, sampler, wall_s: float) -> dict:
@@ -56,6 +60,7 @@ def figures(n: int, k: int, out: Path, summary: dict, sampler, wall_s: float) ->
         "setpoint_rate_hz": summary["setpoints"]["rate_hz"],
         "on_time_min": round(min(on_time), 4), "on_time_mean": round(sum(on_time) / n, 4),
         "deadline_ms": deadline_ms, "deadline_misses": round(share_above(h, deadline_ms), 5),
+        "late_half_period": round(share_above(h, deadline_ms / 2), 5),
         "position_to_setpoint_ms": {"p50": h.percentile(50), "p99": h.percentile(99)},
         "state_to_use_ms": {"p50": use.percentile(50), "p99": use.percentile(99)},
         "network_delivered": f"{summary['network'].get('delivered', 0)}/{summary['network'].get('sent', 0)}",

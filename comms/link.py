@@ -22,7 +22,10 @@ Receive path: Zenoh's callback thread validates the payload (bad ones are counte
 dropped), applies the degradation model of the receiving link (:class:`comms.degradation.
 LinkModel`), and either delivers at once or queues the message until its (wall) release time;
 a small worker thread releases the queue. Delivery discards a message older than the last one
-delivered from that boat (reordering by jitter). Nothing in this module blocks the caller.
+delivered from that boat (reordering by jitter). A network section that neither drops nor
+delays anything runs no model at all. Several boats in one process: one
+:class:`SharedReceiver` decodes and authenticates each message once for all of them. Nothing in
+this module blocks the caller.
 
 Times: ``t_s`` and every timeout of the mission file are emulated (mission) time, given by an
 :class:`EmulatedClock` shared by the fleet (the same epoch and speedup in every process); the

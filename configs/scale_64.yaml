@@ -1,7 +1,7 @@
 # Scale: 64 boats flown at 1x real time on one machine (docs/benchmarks.md, "Scale and latency").
 # About 60 s of emulated time (the path is done at ≈ 57 s) along a straight line East; each boat sees only the boats within
 # swarm.range_m (the paper's visibility R), so the formation is a lattice, not one clump.
-#   fleetctl mission configs/scale_64.yaml --boats-per-process 16
+#   fleetctl mission configs/scale_64.yaml      (= --boats-per-process 16: above 16 boats, auto puts the fleet in 4 groups)
 # (1x by default; above 16 agent processes the agents are Zenoh clients of the supervisor's router)
 name: scale-64
 home: {lat: 44.4056, lon: 8.9463}

@@ -185,14 +185,21 @@ def cmd_mission(args: argparse.Namespace) -> int:
 
 def _layout(args: argparse.Namespace, mission: Mission):
     """`fleetctl mission`'s process and network layout (fleetctl/launch.py), checked."""
-    from fleetctl.launch import Layout
+    from fleetctl.launch import Layout, auto_boats_per_process
 
-    if args.boats_per_process < 1:
-        raise BadInput(f"--boats-per-process: must be >= 1, got {args.boats_per_process}")
-    if args.boats_per_process > 1 and mission.faults:
-        raise BadInput("--boats-per-process > 1: faults kill and restart one boat's processes; fly faults with one boat per process")
+    if args.boats_per_process == "auto":
+        k = auto_boats_per_process(mission.count, bool(mission.faults))
+    else:
+        try:
+            k = int(args.boats_per_process)
+        except ValueError:
+            raise BadInput(f"--boats-per-process: 'auto' or a whole number, got {args.boats_per_process!r}") from None
+        if k < 1:
+            raise BadInput(f"--boats-per-process: must be >= 1, got {k}")
+        if k > 1 and mission.faults:
+            raise BadInput("--boats-per-process > 1: faults kill and restart one boat's processes; fly faults with one boat per process")
     fleet = args.fleet or ("default" if args.no_launch else None)  # `fleetctl agent`'s default fleet
-    return Layout(args.boats_per_process, args.zenoh_topology, args.epoch, fleet, args.zenoh_listen)
+    return Layout(k, args.zenoh_topology, args.epoch, fleet, args.zenoh_listen)
 
 
 def _fmt(v: float | None) -> str:
@@ -301,8 +308,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--no-launch", action="store_true", help="launch nothing: supervise agents and autopilots running elsewhere")
     m.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to (repeatable)")
     m.add_argument("--zenoh-listen", metavar="ENDPOINT", help="the supervisor's Zenoh endpoint (default: a free loopback port)")
-    m.add_argument("--boats-per-process", type=int, default=1, metavar="K",
-                   help="K boats' emulators in one process and their agents in another (default 1; docs/benchmarks.md)")
+    m.add_argument("--boats-per-process", default="auto", metavar="K",
+                   help="K boats' emulators in one process and their agents in another (default auto: 1 up to 16 boats "
+                        "or with faults, else the fleet in 4 groups; docs/benchmarks.md)")
     m.add_argument("--zenoh-topology", choices=("auto", "mesh", "router"), default="auto",
                    help="agents as peers in a full mesh, or clients of the supervisor's router (auto: router above 16 agent processes)")
     m.add_argument("--fleet", help="fleet name in the key expressions (default: <mission>-<pid>; 'default' with --no-launch)")

@@ -23,6 +23,12 @@ if TYPE_CHECKING:
     from fleetctl.mission import BoatProcs, Supervisor
 
 MESH_MAX_PARTICIPANTS = 16
+# --boats-per-process auto: one boat per process up to this many boats (a real fleet's layout,
+# and what faults need); beyond, the fleet in AUTO_GROUPS groups. 16 boats one per process cost
+# 6.4 % of a core each and 161 MB; 32 in 4 groups 2.7 % and 20 MB, 64 in 4 groups 2.2 % and
+# 11 MB, all on time (docs/benchmarks.md, "Big fleets at 1×")
+AUTO_ONE_PER_PROCESS_MAX = 16
+AUTO_GROUPS = 4
 TOPOLOGIES = ("auto", "mesh", "router")
 from vehicle_sim.multi import SEPARATOR  # noqa: E402  (one grammar for both kinds of process)
 
@@ -51,6 +57,14 @@ class Layout:
         if self.epoch is not None:
             return self.epoch
         return time.time() if launch else 0.0
+
+
+def auto_boats_per_process(n: int, has_faults: bool) -> int:
+    """K for ``--boats-per-process auto``: 1 for small fleets and for missions with faults (which
+    kill and restart one boat's processes), else n split into :data:`AUTO_GROUPS` groups."""
+    if has_faults or n <= AUTO_ONE_PER_PROCESS_MAX:
+        return 1
+    return -(-n // AUTO_GROUPS)
 
 
 def groups_of(vids: Sequence[int], k: int) -> list[list[int]]:

@@ -16,10 +16,12 @@ import yaml
 from _support import CONFIGS
 from test_mission_hil import alive, assert_all_reaped, centroid_track, fleetctl
 
-from fleetctl.launch import group_command, groups_of, resolve_topology
+from fleetctl.launch import auto_boats_per_process, group_command, groups_of, resolve_topology
 
 
 def test_groups_and_topology() -> None:
+    assert [auto_boats_per_process(n, False) for n in (1, 4, 16, 17, 32, 64)] == [1, 1, 1, 5, 8, 16]
+    assert auto_boats_per_process(64, True) == 1  # faults restart one boat's processes
     assert groups_of([1, 2, 3, 4, 5], 2) == [[1, 2], [3, 4], [5]]
     assert resolve_topology("auto", 64, 16) == "mesh"  # 4 agent processes
     assert resolve_topology("auto", 32, 1) == "router"
@@ -64,6 +66,8 @@ def test_faults_need_one_boat_per_process(tmp_path: Path) -> None:
     f.write_text(yaml.safe_dump(raw, sort_keys=False))
     r = fleetctl("mission", str(f), "--boats-per-process", "4", "--out", str(tmp_path / "run"))
     assert r.returncode == 2 and "faults" in r.stderr
+    r = fleetctl("mission", str(f), "--boats-per-process", "four", "--out", str(tmp_path / "run"))
+    assert r.returncode == 2 and "--boats-per-process" in r.stderr and "'four'" in r.stderr
 
 
 @pytest.mark.parametrize("per_process", [1, 2])
