@@ -1,10 +1,11 @@
 """The highest --speedup at n = 4 whose mission still matches `fleetctl simulate`.
 
-    .venv/bin/python bench/bench_speedup.py [--json OUT.json] [--speedups 5,10,20,30,50]
+    .venv/bin/python bench/bench_speedup.py [--json OUT.json] [--speedups 1,2,3,5,7,10] [--repeats 3]
 
 Flies configs/paper/exp2_path_following.yaml with `fleetctl mission --speedup F` for each F
-(ascending) and once with `fleetctl simulate`; a speedup matches when the centroid cross-track
-RMS is within 10 % of the simulator's and the run has no failure. Also reported: the RMS
+(ascending, ``--repeats`` times each) and once with `fleetctl simulate`; a speedup matches when
+the mean centroid cross-track RMS of its flights is within 10 % of the simulator's and no flight
+failed. The highest matching speedup is the highest up to which every speedup tried matched. Also reported: the RMS
 distance between the two centroid tracks (the HIL test's own criterion).
 """
 
@@ -48,26 +49,44 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--json")
     ap.add_argument("--mission", default=str(REPO / "configs/paper/exp2_path_following.yaml"))
-    ap.add_argument("--speedups", default="5,10,20,30,50")
+    ap.add_argument("--speedups", default="1,2,3,5,7,10", help="ascending")
+    ap.add_argument("--repeats", type=int, default=3, help="flights per speedup; the figure is their mean")
     args = ap.parse_args()
     tmp = Path(tempfile.mkdtemp(prefix="bench_speedup_"))
     subprocess.run([sys.executable, "-m", "fleetctl", "simulate", args.mission, "--out", str(tmp / "sim")], cwd=REPO, check=True, capture_output=True)
     sim = json.loads((tmp / "sim/summary.json").read_text())
     ref = sim["centroid_cross_track_rms_m"]
-    rows, best = [], None
+    rows = []
     for f in [float(v) for v in args.speedups.split(",")]:
-        out = tmp / f"x{f:g}"
-        s, _sampler, wall = fly(Path(args.mission), out, "--speedup", f"{f:g}")
-        rms = s["centroid_cross_track_rms_m"]
-        ok = rms is not None and abs(rms - ref) <= TOLERANCE * ref and not s["failures"]
-        rows.append({"speedup": f, "cross_track_rms_m": rms, "relative_to_simulate": None if rms is None else round(rms / ref - 1, 4),
-                     "track_rms_vs_simulate_m": round(track_rms(out, tmp / "sim"), 3), "failures": s["failures"], "matches": ok,
-                     "wall_s": round(wall, 1), "loadavg": loadavg()})
+        rms_runs, fails, tracks, walls = [], [], [], []
+        for k in range(args.repeats):
+            out = tmp / f"x{f:g}-{k}"
+            s, _sampler, wall = fly(Path(args.mission), out, "--speedup", f"{f:g}")
+            rms_runs.append(s["centroid_cross_track_rms_m"])
+            fails += s["failures"]
+            tracks.append(track_rms(out, tmp / "sim"))
+            walls.append(wall)
+        valid = [r for r in rms_runs if r is not None]
+        rms = float(np.mean(valid)) if len(valid) == len(rms_runs) else None
+        # the mean over the repeats: at 4 cm, one run's RMS moves by several mm with the machine's load
+        ok = rms is not None and abs(rms - ref) <= TOLERANCE * ref and not fails
+        rows.append({"speedup": f, "cross_track_rms_m": None if rms is None else round(rms, 6),
+                     "runs_cross_track_rms_m": [None if r is None else round(r, 6) for r in rms_runs],
+                     "relative_to_simulate": None if rms is None else round(rms / ref - 1, 4),
+                     "track_rms_vs_simulate_m": round(float(np.mean(tracks)), 3), "failures": fails, "matches": ok,
+                     "wall_s": round(float(np.mean(walls)), 1), "loadavg": loadavg()})
         print(json.dumps(rows[-1]), flush=True)
-        if ok:
-            best = f
-    doc = {"simulate_cross_track_rms_m": ref, "runs": rows, "highest_matching_speedup": best}
-    print(json.dumps({"highest_matching_speedup": best, "simulate_rms_m": ref}))
+    # the highest speedup up to which every one tried matches (one lucky run above a failing one
+    # does not count), and the highest that matched at all
+    best = None
+    for r in rows:
+        if not r["matches"]:
+            break
+        best = r["speedup"]
+    any_best = max((r["speedup"] for r in rows if r["matches"]), default=None)
+    doc = {"simulate_cross_track_rms_m": ref, "repeats": args.repeats, "runs": rows, "highest_matching_speedup": best,
+           "highest_matching_any": any_best}
+    print(json.dumps({"highest_matching_speedup": best, "highest_matching_any": any_best, "simulate_rms_m": ref}))
     if args.json:
         Path(args.json).write_text(json.dumps(doc, indent=1))
 
