@@ -28,7 +28,7 @@ import threading
 import time
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import zenoh
@@ -119,6 +119,9 @@ class Agent:
         self.ap = AutopilotLink(cfg.mavlink, cfg.boat, m.home, signing_key=cfg.signing_key, speedup=cfg.speedup)
         self.link: FleetLink | None = None
         self.fleet_key: bytes | None = None  # set by open(): the config's or the mission's key file
+        # where telemetry goes instead of its own key: a process of several boats sends theirs
+        # together (fleetctl.agent_host.TelemetryGroup)
+        self.report_sink: Callable[[Telemetry], None] | None = None
         self._cmd_sub: Any = None
         self._ack_pub: Any = None
         self._tel_pub: Any = None
@@ -337,7 +340,9 @@ class Agent:
             armed=self.ap.armed, mode=self.ap.mode, setpoints_sent=self.ap.setpoints_sent,
             autopilot_age_s=age, link=link_stats,
         )
-        if self._tel_pub is not None:
+        if self.report_sink is not None:
+            self.report_sink(t)
+        elif self._tel_pub is not None:
             self._tel_pub.put(t.encode())
 
 

@@ -11,6 +11,7 @@ a process share
   authenticates each state once and hands it to every local boat's
   :class:`comms.link.FleetLink`: one Zenoh callback and one MAC check per message and process
   instead of one per message and boat;
+- one telemetry message per round of ticks for all of them (:class:`TelemetryGroup`);
 - one loop (:func:`tick_loop`): a ``select()`` over every boat's MAVLink socket.
 
 The tick is driven by the autopilot: an agent ticks as soon as a new GLOBAL_POSITION_INT has
@@ -29,11 +30,12 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path as FsPath
-from typing import TYPE_CHECKING, Sequence
+from typing import TYPE_CHECKING, Callable, Sequence
 
 import zenoh
 
 from comms.link import SharedReceiver
+from fleetctl.fleet_protocol import Telemetry, telemetry_group_key
 from comms.zenoh_config import fleet_config
 from vehicle_sim.multi import SEPARATOR, split_groups  # noqa: F401  (one grammar for both kinds of process)
 
@@ -60,11 +62,12 @@ def _fresh_position(agent: "Agent", due: _Due, min_wall_s: float) -> bool:
     return own is not None and own.time_boot_ms != due.last_boot_ms and own.received_wall_s - due.last_tick_wall >= min_wall_s
 
 
-def tick_loop(agents: Sequence["Agent"], stop: threading.Event) -> None:
+def tick_loop(agents: Sequence["Agent"], stop: threading.Event, after_round: Callable[[], None] | None = None) -> None:
     """Tick every agent until ``stop`` is set, each on its autopilot's positions (module doc).
 
     ``stop``: set by a signal handler or by a ``quit`` command (each agent's own stop event is
     also honoured: an agent that was told to quit stops ticking, the others go on).
+    ``after_round``: called after each pass over the agents (the group telemetry's send).
     """
     # what start-up allocated (pymavlink's dialect, numpy, zenoh, the mission) lives as long as
     # the process: keep it out of the collector, whose full pass over it took ≈ 30 ms, a stall
@@ -98,6 +101,32 @@ def tick_loop(agents: Sequence["Agent"], stop: threading.Event) -> None:
                 d.last_tick_wall = now
                 a.tick()
                 d.last_boot_ms = a.ap.own.time_boot_ms if a.ap.own is not None else -1
+        if after_round is not None:
+            after_round()
+
+
+class TelemetryGroup:
+    """The telemetry of a process's boats, sent as one message per round of ticks on
+    ``telemetry/group/<first>-<last>`` (fleetctl.fleet_protocol) instead of one per boat."""
+
+    def __init__(self, session: zenoh.Session, fleet: str, boats: Sequence[int]) -> None:
+        self._pub = session.declare_publisher(telemetry_group_key(fleet, min(boats), max(boats)))
+        self._items: list[Telemetry] = []
+
+    def add(self, t: Telemetry) -> None:
+        self._items.append(t)
+
+    def flush(self) -> None:
+        if self._items:
+            items, self._items = self._items, []
+            self._pub.put(Telemetry.encode_group(items))
+
+    def close(self) -> None:
+        self.flush()
+        try:
+            self._pub.undeclare()
+        except Exception:  # noqa: BLE001 - closing goes on
+            pass
 
 
 def shared_session(cfgs: Sequence["AgentConfig"]) -> zenoh.Session:
@@ -133,17 +162,24 @@ def run_agents(cfgs: Sequence["AgentConfig"], stats_files: Sequence[FsPath | Non
     link_lock = threading.Lock()  # one for the boats' links: they share their peers' records
     agents = [Agent(c, session=session, link_lock=link_lock) for c in cfgs]
     shared: SharedReceiver | None = None
+    group: TelemetryGroup | None = None
     try:
         for a in agents:
             a.open()
+        if len(agents) > 1:
+            group = TelemetryGroup(session, cfgs[0].fleet, [c.boat for c in cfgs])
+            for a in agents:
+                a.report_sink = group.add
         first = agents[0]
         shared = SharedReceiver(
             session, cfgs[0].fleet, [a.link for a in agents if a.link is not None], clock=first.clock,
             fleet_key=first.fleet_key, window_s=first.mission.security.fleet_time_window_s,
         )
         print(f"AGENT {','.join(str(c.boat) for c in cfgs)} READY", flush=True)
-        tick_loop(agents, stop)
+        tick_loop(agents, stop, group.flush if group is not None else None)
     finally:
+        if group is not None:
+            group.close()
         if shared is not None:
             shared.close()
         for a, f in zip(agents, stats_files):

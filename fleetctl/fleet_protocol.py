@@ -8,7 +8,11 @@ agent (SPEC.md). The supervisor commands agents and listens to them on these key
   clock's mission start), ``hold`` (HOLD, setpoints stop), ``disarm``, ``quit``;
 - ``usvfleet/<fleet>/ack/<id>`` — agent → supervisor: ``{"seq", "verb", "ok", "detail"}``;
 - ``usvfleet/<fleet>/telemetry/<id>`` — agent → supervisor, at the guidance rate: what the agent
-  sees and commands (:class:`Telemetry`), the source of the run folder's recordings.
+  sees and commands (:class:`Telemetry`), the source of the run folder's recordings;
+- ``usvfleet/<fleet>/telemetry/group/<first>-<last>`` — a process holding the agents of boats
+  first..last: a JSON list of their telemetry, one message per round of ticks instead of one
+  per boat (at 64 boats the per-message cost of 640 telemetry messages a second was ≈ a tenth
+  of a core between the agents and the supervisor).
 
 Payloads are small JSON objects: commands are rare and telemetry is for people and recorders,
 so readability beats bytes here (the 10 Hz boat-to-boat state stays binary, comms/payload.py).
@@ -39,6 +43,20 @@ def ack_key(fleet: str, vehicle_id: int | str) -> str:
 
 def telemetry_key(fleet: str, vehicle_id: int | str) -> str:
     return f"{KEY_ROOT}/{fleet}/telemetry/{vehicle_id}"
+
+
+def telemetry_group_key(fleet: str, first: int | str, last: int | str | None = None) -> str:
+    """The group telemetry key of boats first..last (``"*"`` as first: subscribe to all)."""
+    return f"{KEY_ROOT}/{fleet}/telemetry/group/{first}" + ("" if last is None else f"-{last}")
+
+
+def group_range(key: str) -> tuple[int, int] | None:
+    """(first, last) from a group telemetry key, or None."""
+    try:
+        first, last = (int(v) for v in str(key).rsplit("/", 1)[-1].split("-"))
+    except ValueError:
+        return None
+    return (first, last) if first <= last else None
 
 
 def key_id(key: str) -> int | None:
@@ -110,15 +128,34 @@ class Telemetry:
     autopilot_age_s: float = math.inf  # how old the newest autopilot position is [emulated s]
     link: dict[str, Any] = field(default_factory=dict)  # FleetLink.stats_dict(), every few seconds
 
-    def encode(self) -> bytes:
+    def to_dict(self) -> dict[str, Any]:
         # shallow (not dataclasses.asdict, which deep-copies the link statistics every tick)
         d = {f.name: getattr(self, f.name) for f in fields(self)}
-        return json.dumps({k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}).encode()
+        return {k: (None if isinstance(v, float) and not math.isfinite(v) else v) for k, v in d.items()}
+
+    def encode(self) -> bytes:
+        return json.dumps(self.to_dict()).encode()
 
     @staticmethod
     def decode(buf: bytes) -> "Telemetry | None":
-        d = _json(buf)
-        if d is None:
+        return Telemetry.from_dict(_json(buf))
+
+    @staticmethod
+    def encode_group(items: "list[Telemetry]") -> bytes:
+        return json.dumps([t.to_dict() for t in items]).encode()
+
+    @staticmethod
+    def decode_group(buf: bytes) -> "list[Telemetry | None] | None":
+        """Each item decoded (None where malformed); None when the payload is not a JSON list."""
+        try:
+            items = json.loads(bytes(buf).decode())
+        except (UnicodeDecodeError, ValueError):
+            return None
+        return [Telemetry.from_dict(d) for d in items] if isinstance(items, list) else None
+
+    @staticmethod
+    def from_dict(d: Any) -> "Telemetry | None":
+        if not isinstance(d, dict):
             return None
         try:
             num = {k: (math.nan if d.get(k) is None else float(d[k])) for k in (

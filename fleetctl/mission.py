@@ -28,7 +28,9 @@ from comms.degradation import LinkStats, network_summary
 from comms.link import EmulatedClock
 from comms.mavlink import free_udp_port
 from comms.zenoh_config import fleet_config, free_tcp_port
-from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, key_id, telemetry_key
+from fleetctl.fleet_protocol import (
+    Ack, Command, Telemetry, ack_key, cmd_key, group_range, key_id, telemetry_group_key, telemetry_key,
+)
 from fleetctl.guidance.swarm import algebraic_connectivity, pair_distances
 from fleetctl.launch import (
     Layout, emulator_groups, emulator_log, launch_agent_groups, resolve_topology, share_group_endpoints, start_emulator_group,
@@ -90,10 +92,30 @@ class Recorder:
             with self.lock:
                 self.invalid += 1
             return
+        self._record(t, time.time())
+
+    def on_telemetry_group(self, sample: zenoh.Sample) -> None:
+        """A process's telemetry of boats first..last in one message: each item must be one of them."""
+        span = group_range(str(sample.key_expr))
+        items = Telemetry.decode_group(sample.payload.to_bytes())
+        if span is None or items is None:
+            with self.lock:
+                self.invalid += 1
+            return
+        wall = time.time()
+        for t in items:
+            if t is None or not span[0] <= t.vehicle_id <= span[1] or not 1 <= t.vehicle_id <= self.n:
+                with self.lock:
+                    self.invalid += 1
+                continue
+            self._record(t, wall)
+
+    def _record(self, t: Telemetry, wall_s: float) -> None:
+        vid = t.vehicle_id
         with self.lock:
             self.samples.setdefault(vid, []).append(t)
             self.latest[vid] = t
-            self.latest_wall[vid] = time.time()
+            self.latest_wall[vid] = wall_s
             if t.link:
                 self.link_stats[vid] = t.link
 
@@ -312,6 +334,7 @@ class Supervisor:
         self._session = zenoh.open(cfg)
         s = self._session
         self._entities.append(s.declare_subscriber(telemetry_key(self.fleet, "*"), self.recorder.on_telemetry))
+        self._entities.append(s.declare_subscriber(telemetry_group_key(self.fleet, "*"), self.recorder.on_telemetry_group))
         self._entities.append(s.declare_subscriber(ack_key(self.fleet, "*"), self.recorder.on_ack))
         self._pubs = {vid: s.declare_publisher(cmd_key(self.fleet, vid)) for vid in range(1, self.mission.count + 1)}
         self._entities.extend(self._pubs.values())

@@ -102,3 +102,39 @@ def test_a_port_taken_between_asking_and_binding_is_replaced(tmp_path: Path, mon
     assert s["setpoints"]["sent"] > 0 and not s["lost_boats"], outcome.failures
     assert all(v > 0 for v in s["setpoints"]["per_boat"].values())
     assert_all_reaped(s)
+
+
+def test_group_telemetry_is_recorded_and_checked() -> None:
+    """A process's telemetry of boats 1..3 in one message, over real Zenoh sessions: every item
+    is recorded as its boat's; an item outside the key's range and a payload that is not a list
+    are counted invalid, not recorded."""
+    import time
+
+    import zenoh
+
+    from comms.zenoh_config import fleet_config, free_tcp_port
+    from fleetctl.fleet_protocol import Telemetry, telemetry_group_key
+    from fleetctl.mission import Recorder
+
+    port = free_tcp_port()
+    rx = zenoh.open(fleet_config(listen=[f"tcp/127.0.0.1:{port}"]))
+    tx = zenoh.open(fleet_config(connect=[f"tcp/127.0.0.1:{port}"]))
+    rec = Recorder(n=6)
+    sub = rx.declare_subscriber(telemetry_group_key("t", "*"), rec.on_telemetry_group)
+    try:
+        time.sleep(0.5)
+        pub = tx.declare_publisher(telemetry_group_key("t", 1, 3))
+        items = [Telemetry(vehicle_id=v, t_s=1.0, phase="flying", x_m=float(v), heard=(1, 2, 3)) for v in (1, 2, 3)]
+        pub.put(Telemetry.encode_group(items))
+        pub.put(Telemetry.encode_group([Telemetry(vehicle_id=5, t_s=1.0, phase="flying")]))  # not boats 1..3
+        pub.put(b'{"vehicle_id": 1}')  # not a list
+        end = time.time() + 5
+        while time.time() < end and (len(rec.latest) < 3 or rec.invalid < 2):
+            time.sleep(0.05)
+        assert sorted(rec.latest) == [1, 2, 3] and rec.latest[2].x_m == 2.0 and rec.latest[3].heard == (1, 2, 3)
+        assert rec.invalid == 2 and 5 not in rec.latest
+        pub.undeclare()
+    finally:
+        sub.undeclare()
+        tx.close()
+        rx.close()
