@@ -553,6 +553,7 @@ class SharedReceiver:
         lock = self.links[0]._lock if self.links else None
         self.shared = bool(self.links) and all(l.model is None and l._lock is lock for l in self.links)
         self._peers: dict[int, _Peer] = {}
+        self._closed = False
         self._sub = session.declare_subscriber(state_key(fleet, "*"), self._on_state)
 
     def _reject(self, reason: str) -> None:
@@ -580,9 +581,9 @@ class SharedReceiver:
             link.accept(msg, arrival)
 
     def _deliver_shared(self, msg: StateMsg, arrival: float) -> None:
-        first = self.links[0]
+        first = self.links[0]  # any of them: they share the lock and the clock
         with first._lock:
-            if first._closed:
+            if self._closed:
                 return
             peer = self._peers.get(msg.vehicle_id)
             if peer is None:
@@ -595,6 +596,9 @@ class SharedReceiver:
             first._deliver(peer, msg, arrival)
 
     def close(self) -> None:
+        if self.links:
+            with self.links[0]._lock:
+                self._closed = True
         try:
             self._sub.undeclare()
         except Exception:  # noqa: BLE001 - closing goes on

@@ -250,6 +250,8 @@ class Supervisor:
         if self.boats_per_process > 1:
             share_group_endpoints(self)
         self.start_emulators_listening()
+        if self._stop.is_set():
+            return
         if self.boats_per_process > 1:
             launch_agent_groups(self)
             return
@@ -262,22 +264,27 @@ class Supervisor:
         that lost its port to someone else in between is started again on fresh ports."""
         todo = emulator_groups(self)
         for attempt in range(attempts):
+            logs = {id(emus): self.out / "logs" / emulator_log(emus) for emus in todo}
+            start = {k: (f.stat().st_size if f.exists() else 0) for k, f in logs.items()}  # this attempt's part of the log
             for emus in todo:
                 start_emulator_group(self, emus)
             end = time.time() + READY_TIMEOUT_WALL_S
             waiting, lost = list(todo), []
             while waiting and time.time() < end and not self._stop.is_set():
                 for emus in list(waiting):
-                    text = (self.out / "logs" / emulator_log(emus)).read_text(errors="replace")
-                    if "READY" in text.rsplit("vehicle-sim: error", 1)[-1] and emus[0].emulator.poll() is None:
+                    text = logs[id(emus)].read_bytes()[start[id(emus)]:].decode(errors="replace")
+                    exited = emus[0].emulator.poll() is not None
+                    if not exited and "READY" in text:
                         waiting.remove(emus)
-                    elif emus[0].emulator.poll() is not None:
+                    elif exited:
                         waiting.remove(emus)
                         if "port in use" not in text or attempt == attempts - 1:
                             raise MissionError(f"boat {emus[0].vid}: its vehicle-sim process exited with code "
-                                               f"{emus[0].emulator.returncode} at start (see {self.out / 'logs' / emulator_log(emus)})")
+                                               f"{emus[0].emulator.returncode} at start (see {logs[id(emus)]})")
                         lost.append(emus)
                 time.sleep(0.05)
+            if self._stop.is_set():
+                return  # interrupted: the caller lands and reaps what started
             if waiting:
                 raise MissionError(f"boats {[e[0].vid for e in waiting]}: vehicle-sim not listening after {READY_TIMEOUT_WALL_S:.0f} s")
             if not lost:
