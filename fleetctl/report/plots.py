@@ -5,6 +5,7 @@ Drawn the way the paper draws them: East (y) to the right, North (x) up, metres,
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path as FsPath
 
 import matplotlib
@@ -15,6 +16,7 @@ import numpy as np  # noqa: E402
 
 from fleetctl.guidance.paths import Path  # noqa: E402
 
+LINES_MAX_BOATS = 8  # above this many boats a figure shows the fleet's spread, not a line per boat
 COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive"]
 
 
@@ -35,7 +37,8 @@ def plot_trajectory(out: FsPath, positions_m: np.ndarray, path: Path, title: str
         ok = np.isfinite(tr[:, 0])
         if not ok.any():
             continue
-        ax.plot(tr[ok, 1], tr[ok, 0], color=_colour(i), lw=1.0, label=f"boat {ids[i]}")
+        label = f"boat {ids[i]}" if n <= LINES_MAX_BOATS else (f"{n} boats" if i == 0 else "_nolegend_")
+        ax.plot(tr[ok, 1], tr[ok, 0], color=_colour(i), lw=1.0, label=label)
         first, last = tr[ok][0], tr[ok][-1]
         ax.plot(first[1], first[0], "o", color=_colour(i), ms=6)
         ax.plot(last[1], last[0], "^", color=_colour(i), ms=7)
@@ -110,8 +113,19 @@ def plot_network(
     T, n = heard_fraction.shape
     ids = vehicle_ids or list(range(1, n + 1))
     fig, (a1, a2) = plt.subplots(2, 1, figsize=(10, 5.5), sharex=True)
-    for i in range(n):
-        a1.plot(t_s, heard_fraction[:, i], color=_colour(i), lw=0.9, label=f"boat {ids[i]}")
+    if n <= LINES_MAX_BOATS:
+        for i in range(n):
+            a1.plot(t_s, heard_fraction[:, i], color=_colour(i), lw=0.9, label=f"boat {ids[i]}")
+    else:
+        # a line per boat is unreadable for a big fleet: the spread, and the boat that heard least
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", RuntimeWarning)  # samples where no boat flew are all NaN
+            lo, hi, mean = np.nanmin(heard_fraction, 1), np.nanmax(heard_fraction, 1), np.nanmean(heard_fraction, 1)
+            per_boat = np.nanmean(heard_fraction, 0)
+        worst = int(np.nanargmin(per_boat)) if np.isfinite(per_boat).any() else 0
+        a1.fill_between(t_s, lo, hi, color="tab:blue", alpha=0.2, lw=0, label=f"range over the {n} boats")
+        a1.plot(t_s, mean, color="tab:blue", lw=1.0, label="mean")
+        a1.plot(t_s, heard_fraction[:, worst], color="tab:red", lw=0.8, label=f"boat {ids[worst]} (least heard on average)")
     a1.set_ylabel("neighbours heard [share]")
     a1.set_ylim(-0.05, 1.05)
     a1.grid(True, alpha=0.3)
