@@ -62,11 +62,14 @@ def centroid_track(run: Path) -> tuple[np.ndarray, np.ndarray]:
 def tlog_types(path: Path) -> dict[str, int]:
     m = mavutil.mavlink_connection(str(path), dialect="ardupilotmega")
     counts: dict[str, int] = {}
-    while True:
-        msg = m.recv_match()
-        if msg is None:
-            break
-        counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+    try:
+        while True:
+            msg = m.recv_match()
+            if msg is None:
+                break
+            counts[msg.get_type()] = counts.get(msg.get_type(), 0) + 1
+    finally:
+        m.close()
     return counts
 
 
@@ -176,6 +179,7 @@ def test_faults_boats_lost_and_rejoined(tmp_path: Path) -> None:
     while (msg := m.recv_match(type=["GLOBAL_POSITION_INT", "STATUSTEXT"])) is not None:
         if msg.get_type() == "GLOBAL_POSITION_INT":
             speeds.append((msg.time_boot_ms / 1000.0, np.hypot(msg.vx, msg.vy) / 100.0))
+    m.close()
     speeds_a = np.array(speeds)
     go_boot = speeds_a[np.argmax(speeds_a[:, 1] > 0.3), 0]  # boot time the boat started moving
     kill = go_boot + 8.0
