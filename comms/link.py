@@ -106,8 +106,8 @@ class EmulatedClock:
 
 
 class Neighbour(NamedTuple):
-    """The latest delivered state of another boat, as seen at ``now_s`` (emulated). A named
-    tuple: every agent builds one per neighbour per tick (64 × 64 × 10 a second at n = 64)."""
+    """The latest delivered state of another boat, as seen at ``now_s`` (emulated), from
+    :meth:`FleetLink.neighbours` (a guidance tick reads :meth:`FleetLink.neighbour_view`)."""
 
     state: StateMsg
     age_s: float  # now_s − state.t_s [emulated s]
@@ -361,8 +361,7 @@ class FleetLink:
         if msg.vehicle_id == self.vehicle_id:
             return
         peer = self._peer(msg.vehicle_id)
-        self._count_sent(peer, msg.seq)
-        peer.stats.arrived += 1
+        self._arrived(peer, msg.seq)
         if self.model is None:
             self._deliver(peer, msg, arrival)
             return
@@ -377,6 +376,12 @@ class FleetLink:
             release = arrival + verdict.delay_ms / 1000.0 / self.clock.speedup
             heapq.heappush(self._pending, (release, next(self._tiebreak), msg))
             self._wake.notify()
+
+    @staticmethod
+    def _arrived(peer: _Peer, seq: int) -> None:
+        """A message from ``peer`` with sequence number ``seq`` came off the network."""
+        FleetLink._count_sent(peer, seq)
+        peer.stats.arrived += 1
 
     @staticmethod
     def _count_sent(peer: _Peer, seq: int) -> None:
@@ -591,8 +596,7 @@ class SharedReceiver:
                 for link in self.links:
                     if link.vehicle_id != msg.vehicle_id:  # a boat is not its own neighbour
                         link._peers[msg.vehicle_id] = peer
-            first._count_sent(peer, msg.seq)
-            peer.stats.arrived += 1
+            first._arrived(peer, msg.seq)
             first._deliver(peer, msg, arrival)
 
     def close(self) -> None:

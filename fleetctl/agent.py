@@ -48,9 +48,11 @@ from missionfile import Mission
 UNREAD_STREAMS = (30, 24, 32, 74, 1)
 OWN_ROW = np.array([0])  # this boat's index in its own view (itself first, then the neighbours)
 AUTOPILOT_STALE_S = 1.5  # emulated: an own position older than this is not steered on
-LINK_STATS_EVERY_S = 2.0  # emulated: how often the link statistics ride along the telemetry,
-LINK_STATS_BOATS = 8  # ... stretched by n / this for bigger fleets: they grow with n (≈ 7 ms and
-# 120 kB of JSON for 63 links), every 16 s at n = 64; the agents' stats files have the final ones
+# how often (emulated s) the link statistics ride along the telemetry: every 2 s up to 8 boats,
+# every 2 s × n / 8 above (they grow with n: ≈ 7 ms and 120 kB of JSON for 63 links, so every
+# 16 s at n = 64); the agents' stats files have the final ones
+LINK_STATS_EVERY_S = 2.0
+LINK_STATS_BOATS = 8
 
 
 @dataclass(frozen=True)
@@ -139,7 +141,8 @@ class Agent:
         session = self.link._session  # one Zenoh session per boat carries both protocols
         self._cmd_sub = session.declare_subscriber(cmd_key(cfg.fleet, cfg.boat), self._on_command)
         self._ack_pub = session.declare_publisher(ack_key(cfg.fleet, cfg.boat))
-        self._tel_pub = session.declare_publisher(telemetry_key(cfg.fleet, cfg.boat))
+        if self.report_sink is None:  # else the process sends its boats' telemetry together
+            self._tel_pub = session.declare_publisher(telemetry_key(cfg.fleet, cfg.boat))
 
     def close(self) -> None:
         for ent in (self._cmd_sub, self._ack_pub, self._tel_pub):

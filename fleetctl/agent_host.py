@@ -164,12 +164,12 @@ def run_agents(cfgs: Sequence["AgentConfig"], stats_files: Sequence[FsPath | Non
     shared: SharedReceiver | None = None
     group: TelemetryGroup | None = None
     try:
-        for a in agents:
-            a.open()
         if len(agents) > 1:
             group = TelemetryGroup(session, cfgs[0].fleet, [c.boat for c in cfgs])
             for a in agents:
                 a.report_sink = group.add
+        for a in agents:
+            a.open()
         first = agents[0]
         shared = SharedReceiver(
             session, cfgs[0].fleet, [a.link for a in agents if a.link is not None], clock=first.clock,
