@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 import queue
 import signal
-import statistics
 import sys
 import threading
 import time
@@ -39,14 +38,12 @@ from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_PATH_DONE
 from fleetctl.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
 from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, telemetry_key
 from fleetctl.keys import mission_fleet_key
-from fleetctl.guidance.combined import command as guidance_command
-from fleetctl.guidance.path_following import advance_target
+from fleetctl.guidance.decision import View, decide
 from fleetctl.sim.batch import path_for
 from missionfile import Mission
 
 # ATTITUDE, GPS_RAW_INT, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS: not read by the agent
 UNREAD_STREAMS = (30, 24, 32, 74, 1)
-OWN_ROW = np.array([0])  # this boat's index in its own view (itself first, then the neighbours)
 AUTOPILOT_STALE_S = 1.5  # emulated: an own position older than this is not steered on
 # how often (emulated s) the link statistics ride along the telemetry: every 2 s up to 8 boats,
 # every 2 s × n / 8 above (they grow with n: ≈ 7 ms and 120 kB of JSON for 63 links, so every
@@ -72,21 +69,16 @@ class AgentConfig:
     degrade: bool = True  # apply the mission's network model on receipt (off on real radios)
 
 
-MAX_EXTRAPOLATION_S = 2.0  # emulated: a state is never dead-reckoned further than this
-
-
-def extrapolate_view(positions_m: np.ndarray, velocities_mps: np.ndarray, age_s: np.ndarray) -> np.ndarray:
-    """Dead-reckon reported positions ``(k, 2)`` by their velocities ``(k, 2)`` over their ages
-    ``(k,)`` [emulated s], each age bounded to [0, :data:`MAX_EXTRAPOLATION_S`]."""
-    return positions_m + velocities_mps * np.clip(age_s, 0.0, MAX_EXTRAPOLATION_S)[:, None]
-
-
-def reconcile_target(own_s: float | None, neighbour_s: list[float]) -> float | None:
-    """The shared-target rule of the module docstring: adopt the median when (re)joining,
-    otherwise the mean of own and neighbours' age-advanced values."""
-    if own_s is None:
-        return statistics.median(neighbour_s) if neighbour_s else None
-    return (own_s + sum(neighbour_s)) / (1 + len(neighbour_s))
+def own_view(own_position_m: tuple[float, float], own_velocity_mps: tuple[float, float], own_age_s: float, view: NeighbourView) -> View:
+    """The agent's view for the shared per-tick decision (fleetctl.guidance.decision): itself and
+    every fresh neighbour of ``view`` (all heard; the link already dropped the stale ones)."""
+    k = len(view.ids)
+    return View(
+        own_position_m=np.asarray(own_position_m, float), own_velocity_mps=np.asarray(own_velocity_mps, float),
+        own_age_s=np.asarray(own_age_s, float), position_m=view.position_m, velocity_mps=view.velocity_mps,
+        age_s=view.age_s, s_m=view.s_m, s_dot_mps=view.s_dot_mps, heard=np.ones(k, bool),
+        guided=(view.flags & FLAG_GUIDED) != 0,
+    )
 
 
 class Agent:
@@ -235,26 +227,20 @@ class Agent:
             return
         wall = time.time()
         own_age = (wall - own.received_wall_s) * self.cfg.speedup
-        # the view: itself first, then the fresh neighbours, ids ascending
-        pos = np.vstack([[own.x_m, own.y_m], view.position_m])
-        vel = np.vstack([[own.vn_mps, own.ve_mps], view.velocity_mps])
-        pos = extrapolate_view(pos, vel, np.concatenate([[own_age], view.age_s]))
-        guided = (view.flags & FLAG_GUIDED) != 0
-        s_est = np.minimum(view.s_m + view.s_dot_mps * np.maximum(view.age_s, 0.0), self.path.length_m)[guided].tolist()
         self._note_first_use(view, wall)
         self.heard = tuple(view.ids.tolist())
-        s = reconcile_target(self.s, s_est)
-        self.s = 0.0 if s is None else s
-        cmd = guidance_command(
-            pos, vel, np.asarray(self.s), self.path, self.mission.swarm, self.mission.guidance, follow=self.follow,
-            rows=OWN_ROW,  # the swarm term of this boat only: O(n), not the O(n²) of everyone's
+        # the one per-tick decision, shared with the decentralised batch simulator
+        d = decide(
+            own_view((own.x_m, own.y_m), (own.vn_mps, own.ve_mps), own_age, view),
+            np.asarray(math.nan if self.s is None else self.s), self.path, self.mission.swarm, self.mission.guidance,
+            period_s=self.period_s, follow=self.follow,
         )
-        self.speed_ref = float(cmd.speed_mps[0])
-        self.heading_ref = float(cmd.heading_rad[0])
+        self.speed_ref = float(d.speed_mps)
+        self.heading_ref = float(d.heading_rad)
         ap.send_speed_heading(self.speed_ref, self.heading_ref, own.time_boot_ms)
         self.setpoint_latency.add((time.time() - own.received_wall_s) * 1000.0)
-        self.s_dot = float(cmd.target.s_dot_mps)
-        self.s = float(advance_target(np.asarray(self.s), cmd.target.s_dot_mps, self.period_s, self.path.length_m))
+        self.s_dot = float(d.s_dot_mps)
+        self.s = float(d.s_next_m)
 
     def _note_first_use(self, view: NeighbourView, wall_s: float) -> None:
         """Publish → use latency of every neighbour state used for the first time (emulated ms)."""

@@ -1,0 +1,140 @@
+"""One boat's guidance tick on its own view of the fleet: the decision the agent makes and the
+decentralised batch simulator makes for every boat (docs/agent.md, docs/link-degradation.md).
+
+Pure numpy, no clocks, no sockets: everything a tick needs comes in as arrays with a leading
+batch shape ``(...)`` of independent decisions (the agent: ``()``, one boat; the batch
+simulator: ``(M,)``, the boats that tick at this physics step across all runs). Each decision
+sees itself and ``k`` neighbour slots; a slot not heard (never delivered, or older than the
+stale timeout) is masked out, so a batch can give every boat the same ``k = n − 1`` slots.
+
+The tick (docs/agent.md "One agent", steps 3–5):
+
+1. dead reckoning: each reported position advanced by its velocity over its age, the age
+   bounded to [0, :data:`MAX_EXTRAPOLATION_S`];
+2. the shared virtual target: mean of the own s and the flying neighbours' s, each advanced by
+   its ṡ over its age (capped at the path's end); without an own value the median of theirs;
+   with neither, 0 (:func:`reconcile_target`);
+3. the one law, ``fleetctl.guidance.combined.command``, on the view: the swarm term of this boat
+   over the neighbours it hears (eq. 14), the centroid of itself and them, eqs 24, 27, 28–29;
+4. the target advanced by ṡ over one guidance period (explicit Euler, clamped to the path).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from missionfile import GuidanceParams, SwarmParams
+
+from .combined import command
+from .path_following import advance_target
+from .paths import Path
+
+MAX_EXTRAPOLATION_S = 2.0  # emulated: a state is never dead-reckoned further than this
+OWN_ROW = np.array([0])  # the boat's own index in its view (itself first, then the neighbours)
+
+
+@dataclass(frozen=True)
+class View:
+    """What one boat knows at a tick, for a batch ``(...)`` of boats with ``k`` neighbour slots.
+
+    Positions North, East in the mission's local frame [m] as reported (not advanced); ages in
+    emulated s (now − the state's sample time)."""
+
+    own_position_m: np.ndarray  # (..., 2) its own latest position (GLOBAL_POSITION_INT)
+    own_velocity_mps: np.ndarray  # (..., 2)
+    own_age_s: np.ndarray  # (...)
+    position_m: np.ndarray  # (..., k, 2) each neighbour's latest received state
+    velocity_mps: np.ndarray  # (..., k, 2)
+    age_s: np.ndarray  # (..., k)
+    s_m: np.ndarray  # (..., k) their virtual target
+    s_dot_mps: np.ndarray  # (..., k)
+    heard: np.ndarray  # (..., k) bool: a fresh state is there (delivered, not stale)
+    guided: np.ndarray  # (..., k) bool: that neighbour is flying (its s counts)
+
+
+@dataclass(frozen=True)
+class Decision:
+    """The tick's outputs, each ``(...)``."""
+
+    speed_mps: np.ndarray  # the speed setpoint ‖ẋ_i‖
+    heading_rad: np.ndarray  # the heading setpoint
+    s_m: np.ndarray  # the reconciled target s the law ran on
+    s_dot_mps: np.ndarray  # ṡ of eq. 24 at this tick (published with the next state)
+    s_next_m: np.ndarray  # s advanced by ṡ over one period: the boat's s until its next tick
+
+
+def extrapolate(positions_m: np.ndarray, velocities_mps: np.ndarray, age_s: np.ndarray) -> np.ndarray:
+    """Dead-reckon positions ``(..., k, 2)`` by their velocities ``(..., k, 2)`` over their ages
+    ``(..., k)`` [emulated s], each age bounded to [0, :data:`MAX_EXTRAPOLATION_S`]."""
+    return positions_m + velocities_mps * np.clip(age_s, 0.0, MAX_EXTRAPOLATION_S)[..., None]
+
+
+def reconcile_target(own_s_m: np.ndarray, neighbour_s_m: np.ndarray, counts: np.ndarray) -> np.ndarray:
+    """The shared-target rule: ``own_s (...)`` (NaN: the boat has no value yet) against the
+    neighbours' age-advanced values ``(..., k)`` (NaN where a slot does not count).
+
+    With an own value: the mean of it and the counted values. Without: the median of the
+    counted values (adopt the fleet's target on (re)joining), or 0 with none. ``(...)``."""
+    own = np.asarray(own_s_m, float)
+    vals = np.asarray(neighbour_s_m, float)
+    counts = np.asarray(counts)
+    total = np.where(counts, vals, 0.0).sum(-1)
+    n_heard = counts.sum(-1)
+    mean = (np.where(np.isnan(own), 0.0, own) + total) / (1 + n_heard)
+    if not np.isnan(own).any():  # the usual tick: every boat has its value
+        return mean
+    # median of the counted values: sort with the uncounted ones last (+inf), take the middle
+    srt = np.sort(np.where(counts, vals, np.inf), axis=-1)
+    k = srt.shape[-1]
+    lo = np.clip((n_heard - 1) // 2, 0, max(k - 1, 0))
+    hi = np.clip(n_heard // 2, 0, max(k - 1, 0))
+    if k:
+        median = 0.5 * (np.take_along_axis(srt, lo[..., None], -1)[..., 0] + np.take_along_axis(srt, hi[..., None], -1)[..., 0])
+    else:
+        median = np.zeros(own.shape)
+    adopt = np.where(n_heard > 0, median, 0.0)
+    return np.where(np.isnan(own), adopt, mean)
+
+
+def decide(
+    view: View,
+    own_s_m: np.ndarray,
+    path: Path,
+    swarm: SwarmParams,
+    guidance: GuidanceParams,
+    *,
+    period_s: float,
+    follow: bool = True,
+) -> Decision:
+    """One guidance tick for a batch ``(...)`` of boats, each on its own view (module doc).
+
+    ``own_s_m (...)``: each boat's s before the tick (NaN: none yet). ``period_s``: the guidance
+    period over which the target is advanced."""
+    heard = np.asarray(view.heard, bool)
+    own_p = np.asarray(view.own_position_m, float)
+    own_v = np.asarray(view.own_velocity_mps, float)
+    # the view: itself first, then the neighbour slots; a slot not heard takes the boat's own
+    # reported state and weight 0, so it adds exactly nothing (zero offset, zero gain)
+    pos = np.concatenate([own_p[..., None, :], np.where(heard[..., None], view.position_m, own_p[..., None, :])], axis=-2)
+    vel = np.concatenate([own_v[..., None, :], np.where(heard[..., None], view.velocity_mps, 0.0)], axis=-2)
+    age = np.concatenate([np.asarray(view.own_age_s, float)[..., None], np.where(heard, view.age_s, 0.0)], axis=-1)
+    pos = extrapolate(pos, vel, age)
+    present = np.concatenate([np.ones(heard.shape[:-1] + (1,), bool), heard], axis=-1)
+    counts = heard & np.asarray(view.guided, bool)
+    s_est = np.minimum(view.s_m + view.s_dot_mps * np.maximum(view.age_s, 0.0), path.length_m)
+    s = reconcile_target(own_s_m, np.where(counts, s_est, np.nan), counts)
+    mask = None if present.all() else present[..., :, None] & present[..., None, :]
+    cmd = command(
+        pos, vel, s, path, swarm, guidance, mask=mask, present=None if mask is None else present, follow=follow,
+        rows=OWN_ROW,  # the swarm term of this boat only: O(k), not the O(k²) of everyone's
+    )
+    s_dot = np.asarray(cmd.target.s_dot_mps)
+    return Decision(
+        speed_mps=cmd.speed_mps[..., 0],
+        heading_rad=cmd.heading_rad[..., 0],
+        s_m=s,
+        s_dot_mps=s_dot,
+        s_next_m=advance_target(s, s_dot, period_s, path.length_m),
+    )
