@@ -302,6 +302,30 @@ class BatchLinkModel:
         """
         return self.step(t_s, positions_m).mask
 
+    def send(self, t_s: float, run: np.ndarray, src: np.ndarray, distance_m: np.ndarray) -> LinkStep:
+        """Fate of one message from each of ``M`` senders to every boat, for a batch of runs
+        ``batch_shape = (B,)``: what a receiver's :class:`LinkModel` decides per message, with
+        senders publishing on their own phases (only the links of a sender that sends draw and
+        step their Gilbert–Elliott chain, one transition per message as on receipt).
+
+        t_s: the send time [emulated s], the same for the M senders. run, src: ``(M,)`` int, the
+        run and the sender's index (0..n−1); distance_m ``(M, n)``: sender to each receiver.
+        Returns a :class:`LinkStep` of shape ``(M, n)``, ``[m, i]`` = src[m] → i (SELF at i = src).
+        """
+        if len(self.batch_shape) != 1:
+            raise ValueError(f"send needs batch_shape (B,), got {self.batch_shape}")
+        run, src = np.asarray(run, np.intp), np.asarray(src, np.intp)
+        m = len(src)
+        p = _LinkArrays(**{f: getattr(self._p, f)[:, src].T for f in _LinkArrays.__dataclass_fields__})  # (M, n)
+        u = self._rng.random((m, self.n, _N_UNIFORM))
+        z = self._rng.standard_normal((m, self.n)) if np.any(self._p.jitter_ms) else np.zeros((m, self.n))
+        cut = partition_cut(self.net, t_s, self.ids)[:, src].T if self.net.partitions else np.zeros((m, self.n), bool)
+        bad = self.bad[run, :, src]  # (M, n): the links src → every receiver
+        cause, delay, bad_next = _decide(u, z, bad, p, range_loss_probability(self.net, distance_m), cut)
+        self.bad[run, :, src] = bad_next
+        cause[np.arange(m), src] = Cause.SELF
+        return LinkStep(cause, delay)
+
 
 # --------------------------------------------------------------------------------------------
 # Statistics: per link, mergeable across processes (the mission summary's ``network`` block)

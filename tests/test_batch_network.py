@@ -32,9 +32,11 @@ def test_partition_removes_the_repulsion_between_groups() -> None:
 
 def test_total_loss_leaves_every_boat_alone() -> None:
     m = _exp2({"dropout": 1.0})
-    r = simulate(m, stop_when_done=False)
-    # nobody hears anybody: no swarm term, every boat steers by ug alone, so their relative
-    # positions keep the start's offsets (up to the boats' own turning transients)
+    r = simulate(m, stop_when_done=False, information="full")
+    # full information with the model's masks: nobody hears anybody, no swarm term, every boat
+    # steers by the fleet's ug alone, so their relative positions keep the start's offsets (up
+    # to the boats' own turning transients). With own views each boat instead follows the path
+    # on its own centroid (itself): tests/test_batch_decentralised.py
     d0 = np.linalg.norm(r.positions_m[0, 0, 0] - r.positions_m[0, 0, 1])
     d1 = np.linalg.norm(r.positions_m[-1, 0, 0] - r.positions_m[-1, 0, 1])
     assert abs(d1 - d0) < 2.0

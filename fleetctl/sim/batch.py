@@ -1,8 +1,18 @@
 """The in-process batch simulator: many independent runs of a fleet stepped at once in numpy.
 
-Full information (every boat sees every other within the swarm's range R, or whatever
-``link_mask`` delivers), exactly the laws of fleetctl.guidance and the boat of vehicle_sim.
-Arrays carry a leading run dimension B: positions ``(B, n, 2)``, target ``(B,)``.
+Two ways to steer (``information``):
+
+- ``full``: full information, the paper's simulation: every boat sees every other within the
+  swarm's range R (or whatever ``link_mask`` delivers), one centroid and one virtual target
+  ``(B,)`` for the fleet, every boat ticks at the same instant (Table I uses it);
+- ``own``: each boat steers on its own view, as its agent does: its own tick phase, its
+  neighbours' states through the mission's link model and a delay line, dead reckoning, the
+  stale timeout, its own centroid and s (:mod:`fleetctl.sim.decentralised`);
+- ``auto`` (the default): ``own`` when the mission's ``network:`` section loses or delays
+  anything (:func:`comms.degradation.passes_all` is false), else ``full``.
+
+Both use exactly the laws of fleetctl.guidance and the boat of vehicle_sim. Arrays carry a
+leading run dimension B: positions ``(B, n, 2)``.
 
 Timing mirrors the HIL fleet: the boats' plant and loops at ``vehicle.physics_dt_s``, guidance
 (setpoints, virtual target) at ``guidance.rate_hz`` held in between, disturbances drawn every
@@ -22,15 +32,17 @@ from fleetctl.guidance.combined import command
 from fleetctl.guidance.path_following import advance_target
 from fleetctl.guidance.paths import Path
 from fleetctl.guidance.swarm import pair_distances, pairs_entered
-from comms.degradation import BatchLinkModel, degrades
+from comms.degradation import BatchLinkModel, degrades, passes_all
 from missionfile import Mission
 from vehicle_sim.disturbance import boat_keys, draw_disturbance
 from vehicle_sim.model import BoatState, heading, step
 
+from .decentralised import OwnViews, Probe
 from .start import initial_poses
 
 LinkMask = Callable[[float, np.ndarray], np.ndarray]  # (t_s, positions (B, n, 2)) → (B, n, n) bool
 Progress = Callable[[int, int], None]
+INFORMATION = ("auto", "full", "own")
 
 
 @dataclass
@@ -44,13 +56,17 @@ class BatchResult:
     heading_rad: np.ndarray | None  # (T, B, n)
     speed_ref_mps: np.ndarray | None  # (T, B, n)
     heading_ref_rad: np.ndarray | None  # (T, B, n)
-    s_m: np.ndarray | None  # (T, B)
+    s_m: np.ndarray | None  # (T, B) the fleet's target (own views: the boats' mean)
     collisions: np.ndarray  # (B,) pair entries into d ≤ 2η
     min_pair_distance_m: np.ndarray  # (B,)
     done_s: np.ndarray  # (B,) time the path was done, nan if not
     final_s_m: np.ndarray  # (B,)
     final_positions_m: np.ndarray  # (B, n, 2) when the simulation stopped
     duration_s: float  # emulated time simulated
+    information: str = "full"  # "full" or "own" (module doc)
+    centroid_m: np.ndarray | None = None  # (T, B, 2) the fleet's true centroid at t_s (always recorded)
+    sent: np.ndarray | None = None  # (B,) own views: state messages on links (one per receiver)
+    delivered: np.ndarray | None = None  # (B,) own views: of them delivered
 
 
 def path_for(mission: Mission) -> Path:
@@ -66,6 +82,16 @@ def run_seeds_for(mission: Mission, runs: int) -> np.ndarray:
     return mission.seed + np.arange(runs, dtype=np.int64) * 1_000_003
 
 
+def resolve_information(mission: Mission, information: str = "auto") -> str:
+    """``full`` or ``own`` for a mission (module doc: ``auto`` is ``own`` when the network loses
+    or delays anything)."""
+    if information not in INFORMATION:
+        raise ValueError(f"information must be one of {', '.join(INFORMATION)}, got {information!r}")
+    if information == "auto":
+        return "full" if passes_all(mission.network) else "own"
+    return information
+
+
 def simulate(
     mission: Mission,
     runs: int = 1,
@@ -77,12 +103,17 @@ def simulate(
     record: bool = True,
     stop_when_done: bool = True,
     progress: Progress | None = None,
+    information: str = "auto",
+    probe: Probe | None = None,
 ) -> BatchResult:
     """Simulate ``runs`` independent runs of ``mission``.
 
     ``current_ne_mps (B, 2)`` and ``position_sigma_m (B,)`` override the mission's current and
     σd per run (Monte Carlo sets); ``run_seeds (B,)`` fix each run's start and noise.
+    ``information``: ``full``, ``own`` or ``auto`` (module doc). ``probe``: called with every
+    own-view tick's inputs and decision (tests).
     """
+    information = "full" if link_mask is not None else resolve_information(mission, information)
     seeds = run_seeds_for(mission, runs) if run_seeds is None else np.asarray(run_seeds, dtype=np.int64)
     B, n = len(seeds), mission.count
     boat, dist, gd = mission.vehicle, mission.disturbance, mission.guidance
@@ -96,7 +127,7 @@ def simulate(
     dt_guid = n_guid * dt
     steps = int(math.ceil(mission.duration_s / dt - 1e-9))
 
-    if link_mask is None and degrades(mission.network):
+    if information == "full" and link_mask is None and degrades(mission.network):
         # the mission's network model, the same one the HIL agents apply on receipt, decides
         # who hears whom at each guidance step (the swarm term); the centroid and the target
         # stay full-information here, so this is the best a degraded fleet can do
@@ -122,33 +153,50 @@ def simulate(
     min_d = d_prev.min(axis=1) if n > 1 else np.full(B, np.inf)
     done_s = np.full(B, np.nan)
     end_point = path.position(path.length_m)
-    rec: dict[str, list[np.ndarray]] = {k: [] for k in ("t", "pos", "u", "psi", "uref", "psiref", "s")}
+    rec: dict[str, list[np.ndarray]] = {k: [] for k in ("t", "pos", "u", "psi", "uref", "psiref", "s", "centroid")}
+    views = OwnViews(mission, seeds, path, follow, dt, probe) if information == "own" else None
+    if views is not None:
+        views.start(state.position_m, state.velocity_mps)
+        speed_ref = speed_ref.copy()
+        heading_ref = heading_ref.copy()
 
     k = 0
     for k in range(steps):
         t = k * dt
+        if views is not None:
+            ticked = views.tick(k, state.position_m, state.velocity_mps)
+            if ticked is not None:  # each boat's setpoint is held until its own next tick
+                rb, ri, d = ticked
+                speed_ref[rb, ri] = d.speed_mps
+                heading_ref[rb, ri] = d.heading_rad
         if k % n_guid == 0:
             positions = state.position_m
-            mask = link_mask(t, positions) if link_mask is not None else None
-            cmd = command(positions, state.velocity_mps, s, path, mission.swarm, gd, mask=mask, follow=follow)
-            speed_ref, heading_ref = cmd.speed_mps, cmd.heading_rad
+            if views is None:
+                mask = link_mask(t, positions) if link_mask is not None else None
+                cmd = command(positions, state.velocity_mps, s, path, mission.swarm, gd, mask=mask, follow=follow)
+                speed_ref, heading_ref = cmd.speed_mps, cmd.heading_rad
+                s_fleet = s
+            else:
+                s_fleet = views.fleet_s()  # the supervisor's rule: the furthest target any boat holds
             active = np.isnan(done_s)
             centroid = positions.mean(axis=1)
-            finished = active & (s >= path.length_m - 1e-9) & (
+            finished = active & (s_fleet >= path.length_m - 1e-9) & (
                 np.hypot(*(centroid - end_point).T) <= gd.end_tolerance_m
             )
             done_s = np.where(finished, t, done_s)
+            rec["t"].append(np.float64(t))
+            rec["centroid"].append(centroid)
             if record:
-                rec["t"].append(np.float64(t))
                 rec["pos"].append(positions)
                 rec["u"].append(state.u_mps.copy())
                 rec["psi"].append(heading(state))
                 rec["uref"].append(speed_ref)
                 rec["psiref"].append(heading_ref)
-                rec["s"].append(s.copy())
+                rec["s"].append(s.copy() if views is None else views.mean_s())
             if stop_when_done and not np.any(np.isnan(done_s)):
                 break
-            s = advance_target(s, cmd.target.s_dot_mps, dt_guid, path.length_m)
+            if views is None:
+                s = advance_target(s, cmd.target.s_dot_mps, dt_guid, path.length_m)
         if k % n_noise == 0:
             speed_noise, heading_noise, kick = draw_disturbance(
                 keys, k // n_noise, dist.speed_sigma_mps, dist.heading_sigma_rad, sigma_pos
@@ -167,7 +215,7 @@ def simulate(
             progress(k, steps)
     if progress is not None:
         progress(steps, steps)
-    stacked = {key: np.stack(v) for key, v in rec.items()} if record and rec["t"] else {}
+    stacked = {key: np.stack(v) for key, v in rec.items() if v}
     duration = float(np.nanmax(done_s)) if not np.any(np.isnan(done_s)) else steps * dt
     return BatchResult(
         path=path,
@@ -181,7 +229,11 @@ def simulate(
         collisions=collisions,
         min_pair_distance_m=min_d,
         done_s=done_s,
-        final_s_m=s,
+        final_s_m=s if views is None else views.mean_s(),
         final_positions_m=state.position_m,
         duration_s=duration,
+        information=information,
+        centroid_m=stacked.get("centroid"),
+        sent=None if views is None else views.sent,
+        delivered=None if views is None else views.delivered,
     )

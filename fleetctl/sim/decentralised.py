@@ -1,0 +1,229 @@
+"""The decentralised batch simulator: every boat of every run steers on its own view of the fleet,
+as its agent does (docs/agent.md, docs/link-degradation.md "Own views in the batch").
+
+Per run and boat, exactly the agent's inputs:
+
+- its **own tick phase**: agents are not synchronised; each boat's guidance tick falls on its own
+  physics step within the guidance period (drawn per run and boat), and its setpoint is held
+  until its next tick;
+- its **own position as GLOBAL_POSITION_INT** carries it: latitude and longitude in 1e-7 deg
+  (≈ 1.1 cm North, 0.8 cm East here), velocities in cm/s (:func:`global_position_int`);
+- **who hears whom, per directed link and message**: every state a boat publishes (at its tick,
+  at most ``network.state_rate_hz``) goes through the mission's link model,
+  :meth:`comms.degradation.BatchLinkModel.send` (partitions at the send time, range from the
+  receiver's last published position, Gilbert–Elliott bursts one transition per message,
+  dropout), the same causes in the same order as the HIL receiver's :class:`LinkModel`;
+- a **delay line**: a delivered message arrives ``latency + jitter·N(0, 1)`` (≥ 0) later; at its
+  tick a boat holds, per neighbour, the newest message that has arrived (an older one arriving
+  late is discarded, as on receipt); a message published at the same physics step as the
+  receiver's tick is not yet there (on the HIL fleet it is still on the wire);
+- the **stale timeout**: a state older than ``network.stale_after_s`` is not used;
+- then the agent's per-tick decision itself, :func:`fleetctl.guidance.decision.decide`: dead
+  reckoning by age, its own centroid of itself and those it hears, its own s with the agent's
+  reconciliation rule, the law, its own s advanced.
+
+Before the start every boat has published its state at rest once (not flying: its s does not
+count), as the agents do while they wait for ``go``. The plant, disturbances, collision count
+and recording are the full-information simulator's (:mod:`fleetctl.sim.batch`).
+
+Arrays: runs B, boats n, in-flight slots D per link; link arrays are ``(B, receiver, sender)``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+import pymap3d
+
+from comms.degradation import BatchLinkModel, link_params
+from fleetctl.guidance.decision import Decision, View, decide
+from missionfile import Home, Mission
+
+GLOBAL_POSITION_INT_DEG = 1e-7  # lat/lon resolution of GLOBAL_POSITION_INT
+GLOBAL_POSITION_INT_MPS = 0.01  # vx, vy resolution (cm/s)
+_PHASE_KEY = 0x9A5E  # the per-run stream of tick phases
+
+Probe = Callable[[int, np.ndarray, np.ndarray, View, np.ndarray, Decision], None]
+
+
+@dataclass(frozen=True)
+class GeoGrid:
+    """GLOBAL_POSITION_INT's 1e-7 deg grid in the mission's local frame around ``home``.
+
+    Within a few km of home the local NED ↔ geodetic map is affine to far below the 1 cm grid
+    (pymap3d's own conversion, linearised at home: tests/test_batch_decentralised.py checks it
+    against pymap3d's round trip)."""
+
+    lat0_e7: float  # home latitude in 1e-7 deg
+    lon0_e7: float
+    e7_per_m_north: float  # 1e-7 deg per metre North
+    e7_per_m_east: float
+
+    @classmethod
+    def at(cls, home: Home) -> "GeoGrid":
+        lat_n, _, _ = pymap3d.ned2geodetic(1.0, 0.0, 0.0, home.lat, home.lon, home.alt_m)
+        _, lon_e, _ = pymap3d.ned2geodetic(0.0, 1.0, 0.0, home.lat, home.lon, home.alt_m)
+        return cls(home.lat * 1e7, home.lon * 1e7, float(lat_n - home.lat) * 1e7, float(lon_e - home.lon) * 1e7)
+
+
+def global_position_int(grid: GeoGrid, position_m: np.ndarray, velocity_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """What an agent reads of positions ``(..., 2)`` and velocities ``(..., 2)`` sent as
+    GLOBAL_POSITION_INT: lat/lon rounded to 1e-7 deg, vx/vy to cm/s, back in the local frame."""
+    lat = np.round(grid.lat0_e7 + position_m[..., 0] * grid.e7_per_m_north)
+    lon = np.round(grid.lon0_e7 + position_m[..., 1] * grid.e7_per_m_east)
+    pos = np.stack([(lat - grid.lat0_e7) / grid.e7_per_m_north, (lon - grid.lon0_e7) / grid.e7_per_m_east], axis=-1)
+    return pos, np.round(velocity_mps * 100.0) / 100.0
+
+
+def tick_phases(run_seeds: np.ndarray, n: int, steps_per_tick: int) -> np.ndarray:
+    """Each boat's guidance tick phase, in physics steps within the period, ``(B, n)`` int: drawn
+    from the run's seed alone (a run's phases do not depend on the batch)."""
+    return np.array([np.random.default_rng([int(s), _PHASE_KEY]).integers(0, steps_per_tick, n) for s in run_seeds], dtype=np.int64)
+
+
+def in_flight_slots(mission: Mission) -> int:
+    """Messages a link can have in flight at once, D: the longest delay (latency + 5 σ jitter,
+    over every link override) over the publish period, plus two. A message still in flight
+    when its slot is reused (a delay beyond 5 σ) is lost, as if it had arrived too late."""
+    net, n = mission.network, mission.count
+    worst = max(p.latency_ms + 5.0 * p.jitter_ms for p in (link_params(net, s, d) for s in range(1, n + 1) for d in range(1, n + 1)))
+    period_ms = 1000.0 / min(net.state_rate_hz, mission.guidance.rate_hz)
+    return int(math.ceil(worst / period_ms)) + 2
+
+
+class OwnViews:
+    """The fleet network and every boat's guidance state for B runs of n boats (module doc).
+
+    :meth:`tick` runs the ticks due at one physics step and returns the boats that ticked with
+    their new setpoints; the caller holds the setpoints between ticks and steps the plant."""
+
+    def __init__(self, mission: Mission, run_seeds: np.ndarray, path, follow: bool, dt_s: float, probe: Probe | None = None) -> None:
+        n, gd, net = mission.count, mission.guidance, mission.network
+        B = len(run_seeds)
+        self.m, self.path, self.follow, self.dt, self.probe = mission, path, follow, dt_s, probe
+        self.B, self.n = B, n
+        self.steps_per_tick = max(1, round(1.0 / (gd.rate_hz * dt_s)))
+        self.period_s = self.steps_per_tick * dt_s
+        self.publish_every_s = 1.0 / net.state_rate_hz
+        self.grid = GeoGrid.at(mission.home)
+        phase = tick_phases(run_seeds, n, self.steps_per_tick)
+        self.ticking = [np.nonzero(phase == r) for r in range(self.steps_per_tick)]  # (run, boat) per residue
+        self.model = BatchLinkModel(net, n, seed=net.seed if net.seed is not None else mission.seed, batch_shape=(B,))
+        D = self.D = in_flight_slots(mission)
+        # the guidance state of every boat
+        self.s = np.full((B, n), np.nan)  # NaN: no value yet (adopt the neighbours' median)
+        self.s_dot = np.zeros((B, n))
+        self.last_publish_s = np.full((B, n), -np.inf)
+        self.published_m = np.zeros((B, n, 2))  # each boat's last published position (range model)
+        self.count = np.zeros((B, n), np.int64)  # messages published per boat
+        # what each sender published, by message number mod D: (B, sender, D, ...)
+        self.h_pos = np.zeros((B, n, D, 2))
+        self.h_vel = np.zeros((B, n, D, 2))
+        self.h_s = np.zeros((B, n, D))
+        self.h_sdot = np.zeros((B, n, D))
+        self.h_t = np.zeros((B, n, D))
+        self.h_guided = np.zeros((B, n, D), bool)
+        self.h_num = np.full((B, n, D), -1, np.int64)
+        # per link (B, receiver, sender, D): when the message in each slot arrives (inf: none)
+        self.arrival = np.full((B, n, n, D), np.inf)
+        # per link: the newest state delivered so far
+        self.l_pos = np.zeros((B, n, n, 2))
+        self.l_vel = np.zeros((B, n, n, 2))
+        self.l_s = np.zeros((B, n, n))
+        self.l_sdot = np.zeros((B, n, n))
+        self.l_t = np.full((B, n, n), -np.inf)
+        self.l_guided = np.zeros((B, n, n), bool)
+        self.l_num = np.full((B, n, n), -1, np.int64)
+        self.sent = np.zeros(B, np.int64)  # messages on links (sender, receiver ≠ sender)
+        self.delivered = np.zeros(B, np.int64)
+
+    def start(self, positions_m: np.ndarray, velocities_mps: np.ndarray) -> None:
+        """Every boat's state at rest, published once a period before the start (not flying)."""
+        rb, ri = np.nonzero(np.ones((self.B, self.n), bool))
+        pos, vel = global_position_int(self.grid, positions_m[rb, ri], velocities_mps[rb, ri])
+        self._publish(-self.period_s, rb, ri, pos, vel, np.zeros(len(rb)), np.zeros(len(rb)), guided=False)
+
+    def tick(self, k: int, positions_m: np.ndarray, velocities_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray, Decision] | None:
+        """The ticks due at physics step ``k`` (true states ``(B, n, 2)``): the boats that ticked
+        ``(run (M,), boat (M,))`` and their decisions, or None when no boat ticks."""
+        rb, ri = self.ticking[k % self.steps_per_tick]
+        if len(rb) == 0:
+            return None
+        t = k * self.dt
+        self._receive(t, rb, ri)
+        pos, vel = global_position_int(self.grid, positions_m[rb, ri], velocities_mps[rb, ri])
+        own_s = self.s[rb, ri]
+        # the agent publishes before it decides: its s of the previous tick, advanced (0 before any)
+        due = t - self.last_publish_s[rb, ri] >= self.publish_every_s - 1e-9
+        if due.any():
+            pb, pi = rb[due], ri[due]
+            self._publish(t, pb, pi, pos[due], vel[due], np.nan_to_num(own_s[due]), self.s_dot[pb, pi], guided=True)
+        age = t - self.l_t[rb, ri]  # (M, n): the boat's own slot was never delivered (-inf: not heard)
+        view = View(
+            own_position_m=pos, own_velocity_mps=vel, own_age_s=np.zeros(len(rb)),
+            position_m=self.l_pos[rb, ri], velocity_mps=self.l_vel[rb, ri], age_s=np.where(np.isfinite(age), age, 0.0),
+            s_m=self.l_s[rb, ri], s_dot_mps=self.l_sdot[rb, ri],
+            heard=age <= self.m.network.stale_after_s, guided=self.l_guided[rb, ri],
+        )
+        d = decide(view, own_s, self.path, self.m.swarm, self.m.guidance, period_s=self.period_s, follow=self.follow)
+        if self.probe is not None:
+            self.probe(k, rb, ri, view, own_s, d)
+        self.s[rb, ri] = d.s_next_m
+        self.s_dot[rb, ri] = d.s_dot_mps
+        return rb, ri, d
+
+    def _publish(self, t: float, rb, ri, pos, vel, s, s_dot, *, guided: bool) -> None:
+        q = self.count[rb, ri] % self.D
+        self.h_pos[rb, ri, q] = pos
+        self.h_vel[rb, ri, q] = vel
+        self.h_s[rb, ri, q] = s
+        self.h_sdot[rb, ri, q] = s_dot
+        self.h_t[rb, ri, q] = t
+        self.h_guided[rb, ri, q] = guided
+        self.h_num[rb, ri, q] = self.count[rb, ri]
+        self.count[rb, ri] += 1
+        self.last_publish_s[rb, ri] = t
+        self.published_m[rb, ri] = pos
+        # the receivers' side: each decides on its own link (its distance from its own last
+        # published position, as the agent's FleetLink does)
+        dist = np.linalg.norm(self.published_m[rb] - pos[:, None, :], axis=-1)  # (M, n)
+        step = self.model.send(t, rb, ri, dist)
+        ok = step.mask
+        self.arrival[rb, :, ri, q] = np.where(ok, t + step.delay_ms / 1000.0, np.inf)
+        np.add.at(self.sent, rb, self.n - 1)
+        np.add.at(self.delivered, rb, ok.sum(axis=1))
+
+    def _receive(self, t: float, rb, ri) -> None:
+        """Per link of the ticking receivers: the newest message arrived by ``t`` becomes the
+        neighbour's state unless an even newer one is already there (reordering)."""
+        arr = self.arrival[rb, ri]  # (M, n, D)
+        here = arr <= t + 1e-9
+        if not here.any():
+            return
+        num = np.where(here, self.h_num[rb], -1)  # the message numbers that arrived
+        q = num.argmax(axis=-1)  # (M, n) the newest slot
+        best = np.take_along_axis(num, q[..., None], -1)[..., 0]
+        newer = best > self.l_num[rb, ri]
+        self.arrival[rb, ri] = np.where(here, np.inf, arr)
+        if not newer.any():
+            return
+        m_idx, j = np.nonzero(newer)
+        b, i, qq = rb[m_idx], ri[m_idx], q[m_idx, j]
+        self.l_pos[b, i, j] = self.h_pos[b, j, qq]
+        self.l_vel[b, i, j] = self.h_vel[b, j, qq]
+        self.l_s[b, i, j] = self.h_s[b, j, qq]
+        self.l_sdot[b, i, j] = self.h_sdot[b, j, qq]
+        self.l_t[b, i, j] = self.h_t[b, j, qq]
+        self.l_guided[b, i, j] = self.h_guided[b, j, qq]
+        self.l_num[b, i, j] = self.h_num[b, j, qq]
+
+    def fleet_s(self) -> np.ndarray:
+        """The furthest target any boat of each run holds, ``(B,)`` (the supervisor's 'done')."""
+        return np.nan_to_num(np.nanmax(np.where(np.isnan(self.s), -np.inf, self.s), axis=1), neginf=0.0)
+
+    def mean_s(self) -> np.ndarray:
+        """The boats' mean target s per run, ``(B,)`` (0 before any tick)."""
+        return np.where(np.isnan(self.s), 0.0, self.s).mean(axis=1)
