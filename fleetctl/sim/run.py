@@ -72,4 +72,7 @@ def run_simulation(
     fails = failures_of(fig, mission.path.kind)
     extra = {"mode": "simulate", "partial": False, "failures": fails, "path_length_m": round(r.path.length_m, 3)}
     write_summary(out, fig, mission, command=command, wall_time_s=time.perf_counter() - t0, extra=extra)
+    from fleetctl.record.views import write_views  # fleet.mcap and report.html (docs/visualisation.md)
+
+    write_views(out, mission, r.path, r.t_s, r.positions_m[:, 0], r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0], r.heading_ref_rad[:, 0], r.s_m[:, 0])
     return Outcome(summary={**fig, **extra}, failures=fails, out=out)

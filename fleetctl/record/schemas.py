@@ -1,0 +1,218 @@
+"""The channels of a fleet recording and the messages on them (Foxglove's well-known schemas).
+
+One table of topics serves the MCAP file, the live WebSocket server, the Foxglove layout in
+docs/ and the tests. Foxglove shows the well-known schemas (``foxglove.LocationFix``,
+``foxglove.SceneUpdate``, ``foxglove.FrameTransforms``, ``foxglove.Odometry``, ``foxglove.Log``,
+protobuf-encoded by the SDK) without any configuration; the numbers people plot (the paper's
+Figs 6/8, λ2, the link matrix) go on JSON channels with a JSON schema, which Foxglove's Plot,
+Table and Raw Messages panels read field by field.
+
+Frames: ``ned`` is the mission's local plane (x North, y East, z down, metres, from ``home``);
+``map`` is the same origin with z up (x East, y North), what the 3D panel looks at from above.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any
+
+import numpy as np
+from foxglove.messages import (
+    ArrowPrimitive, Color, CylinderPrimitive, Duration, FrameTransform, FrameTransforms, LinePrimitive,
+    LinePrimitiveLineType, LocationFix, Log, LogLevel, Odometry, Point3, Pose, Quaternion, SceneEntity, SceneUpdate,
+    SpherePrimitive, TextPrimitive, Timestamp, Vector3,
+)
+
+NED, MAP = "ned", "map"
+
+# topics: {id} is the boat's id (MAVLink system id)
+BOAT_FIX = "/boat/{id}/fix"  # foxglove.LocationFix: the map panel
+BOAT_ODOMETRY = "/boat/{id}/odometry"  # foxglove.Odometry: pose and velocity in ned
+BOAT_STATE = "/boat/{id}/state"  # JSON: speed/heading and their references (Figs 6/8), target s
+TF = "/tf"  # foxglove.FrameTransforms: map → ned, ned → boat_{id}
+SCENE = "/fleet/scene"  # foxglove.SceneUpdate: boats, 2η circles, centroid, target, links
+PATH = "/fleet/path"  # foxglove.SceneUpdate: the path (repeated every few seconds for late joiners)
+FLEET_STATE = "/fleet/state"  # JSON: centroid, target, cross-track, min distance, λ2
+LINKS = "/fleet/links"  # JSON: the directed link matrix
+EVENTS = "/events"  # foxglove.Log: go, faults, lost/rejoined, end, failures
+
+# the boats' colours, shared with report.html (matplotlib's tab10, whose order plots.py uses)
+BOAT_COLOURS_HEX = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd", "#ff7f0e", "#8c564b", "#e377c2", "#bcbd22", "#17becf", "#7f7f7f")
+
+
+def boat_colour_hex(vid: int) -> str:
+    return BOAT_COLOURS_HEX[(vid - 1) % len(BOAT_COLOURS_HEX)]
+
+
+def _rgb(hex_: str, a: float = 1.0) -> Color:
+    return Color(r=int(hex_[1:3], 16) / 255, g=int(hex_[3:5], 16) / 255, b=int(hex_[5:7], 16) / 255, a=a)
+
+
+BOAT_STATE_SCHEMA: dict[str, Any] = {
+    "title": "usvfleet.BoatState",
+    "type": "object",
+    "properties": {
+        "t_s": {"type": ["number", "null"], "description": "mission time [emulated s]"},
+        "vehicle": {"type": "integer"},
+        "phase": {"type": "string"},
+        "x_m": {"type": ["number", "null"], "description": "North [m]"},
+        "y_m": {"type": ["number", "null"], "description": "East [m]"},
+        "speed_mps": {"type": ["number", "null"]},
+        "speed_ref_mps": {"type": ["number", "null"]},
+        "heading_deg": {"type": ["number", "null"], "description": "from North towards East"},
+        "heading_ref_deg": {"type": ["number", "null"]},
+        "s_m": {"type": ["number", "null"], "description": "the virtual target's arc length this boat holds"},
+        "heard": {"type": "array", "items": {"type": "integer"}, "description": "fresh neighbours used this tick"},
+    },
+}
+
+FLEET_STATE_SCHEMA: dict[str, Any] = {
+    "title": "usvfleet.FleetState",
+    "type": "object",
+    "properties": {
+        "t_s": {"type": ["number", "null"]},
+        "boats": {"type": "integer", "description": "boats in the fleet now"},
+        "centroid_x_m": {"type": ["number", "null"]},
+        "centroid_y_m": {"type": ["number", "null"]},
+        "target_s_m": {"type": ["number", "null"], "description": "virtual target (eq. 27), furthest any boat holds"},
+        "target_x_m": {"type": ["number", "null"]},
+        "target_y_m": {"type": ["number", "null"]},
+        "cross_track_m": {"type": ["number", "null"], "description": "centroid's signed distance to the path"},
+        "min_distance_m": {"type": ["number", "null"], "description": "closest pair (collision at 2η)"},
+        "lambda2": {"type": ["number", "null"], "description": "algebraic connectivity of the heard graph (§III)"},
+        "heard_share": {"type": ["number", "null"], "description": "mean share of the other boats each boat heard"},
+    },
+}
+
+LINKS_SCHEMA: dict[str, Any] = {
+    "title": "usvfleet.Links",
+    "type": "object",
+    "properties": {
+        "t_s": {"type": ["number", "null"]},
+        "ids": {"type": "array", "items": {"type": "integer"}},
+        "silent_s": {
+            "type": "array", "items": {"type": "array", "items": {"type": ["number", "null"]}},
+            "description": "silent_s[i][j]: emulated s since boat ids[i] last used a fresh state of ids[j] (0 while fresh; null never)",
+        },
+        "delivery_share": {
+            "type": "array", "items": {"type": "array", "items": {"type": ["number", "null"]}},
+            "description": "delivery_share[i][j]: share of ids[j]'s states delivered to ids[i] (the agents' link statistics)",
+        },
+    },
+}
+
+_LEVELS = {"info": LogLevel.Info, "warning": LogLevel.Warning, "error": LogLevel.Error}
+WARNING_EVENTS = frozenset({"lost", "kill_vehicle", "kill_agent", "hold_not_confirmed", "interrupted", "killed"})
+ERROR_EVENTS = frozenset({"error", "failed"})
+
+
+def event_level(kind: str) -> str:
+    return "error" if kind in ERROR_EVENTS else "warning" if kind in WARNING_EVENTS else "info"
+
+
+def stamp(ns: int) -> Timestamp:
+    return Timestamp(ns // 1_000_000_000, ns % 1_000_000_000)
+
+
+def yaw_quaternion(psi_rad: float) -> Quaternion:
+    """A rotation by ψ about ned's z (down): heading from North towards East."""
+    return Quaternion(x=0.0, y=0.0, z=math.sin(psi_rad / 2), w=math.cos(psi_rad / 2))
+
+
+# map (x East, y North, z up) ← ned: a half turn about (x + y)/√2 swaps x and y and flips z
+MAP_FROM_NED = Quaternion(x=math.sqrt(0.5), y=math.sqrt(0.5), z=0.0, w=0.0)
+
+
+def location_fix(ns: int, vid: int, lat: float, lon: float, alt: float, heading_rad: float, vn: float, ve: float) -> LocationFix:
+    return LocationFix(
+        timestamp=stamp(ns), frame_id=f"boat_{vid}", latitude=lat, longitude=lon, altitude=alt,
+        heading=_finite(math.degrees(heading_rad) % 360.0), velocity=Vector3(x=_f0(ve), y=_f0(vn), z=0.0),
+        color=_rgb(boat_colour_hex(vid)),
+    )
+
+
+def odometry(ns: int, vid: int, x: float, y: float, heading_rad: float, vn: float, ve: float) -> Odometry:
+    return Odometry(
+        timestamp=stamp(ns), frame_id=NED, body_frame_id=f"boat_{vid}",
+        pose=Pose(position=Vector3(x=x, y=y, z=0.0), orientation=yaw_quaternion(_f0(heading_rad))),
+        linear_velocity=Vector3(x=_f0(vn), y=_f0(ve), z=0.0),
+    )
+
+
+def transforms(ns: int, ids: np.ndarray, x: np.ndarray, y: np.ndarray, heading_rad: np.ndarray) -> FrameTransforms:
+    """map → ned (fixed) and ned → boat_{id} for the boats given, ``(m,)`` arrays."""
+    ts = stamp(ns)
+    out = [FrameTransform(timestamp=ts, parent_frame_id=MAP, child_frame_id=NED, translation=Vector3(), rotation=MAP_FROM_NED)]
+    for vid, xi, yi, pi in zip(ids.tolist(), x.tolist(), y.tolist(), heading_rad.tolist()):
+        out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=f"boat_{vid}",
+                                  translation=Vector3(x=xi, y=yi, z=0.0), rotation=yaw_quaternion(_f0(pi))))
+    return FrameTransforms(transforms=out)
+
+
+def path_scene(ns: int, path_xy: np.ndarray) -> SceneUpdate:
+    """The path as a dashed-looking black strip, ``path_xy (P, 2)`` in ned."""
+    pts = [Point3(x=float(a), y=float(b), z=0.0) for a, b in path_xy]
+    line = LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=2.0, scale_invariant=True, points=pts, color=Color(r=0, g=0, b=0, a=0.8))
+    return SceneUpdate(entities=[SceneEntity(timestamp=stamp(ns), frame_id=NED, id="path", lines=[line])])
+
+
+def fleet_scene(
+    ns: int, ids: np.ndarray, x: np.ndarray, y: np.ndarray, heading_rad: np.ndarray, eta_m: float,
+    centroid: tuple[float, float] | None, target: tuple[float, float] | None,
+    links: list[tuple[int, int, float]], lifetime_s: float,
+) -> SceneUpdate:
+    """Boats (arrows along their heading, labelled), their 2η circles (diameter 2η: two touch at
+    the collision distance), the centroid (black), the virtual target (red) and the links
+    ``(i, j, quality 0..1)`` as lines from j's position to i's, green when fresh."""
+    ts, life = stamp(ns), Duration.from_secs(lifetime_s)
+    arrows, circles, texts = [], [], []
+    for vid, xi, yi, pi in zip(ids.tolist(), x.tolist(), y.tolist(), heading_rad.tolist()):
+        c = boat_colour_hex(vid)
+        pose = Pose(position=Vector3(x=xi, y=yi, z=0.0), orientation=yaw_quaternion(_f0(pi)))
+        arrows.append(ArrowPrimitive(pose=pose, shaft_length=1.6, shaft_diameter=0.5, head_length=1.0, head_diameter=1.2, color=_rgb(c)))
+        circles.append(CylinderPrimitive(pose=Pose(position=Vector3(x=xi, y=yi, z=0.05), orientation=Quaternion(w=1.0)),
+                                         size=Vector3(x=2 * eta_m, y=2 * eta_m, z=0.02), bottom_scale=1.0, top_scale=1.0, color=_rgb(c, 0.18)))
+        texts.append(TextPrimitive(pose=Pose(position=Vector3(x=xi, y=yi, z=-1.5), orientation=Quaternion(w=1.0)),
+                                   billboard=True, font_size=14.0, scale_invariant=True, color=_rgb(c), text=str(vid)))
+    ents = [
+        SceneEntity(timestamp=ts, frame_id=NED, id="boats", lifetime=life, arrows=arrows, texts=texts),
+        SceneEntity(timestamp=ts, frame_id=NED, id="circles_2eta", lifetime=life, cylinders=circles),
+    ]
+    marks = []
+    if centroid is not None:
+        marks.append(SpherePrimitive(pose=Pose(position=Vector3(x=centroid[0], y=centroid[1], z=0.0), orientation=Quaternion(w=1.0)),
+                                     size=Vector3(x=0.8, y=0.8, z=0.8), color=Color(r=0, g=0, b=0, a=1)))
+    if target is not None:
+        marks.append(SpherePrimitive(pose=Pose(position=Vector3(x=target[0], y=target[1], z=0.0), orientation=Quaternion(w=1.0)),
+                                     size=Vector3(x=1.0, y=1.0, z=1.0), color=Color(r=0.85, g=0.1, b=0.1, a=1)))
+    ents.append(SceneEntity(timestamp=ts, frame_id=NED, id="centroid_target", lifetime=life, spheres=marks))
+    if links:
+        pos = {vid: (xi, yi) for vid, xi, yi in zip(ids.tolist(), x.tolist(), y.tolist())}
+        pts, cols = [], []
+        for i, j, q in links:
+            if i not in pos or j not in pos:
+                continue
+            col = Color(r=1.0 - q, g=0.75 * q, b=0.1, a=0.35 + 0.5 * q)
+            pts += [Point3(x=pos[j][0], y=pos[j][1], z=0.0), Point3(x=pos[i][0], y=pos[i][1], z=0.0)]
+            cols += [col, col]
+        if pts:
+            ents.append(SceneEntity(timestamp=ts, frame_id=NED, id="links", lifetime=life, lines=[
+                LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=1.5, scale_invariant=True, points=pts, colors=cols)]))
+    return SceneUpdate(entities=ents)
+
+
+def log(ns: int, kind: str, message: str) -> Log:
+    return Log(timestamp=stamp(ns), level=_LEVELS[event_level(kind)], message=message, name="fleetctl")
+
+
+def _finite(v: float) -> float | None:
+    return v if math.isfinite(v) else None
+
+
+def _f0(v: float) -> float:
+    return v if math.isfinite(v) else 0.0
+
+
+def num(v: float, nd: int = 3) -> float | None:
+    """A JSON number (rounded) or null."""
+    return round(float(v), nd) if v is not None and math.isfinite(v) else None
