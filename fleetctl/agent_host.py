@@ -37,7 +37,7 @@ import zenoh
 from comms.link import SharedReceiver
 from fleetctl.fleet_protocol import Telemetry, telemetry_group_key
 from comms.zenoh_config import fleet_config
-from vehicle_sim.multi import SEPARATOR, split_groups  # noqa: F401  (one grammar for both kinds of process)
+from fleetctl.grouping import SEPARATOR, split_groups  # noqa: F401  (the A ::: B grammar of the CLI)
 
 if TYPE_CHECKING:
     from fleetctl.agent import Agent, AgentConfig

@@ -1,17 +1,21 @@
 """`fleetctl`: thin command line over the package. Parse, call, map errors to exit codes.
 
 Exit codes (SPEC.md): 0 done, 1 the mission ran but failed (each reason named), 2 bad input.
+Every error is one line on stderr, never a traceback (``USVFLEET_TRACEBACK=1`` prints it too).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import errno
+import os
 import sys
 from pathlib import Path as FsPath
 from typing import Sequence
 
 from missionfile import ConfigError, Mission, load_mission
+from missionfile.schema import MAX_SEED
 
 EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
 
@@ -20,24 +24,50 @@ class BadInput(Exception):
     """A one-line message for the user; exit code 2."""
 
 
+class RunFailed(Exception):
+    """The command started but could not finish (a one-line message); exit code 1."""
+
+
 def _load(path: str, seed: int | None = None) -> Mission:
+    """The mission, checked once for every command (fleetctl.validate)."""
+    from fleetctl.validate import check_mission
+
     mission = load_mission(path)
     if seed is not None:
-        if seed < 0:
-            raise BadInput(f"--seed: must be >= 0, got {seed}")
+        if not 0 <= seed <= MAX_SEED:
+            raise BadInput(f"--seed: must be in 0..{MAX_SEED}, got {str(seed)[:40]}")
         mission = dataclasses.replace(mission, seed=seed)
+    check_mission(mission)
     return mission
+
+
+def _out_dir(arg: str | None, mission: Mission) -> FsPath:
+    """The run folder, created and proven writable before anything runs (exit 2 otherwise)."""
+    from fleetctl.report.run_folder import default_out_dir
+
+    out = FsPath(arg) if arg else default_out_dir(mission)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / f".fleetctl-write-test-{os.getpid()}"
+        fd = os.open(probe, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
+        try:
+            os.write(fd, b"x" * 4096)
+        finally:
+            os.close(fd)
+            probe.unlink()
+        st = os.statvfs(out)
+    except OSError as exc:
+        raise BadInput(f"--out {out}: cannot write there: {exc.strerror or exc}") from None
+    if st.f_bavail * st.f_frsize < 16 << 20:
+        raise BadInput(f"--out {out}: only {st.f_bavail * st.f_frsize // 1024} KiB free on that disk (16 MiB needed)")
+    return out
 
 
 def _feasibility(mission: Mission, allow_infeasible: bool = False):
     from fleetctl.guidance.feasibility import check
-    from fleetctl.sim.batch import path_for
+    from fleetctl.validate import check_mission
 
-    try:
-        path = path_for(mission)
-    except ValueError as exc:
-        key = "path.turn_radius_m" if mission.path.kind == "waypoints" else "path"
-        raise ConfigError(mission.source, key, str(exc)) from None
+    path = check_mission(mission)
     feas = check(mission, path)
     if not feas.feasible and not allow_infeasible:
         raise ConfigError(
@@ -66,12 +96,11 @@ def cmd_check_path(args: argparse.Namespace) -> int:
 def cmd_simulate(args: argparse.Namespace) -> int:
     from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-    from fleetctl.report.run_folder import default_out_dir
     from fleetctl.sim.run import run_simulation
 
     mission = _load(args.mission, args.seed)
     _feasibility(mission, args.allow_infeasible)
-    out = FsPath(args.out) if args.out else default_out_dir(mission)
+    out = _out_dir(args.out, mission)
     with Progress(
         TextColumn("[bold]simulate[/] {task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"), TimeRemainingColumn(),
         transient=True, disable=not sys.stderr.isatty(),
@@ -101,7 +130,6 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    from fleetctl.report.run_folder import default_out_dir
     from fleetctl.report.table1 import write_table
     from fleetctl.sim.montecarlo import DEFAULT_SIGMAS, run_table
 
@@ -124,7 +152,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     if args.noise_period is not None:
         mission = dataclasses.replace(mission, disturbance=dataclasses.replace(mission.disturbance, noise_period_s=args.noise_period))
     _feasibility(mission, args.allow_infeasible)
-    out = FsPath(args.out) if args.out else default_out_dir(mission)
+    out = _out_dir(args.out, mission)
     total = len(sigmas) * args.runs
     t0 = time.perf_counter()
     with Progress(
@@ -145,12 +173,18 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
 
 
 def cmd_mission(args: argparse.Namespace) -> int:
-    from fleetctl.mission import run_mission
-    from fleetctl.report.live import MissionProgress
-    from fleetctl.report.run_folder import default_out_dir
+    from fleetctl.validate import check_endpoint, check_name
 
-    if args.speedup <= 0 or args.speedup > 100:
+    if not 0 < args.speedup <= 100:
         raise BadInput(f"--speedup: must be in (0, 100], got {args.speedup:g}")
+    if args.epoch is not None and not 0 <= args.epoch < 1e10:
+        raise BadInput(f"--epoch: must be a Unix time in [0, 1e10) s, got {args.epoch:g}")
+    problems = [check_name(args.fleet, "--fleet") if args.fleet else None]
+    problems += [check_endpoint(e, "--zenoh-connect") for e in args.zenoh_connect]
+    problems += [check_endpoint(args.zenoh_listen, "--zenoh-listen") if args.zenoh_listen else None]
+    for why in problems:
+        if why:
+            raise BadInput(why)
     if args.gcs:
         from comms.mavlink import parse_connection
 
@@ -161,11 +195,16 @@ def cmd_mission(args: argparse.Namespace) -> int:
     mission = _load(args.mission, args.seed)
     _feasibility(mission, args.allow_infeasible)
     _check_keys(mission)
-    out = FsPath(args.out) if args.out else default_out_dir(mission)
+    layout = _layout(args, mission)
+    out = _out_dir(args.out, mission)
+    # imported once the input is known good: a bad file is refused before anything heavy loads
+    from fleetctl.mission import run_mission
+    from fleetctl.report.live import MissionProgress
+
     with MissionProgress(mission) as live:
         outcome = run_mission(
             mission, out, speedup=args.speedup, gcs=args.gcs, launch=not args.no_launch,
-            zenoh_connect=tuple(args.zenoh_connect), progress=live.update, log=live.log, layout=_layout(args, mission),
+            zenoh_connect=tuple(args.zenoh_connect), progress=live.update, log=live.log, layout=layout,
         )
     s = outcome.summary
     net = s["network"]
@@ -266,7 +305,17 @@ def agent_config(args: argparse.Namespace):
     from comms.mavlink import SigningError, load_key_file, parse_connection
     from fleetctl.agent import AgentConfig
 
+    from fleetctl.validate import check_endpoint, check_name
+
     mission = _load(args.mission)
+    for why in [check_name(args.fleet, "--fleet")] + [check_endpoint(e, "--zenoh-listen") for e in args.zenoh_listen] + [
+            check_endpoint(e, "--zenoh-connect") for e in args.zenoh_connect]:
+        if why:
+            raise BadInput(why)
+    if not 0 < args.speedup <= 100:
+        raise BadInput(f"--speedup: must be in (0, 100], got {args.speedup:g}")
+    if args.epoch is not None and not 0 <= args.epoch < 1e10:
+        raise BadInput(f"--epoch: must be a Unix time in [0, 1e10) s, got {args.epoch:g}")
     if not 1 <= args.boat <= mission.count:
         raise BadInput(f"--boat: must be in 1..{mission.count} (fleet.count of {mission.source}), got {args.boat}")
     try:
@@ -360,7 +409,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from vehicle_sim.multi import SEPARATOR, split_groups
+    from fleetctl.grouping import SEPARATOR, split_groups
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
@@ -381,9 +430,35 @@ def main(argv: Sequence[str] | None = None) -> int:
     except BadInput as exc:
         print(str(exc), file=sys.stderr)
         return EXIT_BAD_INPUT
+    except RunFailed as exc:
+        print(f"FAILED: {exc}", file=sys.stderr)
+        return EXIT_FAILED
     except KeyboardInterrupt:
         print("interrupted", file=sys.stderr)
         return 130
+    except OSError as exc:
+        # the disk filled up, a folder became unwritable, a port was refused... while running
+        _traceback()
+        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
+        full = " (disk full)" if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT) else ""
+        print(f"FAILED: {where}{exc.strerror or exc}{full}", file=sys.stderr)
+        return EXIT_FAILED
+    except (MemoryError, RecursionError) as exc:
+        _traceback()
+        print(f"FAILED: {type(exc).__name__}: the input is too big or too deep to handle", file=sys.stderr)
+        return EXIT_FAILED
+    except Exception as exc:  # noqa: BLE001 - a bug still ends in one line and exit 1
+        _traceback()
+        text = str(exc).splitlines()[0][:300] if str(exc) else ""
+        print(f"FAILED: internal error {type(exc).__name__}: {text} (USVFLEET_TRACEBACK=1 shows where)", file=sys.stderr)
+        return EXIT_FAILED
+
+
+def _traceback() -> None:
+    if os.environ.get("USVFLEET_TRACEBACK"):
+        import traceback
+
+        traceback.print_exc()
 
 
 if __name__ == "__main__":

@@ -19,6 +19,8 @@ import time
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Sequence
 
+from fleetctl.grouping import SEPARATOR, group_command  # noqa: F401  (the A ::: B grammar)
+
 if TYPE_CHECKING:
     from fleetctl.mission import BoatProcs, Supervisor
 
@@ -30,7 +32,6 @@ MESH_MAX_PARTICIPANTS = 16
 AUTO_ONE_PER_PROCESS_MAX = 16
 AUTO_GROUPS = 4
 TOPOLOGIES = ("auto", "mesh", "router")
-from vehicle_sim.multi import SEPARATOR  # noqa: E402  (one grammar for both kinds of process)
 
 
 @dataclass(frozen=True)
@@ -82,17 +83,6 @@ def resolve_topology(topology: str, n: int, k: int) -> str:
     if topology != "auto":
         return topology
     return "router" if len(groups_of(range(n), k)) > MESH_MAX_PARTICIPANTS else "mesh"
-
-
-def group_command(cmds: Sequence[list[str]], head: list[str], new_head: list[str]) -> list[str]:
-    """One process's command for several boats: each one-boat command with its ``head``
-    (interpreter and module) dropped, joined by ``:::`` after ``new_head``."""
-    out = list(new_head)
-    for k, c in enumerate(cmds):
-        if c[: len(head)] != head:
-            raise ValueError(f"unexpected command head {c[:len(head)]}, wanted {head}")
-        out += ([SEPARATOR] if k else []) + c[len(head) :]
-    return out
 
 
 def share_group_endpoints(sup: "Supervisor") -> None:

@@ -11,17 +11,133 @@ from __future__ import annotations
 import math
 from typing import Any, Iterable, Sequence
 
+import yaml
+
+# Bounds of what a mission file may be at all, before its keys are read. A mission is a few
+# hundred lines: these are far above any real one and far below what exhausts memory or the
+# interpreter's stack (YAML's composer recurses per level: ~300 levels hit Python's limit).
+MAX_FILE_BYTES = 1 << 20  # 1 MiB
+MAX_DEPTH = 24  # nested mappings/lists
+MAX_ALIASES = 64  # *alias uses: an alias bomb multiplies nodes by reusing anchors
+MAX_NODES = 200_000  # scalars + collections, aliases counted with what they point to
+MAX_INT_DIGITS = 30  # longer integers are kept as OversizedNumber (Python refuses > 4300 digits)
+
 
 class ConfigError(ValueError):
     """Bad input in a mission file. ``str(err)`` is the one-line message for the user."""
 
     def __init__(self, file: str, key: str, what: str) -> None:
-        self.file, self.key, self.what = file, key, what
-        where = f"{file}: {key}: " if key else f"{file}: "
-        super().__init__(where + what)
+        self.file, self.key, self.what = file, _one_line(key, 120), _one_line(what, 400)
+        where = f"{file}: {self.key}: " if key else f"{file}: "
+        super().__init__(where + self.what)
+
+
+def _one_line(text: str, limit: int) -> str:
+    """``text`` as one line of at most ``limit`` characters (a key may hold anything)."""
+    text = str(text).replace("\r", "\\r").replace("\n", "\\n")
+    return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
 _MISSING = object()
+
+
+class OversizedNumber(str):
+    """An integer literal too long to be any setting (kept as its text, never converted)."""
+
+    def describe(self) -> str:
+        return f"a {len(self.lstrip('+-').replace('_', ''))}-digit number"
+
+
+class _SafeLoader(yaml.SafeLoader):
+    """yaml.SafeLoader with the bounds above: duplicate keys refused, aliases, depth and node
+    count bounded, huge integers not converted. Raises yaml.YAMLError subclasses (with marks)."""
+
+    def __init__(self, stream: str) -> None:
+        super().__init__(stream)
+        self._depth = 0
+        self._aliases = 0
+        self._nodes = 0
+
+    def compose_node(self, parent: Any, index: Any) -> Any:
+        if self.check_event(yaml.AliasEvent):
+            self._aliases += 1
+            if self._aliases > MAX_ALIASES:
+                raise yaml.composer.ComposerError(None, None, f"more than {MAX_ALIASES} aliases (*name)", self.peek_event().start_mark)
+        self._nodes += 1
+        if self._nodes > MAX_NODES:
+            raise yaml.composer.ComposerError(None, None, f"more than {MAX_NODES} values", self.peek_event().start_mark)
+        self._depth += 1
+        try:
+            if self._depth > MAX_DEPTH:
+                raise yaml.composer.ComposerError(None, None, f"nested deeper than {MAX_DEPTH} levels", self.peek_event().start_mark)
+            node = super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
+        return node
+
+    def construct_mapping(self, node: Any, deep: bool = False) -> Any:
+        if isinstance(node, yaml.MappingNode):
+            self.flatten_mapping(node)
+            seen: dict[Any, Any] = {}
+            for key_node, _ in node.value:
+                key = self.construct_object(key_node, deep=True)
+                try:
+                    if key in seen:
+                        raise yaml.constructor.ConstructorError(
+                            None, None, f"duplicate key {_trim(repr(key))} (first at line {seen[key].line + 1})", key_node.start_mark
+                        )
+                    seen[key] = key_node.start_mark
+                except TypeError:
+                    pass  # unhashable: the base class says so with its own message
+        return super().construct_mapping(node, deep)
+
+    def construct_yaml_int(self, node: Any) -> Any:
+        digits = str(node.value).lstrip("+-").replace("_", "")
+        if len(digits) > MAX_INT_DIGITS:
+            return OversizedNumber(node.value)
+        return super().construct_yaml_int(node)
+
+
+_SafeLoader.add_constructor("tag:yaml.org,2002:int", _SafeLoader.construct_yaml_int)
+
+
+def _expanded_size(node: Any, limit: int) -> int:
+    """Nodes of a composed tree counting every alias's subtree again (stops at ``limit``)."""
+    total, stack = 0, [node]
+    while stack and total <= limit:
+        n = stack.pop()
+        total += 1
+        if isinstance(n, yaml.SequenceNode):
+            stack.extend(n.value)
+        elif isinstance(n, yaml.MappingNode):
+            for k, v in n.value:
+                stack.extend((k, v))
+    return total
+
+
+def load_yaml(text: str, file: str) -> Any:
+    """Parse a mission's YAML text within the bounds above; ConfigError naming the file and
+    the line otherwise."""
+    if len(text.encode("utf-8", errors="replace")) > MAX_FILE_BYTES:
+        raise ConfigError(file, "", f"larger than {MAX_FILE_BYTES // 1024} KiB: not a mission file")
+    loader = _SafeLoader(text)
+    try:
+        node = loader.get_single_node()
+        if node is not None and _expanded_size(node, MAX_NODES) > MAX_NODES:
+            raise ConfigError(file, "", f"unreadable YAML: more than {MAX_NODES} values once aliases are expanded")
+        return None if node is None else loader.construct_document(node)
+    except yaml.YAMLError as exc:
+        mark = getattr(exc, "problem_mark", None)
+        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
+        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
+        raise ConfigError(file, "", f"unreadable YAML: {where}{problem}") from None
+    except ConfigError:
+        raise
+    except (ValueError, OverflowError, RecursionError, MemoryError) as exc:
+        # the constructors' own conversions (a timestamp out of range, ...): still one line
+        raise ConfigError(file, "", f"unreadable YAML: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
+    finally:
+        loader.dispose()
 
 
 class Section:
@@ -37,7 +153,7 @@ class Section:
             raise ConfigError(file, path or "(top level)", f"must be a mapping, got {_kind(raw)}")
         for k in raw:
             if not isinstance(k, str):
-                raise ConfigError(file, path or "(top level)", f"keys must be strings, got {k!r}")
+                raise ConfigError(file, path or "(top level)", f"keys must be strings, got {_show(k)}")
         self.raw: dict[str, Any] = raw
         self.path = path
         self.file = file
@@ -94,7 +210,7 @@ class Section:
         if value is default and default is not _MISSING:
             return value
         if isinstance(value, bool) or not isinstance(value, int):
-            raise self.error(name, f"must be an integer, got {_kind(value)} {value!r}")
+            raise self.error(name, f"must be an integer, got {_show(value)}")
         if ge is not None and value < ge:
             raise self.error(name, f"must be >= {ge}, got {value}")
         if le is not None and value > le:
@@ -104,7 +220,7 @@ class Section:
     def bool(self, name: str, default: Any = _MISSING) -> Any:
         value = self._get(name, default)
         if not isinstance(value, bool):
-            raise self.error(name, f"must be true or false, got {value!r}")
+            raise self.error(name, f"must be true or false, got {_show(value)}")
         return value
 
     def str(self, name: str, default: Any = _MISSING) -> Any:
@@ -112,13 +228,13 @@ class Section:
         if value is default and default is not _MISSING:
             return value
         if not isinstance(value, str) or not value:
-            raise self.error(name, f"must be a non-empty string, got {_kind(value)} {value!r}")
+            raise self.error(name, f"must be a non-empty string, got {_show(value)}")
         return value
 
     def choice(self, name: str, options: Sequence[str], default: Any = _MISSING) -> str:
         value = self.str(name, default)
         if value not in options:
-            raise self.error(name, f"must be one of {', '.join(options)}; got {value!r}")
+            raise self.error(name, f"must be one of {', '.join(options)}; got {_show(value)}")
         return value
 
     def floats(
@@ -153,7 +269,7 @@ class Section:
         out = []
         for i, p in enumerate(value):
             if not isinstance(p, list) or len(p) != 2:
-                raise self.error(f"{name}[{i}]", f"must be an [x, y] pair, got {p!r}")
+                raise self.error(f"{name}[{i}]", f"must be an [x, y] pair, got {_show(p)}")
             out.append((_check_number(self, f"{name}[{i}][0]", p[0]), _check_number(self, f"{name}[{i}][1]", p[1])))
         return tuple(out)
 
@@ -182,7 +298,15 @@ def _check_number(
     le: float | None = None,
 ) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise sec.error(name, f"must be a number, got {_kind(value)} {value!r}")
+        hint = ""
+        if isinstance(value, str) and not isinstance(value, OversizedNumber):
+            try:
+                float(value)
+                bare = value.strip().lower()
+                hint = " (YAML 1.1 reads 1.0e12 as text: write 1.0e+12)" if "e" in bare and bare.rsplit("e", 1)[1][:1].isdigit() else " (a quoted number is text: drop the quotes)"
+            except ValueError:
+                pass
+        raise sec.error(name, f"must be a number, got {_show(value)}{hint}")
     v = float(value)
     if not math.isfinite(v):
         raise sec.error(name, f"must be finite, got {value!r}")
@@ -197,7 +321,20 @@ def _check_number(
     return v
 
 
+def _trim(text: str, limit: int = 40) -> str:
+    return text if len(text) <= limit else text[: limit - 3] + "..."
+
+
+def _show(value: Any) -> str:
+    """What a wrong value is, for a one-line message: its kind and (at most 40 characters of) it."""
+    if isinstance(value, OversizedNumber):
+        return value.describe()
+    return f"{_kind(value)} {_trim(repr(value))}"
+
+
 def _kind(value: Any) -> str:
+    if isinstance(value, OversizedNumber):
+        return value.describe()
     return {dict: "a mapping", list: "a list", str: "a string", bool: "a boolean"}.get(
         type(value), type(value).__name__
     )

@@ -9,13 +9,12 @@ disturbances, ``comms`` for the network model. Angles are degrees in YAML and ra
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-import yaml
-
-from .reader import ConfigError, Section
+from .reader import ConfigError, Section, load_yaml
 
 __all__ = [
     "BoatParams",
@@ -23,6 +22,7 @@ __all__ = [
     "ConfigError",
     "Current",
     "Disturbance",
+    "Failsafe",
     "Fault",
     "FleetStart",
     "GuidanceParams",
@@ -37,7 +37,26 @@ __all__ = [
     "VehicleOverride",
     "load_mission",
     "parse_mission",
+    "NAME_RE",
+    "MAX_SEED",
+    "MAX_RANGE_M",
+    "HEADING_POLE_DT_STABLE",
 ]
+
+# Names become Zenoh key-expression chunks (usvfleet/<fleet>/...): no '/', '*', '$', '#', '?',
+# spaces or empty chunks; letters, digits, '_', '.', '-' only, starting with a letter or digit.
+NAME_RE = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+MAX_SEED = 2**32 - 1  # run seeds add up to ~1e9 (fleetctl.sim.batch.run_seeds_for): int64-safe
+# How far any point of a mission (path, starts, a course's end) may be from home. The local NED
+# plane is a flat-Earth frame about home and positions go to the autopilot as int32 degE7:
+# 200 km keeps the plane's error small and every latitude and longitude well inside int32.
+MAX_RANGE_M = 200_000.0
+M_PER_DEG = 111_320.0  # metres per degree of latitude (and of longitude at the equator)
+# Semi-implicit Euler on the triple-pole heading loop of eq. 7 (vehicle_sim.model.step) is stable
+# only for p·dt < 0.5199 (spectral radius of the 3×3 step map reaches 1; tests/test_failsafe.py
+# recomputes it). Missions must stay stable at twice their step (margin 2): p·dt ≤ 0.26.
+HEADING_POLE_DT_STABLE = 0.5199
+STABILITY_MARGIN = 2.0
 
 
 # --------------------------------------------------------------------------------------------
@@ -242,6 +261,18 @@ class Security:
 
 
 @dataclass(frozen=True)
+class Failsafe:
+    """What an agent does on its own when it loses its supervisor (docs/agent.md, "Dead-man").
+
+    The supervisor holds a Zenoh liveliness token; an agent that has not seen it for
+    ``supervisor_timeout_s`` (emulated) puts its boat in HOLD, and disarms it if ``disarm``.
+    """
+
+    supervisor_timeout_s: float = 3.0  # emulated; > the Zenoh lease would only delay the verdict
+    disarm: bool = False  # after HOLD, also disarm (a boat drifting disarmed vs holding position)
+
+
+@dataclass(frozen=True)
 class VehicleOverride:
     id: int
     mavlink: str | None = None  # drive this autopilot instead of launching an emulator
@@ -270,6 +301,7 @@ class Mission:
     disturbance: Disturbance = field(default_factory=Disturbance)
     network: NetworkParams = field(default_factory=NetworkParams)
     security: Security = field(default_factory=Security)
+    failsafe: Failsafe = field(default_factory=Failsafe)
     vehicles: tuple[VehicleOverride, ...] = ()
     faults: tuple[Fault, ...] = ()
     source: str = "<memory>"  # the file it came from (for messages)
@@ -300,23 +332,24 @@ def load_mission(path: str | Path) -> Mission:
         text = p.read_text(encoding="utf-8")
     except FileNotFoundError:
         raise ConfigError(name, "", "no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigError(name, "", f"cannot read: {exc}") from None
-    try:
-        raw = yaml.safe_load(text)
-    except yaml.YAMLError as exc:
-        mark = getattr(exc, "problem_mark", None)
-        where = f"line {mark.line + 1}, column {mark.column + 1}: " if mark else ""
-        problem = getattr(exc, "problem", None) or str(exc).splitlines()[0]
-        raise ConfigError(name, "", f"unreadable YAML: {where}{problem}") from None
-    return parse_mission(raw, name)
+    except IsADirectoryError:
+        raise ConfigError(name, "", "is a folder, not a mission file") from None
+    except UnicodeDecodeError as exc:
+        raise ConfigError(name, "", f"cannot read: not UTF-8 text ({exc.reason} at byte {exc.start})") from None
+    except OSError as exc:
+        raise ConfigError(name, "", f"cannot read: {exc.strerror or exc}") from None
+    return parse_mission(load_yaml(text, name), name)
 
 
 def parse_mission(raw: Any, file: str = "<memory>") -> Mission:
     top = Section(raw, "", file)
     name = top.str("name", Path(file).stem if file != "<memory>" else "mission")
+    if not NAME_RE.match(name):
+        bad = "the file name (the default)" if not top.has("name") else repr(name[:40])
+        raise top.error("name", f"{bad}: use 1-64 letters, digits, '_', '.', '-' starting with a letter or digit "
+                                "(it names the fleet's Zenoh keys)")
     duration = top.float("duration_s", 90.0, gt=0, le=86400)
-    seed = top.int("seed", 0, ge=0)
+    seed = top.int("seed", 0, ge=0, le=MAX_SEED)
     home = _home(top.sub("home"))
     fleet = top.sub("fleet")
     count = fleet.int("count", ge=1, le=1000)
@@ -334,12 +367,15 @@ def parse_mission(raw: Any, file: str = "<memory>") -> Mission:
     disturbance = _disturbance(top.sub("disturbance"))
     network = _network(top.sub("network"), count)
     security = _security(top.sub("security"), file)
+    failsafe = _failsafe(top.sub("failsafe"), network)
     vehicles = tuple(_vehicle_override(top.item("vehicles", i, v), count, vehicle) for i, v in enumerate(top.list("vehicles")))
     ids = [v.id for v in vehicles]
     if len(set(ids)) != len(ids):
         raise top.error("vehicles", f"boat ids must be unique, got {ids}")
     faults = tuple(_fault(top.item("faults", i, f), count, duration) for i, f in enumerate(top.list("faults")))
     top.done()
+    _check_timing(top, guidance, network, security, disturbance, vehicle, vehicles)
+    _check_extent(top, home, start, path, guidance, duration, count)
     return Mission(
         name=name,
         count=count,
@@ -354,6 +390,7 @@ def parse_mission(raw: Any, file: str = "<memory>") -> Mission:
         disturbance=disturbance,
         network=network,
         security=security,
+        failsafe=failsafe,
         vehicles=vehicles,
         faults=faults,
         source=file,
@@ -361,7 +398,11 @@ def parse_mission(raw: Any, file: str = "<memory>") -> Mission:
 
 
 def _home(s: Section) -> Home:
-    h = Home(lat=s.float("lat", Home.lat, ge=-90, le=90), lon=s.float("lon", Home.lon, ge=-180, le=180), alt_m=s.float("alt_m", 0.0))
+    h = Home(
+        lat=s.float("lat", Home.lat, ge=-89, le=89),  # the poles: a degree of longitude is 0 m there
+        lon=s.float("lon", Home.lon, ge=-180, le=180),
+        alt_m=s.float("alt_m", 0.0, ge=-1000, le=10000),  # GLOBAL_POSITION_INT: int32 mm
+    )
     s.done()
     return h
 
@@ -416,12 +457,14 @@ def _path(s: Section) -> PathSpec:
             center_m=s.floats("center_m", length=2),  # type: ignore[arg-type]
             radius_m=s.float("radius_m", gt=0),
             start_rad=math.radians(s.float("start_deg", 0.0)),
-            sweep_rad=math.radians(s.float("sweep_deg")),
+            sweep_rad=math.radians(s.float("sweep_deg", ge=-3600, le=3600)),  # ten turns at most
         )
         if p.sweep_rad == 0:
             raise s.error("sweep_deg", "must not be 0")
     elif kind == "waypoints":
         pts = s.points("points_m", min_len=2)
+        if len(pts) > 1000:
+            raise s.error("points_m", f"at most 1000 waypoints, got {len(pts)}")
         for i in range(1, len(pts)):
             if math.dist(pts[i - 1], pts[i]) <= 0:
                 raise s.error(f"points_m[{i}]", "repeats the previous point")
@@ -452,6 +495,17 @@ def _start(s: Section, count: int, swarm: SwarmParams) -> FleetStart:
             raise s.error("positions_m", f"needs {count} positions (fleet.count), got {len(st.positions_m)}")
         if st.headings_rad and len(st.headings_rad) != count:
             raise s.error("headings_deg", f"needs {count} headings (fleet.count), got {len(st.headings_rad)}")
+        # a pair at d <= 2η is a collision (eq. 33) before anything moved
+        for i in range(count):
+            for j in range(i + 1, count):
+                d = math.dist(st.positions_m[i], st.positions_m[j])
+                if d <= 2 * swarm.eta_m:
+                    raise s.error(f"positions_m[{j}]", f"{d:.2f} m from positions_m[{i}]: boats must start more than "
+                                                      f"2*eta = {2 * swarm.eta_m:g} m apart (a collision otherwise)")
+    if kind in ("parallel", "aligned") and count > 1 and st.spacing_m <= 2 * swarm.eta_m:
+        raise s.error("spacing_m", f"must be > 2*eta = {2 * swarm.eta_m:g} m (a collision at the start otherwise), got {st.spacing_m:g}")
+    if st.min_separation_m is not None and st.min_separation_m <= 2 * swarm.eta_m:
+        raise s.error("min_separation_m", f"must be > 2*eta = {2 * swarm.eta_m:g} m (a collision at the start otherwise), got {st.min_separation_m:g}")
     if kind == "random":
         sep = st.min_separation_m if st.min_separation_m is not None else 2 * swarm.eta_m + 1.0
         # a disc of radius r holds about (r / (sep/2))² / 1.1 discs of diameter sep; refuse what cannot fit
@@ -464,7 +518,9 @@ def _start(s: Section, count: int, swarm: SwarmParams) -> FleetStart:
 def _boat(s: Section, base: BoatParams) -> BoatParams:
     b = BoatParams(
         model=s.choice("model", ("dynamic", "transfer_function"), base.model),
-        physics_dt_s=s.float("physics_dt_s", base.physics_dt_s, gt=0, le=0.05),
+        # ≥ 1 ms: the emulator steps in Python on the wall clock (× speedup) and the simulator
+        # steps duration / dt times; an autopilot's own loop is 50-400 Hz
+        physics_dt_s=s.float("physics_dt_s", base.physics_dt_s, ge=0.001, le=0.05),
         surge_mass_kg=s.float("surge_mass_kg", base.surge_mass_kg, gt=0),
         surge_linear_drag_nspm=s.float("surge_linear_drag_nspm", base.surge_linear_drag_nspm, le=0),
         surge_quadratic_drag_ns2pm2=s.float("surge_quadratic_drag_ns2pm2", base.surge_quadratic_drag_ns2pm2, le=0),
@@ -484,8 +540,41 @@ def _boat(s: Section, base: BoatParams) -> BoatParams:
         raise s.error("surge_linear_drag_nspm", "surge needs some drag (both drag terms are 0)")
     if b.yaw_linear_drag_nmsprad == 0 and b.yaw_quadratic_drag_nms2prad2 == 0:
         raise s.error("yaw_linear_drag_nmsprad", "yaw needs some drag (both drag terms are 0)")
+    _check_step(s, b)
     s.done()
     return b
+
+
+def _check_step(s: Section, b: BoatParams) -> None:
+    """The fixed step must integrate the boat's fastest dynamics stably, with margin 2
+    (vehicle_sim.model.step is semi-implicit Euler; every bound is 'stable at twice dt')."""
+    h = STABILITY_MARGIN * b.physics_dt_s
+    dt = b.physics_dt_s
+    # heading: triple pole p of eq. 7 (both models: the dynamic model's I-PD is placed there too)
+    if b.heading_loop_pole_rps * h >= HEADING_POLE_DT_STABLE:
+        raise s.error("heading_loop_pole_rps", f"{b.heading_loop_pole_rps:g} rad/s is too fast for physics_dt_s {dt:g}: "
+                      f"needs pole*dt <= {HEADING_POLE_DT_STABLE / STABILITY_MARGIN:.3f} (Euler stability with margin 2), "
+                      f"i.e. pole <= {HEADING_POLE_DT_STABLE / h:.3g} rad/s or a smaller physics_dt_s")
+    # speed: eq. 5's s² + 2σs + ω0², ω0² = σ² + ωn². Its Euler step map has trace 2 − ω0²h² − 2σh and
+    # determinant 1 − 2σh; Jury: stable iff σh < 1 and ω0²h² + 4σh < 4
+    sig, w0sq = b.speed_loop_sigma_ps, b.speed_loop_sigma_ps**2 + b.speed_loop_omega_n_rps**2
+    if not (sig * h < 1 and w0sq * h * h + 4 * sig * h < 4):
+        raise s.error("speed_loop_sigma_ps", f"sigma {sig:g} 1/s, omega_n {b.speed_loop_omega_n_rps:g} rad/s are too fast for "
+                      f"physics_dt_s {dt:g} (Euler stability with margin 2: sigma*dt < 0.5 and "
+                      f"omega0²dt² + 2 sigma dt < 1, omega0² = sigma² + omega_n²)")
+    if b.model == "dynamic":
+        # the plant's own drag poles (eq. 3 linearised at the fastest speed / yaw rate): rate·h < 2
+        surge = (-b.surge_linear_drag_nspm - 2 * b.surge_quadratic_drag_ns2pm2 * b.max_speed_mps) / b.surge_mass_kg
+        if surge * h >= 2:
+            raise s.error("surge_mass_kg", f"surge drag rate {surge:.3g} 1/s (drag / mass) is too fast for physics_dt_s {dt:g}: "
+                          f"needs rate*dt < 1 (Euler stability with margin 2)")
+        r_max = b.max_yaw_rate_rps
+        yaw = (-b.yaw_linear_drag_nmsprad - 2 * b.yaw_quadratic_drag_nms2prad2 * r_max) / b.yaw_inertia_kgm2
+        if not math.isfinite(yaw) or yaw * h >= 2:
+            raise s.error("yaw_inertia_kgm2", f"yaw drag rate {yaw:.3g} 1/s (drag / inertia) is too fast for physics_dt_s {dt:g}: "
+                          f"needs rate*dt < 1 (Euler stability with margin 2)")
+    if b.setpoint_timeout_s < 2 * dt:
+        raise s.error("setpoint_timeout_s", f"must be at least two physics steps ({2 * dt:g} s), got {b.setpoint_timeout_s:g}")
 
 
 def _disturbance(s: Section) -> Disturbance:
@@ -612,6 +701,84 @@ def _security(s: Section, file: str) -> Security:
         raise s.error("mavlink_signing", "a MAVLink key is given but mavlink_signing is false")
     s.done()
     return sec
+
+
+def _failsafe(s: Section, network: NetworkParams) -> Failsafe:
+    d = Failsafe()
+    f = Failsafe(
+        supervisor_timeout_s=s.float("supervisor_timeout_s", d.supervisor_timeout_s, gt=0, le=3600),
+        disarm=s.bool("disarm", d.disarm),
+    )
+    s.done()
+    return f
+
+
+def _check_timing(top: Section, g: GuidanceParams, n: NetworkParams, sec: Security, dist: Disturbance,
+                  vehicle: BoatParams, vehicles: tuple[VehicleOverride, ...]) -> None:
+    """Rates against timeouts: a timeout shorter than the period it waits for fires every period."""
+    period = 1.0 / g.rate_hz
+    for key, b in [("vehicle", vehicle)] + [(f"vehicles[{i}].boat", v.boat) for i, v in enumerate(vehicles) if v.boat is not None]:
+        if b.setpoint_timeout_s < 3 * period:
+            # the autopilot stops a boat that misses its setpoints this long: allow 2 late ones
+            raise ConfigError(top.file, f"{key}.setpoint_timeout_s", f"{b.setpoint_timeout_s:g} s is shorter than three guidance "
+                              f"periods ({3 * period:g} s at guidance.rate_hz {g.rate_hz:g}): every boat would stop")
+        if period < b.physics_dt_s:
+            raise ConfigError(top.file, "guidance.rate_hz", f"{g.rate_hz:g} Hz is faster than the physics step "
+                              f"({key}.physics_dt_s {b.physics_dt_s:g} s): at most {1 / b.physics_dt_s:g} Hz")
+        if dist.noise_period_s < b.physics_dt_s:
+            raise ConfigError(top.file, "disturbance.noise_period_s", f"{dist.noise_period_s:g} s is shorter than the physics "
+                              f"step ({key}.physics_dt_s {b.physics_dt_s:g} s)")
+    state_period = 1.0 / n.state_rate_hz
+    if n.stale_after_s < 2 * state_period:
+        raise ConfigError(top.file, "network.stale_after_s", f"{n.stale_after_s:g} s is shorter than two state periods "
+                          f"({2 * state_period:g} s at network.state_rate_hz {n.state_rate_hz:g}): every neighbour would go stale")
+    if sec.fleet_time_window_s < n.stale_after_s:
+        raise ConfigError(top.file, "security.fleet_time_window_s", f"{sec.fleet_time_window_s:g} s is shorter than "
+                          f"network.stale_after_s ({n.stale_after_s:g} s): usable states would be refused")
+
+
+def _poly_extent(c: tuple[float, ...]) -> float:
+    """max |Σ c_k τ^k| over τ ∈ [0, 1], sampled (a bound on how far the path goes)."""
+    return max(abs(sum(ck * (k / 256) ** j for j, ck in enumerate(c))) for k in range(257)) if c else 0.0
+
+
+def _check_extent(top: Section, home: Home, st: FleetStart, p: PathSpec, g: GuidanceParams, duration_s: float, count: int) -> None:
+    """Every point of the mission within MAX_RANGE_M of home, so every latitude / longitude the
+    boats report fits GLOBAL_POSITION_INT's int32 degE7 and stays on this side of a pole or the
+    antimeridian."""
+    reach: list[tuple[str, float]] = []  # (key, farthest distance from home along an axis [m])
+    if p.kind == "polynomial":
+        reach.append(("path.x", _poly_extent(p.x)))
+        reach.append(("path.y", _poly_extent(p.y)))
+    elif p.kind == "line":
+        reach.append(("path.start_m", max(map(abs, p.start_m))))
+        reach.append(("path.end_m", max(map(abs, p.end_m))))
+    elif p.kind == "arc":
+        reach.append(("path.radius_m", max(map(abs, p.center_m)) + p.radius_m))
+    elif p.kind == "waypoints":
+        reach.append(("path.points_m", max(abs(v) for pt in p.points_m for v in pt)))
+    if st.kind == "explicit":
+        origin = max((abs(v) for pt in st.positions_m for v in pt), default=0.0)
+        reach.append(("fleet.start.positions_m", origin))
+    else:
+        half = st.radius_m if st.kind == "random" else (count - 1) / 2 * st.spacing_m
+        origin = max(map(abs, st.center_m)) + half
+        reach.append(("fleet.start.center_m", origin))
+    if p.kind == "course":
+        # fleetctl.sim.batch.path_for: a course runs from the start's centre for u*·T·1.5 + 10 m
+        reach.append(("duration_s", origin + g.speed_mps * duration_s * 1.5 + 10.0))
+    for key, r in reach:
+        if not r <= MAX_RANGE_M:
+            raise ConfigError(top.file, key, f"reaches {r / 1000:.4g} km from home: every point of a mission must be within "
+                              f"{MAX_RANGE_M / 1000:g} km of home (local NED plane, int32 lat/lon)")
+    far = max((r for _, r in reach), default=0.0)
+    lat_max = abs(home.lat) + far / M_PER_DEG
+    if lat_max > 89.5:
+        raise ConfigError(top.file, "home.lat", f"{home.lat:g}: the mission reaches latitude {lat_max:.2f}; keep within 89.5")
+    lon_reach = far / (M_PER_DEG * math.cos(math.radians(lat_max)))
+    if abs(home.lon) + lon_reach > 180:
+        raise ConfigError(top.file, "home.lon", f"{home.lon:g}: the mission crosses the antimeridian (reaches "
+                          f"{abs(home.lon) + lon_reach:.2f} deg); move home or the path")
 
 
 def _vehicle_override(s: Section, count: int, base: BoatParams) -> VehicleOverride:

@@ -1,0 +1,8 @@
+# expect: faults[0].at_s
+name: hostile
+duration_s: 20
+fleet: 
+  count: 2
+  start: {kind: parallel, center_m: [0, 0], spacing_m: 8}
+path: {kind: line, start_m: [0, 0], end_m: [30, 0]}
+faults: [{at_s: .inf, kill_vehicle: 1}]

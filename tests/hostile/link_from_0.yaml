@@ -1,0 +1,8 @@
+# expect: network.links[0].from
+name: hostile
+duration_s: 20
+fleet: 
+  count: 2
+  start: {kind: parallel, center_m: [0, 0], spacing_m: 8}
+path: {kind: line, start_m: [0, 0], end_m: [30, 0]}
+network: {links: [{from: 0, to: 1, dropout: 0.5}]}

@@ -1,0 +1,8 @@
+# expect: network.partitions[0].groups[1]
+name: hostile
+duration_s: 20
+fleet: 
+  count: 2
+  start: {kind: parallel, center_m: [0, 0], spacing_m: 8}
+path: {kind: line, start_m: [0, 0], end_m: [30, 0]}
+network: {partitions: [{from_s: 1, to_s: 2, groups: [[1], [9]]}]}

@@ -1,0 +1,8 @@
+# expect: vehicle.speed_loop_sigma_ps
+name: hostile
+duration_s: 20
+fleet: 
+  count: 2
+  start: {kind: parallel, center_m: [0, 0], spacing_m: 8}
+path: {kind: line, start_m: [0, 0], end_m: [30, 0]}
+vehicle: {model: transfer_function, speed_loop_sigma_ps: 200}

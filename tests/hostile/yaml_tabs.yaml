@@ -1,0 +1,4 @@
+# expect: -
+name: x
+fleet:
+	count: 2

@@ -1,0 +1,3 @@
+# expect: (top level)
+- name: x
+- fleet: {count: 2}
