@@ -107,7 +107,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
     ) as bar:
         task = bar.add_task(mission.name, total=1.0)
         outcome = run_simulation(
-            mission, out, command="simulate", progress=lambda k, total: bar.update(task, completed=k / max(total, 1))
+            mission, out, command="simulate", progress=lambda k, total: bar.update(task, completed=k / max(total, 1)),
+            information=args.information,
         )
     s = outcome.summary
     print(
@@ -170,6 +171,16 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         )
     print(f"report: {files['json']}, {files['md']}, {files['png']}")
     return EXIT_OK
+
+
+def cmd_sweep(args: argparse.Namespace) -> int:
+    """`fleetctl sweep`: fleetctl/sim/sweep.py (bad --set or --runs: exit 2)."""
+    from fleetctl.sim.sweep_command import SweepInput, run
+
+    try:
+        return run(args)
+    except SweepInput as exc:
+        raise BadInput(str(exc)) from None
 
 
 def cmd_mission(args: argparse.Namespace) -> int:
@@ -347,6 +358,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="run folder (default runs/<name>-<timestamp>/)")
     s.add_argument("--seed", type=int, help="override the mission's seed")
     s.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
+    s.add_argument("--information", choices=("auto", "full", "own"), default="auto",
+                   help="full information, each boat's own view (as its agent), or auto: own views when network: loses or delays anything")
     s.set_defaults(func=cmd_simulate)
 
     m = sub.add_parser("mission", help="fly a mission over MAVLink and Zenoh: one emulator and one agent process per boat")
@@ -405,6 +418,12 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--out", help="output folder (default runs/<name>-<timestamp>/)")
     mc.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
     mc.set_defaults(func=cmd_montecarlo)
+
+    sw = sub.add_parser("sweep", help="Monte Carlo over a grid of mission keys: N seeded runs per cell, every local core")
+    from fleetctl.sim.sweep_command import add_arguments as sweep_arguments
+
+    sweep_arguments(sw)
+    sw.set_defaults(func=cmd_sweep)
     return p
 
 

@@ -1,4 +1,4 @@
-"""`fleetctl simulate`: one full-information run of a mission, written as a run folder."""
+"""`fleetctl simulate`: one in-process run of a mission (full information or own views), written as a run folder."""
 
 from __future__ import annotations
 
@@ -50,6 +50,8 @@ def summarise(mission: Mission, r: BatchResult, run: int = 0) -> dict[str, Any]:
         min_pair_distance_m=float(r.min_pair_distance_m[run]) if mission.count > 1 else None,
     )
     fig["path_done"] = bool(np.isfinite(r.done_s[run]))
+    if r.sent is not None:
+        fig["delivered_share"] = round(float(r.delivered[run] / max(r.sent[run], 1)), 4)
     last = r.t_s >= r.t_s[-1] - 10.0
     fig["final_speed_mean_mps"] = [round(float(v), 4) for v in r.speed_mps[last, run].mean(axis=0)]
     fig["final_heading_swing_deg"] = [
@@ -59,18 +61,18 @@ def summarise(mission: Mission, r: BatchResult, run: int = 0) -> dict[str, Any]:
 
 
 def run_simulation(
-    mission: Mission, out: FsPath, *, command: str, progress: Callable[[int, int], None] | None = None
+    mission: Mission, out: FsPath, *, command: str, progress: Callable[[int, int], None] | None = None, information: str = "auto"
 ) -> Outcome:
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
-    r = simulate(mission, 1, progress=progress)
+    r = simulate(mission, 1, progress=progress, information=information)
     fig = summarise(mission, r)
     title = f"{mission.name} (simulate, seed {mission.seed})"
     write_telemetry(out, r.t_s, r.positions_m[:, 0], r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0], r.heading_ref_rad[:, 0])
     plot_trajectory(out, r.positions_m[:, 0], r.path, title)
     plot_profiles(out, r.t_s, r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0], r.heading_ref_rad[:, 0], title)
     fails = failures_of(fig, mission.path.kind)
-    extra = {"mode": "simulate", "partial": False, "failures": fails, "path_length_m": round(r.path.length_m, 3)}
+    extra = {"mode": "simulate", "information": r.information, "partial": False, "failures": fails, "path_length_m": round(r.path.length_m, 3)}
     write_summary(out, fig, mission, command=command, wall_time_s=time.perf_counter() - t0, extra=extra)
     from fleetctl.record.views import write_views  # fleet.mcap and report.html (docs/visualisation.md)
 
