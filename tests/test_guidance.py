@@ -65,7 +65,7 @@ def test_single_boat_converges_to_a_line_from_20_m_off(offset: float, heading: f
 )
 @settings(max_examples=60, deadline=None)
 def test_forward_motion_constraint_eq_30(x: np.ndarray, psi_f: float) -> None:
-    sw = SwarmParams(k_mps=0.5)
+    sw = SwarmParams(law="paper", k_mps=0.5)
     p = paths.line((0.0, 0.0), (500 * math.cos(psi_f), 500 * math.sin(psi_f)))
     c = command(x, np.zeros_like(x), np.array(10.0), p, sw, G)
     ug_dir = float(c.target.psi_star_rad)
@@ -109,7 +109,7 @@ def test_command_rows_select_the_same_setpoints(centroid_velocity: str) -> None:
     x = rng.uniform(-10, 10, (6, 2))
     v = rng.uniform(-1, 1, (6, 2))
     path = paths.line((0.0, 0.0), (0.0, 50.0))
-    sw, gd = SwarmParams(range_m=9.0), GuidanceParams(centroid_velocity=centroid_velocity)
+    sw, gd = SwarmParams(law="paper", range_m=9.0), GuidanceParams(centroid_velocity=centroid_velocity)
     full = command(x, v, np.asarray(3.0), path, sw, gd)
     one = command(x, v, np.asarray(3.0), path, sw, gd, rows=np.array([0]))
     assert one.speed_mps.shape == (1,)

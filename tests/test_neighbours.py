@@ -18,8 +18,8 @@ from fleetctl.guidance.swarm import interaction_sum, interaction_sum_pairs, pair
 from fleetctl.sim.batch import simulate
 from missionfile import SwarmParams, load_mission
 
-PAPER = SwarmParams(inner="paper", range_m=10.0)
-BARRIER = SwarmParams(inner="barrier", range_m=10.0)
+PAPER = SwarmParams(law="paper", inner="paper", range_m=10.0)
+BARRIER = SwarmParams(law="paper", inner="barrier", range_m=10.0)
 DENSE = 10**9  # swarm.CELL_LIST_MIN_N that keeps every call on the dense path
 
 
@@ -158,7 +158,7 @@ def test_sparse_sum_small_and_empty_fleets(monkeypatch: pytest.MonkeyPatch) -> N
     coincident = np.zeros((5, 2))
     assert np.all(interaction_sum_pairs(coincident, BARRIER) == 0.0)
     with pytest.raises(ValueError):
-        interaction_sum_pairs(coincident, SwarmParams())  # no range: nothing to prune
+        interaction_sum_pairs(coincident, SwarmParams(law="paper"))  # no range: nothing to prune
 
 
 def test_dispatch(monkeypatch: pytest.MonkeyPatch) -> None:
@@ -171,7 +171,7 @@ def test_dispatch(monkeypatch: pytest.MonkeyPatch) -> None:
     assert_same_sum(interaction_sum(x, BARRIER), want)
     assert len(calls) == 1  # a fleet of CELL_LIST_MIN_N boats with a range: the cell list
     interaction_sum(x[:-1], BARRIER)  # one boat fewer
-    interaction_sum(x, SwarmParams(inner="barrier"))  # no range
+    interaction_sum(x, SwarmParams(law="paper", inner="barrier"))  # no range
     row = interaction_sum(x, BARRIER, rows=np.array([5]))  # an agent's own row
     assert len(calls) == 1
     assert_same_sum(row, want[5:6])

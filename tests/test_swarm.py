@@ -18,8 +18,8 @@ from fleetctl.guidance.swarm import (
 )
 from missionfile import SwarmParams
 
-PAPER = SwarmParams(inner="paper")
-BARRIER = SwarmParams(inner="barrier")
+PAPER = SwarmParams(law="paper", inner="paper")
+BARRIER = SwarmParams(law="paper", inner="barrier")
 coords = arrays(np.float64, (5, 2), elements=st.floats(-40, 40, allow_nan=False))
 
 
@@ -99,7 +99,7 @@ def test_range_and_adjacency_masks() -> None:
     adj[0, 1] = False  # boat 0 does not hear boat 1 (dropout)
     m2 = neighbour_mask(d, None, adj)
     assert not m2[0, 1] and m2[1, 0] and m2[0, 2]
-    p = SwarmParams(range_m=10.0)
+    p = SwarmParams(law="paper", range_m=10.0)
     s = interaction_sum(x, p)
     assert np.all(s[2] == 0.0)  # out of range: no interaction
 
@@ -127,7 +127,7 @@ def test_rows_are_the_same_law_as_the_whole_fleet(range_m: float | None) -> None
     rng = np.random.default_rng(5)
     x = rng.uniform(-15, 15, (3, 9, 2))
     adj = rng.random((3, 9, 9)) > 0.2
-    p = SwarmParams(inner="barrier", range_m=range_m)
+    p = SwarmParams(law="paper", inner="barrier", range_m=range_m)
     full = interaction_sum(x, p, adj)
     for k in (0, 4, 8):
         np.testing.assert_allclose(interaction_sum(x, p, adj, rows=np.array([k]))[..., 0, :], full[..., k, :], atol=1e-12)

@@ -14,7 +14,7 @@ fleet:
   start: {kind: random, center_m: [0, 0], radius_m: 15, heading_deg: 90}
 swarm:
   # `barrier`: gr = β / max(d − 2η, ε_r) plus gca: repulsive for every d > 0, a pair pushed inside is pushed out
-  {alpha: 1.0, beta: 2.0, eta_m: 3.0, k_mps: 0.5, inner: barrier, epsilon_r_m: 0.05, range_m: null}
+  {law: paper, alpha: 1.0, beta: 2.0, eta_m: 3.0, k_mps: 0.5, inner: barrier, epsilon_r_m: 0.05, range_m: null}
 guidance: {speed_mps: 1.0, k_rho: 1.0, k_nu: 0.3, approach_angle_deg: 60, rate_hz: 10}
 path:
   # experiment 2's quasi-sinusoid: x(τ) = 8 sin(2πτ) fitted by a 6th-order polynomial, y(τ) = 60 τ;

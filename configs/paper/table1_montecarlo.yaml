@@ -14,7 +14,7 @@ fleet:
   start: {kind: random, center_m: [0, 0], radius_m: 15, heading_deg: 90}
 swarm:
   # `paper`: inside 2η only ga and gca act (eq. 33 as written): a pair pushed inside is pulled further in
-  {alpha: 1.0, beta: 2.0, eta_m: 3.0, k_mps: 0.5, inner: paper, range_m: null}
+  {law: paper, alpha: 1.0, beta: 2.0, eta_m: 3.0, k_mps: 0.5, inner: paper, range_m: null}
 guidance: {speed_mps: 1.0, k_rho: 1.0, k_nu: 0.3, approach_angle_deg: 60, rate_hz: 10}
 path:
   # experiment 2's quasi-sinusoid: x(τ) = 8 sin(2πτ) fitted by a 6th-order polynomial, y(τ) = 60 τ;

@@ -11,7 +11,7 @@ from missionfile import GuidanceParams, SwarmParams
 
 from .path_following import TargetLaw, guidance_velocity, target_law
 from .paths import Path
-from .swarm import swarm_velocity
+from .swarm import cohesion_velocity, swarm_velocity
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,11 @@ def command(
     ``mask (..., n, n)``: who hears whom (network, range); ``present (..., n)``: which boats take
     part in the centroid (an agent's view: itself and the neighbours it hears; default all).
     The forward-motion constraint (eq. 30) holds because the mission parser enforces
-    k < u*, so ‖us_i‖ < k < ‖ug‖.
+    k < u* (the lattice law: k + c < u*), so ‖us_i‖ < ‖ug‖.
+
+    ``swarm.law == "lattice"`` adds the cohesion term uc_i (eq. L2) to us_i; in the
+    ``commanded`` centroid-velocity mode the centroid's velocity is formed before it (uc is
+    zero for a formed fleet and small beside ug otherwise).
 
     ``rows (m,)``: compute the boats' setpoints only for these (an agent: ``[0]``, itself); the
     centroid still takes every present boat. Speeds, headings, velocities are then ``(..., m)``.
@@ -74,6 +78,10 @@ def command(
         law = target_law(path, s_m, centroid, vbar, guidance, follow)
         if rows is not None:
             us = us[..., rows, :]
+    if swarm.law == "lattice":
+        # eq. L2: boats outside the formation's radius are pulled towards the centroid they see
+        own = positions_m if rows is None else positions_m[..., rows, :]
+        us = us + cohesion_velocity(own, centroid, count[..., 0], swarm)
     ug = guidance_velocity(law.psi_star_rad, guidance.speed_mps)  # eq. 29
     v = us + ug[..., None, :]  # eq. 28
     speed, heading = to_setpoints(v)

@@ -7,6 +7,8 @@ True when boat i hears boat j. Nothing here knows about sockets or clocks.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from missionfile import SwarmParams
@@ -48,7 +50,53 @@ def interaction_gain(d: np.ndarray, p: SwarmParams) -> np.ndarray:
     else:
         gr = p.beta / np.maximum(safe_d - two_eta, p.epsilon_r_m)  # eq. 33 with a finite barrier
     gain = ga - gr - gca  # eq. 9 with the collision term of §IX
+    if p.law == "lattice":
+        # the lattice law (docs/formation-safety.md, eq. L1): γ g(d) ρ(d), soft enough for the
+        # boat's loops and silent beyond r, so that only nearest neighbours interact
+        gain = p.lattice_gain * gain * lattice_cutoff(d, p)
     return np.where(d > _D_MIN_M, gain, 0.0)
+
+
+def lattice_cutoff(d: np.ndarray, p: SwarmParams) -> np.ndarray:
+    """ρ(d) of the lattice law (eq. L1): 1 up to d_eq, a half cosine down to 0 at r = f·d_eq, 0
+    beyond; shape as ``d``. Smooth (C¹), so the formation's stiffness has no jump.
+
+    Why r < √3 d_eq (f = 1.6 by default): in a triangular lattice of spacing d_eq the second
+    neighbours sit at √3 d_eq, so a boat feels only its first ring and the spacing cannot shrink
+    as the fleet grows (the paper's attraction grows with distance and sums over every boat:
+    its nearest pairs close towards 2η as n grows, docs/formation-safety.md)."""
+    d_eq = p.d_eq_m
+    r = p.lattice_range_factor * d_eq
+    z = np.clip((d - d_eq) / (r - d_eq), 0.0, 1.0)
+    return 0.5 * (1.0 + np.cos(np.pi * z))
+
+
+def formation_radius_m(count: np.ndarray, p: SwarmParams) -> np.ndarray:
+    """R_f(n) of the cohesion term (eq. L2): the radius a fleet of ``count (...)`` boats at
+    spacing d_eq needs, plus half a spacing. A triangular packing gives each boat an area
+    (√3/2) d_eq², so n boats fill a disc of radius d_eq √(n √3 / (2π)) ≈ 0.525 d_eq √n."""
+    return p.d_eq_m * (_PACKING * np.sqrt(np.asarray(count, float)) + 0.5)
+
+
+_PACKING = math.sqrt(math.sqrt(3.0) / (2.0 * math.pi))  # 0.525
+
+
+def cohesion_velocity(
+    positions_m: np.ndarray, centroid_m: np.ndarray, count: np.ndarray, p: SwarmParams
+) -> np.ndarray:
+    """uc_i of the lattice law (eq. L2), ``(..., m, 2)`` m/s, for boats ``(..., m, 2)`` around the
+    centroid ``(..., 2)`` of ``count (...)`` boats:
+
+        uc_i = −c tanh(max(‖x_i − x̄‖ − R_f(n), 0) / w) (x_i − x̄)/‖x_i − x̄‖
+
+    Zero inside the formation's radius R_f, so it never squeezes a formed lattice (a pull
+    towards the centroid everywhere compresses the fleet as the paper's attraction does); up to
+    c outside it, so boats beyond the lattice's range r still gather. ‖uc_i‖ < c."""
+    e = positions_m - centroid_m[..., None, :]
+    dist = np.sqrt(np.einsum("...k,...k->...", e, e))
+    excess = np.maximum(dist - formation_radius_m(count, p)[..., None], 0.0)
+    mag = p.cohesion_mps * np.tanh(excess / p.cohesion_ramp_m)
+    return -(mag / np.maximum(dist, _D_MIN_M))[..., None] * e
 
 
 def neighbour_mask(
@@ -89,7 +137,7 @@ def interaction_sum(
     """
     if (
         rows is None
-        and p.range_m is not None
+        and p.interaction_range_m is not None
         and np.shape(positions)[-2] >= CELL_LIST_MIN_N
         and np.isfinite(positions).all()  # the cell list needs finite positions; dense keeps NaN
     ):
@@ -118,8 +166,9 @@ def interaction_sum_pairs(positions: np.ndarray, p: SwarmParams, mask: np.ndarra
     the same :func:`interaction_gain`, and the sum is accumulated per boat with ``np.bincount``.
     O(n + pairs in range) memory and time per fleet instead of O(n²).
     """
-    if p.range_m is None:
-        raise ValueError("interaction_sum_pairs needs swarm.range_m (without it every pair interacts)")
+    reach = p.interaction_range_m  # R, or the lattice law's cut-off r when nearer: g = 0 beyond
+    if reach is None:
+        raise ValueError("interaction_sum_pairs needs swarm.range_m or the lattice law (without either every pair interacts)")
     positions = np.asarray(positions, dtype=np.float64)
     n = positions.shape[-2]
     batch = positions.shape[:-2]
@@ -128,7 +177,7 @@ def interaction_sum_pairs(positions: np.ndarray, p: SwarmParams, mask: np.ndarra
         # the dense path broadcasts the mask against the positions: so do we (no copy)
         batch = np.broadcast_shapes(batch, mask.shape[:-2])
         positions = np.broadcast_to(positions, batch + (n, 2))
-    b, i, j = pairs_within(positions, p.range_m)  # b indexes the flattened batch
+    b, i, j = pairs_within(positions, reach)  # b indexes the flattened batch
     if mask is not None:
         at = (np.unravel_index(b, batch) if batch else ()) + (i, j)
         heard = np.broadcast_to(mask, batch + (n, n))[at].astype(bool)  # mask[b, i, j] per pair
