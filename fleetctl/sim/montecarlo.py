@@ -9,7 +9,8 @@ standard deviation σc and maximum of the collisions per run, and the share of r
 
 All the runs of all the sets are one batch dimension B = sets × runs (in chunks of a few
 thousand boats, the fastest size) of :func:`fleetctl.sim.batch.simulate`: the same laws and boat as every other run,
-no second simulator. Each run's seed depends only on (mission seed, σd, run index), so a row
+no second simulator. It is a sweep over σd with its own protocol: the chunks are the units of
+:mod:`fleetctl.sim.sweep`, spread over a process pool (``fleetctl montecarlo``: every core). Each run's seed depends only on (mission seed, σd, run index), so a row
 is the same whichever other sets are computed beside it and however the batch is chunked.
 """
 
@@ -23,8 +24,6 @@ from typing import Callable, Sequence
 import numpy as np
 
 from missionfile import Mission
-
-from .batch import simulate
 
 DEFAULT_SIGMAS: tuple[float, ...] = (0.025, 0.08, 0.14, 0.20, 0.25)  # Table I's five sets
 PAPER_RUNS = 1000  # simulations per set in Table I
@@ -118,32 +117,32 @@ def default_chunk(mission: Mission) -> int:
 
 
 def simulate_plan(
-    mission: Mission, p: Plan, *, chunk_runs: int | None = None, progress: Progress | None = None
-) -> tuple[np.ndarray, np.ndarray]:
-    """Collisions ``(B,)`` and closest approach ``(B,)``, done_s ``(B,)`` of every run of a plan."""
+    mission: Mission, p: Plan, *, chunk_runs: int | None = None, progress: Progress | None = None, workers: int | None = 1
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Collisions ``(B,)``, closest approach ``(B,)`` and done_s ``(B,)`` of every run of a plan:
+    Table I as a sweep with its own protocol, in units of ``chunk_runs`` runs
+    (:func:`fleetctl.sim.sweep.run_units`) on ``workers`` processes (None: every core)."""
+    from .sweep import Unit, run_units
+
     B = len(p.run_seeds)
     chunk = chunk_runs or default_chunk(mission)
+    units = [
+        Unit(int(p.set_index[lo]), lo, min(lo + chunk, B), mission, p.run_seeds[lo : lo + chunk], "full",
+             p.current_ne_mps[lo : lo + chunk], p.sigma_d[lo : lo + chunk], track=False)
+        for lo in range(0, B, chunk)
+    ]
+    done = [0]
+
+    def unit_done(runs: int) -> None:
+        done[0] += runs
+        if progress is not None:
+            progress(done[0] / B)
+
     collisions = np.zeros(B, dtype=np.int64)
     min_d = np.zeros(B)
     done_s = np.zeros(B)
-    starts = range(0, B, chunk)
-    for c, lo in enumerate(starts):
-        hi = min(lo + chunk, B)
-
-        def step_progress(k: int, steps: int, c: int = c) -> None:
-            if progress is not None:
-                progress((c + k / max(steps, 1)) / len(starts))
-
-        r = simulate(
-            mission,
-            hi - lo,
-            run_seeds=p.run_seeds[lo:hi],
-            current_ne_mps=p.current_ne_mps[lo:hi],
-            position_sigma_m=p.sigma_d[lo:hi],
-            record=False,
-            progress=step_progress,
-        )
-        collisions[lo:hi], min_d[lo:hi], done_s[lo:hi] = r.collisions, r.min_pair_distance_m, r.done_s
+    for _cell, lo, hi, m, _wall in run_units(units, workers, unit_done):
+        collisions[lo:hi], min_d[lo:hi], done_s[lo:hi] = m["collisions"], m["min_pair_distance_m"], m["done_s"]
     if progress is not None:
         progress(1.0)
     return collisions, min_d, done_s
@@ -178,12 +177,14 @@ def run_table(
     *,
     chunk_runs: int | None = None,
     progress: Progress | None = None,
+    workers: int | None = 1,
 ) -> Table:
-    """Table I for ``mission``: ``runs`` runs for each σd, all in one batch (chunked)."""
+    """Table I for ``mission``: ``runs`` runs for each σd, all in one batch axis (chunked), on
+    ``workers`` processes (None: every core; the result does not depend on it)."""
     t0 = time.perf_counter()
     m = protocol_mission(mission)
     p = plan(m, sigmas, runs)
-    collisions, min_d, done_s = simulate_plan(m, p, chunk_runs=chunk_runs, progress=progress)
+    collisions, min_d, done_s = simulate_plan(m, p, chunk_runs=chunk_runs, progress=progress, workers=workers)
     shape = (len(sigmas), runs)
     c, d, done = collisions.reshape(shape), min_d.reshape(shape), done_s.reshape(shape)
     rows = [summarise(s, c[k], d[k], done[k]) for k, s in enumerate(sigmas)]
