@@ -133,11 +133,28 @@ class SwarmParams:
     inner: str = "barrier"  # "paper" | "barrier"
     epsilon_r_m: float = 0.05  # barrier model: gr = β / max(d − 2η, ε_r)
     range_m: float | None = None  # visibility range R; None = every boat sees every other
+    # "lattice" (default, docs/formation-safety.md): g of eq. 9 scaled by lattice_gain and cut
+    # off smoothly between d_eq and lattice_range_factor·d_eq, plus a cohesion term that acts
+    # only outside the formation's expected radius. "paper": eqs 9, 14 as published.
+    law: str = "lattice"
+    lattice_gain: float = 0.05  # γ: scale of g (stiffness ≈ 0.1 1/s per pair, below the boat's loops)
+    lattice_range_factor: float = 1.6  # r = factor · d_eq: beyond r a pair does not interact (< √3)
+    cohesion_mps: float = 0.3  # speed of the pull towards the centroid for boats outside the formation
+    cohesion_ramp_m: float = 2.0  # distance outside the formation over which that pull ramps up (tanh)
 
     @property
     def d_eq_m(self) -> float:
         """Pairwise equilibrium distance, where ga = gr: 2η + β/α."""
         return 2 * self.eta_m + self.beta / self.alpha
+
+    @property
+    def interaction_range_m(self) -> float | None:
+        """The farthest distance at which a pair interacts: R (visibility), and for the lattice law
+        also its cut-off r = lattice_range_factor · d_eq. None: unbounded (the paper's law, no R)."""
+        r = self.lattice_range_factor * self.d_eq_m if self.law == "lattice" else None
+        if self.range_m is None:
+            return r
+        return self.range_m if r is None else min(r, self.range_m)
 
 
 @dataclass(frozen=True)
@@ -362,6 +379,13 @@ def parse_mission(raw: Any, file: str = "<memory>") -> Mission:
         raise top.sub("swarm").error(
             "k_mps", f"must be < guidance.speed_mps ({guidance.speed_mps:g}) for forward motion (eq. 30), got {swarm.k_mps:g}"
         )
+    if swarm.law == "lattice" and swarm.k_mps + swarm.cohesion_mps >= guidance.speed_mps:
+        # eq. 30 again: the lattice law's swarm term is bounded by k + cohesion, not k
+        raise top.sub("swarm").error(
+            "cohesion_mps",
+            f"k_mps + cohesion_mps ({swarm.k_mps:g} + {swarm.cohesion_mps:g}) must be < guidance.speed_mps "
+            f"({guidance.speed_mps:g}) for forward motion (eq. 30)",
+        )
     path = _path(top.sub("path"))
     vehicle = _boat(top.sub("vehicle"), BoatParams())
     disturbance = _disturbance(top.sub("disturbance"))
@@ -417,6 +441,11 @@ def _swarm(s: Section) -> SwarmParams:
         inner=s.choice("inner", ("paper", "barrier"), d.inner),
         epsilon_r_m=s.float("epsilon_r_m", d.epsilon_r_m, gt=0),
         range_m=s.optional_float("range_m", gt=0),
+        law=s.choice("law", ("lattice", "paper"), d.law),
+        lattice_gain=s.float("lattice_gain", d.lattice_gain, gt=0, le=10),
+        lattice_range_factor=s.float("lattice_range_factor", d.lattice_range_factor, gt=1, le=10),
+        cohesion_mps=s.float("cohesion_mps", d.cohesion_mps, ge=0),
+        cohesion_ramp_m=s.float("cohesion_ramp_m", d.cohesion_ramp_m, gt=0, le=1000),
     )
     s.done()
     return p
