@@ -48,6 +48,8 @@ __all__ = [
     "local_address",
     "open_connection",
     "parse_connection",
+    "parse_datagram",
+    "restrict_to_peer",
     "parse_key_hex",
     "setup_signing",
     "signature_matches",
@@ -137,6 +139,35 @@ def open_connection(
     m.robust_parsing = True
     m.mav.robust_parsing = True
     return m
+
+
+def restrict_to_peer(conn: mavutil.mavfile) -> None:
+    """Connect a ``udpout`` socket to its destination, so the kernel delivers only datagrams
+    from that address: a boat's onboard computer talks to its own autopilot, and a datagram
+    from any other sender (a stray ground station, a spoofer on the LAN) never reaches it."""
+    dest = getattr(conn, "destination_addr", None)
+    if dest is None or getattr(conn, "udp_server", True):
+        raise ValueError("restrict_to_peer needs a udpout connection")
+    conn.port.connect((socket.gethostbyname(dest[0]), int(dest[1])))
+
+
+def parse_datagram(mav: object, data: bytes) -> tuple[list, bool]:
+    """The messages of one UDP datagram, parsed on its own: ``(messages, truncated)``.
+
+    A datagram carries whole frames; bytes left in the parser at its end are a truncated frame,
+    which would otherwise swallow the start of the next datagram (and with it valid messages).
+    So the parser is emptied after every datagram. ``messages`` includes pymavlink's BAD_DATA
+    entries (garbage, bad CRC, refused signatures) for the caller to count; the parser never
+    raises here (robust parsing, and any exception counts as one bad datagram)."""
+    try:
+        msgs = mav.parse_buffer(data) or []  # type: ignore[attr-defined]
+        truncated = mav.buf_len() > 0  # type: ignore[attr-defined]
+    except Exception:  # noqa: BLE001 - a parser crash must not sink the link
+        msgs, truncated = [], True
+    mav.buf, mav.buf_index = bytearray(), 0  # type: ignore[attr-defined]
+    mav.expected_length = mavutil.mavlink.HEADER_LEN_V1 + 2  # type: ignore[attr-defined]
+    mav.have_prefix_error = False  # type: ignore[attr-defined]
+    return msgs, truncated
 
 
 def parse_key_hex(text: str) -> bytes:

@@ -42,8 +42,8 @@ from fleetctl.guidance.decision import View, decide
 from fleetctl.sim.batch import path_for
 from missionfile import Mission
 
-# ATTITUDE, GPS_RAW_INT, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS: not read by the agent
-UNREAD_STREAMS = (30, 24, 32, 74, 1)
+# ATTITUDE, GPS_RAW_INT, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS, MISSION_CURRENT: not read by the agent
+UNREAD_STREAMS = (30, 24, 32, 74, 1, 42)  # ... and MISSION_CURRENT; EKF_STATUS_REPORT (193) stays: fix health
 AUTOPILOT_STALE_S = 1.5  # emulated: an own position older than this is not steered on
 # how often (emulated s) the link statistics ride along the telemetry: every 2 s up to 8 boats,
 # every 2 s × n / 8 above (they grow with n: ≈ 7 ms and 120 kB of JSON for 63 links, so every
@@ -166,7 +166,8 @@ class Agent:
         if own is None:
             return False
         age = (time.time() - own.received_wall_s) * self.cfg.speedup
-        return age < AUTOPILOT_STALE_S and self.ap.autopilot_age_wall_s() * self.cfg.speedup < 3.0
+        # a position the autopilot's EKF does not trust (fix lost) is neither published nor steered on
+        return age < AUTOPILOT_STALE_S and self.ap.autopilot_age_wall_s() * self.cfg.speedup < 3.0 and self.ap.position_healthy
 
     def tick(self) -> None:
         ap, link = self.ap, self.link

@@ -1,7 +1,19 @@
 """The agent's side of its boat's MAVLink link: what an onboard computer does with an ArduPilot
 Rover (or our emulator, which must not be told apart): heartbeats, message intervals, GUIDED and
 arming with COMMAND_ACKs checked and retried, speed-and-heading setpoints, and the boat's own
-state from GLOBAL_POSITION_INT converted to the mission's local NED frame with pymap3d.
+state from GLOBAL_POSITION_INT converted to the mission's local NED frame with pymap3d, used
+only while the autopilot's EKF says its position is good (EKF_STATUS_REPORT).
+
+The setpoint encoding (docs/emulator.md, "Setpoints"): SET_POSITION_TARGET_LOCAL_NED, frame
+LOCAL_NED, type_mask 3559 — the velocity alone, vx = u cos ψ, vy = u sin ψ. Rover
+(GCS_MAVLink_Rover.cpp, handle_set_position_target_local_ned) takes speed = ‖v‖ ≥ 0 (capped at
+WP_SPEED) and heading = atan2(vy, vx), and sets speed_dir = −1 (astern) only when yaw or yaw
+rate is used together with vx < 0: with yaw masked out the boat drives forward in every
+heading. (Mask 2535, velocity + yaw, drove a real Rover astern whenever |ψ| > 90°.) A zero
+vector would mean "heading North" to Rover, so a zero speed goes as yaw only (mask 2559).
+
+The socket is connected to the autopilot's address (datagrams from anyone else are dropped by
+the kernel) and each datagram is parsed on its own (comms.mavlink.parse_datagram).
 
 Nothing here blocks for long: :meth:`AutopilotLink.pump` reads whatever has arrived; the command
 helpers wait for their ACK for a bounded time, pumping meanwhile.
@@ -15,7 +27,7 @@ from dataclasses import dataclass
 
 import pymap3d
 
-from comms.mavlink import COMP_AUTOPILOT, COMP_ONBOARD, open_connection, setup_signing
+from comms.mavlink import COMP_AUTOPILOT, COMP_ONBOARD, open_connection, parse_connection, parse_datagram, restrict_to_peer, setup_signing
 from missionfile import Home
 
 from pymavlink import mavutil  # noqa: E402  (comms.mavlink set MAVLink 2 before this import)
@@ -25,9 +37,13 @@ MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MSG_GLOBAL_POSITION_INT = 33
-MASK_VELOCITY_YAW = 2535  # vx, vy + yaw: speed from the velocity, heading from yaw (SPEC.md)
+MSG_EKF_STATUS_REPORT = 193
+MASK_VELOCITY = 3559  # vx, vy only: Rover drives forward at ‖v‖, heading atan2(vy, vx)
+MASK_YAW = 2559  # yaw only: heading, speed 0
 MAV_FRAME_LOCAL_NED = 1
 SAFETY_ARMED = 128
+EKF_POS_HORIZ_ABS, EKF_CONST_POS_MODE = 16, 128
+MIN_SPEED_MPS = 1e-3  # below this a velocity has no direction: send the heading alone
 
 
 @dataclass(frozen=True)
@@ -55,6 +71,8 @@ class AutopilotLink:
         self.home = home
         self.speedup = speedup
         self.mav = open_connection(conn, source_system=sysid, source_component=COMP_ONBOARD)
+        if parse_connection(conn)[0] == "udpout":
+            restrict_to_peer(self.mav)  # only our autopilot's datagrams reach us
         if signing_key is not None:
             # sign what we send; accept only signed messages from the autopilot
             setup_signing(self.mav, signing_key)
@@ -64,40 +82,66 @@ class AutopilotLink:
         self.armed = False
         self.system_status = 0
         self.statustext: list[str] = []
+        self.ekf_flags: int | None = None  # last EKF_STATUS_REPORT flags (None: none heard)
+        self.datagrams = 0
+        self.truncated = 0
         self._acks: dict[int, int] = {}  # command → last result
         self._last_hb_sent = 0.0
         self.setpoints_sent = 0
 
     # ------------------------------------------------------------------ receiving
-    def pump(self) -> int:
-        """Read every message that has arrived; returns how many."""
+    def pump(self, max_datagrams: int = 1000) -> int:
+        """Read every datagram that has arrived (each parsed on its own); returns how many
+        valid messages they held."""
         count = 0
-        while True:
-            msg = self.mav.recv_match(blocking=False)
-            if msg is None:
-                return count
-            count += 1
-            if msg.get_srcSystem() != self.sysid:
-                continue
-            kind = msg.get_type()
-            if kind == "HEARTBEAT" and msg.get_srcComponent() == COMP_AUTOPILOT:
-                self.heartbeat_wall_s = time.time()
-                self.mode = int(msg.custom_mode)
-                self.armed = bool(msg.base_mode & SAFETY_ARMED)
-                self.system_status = int(msg.system_status)
-            elif kind == "GLOBAL_POSITION_INT":
-                n, e, _ = pymap3d.geodetic2ned(msg.lat * 1e-7, msg.lon * 1e-7, self.home.alt_m, self.home.lat, self.home.lon, self.home.alt_m)
-                hdg = math.radians(msg.hdg / 100.0) if msg.hdg != 65535 else math.atan2(msg.vy, msg.vx)
-                self.own = OwnState(
-                    x_m=float(n), y_m=float(e), vn_mps=msg.vx / 100.0, ve_mps=msg.vy / 100.0,
-                    heading_rad=math.atan2(math.sin(hdg), math.cos(hdg)), time_boot_ms=int(msg.time_boot_ms),
-                    received_wall_s=time.time(),
-                )
-            elif kind == "COMMAND_ACK":
-                self._acks[int(msg.command)] = int(msg.result)
-            elif kind == "STATUSTEXT":
-                self.statustext.append(str(msg.text))
-                del self.statustext[:-50]
+        for _ in range(max_datagrams):
+            try:
+                data = self.mav.recv()
+            except OSError:
+                break
+            if not data:
+                break
+            self.datagrams += 1
+            msgs, truncated = parse_datagram(self.mav.mav, bytes(data))
+            self.truncated += truncated
+            for msg in msgs:
+                if msg.get_type() != "BAD_DATA":
+                    count += 1
+                    self._on_message(msg)
+        return count
+
+    def _on_message(self, msg: object) -> None:
+        if msg.get_srcSystem() != self.sysid:  # type: ignore[attr-defined]
+            return
+        kind = msg.get_type()  # type: ignore[attr-defined]
+        if kind == "HEARTBEAT" and msg.get_srcComponent() == COMP_AUTOPILOT:  # type: ignore[attr-defined]
+            self.heartbeat_wall_s = time.time()
+            self.mode = int(msg.custom_mode)  # type: ignore[attr-defined]
+            self.armed = bool(msg.base_mode & SAFETY_ARMED)  # type: ignore[attr-defined]
+            self.system_status = int(msg.system_status)  # type: ignore[attr-defined]
+        elif kind == "GLOBAL_POSITION_INT":
+            m = msg
+            n, e, _ = pymap3d.geodetic2ned(m.lat * 1e-7, m.lon * 1e-7, self.home.alt_m, self.home.lat, self.home.lon, self.home.alt_m)  # type: ignore[attr-defined]
+            hdg = math.radians(m.hdg / 100.0) if m.hdg != 65535 else math.atan2(m.vy, m.vx)  # type: ignore[attr-defined]
+            self.own = OwnState(
+                x_m=float(n), y_m=float(e), vn_mps=m.vx / 100.0, ve_mps=m.vy / 100.0,  # type: ignore[attr-defined]
+                heading_rad=math.atan2(math.sin(hdg), math.cos(hdg)), time_boot_ms=int(m.time_boot_ms),  # type: ignore[attr-defined]
+                received_wall_s=time.time(),
+            )
+        elif kind == "EKF_STATUS_REPORT":
+            self.ekf_flags = int(msg.flags)  # type: ignore[attr-defined]
+        elif kind == "COMMAND_ACK":
+            self._acks[int(msg.command)] = int(msg.result)  # type: ignore[attr-defined]
+        elif kind == "STATUSTEXT":
+            self.statustext.append(str(msg.text))  # type: ignore[attr-defined]
+            del self.statustext[:-50]
+
+    @property
+    def position_healthy(self) -> bool:
+        """The autopilot's EKF has an absolute horizontal position (not dead-reckoning on a
+        lost fix). An autopilot that never sends EKF_STATUS_REPORT is trusted."""
+        f = self.ekf_flags
+        return f is None or (bool(f & EKF_POS_HORIZ_ABS) and not f & EKF_CONST_POS_MODE)
 
     def autopilot_age_wall_s(self) -> float:
         """Wall seconds since the last autopilot heartbeat (inf before the first)."""
@@ -134,7 +178,9 @@ class AutopilotLink:
             if last in (2, 3):  # DENIED / UNSUPPORTED will not change by asking again
                 break
         what = "no COMMAND_ACK" if last is None else f"COMMAND_ACK result {last}"
-        raise CommandFailed(f"boat {self.sysid}: command {command} failed: {what}")
+        # the autopilot says why in a STATUSTEXT ("PreArm: GPS 1: Bad fix", "Mode change ... failed")
+        why = next((t for t in reversed(self.statustext) if t.startswith(("PreArm:", "Arm:")) or "failed" in t), None)
+        raise CommandFailed(f"boat {self.sysid}: command {command} failed: {what}" + (f" ({why})" if why else ""))
 
     def set_mode(self, mode: int) -> None:
         self.command(MAV_CMD_DO_SET_MODE, (1, mode))  # param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
@@ -151,10 +197,14 @@ class AutopilotLink:
         self.command(MAV_CMD_SET_MESSAGE_INTERVAL, (msg_id, -1.0))
 
     def send_speed_heading(self, speed_mps: float, heading_rad: float, time_boot_ms: int = 0) -> None:
-        """SET_POSITION_TARGET_LOCAL_NED, type_mask 2535: velocity gives the speed, yaw the heading."""
-        vx, vy = speed_mps * math.cos(heading_rad), speed_mps * math.sin(heading_rad)
+        """SET_POSITION_TARGET_LOCAL_NED, type_mask 3559: the velocity alone gives speed and
+        heading, so Rover drives forward in every heading (module docstring); speed 0: yaw only."""
+        if speed_mps >= MIN_SPEED_MPS:
+            mask, vx, vy = MASK_VELOCITY, speed_mps * math.cos(heading_rad), speed_mps * math.sin(heading_rad)
+        else:
+            mask, vx, vy = MASK_YAW, 0.0, 0.0
         self.mav.mav.set_position_target_local_ned_send(
-            time_boot_ms, self.sysid, COMP_AUTOPILOT, MAV_FRAME_LOCAL_NED, MASK_VELOCITY_YAW,
+            time_boot_ms, self.sysid, COMP_AUTOPILOT, MAV_FRAME_LOCAL_NED, mask,
             0.0, 0.0, 0.0, vx, vy, 0.0, 0.0, 0.0, 0.0, heading_rad, 0.0,
         )
         self.setpoints_sent += 1

@@ -18,7 +18,7 @@ import os
 import signal
 import sys
 import time
-from typing import Sequence
+from typing import Callable, Sequence
 
 import numpy as np
 
@@ -28,6 +28,8 @@ from missionfile import BoatParams, ConfigError, Disturbance, Home, load_mission
 from .autopilot import Autopilot, AutopilotParams
 from .disturbance import boat_keys
 from .endpoint import Counters, Endpoint, MavlinkVehicle, Tlog, write_json_atomic
+from .gps import GPS_PRESETS, Gps
+from .params import ParamTable
 from .sim_loop import LoopStats, Plant, run
 
 STATS_EVERY_S = 2.0  # wall seconds between stats-file writes
@@ -47,6 +49,21 @@ def _floats(text: str, n: int, what: str) -> tuple[float, ...]:
     return vals
 
 
+def _param(text: str) -> tuple[str, float]:
+    """``NAME=VALUE`` of a parameter in the table (vehicle_sim.params)."""
+    name, sep, value = text.partition("=")
+    table = ParamTable()
+    if not sep or name not in table.index:
+        raise UsageError(f"--param: expected NAME=VALUE with NAME one of {', '.join(table.index)}, got {text!r}")
+    try:
+        v = float(value)
+    except ValueError:
+        raise UsageError(f"--param {name}: {value!r} is not a number") from None
+    if not math.isfinite(v):
+        raise UsageError(f"--param {name}: {value!r} is not finite")
+    return name, v
+
+
 def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="vehicle-sim", description="One emulated boat speaking MAVLink 2 like ArduPilot Rover.")
     ap.add_argument("--sysid", type=int, required=True, help="MAVLink system id of the boat (1..254)")
@@ -62,6 +79,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--ready-file", metavar="PATH", help="write {pid, sysid, endpoints} as JSON here once listening")
     ap.add_argument("--stats-file", metavar="PATH", help="write counters as JSON here every few seconds and at exit")
     ap.add_argument("--duration", type=float, metavar="S", help="exit after S emulated seconds (default: run until signalled)")
+    ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a Rover parameter at start (repeatable)")
+    ap.add_argument("--gps", choices=sorted(GPS_PRESETS), default="ideal", help="position sensor: ideal (truth), plain (≈1.5 m), rtk (≈2 cm)")
+    ap.add_argument("--die-with-parent", action="store_true", help="exit (cleanly) when the process that started this one ends")
     return ap
 
 
@@ -94,6 +114,7 @@ def build(args: argparse.Namespace) -> tuple[MavlinkVehicle, Plant, list[Endpoin
             signing = load_key_file(args.signing_key_file)
     except SigningError as exc:
         raise UsageError(str(exc)) from None
+    params = [_param(text) for text in args.param]
     conns = args.mavlink or [default_connection(args.sysid)]
     for c in conns:
         try:
@@ -117,11 +138,19 @@ def build(args: argparse.Namespace) -> tuple[MavlinkVehicle, Plant, list[Endpoin
         for e in endpoints:
             setup_signing(e.conn, signing)
     plant = Plant(boat, x, y, math.radians(hdg), dist, None if key is None else np.uint64(key))
-    ap_params = AutopilotParams(
-        max_speed_mps=boat.max_speed_mps, setpoint_timeout_s=boat.setpoint_timeout_s, gcs_failsafe_timeout_s=args.gcs_failsafe
-    )
-    autopilot = Autopilot(ap_params, heading_rad=plant.heading_rad, t_s=0.0)
-    vehicle = MavlinkVehicle(args.sysid, autopilot, plant, home, endpoints, counters)
+    noise, bias, fix = GPS_PRESETS[args.gps]
+    table = ParamTable({
+        "SYSID_THISMAV": args.sysid, "WP_SPEED": boat.max_speed_mps, "SIM_GPS_NOISE": noise, "SIM_GPS_BIAS": bias,
+    })
+    if args.gcs_failsafe is not None:  # the old switch: FS_GCS_ENABLE 1 with FS_GCS_TIMEOUT S
+        table.set("FS_GCS_ENABLE", 1)
+        table.set("FS_GCS_TIMEOUT", args.gcs_failsafe)
+    for name, value in params:
+        table.set(name, value)
+    limits = AutopilotParams(max_speed_mps=boat.max_speed_mps, guided_timeout_s=boat.setpoint_timeout_s)
+    autopilot = Autopilot(limits, table, heading_rad=plant.heading_rad, t_s=0.0)
+    gps = Gps(table, seed=int(key) if key is not None else args.sysid, fix_type=fix)
+    vehicle = MavlinkVehicle(args.sysid, autopilot, plant, home, endpoints, counters, table, gps)
     return vehicle, plant, endpoints, tlog, wall0
 
 
@@ -135,19 +164,31 @@ def stats_extra(speedup: float, wall0: float, loop_stats: LoopStats, tlog: Tlog 
         "cpu_s": round(time.process_time(), 3),
         "boats_in_process": boats_in_process,
         "tlog_records": tlog.records if tlog else 0,
+        "tlog_errors": tlog.errors if tlog else 0,
     }
 
 
 def stop_on_signals() -> dict[str, bool]:
-    """SIGINT and SIGTERM set ``["flag"]``: the loop finishes its step, flushes and exits 0."""
+    """SIGINT, SIGTERM and SIGHUP set ``["flag"]``: the loop finishes its step, flushes and exits 0."""
     stop = {"flag": False}
 
     def on_signal(signum: int, frame: object) -> None:
         stop["flag"] = True
 
-    signal.signal(signal.SIGINT, on_signal)
-    signal.signal(signal.SIGTERM, on_signal)
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        signal.signal(sig, on_signal)
     return stop
+
+
+def parent_gone_check(enabled: bool) -> Callable[[], bool]:
+    """With ``--die-with-parent``: a check that turns True once the process that started this
+    one has ended (we are re-parented, so getppid() changes). Polled by the loop at each wake-up
+    (a system call, ~1 µs); unlike PR_SET_PDEATHSIG it does not fire when merely the *thread*
+    that spawned us ends, and the exit stays the clean one (tlog and stats flushed)."""
+    if not enabled:
+        return lambda: False
+    ppid = os.getppid()
+    return lambda: os.getppid() != ppid
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -159,6 +200,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
     stop = stop_on_signals()
+    parent_gone = parent_gone_check(args.die_with_parent)
 
     addresses = [e.address for e in endpoints]
     if args.ready_file:  # before the READY line, so whoever reads that line finds the file
@@ -187,7 +229,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             after_step=vehicle.service_streams,
             on_readable=lambda fds: vehicle.handle_readable(plant.t_s, set(fds)),
             fds=lambda: list(by_fd),
-            should_stop=lambda: stop["flag"],
+            should_stop=lambda: stop["flag"] or parent_gone(),
             on_idle=on_idle,
             next_due=vehicle.next_due,
             until_t_s=args.duration,

@@ -1,15 +1,17 @@
 """The boat's MAVLink side, imitating ArduPilot Rover (boat frame): endpoints, telemetry
-streams with per-message intervals, commands and their COMMAND_ACKs, setpoints, signing and
-the .tlog. docs/emulator.md lists the contract message by message.
+streams with per-message intervals, commands and their COMMAND_ACKs, setpoints, the parameter
+and mission protocols, signing and the .tlog. docs/emulator.md lists the contract message by
+message, with the ArduPilot source of each rule.
 
 - :class:`Endpoint` — one pymavlink UDP connection (``udpin`` answers whoever talks to it,
-  ``udpout`` pushes to a listener). Each datagram is parsed on its own and whatever does not
-  make a valid frame (garbage, truncated frames, bad CRC, failed signature) is counted and
-  dropped, never raised.
-- :class:`Tlog` — every valid message in and out, stamped with wall start + emulated time.
+  ``udpout`` pushes to a listener). Each datagram is parsed on its own
+  (``comms.mavlink.parse_datagram``) and whatever does not make a valid frame (garbage,
+  truncated frames, bad CRC, failed signature) is counted and dropped, never raised.
+- :class:`Tlog` — every valid message in and out, stamped with wall start + emulated time; a
+  write failure (disk full) is one line on stderr and the recording stops, not the boat.
 - :class:`MavlinkVehicle` — the glue between the endpoints, the :class:`~.autopilot.Autopilot`
-  state machine and the :class:`~.sim_loop.Plant`; no loop and no clock of its own: every
-  call takes the emulated time.
+  state machine, the :class:`~.gps.Gps` and the :class:`~.sim_loop.Plant`; no loop and no
+  clock of its own: every call takes the emulated time.
 """
 
 from __future__ import annotations
@@ -32,17 +34,28 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from comms.mavlink import (
     COMP_AUTOPILOT,
-    COMP_ONBOARD,
-    GCS_SYSID,
     local_address,
     open_connection,
     parse_connection,
+    parse_datagram,
     setup_signing,
     signature_matches,
 )
 from missionfile import Home
 
-from .autopilot import Autopilot, Result, decode_type_mask
+from .autopilot import (
+    FORCE_ARM_MAGIC,
+    MAV_CMD_NAV_WAYPOINT,
+    Autopilot,
+    MissionItem,
+    Mode,
+    Result,
+    decode_attitude_target,
+    decode_position_target,
+)
+from .gcs_protocols import MissionProtocol, ParamProtocol, ftp_reply
+from .gps import Gps
+from .params import ParamTable
 from .sim_loop import Plant
 
 __all__ = ["Counters", "DEFAULT_RATES_HZ", "Endpoint", "MavlinkVehicle", "Tlog", "STREAMS"]
@@ -57,6 +70,8 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "LOCAL_POSITION_NED": 5.0,
     "GLOBAL_POSITION_INT": 10.0,
     "VFR_HUD": 4.0,
+    "EKF_STATUS_REPORT": 1.0,
+    "MISSION_CURRENT": 1.0,
 }
 STREAMS: dict[int, str] = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT",
@@ -66,13 +81,16 @@ STREAMS: dict[int, str] = {
     mavlink.MAVLINK_MSG_ID_LOCAL_POSITION_NED: "LOCAL_POSITION_NED",
     mavlink.MAVLINK_MSG_ID_GLOBAL_POSITION_INT: "GLOBAL_POSITION_INT",
     mavlink.MAVLINK_MSG_ID_VFR_HUD: "VFR_HUD",
+    mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: "EKF_STATUS_REPORT",
+    mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT",
 }
 # REQUEST_DATA_STREAM groups, as ArduPilot maps them (GCS_Common.cpp, STREAM_* tables)
 DATA_STREAMS: dict[int, tuple[str, ...]] = {
-    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: ("SYS_STATUS", "GPS_RAW_INT"),
+    mavlink.MAV_DATA_STREAM_EXTENDED_STATUS: ("SYS_STATUS", "GPS_RAW_INT", "MISSION_CURRENT"),
     mavlink.MAV_DATA_STREAM_POSITION: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),
     mavlink.MAV_DATA_STREAM_EXTRA1: ("ATTITUDE",),
     mavlink.MAV_DATA_STREAM_EXTRA2: ("VFR_HUD",),
+    mavlink.MAV_DATA_STREAM_EXTRA3: ("EKF_STATUS_REPORT",),
 }
 MIN_INTERVAL_S = 0.02  # streams are serviced once per physics step (50 Hz)
 
@@ -90,6 +108,39 @@ SETPOINT_FRAMES_GLOBAL = (
     mavlink.MAV_FRAME_GLOBAL_RELATIVE_ALT_INT,
     mavlink.MAV_FRAME_GLOBAL_TERRAIN_ALT_INT,
 )
+
+# Rover's capabilities (GCS_MAVLINK_Rover::capabilities + GCS_MAVLINK::capabilities)
+CAPABILITIES = (
+    mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FLOAT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
+    | mavlink.MAV_PROTOCOL_CAPABILITY_SET_ATTITUDE_TARGET
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_FENCE
+    | mavlink.MAV_PROTOCOL_CAPABILITY_MISSION_RALLY
+    | mavlink.MAV_PROTOCOL_CAPABILITY_FTP
+    | mavlink.MAV_PROTOCOL_CAPABILITY_PARAM_FLOAT
+)
+# the firmware this emulator stands in for: Rover 4.5.7 official (major<<24 | minor<<16 | patch<<8 | type)
+FLIGHT_SW_VERSION = (4 << 24) | (5 << 16) | (7 << 8) | mavlink.FIRMWARE_VERSION_TYPE_OFFICIAL
+UID_BASE = 0x5553_5646_0000_0000  # "USVF": the board uid is this | sysid (non-zero, unique per boat)
+
+# SYS_STATUS sensors of a healthy Rover boat
+SENSORS_PRESENT = (
+    mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG
+    | mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_AHRS
+    | mavlink.MAV_SYS_STATUS_GEOFENCE | mavlink.MAV_SYS_STATUS_PREARM_CHECK | mavlink.MAV_SYS_STATUS_SENSOR_BATTERY
+)
+# EKF_STATUS_REPORT flags of a healthy EKF with GPS, and of one in constant-position mode
+EKF_GOOD = (
+    mavlink.EKF_ATTITUDE | mavlink.EKF_VELOCITY_HORIZ | mavlink.EKF_VELOCITY_VERT | mavlink.EKF_POS_HORIZ_REL
+    | mavlink.EKF_POS_HORIZ_ABS | mavlink.EKF_POS_VERT_ABS | mavlink.EKF_PRED_POS_HORIZ_REL | mavlink.EKF_PRED_POS_HORIZ_ABS
+)
+EKF_NO_POSITION = mavlink.EKF_ATTITUDE | mavlink.EKF_CONST_POS_MODE
+SWELL_AMPLITUDE_M, SWELL_PERIOD_S = 0.05, 6.0  # the reported altitude heaves a little, as a GPS/EKF altitude does
+SEA_OFFSET_M = 0.08  # ... about a level a little above home (never exactly 0 mm: DroneKit waits for a non-zero alt)
 
 
 @dataclass
@@ -109,7 +160,8 @@ class Counters:
     wrong_target: int = 0  # commands/setpoints for another system or component, ignored
     commands: int = 0  # COMMAND_LONG/COMMAND_INT/SET_MODE handled
     setpoints_accepted: int = 0
-    setpoints_ignored: int = 0  # not armed in GUIDED, unsupported mask/frame, NaN
+    setpoints_ignored: int = 0  # not in GUIDED, no EKF origin, unsupported mask/frame, NaN
+    setpoints_astern: int = 0  # accepted setpoints that drive the boat backwards (speed_dir −1)
     setpoint_timeouts: int = 0
     handler_errors: int = 0  # exceptions while handling a valid message (a bug; first one on stderr)
 
@@ -120,7 +172,8 @@ class Tlog:
 
     Time stamps are wall start + emulated time, so with ``--speedup`` they stay consistent with
     ``time_boot_ms``. Flushed at least every ``flush_every_s`` wall seconds, so ``kill -9``
-    loses at most that much."""
+    loses at most that much. A failing write or flush (ENOSPC, EIO) prints one line on stderr
+    and stops the recording; the boat goes on obeying its link."""
 
     def __init__(self, path: str | Path, wall_start_s: float, flush_every_s: float = 0.25) -> None:
         self.path = Path(path)
@@ -130,22 +183,48 @@ class Tlog:
         self._flush_every = flush_every_s
         self._last_flush = time.monotonic()
         self.records = 0
+        self.failed: str | None = None
+        self.errors = 0
+
+    def _fail(self, exc: OSError) -> None:
+        self.errors += 1
+        if self.failed is None:
+            self.failed = exc.strerror or str(exc)
+            print(f"vehicle-sim: error: tlog {self.path}: {self.failed}; recording stopped, the boat goes on", file=sys.stderr, flush=True)
 
     def write(self, frame: bytes, t_s: float) -> None:
+        if self.failed is not None:
+            return
         usec = int((self._t0 + t_s) * 1e6) & ~3  # MAVProxy clears the low bits too
-        self._f.write(struct.pack(">Q", usec) + bytes(frame))
+        try:
+            self._f.write(struct.pack(">Q", usec) + bytes(frame))
+        except OSError as exc:
+            self._fail(exc)
+            return
         self.records += 1
 
     def maybe_flush(self) -> None:
         now = time.monotonic()
         if now - self._last_flush >= self._flush_every:
-            self._f.flush()
             self._last_flush = now
+            self.flush()
+
+    def flush(self) -> None:
+        if self.failed is None and not self._f.closed:
+            try:
+                self._f.flush()
+            except OSError as exc:
+                self._fail(exc)
 
     def close(self) -> None:
-        if not self._f.closed:
-            self._f.flush()
+        if self._f.closed:
+            return
+        self.flush()
+        try:
             self._f.close()
+        except OSError as exc:  # the buffer could not be written: already said, if at all
+            if self.failed is None:
+                self._fail(exc)
 
 
 def _finite(*vals: float) -> bool:
@@ -209,17 +288,9 @@ class Endpoint:
 
     def _parse(self, data: bytes, t_s: float) -> list[mavlink.MAVLink_message]:
         mav, c = self.mav, self.counters
-        try:
-            msgs = mav.parse_buffer(data) or []
-        except Exception:  # the robust parser should not raise; a crash here would kill the boat
-            c.garbage += 1
-            msgs = []
-        if mav.buf_len() > 0:
-            # a datagram is a whole number of frames: leftovers are a truncated frame, and
-            # keeping them would corrupt the next datagram's first frame
+        msgs, truncated = parse_datagram(mav, data)
+        if truncated:
             c.truncated += 1
-        mav.buf, mav.buf_index, mav.expected_length = bytearray(), 0, mavlink.HEADER_LEN_V1 + 2
-        mav.have_prefix_error = False
         good = []
         for m in msgs:
             kind = m.get_type()
@@ -259,41 +330,78 @@ class MavlinkVehicle:
         home: Home,
         endpoints: list[Endpoint],
         counters: Counters,
+        params: ParamTable | None = None,
+        gps: Gps | None = None,
     ) -> None:
         self.sysid = sysid
         self.ap = autopilot
         self.plant = plant
-        self.home = home
+        self.origin = home  # the EKF origin: LOCAL_NED's (0, 0), fixed for the run
+        self.home = home  # HOME_POSITION, where RTL goes (MAV_CMD_DO_SET_HOME moves it)
         self.endpoints = endpoints
         self.c = counters
+        self.params = params if params is not None else autopilot.params
+        self.gps = gps if gps is not None else Gps(self.params)
+        self.params_proto = ParamProtocol(self)
+        self.missions = MissionProtocol(self)
         self._geo_k = -1
         self._geo = (home.lat, home.lon, home.alt_m)
         # set by a process holding several boats: fills set_geodetic() of all of them at once
         self.geodetic_hook: Callable[[], None] | None = None
         self._last_ref = (0.0, plant.heading_rad)
-        self._timeouts_seen = 0
+        self.nav_ne = plant.position_ne  # the position the autopilot believes (GPS/EKF estimate)
+        self._home_announced = False
 
     # ---- state --------------------------------------------------------------------------------
+    @property
+    def nav_position_ne(self) -> tuple[float, float]:
+        """The position the autopilot believes now: the truth plus the GPS error; without a fix
+        the EKF holds its last position (constant-position mode)."""
+        gps = self.gps
+        if gps.has_fix:
+            x, y = self.plant.position_ne
+            en, ee = gps.error(self.plant.t_s)
+            self.nav_ne = (x + en, y + ee)
+        return self.nav_ne
+
     def control(self, t_s: float) -> tuple[float, float]:
         """The autopilot's references for the next physics step (called by the loop)."""
-        pos, psi = self.plant.position_ne, self.plant.heading_rad
-        self.ap.tick(t_s, pos, psi)
-        self._last_ref = self.ap.references(t_s, pos, psi)
-        self.c.setpoints_accepted, self.c.setpoints_ignored = self.ap.setpoints_accepted, self.ap.setpoints_ignored
+        s = self.plant.state
+        ap = self.ap
+        ap.position_ok = self.gps.has_fix
+        ap.observe(self.nav_position_ne, self.plant.heading_rad, (float(s.vn_mps), float(s.ve_mps)))
+        ap.tick(t_s)
+        self._last_ref = ap.references(t_s)
+        self.c.setpoints_accepted, self.c.setpoints_ignored = ap.setpoints_accepted, ap.setpoints_ignored
         return self._last_ref
 
     def set_geodetic(self, k: int, lat_deg: float, lon_deg: float, alt_m: float) -> None:
-        """The boat's position at physics step ``k`` as latitude, longitude, altitude."""
+        """The boat's (estimated) position at physics step ``k`` as latitude, longitude, altitude."""
         self._geo, self._geo_k = (lat_deg, lon_deg, alt_m), k
 
     def _lat_lon_alt(self) -> tuple[float, float, float]:
         if self._geo_k != self.plant.k and self.geodetic_hook is not None:
             self.geodetic_hook()  # the boats of a process: one pymap3d call for all (vehicle_sim.multi)
         if self._geo_k != self.plant.k:
-            x, y = self.plant.position_ne
-            lat, lon, alt = pymap3d.ned2geodetic(x, y, 0.0, self.home.lat, self.home.lon, self.home.alt_m)
+            x, y = self.nav_position_ne
+            o = self.origin
+            lat, lon, alt = pymap3d.ned2geodetic(x, y, 0.0, o.lat, o.lon, o.alt_m)
             self._geo, self._geo_k = (float(lat), float(lon), float(alt)), self.plant.k
         return self._geo
+
+    def to_local(self, lat_e7: int, lon_e7: int) -> tuple[float, float] | None:
+        """degE7 → local NED metres about the EKF origin (pymap3d); None if out of range."""
+        lat, lon = lat_e7 * 1e-7, lon_e7 * 1e-7
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            return None
+        o = self.origin
+        n, e, _ = pymap3d.geodetic2ned(lat, lon, o.alt_m, o.lat, o.lon, o.alt_m)
+        return float(n), float(e)
+
+    def _alt_m(self, t_s: float) -> float:
+        """Altitude AMSL as a boat's EKF reports it: the sea surface with a little swell (never
+        exactly the same value twice: DroneKit, for one, waits for a non-zero altitude)."""
+        return self.home.alt_m + SEA_OFFSET_M + SWELL_AMPLITUDE_M * math.sin(2.0 * math.pi * t_s / SWELL_PERIOD_S)
 
     # ---- telemetry ------------------------------------------------------------------------------
     def _build(self, name: str, ep: Endpoint, t_s: float) -> mavlink.MAVLink_message | None:
@@ -309,42 +417,76 @@ class MavlinkVehicle:
                 mavlink.MAV_TYPE_SURFACE_BOAT, mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA, base, int(ap.mode), ap.system_status()
             )
         if name == "GLOBAL_POSITION_INT":
-            lat, lon, alt = self._lat_lon_alt()
+            lat, lon, _ = self._lat_lon_alt()
+            alt = self._alt_m(t_s)
             return mav.global_position_int_encode(
-                ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), 0,
+                ms, int(round(lat * 1e7)), int(round(lon * 1e7)), int(round(alt * 1000)), int(round((alt - self.home.alt_m) * 1000)),
                 _cms(s.vn_mps), _cms(s.ve_mps), 0, _cdeg(self.plant.heading_rad),
             )
         if name == "GPS_RAW_INT":
-            lat, lon, alt = self._lat_lon_alt()
+            lat, lon, _ = self._lat_lon_alt()
             vn, ve = float(s.vn_mps), float(s.ve_mps)
+            gps = self.gps
+            sats = 12 if gps.has_fix else 0
             return mav.gps_raw_int_encode(
-                int(round(t_s * 1e6)), mavlink.GPS_FIX_TYPE_3D_FIX, int(round(lat * 1e7)), int(round(lon * 1e7)),
-                int(round(alt * 1000)), 100, 100, int(round(math.hypot(vn, ve) * 100)), _cdeg(math.atan2(ve, vn)), 12,
+                int(round(t_s * 1e6)), gps.fix_type, int(round(lat * 1e7)), int(round(lon * 1e7)),
+                int(round(self._alt_m(t_s) * 1000)), gps.eph_cm, gps.eph_cm, int(round(math.hypot(vn, ve) * 100)),
+                _cdeg(math.atan2(ve, vn)), sats,
             )
         if name == "ATTITUDE":
             return mav.attitude_encode(ms, 0.0, 0.0, self.plant.heading_rad, 0.0, 0.0, float(s.r_rps))
         if name == "LOCAL_POSITION_NED":
-            return mav.local_position_ned_encode(ms, float(s.x_m), float(s.y_m), 0.0, float(s.vn_mps), float(s.ve_mps), 0.0)
+            x, y = self.nav_position_ne
+            return mav.local_position_ned_encode(ms, x, y, 0.0, float(s.vn_mps), float(s.ve_mps), 0.0)
         if name == "VFR_HUD":
             vn, ve = float(s.vn_mps), float(s.ve_mps)
-            throttle = int(round(100 * min(1.0, max(0.0, float(s.u_mps) / self.plant.p.max_speed_mps))))
+            throttle = int(round(100 * min(1.0, abs(float(s.u_mps)) / self.plant.p.max_speed_mps)))  # uint16: astern shows as its magnitude
             hdg = int(round(math.degrees(self.plant.heading_rad))) % 360
-            return mav.vfr_hud_encode(float(s.u_mps), math.hypot(vn, ve), hdg, throttle, self.home.alt_m, 0.0)
+            return mav.vfr_hud_encode(float(s.u_mps), math.hypot(vn, ve), hdg, throttle, self._alt_m(t_s), 0.0)
         if name == "SYS_STATUS":
-            sensors = (
-                mavlink.MAV_SYS_STATUS_SENSOR_3D_GYRO | mavlink.MAV_SYS_STATUS_SENSOR_3D_MAG | mavlink.MAV_SYS_STATUS_SENSOR_GPS
-                | mavlink.MAV_SYS_STATUS_SENSOR_MOTOR_OUTPUTS | mavlink.MAV_SYS_STATUS_AHRS
-            )
-            errors = min(65535, self.c.garbage + self.c.bad_crc + self.c.truncated)
-            return mav.sys_status_encode(sensors, sensors, sensors, 100, 12600, -1, -1, 0, errors, 0, 0, 0, 0)
+            return self._sys_status(mav)
+        if name == "EKF_STATUS_REPORT":
+            good = self.gps.has_fix and ap.ekf_origin_set
+            flags = EKF_GOOD if good else EKF_NO_POSITION
+            var = 0.05 if good else 1.2  # normalised innovations: < 0.5 healthy, > 1 failing
+            return mav.ekf_status_report_encode(flags, var, var, 0.05, 0.05, 0.0, 0.0)
+        if name == "MISSION_CURRENT":
+            return mav.mission_current_encode(self._mission_seq(), len(ap.mission) + 1)
         return None
+
+    def _mission_seq(self) -> int:
+        return min(self.ap.mission_current, len(self.ap.mission)) if self.ap.mission else 0
+
+    def _sys_status(self, mav: mavlink.MAVLink) -> mavlink.MAVLink_message:
+        ap = self.ap
+        present = SENSORS_PRESENT
+        enabled = present & ~mavlink.MAV_SYS_STATUS_GEOFENCE
+        if self.params["FENCE_ENABLE"]:
+            enabled |= mavlink.MAV_SYS_STATUS_GEOFENCE
+        health = present
+        if not self.gps.has_fix:
+            health &= ~(mavlink.MAV_SYS_STATUS_SENSOR_GPS | mavlink.MAV_SYS_STATUS_AHRS)
+        if not ap.armed and ap.prearm_failure() is not None:
+            health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK  # ArduPilot re-runs the checks only disarmed
+        errors = min(65535, self.c.garbage + self.c.bad_crc + self.c.truncated)
+        return mav.sys_status_encode(present, enabled, health, 100, 12600, -1, -1, 0, errors, 0, 0, 0, 0)
 
     def service_streams(self, t_s: float) -> None:
         """Send every stream message that fell due at emulated time ``t_s`` (called each step)."""
-        for ev in self.ap.pop_events():
+        ap = self.ap
+        for ev in ap.pop_events():
+            if ev.reached_seq >= 0:
+                for ep in self.endpoints:
+                    ep.send(ep.mav.mission_item_reached_encode(ev.reached_seq), t_s)
+                if ev.reached_seq > 0:
+                    self.send_mission_current(t_s)
             if "not received" in ev.text:
                 self.c.setpoint_timeouts += 1
             self.statustext(ev.severity, ev.text, t_s)
+        if ap.home_set and not self._home_announced:
+            self._home_announced = True  # ArduPilot sends HOME_POSITION when home is set
+            for ep in self.endpoints:
+                ep.send(self._home_position(ep, t_s), t_s)
         for ep in self.endpoints:
             if not ep.has_peer:
                 continue
@@ -362,6 +504,7 @@ class MavlinkVehicle:
                     ep.send(msg, t_s)
                 nxt = ep.next_due[name] + interval
                 ep.next_due[name] = nxt if nxt > t_s else t_s + interval  # no bursts after a pause
+        self.missions.expire(t_s)
 
     def next_due(self, t_s: float, max_idle_s: float = 0.25) -> float:
         """Emulated time of the next stream message due (at most ``max_idle_s`` ahead, so events
@@ -379,6 +522,44 @@ class MavlinkVehicle:
     def statustext(self, severity: int, text: str, t_s: float) -> None:
         for ep in self.endpoints:
             ep.send(ep.mav.statustext_encode(severity, text.encode()[:50]), t_s)
+
+    def send_mission_current(self, t_s: float) -> None:
+        for ep in self.endpoints:
+            ep.send(ep.mav.mission_current_encode(self._mission_seq(), len(self.ap.mission) + 1), t_s)
+
+    # ---- what the protocols ask of the vehicle ---------------------------------------------------
+    def home_item(self) -> MissionItem:
+        """Mission item 0: home (frame GLOBAL, NAV_WAYPOINT), as ArduPilot lists it."""
+        h = self.home
+        return MissionItem(0, mavlink.MAV_FRAME_GLOBAL, MAV_CMD_NAV_WAYPOINT, (0.0, 0.0, 0.0, 0.0),
+                           int(round(h.lat * 1e7)), int(round(h.lon * 1e7)), h.alt_m)
+
+    def set_mission(self, items: list[MissionItem]) -> None:
+        """A new waypoint plan (items 1..n) with each point in local NED."""
+        plan = []
+        for it in items:
+            local = self.to_local(it.lat_e7, it.lon_e7) if (it.lat_e7 or it.lon_e7) else None
+            x, y = local if local is not None else (0.0, 0.0)
+            plan.append(MissionItem(it.seq, it.frame, it.command, it.params, it.lat_e7, it.lon_e7, it.alt_m, it.autocontinue, x, y))
+        self.ap.mission = plan
+        self.ap.mission_current = 1
+
+    def guided_go_to(self, lat_e7: int, lon_e7: int, t_s: float, speed_mps: float | None = None) -> bool:
+        local = self.to_local(lat_e7, lon_e7)
+        return local is not None and self.ap.go_to(local[0], local[1], t_s, speed_mps)
+
+    def param_changed(self, name: str, t_s: float) -> None:
+        """Effects a parameter has beyond being read on use."""
+        if name == "SYSID_THISMAV" and int(self.params[name]) != self.sysid:
+            self.statustext(4, "SYSID_THISMAV: reboot to take effect", t_s)
+
+    def _home_position(self, ep: Endpoint, t_s: float) -> mavlink.MAVLink_message:
+        h = self.home
+        x, y = self.ap.home_ne
+        return ep.mav.home_position_encode(
+            int(round(h.lat * 1e7)), int(round(h.lon * 1e7)), int(round(h.alt_m * 1000)), x, y, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0,
+            int(round(t_s * 1e6)),
+        )
 
     # ---- receiving ----------------------------------------------------------------------------
     def handle_readable(self, t_s: float, fds: set[int] | None = None) -> None:
@@ -401,24 +582,39 @@ class MavlinkVehicle:
             self.c.wrong_target += 1
         return ok
 
+    TARGETED = frozenset({
+        "PARAM_REQUEST_LIST", "PARAM_REQUEST_READ", "PARAM_SET", "MISSION_REQUEST_LIST", "MISSION_REQUEST_INT",
+        "MISSION_REQUEST", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT",
+        "MISSION_ACK", "REQUEST_DATA_STREAM", "SETUP_SIGNING", "SET_ATTITUDE_TARGET",
+        "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT", "COMMAND_LONG", "COMMAND_INT",
+    })
+
     def handle(self, msg: mavlink.MAVLink_message, ep: Endpoint, t_s: float) -> None:
         kind = msg.get_type()
         if kind == "HEARTBEAT":
-            # the GCS failsafe watches ground stations and onboard computers (Rover: SYSID_MYGCS)
-            if msg.type in (mavlink.MAV_TYPE_GCS, mavlink.MAV_TYPE_ONBOARD_CONTROLLER) or msg.get_srcSystem() == GCS_SYSID or (
-                msg.get_srcSystem() == self.sysid and msg.get_srcComponent() == COMP_ONBOARD
-            ):
+            # Rover's GCS failsafe counts only SYSID_MYGCS's heartbeats (GCS_Common: sysid_myggcs_seen)
+            if msg.get_srcSystem() == int(self.params["SYSID_MYGCS"]):
                 self.ap.gcs_heartbeat(t_s)
             return
+        if kind == "TIMESYNC":
+            if msg.tc1 == 0:  # a request: answer with our time (ns), echoing theirs
+                ep.send(ep.mav.timesync_encode(int(t_s * 1e9) + 1, msg.ts1), t_s)
+            return
+        if kind == "FILE_TRANSFER_PROTOCOL":
+            if msg.target_system in (0, self.sysid):
+                ep.send(ftp_reply(msg, ep), t_s)
+            return
+        if kind in self.TARGETED and not self._for_us(msg):
+            return
         if kind in ("COMMAND_LONG", "COMMAND_INT"):
-            if not self._for_us(msg):
-                return
             self.c.commands += 1
             if kind == "COMMAND_LONG":
                 params = (msg.param1, msg.param2, msg.param3, msg.param4, msg.param5, msg.param6, msg.param7)
+                lat_lon = (int(round(msg.param5 * 1e7)), int(round(msg.param6 * 1e7))) if _finite(msg.param5, msg.param6) else None
             else:
                 params = (msg.param1, msg.param2, msg.param3, msg.param4, float(msg.x), float(msg.y), msg.z)
-            result = self.command(msg.command, params, ep, t_s)
+                lat_lon = (int(msg.x), int(msg.y))
+            result = self.command(msg.command, params, lat_lon, ep, t_s)
             ep.send(ep.mav.command_ack_encode(msg.command, int(result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()), t_s)
             return
         if kind == "SET_MODE":
@@ -427,25 +623,29 @@ class MavlinkVehicle:
                 return
             self.c.commands += 1
             if msg.base_mode & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
-                result = self.ap.set_mode(msg.custom_mode, t_s, self.plant.position_ne, self.plant.heading_rad)
+                result = self.ap.set_mode(msg.custom_mode, t_s)
             else:
                 result = Result.UNSUPPORTED
             # ArduPilot answers SET_MODE with a COMMAND_ACK whose command is the message id (11)
             ep.send(ep.mav.command_ack_encode(mavlink.MAVLINK_MSG_ID_SET_MODE, int(result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()), t_s)
             return
         if kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
-            if not self._for_us(msg):
-                return
             self.setpoint(msg, t_s)
             return
-        if kind == "REQUEST_DATA_STREAM":
-            if not self._for_us(msg):
+        if kind == "SET_ATTITUDE_TARGET":
+            if self.ap.mode != Mode.GUIDED:
+                self.ap.reject_setpoint()
                 return
+            target = decode_attitude_target(msg.type_mask, tuple(msg.q), msg.body_yaw_rate, msg.thrust, self.ap.speed_default_mps)
+            if target is None:
+                self.ap.reject_setpoint()
+                return
+            self._take(target, t_s)
+            return
+        if kind == "REQUEST_DATA_STREAM":
             self.request_data_stream(msg.req_stream_id, msg.req_message_rate, msg.start_stop, ep, t_s)
             return
         if kind == "SETUP_SIGNING":
-            if not self._for_us(msg):
-                return
             key = bytes(msg.secret_key)
             for e in self.endpoints:
                 if any(key):
@@ -454,18 +654,22 @@ class MavlinkVehicle:
                     e.conn.disable_signing()  # an all-zero key turns signing off (MAVLink spec)
             self.statustext(6, "Signing on" if any(key) else "Signing off", t_s)
             return
+        if self.params_proto.handle(msg, ep, t_s):
+            return
+        self.missions.handle(msg, ep, t_s)
 
     # ---- commands -------------------------------------------------------------------------------
-    def command(self, cmd: int, p: tuple[float, ...], ep: Endpoint, t_s: float) -> Result:
-        pos, psi = self.plant.position_ne, self.plant.heading_rad
+    def command(self, cmd: int, p: tuple[float, ...], lat_lon: tuple[int, int] | None, ep: Endpoint, t_s: float) -> Result:
+        ap = self.ap
         if cmd == mavlink.MAV_CMD_COMPONENT_ARM_DISARM:
             if not _finite(p[0]):
                 self.c.nan_fields += 1
                 return Result.FAILED
+            force = _finite(p[1]) and int(p[1]) == FORCE_ARM_MAGIC
             if p[0] == 1.0:
-                return self.ap.arm(True, t_s)
+                return ap.arm(True, t_s, force=force)
             if p[0] == 0.0:
-                return self.ap.arm(False, t_s)
+                return ap.arm(False, t_s, force=force)
             return Result.UNSUPPORTED
         if cmd == mavlink.MAV_CMD_DO_SET_MODE:
             if not _finite(p[0], p[1]):
@@ -473,7 +677,7 @@ class MavlinkVehicle:
                 return Result.FAILED
             if not int(p[0]) & mavlink.MAV_MODE_FLAG_CUSTOM_MODE_ENABLED:
                 return Result.UNSUPPORTED
-            return self.ap.set_mode(int(p[1]), t_s, pos, psi)
+            return ap.set_mode(int(p[1]), t_s)
         if cmd == mavlink.MAV_CMD_SET_MESSAGE_INTERVAL:
             if not _finite(p[0], p[1]):
                 self.c.nan_fields += 1
@@ -501,25 +705,75 @@ class MavlinkVehicle:
         if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
             ep.send(self.one_off(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, ep, t_s), t_s)  # type: ignore[arg-type]
             return Result.ACCEPTED
+        if cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
+            if not ap.home_set:
+                return Result.FAILED
+            ep.send(self._home_position(ep, t_s), t_s)
+            return Result.ACCEPTED
+        if cmd == mavlink.MAV_CMD_DO_REPOSITION:
+            return self.do_reposition(p, lat_lon, t_s)
+        if cmd == mavlink.MAV_CMD_DO_CHANGE_SPEED:
+            if not _finite(p[0], p[1]):
+                self.c.nan_fields += 1
+                return Result.FAILED
+            if int(p[0]) in (mavlink.SPEED_TYPE_CLIMB_SPEED, mavlink.SPEED_TYPE_DESCENT_SPEED) or int(p[0]) > 3:
+                return Result.DENIED
+            return Result.ACCEPTED if ap.set_desired_speed(p[1]) else Result.FAILED
+        if cmd == mavlink.MAV_CMD_NAV_RETURN_TO_LAUNCH:
+            return Result.ACCEPTED if ap.set_mode(Mode.RTL, t_s) == Result.ACCEPTED else Result.FAILED
+        if cmd == mavlink.MAV_CMD_MISSION_START:
+            if _finite(p[0], p[1]) and (p[0] != 0 or p[1] != 0):
+                return Result.DENIED  # first/last item not supported (Rover)
+            return Result.ACCEPTED if ap.set_mode(Mode.AUTO, t_s) == Result.ACCEPTED else Result.FAILED
+        if cmd == mavlink.MAV_CMD_DO_SET_HOME:
+            return self.do_set_home(p, lat_lon, t_s)
         return Result.UNSUPPORTED
+
+    def do_reposition(self, p: tuple[float, ...], lat_lon: tuple[int, int] | None, t_s: float) -> Result:
+        """GCS_MAVLINK_Rover::handle_command_int_do_reposition: DENIED out of GUIDED without the
+        CHANGE_MODE flag or at (0, 0); GUIDED entered if asked; param1 > 0 sets the speed."""
+        ap = self.ap
+        change = _finite(p[1]) and int(p[1]) & mavlink.MAV_DO_REPOSITION_FLAGS_CHANGE_MODE
+        if ap.mode != Mode.GUIDED and not change:
+            return Result.DENIED
+        if lat_lon is None or lat_lon == (0, 0):
+            return Result.DENIED
+        local = self.to_local(*lat_lon)
+        if local is None:
+            return Result.DENIED
+        if ap.mode != Mode.GUIDED and ap.set_mode(Mode.GUIDED, t_s) != Result.ACCEPTED:
+            return Result.FAILED
+        speed = p[0] if _finite(p[0]) and p[0] > 0 else None
+        return Result.ACCEPTED if ap.go_to(local[0], local[1], t_s, speed) else Result.FAILED
+
+    def do_set_home(self, p: tuple[float, ...], lat_lon: tuple[int, int] | None, t_s: float) -> Result:
+        """MAV_CMD_DO_SET_HOME: param1 1 = here, else the given point. The EKF origin stays."""
+        if _finite(p[0]) and int(p[0]) == 1:
+            x, y = self.nav_ne
+            lat, lon, _ = pymap3d.ned2geodetic(x, y, 0.0, self.origin.lat, self.origin.lon, self.origin.alt_m)
+        elif lat_lon is not None and lat_lon != (0, 0) and self.to_local(*lat_lon) is not None:
+            lat, lon = lat_lon[0] * 1e-7, lat_lon[1] * 1e-7
+        else:
+            return Result.FAILED
+        self.home = Home(lat=float(lat), lon=float(lon), alt_m=self.home.alt_m)
+        local = self.to_local(int(round(lat * 1e7)), int(round(lon * 1e7)))
+        assert local is not None
+        self.ap.home_ne = local
+        self._home_announced = False  # HOME_POSITION goes out again
+        return Result.ACCEPTED
 
     def one_off(self, msg_id: int, ep: Endpoint, t_s: float) -> mavlink.MAVLink_message | None:
         """A message sent once on request (MAV_CMD_REQUEST_MESSAGE)."""
         if msg_id in STREAMS:
             return self._build(STREAMS[msg_id], ep, t_s)
         if msg_id == mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION:
-            caps = (
-                mavlink.MAV_PROTOCOL_CAPABILITY_MAVLINK2
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_LOCAL_NED
-                | mavlink.MAV_PROTOCOL_CAPABILITY_SET_POSITION_TARGET_GLOBAL_INT
-                | mavlink.MAV_PROTOCOL_CAPABILITY_COMMAND_INT
+            custom = list(b"usvfleet")  # flight_custom_version: 8 bytes (a git hash on a real board)
+            uid2 = list((UID_BASE | self.sysid).to_bytes(8, "big")) + [0] * 10
+            return ep.mav.autopilot_version_encode(
+                CAPABILITIES, FLIGHT_SW_VERSION, 0, 0, 0, custom, [0] * 8, [0] * 8, 0x1209, 0x5741, UID_BASE | self.sysid, uid2
             )
-            return ep.mav.autopilot_version_encode(caps, 0, 0, 0, 0, [0] * 8, [0] * 8, [0] * 8, 0, 0, self.sysid)
         if msg_id == mavlink.MAVLINK_MSG_ID_HOME_POSITION:
-            h = self.home
-            return ep.mav.home_position_encode(
-                int(round(h.lat * 1e7)), int(round(h.lon * 1e7)), int(round(h.alt_m * 1000)), 0.0, 0.0, 0.0, [1.0, 0.0, 0.0, 0.0], 0.0, 0.0, 0.0
-            )
+            return self._home_position(ep, t_s) if self.ap.home_set else None
         return None
 
     def set_interval(self, msg_id: int, interval_us: float, ep: Endpoint, t_s: float) -> Result:
@@ -547,44 +801,55 @@ class MavlinkVehicle:
 
     # ---- setpoints ------------------------------------------------------------------------------
     def setpoint(self, msg: mavlink.MAVLink_message, t_s: float) -> None:
-        """Frame conversion to local NED (Rover's rules), then the type_mask decoder."""
-        pos, psi = self.plant.position_ne, self.plant.heading_rad
+        """GCS_MAVLINK_Rover::handle_set_position_target_*: GUIDED only (armed or not), LOCAL_NED
+        only once the EKF origin is set, the supported frames, then Rover's type_mask rules."""
+        ap = self.ap
+        if ap.mode != Mode.GUIDED:
+            ap.reject_setpoint()
+            return
+        pos, psi = self.nav_ne, self.plant.heading_rad
         frame, mask = msg.coordinate_frame, msg.type_mask
-        vn, ve, yaw = float(msg.vx), float(msg.vy), float(msg.yaw)
-        if msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED":
-            if frame not in SETPOINT_FRAMES_LOCAL:
-                self.ap.reject_setpoint()
+        body = False
+        local_ned = msg.get_type() == "SET_POSITION_TARGET_LOCAL_NED"
+        if local_ned:
+            if not ap.ekf_origin_set or frame not in SETPOINT_FRAMES_LOCAL:
+                ap.reject_setpoint()
                 return
             x, y = float(msg.x), float(msg.y)
             if frame in (mavlink.MAV_FRAME_BODY_NED, mavlink.MAV_FRAME_BODY_OFFSET_NED):
+                body = True
                 c, s = math.cos(psi), math.sin(psi)
-                vn, ve = vn * c - ve * s, vn * s + ve * c  # body forward/right → North/East
-                yaw = yaw + psi  # Rover: yaw in body frames is relative to the current heading
-                if frame == mavlink.MAV_FRAME_BODY_OFFSET_NED:
-                    x, y = pos[0] + x * c - y * s, pos[1] + x * s + y * c
-            if frame == mavlink.MAV_FRAME_LOCAL_OFFSET_NED:
+                x, y = pos[0] + x * c - y * s, pos[1] + x * s + y * c  # Rover: both body frames offset from here
+            elif frame == mavlink.MAV_FRAME_LOCAL_OFFSET_NED:
                 x, y = pos[0] + x, pos[1] + y
         else:
             if frame not in SETPOINT_FRAMES_GLOBAL:
-                self.ap.reject_setpoint()
+                ap.reject_setpoint()
                 return
             x = y = 0.0
-            if not mask & 3:  # position used: degE7 → local NED about home (pymap3d, not by hand)
-                lat, lon = msg.lat_int * 1e-7, msg.lon_int * 1e-7
-                if not (-90 <= lat <= 90 and -180 <= lon <= 180):
-                    self.ap.reject_setpoint()
+            if not mask & 3:  # position used: degE7 → local NED about the origin (pymap3d, not by hand)
+                local = self.to_local(msg.lat_int, msg.lon_int)
+                if local is None:
+                    ap.reject_setpoint()
                     return
-                n, e, _ = pymap3d.geodetic2ned(lat, lon, self.home.alt_m, self.home.lat, self.home.lon, self.home.alt_m)
-                x, y = float(n), float(e)
-        sp = decode_type_mask(mask, x, y, vn, ve, yaw, float(msg.yaw_rate))
-        if isinstance(sp, str):
-            if sp == "non-finite field":
+                x, y = local
+        target = decode_position_target(
+            mask, body, psi, x, y, float(msg.vx), float(msg.vy), float(msg.yaw), float(msg.yaw_rate), ap.speed_default_mps
+        )
+        if target is None or isinstance(target, str):
+            if target == "non-finite field":
                 self.c.nan_fields += 1
-            elif sp.startswith("acceleration"):
-                self.statustext(4, "Guided: acceleration setpoints not supported", t_s)
-            self.ap.reject_setpoint()
+            elif target == "acceleration":
+                name = "SET_POSITION_TARGET_LOCAL_NED" if local_ned else "SET_POSITION_TARGET_GLOBAL_INT"
+                self.statustext(6, f"Ignoring {name}; set ACC_IGNORE in mask", t_s)
+            ap.reject_setpoint()
             return
-        self.ap.setpoint(sp, t_s, psi)
+        self._take(target, t_s)
+
+    def _take(self, target, t_s: float) -> None:  # noqa: ANN001 - a GuidedTarget
+        if target.speed_mps < 0:
+            self.c.setpoints_astern += 1
+        self.ap.guided_setpoint(target, t_s)
 
     # ---- the stats file -----------------------------------------------------------------------
     def stats(self, t_s: float, extra: dict | None = None) -> dict:

@@ -95,7 +95,9 @@ def step(
     the heading in the kinematics only (the paper's experiment 3), so the boat reports its true
     state and the loops never see the noise directly.
     """
-    u_ref = np.clip(speed_ref_mps, 0.0, p.max_speed_mps)
+    # signed: an autopilot told to drive astern (Rover's speed_dir = −1) does; the guidance
+    # laws only ever ask for speeds ≥ 0, so the batch simulator is unaffected
+    u_ref = np.clip(speed_ref_mps, -p.max_speed_mps, p.max_speed_mps)
     if p.model == "dynamic":
         tau, i_u = surge_thrust(s.u_mps, u_ref, s.i_u, p, dt_s)  # eq. 4
         moment, i_psi = yaw_moment(s.psi_rad, s.r_rps, heading_ref_rad, s.i_psi, p, dt_s)  # eq. 6

@@ -27,7 +27,7 @@ import pymap3d
 
 from missionfile import ConfigError
 
-from .__main__ import UsageError, build, parser, stats_extra, stop_on_signals
+from .__main__ import UsageError, build, parent_gone_check, parser, stats_extra, stop_on_signals
 from .endpoint import Endpoint, MavlinkVehicle, Tlog, write_json_atomic
 from .sim_loop import LoopStats, Plant, run
 
@@ -74,7 +74,7 @@ class PlantGroup:
         call per boat and position message was a quarter of a 16-boat process's time."""
         if self._geo_k == self.k or self._home is None:
             return
-        ne = np.array([b.plant.position_ne for b in self.boats], dtype=float)
+        ne = np.array([b.vehicle.nav_position_ne for b in self.boats], dtype=float)  # what each boat's EKF believes
         h = self._home
         lat, lon, alt = pymap3d.ned2geodetic(ne[:, 0], ne[:, 1], np.zeros(len(ne)), h.lat, h.lon, h.alt_m)
         for b, la, lo, al in zip(self.boats, np.atleast_1d(lat).tolist(), np.atleast_1d(lon).tolist(), np.atleast_1d(alt).tolist()):
@@ -137,6 +137,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
     stop = stop_on_signals()
+    parent_gone = parent_gone_check(any(a.die_with_parent for a in arg_sets))
     speedup = arg_sets[0].speedup
     loop_stats = LoopStats()
     fd_boat = {e.fileno(): b for b in boats for e in b.endpoints}
@@ -176,7 +177,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             after_step=lambda t: None,
             on_readable=on_readable,
             fds=lambda: fds,
-            should_stop=lambda: stop["flag"],
+            should_stop=lambda: stop["flag"] or parent_gone(),
             on_idle=on_idle,
             next_due=group.next_due,
             until_t_s=arg_sets[0].duration,

@@ -93,7 +93,14 @@ class Gcs:
         assert self.command(400, 1).result == 0
 
     def speed_heading(self, speed: float, heading_rad: float) -> None:
-        """Velocity + yaw setpoint (type_mask 2535), as our agents send it."""
+        """Velocity-only setpoint (type_mask 3559), as our agents send it: Rover drives forward."""
+        self.mav.set_position_target_local_ned_send(
+            0, self.target, 1, 1, 3559, 0, 0, 0, speed * math.cos(heading_rad), speed * math.sin(heading_rad), 0, 0, 0, 0, 0, 0
+        )
+
+    def speed_heading_with_yaw(self, speed: float, heading_rad: float) -> None:
+        """World-frame velocity + yaw (type_mask 2535): the agents' old encoding, which Rover
+        drives astern whenever vx < 0 (|heading| > 90°)."""
         self.mav.set_position_target_local_ned_send(
             0, self.target, 1, 1, 2535, 0, 0, 0, speed * math.cos(heading_rad), speed * math.sin(heading_rad), 0, 0, 0, 0, heading_rad, 0
         )

@@ -73,7 +73,7 @@ def test_speed_and_heading_setpoint_moves_the_boat_east_at_1_mps(emulator) -> No
     late = [m for m in gpi if m.time_boot_ms >= gpi[-1].time_boot_ms - 10000]  # last 10 s: settled
     assert all(abs(m.vy - 100) <= 5 and abs(m.vx) <= 5 for m in late), [(m.vx, m.vy) for m in late[::10]]
     assert all(abs(m.hdg - 9000) <= 100 for m in late)
-    assert all(m.relative_alt == 0 for m in gpi)
+    assert all(0 < m.relative_alt < 140 and m.alt != 0 for m in gpi)  # the sea surface, a little swell (mm)
     home = Home()
     (n0, e0, _), (n1, e1, _) = (
         pymap3d.geodetic2ned(m.lat * 1e-7, m.lon * 1e-7, 0.0, home.lat, home.lon, 0.0) for m in (late[0], late[-1])
@@ -117,19 +117,39 @@ def test_position_setpoint_goes_to_the_point_and_stops(emulator) -> None:
     assert math.hypot(x - 25, y - 10) < 3.0
 
 
-def test_setpoints_are_ignored_in_hold_and_when_disarmed(emulator) -> None:
+def test_setpoints_are_ignored_in_hold_and_taken_but_not_acted_on_when_disarmed(emulator) -> None:
     e = emulator(speedup=10)
     g = e.gcs()
     assert g.wait("HEARTBEAT", lambda m: m.custom_mode == HOLD, 10) is not None
-    assert g.command(400, 1).result == 0  # armed, but in HOLD
+    assert g.command(400, 1).result == 0  # armed, but in HOLD: Rover ignores setpoints
     g.collect(1.0, every=lambda: g.speed_heading(1.0, 0.0))
     assert math.hypot(*local_pos(g)) < 0.05
     assert g.command(400, 0).result == 0 and g.command(176, 1, GUIDED).result == 0  # GUIDED, disarmed
     g.collect(1.0, every=lambda: g.speed_heading(1.0, 0.0))
-    assert math.hypot(*local_pos(g)) < 0.05
+    assert math.hypot(*local_pos(g)) < 0.05  # taken (Rover does), but the motors are off
     e.stop()
     s = e.stats()
-    assert s["setpoints_accepted"] == 0 and s["setpoints_ignored"] > 20
+    assert s["setpoints_accepted"] > 10 and s["setpoints_ignored"] > 10
+
+
+def test_the_old_world_velocity_plus_yaw_encoding_drives_a_rover_astern(emulator) -> None:
+    """Rover's speed_dir rule: heading South with mask 2535 (vx = −1 m/s, yaw π) makes the boat
+    point South and back up North; the agents' velocity-only encoding goes South, bow first."""
+    e = emulator(speedup=10)
+    g = e.gcs()
+    g.guided_armed()
+    g.collect(1.5, every=lambda: g.speed_heading_with_yaw(1.0, math.pi))  # 15 s emulated
+    x, y = local_pos(g)
+    hdg = g.last["GLOBAL_POSITION_INT"].hdg
+    assert abs(hdg - 18000) < 300 and x > 5.0, (x, hdg)  # pointing South, moving North: astern
+    x0 = x
+    g.collect(2.5, every=lambda: g.speed_heading(1.0, math.pi))  # 25 s emulated
+    x, y = local_pos(g)
+    gpi = g.last["GLOBAL_POSITION_INT"]
+    assert abs(gpi.hdg - 18000) < 300 and gpi.vx < -90 and x < x0 - 10.0, (x, gpi.vx)  # South, forward, ≈1 m/s
+    e.stop()
+    s = e.stats()
+    assert s["setpoints_astern"] > 20 and s["setpoints_accepted"] > 2 * 20
 
 
 def test_setpoint_timeout_stops_the_boat_about_3_s_after_the_last_one(emulator) -> None:
