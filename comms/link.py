@@ -465,11 +465,14 @@ class FleetLink:
                     out[vid] = Neighbour(p.last, age, fresh, self._alive.get(vid, False), p.delivered_wall_s)
         return out
 
-    def neighbour_view(self) -> "NeighbourView":
+    def neighbour_view(self, max_age_s: float | None = None) -> "NeighbourView":
         """The fresh neighbours' latest states as arrays, ids ascending: what a guidance tick
-        reads, in one pass and without an object per neighbour (:meth:`neighbours` has them)."""
+        reads, in one pass and without an object per neighbour (:meth:`neighbours` has them).
+
+        ``max_age_s``: also the states up to this old (a law that remembers boats it no longer
+        hears; the caller tells fresh from stale by ``age_s``)."""
         now = self.clock.now_s()
-        stale = self.network.stale_after_s
+        stale = self.network.stale_after_s if max_age_s is None else max(self.network.stale_after_s, max_age_s)
         with self._lock:
             rows = [
                 (vid, p.last.x_m, p.last.y_m, p.last.vn_mps, p.last.ve_mps, p.last.s_m, p.last.s_dot_mps, p.last.flags,

@@ -69,15 +69,18 @@ class AgentConfig:
     degrade: bool = True  # apply the mission's network model on receipt (off on real radios)
 
 
-def own_view(own_position_m: tuple[float, float], own_velocity_mps: tuple[float, float], own_age_s: float, view: NeighbourView) -> View:
+def own_view(
+    own_position_m: tuple[float, float], own_velocity_mps: tuple[float, float], own_age_s: float, view: NeighbourView,
+    stale_after_s: float = math.inf,
+) -> View:
     """The agent's view for the shared per-tick decision (fleetctl.guidance.decision): itself and
-    every fresh neighbour of ``view`` (all heard; the link already dropped the stale ones)."""
-    k = len(view.ids)
+    every neighbour of ``view``; those older than ``stale_after_s`` are known but not heard (the
+    lattice law's remembered obstacles, eq. L3)."""
     return View(
         own_position_m=np.asarray(own_position_m, float), own_velocity_mps=np.asarray(own_velocity_mps, float),
         own_age_s=np.asarray(own_age_s, float), position_m=view.position_m, velocity_mps=view.velocity_mps,
-        age_s=view.age_s, s_m=view.s_m, s_dot_mps=view.s_dot_mps, heard=np.ones(k, bool),
-        guided=(view.flags & FLAG_GUIDED) != 0,
+        age_s=view.age_s, s_m=view.s_m, s_dot_mps=view.s_dot_mps, heard=view.age_s <= stale_after_s,
+        guided=(view.flags & FLAG_GUIDED) != 0, known=np.ones(len(view.ids), bool),
     )
 
 
@@ -190,7 +193,9 @@ class Agent:
         elif ok and self.phase == "lost_autopilot":
             self.phase = self._resume_phase
             self.log.append(f"{now:.2f} autopilot back")
-        view = link.neighbour_view()
+        # the lattice law remembers boats it no longer hears (eq. L3): the view keeps them that long
+        memory = self.mission.swarm.memory_s if self.mission.swarm.law == "lattice" else None
+        view = link.neighbour_view(memory)
         # the supervisor's go carries a mission start a little ahead, so that every boat
         # starts at the same instant of the fleet clock rather than when the command arrives
         flying = self.phase == "flying" and (self.t0_s is None or now >= self.t0_s)
@@ -207,8 +212,12 @@ class Agent:
         if flying and ok:
             self._guide(now, view)
         else:
-            self.heard = tuple(view.ids.tolist())
+            self.heard = self._fresh_ids(view)
         self._report(now)
+
+    def _fresh_ids(self, view: NeighbourView) -> tuple[int, ...]:
+        """The neighbours heard lately (not the remembered ones)."""
+        return tuple(view.ids[view.age_s <= self.mission.network.stale_after_s].tolist())
 
     def _guide(self, now: float, view: NeighbourView) -> None:
         ap = self.ap
@@ -229,10 +238,10 @@ class Agent:
         wall = time.time()
         own_age = (wall - own.received_wall_s) * self.cfg.speedup
         self._note_first_use(view, wall)
-        self.heard = tuple(view.ids.tolist())
+        self.heard = self._fresh_ids(view)
         # the one per-tick decision, shared with the decentralised batch simulator
         d = decide(
-            own_view((own.x_m, own.y_m), (own.vn_mps, own.ve_mps), own_age, view),
+            own_view((own.x_m, own.y_m), (own.vn_mps, own.ve_mps), own_age, view, self.mission.network.stale_after_s),
             np.asarray(math.nan if self.s is None else self.s), self.path, self.mission.swarm, self.mission.guidance,
             period_s=self.period_s, follow=self.follow,
         )

@@ -141,6 +141,11 @@ class SwarmParams:
     lattice_range_factor: float = 1.6  # r = factor · d_eq: beyond r a pair does not interact (< √3)
     cohesion_mps: float = 0.3  # speed of the pull towards the centroid for boats outside the formation
     cohesion_ramp_m: float = 2.0  # distance outside the formation over which that pull ramps up (tanh)
+    # remembered obstacles (docs/formation-safety.md, eq. L3): a boat not heard for longer than
+    # network.stale_after_s stays a repulsive-only obstacle, dead-reckoned, its distance reduced
+    # by memory_growth_mps × age (the dead reckoning's uncertainty), for memory_s; 0 = forget
+    memory_s: float = 30.0
+    memory_growth_mps: float = 0.0  # measured: any growth > 0 made partitions worse (docs/formation-safety.md)
 
     @property
     def d_eq_m(self) -> float:
@@ -446,6 +451,8 @@ def _swarm(s: Section) -> SwarmParams:
         lattice_range_factor=s.float("lattice_range_factor", d.lattice_range_factor, gt=1, le=10),
         cohesion_mps=s.float("cohesion_mps", d.cohesion_mps, ge=0),
         cohesion_ramp_m=s.float("cohesion_ramp_m", d.cohesion_ramp_m, gt=0, le=1000),
+        memory_s=s.float("memory_s", d.memory_s, ge=0, le=3600),
+        memory_growth_mps=s.float("memory_growth_mps", d.memory_growth_mps, ge=0, le=20),
     )
     s.done()
     return p

@@ -11,7 +11,7 @@ from missionfile import GuidanceParams, SwarmParams
 
 from .path_following import TargetLaw, guidance_velocity, target_law
 from .paths import Path
-from .swarm import cohesion_velocity, swarm_velocity
+from .swarm import Obstacles, cohesion_velocity, swarm_velocity
 
 
 @dataclass(frozen=True)
@@ -42,6 +42,7 @@ def command(
     present: np.ndarray | None = None,
     follow: bool = True,
     rows: np.ndarray | None = None,
+    obstacles: Obstacles | None = None,
 ) -> Command:
     """The whole law for boats ``(..., n, 2)`` with velocities ``(..., n, 2)`` and target s ``(...)``.
 
@@ -56,6 +57,7 @@ def command(
 
     ``rows (m,)``: compute the boats' setpoints only for these (an agent: ``[0]``, itself); the
     centroid still takes every present boat. Speeds, headings, velocities are then ``(..., m)``.
+    ``obstacles``: boats remembered but not heard (eq. L3), for the boats ``rows`` (or all).
     """
     if present is None:
         w = np.ones(positions_m.shape[:-1])
@@ -64,14 +66,14 @@ def command(
     count = np.maximum(w.sum(-1), 1.0)[..., None]
     centroid = (positions_m * w[..., None]).sum(-2) / count  # x̄, the barycentre of §III
     if guidance.centroid_velocity == "measured":
-        us = swarm_velocity(positions_m, swarm, mask, rows)  # eq. 14
+        us = swarm_velocity(positions_m, swarm, mask, rows, obstacles)  # eq. 14 (+ L3)
         vbar = (velocities_mps * w[..., None]).sum(-2) / count
         law = target_law(path, s_m, centroid, vbar, guidance, follow)
     else:
         # commanded: ψ* does not depend on U or β, so the centroid's commanded velocity
         # mean(us) + ug can be formed first and fed back into eq. 24 without a loop; it needs
         # every boat's us, so here ``rows`` only selects the output
-        us = swarm_velocity(positions_m, swarm, mask)  # eq. 14
+        us = swarm_velocity(positions_m, swarm, mask, None, obstacles)  # eq. 14 (+ L3)
         law0 = target_law(path, s_m, centroid, np.zeros_like(centroid), guidance, follow)
         ug0 = guidance_velocity(law0.psi_star_rad, guidance.speed_mps)
         vbar = (us * w[..., None]).sum(-2) / count + ug0

@@ -28,6 +28,7 @@ import numpy as np
 from missionfile import GuidanceParams, SwarmParams
 
 from .combined import command
+from .swarm import Obstacles
 from .path_following import advance_target
 from .paths import Path
 
@@ -52,6 +53,9 @@ class View:
     s_dot_mps: np.ndarray  # (..., k)
     heard: np.ndarray  # (..., k) bool: a fresh state is there (delivered, not stale)
     guided: np.ndarray  # (..., k) bool: that neighbour is flying (its s counts)
+    # (..., k) bool: a state is there though perhaps no longer fresh (None: only the heard ones);
+    # a known slot not heard is a remembered obstacle (eq. L3) while its age ≤ swarm.memory_s
+    known: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -98,6 +102,35 @@ def reconcile_target(own_s_m: np.ndarray, neighbour_s_m: np.ndarray, counts: np.
     return np.where(np.isnan(own), adopt, mean)
 
 
+def remembered(view: View, swarm: SwarmParams) -> Obstacles | None:
+    """The boats ``view`` knows but does not hear, as obstacles (eq. L3): each dead-reckoned by
+    its velocity over its whole age (at most ``swarm.memory_s``: a boat not heard keeps moving;
+    the paper's law forgets it), its distance shortened by ``memory_growth_mps`` × age. None
+    when there are none (the law then runs exactly as without memory)."""
+    if view.known is None or swarm.memory_s <= 0:
+        return None
+    age = np.asarray(view.age_s, float)
+    obs = np.asarray(view.known, bool) & ~np.asarray(view.heard, bool) & (age <= swarm.memory_s)
+    if not obs.any():
+        return None
+    age = np.where(obs, np.clip(age, 0.0, swarm.memory_s), 0.0)
+    # its own last velocity for the dead-reckoning horizon, then the velocity of the boats this
+    # one hears now (itself included): a fleet boat keeps moving with the fleet, which turns with
+    # the path, where its own last velocity would carry it straight on
+    heard = np.asarray(view.heard, bool)
+    w = heard.astype(float)
+    v_fleet = (np.asarray(view.own_velocity_mps, float) + (np.asarray(view.velocity_mps, float) * w[..., None]).sum(-2)) / (
+        1.0 + w.sum(-1)
+    )[..., None]
+    first = np.minimum(age, MAX_EXTRAPOLATION_S)[..., None]
+    pos = (
+        np.asarray(view.position_m, float)
+        + np.asarray(view.velocity_mps, float) * first
+        + v_fleet[..., None, :] * (age[..., None] - first)
+    )
+    return Obstacles(position_m=pos, shrink_m=swarm.memory_growth_mps * age, mask=obs)
+
+
 def decide(
     view: View,
     own_s_m: np.ndarray,
@@ -115,6 +148,7 @@ def decide(
     heard = np.asarray(view.heard, bool)
     own_p = np.asarray(view.own_position_m, float)
     own_v = np.asarray(view.own_velocity_mps, float)
+    obstacles = remembered(view, swarm)
     # the view: itself first, then the neighbour slots; a slot not heard takes the boat's own
     # reported state and weight 0, so it adds exactly nothing (zero offset, zero gain)
     pos = np.concatenate([own_p[..., None, :], np.where(heard[..., None], view.position_m, own_p[..., None, :])], axis=-2)
@@ -126,9 +160,19 @@ def decide(
     s_est = np.minimum(view.s_m + view.s_dot_mps * np.maximum(view.age_s, 0.0), path.length_m)
     s = reconcile_target(own_s_m, np.where(counts, s_est, np.nan), counts)
     mask = None if present.all() else present[..., :, None] & present[..., None, :]
+    centre = None if mask is None else present
+    if obstacles is not None:
+        # eq. L3: the remembered boats stay in the centroid at their dead-reckoned positions,
+        # so that losing a boat's messages does not jump the centroid (a burst) or split the
+        # fleet into groups each steering its own centroid onto the path (a partition); they
+        # take no part in the pair sum (the obstacle term gives their repulsion)
+        pos = np.concatenate([pos[..., :1, :], np.where(obstacles.mask[..., None], obstacles.position_m, pos[..., 1:, :])], axis=-2)
+        centre = present | np.concatenate([np.zeros(heard.shape[:-1] + (1,), bool), obstacles.mask], axis=-1)
+        mask = present[..., :, None] & present[..., None, :]
     cmd = command(
-        pos, vel, s, path, swarm, guidance, mask=mask, present=None if mask is None else present, follow=follow,
+        pos, vel, s, path, swarm, guidance, mask=mask, present=centre, follow=follow,
         rows=OWN_ROW,  # the swarm term of this boat only: O(k), not the O(k²) of everyone's
+        obstacles=obstacles,
     )
     s_dot = np.asarray(cmd.target.s_dot_mps)
     return Decision(

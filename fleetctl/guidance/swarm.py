@@ -8,6 +8,7 @@ True when boat i hears boat j. Nothing here knows about sockets or clocks.
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -200,11 +201,45 @@ def saturate(s: np.ndarray, k_mps: float) -> np.ndarray:
     return k_mps * s / (1.0 + norm)[..., None]
 
 
+@dataclass(frozen=True)
+class Obstacles:
+    """Boats a boat remembers but no longer hears (eq. L3), ``k`` slots for a batch ``(...)``."""
+
+    position_m: np.ndarray  # (..., k, 2) dead-reckoned to now
+    shrink_m: np.ndarray  # (..., k) the uncertainty: the distance is taken this much shorter
+    mask: np.ndarray  # (..., k) bool: the slot is a remembered obstacle
+
+
+def obstacle_sum(own_m: np.ndarray, obs: Obstacles, p: SwarmParams) -> np.ndarray:
+    """The repulsion of remembered obstacles on boats ``own_m (..., m, 2)``, ``(..., m, 2)`` (eq. L3):
+
+        S_i += Σ_o −y_io min(gain(max(d_io − δ_o, 0)), 0)
+
+    the law's own pair function (eq. 9, and L1 for the lattice law) at the distance shortened by
+    the obstacle's uncertainty δ_o, repulsive part only: an obstacle never attracts (it is not in
+    the centroid either), and its repulsion grows as its dead-reckoned position gets less sure."""
+    y = own_m[..., :, None, :] - obs.position_m[..., None, :, :]  # (..., m, k, 2)
+    d = np.sqrt(np.einsum("...k,...k->...", y, y))
+    near = np.maximum(d - obs.shrink_m[..., None, :], _D_MIN_M)
+    # a boat dead-reckoned onto this one has no direction: no push (its age grows the margin)
+    gain = np.where(obs.mask[..., None, :] & (d > _D_MIN_M), np.minimum(interaction_gain(near, p), 0.0), 0.0)
+    return -np.einsum("...ijk,...ij->...ik", y, gain)
+
+
 def swarm_velocity(
-    positions: np.ndarray, p: SwarmParams, mask: np.ndarray | None = None, rows: np.ndarray | None = None
+    positions: np.ndarray,
+    p: SwarmParams,
+    mask: np.ndarray | None = None,
+    rows: np.ndarray | None = None,
+    obstacles: Obstacles | None = None,
 ) -> np.ndarray:
-    """The aggregation term us_i of eq. 14 for every boat (or the boats ``rows``), ``(..., m, 2)`` m/s."""
-    return saturate(interaction_sum(positions, p, mask, rows), p.k_mps)
+    """The aggregation term us_i of eq. 14 for every boat (or the boats ``rows``), ``(..., m, 2)``
+    m/s; ``obstacles`` adds the remembered boats' repulsion (eq. L3) inside the saturation."""
+    s = interaction_sum(positions, p, mask, rows)
+    if obstacles is not None:
+        own = positions if rows is None else positions[..., rows, :]
+        s = s + obstacle_sum(own, obstacles, p)
+    return saturate(s, p.k_mps)
 
 
 def pair_distances(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:

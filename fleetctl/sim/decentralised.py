@@ -167,6 +167,7 @@ class OwnViews:
             position_m=self.l_pos[rb, ri], velocity_mps=self.l_vel[rb, ri], age_s=np.where(np.isfinite(age), age, 0.0),
             s_m=self.l_s[rb, ri], s_dot_mps=self.l_sdot[rb, ri],
             heard=age <= self.m.network.stale_after_s, guided=self.l_guided[rb, ri],
+            known=np.isfinite(age),  # ever delivered: a remembered obstacle once stale (eq. L3)
         )
         d = decide(view, own_s, self.path, self.m.swarm, self.m.guidance, period_s=self.period_s, follow=self.follow)
         if self.probe is not None:
