@@ -269,6 +269,8 @@ class BatchLinkModel:
         # [i, j] = link ids[j] → ids[i]: receiver on rows
         params = [link_params(net, src, dst) for dst in self.ids for src in self.ids]
         self._p = _LinkArrays.build(params, (self.n, self.n))
+        # every link alike (no per-link overrides): scalars broadcast, nothing to gather per sender
+        self._p_same = _LinkArrays.build(params[:1], ()) if len(set(params)) == 1 else None
         self._rng = np.random.default_rng([int(seed), 0x5EED])
         self._eye = np.eye(self.n, dtype=bool)
         self.bad = np.zeros(self.batch_shape + (self.n, self.n), dtype=bool)
@@ -316,7 +318,7 @@ class BatchLinkModel:
             raise ValueError(f"send needs batch_shape (B,), got {self.batch_shape}")
         run, src = np.asarray(run, np.intp), np.asarray(src, np.intp)
         m = len(src)
-        p = _LinkArrays(**{f: getattr(self._p, f)[:, src].T for f in _LinkArrays.__dataclass_fields__})  # (M, n)
+        p = self._p_same or _LinkArrays(**{f: getattr(self._p, f)[:, src].T for f in _LinkArrays.__dataclass_fields__})  # (M, n)
         u = self._rng.random((m, self.n, _N_UNIFORM))
         z = self._rng.standard_normal((m, self.n)) if np.any(self._p.jitter_ms) else np.zeros((m, self.n))
         cut = partition_cut(self.net, t_s, self.ids)[:, src].T if self.net.partitions else np.zeros((m, self.n), bool)

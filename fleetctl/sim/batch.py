@@ -22,7 +22,7 @@ Timing mirrors the HIL fleet: the boats' plant and loops at ``vehicle.physics_dt
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 from typing import Callable
 
 import numpy as np
@@ -31,7 +31,7 @@ from fleetctl.guidance import paths as paths_mod
 from fleetctl.guidance.combined import command
 from fleetctl.guidance.path_following import advance_target
 from fleetctl.guidance.paths import Path
-from fleetctl.guidance.swarm import pair_distances, pairs_entered
+from fleetctl.guidance.swarm import pairs_entered
 from comms.degradation import BatchLinkModel, degrades, passes_all
 from missionfile import Mission
 from vehicle_sim.disturbance import boat_keys, draw_disturbance
@@ -147,8 +147,14 @@ def simulate(
     heading_ref = head0.copy()
     speed_noise = heading_noise = np.zeros((B, n))
     # pair distances (B, n(n−1)/2), checked at every physics step: a pair entering d ≤ 2η
-    # between two guidance ticks still counts (Table I)
-    d_prev = pair_distances(state.x_m, state.y_m)
+    # between two guidance ticks still counts (Table I). The pairs' indices once, not per step
+    iu, ju = np.triu_indices(n, 1)
+
+    def pair_d(st: BoatState) -> np.ndarray:  # swarm.pair_distances with the indices cached
+        dx, dy = st.x_m[..., iu] - st.x_m[..., ju], st.y_m[..., iu] - st.y_m[..., ju]
+        return np.sqrt(dx * dx + dy * dy)
+
+    d_prev = pair_d(state)
     collisions = np.zeros(B, dtype=np.int64)
     min_d = d_prev.min(axis=1) if n > 1 else np.full(B, np.inf)
     done_s = np.full(B, np.nan)
@@ -159,6 +165,20 @@ def simulate(
         views.start(state.position_m, state.velocity_mps)
         speed_ref = speed_ref.copy()
         heading_ref = heading_ref.copy()
+    # Runs that are done are dropped from the arrays (their figures are final: nothing counts
+    # after done), so a batch costs the run-steps its runs fly, not B × its slowest run. Only
+    # without recording, on the full-information path with no link model (those hold (B, ...)
+    # state of their own). Results go back by each row's run index.
+    compact = not record and stop_when_done and views is None and link_mask is None
+    live = np.arange(B)  # the run index of each row
+    out_collisions, out_min_d, out_done = collisions.copy(), min_d.copy(), done_s.copy()
+    out_pos, out_s = np.zeros((B, n, 2)), np.zeros(B)
+
+    def retire(rows: np.ndarray) -> None:
+        """Write rows' figures into the outputs (by run index)."""
+        r = live[rows]
+        out_collisions[r], out_min_d[r], out_done[r] = collisions[rows], min_d[rows], done_s[rows]
+        out_pos[r], out_s[r] = state.position_m[rows], (s if views is None else views.mean_s())[rows]
 
     k = 0
     for k in range(steps):
@@ -185,7 +205,12 @@ def simulate(
             )
             done_s = np.where(finished, t, done_s)
             rec["t"].append(np.float64(t))
-            rec["centroid"].append(centroid)
+            if compact:
+                full = np.full((B, 2), np.nan)
+                full[live] = centroid
+                rec["centroid"].append(full)
+            else:
+                rec["centroid"].append(centroid)
             if record:
                 rec["pos"].append(positions)
                 rec["u"].append(state.u_mps.copy())
@@ -197,6 +222,18 @@ def simulate(
                 break
             if views is None:
                 s = advance_target(s, cmd.target.s_dot_mps, dt_guid, path.length_m)
+            flying = np.isnan(done_s)
+            if compact and flying.sum() <= 0.9 * len(live):
+                retire(np.flatnonzero(~flying))
+                rows = np.flatnonzero(flying)
+                live = live[rows]
+                state = BoatState(*(getattr(state, f.name)[rows] for f in fields(BoatState)))
+                keys, current, s = keys[rows], current[rows], s[rows]
+                speed_ref, heading_ref = speed_ref[rows], heading_ref[rows]
+                speed_noise, heading_noise = speed_noise[rows], heading_noise[rows]
+                if np.ndim(sigma_pos):
+                    sigma_pos = sigma_pos[rows]
+                d_prev, collisions, min_d, done_s = d_prev[rows], collisions[rows], min_d[rows], done_s[rows]
         if k % n_noise == 0:
             speed_noise, heading_noise, kick = draw_disturbance(
                 keys, k // n_noise, dist.speed_sigma_mps, dist.heading_sigma_rad, sigma_pos
@@ -205,7 +242,7 @@ def simulate(
                 state.x_m = state.x_m + kick[..., 0]  # Table I: positions perturbed by N(0, σd)
                 state.y_m = state.y_m + kick[..., 1]
         state = step(state, speed_ref, heading_ref, boat, dt, current, speed_noise, heading_noise)
-        d_now = pair_distances(state.x_m, state.y_m)
+        d_now = pair_d(state)
         active = np.isnan(done_s)
         if n > 1:
             collisions += np.where(active, pairs_entered(d_prev, d_now, mission.swarm.eta_m), 0)
@@ -215,8 +252,9 @@ def simulate(
             progress(k, steps)
     if progress is not None:
         progress(steps, steps)
+    retire(np.arange(len(live)))
     stacked = {key: np.stack(v) for key, v in rec.items() if v}
-    duration = float(np.nanmax(done_s)) if not np.any(np.isnan(done_s)) else steps * dt
+    duration = float(np.nanmax(out_done)) if not np.any(np.isnan(out_done)) else steps * dt
     return BatchResult(
         path=path,
         t_s=stacked.get("t", np.zeros(0)),
@@ -226,11 +264,11 @@ def simulate(
         speed_ref_mps=stacked.get("uref"),
         heading_ref_rad=stacked.get("psiref"),
         s_m=stacked.get("s"),
-        collisions=collisions,
-        min_pair_distance_m=min_d,
-        done_s=done_s,
-        final_s_m=s if views is None else views.mean_s(),
-        final_positions_m=state.position_m,
+        collisions=out_collisions,
+        min_pair_distance_m=out_min_d,
+        done_s=out_done,
+        final_s_m=out_s,
+        final_positions_m=out_pos,
         duration_s=duration,
         information=information,
         centroid_m=stacked.get("centroid"),

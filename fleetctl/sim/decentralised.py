@@ -113,6 +113,11 @@ class OwnViews:
         self.ticking = [np.nonzero(phase == r) for r in range(self.steps_per_tick)]  # (run, boat) per residue
         self.model = BatchLinkModel(net, n, seed=net.seed if net.seed is not None else mission.seed, batch_shape=(B,))
         D = self.D = in_flight_slots(mission)
+        # no latency or jitter on any link: a delivered message is there from the receiver's
+        # next tick on, so it goes straight into the link's state (no delay line to scan)
+        self.zero_delay = all(
+            p.latency_ms == 0 and p.jitter_ms == 0 for p in (link_params(net, a, b) for a in range(1, n + 1) for b in range(1, n + 1))
+        )
         # the guidance state of every boat
         self.s = np.full((B, n), np.nan)  # NaN: no value yet (adopt the neighbours' median)
         self.s_dot = np.zeros((B, n))
@@ -153,22 +158,23 @@ class OwnViews:
         if len(rb) == 0:
             return None
         t = k * self.dt
-        self._receive(t, rb, ri)
+        if not self.zero_delay:
+            self._receive(t, rb, ri)
         pos, vel = global_position_int(self.grid, positions_m[rb, ri], velocities_mps[rb, ri])
         own_s = self.s[rb, ri]
-        # the agent publishes before it decides: its s of the previous tick, advanced (0 before any)
-        due = t - self.last_publish_s[rb, ri] >= self.publish_every_s - 1e-9
-        if due.any():
-            pb, pi = rb[due], ri[due]
-            self._publish(t, pb, pi, pos[due], vel[due], np.nan_to_num(own_s[due]), self.s_dot[pb, pi], guided=True)
         age = t - self.l_t[rb, ri]  # (M, n): the boat's own slot was never delivered (-inf: not heard)
         view = View(
             own_position_m=pos, own_velocity_mps=vel, own_age_s=np.zeros(len(rb)),
             position_m=self.l_pos[rb, ri], velocity_mps=self.l_vel[rb, ri], age_s=np.where(np.isfinite(age), age, 0.0),
             s_m=self.l_s[rb, ri], s_dot_mps=self.l_sdot[rb, ri],
             heard=age <= self.m.network.stale_after_s, guided=self.l_guided[rb, ri],
-            known=np.isfinite(age),  # ever delivered: a remembered obstacle once stale (eq. L3)
         )
+        # the agent publishes before it decides: its s of the previous tick, advanced (0 before any);
+        # the view above holds copies, so what this step's publishers send is on the wire, not in it
+        due = t - self.last_publish_s[rb, ri] >= self.publish_every_s - 1e-9
+        if due.any():
+            pb, pi = rb[due], ri[due]
+            self._publish(t, pb, pi, pos[due], vel[due], np.nan_to_num(own_s[due]), self.s_dot[pb, pi], guided=True)
         d = decide(view, own_s, self.path, self.m.swarm, self.m.guidance, period_s=self.period_s, follow=self.follow)
         if self.probe is not None:
             self.probe(k, rb, ri, view, own_s, d)
@@ -193,9 +199,20 @@ class OwnViews:
         dist = np.linalg.norm(self.published_m[rb] - pos[:, None, :], axis=-1)  # (M, n)
         step = self.model.send(t, rb, ri, dist)
         ok = step.mask
+        self.sent += np.bincount(rb, minlength=self.B) * (self.n - 1)
+        self.delivered += np.bincount(rb, weights=ok.sum(axis=1), minlength=self.B).astype(np.int64)
+        if self.zero_delay:
+            m_idx, i = np.nonzero(ok)
+            b, j = rb[m_idx], ri[m_idx]
+            self.l_pos[b, i, j] = pos[m_idx]
+            self.l_vel[b, i, j] = vel[m_idx]
+            self.l_s[b, i, j] = s[m_idx]
+            self.l_sdot[b, i, j] = s_dot[m_idx]
+            self.l_t[b, i, j] = t
+            self.l_guided[b, i, j] = guided
+            self.l_num[b, i, j] = self.count[b, j] - 1
+            return
         self.arrival[rb, :, ri, q] = np.where(ok, t + step.delay_ms / 1000.0, np.inf)
-        np.add.at(self.sent, rb, self.n - 1)
-        np.add.at(self.delivered, rb, ok.sum(axis=1))
 
     def _receive(self, t: float, rb, ri) -> None:
         """Per link of the ticking receivers: the newest message arrived by ``t`` becomes the

@@ -32,6 +32,7 @@ import itertools
 import math
 import os
 import re
+import threading
 import time
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
@@ -216,6 +217,16 @@ def default_workers() -> int:
         return os.cpu_count() or 1
 
 
+def start_method() -> str:
+    """How workers start: ``fork`` while this process has no other thread (cheap, and no re-import
+    of the caller's main module), else ``forkserver`` (a fork with threads running, e.g. a
+    progress bar's, may inherit a held lock), ``spawn`` where neither exists."""
+    methods = multiprocessing.get_all_start_methods()
+    if "fork" in methods and threading.active_count() == 1:
+        return "fork"
+    return "forkserver" if "forkserver" in methods else "spawn"
+
+
 def run_units(
     units: Sequence[Unit], workers: int | None = None, progress: Callable[[int], None] | None = None
 ) -> list[tuple[int, int, int, dict[str, np.ndarray], float]]:
@@ -231,7 +242,7 @@ def run_units(
         return out
     # the biggest units first: the last to finish should be small (fewer idle cores at the end)
     order = sorted(range(len(units)), key=lambda i: -(units[i].hi - units[i].lo) * units[i].mission.count)
-    ctx = multiprocessing.get_context("forkserver" if "forkserver" in multiprocessing.get_all_start_methods() else "spawn")
+    ctx = multiprocessing.get_context(start_method())
     results: list[Any] = [None] * len(units)
     with ProcessPoolExecutor(max_workers=min(workers, len(units)), mp_context=ctx) as pool:
         futures: dict[Future, int] = {pool.submit(run_unit, units[i]): i for i in order}
