@@ -80,6 +80,19 @@ def _feasibility(mission: Mission, allow_infeasible: bool = False):
     return path, feas
 
 
+def cmd_export(args: argparse.Namespace) -> int:
+    """`fleetctl export RUN_DIR --mcap`: fleet.mcap (and report.html) rebuilt from an older run's telemetry.csv."""
+    from fleetctl.record.views import export_run
+
+    if not args.mcap:
+        raise BadInput("export: say what to export (--mcap)")
+    if not FsPath(args.run_dir).is_dir():
+        raise BadInput(f"{args.run_dir}: not a folder")
+    mcap, page = export_run(FsPath(args.run_dir), args.mission)
+    print(f"export: {mcap}, {page}")
+    return EXIT_OK
+
+
 def cmd_check_path(args: argparse.Namespace) -> int:
     mission = _load(args.mission)
     path, feas = _feasibility(mission, allow_infeasible=True)
@@ -118,7 +131,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if s["min_pair_distance_m"] is not None
         else f"{mission.name}: progress {s['path_progress']:.3f}, duration {s['duration_s']:.1f} s"
     )
-    print(f"report: {out}/summary.json, {out}/trajectory.png, {out}/profiles.png, {out}/telemetry.csv")
+    print(f"report: {out}/report.html, {out}/summary.json, {out}/trajectory.png, {out}/profiles.png, {out}/telemetry.csv, {out}/fleet.mcap")
     for why in outcome.failures:
         print(f"FAILED: {why}", file=sys.stderr)
     return EXIT_FAILED if outcome.failures else EXIT_OK
@@ -203,6 +216,13 @@ def cmd_mission(args: argparse.Namespace) -> int:
             parse_connection(args.gcs)
         except ValueError as exc:
             raise BadInput(f"--gcs: {exc}") from None
+    if args.live is not None:
+        from fleetctl.record.live import check_live
+
+        try:
+            check_live(args.live)
+        except ValueError as exc:
+            raise BadInput(f"--live: {exc}") from None
     mission = _load(args.mission, args.seed)
     _feasibility(mission, args.allow_infeasible)
     _check_keys(mission)
@@ -214,7 +234,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
 
     with MissionProgress(mission) as live:
         outcome = run_mission(
-            mission, out, speedup=args.speedup, gcs=args.gcs, launch=not args.no_launch,
+            mission, out, speedup=args.speedup, gcs=args.gcs, launch=not args.no_launch, live=args.live,
             zenoh_connect=tuple(args.zenoh_connect), progress=live.update, log=live.log, layout=layout,
         )
     s = outcome.summary
@@ -367,6 +387,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--out", help="run folder (default runs/<name>-<timestamp>/)")
     m.add_argument("--speedup", type=float, default=1.0, help="emulated time runs F times faster than the wall clock")
     m.add_argument("--gcs", metavar="CONN", help="also push every boat's MAVLink to this ground-station endpoint (udpout:HOST:PORT)")
+    m.add_argument("--live", nargs="?", const="127.0.0.1:8765", metavar="HOST:PORT",
+                   help="serve the fleet live to Foxglove over its WebSocket protocol (default 127.0.0.1:8765; docs/visualisation.md)")
     m.add_argument("--no-launch", action="store_true", help="launch nothing: supervise agents and autopilots running elsewhere")
     m.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to (repeatable)")
     m.add_argument("--zenoh-listen", metavar="ENDPOINT", help="the supervisor's Zenoh endpoint (default: a free loopback port)")
@@ -404,6 +426,12 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--count", type=int, default=1, help="boats: how many (ids 1..N)")
     k.add_argument("--force", action="store_true", help="replace existing key files")
     k.set_defaults(func=cmd_keys)
+
+    x = sub.add_parser("export", help="rebuild a run folder's fleet.mcap and report.html from its telemetry.csv")
+    x.add_argument("run_dir", metavar="RUN_DIR", help="a run folder (summary.json, telemetry.csv)")
+    x.add_argument("--mcap", action="store_true", help="write RUN_DIR/fleet.mcap (Foxglove, docs/visualisation.md)")
+    x.add_argument("--mission", metavar="FILE", help="the mission file (default: summary.json's mission_file)")
+    x.set_defaults(func=cmd_export)
 
     c = sub.add_parser("check-path", help="path length, curvature and the fleet's curvature limit")
     c.add_argument("mission", help="mission YAML file")

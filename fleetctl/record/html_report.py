@@ -75,7 +75,6 @@ def report_data(run_dir: FsPath) -> dict[str, Any]:
     fields = (("x", "x_m", 2), ("y", "y_m", 2), ("hd", "heading_deg", 1), ("u", "speed_mps", 3),
               ("uref", "speed_ref_mps", 3), ("hdref", "heading_ref_deg", 1))
     out_boats = []
-    heard = np.zeros((G, n, n), bool)
     col = {v: k for k, v in enumerate(ids)}
     for k, vid in enumerate(ids):
         docs = boats[vid]
@@ -85,21 +84,18 @@ def report_data(run_dir: FsPath) -> dict[str, Any]:
         for key, name, nd in fields:
             v = np.array([np.nan if d.get(name) is None else d[name] for d in docs]) if docs else np.zeros(0)
             b[key] = _series(np.where(ok, v[idx] if len(v) else np.nan, np.nan), nd)
-        for g in np.flatnonzero(ok):
-            for j in docs[idx[g]].get("heard") or ():
-                if j in col:
-                    heard[g, k, col[j]] = True
         out_boats.append(b)
     fleet_docs = sorted((d for _, d in msgs.get(sc.FLEET_STATE, []) if d.get("t_s") is not None), key=lambda d: d["t_s"])
     fts = np.array([d["t_s"] for d in fleet_docs])
     fi, fok = _on_grid(grid, fts, 0.6)
     fleet = {}
     for key, name, nd in (("cx", "centroid_x_m", 2), ("cy", "centroid_y_m", 2), ("tx", "target_x_m", 2), ("ty", "target_y_m", 2),
-                          ("lam2", "lambda2", 3), ("xt", "cross_track_m", 3), ("dmin", "min_distance_m", 2)):
+                          ("lam2", "lambda2", 3), ("nu", "nu_m", 3), ("dmin", "min_distance_m", 2)):
         v = np.array([np.nan if d.get(name) is None else d[name] for d in fleet_docs]) if fleet_docs else np.zeros(0)
         fleet[key] = _series(np.where(fok, v[fi] if len(v) else np.nan, np.nan), nd)
-    # links: a character per directed pair (i heard j), sampled at LINK_FRAMES_HZ: '.' not heard,
-    # '0'..'9' the delivery share of j's states at i in tenths (9 also when unknown)
+    # links: a character per directed pair (i heard j), sampled at LINK_FRAMES_HZ from the fleet
+    # state's heard lists: '.' not heard, '0'..'9' the delivery share of j's states at i in
+    # tenths (9 also when unknown)
     link_docs = sorted((d for _, d in msgs.get(sc.LINKS, []) if d.get("t_s") is not None), key=lambda d: d["t_s"])
     lts = np.array([d["t_s"] for d in link_docs])
     every = max(1, int(round(rate / LINK_FRAMES_HZ)))
@@ -107,11 +103,16 @@ def report_data(run_dir: FsPath) -> dict[str, Any]:
     off = ~np.eye(n, dtype=bool)
     li, lok = _on_grid(grid, lts, 10.0)
     for g in range(0, G, every):
+        heard = np.zeros((n, n), bool)
+        if fok[g]:
+            for vid, js in (fleet_docs[fi[g]].get("heard") or {}).items():
+                if int(vid) in col:
+                    heard[col[int(vid)], [col[j] for j in js if j in col]] = True
         share = np.full((n, n), np.nan)
         if lok[g]:
             share = np.array([[np.nan if v is None else v for v in row] for row in link_docs[li[g]]["delivery_share"]], float)
         q = np.where(np.isfinite(share), np.clip(np.floor(share * 10), 0, 9), 9).astype(int)
-        chars = np.where(heard[g], q.astype(str), ".")
+        chars = np.where(heard, q.astype(str), ".")
         frames.append("".join(chars[off].tolist()))
     summary: dict[str, Any] = {}
     sfile = run_dir / "summary.json"
@@ -120,7 +121,7 @@ def report_data(run_dir: FsPath) -> dict[str, Any]:
             summary = json.loads(sfile.read_text())
         except ValueError:
             summary = {}
-    events = [e for e in summary.get("events", []) if isinstance(e, dict)]
+    events = rec.events or [e for e in summary.get("events", []) if isinstance(e, dict)]
     figures = [[label, summary.get(key), unit] for key, label, unit in SUMMARY_KEYS if summary.get(key) is not None]
     return {
         "meta": {

@@ -36,3 +36,22 @@ def start_live(spec: str, context: foxglove.Context, name: str = "usvfleet") -> 
     ``server.port()`` tells which)."""
     host, port = parse_host_port(spec)
     return foxglove.start_server(name=name, host=host, port=port, context=context)
+
+
+def check_live(spec: str) -> tuple[str, int]:
+    """``--live``'s argument parsed, and its address free to listen on now (ValueError: why not)."""
+    import socket
+
+    host, port = parse_host_port(spec)
+    try:
+        infos = socket.getaddrinfo(host, port, type=socket.SOCK_STREAM)
+    except socket.gaierror as exc:
+        raise ValueError(f"{spec}: unknown host ({exc.strerror})") from None
+    fam, _, _, _, addr = infos[0]
+    with socket.socket(fam, socket.SOCK_STREAM) as s:
+        s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+        try:
+            s.bind(addr)
+        except OSError as exc:
+            raise ValueError(f"{spec}: cannot listen there: {exc.strerror or exc}") from None
+    return host, port

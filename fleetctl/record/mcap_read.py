@@ -25,6 +25,7 @@ class Recording:
     schemas: dict[int, Schema] = field(default_factory=dict)
     channels: dict[int, Channel] = field(default_factory=dict)
     metadata: dict[str, dict[str, str]] = field(default_factory=dict)
+    events: list[dict[str, Any]] = field(default_factory=list)  # the "event N" metadata records, in order
     complete: bool = True  # False: the file ends mid-record (a killed writer)
 
 
@@ -39,7 +40,12 @@ def iter_records(file: FsPath, rec: Recording) -> Iterator[tuple[Channel, Messag
                 elif isinstance(r, Channel):
                     rec.channels[r.id] = r
                 elif isinstance(r, Metadata):
-                    rec.metadata[r.name] = dict(r.metadata)
+                    if r.name.startswith("event "):
+                        d = dict(r.metadata)
+                        rec.events.append({"t_s": float(d["t_s"]) if d.get("t_s") else None, "kind": d.get("kind", ""),
+                                           "boat": int(d["boat"]) if d.get("boat") else None, "detail": d.get("detail", "")})
+                    else:
+                        rec.metadata[r.name] = dict(r.metadata)
                 elif isinstance(r, Message):
                     ch = rec.channels.get(r.channel_id)
                     if ch is not None:

@@ -8,9 +8,9 @@ leaves a file readable up to its last chunk.
 
 Two ways in: the supervisor calls :meth:`FleetRecorder.telemetry` with every agent's telemetry
 item as it arrives (and :meth:`event`); the simulator and ``fleetctl export`` call
-:meth:`FleetRecorder.boats` with a whole fleet sample at a time. Positions are converted to
-geographic fixes with pymap3d, vectorised over the items that arrived since the last tick (one
-call per guidance period instead of one per item: a scalar call costs ~0.14 ms).
+:meth:`FleetRecorder.boats` with a whole fleet sample at a time. Items are logged once per
+guidance period of fleet time (a tick), the fleet's own channels at ``SCENE_PERIOD_S``.
+What it costs the supervisor is measured (``cpu_s``, bench/bench_record.py).
 """
 
 from __future__ import annotations
@@ -25,10 +25,10 @@ from typing import Any, Callable, Sequence
 
 import foxglove
 import numpy as np
-import pymap3d
 from foxglove.channels import FrameTransformsChannel, LocationFixChannel, LogChannel, OdometryChannel, SceneUpdateChannel
 from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
+from fleetctl.fleet_protocol import PHASES
 from fleetctl.guidance.paths import Path
 from fleetctl.guidance.swarm import algebraic_connectivity, pair_distances
 from missionfile import Mission
@@ -38,12 +38,18 @@ from . import schemas as sc
 MCAP_NAME = "fleet.mcap"
 FLUSH_WALL_S = 1.0  # the most a SIGKILL loses [wall s]
 CHUNK_BYTES = 512 * 1024
-SCENE_PERIOD_S = 0.2  # emulated: the 3D scene and the fleet state (5 Hz)
+SCENE_PERIOD_S = 0.5  # emulated: centroid, target and links in 3D, the fleet state, odometry (2 Hz; the boats move with /tf)
+TF_PERIOD_S = 0.2  # emulated: /tf, which moves the boats' marks in the 3D panel (5 Hz)
 LINKS_PERIOD_S = 1.0  # emulated: the link matrix (its delivery shares change every few seconds)
-PATH_PERIOD_S = 5.0  # emulated: the path again, for a live viewer that joined late
+PATH_PERIOD_S = 5.0  # emulated: the path and the boats' marks again, for a live viewer that joined late
 STALE_BOAT_S = 3.0  # emulated: a boat silent this long leaves the scene (mission.LOST_AFTER_S)
 PATH_POINTS = 400
 METADATA_NAME = "usvfleet"
+_STATE_KEYS = ("t_s", "vehicle", "phase", "x_m", "y_m", "speed_mps", "speed_ref_mps", "heading_deg", "heading_ref_deg", "s_m", "heard")
+_STATE_JSON = ('{{"t_s":{:.3f},"vehicle":{},"phase":"{}","x_m":{:.3f},"y_m":{:.3f},"speed_mps":{:.4f},"speed_ref_mps":{:.4f},'
+               '"heading_deg":{:.2f},"heading_ref_deg":{:.2f},"s_m":{:.3f},"heard":{}}}')
+_DEG = 180.0 / math.pi
+EVENT_METADATA = "event "  # + a sequence number: one metadata record per event
 
 
 def path_polyline(path: Path, points: int = PATH_POINTS) -> np.ndarray:
@@ -91,6 +97,7 @@ class FleetRecorder:
         file_name: str = MCAP_NAME,
     ) -> None:
         c0 = time.thread_time()
+        self._process_cpu0 = time.process_time()  # the whole process (every thread), for the share the recording takes
         self.mission, self.path = mission, path
         self.ids = list(range(1, mission.count + 1))
         self.n = mission.count
@@ -107,7 +114,11 @@ class FleetRecorder:
         if live is not None:
             from .live import start_live
 
-            self.server = start_live(live, self.ctx, name=f"usvfleet {mission.name}")
+            try:
+                self.server = start_live(live, self.ctx, name=f"usvfleet {mission.name}")
+            except (RuntimeError, ValueError) as exc:
+                self._writer.close()
+                raise ValueError(f"--live {live}: {exc}") from None
         ctx = self.ctx
         self._fix = {v: LocationFixChannel(sc.BOAT_FIX.format(id=v), context=ctx) for v in self.ids}
         self._odo = {v: OdometryChannel(sc.BOAT_ODOMETRY.format(id=v), context=ctx) for v in self.ids}
@@ -121,6 +132,7 @@ class FleetRecorder:
         self._path_xy = path_polyline(path)
         home = mission.home
         self._home = (home.lat, home.lon, home.alt_m)
+        self._geo = sc.LocalGeodetic(*self._home)
         self._writer.write_metadata(METADATA_NAME, {
             "mission_name": mission.name, "mission_file": str(mission.source), "ids": json.dumps(self.ids),
             "eta_m": repr(mission.swarm.eta_m), "rate_hz": repr(mission.guidance.rate_hz),
@@ -133,9 +145,10 @@ class FleetRecorder:
         self._last_fresh = np.full((self.n, self.n), -np.inf)  # [receiver, sender] fleet clock of the last fresh use
         self._share = np.full((self.n, self.n), np.nan)  # [receiver, sender] delivered / sent
         self._next_boats = -math.inf
-        self._next_scene = self._next_links = self._next_path = -math.inf
+        self._next_scene = self._next_links = self._next_path = self._next_odometry = self._next_tf = -math.inf
         self._last_flush_wall = time.monotonic()
         self.messages = 0
+        self.errors, self.error = 0, None
         self.closed = False
         self.cpu_s = time.thread_time() - c0  # CPU the recording cost its callers' threads [s]
 
@@ -151,7 +164,16 @@ class FleetRecorder:
 
     # ------------------------------------------------------------------ input
     def telemetry(self, t: Any) -> None:
-        """One agent's telemetry item (fleetctl.fleet_protocol.Telemetry), as it arrives."""
+        """One agent's telemetry item (fleetctl.fleet_protocol.Telemetry), as it arrives. Never
+        raises: a recording fault must not stop a mission (the first is kept in ``self.error``)."""
+        try:
+            self._telemetry(t)
+        except Exception as exc:  # noqa: BLE001 - counted, reported at close
+            self.errors += 1
+            if self.error is None:
+                self.error = f"{type(exc).__name__}: {exc}"
+
+    def _telemetry(self, t: Any) -> None:
         c0 = time.thread_time()
         vn, ve = t.vn_mps, t.ve_mps
         item = _Item(t.vehicle_id, t.t_s, t.phase, t.x_m, t.y_m, vn, ve, math.hypot(vn, ve), t.heading_rad,
@@ -171,11 +193,13 @@ class FleetRecorder:
 
     def boats(
         self, t_s: float, x: np.ndarray, y: np.ndarray, speed: np.ndarray, heading: np.ndarray,
-        speed_ref: np.ndarray, heading_ref: np.ndarray, s_m: float = math.nan, *, vn: np.ndarray | None = None,
+        speed_ref: np.ndarray, heading_ref: np.ndarray, s_m: float | np.ndarray = math.nan, *, vn: np.ndarray | None = None,
         ve: np.ndarray | None = None, heard: Sequence[tuple[int, ...]] | None = None,
     ) -> None:
         """A whole fleet sample at fleet time ``t_s``: arrays ``(n,)`` in boat-id order, NaN for a
-        boat not in the fleet. Velocity defaults to speed along the heading."""
+        boat not in the fleet; ``s_m`` the target, one for all or ``(n,)`` each boat's own.
+        Velocity defaults to speed along the heading; ``heard`` to the visibility graph."""
+        s_each = np.broadcast_to(np.asarray(s_m, float), (self.n,))
         c0 = time.thread_time()
         vn = speed * np.cos(heading) if vn is None else vn
         ve = speed * np.sin(heading) if ve is None else ve
@@ -186,7 +210,7 @@ class FleetRecorder:
                 if math.isfinite(x[k]):
                     self._pending.append(_Item(vid, t_s, "flying", float(x[k]), float(y[k]), float(vn[k]), float(ve[k]),
                                                float(speed[k]), float(heading[k]), float(speed_ref[k]), float(heading_ref[k]),
-                                               float(s_m), tuple(heard[k])))
+                                               float(s_each[k]), tuple(heard[k])))
             self._drain(t_s)
             self._maybe_flush()
         self.cpu_s += time.thread_time() - c0
@@ -211,7 +235,12 @@ class FleetRecorder:
                 return
             t_fleet = self._fleet_t(t_s)
             text = f"{kind}{'' if boat is None else f' boat {boat}'}{': ' + detail if detail else ''}"
-            self._events.log(sc.log(self._ns(t_fleet), kind, text), log_time=self._ns(t_fleet))
+            ns = self._ns(t_fleet)
+            self._events.log(sc.log(sc.stamp(ns), kind, text), log_time=ns)
+            # and as a metadata record, which report.html reads without a protobuf decoder
+            self._writer.write_metadata(f"{EVENT_METADATA}{self.messages}", {
+                "t_s": "" if t_s is None else repr(float(t_s)), "kind": kind, "boat": "" if boat is None else str(boat), "detail": detail,
+            })
             self.messages += 1
             self._writer.flush()  # events are rare and what one looks for after a crash
             self._last_flush_wall = time.monotonic()
@@ -242,105 +271,110 @@ class FleetRecorder:
             self._log_items(items)
         if now_s >= self._next_path:
             self._next_path = now_s + PATH_PERIOD_S
-            self._path_ch.log(sc.path_scene(self._ns(now_s), self._path_xy), log_time=self._ns(now_s))
+            ns = self._ns(now_s)
+            self._path_ch.log(sc.path_scene(sc.stamp(ns), self._path_xy, self.ids, self.mission.swarm.eta_m), log_time=ns)
             self.messages += 1
         if now_s >= self._next_scene:
             self._next_scene = now_s + SCENE_PERIOD_S
-            self._log_fleet(now_s, links_due=now_s >= self._next_links)
-            if now_s >= self._next_links:
+            links_due = now_s >= self._next_links
+            if links_due:
                 self._next_links = now_s + LINKS_PERIOD_S
+            self._log_fleet(now_s, links_due)
 
     def _log_items(self, items: list[_Item]) -> None:
-        xs = np.array([it.x for it in items])
-        ys = np.array([it.y for it in items])
-        ok = np.isfinite(xs) & np.isfinite(ys)
-        lat = np.full(len(items), np.nan)
-        lon = np.full(len(items), np.nan)
-        if ok.any():
-            la, lo, _ = pymap3d.ned2geodetic(xs[ok], ys[ok], np.zeros(int(ok.sum())), *self._home)
-            lat[ok], lon[ok] = la, lo
+        """Each item's fix and state; one /tf of the boats that reported (and their odometry
+        when the scene is due: the 3D panel moves the boats with /tf)."""
+        ok = [it for it in items if math.isfinite(it.x) and math.isfinite(it.y)]
+        if ok:
+            lat, lon = self._geo(np.array([it.x for it in ok]), np.array([it.y for it in ok]))
+            lat, lon = lat.tolist(), lon.tolist()
         alt = self._home[2]
-        for k, it in enumerate(items):
+        odometry_due = bool(items) and items[-1].t_s >= self._next_odometry
+        if odometry_due:
+            self._next_odometry = items[-1].t_s + SCENE_PERIOD_S
+        t0 = self._t0() if self._t0 is not None else 0.0
+        k = 0
+        for it in items:
             ns = self._ns(it.t_s)
+            ts = sc.stamp(ns)
             vid = it.vid
-            tm = self._mission_t(it.t_s)
-            if ok[k]:
-                self._fix[vid].log(sc.location_fix(ns, vid, float(lat[k]), float(lon[k]), alt, it.heading, it.vn, it.ve), log_time=ns)
-                self._odo[vid].log(sc.odometry(ns, vid, it.x, it.y, it.heading, it.vn, it.ve), log_time=ns)
-                self.messages += 2
-            self._state[vid].log({
-                "t_s": sc.num(tm) if tm is not None else None, "vehicle": vid, "phase": it.phase,
-                "x_m": sc.num(it.x), "y_m": sc.num(it.y), "speed_mps": sc.num(it.speed, 4), "speed_ref_mps": sc.num(it.speed_ref, 4),
-                "heading_deg": sc.num(math.degrees(it.heading), 2), "heading_ref_deg": sc.num(math.degrees(it.heading_ref), 2),
-                "s_m": sc.num(it.s), "heard": list(it.heard),
-            }, log_time=ns)
+            if k < len(ok) and ok[k] is it:
+                self._fix[vid].log(sc.location_fix(ts, vid, lat[k], lon[k], alt, it.heading), log_time=ns)
+                if odometry_due:
+                    self._odo[vid].log(sc.odometry(ts, vid, it.x, it.y, it.heading, it.vn, it.ve), log_time=ns)
+                    self.messages += 1
+                k += 1
+                self.messages += 1
+            vals = (it.x, it.y, it.speed, it.speed_ref, it.heading * _DEG, it.heading_ref * _DEG, it.s)
+            tm = math.nan if t0 is None else it.t_s - t0
+            if math.isfinite(math.fsum(vals) + tm) and it.phase in PHASES:
+                # the common case as one format: a flat object of numbers, ~5x faster than json.dumps
+                doc = _STATE_JSON.format(tm, vid, it.phase, *vals, len(it.heard)).encode()
+            else:  # NaN is not JSON: null where a value is missing
+                v = [round(v, 3) if math.isfinite(v) else None for v in (tm, *vals)]
+                doc = json.dumps(dict(zip(_STATE_KEYS, (v[0], vid, str(it.phase), *v[1:], len(it.heard))))).encode()
+            self._state[vid].log(doc, log_time=ns)
             self.messages += 1
-            for j in it.heard:
-                if 1 <= j <= self.n:
-                    self._last_fresh[vid - 1, j - 1] = it.t_s
             prev = self._latest.get(vid)
             if prev is None or it.t_s >= prev.t_s:
                 self._latest[vid] = it
-        # one transforms message per tick: map → ned and the boats that reported
-        last = {it.vid: it for k, it in enumerate(items) if ok[k]}
-        if last:
-            v = np.array(list(last))
+        if ok and items[-1].t_s >= self._next_tf:
+            self._next_tf = items[-1].t_s + TF_PERIOD_S
+            last = {it.vid: it for it in ok}
             ns = self._ns(max(it.t_s for it in last.values()))
-            self._tf.log(sc.transforms(ns, v, np.array([last[i].x for i in v]), np.array([last[i].y for i in v]),
-                                       np.array([last[i].heading for i in v])), log_time=ns)
+            v = list(last.values())
+            self._tf.log(sc.transforms(sc.stamp(ns), [it.vid for it in v], [it.x for it in v], [it.y for it in v],
+                                       [it.heading for it in v]), log_time=ns)
             self.messages += 1
 
-    def _fleet_view(self, now_s: float) -> list[_Item]:
-        return [it for it in self._latest.values() if now_s - it.t_s < STALE_BOAT_S and math.isfinite(it.x) and math.isfinite(it.y)]
-
-    def _heard_mask(self, view: list[_Item]) -> np.ndarray:
-        """``(n, n)`` bool [receiver, sender]: who used whom at its latest tick."""
-        mask = np.zeros((self.n, self.n), bool)
-        for it in view:
-            for j in it.heard or ():
-                if 1 <= j <= self.n:
-                    mask[it.vid - 1, j - 1] = True
-        return mask
-
     def _log_fleet(self, now_s: float, links_due: bool) -> None:
-        view = self._fleet_view(now_s)
+        """The fleet state (centroid, target, ρ/ν of eq. 23, min distance, λ2), the scene of the
+        centroid, target and links, and (when due) the link matrix."""
+        view = [it for it in self._latest.values() if now_s - it.t_s < STALE_BOAT_S and math.isfinite(it.x) and math.isfinite(it.y)]
         ns = self._ns(now_s)
         tm = self._mission_t(now_s)
-        ids = np.array([it.vid for it in view], int)
-        x = np.array([it.x for it in view])
-        y = np.array([it.y for it in view])
-        psi = np.array([it.heading for it in view])
-        flying = [it for it in view if it.phase == "flying"]
-        centroid = (float(x.mean()), float(y.mean())) if len(view) else None
-        s_all = [it.s for it in flying if math.isfinite(it.s)]
-        s = max(s_all) if s_all else math.nan
-        target = tuple(float(v) for v in self.path.position(min(s, self.path.length_m))) if math.isfinite(s) else None
-        mask = self._heard_mask(view)
-        idx = ids - 1
-        sub = mask[np.ix_(idx, idx)] if len(idx) else np.zeros((0, 0), bool)
-        lam2 = float(algebraic_connectivity(sub)) if len(idx) > 1 else math.nan
-        dmin = float(pair_distances(x, y).min()) if len(view) > 1 else math.nan
-        xt = float(self.path.cross_track(np.array(centroid))) if centroid is not None else math.nan
-        heard_share = float(sub.sum(axis=1).mean() / (len(idx) - 1)) if len(idx) > 1 else math.nan
-        links = []
-        for a in idx.tolist():
-            for b in np.flatnonzero(mask[a]).tolist():
-                share = self._share[a, b]
-                links.append((a + 1, b + 1, 1.0 if math.isnan(share) else float(share)))
-        self._scene.log(sc.fleet_scene(ns, ids, x, y, psi, self.mission.swarm.eta_m, centroid, target, links, lifetime_s=1.0), log_time=ns)
+        idx = np.array([it.vid - 1 for it in view], int)
+        pos = np.array([(it.x, it.y) for it in view]).reshape(-1, 2)
+        centroid = (float(pos[:, 0].mean()), float(pos[:, 1].mean())) if len(view) else None
+        s_all = [it.s for it in view if it.phase == "flying" and math.isfinite(it.s)]
+        s = min(max(s_all), self.path.length_m) if s_all else math.nan
+        target = rho = nu = None
+        if math.isfinite(s):
+            target = tuple(float(v) for v in self.path.position(s))
+            if centroid is not None:
+                f = self.path.frenet(np.array(centroid), s)
+                rho, nu = float(f.rho_m), float(f.nu_m)
+        heard = np.zeros((self.n, self.n), bool)  # [receiver, sender], at each boat's latest tick
+        for it in view:
+            js = [j - 1 for j in it.heard if 0 < j <= self.n]
+            heard[it.vid - 1, js] = True
+            self._last_fresh[it.vid - 1, js] = it.t_s  # sampled at this rate: silent_s is good to SCENE_PERIOD_S
+        sub = heard[np.ix_(idx, idx)]
+        m = len(idx)
+        lam2 = float(algebraic_connectivity(sub)) if m > 1 else None
+        dmin = float(pair_distances(pos[:, 0], pos[:, 1]).min()) if m > 1 else None
+        heard_share = float(sub.sum() / (m * (m - 1))) if m > 1 else None
+        # links as pairs of the view: a line per pair heard in either direction, as good as its worse direction
+        share = np.where(sub, self._share[np.ix_(idx, idx)], np.nan)
+        share = np.where(sub & np.isnan(share), 1.0, np.where(sub, share, 0.0))
+        a, b = np.nonzero(np.triu(sub | sub.T, 1))
+        segments = np.stack([pos[a], pos[b]], axis=1)
+        quality = np.minimum(share[a, b], share[b, a])
+        self._scene.log(sc.fleet_scene(sc.stamp(ns), centroid, target, segments, quality, lifetime_s=2 * SCENE_PERIOD_S), log_time=ns)
+        r = lambda v, nd=3: None if v is None else round(v, nd)  # noqa: E731
         self._fleet.log({
-            "t_s": sc.num(tm) if tm is not None else None, "boats": len(view),
-            "centroid_x_m": sc.num(centroid[0]) if centroid else None, "centroid_y_m": sc.num(centroid[1]) if centroid else None,
-            "target_s_m": sc.num(s), "target_x_m": sc.num(target[0]) if target else None, "target_y_m": sc.num(target[1]) if target else None,
-            "cross_track_m": sc.num(xt), "min_distance_m": sc.num(dmin), "lambda2": sc.num(lam2, 4), "heard_share": sc.num(heard_share),
+            "t_s": tm, "boats": m, "centroid_x_m": r(centroid and centroid[0]), "centroid_y_m": r(centroid and centroid[1]),
+            "target_s_m": r(s) if math.isfinite(s) else None, "target_x_m": r(target and target[0]), "target_y_m": r(target and target[1]),
+            "rho_m": r(rho), "nu_m": r(nu), "min_distance_m": r(dmin), "lambda2": r(lam2, 4), "heard_share": r(heard_share),
+            "heard": {str(it.vid): it.heard for it in view},
         }, log_time=ns)
         self.messages += 2
         if links_due:
             silent = np.where(np.isfinite(self._last_fresh), np.maximum(now_s - self._last_fresh, 0.0), np.nan)
             self._links.log({
-                "t_s": sc.num(tm) if tm is not None else None, "ids": self.ids,
-                "silent_s": [[sc.num(v, 2) for v in row] for row in silent.tolist()],
-                "delivery_share": [[sc.num(v, 3) for v in row] for row in self._share.tolist()],
+                "t_s": tm, "ids": self.ids,
+                "silent_s": [[None if v != v else round(v, 2) for v in row] for row in silent.tolist()],
+                "delivery_share": [[None if v != v else round(v, 3) for v in row] for row in self._share.tolist()],
             }, log_time=ns)
             self.messages += 1
 
@@ -360,7 +394,9 @@ class FleetRecorder:
             self._drain(newest)
             self.closed = True
             self.cpu_s += time.thread_time() - c0
-            self._writer.write_metadata("recording", {"messages": str(self.messages), "cpu_s": f"{self.cpu_s:.4f}"})
+            self._writer.write_metadata("recording", {"messages": str(self.messages), "cpu_s": f"{self.cpu_s:.4f}",
+                                                      "process_cpu_s": f"{time.process_time() - self._process_cpu0:.4f}",
+                                                      "errors": str(self.errors), "first_error": self.error or ""})
             self._writer.close()
             if self.server is not None:
                 self.server.stop()

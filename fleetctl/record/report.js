@@ -163,7 +163,7 @@
     const hc = headingCache[state.boat];
     chart($("speedChart"), [{ v: b.uref, colour: "#d62728" }, { v: b.u, colour: "#1f77b4" }], f, "u [m/s]");
     chart($("headingChart"), [{ v: hc.r, colour: "#d62728" }, { v: hc.a, colour: "#1f77b4" }], f, "ψ [deg]");
-    chart($("fleetChart"), [{ v: F.lam2, colour: "#000" }, { v: F.xt, colour: "#1f77b4" }], f, "λ2, m");
+    chart($("fleetChart"), [{ v: F.lam2, colour: "#000" }, { v: F.nu, colour: "#1f77b4" }], f, "λ2, m");
   }
 
   // ------------------------------------------------------------------ page

@@ -62,7 +62,7 @@ BOAT_STATE_SCHEMA: dict[str, Any] = {
         "heading_deg": {"type": ["number", "null"], "description": "from North towards East"},
         "heading_ref_deg": {"type": ["number", "null"]},
         "s_m": {"type": ["number", "null"], "description": "the virtual target's arc length this boat holds"},
-        "heard": {"type": "array", "items": {"type": "integer"}, "description": "fresh neighbours used this tick"},
+        "heard": {"type": "integer", "description": "how many fresh neighbours it used this tick (who: /fleet/state.heard)"},
     },
 }
 
@@ -77,10 +77,13 @@ FLEET_STATE_SCHEMA: dict[str, Any] = {
         "target_s_m": {"type": ["number", "null"], "description": "virtual target (eq. 27), furthest any boat holds"},
         "target_x_m": {"type": ["number", "null"]},
         "target_y_m": {"type": ["number", "null"]},
-        "cross_track_m": {"type": ["number", "null"], "description": "centroid's signed distance to the path"},
+        "rho_m": {"type": ["number", "null"], "description": "centroid's along-track offset ρ from the target (eq. 23)"},
+        "nu_m": {"type": ["number", "null"], "description": "centroid's cross-track offset ν from the target's tangent (eq. 23)"},
         "min_distance_m": {"type": ["number", "null"], "description": "closest pair (collision at 2η)"},
         "lambda2": {"type": ["number", "null"], "description": "algebraic connectivity of the heard graph (§III)"},
         "heard_share": {"type": ["number", "null"], "description": "mean share of the other boats each boat heard"},
+        "heard": {"type": "object", "additionalProperties": {"type": "array", "items": {"type": "integer"}},
+                  "description": "per boat id: the neighbours it used at its latest tick"},
     },
 }
 
@@ -123,86 +126,136 @@ def yaw_quaternion(psi_rad: float) -> Quaternion:
 MAP_FROM_NED = Quaternion(x=math.sqrt(0.5), y=math.sqrt(0.5), z=0.0, w=0.0)
 
 
-def location_fix(ns: int, vid: int, lat: float, lon: float, alt: float, heading_rad: float, vn: float, ve: float) -> LocationFix:
+class LocalGeodetic:
+    """ned (x North, y East, 0) → latitude, longitude [deg] near ``home``: pymap3d's conversion
+    fitted by a cubic in (x, y) over ±``radius_m`` (within 1e-6 m of pymap3d over 500 m, 3e-4 m
+    at 2 km: tests/test_mcap.py), so a fix costs a few multiplications instead of pymap3d's
+    iterative ≈ 0.14 ms per call; points further out go through pymap3d itself."""
+
+    def __init__(self, lat: float, lon: float, alt_m: float, radius_m: float = 2000.0) -> None:
+        import pymap3d
+
+        self.home = (lat, lon, alt_m)
+        self.radius_m = radius_m
+        g = np.linspace(-radius_m, radius_m, 13)
+        gx, gy = (a.ravel() for a in np.meshgrid(g, g))
+        la, lo, _ = pymap3d.ned2geodetic(gx, gy, np.zeros_like(gx), lat, lon, alt_m)
+        basis = self._basis(gx, gy)
+        self._c_lat = np.linalg.lstsq(basis, la - lat, rcond=None)[0]
+        self._c_lon = np.linalg.lstsq(basis, lo - lon, rcond=None)[0]
+
+    @staticmethod
+    def _basis(x: np.ndarray, y: np.ndarray) -> np.ndarray:
+        return np.stack([np.ones_like(x), x, y, x * x, x * y, y * y, x**3, x * x * y, x * y * y, y**3], axis=-1)
+
+    def __call__(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``x, y (m,)`` [m] → ``lat, lon (m,)`` [deg]."""
+        xx, xy, yy = x * x, x * y, y * y
+        out = []
+        for h, c in ((self.home[0], self._c_lat), (self.home[1], self._c_lon)):
+            # the basis of _basis, term by term (a matrix product costs more for a handful of points)
+            out.append(h + c[0] + c[1] * x + c[2] * y + c[3] * xx + c[4] * xy + c[5] * yy + c[6] * xx * x + c[7] * xx * y + c[8] * x * yy + c[9] * yy * y)
+        lat, lon = out
+        far = (xx + yy) > self.radius_m**2
+        if far.any():
+            import pymap3d
+
+            lat[far], lon[far], _ = pymap3d.ned2geodetic(x[far], y[far], np.zeros(int(far.sum())), *self.home)
+        return lat, lon
+
+
+_COLOURS = {}
+
+
+def boat_colour(vid: int) -> Color:
+    c = _COLOURS.get(vid)
+    if c is None:
+        c = _COLOURS[vid] = _rgb(boat_colour_hex(vid))
+    return c
+
+
+def location_fix(ts: Timestamp, vid: int, lat: float, lon: float, alt: float, heading_rad: float) -> LocationFix:
+    """A boat's fix and heading (its velocity is on /boat/{id}/odometry)."""
     return LocationFix(
-        timestamp=stamp(ns), frame_id=f"boat_{vid}", latitude=lat, longitude=lon, altitude=alt,
-        heading=_finite(math.degrees(heading_rad) % 360.0), velocity=Vector3(x=_f0(ve), y=_f0(vn), z=0.0),
-        color=_rgb(boat_colour_hex(vid)),
+        timestamp=ts, frame_id=f"boat_{vid}", latitude=lat, longitude=lon, altitude=alt,
+        heading=_finite(math.degrees(heading_rad) % 360.0), color=boat_colour(vid),
     )
 
 
-def odometry(ns: int, vid: int, x: float, y: float, heading_rad: float, vn: float, ve: float) -> Odometry:
+def odometry(ts: Timestamp, vid: int, x: float, y: float, heading_rad: float, vn: float, ve: float) -> Odometry:
     return Odometry(
-        timestamp=stamp(ns), frame_id=NED, body_frame_id=f"boat_{vid}",
+        timestamp=ts, frame_id=NED, body_frame_id=f"boat_{vid}",
         pose=Pose(position=Vector3(x=x, y=y, z=0.0), orientation=yaw_quaternion(_f0(heading_rad))),
         linear_velocity=Vector3(x=_f0(vn), y=_f0(ve), z=0.0),
     )
 
 
-def transforms(ns: int, ids: np.ndarray, x: np.ndarray, y: np.ndarray, heading_rad: np.ndarray) -> FrameTransforms:
-    """map → ned (fixed) and ned → boat_{id} for the boats given, ``(m,)`` arrays."""
-    ts = stamp(ns)
+def transforms(ts: Timestamp, ids: list[int], x: list[float], y: list[float], heading_rad: list[float]) -> FrameTransforms:
+    """map → ned (fixed) and ned → boat_{id} for the boats given."""
     out = [FrameTransform(timestamp=ts, parent_frame_id=MAP, child_frame_id=NED, translation=Vector3(), rotation=MAP_FROM_NED)]
-    for vid, xi, yi, pi in zip(ids.tolist(), x.tolist(), y.tolist(), heading_rad.tolist()):
+    for vid, xi, yi, pi in zip(ids, x, y, heading_rad):
         out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=f"boat_{vid}",
                                   translation=Vector3(x=xi, y=yi, z=0.0), rotation=yaw_quaternion(_f0(pi))))
     return FrameTransforms(transforms=out)
 
 
-def path_scene(ns: int, path_xy: np.ndarray) -> SceneUpdate:
-    """The path as a dashed-looking black strip, ``path_xy (P, 2)`` in ned."""
+def path_scene(ts: Timestamp, path_xy: np.ndarray, ids: list[int], eta_m: float) -> SceneUpdate:
+    """What does not move with the fleet's state: the path (black strip, ``path_xy (P, 2)`` in
+    ned) and each boat's marks in its own frame ``boat_{id}``, frame-locked so they follow the
+    boat at the rate of /tf: an arrow along its heading, its id, its 2η circle (diameter 2η: two
+    circles touch at the collision distance)."""
     pts = [Point3(x=float(a), y=float(b), z=0.0) for a, b in path_xy]
     line = LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=2.0, scale_invariant=True, points=pts, color=Color(r=0, g=0, b=0, a=0.8))
-    return SceneUpdate(entities=[SceneEntity(timestamp=stamp(ns), frame_id=NED, id="path", lines=[line])])
-
-
-def fleet_scene(
-    ns: int, ids: np.ndarray, x: np.ndarray, y: np.ndarray, heading_rad: np.ndarray, eta_m: float,
-    centroid: tuple[float, float] | None, target: tuple[float, float] | None,
-    links: list[tuple[int, int, float]], lifetime_s: float,
-) -> SceneUpdate:
-    """Boats (arrows along their heading, labelled), their 2η circles (diameter 2η: two touch at
-    the collision distance), the centroid (black), the virtual target (red) and the links
-    ``(i, j, quality 0..1)`` as lines from j's position to i's, green when fresh."""
-    ts, life = stamp(ns), Duration.from_secs(lifetime_s)
-    arrows, circles, texts = [], [], []
-    for vid, xi, yi, pi in zip(ids.tolist(), x.tolist(), y.tolist(), heading_rad.tolist()):
+    ents = [SceneEntity(timestamp=ts, frame_id=NED, id="path", lines=[line])]
+    ident = Quaternion(w=1.0)
+    for vid in ids:
         c = boat_colour_hex(vid)
-        pose = Pose(position=Vector3(x=xi, y=yi, z=0.0), orientation=yaw_quaternion(_f0(pi)))
-        arrows.append(ArrowPrimitive(pose=pose, shaft_length=1.6, shaft_diameter=0.5, head_length=1.0, head_diameter=1.2, color=_rgb(c)))
-        circles.append(CylinderPrimitive(pose=Pose(position=Vector3(x=xi, y=yi, z=0.05), orientation=Quaternion(w=1.0)),
-                                         size=Vector3(x=2 * eta_m, y=2 * eta_m, z=0.02), bottom_scale=1.0, top_scale=1.0, color=_rgb(c, 0.18)))
-        texts.append(TextPrimitive(pose=Pose(position=Vector3(x=xi, y=yi, z=-1.5), orientation=Quaternion(w=1.0)),
-                                   billboard=True, font_size=14.0, scale_invariant=True, color=_rgb(c), text=str(vid)))
-    ents = [
-        SceneEntity(timestamp=ts, frame_id=NED, id="boats", lifetime=life, arrows=arrows, texts=texts),
-        SceneEntity(timestamp=ts, frame_id=NED, id="circles_2eta", lifetime=life, cylinders=circles),
-    ]
-    marks = []
-    if centroid is not None:
-        marks.append(SpherePrimitive(pose=Pose(position=Vector3(x=centroid[0], y=centroid[1], z=0.0), orientation=Quaternion(w=1.0)),
-                                     size=Vector3(x=0.8, y=0.8, z=0.8), color=Color(r=0, g=0, b=0, a=1)))
-    if target is not None:
-        marks.append(SpherePrimitive(pose=Pose(position=Vector3(x=target[0], y=target[1], z=0.0), orientation=Quaternion(w=1.0)),
-                                     size=Vector3(x=1.0, y=1.0, z=1.0), color=Color(r=0.85, g=0.1, b=0.1, a=1)))
-    ents.append(SceneEntity(timestamp=ts, frame_id=NED, id="centroid_target", lifetime=life, spheres=marks))
-    if links:
-        pos = {vid: (xi, yi) for vid, xi, yi in zip(ids.tolist(), x.tolist(), y.tolist())}
-        pts, cols = [], []
-        for i, j, q in links:
-            if i not in pos or j not in pos:
-                continue
-            col = Color(r=1.0 - q, g=0.75 * q, b=0.1, a=0.35 + 0.5 * q)
-            pts += [Point3(x=pos[j][0], y=pos[j][1], z=0.0), Point3(x=pos[i][0], y=pos[i][1], z=0.0)]
-            cols += [col, col]
-        if pts:
-            ents.append(SceneEntity(timestamp=ts, frame_id=NED, id="links", lifetime=life, lines=[
-                LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=1.5, scale_invariant=True, points=pts, colors=cols)]))
+        ents.append(SceneEntity(
+            timestamp=ts, frame_id=f"boat_{vid}", id=f"boat_{vid}", frame_locked=True,
+            arrows=[ArrowPrimitive(pose=Pose(position=Vector3(), orientation=ident), shaft_length=1.6, shaft_diameter=0.5,
+                                   head_length=1.0, head_diameter=1.2, color=_rgb(c))],
+            cylinders=[CylinderPrimitive(pose=Pose(position=Vector3(z=0.05), orientation=ident), size=Vector3(x=2 * eta_m, y=2 * eta_m, z=0.02),
+                                         bottom_scale=1.0, top_scale=1.0, color=_rgb(c, 0.18))],
+            texts=[TextPrimitive(pose=Pose(position=Vector3(z=-1.5), orientation=ident), billboard=True, font_size=14.0,
+                                 scale_invariant=True, color=_rgb(c), text=str(vid))],
+        ))
     return SceneUpdate(entities=ents)
 
 
-def log(ns: int, kind: str, message: str) -> Log:
-    return Log(timestamp=stamp(ns), level=_LEVELS[event_level(kind)], message=message, name="fleetctl")
+LINK_BUCKETS = ((0.9, Color(r=0.15, g=0.7, b=0.2, a=0.8)), (0.5, Color(r=0.9, g=0.7, b=0.1, a=0.7)), (0.0, Color(r=0.85, g=0.1, b=0.1, a=0.6)))
+
+
+def fleet_scene(
+    ts: Timestamp, centroid: tuple[float, float] | None, target: tuple[float, float] | None,
+    segments: np.ndarray, quality: np.ndarray, lifetime_s: float,
+) -> SceneUpdate:
+    """The centroid (black), the virtual target (red) and the links heard: ``segments (L, 2, 2)``
+    between two boats' positions, ``quality (L,)`` the delivery share of the worse direction,
+    drawn green (≥ 0.9), amber (≥ 0.5) or red."""
+    life = Duration.from_secs(lifetime_s)
+    ident = Quaternion(w=1.0)
+    marks = []
+    if centroid is not None:
+        marks.append(SpherePrimitive(pose=Pose(position=Vector3(x=centroid[0], y=centroid[1]), orientation=ident),
+                                     size=Vector3(x=0.8, y=0.8, z=0.8), color=Color(r=0, g=0, b=0, a=1)))
+    if target is not None:
+        marks.append(SpherePrimitive(pose=Pose(position=Vector3(x=target[0], y=target[1]), orientation=ident),
+                                     size=Vector3(x=1.0, y=1.0, z=1.0), color=Color(r=0.85, g=0.1, b=0.1, a=1)))
+    ents = [SceneEntity(timestamp=ts, frame_id=NED, id="centroid_target", lifetime=life, spheres=marks)]
+    lines = []
+    placed = np.zeros(len(quality), bool)
+    for lo, col in LINK_BUCKETS:
+        sel = ~placed & (quality >= lo)
+        placed |= sel
+        if sel.any():
+            pts = [Point3(x=a, y=b, z=0.0) for a, b in segments[sel].reshape(-1, 2).tolist()]
+            lines.append(LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=1.5, scale_invariant=True, points=pts, color=col))
+    ents.append(SceneEntity(timestamp=ts, frame_id=NED, id="links", lifetime=life, lines=lines))
+    return SceneUpdate(entities=ents)
+
+
+def log(ts: Timestamp, kind: str, message: str) -> Log:
+    return Log(timestamp=ts, level=_LEVELS[event_level(kind)], message=message, name="fleetctl")
 
 
 def _finite(v: float) -> float | None:

@@ -27,9 +27,10 @@ def record_arrays(
     events: list[dict[str, Any]] | None = None, epoch_wall_s: float | None = None,
 ) -> FsPath:
     """fleet.mcap of a recorded fleet: ``t_s (T,)`` mission time, ``positions_m (T, n, 2)``,
-    the rest ``(T, n)``, ``s_m (T,)`` the virtual target; NaN where a boat was not in the fleet."""
+    the rest ``(T, n)``, ``s_m`` the virtual target, ``(T,)`` shared or ``(T, n)`` each boat's
+    own; NaN where a boat was not in the fleet."""
     epoch = time.time() if epoch_wall_s is None else epoch_wall_s
-    s = np.full(len(t_s), np.nan) if s_m is None else s_m
+    s = np.full(len(t_s), np.nan) if s_m is None else np.asarray(s_m, float)
     with FleetRecorder(out, mission, path, epoch_wall_s=epoch) as rec:
         ev = sorted(events or [], key=lambda e: -math.inf if e.get("t_s") is None else e["t_s"])
         k_ev = 0
@@ -39,7 +40,7 @@ def record_arrays(
                 rec.event(e.get("t_s"), str(e.get("kind", "event")), e.get("boat"), str(e.get("detail", "")))
                 k_ev += 1
             rec.boats(float(t_s[k]), positions_m[k, :, 0], positions_m[k, :, 1], speed_mps[k], heading_rad[k],
-                      speed_ref_mps[k], heading_ref_rad[k], float(s[k]))
+                      speed_ref_mps[k], heading_ref_rad[k], s[k])
         for e in ev[k_ev:]:
             rec.event(e.get("t_s"), str(e.get("kind", "event")), e.get("boat"), str(e.get("detail", "")))
     return out / MCAP_NAME
@@ -49,8 +50,17 @@ def write_views(
     out: FsPath, mission: Mission, path: Path, t_s: np.ndarray, positions_m: np.ndarray, speed_mps: np.ndarray,
     heading_rad: np.ndarray, speed_ref_mps: np.ndarray, heading_ref_rad: np.ndarray, s_m: np.ndarray | None = None,
 ) -> tuple[FsPath, FsPath]:
-    """``fleet.mcap`` and ``report.html`` of a simulated run (arrays as :func:`record_arrays`)."""
-    mcap = record_arrays(out, mission, path, t_s, positions_m, speed_mps, heading_rad, speed_ref_mps, heading_ref_rad, s_m)
+    """``fleet.mcap`` and ``report.html`` of a simulated run (arrays as :func:`record_arrays`),
+    after its summary.json (whose failures end the event log)."""
+    t_end = float(t_s[-1]) if len(t_s) else 0.0
+    events = [{"t_s": 0.0, "kind": "go", "detail": f"{mission.count} boats (simulate)"}]
+    try:
+        failures = json.loads((out / "summary.json").read_text()).get("failures", [])
+    except (OSError, ValueError):
+        failures = []
+    events += [{"t_s": t_end, "kind": "failed", "detail": str(f)} for f in failures]
+    events.append({"t_s": t_end, "kind": "end", "detail": f"{t_end:.1f} s simulated"})
+    mcap = record_arrays(out, mission, path, t_s, positions_m, speed_mps, heading_rad, speed_ref_mps, heading_ref_rad, s_m, events)
     return mcap, write_report_html(out)
 
 

@@ -1,0 +1,154 @@
+"""What the recording costs, and how fast report.html opens (docs/benchmarks.md, "Recording and views").
+
+1. ``--synthetic``: the recorder alone, fed 16 boats' telemetry items at 10 Hz of fleet time as
+   fast as it takes them: CPU per item and per second of flight.
+2. ``--mission``: `fleetctl mission` of 16 boats (one process per boat), then the recording's own
+   figures from fleet.mcap: the CPU its calls took in the supervisor's threads against the
+   supervisor process's CPU over the same span (open → close of the recorder: launch, flight, landing).
+3. ``--page``: the page of a 64-boat, 120 s run (simulated), opened in headless Chromium: time
+   from navigation to the first frame drawn, and the file's size.
+
+    .venv/bin/python bench/bench_record.py --synthetic --mission --page
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+sys.path.insert(0, str(REPO))
+
+import numpy as np  # noqa: E402
+
+from fleetctl.fleet_protocol import Telemetry  # noqa: E402
+from fleetctl.record.mcap_read import Recording, iter_records  # noqa: E402
+from fleetctl.record.mcap_writer import FleetRecorder  # noqa: E402
+from fleetctl.sim.batch import path_for  # noqa: E402
+from missionfile import load_mission  # noqa: E402
+
+EXP2 = REPO / "configs/paper/exp2_path_following.yaml"
+
+
+def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False) -> dict:
+    mission = dataclasses.replace(load_mission(EXP2), count=n)
+    path = path_for(mission)
+    rate = mission.guidance.rate_hz
+    rng = np.random.default_rng(1)
+    ids = list(range(1, n + 1))
+    with tempfile.TemporaryDirectory() as d:
+        rec = FleetRecorder(Path(d), mission, path, epoch_wall_s=time.time(), t0_s=lambda: 0.0)
+        items = []
+        for k in range(int(seconds * rate)):
+            t = k / rate
+            for v in ids:
+                x, y = 10.0 + 0.5 * t + rng.normal(), 2.0 * v + rng.normal()
+                items.append(Telemetry(
+                    vehicle_id=v, t_s=t + 0.002 * v, phase="flying", x_m=x, y_m=y, vn_mps=0.5, ve_mps=0.1, heading_rad=0.2,
+                    speed_ref_mps=0.5, heading_ref_rad=0.21, s_m=0.5 * t, heard=tuple(j for j in ids if j != v),
+                    link={"links": [{"src": j, "dst": v, "sent": 100, "delivered": 97} for j in ids if j != v]} if k % 30 == 0 else {},
+                ))
+        prof = None
+        if profile:
+            import cProfile
+
+            prof = cProfile.Profile()
+            prof.enable()
+        c0 = time.thread_time()
+        for it in items:
+            rec.telemetry(it)
+        rec.close()
+        cpu = time.thread_time() - c0
+        if prof is not None:
+            import pstats
+
+            prof.disable()
+            pstats.Stats(prof).sort_stats("tottime").print_stats(25)
+        size = (Path(d) / "fleet.mcap").stat().st_size
+    return {"boats": n, "flight_s": seconds, "items": len(items), "cpu_s": round(cpu, 3), "us_per_item": round(1e6 * cpu / len(items), 1),
+            "cpu_ms_per_flight_s": round(1e3 * cpu / seconds, 2), "recorder_cpu_s": round(rec.cpu_s, 3), "mcap_bytes": size}
+
+
+def mission_run(n: int = 16, duration_s: float = 60.0, speedup: float = 1.0) -> dict:
+    from _fleetrun import fly, loadavg
+    import yaml
+
+    with tempfile.TemporaryDirectory() as d:
+        doc = yaml.safe_load(EXP2.read_text())
+        doc["name"] = f"bench-record-{n}"
+        doc["fleet"]["count"] = n
+        doc["fleet"].pop("start", None)
+        doc["duration_s"] = duration_s
+        f = Path(d) / "m.yaml"
+        f.write_text(yaml.safe_dump(doc))
+        out = Path(d) / "run"
+        la0 = loadavg()
+        summary, sampler, wall = fly(f, out, "--speedup", f"{speedup:g}", "--boats-per-process", "1")
+        rec = Recording()
+        msgs = sum(1 for _ in iter_records(out / "fleet.mcap", rec))
+        r = rec.metadata.get("recording", {})
+        cpu, proc = float(r.get("cpu_s", "nan")), float(r.get("process_cpu_s", "nan"))
+        return {"boats": n, "speedup": speedup, "flight_s": summary.get("duration_s"), "messages": msgs, "recorder_cpu_s": cpu,
+                "supervisor_cpu_s_recorder_span": proc, "share": round(cpu / proc, 4) if proc > 0 else None,
+                "supervisor_cpu_s_total": round(sampler.root_cpu_s, 2), "wall_s": round(wall, 1), "mcap_bytes": (out / "fleet.mcap").stat().st_size,
+                "load_before_after": [la0, loadavg()], "errors": r.get("errors")}
+
+
+def page(n: int = 64, duration_s: float = 120.0) -> dict:
+    import yaml
+
+    from fleetctl.sim.run import run_simulation
+    from missionfile import load_mission as lm
+
+    sys.path.insert(0, str(REPO / "tests"))
+    from _chromium import Chromium, chromium_path
+
+    with tempfile.TemporaryDirectory() as d:
+        doc = yaml.safe_load((REPO / "configs/scale_64.yaml").read_text())
+        doc["duration_s"] = duration_s
+        f = Path(d) / "m.yaml"
+        f.write_text(yaml.safe_dump(doc))
+        mission = lm(f)
+        out = Path(d) / "run"
+        t0 = time.perf_counter()
+        run_simulation(mission, out, command="bench")
+        sim_s = time.perf_counter() - t0
+        html = out / "report.html"
+        exe = chromium_path()
+        if exe is None:
+            return {"error": "no chromium"}
+        loads = []
+        with Chromium(exe) as br:
+            for _ in range(3):
+                loads.append(br.load_ms(html.as_uri()))
+        summary = json.loads((out / "summary.json").read_text())
+        return {"boats": mission.count, "duration_s": summary["duration_s"], "html_bytes": html.stat().st_size,
+                "mcap_bytes": (out / "fleet.mcap").stat().st_size, "simulate_wall_s": round(sim_s, 2),
+                "load_ms": [round(v) for v in loads]}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--synthetic", action="store_true")
+    ap.add_argument("--profile", action="store_true")
+    ap.add_argument("--mission", action="store_true")
+    ap.add_argument("--page", action="store_true")
+    ap.add_argument("--boats", type=int, default=16)
+    ap.add_argument("--speedup", type=float, default=1.0)
+    a = ap.parse_args()
+    if a.synthetic or a.profile:
+        print("synthetic", json.dumps(synthetic(a.boats, profile=a.profile)))
+    if a.mission:
+        print("mission", json.dumps(mission_run(a.boats, speedup=a.speedup)))
+    if a.page:
+        print("page", json.dumps(page()))
+
+
+if __name__ == "__main__":
+    main()
