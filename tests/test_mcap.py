@@ -1,0 +1,204 @@
+"""fleet.mcap read back with the mcap library: every channel with its schema, the boats' fixes
+against telemetry.csv, time order, `fleetctl export`, and a writer killed with SIGKILL."""
+
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from collections import defaultdict
+from pathlib import Path
+
+import numpy as np
+import pymap3d
+import pytest
+from mcap.reader import make_reader
+from mcap_protobuf.decoder import DecoderFactory
+
+from _support import CONFIGS, PYTHON, REPO, cli_env
+from fleetctl.record import schemas as sc
+from fleetctl.record.mcap_read import Recording, iter_records
+
+EXP2 = CONFIGS / "paper/exp2_path_following.yaml"
+HOME = (44.4056, 8.9463, 0.0)  # exp2's home
+
+WELL_KNOWN = {"fix": "foxglove.LocationFix", "odometry": "foxglove.Odometry"}
+FLEET_TOPICS = {
+    sc.TF: ("foxglove.FrameTransforms", "protobuf"), sc.SCENE: ("foxglove.SceneUpdate", "protobuf"),
+    sc.PATH: ("foxglove.SceneUpdate", "protobuf"), sc.EVENTS: ("foxglove.Log", "protobuf"),
+    sc.FLEET_STATE: ("usvfleet.FleetState", "json"), sc.LINKS: ("usvfleet.Links", "json"),
+}
+
+
+def fleetctl(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
+    return subprocess.run([PYTHON, "-m", "fleetctl", *args], capture_output=True, text=True, timeout=timeout, cwd=REPO, env=cli_env())
+
+
+@pytest.fixture(scope="module")
+def exp2_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    out = tmp_path_factory.mktemp("sim") / "exp2"
+    r = fleetctl("simulate", str(EXP2), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    assert "report.html" in r.stdout and "fleet.mcap" in r.stdout
+    return out
+
+
+def telemetry_rows(run: Path) -> dict[int, list[dict[str, float]]]:
+    rows: dict[int, list[dict[str, float]]] = defaultdict(list)
+    with (run / "telemetry.csv").open() as fh:
+        for r in csv.DictReader(fh):
+            rows[int(r["vehicle"])].append({k: float(v) for k, v in r.items()})
+    return rows
+
+
+def decoded_fixes(file: Path) -> tuple[dict[int, list[tuple[float, float, float]]], float]:
+    """Per boat (t mission [s], x, y) of its LocationFix messages, back to ned with pymap3d."""
+    with open(file, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        meta = {m.name: m.metadata for m in reader.iter_metadata()}
+        epoch = float(meta["usvfleet"]["epoch_wall_s"])
+    out: dict[int, list[tuple[float, float, float]]] = defaultdict(list)
+    with open(file, "rb") as fh:
+        reader = make_reader(fh, decoder_factories=[DecoderFactory()])
+        for _, ch, m, fix in reader.iter_decoded_messages(topics=[sc.BOAT_FIX.format(id=v) for v in range(1, 5)]):
+            vid = int(ch.topic.split("/")[2])
+            x, y, _ = pymap3d.geodetic2ned(fix.latitude, fix.longitude, fix.altitude, *HOME)
+            out[vid].append((m.log_time / 1e9 - epoch, x, y))
+    return out, epoch
+
+
+def assert_fixes_match_telemetry(run: Path, tol_m: float) -> None:
+    fixes, _ = decoded_fixes(run / "fleet.mcap")
+    rows = telemetry_rows(run)
+    assert sorted(fixes) == sorted(rows) == [1, 2, 3, 4]
+    for vid, rs in rows.items():
+        f = np.array(fixes[vid])
+        assert len(f) == len(rs), f"boat {vid}: {len(f)} fixes for {len(rs)} telemetry rows"
+        csv_t = np.array([r["t_s"] for r in rs])
+        csv_xy = np.array([(r["x_m"], r["y_m"]) for r in rs])
+        assert np.abs(f[:, 0] - csv_t).max() < 1e-3  # fix times are the samples' times
+        err = np.hypot(*(f[:, 1:] - csv_xy).T)
+        assert err.max() < tol_m, f"boat {vid}: fix {err.max():.4f} m from telemetry.csv"
+
+
+def test_simulate_records_every_channel_with_its_schema(exp2_run: Path) -> None:
+    with open(exp2_run / "fleet.mcap", "rb") as fh:
+        summary = make_reader(fh).get_summary()
+    assert summary is not None  # a finished file has its summary section
+    chans = {c.topic: (summary.schemas[c.schema_id].name, c.message_encoding) for c in summary.channels.values()}
+    counts = {summary.channels[k].topic: v for k, v in summary.statistics.channel_message_counts.items()}
+    expected = dict(FLEET_TOPICS)
+    for v in range(1, 5):
+        expected[sc.BOAT_FIX.format(id=v)] = (WELL_KNOWN["fix"], "protobuf")
+        expected[sc.BOAT_ODOMETRY.format(id=v)] = (WELL_KNOWN["odometry"], "protobuf")
+        expected[sc.BOAT_STATE.format(id=v)] = ("usvfleet.BoatState", "json")
+    assert chans == expected
+    assert all(counts[t] > 0 for t in expected), counts
+    # the boats' channels at the guidance rate (10 Hz over the 71.6 s run), the fleet's at 2 Hz
+    assert counts["/boat/1/fix"] == counts["/boat/1/state"] == 717
+    assert 140 <= counts[sc.FLEET_STATE] <= 146
+
+
+def test_fixes_match_telemetry_csv(exp2_run: Path) -> None:
+    # telemetry.csv rounds to mm; the local fit of pymap3d's conversion is within 1e-6 m here
+    assert_fixes_match_telemetry(exp2_run, tol_m=0.002)
+
+
+def test_messages_are_in_time_order_and_states_carry_the_references(exp2_run: Path) -> None:
+    rec = Recording()
+    times = [m.log_time for _, m in iter_records(exp2_run / "fleet.mcap", rec)]
+    assert rec.complete and len(times) > 6_000
+    assert all(a <= b for a, b in zip(times, times[1:])), "messages out of time order in the file"
+    rows = telemetry_rows(exp2_run)[3]
+    states = [json.loads(m.data) for ch, m in iter_records(exp2_run / "fleet.mcap", Recording()) if ch.topic == "/boat/3/state"]
+    assert len(states) == len(rows)
+    for s, r in zip(states[::50], rows[::50]):
+        assert s["t_s"] == pytest.approx(r["t_s"], abs=1e-3)
+        assert s["speed_ref_mps"] == pytest.approx(r["speed_ref_mps"], abs=1e-3)
+        assert s["heading_ref_deg"] == pytest.approx(r["heading_ref_deg"], abs=0.02)
+    # the virtual target advances along the path to its end (simulate knows it)
+    fleet = [json.loads(m.data) for ch, m in iter_records(exp2_run / "fleet.mcap", Recording()) if ch.topic == sc.FLEET_STATE]
+    s_m = [d["target_s_m"] for d in fleet]
+    assert s_m[0] == pytest.approx(0.0, abs=0.2) and s_m[-1] == pytest.approx(69.46, abs=0.1)
+    assert all(a <= b + 1e-9 for a, b in zip(s_m, s_m[1:]))
+    assert fleet[-1]["lambda2"] == pytest.approx(4.0)  # full information: the complete graph of 4
+
+
+def test_export_rebuilds_the_recording_of_an_older_run(exp2_run: Path, tmp_path: Path) -> None:
+    old = tmp_path / "old"
+    old.mkdir()
+    for name in ("summary.json", "telemetry.csv"):
+        shutil.copy(exp2_run / name, old / name)  # a run folder from before fleet.mcap existed
+    r = fleetctl("export", str(old), "--mcap")
+    assert r.returncode == 0, r.stderr
+    assert (old / "fleet.mcap").exists() and (old / "report.html").exists()
+    assert_fixes_match_telemetry(old, tol_m=0.002)
+    bad = fleetctl("export", str(tmp_path / "nowhere"), "--mcap")
+    assert bad.returncode == 2 and bad.stderr.count("\n") == 1 and "not a folder" in bad.stderr
+    (old / "summary.json").write_text(json.dumps({"mission_file": "missing.yaml"}))
+    bad = fleetctl("export", str(old), "--mcap")
+    assert bad.returncode == 2 and "summary.json: mission_file: missing.yaml not found" in bad.stderr
+
+
+WRITER = r"""
+import sys, time, dataclasses
+from pathlib import Path
+import numpy as np
+from missionfile import load_mission
+from fleetctl.sim.batch import path_for
+from fleetctl.record.mcap_writer import FleetRecorder
+m = load_mission(sys.argv[1])
+rec = FleetRecorder(Path(sys.argv[2]), m, path_for(m), epoch_wall_s=1.7e9)
+n = m.count
+for k in range(100000):
+    t = 0.1 * k
+    x = np.arange(n, dtype=float) * 8.0
+    y = np.full(n, 0.5 * t)
+    rec.boats(t, x, y, np.full(n, 0.5), np.full(n, 1.5), np.full(n, 0.5), np.full(n, 1.5), 0.5 * t)
+    print(f"{t:.1f}", flush=True)
+    time.sleep(0.02)
+"""
+
+
+def test_a_writer_killed_with_sigkill_leaves_a_readable_file_up_to_its_last_chunk(tmp_path: Path) -> None:
+    p = subprocess.Popen([PYTHON, "-c", WRITER, str(EXP2), str(tmp_path)], stdout=subprocess.PIPE, text=True, cwd=REPO, env=cli_env())
+    t_logged = 0.0
+    try:
+        end = time.time() + 30
+        while time.time() < end:  # ≈ 3 s of wall time: 3 flushes
+            line = p.stdout.readline()
+            if not line:
+                break
+            t_logged = float(line)
+            if t_logged >= 12.0:
+                break
+        p.send_signal(signal.SIGKILL)
+    finally:
+        p.kill()
+        p.wait(timeout=10)
+    assert t_logged >= 12.0
+    rec = Recording()
+    fix_t = [m.log_time / 1e9 - 1.7e9 for ch, m in iter_records(tmp_path / "fleet.mcap", rec) if ch.topic == "/boat/1/fix"]
+    assert not rec.complete  # no summary, cut inside a record
+    assert "usvfleet" in rec.metadata and rec.schemas and rec.channels
+    # the writer flushes a chunk at least every FLUSH_WALL_S = 1 s (≈ 4 s of fleet time here)
+    assert max(fix_t) >= t_logged - 6.0, (max(fix_t), t_logged)
+    assert fix_t == sorted(fix_t) and len(fix_t) == round(max(fix_t) / 0.1) + 1  # nothing lost before the cut
+    with pytest.raises(Exception):  # the summary-based reader refuses it: a stream read is how to get it back
+        with open(tmp_path / "fleet.mcap", "rb") as fh:
+            list(make_reader(fh).iter_messages())
+
+
+def test_the_local_fit_of_the_geodetic_conversion_matches_pymap3d() -> None:
+    geo = sc.LocalGeodetic(*HOME)
+    rng = np.random.default_rng(3)
+    for radius, tol in ((500.0, 1e-5), (2000.0, 1e-3), (5000.0, 1e-6)):  # beyond 2 km: pymap3d itself
+        x, y = rng.uniform(-radius, radius, (2, 400))
+        lat, lon = geo(x, y)
+        lat2, lon2, _ = pymap3d.ned2geodetic(x, y, np.zeros_like(x), *HOME)
+        n, e, _ = pymap3d.geodetic2ned(lat, lon, 0.0, lat2, lon2, 0.0)
+        assert np.hypot(n, e).max() < tol, radius
