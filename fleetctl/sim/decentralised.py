@@ -7,7 +7,8 @@ Per run and boat, exactly the agent's inputs:
   physics step within the guidance period (drawn per run and boat), and its setpoint is held
   until its next tick;
 - its **own position as GLOBAL_POSITION_INT** carries it: latitude and longitude in 1e-7 deg
-  (≈ 1.1 cm North, 0.8 cm East here), velocities in cm/s (:func:`global_position_int`);
+  (≈ 1.1 cm North, 0.8 cm East here), velocities in cm/s, through the emulator's and the
+  agent's pymap3d conversions (:func:`global_position_int`);
 - **who hears whom, per directed link and message**: every state a boat publishes (at its tick,
   at most ``network.state_rate_hz``) goes through the mission's link model,
   :meth:`comms.degradation.BatchLinkModel.send` (partitions at the send time, range from the
@@ -32,7 +33,6 @@ Arrays: runs B, boats n, in-flight slots D per link; link arrays are ``(B, recei
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
 from typing import Callable
 
 import numpy as np
@@ -42,40 +42,23 @@ from comms.degradation import BatchLinkModel, link_params
 from fleetctl.guidance.decision import Decision, View, decide
 from missionfile import Home, Mission
 
-GLOBAL_POSITION_INT_DEG = 1e-7  # lat/lon resolution of GLOBAL_POSITION_INT
-GLOBAL_POSITION_INT_MPS = 0.01  # vx, vy resolution (cm/s)
 _PHASE_KEY = 0x9A5E  # the per-run stream of tick phases
 
 Probe = Callable[[int, np.ndarray, np.ndarray, View, np.ndarray, Decision], None]
 
 
-@dataclass(frozen=True)
-class GeoGrid:
-    """GLOBAL_POSITION_INT's 1e-7 deg grid in the mission's local frame around ``home``.
-
-    Within a few km of home the local NED ↔ geodetic map is affine to far below the 1 cm grid
-    (pymap3d's own conversion, linearised at home: tests/test_batch_decentralised.py checks it
-    against pymap3d's round trip)."""
-
-    lat0_e7: float  # home latitude in 1e-7 deg
-    lon0_e7: float
-    e7_per_m_north: float  # 1e-7 deg per metre North
-    e7_per_m_east: float
-
-    @classmethod
-    def at(cls, home: Home) -> "GeoGrid":
-        lat_n, _, _ = pymap3d.ned2geodetic(1.0, 0.0, 0.0, home.lat, home.lon, home.alt_m)
-        _, lon_e, _ = pymap3d.ned2geodetic(0.0, 1.0, 0.0, home.lat, home.lon, home.alt_m)
-        return cls(home.lat * 1e7, home.lon * 1e7, float(lat_n - home.lat) * 1e7, float(lon_e - home.lon) * 1e7)
-
-
-def global_position_int(grid: GeoGrid, position_m: np.ndarray, velocity_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def global_position_int(home: Home, position_m: np.ndarray, velocity_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """What an agent reads of positions ``(..., 2)`` and velocities ``(..., 2)`` sent as
-    GLOBAL_POSITION_INT: lat/lon rounded to 1e-7 deg, vx/vy to cm/s, back in the local frame."""
-    lat = np.round(grid.lat0_e7 + position_m[..., 0] * grid.e7_per_m_north)
-    lon = np.round(grid.lon0_e7 + position_m[..., 1] * grid.e7_per_m_east)
-    pos = np.stack([(lat - grid.lat0_e7) / grid.e7_per_m_north, (lon - grid.lon0_e7) / grid.e7_per_m_east], axis=-1)
-    return pos, np.round(velocity_mps * 100.0) / 100.0
+    GLOBAL_POSITION_INT, by the emulator's and the agent's own conversions: pymap3d's
+    ned2geodetic, lat/lon rounded to 1e-7 deg (≈ 1.1 cm North, 0.8 cm East here), geodetic2ned
+    at the home's altitude; vx/vy rounded to cm/s. (An affine map of the 1e-7 deg grid would be
+    cheaper, but 100 m from home its rounding already differs from pymap3d's for 2–5 % of
+    positions.)"""
+    lat, lon, _alt = pymap3d.ned2geodetic(position_m[..., 0], position_m[..., 1], 0.0, home.lat, home.lon, home.alt_m)
+    lat_q = np.round(np.asarray(lat) * 1e7) * 1e-7  # the agent: msg.lat * 1e-7
+    lon_q = np.round(np.asarray(lon) * 1e7) * 1e-7
+    n, e, _ = pymap3d.geodetic2ned(lat_q, lon_q, home.alt_m, home.lat, home.lon, home.alt_m)
+    return np.stack([np.asarray(n, float), np.asarray(e, float)], axis=-1), np.round(velocity_mps * 100.0) / 100.0
 
 
 def tick_phases(run_seeds: np.ndarray, n: int, steps_per_tick: int) -> np.ndarray:
@@ -108,7 +91,6 @@ class OwnViews:
         self.steps_per_tick = max(1, round(1.0 / (gd.rate_hz * dt_s)))
         self.period_s = self.steps_per_tick * dt_s
         self.publish_every_s = 1.0 / net.state_rate_hz
-        self.grid = GeoGrid.at(mission.home)
         phase = tick_phases(run_seeds, n, self.steps_per_tick)
         self.ticking = [np.nonzero(phase == r) for r in range(self.steps_per_tick)]  # (run, boat) per residue
         self.model = BatchLinkModel(net, n, seed=net.seed if net.seed is not None else mission.seed, batch_shape=(B,))
@@ -148,7 +130,7 @@ class OwnViews:
     def start(self, positions_m: np.ndarray, velocities_mps: np.ndarray) -> None:
         """Every boat's state at rest, published once a period before the start (not flying)."""
         rb, ri = np.nonzero(np.ones((self.B, self.n), bool))
-        pos, vel = global_position_int(self.grid, positions_m[rb, ri], velocities_mps[rb, ri])
+        pos, vel = global_position_int(self.m.home, positions_m[rb, ri], velocities_mps[rb, ri])
         self._publish(-self.period_s, rb, ri, pos, vel, np.zeros(len(rb)), np.zeros(len(rb)), guided=False)
 
     def tick(self, k: int, positions_m: np.ndarray, velocities_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray, Decision] | None:
@@ -160,7 +142,7 @@ class OwnViews:
         t = k * self.dt
         if not self.zero_delay:
             self._receive(t, rb, ri)
-        pos, vel = global_position_int(self.grid, positions_m[rb, ri], velocities_mps[rb, ri])
+        pos, vel = global_position_int(self.m.home, positions_m[rb, ri], velocities_mps[rb, ri])
         own_s = self.s[rb, ri]
         age = t - self.l_t[rb, ri]  # (M, n): the boat's own slot was never delivered (-inf: not heard)
         view = View(
