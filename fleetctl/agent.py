@@ -36,7 +36,7 @@ from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_PATH_DONE
 from fleetctl.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
-from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, telemetry_key
+from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_key
 from fleetctl.keys import mission_fleet_key
 from fleetctl.guidance.decision import View, decide
 from fleetctl.sim.batch import path_for
@@ -67,6 +67,12 @@ class AgentConfig:
     signing_key: bytes | None = None  # MAVLink 2 signing with the autopilot (docs/security.md)
     fleet_key: bytes | None = None  # MAC on fleet states (comms.auth); None: unauthenticated
     degrade: bool = True  # apply the mission's network model on receipt (off on real radios)
+    exit_without_supervisor: bool = False  # launched by a supervisor: after the dead-man's HOLD, exit too
+
+
+# wall: a supervisor never heard at all (an agent started before it, or it died while the agent
+# was starting) is waited for this long before the dead-man acts, as long as the fleet's start
+NEVER_SEEN_GRACE_WALL_S = 30.0
 
 
 def own_view(
@@ -122,6 +128,12 @@ class Agent:
         self._cmd_sub: Any = None
         self._ack_pub: Any = None
         self._tel_pub: Any = None
+        # the dead-man (docs/agent.md): the supervisor's liveliness token, seen or not
+        self._sup_sub: Any = None
+        self._supervisor_present = False
+        self._supervisor_seen_wall: float | None = None
+        self._started_wall = time.time()
+        self.failsafe_done = False
 
     # ------------------------------------------------------------------ set-up / tear-down
     def open(self) -> None:
@@ -138,9 +150,55 @@ class Agent:
         self._ack_pub = session.declare_publisher(ack_key(cfg.fleet, cfg.boat))
         if self.report_sink is None:  # else the process sends its boats' telemetry together
             self._tel_pub = session.declare_publisher(telemetry_key(cfg.fleet, cfg.boat))
+        self._sup_sub = session.liveliness().declare_subscriber(supervisor_key(cfg.fleet), self._on_supervisor, history=True)
+
+    def _on_supervisor(self, sample: zenoh.Sample) -> None:
+        self._supervisor_present = sample.kind == zenoh.SampleKind.PUT
+        if self._supervisor_present:
+            self._supervisor_seen_wall = time.time()
+
+    def dead_man(self, wall_s: float) -> None:
+        """No supervisor for ``failsafe.supervisor_timeout_s`` (emulated): HOLD, and disarm if the
+        mission says so; then, for an agent its supervisor launched, stop. A supervisor that comes
+        back finds the boat holding: only its own arm and go fly it again."""
+        if self._supervisor_present:
+            self._supervisor_seen_wall = wall_s
+            self.failsafe_done = False
+            return
+        if self.failsafe_done:
+            return
+        seen = self._supervisor_seen_wall
+        wait_s = self.mission.failsafe.supervisor_timeout_s / self.cfg.speedup
+        if seen is None:
+            seen, wait_s = self._started_wall, max(wait_s, NEVER_SEEN_GRACE_WALL_S)
+        if wall_s - seen < wait_s:
+            return
+        self.failsafe_done = True
+        self.log.append(f"{self.clock.now_s():.2f} supervisor lost for {(wall_s - seen) * self.cfg.speedup:.1f} s: failsafe")
+        self.failsafe("supervisor lost")
+        if self.cfg.exit_without_supervisor:
+            self._stop.set()
+
+    def failsafe(self, why: str) -> None:
+        """Leave the boat safe: HOLD (setpoints stop), and disarmed if ``failsafe.disarm``. Only
+        a boat this agent may be steering and whose autopilot it hears; bounded (ACK retries)."""
+        # what the agent did last decides (the autopilot's heartbeat may not show its HOLD yet)
+        steering = self.phase in ("armed", "flying") or (self.phase not in ("holding", "disarmed") and self.ap.armed and self.ap.mode == MODE_GUIDED)
+        if not self.autopilot_ok() or not steering:
+            return
+        self.phase, self.speed_ref = "holding", 0.0
+        try:
+            self.ap.set_mode(MODE_HOLD)
+            self.log.append(f"{self.clock.now_s():.2f} {why}: HOLD")
+            if self.mission.failsafe.disarm:
+                self.ap.arm(False)
+                self.phase = "disarmed"
+                self.log.append(f"{self.clock.now_s():.2f} {why}: disarmed")
+        except CommandFailed as exc:
+            self.log.append(f"{self.clock.now_s():.2f} {why}: {exc}")
 
     def close(self) -> None:
-        for ent in (self._cmd_sub, self._ack_pub, self._tel_pub):
+        for ent in (self._sup_sub, self._cmd_sub, self._ack_pub, self._tel_pub):
             if ent is not None:
                 try:
                     ent.undeclare()
@@ -181,6 +239,7 @@ class Agent:
             self.log.append(f"{ev.t_s:.2f} {ev.kind} {ev.vehicle_id}")
         while not self._commands.empty() and not self._stop.is_set():
             self._handle(self._commands.get_nowait())
+        self.dead_man(time.time())
         now = self.clock.now_s()
         ok = self.autopilot_ok()
         if self.phase == "connecting" and ok:
@@ -359,6 +418,7 @@ def run_agent(cfg: AgentConfig, stats_file: FsPath | None = None) -> int:
         print(f"AGENT {cfg.boat} READY", flush=True)
         agent.run()
     finally:
+        agent.failsafe("agent stopping")  # never leave a boat steering towards the last setpoint
         if stats_file is not None and agent.link is not None:
             write_agent_stats(agent, stats_file)
         agent.close()

@@ -182,6 +182,8 @@ def run_agents(cfgs: Sequence["AgentConfig"], stats_files: Sequence[FsPath | Non
             group.close()
         if shared is not None:
             shared.close()
+        for a in agents:
+            a.failsafe("agent stopping")  # never leave a boat steering towards the last setpoint
         for a, f in zip(agents, stats_files):
             if f is not None and a.link is not None:
                 write_agent_stats(a, f)

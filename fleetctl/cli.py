@@ -312,6 +312,40 @@ def cmd_keys(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_stop(args: argparse.Namespace) -> int:
+    """`fleetctl stop RUN_DIR`: the processes of fleet.json still running, stopped (fleetctl/processes.py)."""
+    from fleetctl.processes import stop_fleet
+
+    run = FsPath(args.run)
+    try:
+        left = stop_fleet(run)
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise BadInput(f"{run}: no readable fleet.json ({exc})") from None
+    if left:
+        raise RunFailed(f"still running: {', '.join(f'{e.role} pid {e.pid}' for e in left)}")
+    return EXIT_OK
+
+
+def cmd_report(args: argparse.Namespace) -> int:
+    """`fleetctl report RUN_DIR`: summary.json and friends rebuilt from telemetry.jsonl / events.jsonl."""
+    from fleetctl.mission import rebuild_run_folder
+
+    run = FsPath(args.run)
+    if not (run / "telemetry.jsonl").exists():
+        raise BadInput(f"{run}: no telemetry.jsonl: not a mission's run folder")
+    try:
+        outcome = rebuild_run_folder(run)
+    except (ValueError, KeyError, TypeError) as exc:  # ConfigError (a ValueError) goes up as itself
+        if isinstance(exc, ConfigError):
+            raise
+        raise BadInput(f"{run}: cannot rebuild from its files: {exc}") from None
+    s = outcome.summary
+    print(f"{run}: rebuilt from disk: {s['samples_on_disk']} telemetry samples, progress {_fmt(s['path_progress'])}, "
+          f"collisions {s['collisions']}{' (partial)' if s['partial'] else ''}")
+    print(f"report: {run}/summary.json, {run}/telemetry.csv")
+    return EXIT_OK
+
+
 def cmd_agent(args: argparse.Namespace) -> int:
     from fleetctl.agent import run_agent
 
@@ -365,6 +399,7 @@ def agent_config(args: argparse.Namespace):
         listen=tuple(args.zenoh_listen), connect=tuple(args.zenoh_connect), zenoh_mode=args.zenoh_mode,
         zenoh_overrides=args.zenoh_config, epoch_wall_s=args.epoch if args.epoch is not None else 0.0,
         speedup=args.speedup, signing_key=key, fleet_key=fleet_key, degrade=not args.no_degrade,
+        exit_without_supervisor=args.exit_without_supervisor,
     )
     return cfg
 
@@ -418,6 +453,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--fleet-key-file", metavar="PATH", help="fleet state key (default: the mission's security.fleet_key_file)")
     a.add_argument("--stats-file", metavar="PATH", help="write link statistics here at exit")
     a.add_argument("--no-degrade", action="store_true", help="do not apply the mission's network model (real radios)")
+    a.add_argument("--exit-without-supervisor", action="store_true",
+                   help="after the dead-man's HOLD (failsafe.supervisor_timeout_s without the supervisor), exit (as launched by `fleetctl mission`)")
     a.set_defaults(func=cmd_agent)
 
     k = sub.add_parser("keys", help="generate key files (mode 0600): the fleet state key, or per-boat MAVLink signing keys")
@@ -432,6 +469,14 @@ def build_parser() -> argparse.ArgumentParser:
     x.add_argument("--mcap", action="store_true", help="write RUN_DIR/fleet.mcap (Foxglove, docs/visualisation.md)")
     x.add_argument("--mission", metavar="FILE", help="the mission file (default: summary.json's mission_file)")
     x.set_defaults(func=cmd_export)
+
+    st = sub.add_parser("stop", help="stop what is left of a fleet (its supervisor gone): every process named in RUN_DIR/fleet.json")
+    st.add_argument("run", metavar="RUN_DIR", help="the mission's run folder")
+    st.set_defaults(func=cmd_stop)
+
+    rp = sub.add_parser("report", help="rebuild summary.json, telemetry.csv and the plots of a mission from what is on disk")
+    rp.add_argument("run", metavar="RUN_DIR", help="the mission's run folder (telemetry.jsonl, events.jsonl, fleet.json)")
+    rp.set_defaults(func=cmd_report)
 
     c = sub.add_parser("check-path", help="path length, curvature and the fleet's curvature limit")
     c.add_argument("mission", help="mission YAML file")

@@ -6,6 +6,8 @@ agent (SPEC.md). The supervisor commands agents and listens to them on these key
 - ``usvfleet/<fleet>/cmd/<id>`` — supervisor → agent: ``{"seq", "verb", ...}``; verbs
   ``arm`` (GUIDED + arm, ACKs checked), ``go`` (start guidance; carries ``t0_s``, the fleet
   clock's mission start), ``hold`` (HOLD, setpoints stop), ``disarm``, ``quit``;
+- ``usvfleet/<fleet>/supervisor/alive`` — the supervisor's liveliness token, held while it
+  runs: an agent that has not seen it for ``failsafe.supervisor_timeout_s`` puts its boat in HOLD;
 - ``usvfleet/<fleet>/ack/<id>`` — agent → supervisor: ``{"seq", "verb", "ok", "detail"}``;
 - ``usvfleet/<fleet>/telemetry/<id>`` — agent → supervisor, at the guidance rate: what the agent
   sees and commands (:class:`Telemetry`), the source of the run folder's recordings;
@@ -35,6 +37,11 @@ PHASES = ("connecting", "ready", "arming", "armed", "flying", "holding", "disarm
 
 def cmd_key(fleet: str, vehicle_id: int | str) -> str:
     return f"{KEY_ROOT}/{fleet}/cmd/{vehicle_id}"
+
+
+def supervisor_key(fleet: str) -> str:
+    """The supervisor's liveliness token: agents that lose it go to HOLD (docs/agent.md, "Dead-man")."""
+    return f"{KEY_ROOT}/{fleet}/supervisor/alive"
 
 
 def ack_key(fleet: str, vehicle_id: int | str) -> str:

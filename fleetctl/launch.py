@@ -113,7 +113,7 @@ def start_emulator_group(sup: "Supervisor", emus: Sequence["BoatProcs"]) -> None
         return
     py = sys.executable
     cmd = group_command([sup._emulator_cmd(b, sup.start_pose[b.vid]) for b in emus], [py, "-m", "vehicle_sim"], [py, "-m", "vehicle_sim.multi"])
-    p = sup._spawn(cmd, emulator_log(emus))
+    p = sup._spawn(cmd, emulator_log(emus), "vehicle-sim", tuple(b.vid for b in emus))
     for b in emus:
         b.emulator, b.emulator_starts = p, b.emulator_starts + 1
     emus[0].history.append((_name("vehicle-sim", emus), p.pid))
@@ -130,7 +130,8 @@ def launch_agent_groups(sup: "Supervisor") -> None:
     for group in groups_of(sorted(sup.boats), sup.boats_per_process):
         boats = [sup.boats[v] for v in group]
         head = [py, "-m", "fleetctl", "agent"]
-        p = sup._spawn(group_command([sup._agent_cmd(b) for b in boats], head, head), f"agents_{boats[0].vid}-{boats[-1].vid}.log")
+        p = sup._spawn(group_command([sup._agent_cmd(b) for b in boats], head, head), f"agents_{boats[0].vid}-{boats[-1].vid}.log",
+                       "agent", tuple(b.vid for b in boats))
         for b in boats:
             b.agent, b.agent_starts = p, b.agent_starts + 1
         boats[0].history.append((_name("agent", boats), p.pid))

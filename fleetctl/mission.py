@@ -29,8 +29,10 @@ from comms.link import EmulatedClock
 from comms.mavlink import free_udp_port
 from comms.zenoh_config import fleet_config, free_tcp_port
 from fleetctl.fleet_protocol import (
-    Ack, Command, Telemetry, ack_key, cmd_key, group_range, key_id, telemetry_group_key, telemetry_key,
+    Ack, Command, Telemetry, ack_key, cmd_key, group_range, key_id, supervisor_key, telemetry_group_key, telemetry_key,
 )
+from fleetctl.processes import ProcessEntry, start_ticks, write_json_atomic
+from fleetctl.run_log import RunLog
 from fleetctl.guidance.swarm import algebraic_connectivity, pair_distances
 from fleetctl.launch import (
     Layout, emulator_groups, emulator_log, launch_agent_groups, resolve_topology, share_group_endpoints, start_emulator_group,
@@ -84,6 +86,7 @@ class Recorder:
     acks: dict[tuple[int, int], Ack] = field(default_factory=dict)
     link_stats: dict[int, dict] = field(default_factory=dict)
     invalid: int = 0
+    run_log: RunLog | None = None  # every accepted sample on disk as it arrives (fleetctl/run_log.py)
     sink: Callable[[Telemetry], None] | None = None  # each item, as it arrives (fleet.mcap, --live)
 
     def on_telemetry(self, sample: zenoh.Sample) -> None:
@@ -119,6 +122,8 @@ class Recorder:
             self.latest_wall[vid] = wall_s
             if t.link:
                 self.link_stats[vid] = t.link
+        if self.run_log is not None:
+            self.run_log.telemetry(t)
         if self.sink is not None:
             self.sink(t)
 
@@ -179,6 +184,9 @@ class Supervisor:
         self._entities: list[Any] = []
         self.lost: set[int] = set()
         self.t_end_s: float | None = None  # mission time the flight ended (end, interruption)
+        self.runlog: RunLog | None = None  # telemetry and events on disk as they arrive (run_mission)
+        self.processes: list[ProcessEntry] = []  # every process started, in fleet.json
+        self.error: MissionError | None = None  # why the flight stopped early, first of the failures
         pos, head = initial_poses(mission, np.array([mission.seed]))
         self.start_pose = {i + 1: (float(pos[0, i, 0]), float(pos[0, i, 1]), math.degrees(head[0, i])) for i in range(mission.count)}
 
@@ -189,6 +197,8 @@ class Supervisor:
     def event(self, kind: str, boat: int | None = None, detail: str = "") -> None:
         t = round(self.mission_time(), 2) if self.t0_s is not None else None
         self.events.append({"t_s": t, "kind": kind, "boat": boat, "detail": detail})
+        if self.runlog is not None:
+            self.runlog.event({**self.events[-1], "t0_s": self.t0_s})
         self.views.event(t, kind, boat, detail)
         self.log(f"[{'' if t is None else f'{t:7.1f} s'}] {kind}{'' if boat is None else f' boat {boat}'}{': ' + detail if detail else ''}")
 
@@ -219,24 +229,29 @@ class Supervisor:
             *(["--zenoh-mode", "client"] if self.topology == "router" else ["--zenoh-listen", b.zenoh_listen]),
             "--zenoh-connect", self.zenoh_listen,
             "--stats-file", str(self.out / f"agent_{b.vid}.stats.json"),
+            "--exit-without-supervisor",  # the dead-man: HOLD, then exit, if this supervisor dies
         ]
         for o in others:
             cmd += ["--zenoh-connect", o]
         return cmd + self.keys.signing_args(b.vid)
 
-    def _spawn(self, cmd: list[str], logname: str) -> subprocess.Popen:
-        logf = (self.out / "logs").joinpath(logname).open("ab")
-        # own session: a Ctrl-C in the terminal reaches the supervisor only, which then puts
-        # every boat in HOLD before ending the processes in order
-        return subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+    def _spawn(self, cmd: list[str], logname: str, role: str = "", boats: tuple[int, ...] = ()) -> subprocess.Popen:
+        with (self.out / "logs").joinpath(logname).open("ab") as logf:
+            # own session: a Ctrl-C in the terminal reaches the supervisor only, which then puts
+            # every boat in HOLD before ending the processes in order
+            p = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+        # in fleet.json at once: a later `fleetctl stop` finds it even if this supervisor dies now
+        self.processes.append(ProcessEntry(p.pid, start_ticks(p.pid) or 0, role, boats))
+        self.write_fleet_file()
+        return p
 
     def start_emulator(self, b: BoatProcs, start: tuple[float, float, float]) -> None:
-        b.emulator = self._spawn(self._emulator_cmd(b, start), f"vehicle_{b.vid}.log")
+        b.emulator = self._spawn(self._emulator_cmd(b, start), f"vehicle_{b.vid}.log", "vehicle-sim", (b.vid,))
         b.emulator_starts += 1
         b.history.append((f"vehicle-sim {b.vid}", b.emulator.pid))
 
     def start_agent(self, b: BoatProcs) -> None:
-        b.agent = self._spawn(self._agent_cmd(b), f"agent_{b.vid}.log")
+        b.agent = self._spawn(self._agent_cmd(b), f"agent_{b.vid}.log", "agent", (b.vid,))
         b.agent_starts += 1
         b.history.append((f"agent {b.vid}", b.agent.pid))
 
@@ -309,12 +324,17 @@ class Supervisor:
         """``fleet.json`` in the run folder at launch: how a tool joins this fleet while it flies
         (fleet name, Zenoh endpoints, clock, each boat's MAVLink endpoint). No keys: those stay
         in their files."""
+        me = os.getpid()
         doc = {
             "fleet": self.fleet, "zenoh_endpoints": [self.zenoh_listen] + [b.zenoh_listen for b in self.boats.values()],
             "epoch_wall_s": self.clock.epoch_wall_s, "speedup": self.speedup,
             "mavlink": {str(b.vid): b.mavlink for b in self.boats.values()},
+            "mission_file": str(FsPath(self.mission.source).resolve()),
+            # every process (pid, start time, role, boats): `fleetctl stop RUN_DIR` (fleetctl/processes.py)
+            "supervisor": ProcessEntry(me, start_ticks(me) or 0, "supervisor").to_dict(),
+            "processes": [e.to_dict() for e in self.processes],
         }
-        (self.out / "fleet.json").write_text(json.dumps(doc, indent=1))
+        write_json_atomic(self.out / "fleet.json", doc)
 
     def kill(self, proc: subprocess.Popen | None, sig: int = signal.SIGKILL) -> None:
         if proc is not None and proc.poll() is None:
@@ -349,6 +369,9 @@ class Supervisor:
         cfg = fleet_config(listen=[self.zenoh_listen], connect=list(self.zenoh_connect), mode=mode, lease_s=self.mission.network.lease_s)
         self._session = zenoh.open(cfg)
         s = self._session
+        # the agents' dead-man watches this token (docs/agent.md): it goes when this process does,
+        # however it ends (the TCP links close, or Zenoh's lease runs out)
+        self._entities.append(s.liveliness().declare_token(supervisor_key(self.fleet)))
         self._entities.append(s.declare_subscriber(telemetry_key(self.fleet, "*"), self.recorder.on_telemetry))
         self._entities.append(s.declare_subscriber(telemetry_group_key(self.fleet, "*"), self.recorder.on_telemetry_group))
         self._entities.append(s.declare_subscriber(ack_key(self.fleet, "*"), self.recorder.on_ack))
@@ -503,6 +526,8 @@ class Supervisor:
     def _fly(self, progress: Callable[[dict[str, Any]], None] | None) -> None:
         faults = sorted(self.mission.faults, key=lambda f: f.at_s)
         while not self._stop.is_set():
+            if self.runlog is not None and self.runlog.error is not None:
+                raise MissionError(f"recording failed, every boat put in HOLD: {_os_error(self.runlog.error)}")
             t = self.mission_time()
             while faults and faults[0].at_s <= t:
                 self.apply_fault(faults.pop(0))
@@ -591,6 +616,15 @@ def summarise_network(rec: Recorder, agent_stats: dict[int, dict]) -> dict[str, 
     return s
 
 
+def _os_error(exc: OSError) -> str:
+    """One line for a failed write: the file, the reason, and 'disk full' when it is that."""
+    import errno
+
+    where = f"{FsPath(exc.filename).name}: " if getattr(exc, "filename", None) else ""
+    full = " (disk full)" if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT) else ""
+    return f"{where}{exc.strerror or exc}{full}"
+
+
 @dataclass(frozen=True)
 class MissionOutcome:
     summary: dict[str, Any]
@@ -598,7 +632,7 @@ class MissionOutcome:
     out: FsPath
 
 
-def write_run_folder(sup: Supervisor, wall_s: float, command: str) -> MissionOutcome:
+def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields: dict[str, Any] | None = None) -> MissionOutcome:
     m, out = sup.mission, sup.out
     t_end = sup.t_end_s if sup.t_end_s is not None else (sup.mission_time() if sup.t0_s is not None else 0.0)
     r = resample(sup.recorder, m.count, sup.t0_s if sup.t0_s is not None else 0.0, t_end)
@@ -641,14 +675,27 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str) -> MissionOut
     lambda2 = algebraic_connectivity(r["heard"]) if m.count > 1 else np.zeros(len(r["t_s"]))
     title = f"{m.name} (mission, ×{sup.speedup:g})"
     ids = list(range(1, m.count + 1))
-    write_telemetry(out, r["t_s"], pos, speed, r["heading_rad"], r["speed_ref_mps"], r["heading_ref_rad"], ids)
-    if ok_rows.any():
-        plot_trajectory(out, pos[ok_rows], sup.path, title, ids)
-        plot_profiles(out, r["t_s"][ok_rows], speed[ok_rows], r["heading_rad"][ok_rows], r["speed_ref_mps"][ok_rows], r["heading_ref_rad"][ok_rows], title, ids)
-        heard_frac = r["heard"].sum(axis=2) / max(m.count - 1, 1)
-        plot_network(out, r["t_s"][ok_rows], np.where(flying, heard_frac, np.nan)[ok_rows], lambda2[ok_rows], title, ids)
+    write_errors: list[str] = []
+    try:
+        write_telemetry(out, r["t_s"], pos, speed, r["heading_rad"], r["speed_ref_mps"], r["heading_ref_rad"], ids)
+        if ok_rows.any():
+            plot_trajectory(out, pos[ok_rows], sup.path, title, ids)
+            plot_profiles(out, r["t_s"][ok_rows], speed[ok_rows], r["heading_rad"][ok_rows], r["speed_ref_mps"][ok_rows], r["heading_ref_rad"][ok_rows], title, ids)
+            heard_frac = r["heard"].sum(axis=2) / max(m.count - 1, 1)
+            plot_network(out, r["t_s"][ok_rows], np.where(flying, heard_frac, np.nan)[ok_rows], lambda2[ok_rows], title, ids)
+    except OSError as exc:
+        # disk full or folder gone: no half-written figure is left behind (telemetry.csv is atomic)
+        if getattr(exc, "filename", None) and str(exc.filename).endswith(".png"):
+            FsPath(exc.filename).unlink(missing_ok=True)
+        for png in ("trajectory.png", "profiles.png", "network.png"):
+            p = out / png
+            if p.exists() and p.stat().st_size == 0:
+                p.unlink()
+        write_errors.append(f"cannot write the run folder: {_os_error(exc)}")
     lost_at_end = sorted(sup.lost)
-    fails = [] if sup.partial else failures_of(figures, m.path.kind)
+    # the reason the flight stopped first (a boat never ready, the recording failed...), then the figures'
+    error = getattr(sup, "error", None)
+    fails = ([str(error)] if error is not None else []) + ([] if sup.partial else failures_of(figures, m.path.kind))
     for vid in lost_at_end:
         fails.append(f"boat {vid} lost: not in the fleet at the end")
     tlogs = sorted(p.name for p in out.glob("*.tlog"))
@@ -668,7 +715,9 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str) -> MissionOut
         "zenoh_endpoint": sup.zenoh_listen,
         "processes": [{"name": name, "pid": pid} for b in sup.boats.values() for name, pid in b.history],
         "security": security_summary(out, m, sup.boats),
+        **(extra_fields or {}),
     }
+    fails.extend(write_errors)
     write_summary(out, figures, m, command=command, wall_time_s=wall_s, extra=extra)
     return MissionOutcome(summary={**figures, **extra}, failures=fails, out=out)
 
@@ -693,6 +742,13 @@ def run_mission(
     out.mkdir(parents=True, exist_ok=True)
     sup = Supervisor(mission, out, speedup=speedup, gcs=gcs, launch=launch, zenoh_connect=zenoh_connect, log=log, layout=layout, fleet=layout.fleet, live=live)
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    try:
+        # the mission as flown, for `fleetctl report RUN_DIR` (key paths only: keys stay in their files)
+        (out / "mission.yaml").write_text(FsPath(mission.source).read_text(encoding="utf-8"), encoding="utf-8")
+    except OSError:
+        pass  # a mission from memory, or the disk: the run log below will say
+    sup.runlog = RunLog(out)
+    sup.recorder.run_log = sup.runlog
 
     def _interrupt(*_: object) -> None:
         sup.partial = True
@@ -700,6 +756,9 @@ def run_mission(
 
     for sig in previous:
         signal.signal(sig, _interrupt)
+    # a file-size limit (ulimit -f) must fail our writes with EFBIG, not kill us mid-flight with
+    # the boats still steering; subprocess restores the default for the children (restore_signals)
+    previous_xfsz = signal.signal(signal.SIGXFSZ, signal.SIG_IGN)
     error: MissionError | None = None
     try:
         sup.open_session()
@@ -720,6 +779,11 @@ def run_mission(
                 sup.keys.close()  # a run's own keys die with it
                 if forced:
                     sup.event("killed", detail=f"did not exit on SIGTERM: {', '.join(forced)}")
+                sup.recorder.run_log = None
+                sup.runlog.close()
+                if sup.runlog.error is not None and error is None:
+                    error = MissionError(f"recording failed: {_os_error(sup.runlog.error)}")
+                sup.error = error
                 sup.views.close()
                 outcome = write_run_folder(sup, time.perf_counter() - t_wall, command)
                 from fleetctl.record.html_report import write_report_html
@@ -730,6 +794,49 @@ def run_mission(
                 sup.close_session()
                 for sig, h in previous.items():
                     signal.signal(sig, h)
-    if error is not None:
-        outcome.failures.insert(0, str(error))
+                signal.signal(signal.SIGXFSZ, previous_xfsz)
     return outcome
+
+
+# ------------------------------------------------------------------------------------------
+# `fleetctl report RUN_DIR`: the run folder again, from what is on disk
+# ------------------------------------------------------------------------------------------
+def rebuild_run_folder(out: FsPath, command: str = "report") -> MissionOutcome:
+    """summary.json, telemetry.csv and the plots of a mission rebuilt from its run log
+    (telemetry.jsonl, events.jsonl: fleetctl/run_log.py), fleet.json and its mission.yaml: what a
+    supervisor killed mid-flight never wrote. Without an ``end`` event the summary is partial."""
+    from types import SimpleNamespace
+
+    from fleetctl.processes import read_fleet_file
+    from fleetctl.run_log import read_events, read_telemetry
+    from missionfile import parse_mission
+    from missionfile.reader import load_yaml
+
+    fleet = read_fleet_file(out)
+    source = str(fleet.get("mission_file", out / "mission.yaml"))
+    mission = parse_mission(load_yaml((out / "mission.yaml").read_text(encoding="utf-8"), source), source)
+    events, samples = read_events(out), read_telemetry(out)
+    t0 = next((e["t0_s"] for e in events if isinstance(e.get("t0_s"), (int, float))), None)
+    if t0 is None:
+        t0 = min((t.t_s for t in samples), default=0.0)
+    rec = Recorder(mission.count)
+    for t in samples:
+        if 1 <= t.vehicle_id <= mission.count:
+            rec._record(t, 0.0)
+    ends = [e for e in events if e.get("kind") in ("end", "interrupted") and isinstance(e.get("t_s"), (int, float))]
+    t_end = ends[-1]["t_s"] if ends else max((t.t_s - t0 for t in samples), default=0.0)
+    lost: set[int] = set()
+    for e in events:  # the supervisor's own verdicts, replayed
+        if e.get("kind") == "lost":
+            lost.add(e.get("boat"))
+        elif e.get("kind") == "rejoined":
+            lost.discard(e.get("boat"))
+    history = [(f"{p.get('role')} {'-'.join(map(str, p.get('boats', [])))}".strip(), p.get("pid")) for p in fleet.get("processes", [])]
+    boats = {vid: SimpleNamespace(vid=vid, history=history if vid == 1 else []) for vid in range(1, mission.count + 1)}
+    replay = SimpleNamespace(
+        mission=mission, out=out, t_end_s=t_end, t0_s=t0, recorder=rec, boats=boats, path=path_for(mission), lost=lost,
+        partial=not any(e.get("kind") == "end" for e in events), events=[{k: v for k, v in e.items() if k != "t0_s"} for e in events],
+        speedup=fleet.get("speedup", 1.0), fleet=fleet.get("fleet"), zenoh_listen=(fleet.get("zenoh_endpoints") or [None])[0],
+        mission_time=lambda: t_end,
+    )
+    return write_run_folder(replay, 0.0, command, {"rebuilt_from_disk": True, "samples_on_disk": len(samples)})  # type: ignore[arg-type]

@@ -76,8 +76,12 @@ def write_summary(out: FsPath, figures: dict[str, Any], mission: Mission, *, com
     }
     path = out / "summary.json"
     tmp = path.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(_jsonable(doc), indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
-    os.replace(tmp, path)  # never a half-written summary
+    try:
+        tmp.write_text(json.dumps(_jsonable(doc), indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
+        os.replace(tmp, path)  # never a half-written summary
+    except BaseException:
+        tmp.unlink(missing_ok=True)  # nor a .tmp left behind (disk full)
+        raise
     return path
 
 
@@ -98,6 +102,19 @@ def write_telemetry(
     T, n = speed_mps.shape
     ids = vehicle_ids or list(range(1, n + 1))
     path = out / "telemetry.csv"
+    tmp = path.with_suffix(".csv.tmp")
+    try:
+        _write_telemetry_rows(tmp, t_s, positions_m, speed_mps, heading_rad, speed_ref_mps, heading_ref_rad, ids)
+        os.replace(tmp, path)  # whole or not at all (disk full mid-write)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    return path
+
+
+def _write_telemetry_rows(path: FsPath, t_s: np.ndarray, positions_m: np.ndarray, speed_mps: np.ndarray, heading_rad: np.ndarray,
+                          speed_ref_mps: np.ndarray, heading_ref_rad: np.ndarray, ids: list[int]) -> None:
+    T, n = speed_mps.shape
     with path.open("w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(TELEMETRY_COLUMNS)
