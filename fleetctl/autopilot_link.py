@@ -85,6 +85,7 @@ class AutopilotLink:
         self.ekf_flags: int | None = None  # last EKF_STATUS_REPORT flags (None: none heard)
         self.datagrams = 0
         self.truncated = 0
+        self.positions_received = 0  # GLOBAL_POSITION_INT decoded
         self._acks: dict[int, int] = {}  # command → last result
         self._last_hb_sent = 0.0
         self.setpoints_sent = 0
@@ -123,6 +124,7 @@ class AutopilotLink:
             m = msg
             n, e, _ = pymap3d.geodetic2ned(m.lat * 1e-7, m.lon * 1e-7, self.home.alt_m, self.home.lat, self.home.lon, self.home.alt_m)  # type: ignore[attr-defined]
             hdg = math.radians(m.hdg / 100.0) if m.hdg != 65535 else math.atan2(m.vy, m.vx)  # type: ignore[attr-defined]
+            self.positions_received += 1
             self.own = OwnState(
                 x_m=float(n), y_m=float(e), vn_mps=m.vx / 100.0, ve_mps=m.vy / 100.0,  # type: ignore[attr-defined]
                 heading_rad=math.atan2(math.sin(hdg), math.cos(hdg)), time_boot_ms=int(m.time_boot_ms),  # type: ignore[attr-defined]
