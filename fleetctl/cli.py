@@ -149,6 +149,8 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
 
     if args.runs < 1:
         raise BadInput(f"--runs: must be >= 1, got {args.runs}")
+    if args.workers is not None and args.workers < 1:
+        raise BadInput(f"--workers: must be >= 1, got {args.workers}")
     if args.sigmas is None:
         sigmas = list(DEFAULT_SIGMAS)
     else:
@@ -174,7 +176,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
         TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True), transient=True,
     ) as bar:
         task = bar.add_task(f"{mission.name}: {total} runs", total=1.0)
-        table = run_table(mission, sigmas, args.runs, progress=lambda share: bar.update(task, completed=share))
+        table = run_table(mission, sigmas, args.runs, progress=lambda share: bar.update(task, completed=share), workers=args.workers)
     files = write_table(out, table, mission, command="montecarlo")
     print(f"{mission.name}: {total} runs ({len(sigmas)} sets x {args.runs}) in {time.perf_counter() - t0:.1f} s")
     for r in table.rows:
@@ -490,6 +492,7 @@ def build_parser() -> argparse.ArgumentParser:
     mc.add_argument("--noise-period", type=float, help="override disturbance.noise_period_s (sensitivity studies)")
     mc.add_argument("--out", help="output folder (default runs/<name>-<timestamp>/)")
     mc.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
+    mc.add_argument("--workers", type=int, help="processes (default: every local core; 1: no pool)")
     mc.set_defaults(func=cmd_montecarlo)
 
     sw = sub.add_parser("sweep", help="Monte Carlo over a grid of mission keys: N seeded runs per cell, every local core")
