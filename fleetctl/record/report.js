@@ -95,7 +95,7 @@
       ctx.globalAlpha = 0.6; ctx.strokeStyle = b.colour; ctx.lineWidth = 1; ctx.stroke(); ctx.globalAlpha = 1;
       const a = ((h === null ? 0 : h) * Math.PI) / 180; // from North towards East; screen: up is −y
       ctx.save(); ctx.translate(px, py); ctx.rotate(a);
-      ctx.beginPath(); ctx.moveTo(0, -1.6 * size); ctx.lineTo(0.8 * size, size); ctx.lineTo(-0.8 * size, size); ctx.closePath();
+      ctx.beginPath(); ctx.moveTo(0, -1.7 * size); ctx.lineTo(0.65 * size, size); ctx.lineTo(0, 0.45 * size); ctx.lineTo(-0.65 * size, size); ctx.closePath();
       ctx.fillStyle = b.colour; ctx.fill(); ctx.restore();
       if (n <= 16) { ctx.fillStyle = "#333"; ctx.font = "11px sans-serif"; ctx.fillText(String(b.id), px + size + 2, py - size); }
     });
@@ -233,6 +233,8 @@
 
   setup();
   render();
-  window.__report = { get frame() { return state.frame; }, get playing() { return state.playing; }, frames: T, boats: n, loadMs: performance.now() - t0 };
+  // for tests and benchmarks: where the animation is, and when the first frame was drawn (ms after navigation start)
+  window.__report = { get frame() { return state.frame; }, get playing() { return state.playing; }, frames: T, boats: n,
+    scriptMs: performance.now() - t0, readyAt: performance.now() };
   requestAnimationFrame(tick);
 })();

@@ -1,5 +1,5 @@
-"""The Monte Carlo folder: table.json, table.md (our rows beside the paper's Table I) and
-table.png (μc ± σc against σd, ours and the paper's)."""
+"""The Monte Carlo folder: table.json, table.md (our rows beside the paper's Table I),
+table.png (μc ± σc against σd, ours and the paper's) and index.html (both in one page)."""
 
 from __future__ import annotations
 
@@ -98,4 +98,20 @@ def write_table(out: FsPath, table: Table, mission: Mission, *, command: str) ->
     os.replace(tmp, js)  # never a half-written table
     md = out / "table.md"
     md.write_text(table_markdown(table, mission), encoding="utf-8")
-    return {"json": js, "md": md, "png": plot_table(out, table, mission)}
+    png = plot_table(out, table, mission)
+    return {"json": js, "md": md, "png": png, "html": write_table_page(out, table, mission, png)}
+
+
+def write_table_page(out: FsPath, table: Table, mission: Mission, png: FsPath) -> FsPath:
+    """index.html: our rows beside the paper's and the figure, one self-contained page."""
+    from fleetctl.record.html_report import write_index_html
+
+    columns = ["σd", "runs", "μc", "σc", "max", "share with collision", "mean min distance [m]", "paper μc", "paper σc"]
+    rows = []
+    for r in table.rows:
+        pr = paper_row(r.sigma_d)
+        rows.append([f"{r.sigma_d:g}", r.runs, r.mean_collisions, r.std_collisions, r.max_collisions, r.share_with_collision,
+                     r.mean_min_pair_distance_m, pr[0] if pr else None, pr[1] if pr else None])
+    notes = [table_markdown(table, mission).splitlines()[0],
+             f"{int(table.collisions.size)} runs in {table.wall_time_s:.1f} s; table.json holds every setting, table.md the same rows."]
+    return write_index_html(out, f"Table I — {mission.name}", columns, rows, [png], notes)
