@@ -103,7 +103,40 @@ def cmd_check_path(args: argparse.Namespace) -> int:
     print(f"formation radius L:   {feas.formation_radius_m:.2f} m ({mission.count} boats, d_eq {mission.swarm.d_eq_m:.2f} m)")
     print(f"fleet curvature limit: {feas.limit_per_m:.4f} 1/m")
     print(f"verdict:              {'feasible' if feas.feasible else 'INFEASIBLE'}")
-    return EXIT_OK if feas.feasible else EXIT_BAD_INPUT
+    safe = True
+    if not getattr(args, "path_only", False):
+        safe = _print_formation(mission)
+    return EXIT_OK if feas.feasible and safe else EXIT_BAD_INPUT
+
+
+def _print_formation(mission: Mission) -> bool:
+    """The formation-safety analysis (fleetctl.guidance.formation, docs/formation-safety.md),
+    printed; a linear limit cycle is then measured in a short batch of seeded runs. False when
+    the combination cannot be safe."""
+    from fleetctl.guidance.formation import check_formation
+    from fleetctl.sim.batch import simulate
+
+    c = check_formation(mission)
+    two_eta = 2 * mission.swarm.eta_m
+    print(f"swarm law:            {c.law} ({mission.count} boats, boat model {mission.vehicle.model})")
+    print(f"equilibrium spacing:  {c.spacing_min_m:.2f} m nearest pair, margin {c.spacing_margin_m:+.2f} m to 2η = {two_eta:.2f} m")
+    print(f"formation stiffness:  λmax {c.stiffness_max_ps:.3f} 1/s against the boat's loops ({c.boat_bandwidth_rps:.2f} rad/s bandwidth)")
+    print(f"closed loop:          rightmost pole {c.growth_ps:+.3f} 1/s, least damping ζ {c.damping:.2f}")
+    verdict, safe = c.verdict, c.safe
+    if c.verdict == "limit cycle":
+        # the linear analysis says the formation oscillates; how far is for the real boat to say
+        r = simulate(mission, 8, record=False, information="full")
+        entries = int(r.collisions.sum())
+        d_min = float(r.min_pair_distance_m.min())
+        safe = entries == 0
+        verdict = f"limit cycle, {'bounded' if safe else 'ENTERS 2η'}: {entries} entries, min distance {d_min:.2f} m in 8 seeded runs"
+    print(f"formation verdict:    {verdict}")
+    if not safe:
+        print(
+            f"{mission.source}: swarm: the {c.law} law cannot keep {mission.count} boats of this model out of 2η "
+            f"({c.verdict}); use swarm.law: lattice (docs/formation-safety.md)"
+        )
+    return safe
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:
@@ -480,9 +513,14 @@ def build_parser() -> argparse.ArgumentParser:
     rp.add_argument("run", metavar="RUN_DIR", help="the mission's run folder (telemetry.jsonl, events.jsonl, fleet.json)")
     rp.set_defaults(func=cmd_report)
 
-    c = sub.add_parser("check-path", help="path length, curvature and the fleet's curvature limit")
-    c.add_argument("mission", help="mission YAML file")
-    c.set_defaults(func=cmd_check_path)
+    for name in ("check-path", "check"):
+        c = sub.add_parser(
+            name, help="before sailing: the path's curvature against the fleet's limit, and the formation's safety "
+            "(equilibrium spacing, stiffness against the boat's loops, verdict); exit 2 when either cannot be met"
+        )
+        c.add_argument("mission", help="mission YAML file")
+        c.add_argument("--path-only", action="store_true", help="only the curvature check of §VIII")
+        c.set_defaults(func=cmd_check_path)
 
     mc = sub.add_parser("montecarlo", help="the paper's Table I: collisions per run against sigma_d, many runs at once")
     mc.add_argument("mission", help="mission YAML file (e.g. configs/paper/table1_montecarlo.yaml)")

@@ -134,6 +134,10 @@ def _fault_mission(tmp: Path) -> Path:
         "seed": 5,
         "fleet": {"count": 4, "start": {"kind": "parallel", "center_m": [0, -5], "spacing_m": 8, "heading_deg": 90}},
         "path": {"kind": "line", "start_m": [0, 0], "end_m": [0, 200]},
+        # the paper's law: its attraction pulls a restarted boat back within seconds, which the
+        # end-spread check below was set on; the lattice law's cohesion (0.3 m/s) takes ≈ 40 s
+        # to bring back a boat restarted 15 m behind (docs/formation-safety.md)
+        "swarm": {"law": "paper"},
         "vehicle": {"model": "transfer_function", "heading_loop_pole_rps": 12, "speed_loop_sigma_ps": 12, "speed_loop_omega_n_rps": 0},
         "faults": [
             {"at_s": 8, "kill_agent": 2},
