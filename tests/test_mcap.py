@@ -202,3 +202,30 @@ def test_the_local_fit_of_the_geodetic_conversion_matches_pymap3d() -> None:
         lat2, lon2, _ = pymap3d.ned2geodetic(x, y, np.zeros_like(x), *HOME)
         n, e, _ = pymap3d.geodetic2ned(lat, lon, 0.0, lat2, lon2, 0.0)
         assert np.hypot(n, e).max() < tol, radius
+
+
+def test_the_shipped_foxglove_layout_is_current_and_names_recorded_topics(exp2_run: Path) -> None:
+    from fleetctl.record.layout import layout
+
+    shipped = json.loads((REPO / "docs/foxglove-layout.json").read_text())
+    assert shipped == json.loads(layout().to_json()), "docs/foxglove-layout.json is stale: python -m fleetctl.record.layout"
+    with open(exp2_run / "fleet.mcap", "rb") as fh:
+        recorded = {c.topic for c in make_reader(fh).get_summary().channels.values()}
+    named: set[str] = set()
+
+    def walk(node: object) -> None:
+        if isinstance(node, dict):
+            for k, v in node.items():
+                if isinstance(k, str) and k.startswith("/"):
+                    named.add(k)
+                walk(v)
+        elif isinstance(node, list):
+            for v in node:
+                walk(v)
+        elif isinstance(node, str) and node.startswith("/"):
+            named.add(node.split(".")[0])
+
+    walk(shipped)
+    assert {sc.SCENE, sc.PATH, sc.EVENTS, sc.FLEET_STATE, sc.LINKS, "/boat/1/state", "/boat/1/fix"} <= named
+    # every topic it names is recorded (boats past the 4 of exp2 follow the same pattern)
+    assert {t for t in named if not t.startswith("/boat/") or int(t.split("/")[2]) <= 4} <= recorded
