@@ -4,7 +4,7 @@
   batch simulator's tick of a boat equals the agent's tick on the same inputs;
 - each boat's view: its own tick phase, GLOBAL_POSITION_INT as the emulator and agent convert
   it, per-message delivery (dropout, partitions, bursts), the delay line, the stale timeout;
-- the zero-delay shortcut equals the delay line; own views are chosen when the network degrades.
+- late states never replace newer ones; own views are chosen when the network degrades.
 Real simulations throughout, short missions.
 """
 
@@ -27,7 +27,6 @@ from fleetctl.agent import own_view
 from fleetctl.guidance.combined import command
 from fleetctl.guidance.decision import View, decide
 from fleetctl.guidance.path_following import advance_target
-from fleetctl.sim import decentralised
 from fleetctl.sim.batch import path_for, resolve_information, simulate
 from fleetctl.sim.decentralised import global_position_int, tick_phases
 from missionfile import Home, parse_mission
@@ -194,20 +193,22 @@ def test_partition_cuts_messages_sent_inside_it():
     assert seen_across_before
 
 
-def test_zero_delay_shortcut_equals_the_delay_line(monkeypatch):
-    m = _mission({"dropout": 0.3, "burst": {"p_good_to_bad": 0.05, "p_bad_to_good": 0.3}}, duration_s=15.0)
-    a = simulate(m, 3, information="own", stop_when_done=False)
-    init = decentralised.OwnViews.__init__
-
-    def through_the_delay_line(self, *args, **kw):
-        init(self, *args, **kw)
-        assert self.zero_delay
-        self.zero_delay = False
-
-    monkeypatch.setattr(decentralised.OwnViews, "__init__", through_the_delay_line)
-    b = simulate(m, 3, information="own", stop_when_done=False)
-    np.testing.assert_array_equal(a.positions_m, b.positions_m)
-    np.testing.assert_array_equal(a.delivered, b.delivered)
+def test_late_states_never_replace_newer_ones():
+    # jitter as large as the latency reorders messages on the wire: a receiver still keeps, per
+    # neighbour, the newest state that arrived (send times never go backwards)
+    m = _mission({"latency_ms": 200, "jitter_ms": 150}, duration_s=10.0)
+    _, log = _capture(m, runs=2)
+    last: dict[tuple[int, int, int], float] = {}
+    backwards = reordered = 0
+    for k, rb, ri, view, _s, _d in log:
+        sent_at = k * 0.02 - view.age_s
+        for row, (b, i) in enumerate(zip(rb.tolist(), ri.tolist())):
+            for j in np.flatnonzero(view.heard[row]).tolist():
+                prev = last.get((b, i, j), -np.inf)
+                backwards += sent_at[row, j] < prev - 1e-9
+                reordered += sent_at[row, j] > prev + 0.1 + 1e-9  # skipped a newer state's predecessor
+                last[(b, i, j)] = sent_at[row, j]
+    assert backwards == 0 and reordered > 0
 
 
 def test_bursts_lose_the_stationary_share_per_message():

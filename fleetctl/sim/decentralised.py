@@ -38,7 +38,7 @@ from typing import Callable
 import numpy as np
 import pymap3d
 
-from comms.degradation import BatchLinkModel, link_params
+from comms.degradation import BatchLinkModel
 from fleetctl.guidance.decision import Decision, View, decide
 from missionfile import Home, Mission
 
@@ -67,16 +67,6 @@ def tick_phases(run_seeds: np.ndarray, n: int, steps_per_tick: int) -> np.ndarra
     return np.array([np.random.default_rng([int(s), _PHASE_KEY]).integers(0, steps_per_tick, n) for s in run_seeds], dtype=np.int64)
 
 
-def in_flight_slots(mission: Mission) -> int:
-    """Messages a link can have in flight at once, D: the longest delay (latency + 5 σ jitter,
-    over every link override) over the publish period, plus two. A message still in flight
-    when its slot is reused (a delay beyond 5 σ) is lost, as if it had arrived too late."""
-    net, n = mission.network, mission.count
-    worst = max(p.latency_ms + 5.0 * p.jitter_ms for p in (link_params(net, s, d) for s in range(1, n + 1) for d in range(1, n + 1)))
-    period_ms = 1000.0 / min(net.state_rate_hz, mission.guidance.rate_hz)
-    return int(math.ceil(worst / period_ms)) + 2
-
-
 class OwnViews:
     """The fleet network and every boat's guidance state for B runs of n boats (module doc).
 
@@ -94,28 +84,15 @@ class OwnViews:
         phase = tick_phases(run_seeds, n, self.steps_per_tick)
         self.ticking = [np.nonzero(phase == r) for r in range(self.steps_per_tick)]  # (run, boat) per residue
         self.model = BatchLinkModel(net, n, seed=net.seed if net.seed is not None else mission.seed, batch_shape=(B,))
-        D = self.D = in_flight_slots(mission)
-        # no latency or jitter on any link: a delivered message is there from the receiver's
-        # next tick on, so it goes straight into the link's state (no delay line to scan)
-        self.zero_delay = all(
-            p.latency_ms == 0 and p.jitter_ms == 0 for p in (link_params(net, a, b) for a in range(1, n + 1) for b in range(1, n + 1))
-        )
         # the guidance state of every boat
         self.s = np.full((B, n), np.nan)  # NaN: no value yet (adopt the neighbours' median)
         self.s_dot = np.zeros((B, n))
         self.last_publish_s = np.full((B, n), -np.inf)
         self.published_m = np.zeros((B, n, 2))  # each boat's last published position (range model)
         self.count = np.zeros((B, n), np.int64)  # messages published per boat
-        # what each sender published, by message number mod D: (B, sender, D, ...)
-        self.h_pos = np.zeros((B, n, D, 2))
-        self.h_vel = np.zeros((B, n, D, 2))
-        self.h_s = np.zeros((B, n, D))
-        self.h_sdot = np.zeros((B, n, D))
-        self.h_t = np.zeros((B, n, D))
-        self.h_guided = np.zeros((B, n, D), bool)
-        self.h_num = np.full((B, n, D), -1, np.int64)
-        # per link (B, receiver, sender, D): when the message in each slot arrives (inf: none)
-        self.arrival = np.full((B, n, n, D), np.inf)
+        # the delay line: deliveries by the physics step from which they are there, each a tuple
+        # of flat arrays (run, receiver, sender, message number, then the state's fields)
+        self.pending: dict[int, list[tuple[np.ndarray, ...]]] = {}
         # per link: the newest state delivered so far
         self.l_pos = np.zeros((B, n, n, 2))
         self.l_vel = np.zeros((B, n, n, 2))
@@ -136,12 +113,11 @@ class OwnViews:
     def tick(self, k: int, positions_m: np.ndarray, velocities_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray, Decision] | None:
         """The ticks due at physics step ``k`` (true states ``(B, n, 2)``): the boats that ticked
         ``(run (M,), boat (M,))`` and their decisions, or None when no boat ticks."""
+        self._deliver(k)
         rb, ri = self.ticking[k % self.steps_per_tick]
         if len(rb) == 0:
             return None
         t = k * self.dt
-        if not self.zero_delay:
-            self._receive(t, rb, ri)
         pos, vel = global_position_int(self.m.home, positions_m[rb, ri], velocities_mps[rb, ri])
         own_s = self.s[rb, ri]
         age = t - self.l_t[rb, ri]  # (M, n): the boat's own slot was never delivered (-inf: not heard)
@@ -150,6 +126,7 @@ class OwnViews:
             position_m=self.l_pos[rb, ri], velocity_mps=self.l_vel[rb, ri], age_s=np.where(np.isfinite(age), age, 0.0),
             s_m=self.l_s[rb, ri], s_dot_mps=self.l_sdot[rb, ri],
             heard=age <= self.m.network.stale_after_s, guided=self.l_guided[rb, ri],
+            known=np.isfinite(age),  # ever delivered: a remembered obstacle once stale (eq. L3)
         )
         # the agent publishes before it decides: its s of the previous tick, advanced (0 before any);
         # the view above holds copies, so what this step's publishers send is on the wire, not in it
@@ -165,60 +142,45 @@ class OwnViews:
         return rb, ri, d
 
     def _publish(self, t: float, rb, ri, pos, vel, s, s_dot, *, guided: bool) -> None:
-        q = self.count[rb, ri] % self.D
-        self.h_pos[rb, ri, q] = pos
-        self.h_vel[rb, ri, q] = vel
-        self.h_s[rb, ri, q] = s
-        self.h_sdot[rb, ri, q] = s_dot
-        self.h_t[rb, ri, q] = t
-        self.h_guided[rb, ri, q] = guided
-        self.h_num[rb, ri, q] = self.count[rb, ri]
+        """Boats ``(rb, ri)`` publish their state at ``t``: each receiver's link model decides
+        (its distance from its own last published position, as the agent's FleetLink does),
+        and each delivered copy joins the delay line."""
+        num = self.count[rb, ri].copy()
         self.count[rb, ri] += 1
         self.last_publish_s[rb, ri] = t
         self.published_m[rb, ri] = pos
-        # the receivers' side: each decides on its own link (its distance from its own last
-        # published position, as the agent's FleetLink does)
         dist = np.linalg.norm(self.published_m[rb] - pos[:, None, :], axis=-1)  # (M, n)
         step = self.model.send(t, rb, ri, dist)
         ok = step.mask
         self.sent += np.bincount(rb, minlength=self.B) * (self.n - 1)
         self.delivered += np.bincount(rb, weights=ok.sum(axis=1), minlength=self.B).astype(np.int64)
-        if self.zero_delay:
-            m_idx, i = np.nonzero(ok)
-            b, j = rb[m_idx], ri[m_idx]
-            self.l_pos[b, i, j] = pos[m_idx]
-            self.l_vel[b, i, j] = vel[m_idx]
-            self.l_s[b, i, j] = s[m_idx]
-            self.l_sdot[b, i, j] = s_dot[m_idx]
-            self.l_t[b, i, j] = t
-            self.l_guided[b, i, j] = guided
-            self.l_num[b, i, j] = self.count[b, j] - 1
+        m_idx, i = np.nonzero(ok)
+        if len(m_idx) == 0:
             return
-        self.arrival[rb, :, ri, q] = np.where(ok, t + step.delay_ms / 1000.0, np.inf)
+        # there from the first physics step at or after its arrival, and never at the step it
+        # was sent: the receivers ticking now built their views before anyone published
+        k_sent = round(t / self.dt)
+        due = np.maximum(np.ceil((t + step.delay_ms[m_idx, i] / 1000.0) / self.dt - 1e-9).astype(np.int64), k_sent + 1)
+        msg = (rb[m_idx], i, ri[m_idx], num[m_idx], pos[m_idx], vel[m_idx], s[m_idx], s_dot[m_idx])
+        for k in np.unique(due).tolist():
+            sel = due == k
+            self.pending.setdefault(k, []).append(tuple(a[sel] for a in msg) + (t, guided))
 
-    def _receive(self, t: float, rb, ri) -> None:
-        """Per link of the ticking receivers: the newest message arrived by ``t`` becomes the
-        neighbour's state unless an even newer one is already there (reordering)."""
-        arr = self.arrival[rb, ri]  # (M, n, D)
-        here = arr <= t + 1e-9
-        if not here.any():
-            return
-        num = np.where(here, self.h_num[rb], -1)  # the message numbers that arrived
-        q = num.argmax(axis=-1)  # (M, n) the newest slot
-        best = np.take_along_axis(num, q[..., None], -1)[..., 0]
-        newer = best > self.l_num[rb, ri]
-        self.arrival[rb, ri] = np.where(here, np.inf, arr)
-        if not newer.any():
-            return
-        m_idx, j = np.nonzero(newer)
-        b, i, qq = rb[m_idx], ri[m_idx], q[m_idx, j]
-        self.l_pos[b, i, j] = self.h_pos[b, j, qq]
-        self.l_vel[b, i, j] = self.h_vel[b, j, qq]
-        self.l_s[b, i, j] = self.h_s[b, j, qq]
-        self.l_sdot[b, i, j] = self.h_sdot[b, j, qq]
-        self.l_t[b, i, j] = self.h_t[b, j, qq]
-        self.l_guided[b, i, j] = self.h_guided[b, j, qq]
-        self.l_num[b, i, j] = self.h_num[b, j, qq]
+    def _deliver(self, k: int) -> None:
+        """Every message due by step ``k`` becomes its link's state unless a newer one is already
+        there (an older one arriving late is discarded, as on receipt)."""
+        for kd in [x for x in self.pending if x <= k]:
+            for b, i, j, num, pos, vel, s, s_dot, t, guided in self.pending.pop(kd):
+                newer = num > self.l_num[b, i, j]
+                if not newer.all():
+                    b, i, j, num, pos, vel, s, s_dot = (a[newer] for a in (b, i, j, num, pos, vel, s, s_dot))
+                self.l_pos[b, i, j] = pos
+                self.l_vel[b, i, j] = vel
+                self.l_s[b, i, j] = s
+                self.l_sdot[b, i, j] = s_dot
+                self.l_t[b, i, j] = t
+                self.l_guided[b, i, j] = guided
+                self.l_num[b, i, j] = num
 
     def fleet_s(self) -> np.ndarray:
         """The furthest target any boat of each run holds, ``(B,)`` (the supervisor's 'done')."""
