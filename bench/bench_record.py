@@ -80,10 +80,10 @@ def mission_run(n: int = 16, duration_s: float = 60.0, speedup: float = 1.0) -> 
     import yaml
 
     with tempfile.TemporaryDirectory() as d:
-        doc = yaml.safe_load(EXP2.read_text())
+        doc = yaml.safe_load((REPO / "configs/scale_64.yaml").read_text())  # the scale runs' mission, n boats
         doc["name"] = f"bench-record-{n}"
         doc["fleet"]["count"] = n
-        doc["fleet"].pop("start", None)
+        doc["fleet"]["start"]["radius_m"] = 56 * math.sqrt(n / 64)
         doc["duration_s"] = duration_s
         f = Path(d) / "m.yaml"
         f.write_text(yaml.safe_dump(doc))
@@ -112,6 +112,7 @@ def page(n: int = 64, duration_s: float = 120.0) -> dict:
     with tempfile.TemporaryDirectory() as d:
         doc = yaml.safe_load((REPO / "configs/scale_64.yaml").read_text())
         doc["duration_s"] = duration_s
+        doc["path"]["end_m"] = [0, duration_s + 10]  # still flying at the end: a full 120 s of track
         f = Path(d) / "m.yaml"
         f.write_text(yaml.safe_dump(doc))
         mission = lm(f)
