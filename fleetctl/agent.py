@@ -35,7 +35,7 @@ import zenoh
 from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_PATH_DONE
-from fleetctl.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
+from fleetctl.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_EKF_STATUS_REPORT, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
 from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_key
 from fleetctl.keys import mission_fleet_key
 from fleetctl.guidance.decision import View, decide
@@ -43,7 +43,7 @@ from fleetctl.sim.batch import path_for
 from missionfile import Mission
 
 # ATTITUDE, GPS_RAW_INT, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS, MISSION_CURRENT: not read by the agent
-UNREAD_STREAMS = (30, 24, 32, 74, 1, 42)  # ... and MISSION_CURRENT; EKF_STATUS_REPORT (193) stays: fix health
+UNREAD_STREAMS = (30, 24, 32, 74, 1, 42)
 AUTOPILOT_STALE_S = 1.5  # emulated: an own position older than this is not steered on
 # how often (emulated s) the link statistics ride along the telemetry: every 2 s up to 8 boats,
 # every 2 s × n / 8 above (they grow with n: ≈ 7 ms and 120 kB of JSON for 63 links, so every
@@ -334,6 +334,8 @@ class Agent:
             # ground station's endpoint keeps its own rates)
             for msg_id in UNREAD_STREAMS:
                 self.ap.stop_stream(msg_id)
+            # the EKF's health: its position is used only while the EKF trusts it (fix lost → not)
+            self.ap.set_message_interval(MSG_EKF_STATUS_REPORT, 1.0)
         except CommandFailed as exc:
             self.log.append(str(exc))
 

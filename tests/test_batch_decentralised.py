@@ -28,7 +28,7 @@ from fleetctl.guidance.combined import command
 from fleetctl.guidance.decision import View, decide
 from fleetctl.guidance.path_following import advance_target
 from fleetctl.sim.batch import path_for, resolve_information, simulate
-from fleetctl.sim.decentralised import global_position_int, tick_phases
+from fleetctl.sim.decentralised import GlobalPositionInt, tick_phases
 from missionfile import Home, parse_mission
 
 EXP2 = CONFIGS / "paper" / "exp2_path_following.yaml"
@@ -120,18 +120,24 @@ def test_batch_tick_equals_the_agents_tick_on_the_same_inputs():
 # ------------------------------------------------------------------------------------ the view
 def test_global_position_int_is_the_emulators_and_agents_conversion():
     home = Home()
-    p = np.random.default_rng(0).uniform(-150, 150, (500, 2))
-    v = np.random.default_rng(1).normal(0, 1, (500, 2))
-    q, vq = global_position_int(home, p, v)
-    # the emulator: ned2geodetic, int(round(deg * 1e7)); the agent: deg * 1e-7, geodetic2ned
-    for (x, y), (qx, qy) in zip(p[:50], q[:50]):
-        lat, lon, _ = pymap3d.ned2geodetic(x, y, 0.0, home.lat, home.lon, home.alt_m)
-        n, e, _ = pymap3d.geodetic2ned(int(round(lat * 1e7)) * 1e-7, int(round(lon * 1e7)) * 1e-7, home.alt_m, home.lat, home.lon, home.alt_m)
-        assert (qx, qy) == pytest.approx((float(n), float(e)), abs=1e-9)
-    err = np.abs(q - p)
-    assert err[:, 0].max() <= 0.0056 and err[:, 1].max() <= 0.0041  # half of 1e-7 deg North, East
-    assert err[:, 0].mean() > 0.002  # and it does quantise
-    np.testing.assert_array_equal(vq, np.round(v * 100) / 100.0)  # the agent: msg.vx / 100.0
+    gpi = GlobalPositionInt(home)
+    rng = np.random.default_rng(0)
+    for radius in (150.0, 1900.0, 5000.0):  # the last beyond the fit: pymap3d itself
+        p = rng.uniform(-radius, radius, (400, 2))
+        v = rng.normal(0, 1, (400, 2))
+        q, vq = gpi(p, v)
+        # the emulator: ned2geodetic, int(round(deg * 1e7)); the agent: deg * 1e-7, geodetic2ned
+        for (x, y), (qx, qy) in zip(p[:60], q[:60]):
+            lat, lon, _ = pymap3d.ned2geodetic(x, y, 0.0, home.lat, home.lon, home.alt_m)
+            n, e, _ = pymap3d.geodetic2ned(int(round(lat * 1e7)) * 1e-7, int(round(lon * 1e7)) * 1e-7, home.alt_m, home.lat, home.lon, home.alt_m)
+            assert (qx, qy) == pytest.approx((float(n), float(e)), abs=1e-8)
+        err = np.abs(q - p)
+        # half of 1e-7 deg North, East (plus the round trip's own error far out: the point on
+        # the tangent plane is above the ellipsoid, converted back at the home's altitude)
+        far = radius**2 / 6.4e6 * 2e-3
+        assert err[:, 0].max() <= 0.0057 + far and err[:, 1].max() <= 0.0041 + far
+        assert err[:, 0].mean() > 0.002  # and it does quantise
+        np.testing.assert_array_equal(vq, np.round(v * 100) / 100.0)  # the agent: msg.vx / 100.0
 
 
 def test_each_boat_ticks_once_a_period_on_its_own_phase():

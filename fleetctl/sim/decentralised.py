@@ -8,7 +8,7 @@ Per run and boat, exactly the agent's inputs:
   until its next tick;
 - its **own position as GLOBAL_POSITION_INT** carries it: latitude and longitude in 1e-7 deg
   (≈ 1.1 cm North, 0.8 cm East here), velocities in cm/s, through the emulator's and the
-  agent's pymap3d conversions (:func:`global_position_int`);
+  agent's pymap3d conversions (:class:`GlobalPositionInt`);
 - **who hears whom, per directed link and message**: every state a boat publishes (at its tick,
   at most ``network.state_rate_hz``) goes through the mission's link model,
   :meth:`comms.degradation.BatchLinkModel.send` (partitions at the send time, range from the
@@ -47,18 +47,67 @@ _PHASE_KEY = 0x9A5E  # the per-run stream of tick phases
 Probe = Callable[[int, np.ndarray, np.ndarray, View, np.ndarray, Decision], None]
 
 
-def global_position_int(home: Home, position_m: np.ndarray, velocity_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """What an agent reads of positions ``(..., 2)`` and velocities ``(..., 2)`` sent as
-    GLOBAL_POSITION_INT, by the emulator's and the agent's own conversions: pymap3d's
-    ned2geodetic, lat/lon rounded to 1e-7 deg (≈ 1.1 cm North, 0.8 cm East here), geodetic2ned
-    at the home's altitude; vx/vy rounded to cm/s. (An affine map of the 1e-7 deg grid would be
-    cheaper, but 100 m from home its rounding already differs from pymap3d's for 2–5 % of
-    positions.)"""
-    lat, lon, _alt = pymap3d.ned2geodetic(position_m[..., 0], position_m[..., 1], 0.0, home.lat, home.lon, home.alt_m)
-    lat_q = np.round(np.asarray(lat) * 1e7) * 1e-7  # the agent: msg.lat * 1e-7
-    lon_q = np.round(np.asarray(lon) * 1e7) * 1e-7
-    n, e, _ = pymap3d.geodetic2ned(lat_q, lon_q, home.alt_m, home.lat, home.lon, home.alt_m)
-    return np.stack([np.asarray(n, float), np.asarray(e, float)], axis=-1), np.round(velocity_mps * 100.0) / 100.0
+class GlobalPositionInt:
+    """What an agent reads of positions and velocities sent as GLOBAL_POSITION_INT, by the
+    emulator's and the agent's own conversions: pymap3d's ned2geodetic, lat/lon rounded to
+    1e-7 deg (≈ 1.1 cm North, 0.8 cm East here), geodetic2ned at the home's altitude; vx/vy
+    rounded to cm/s (``msg.vx / 100``).
+
+    pymap3d is called through a quartic fit of each of its two maps around ``home`` within
+    :attr:`RADIUS_M`, made from pymap3d itself at construction and checked there: the fit's
+    error is below 1e-6 of a 1e-7 deg step and 1e-6 m (so a rounding differs from pymap3d's
+    only for a value within 1e-6 of a half step: ≈ 2 in a million), at a tenth of the cost (a
+    decentralised batch converts every boat's position at every tick). A position beyond the
+    radius goes through pymap3d itself. (An affine map would not do: 100 m from home its
+    rounding differs from pymap3d's for 2–5 % of positions.)"""
+
+    RADIUS_M = 2000.0
+    FIT_TOL_E7 = 1e-6  # forward fit error bound [1e-7 deg]
+    FIT_TOL_M = 1e-6  # inverse fit error bound [m]
+
+    def __init__(self, home: Home) -> None:
+        self.home = home
+        self.lat0_e7, self.lon0_e7 = home.lat * 1e7, home.lon * 1e7
+        g = np.linspace(-self.RADIUS_M, self.RADIUS_M, 41)
+        x, y = (a.ravel() for a in np.meshgrid(g, g))
+        lat, lon, _ = pymap3d.ned2geodetic(x, y, 0.0, home.lat, home.lon, home.alt_m)
+        dlat, dlon = np.asarray(lat) * 1e7 - self.lat0_e7, np.asarray(lon) * 1e7 - self.lon0_e7
+        self._fwd = self._fit(x / self.RADIUS_M, y / self.RADIUS_M, dlat, dlon, self.FIT_TOL_E7)
+        # the inverse on the 1e-7 deg grid values the agent converts back
+        self._sl, self._so = float(np.abs(dlat).max()), float(np.abs(dlon).max())
+        n, e, _ = pymap3d.geodetic2ned((self.lat0_e7 + dlat) * 1e-7, (self.lon0_e7 + dlon) * 1e-7, home.alt_m, home.lat, home.lon, home.alt_m)
+        self._inv = self._fit(dlat / self._sl, dlon / self._so, np.asarray(n), np.asarray(e), self.FIT_TOL_M)
+
+    @staticmethod
+    def _terms(u: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """The monomials u^i v^j, i + j ≤ 4, ``(..., 15)``."""
+        pu = [np.ones_like(u), u, u * u, u * u * u, (u * u) * (u * u)]
+        pv = [np.ones_like(v), v, v * v, v * v * v, (v * v) * (v * v)]
+        return np.stack([pu[i] * pv[j] for i in range(5) for j in range(5 - i)], axis=-1)
+
+    def _fit(self, u, v, a, b, tol):
+        A = self._terms(u, v)
+        ca, *_ = np.linalg.lstsq(A, a, rcond=None)
+        cb, *_ = np.linalg.lstsq(A, b, rcond=None)
+        err = max(np.abs(A @ ca - a).max(), np.abs(A @ cb - b).max())
+        return (ca, cb) if err < tol else None
+
+    def __call__(self, position_m: np.ndarray, velocity_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Positions ``(..., 2)`` and velocities ``(..., 2)`` as the agent reads them."""
+        vel = np.round(velocity_mps * 100.0) / 100.0
+        x, y = position_m[..., 0], position_m[..., 1]
+        h = self.home
+        if self._fwd is None or self._inv is None or np.abs(position_m).max(initial=0.0) > self.RADIUS_M:
+            lat, lon, _ = pymap3d.ned2geodetic(x, y, 0.0, h.lat, h.lon, h.alt_m)
+            lat_q = np.round(np.asarray(lat) * 1e7) * 1e-7  # the agent: msg.lat * 1e-7
+            lon_q = np.round(np.asarray(lon) * 1e7) * 1e-7
+            n, e, _ = pymap3d.geodetic2ned(lat_q, lon_q, h.alt_m, h.lat, h.lon, h.alt_m)
+            return np.stack([np.asarray(n, float), np.asarray(e, float)], axis=-1), vel
+        A = self._terms(x / self.RADIUS_M, y / self.RADIUS_M)
+        lat_i = np.round(self.lat0_e7 + A @ self._fwd[0])  # the emulator: int(round(lat * 1e7))
+        lon_i = np.round(self.lon0_e7 + A @ self._fwd[1])
+        B = self._terms((lat_i - self.lat0_e7) / self._sl, (lon_i - self.lon0_e7) / self._so)
+        return np.stack([B @ self._inv[0], B @ self._inv[1]], axis=-1), vel
 
 
 def tick_phases(run_seeds: np.ndarray, n: int, steps_per_tick: int) -> np.ndarray:
@@ -82,6 +131,7 @@ class OwnViews:
         self.period_s = self.steps_per_tick * dt_s
         self.publish_every_s = 1.0 / net.state_rate_hz
         phase = tick_phases(run_seeds, n, self.steps_per_tick)
+        self.gpi = GlobalPositionInt(mission.home)
         self.ticking = [np.nonzero(phase == r) for r in range(self.steps_per_tick)]  # (run, boat) per residue
         self.model = BatchLinkModel(net, n, seed=net.seed if net.seed is not None else mission.seed, batch_shape=(B,))
         # the guidance state of every boat
@@ -107,10 +157,12 @@ class OwnViews:
     def start(self, positions_m: np.ndarray, velocities_mps: np.ndarray) -> None:
         """Every boat's state at rest, published once a period before the start (not flying)."""
         rb, ri = np.nonzero(np.ones((self.B, self.n), bool))
-        pos, vel = global_position_int(self.m.home, positions_m[rb, ri], velocities_mps[rb, ri])
+        pos, vel = self.gpi(positions_m[rb, ri], velocities_mps[rb, ri])
         self._publish(-self.period_s, rb, ri, pos, vel, np.zeros(len(rb)), np.zeros(len(rb)), guided=False)
 
-    def tick(self, k: int, positions_m: np.ndarray, velocities_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray, Decision] | None:
+    def tick(
+        self, k: int, positions_m: np.ndarray, velocities_mps: np.ndarray, headings_rad: np.ndarray | None = None
+    ) -> tuple[np.ndarray, np.ndarray, Decision] | None:
         """The ticks due at physics step ``k`` (true states ``(B, n, 2)``): the boats that ticked
         ``(run (M,), boat (M,))`` and their decisions, or None when no boat ticks."""
         self._deliver(k)
@@ -118,7 +170,7 @@ class OwnViews:
         if len(rb) == 0:
             return None
         t = k * self.dt
-        pos, vel = global_position_int(self.m.home, positions_m[rb, ri], velocities_mps[rb, ri])
+        pos, vel = self.gpi(positions_m[rb, ri], velocities_mps[rb, ri])
         own_s = self.s[rb, ri]
         age = t - self.l_t[rb, ri]  # (M, n): the boat's own slot was never delivered (-inf: not heard)
         view = View(
@@ -127,6 +179,8 @@ class OwnViews:
             s_m=self.l_s[rb, ri], s_dot_mps=self.l_sdot[rb, ri],
             heard=age <= self.m.network.stale_after_s, guided=self.l_guided[rb, ri],
             known=np.isfinite(age),  # ever delivered: a remembered obstacle once stale (eq. L3)
+            # the compass heading GLOBAL_POSITION_INT reports (cdeg), for course control
+            own_heading_rad=None if headings_rad is None else np.radians(np.round(np.degrees(headings_rad[rb, ri]) * 100) / 100),
         )
         # the agent publishes before it decides: its s of the previous tick, advanced (0 before any);
         # the view above holds copies, so what this step's publishers send is on the wire, not in it
@@ -162,6 +216,10 @@ class OwnViews:
         k_sent = round(t / self.dt)
         due = np.maximum(np.ceil((t + step.delay_ms[m_idx, i] / 1000.0) / self.dt - 1e-9).astype(np.int64), k_sent + 1)
         msg = (rb[m_idx], i, ri[m_idx], num[m_idx], pos[m_idx], vel[m_idx], s[m_idx], s_dot[m_idx])
+        first, last = int(due.min()), int(due.max())
+        if first == last:  # no jitter: every copy is due at the same step
+            self.pending.setdefault(first, []).append(msg + (t, guided))
+            return
         for k in np.unique(due).tolist():
             sel = due == k
             self.pending.setdefault(k, []).append(tuple(a[sel] for a in msg) + (t, guided))
