@@ -69,7 +69,7 @@ class Agent:
         while time.monotonic() < end and (proc is None or proc.poll() is None):
             now = time.monotonic()
             if now >= next_sp:
-                mav.set_position_target_local_ned_send(0, 1, 1, 1, 2535, 0, 0, 0, 0.0, 1.0, 0, 0, 0, 0, math.pi / 2, 0)
+                mav.set_position_target_local_ned_send(0, 1, 1, 1, 3559, 0, 0, 0, 0.0, 1.0, 0, 0, 0, 0, 0, 0)  # velocity only, as agents send it
                 next_sp += 0.1 / self.speedup
             if now >= next_hb:
                 mav.heartbeat_send(18, 8, 0, 0, 0)

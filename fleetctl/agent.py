@@ -77,7 +77,7 @@ NEVER_SEEN_GRACE_WALL_S = 30.0
 
 def own_view(
     own_position_m: tuple[float, float], own_velocity_mps: tuple[float, float], own_age_s: float, view: NeighbourView,
-    stale_after_s: float = math.inf,
+    stale_after_s: float = math.inf, own_heading_rad: float | None = None,
 ) -> View:
     """The agent's view for the shared per-tick decision (fleetctl.guidance.decision): itself and
     every neighbour of ``view``; those older than ``stale_after_s`` are known but not heard (the
@@ -86,7 +86,7 @@ def own_view(
         own_position_m=np.asarray(own_position_m, float), own_velocity_mps=np.asarray(own_velocity_mps, float),
         own_age_s=np.asarray(own_age_s, float), position_m=view.position_m, velocity_mps=view.velocity_mps,
         age_s=view.age_s, s_m=view.s_m, s_dot_mps=view.s_dot_mps, heard=view.age_s <= stale_after_s,
-        guided=(view.flags & FLAG_GUIDED) != 0, known=np.ones(len(view.ids), bool),
+        guided=(view.flags & FLAG_GUIDED) != 0, known=np.ones(len(view.ids), bool), own_heading_rad=own_heading_rad,
     )
 
 
@@ -300,7 +300,10 @@ class Agent:
         self.heard = self._fresh_ids(view)
         # the one per-tick decision, shared with the decentralised batch simulator
         d = decide(
-            own_view((own.x_m, own.y_m), (own.vn_mps, own.ve_mps), own_age, view, self.mission.network.stale_after_s),
+            own_view(
+                (own.x_m, own.y_m), (own.vn_mps, own.ve_mps), own_age, view, self.mission.network.stale_after_s,
+                own.heading_rad,
+            ),
             np.asarray(math.nan if self.s is None else self.s), self.path, self.mission.swarm, self.mission.guidance,
             period_s=self.period_s, follow=self.follow,
         )

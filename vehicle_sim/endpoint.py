@@ -61,8 +61,10 @@ from .sim_loop import Plant
 __all__ = ["Counters", "DEFAULT_RATES_HZ", "Endpoint", "MavlinkVehicle", "Tlog", "STREAMS"]
 
 # Streams and their default rates: GLOBAL_POSITION_INT at 10 Hz (what agents read), the rest at
-# Rover-like SRx rates (SITL's SR0_* are 1-10 Hz). Each is settable per endpoint.
-DEFAULT_RATES_HZ: dict[str, float] = {
+# Rover-like SRx rates (SITL's SR0_* are 1-10 Hz). Each is settable per endpoint. None: off
+# until asked for (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM): every message sent costs the
+# boat a sendto (≈ 0.4 ms of a loaded core each, most of its CPU at 1×: docs/benchmarks.md)
+DEFAULT_RATES_HZ: dict[str, float | None] = {
     "HEARTBEAT": 1.0,
     "SYS_STATUS": 1.0,
     "GPS_RAW_INT": 5.0,
@@ -70,8 +72,8 @@ DEFAULT_RATES_HZ: dict[str, float] = {
     "LOCAL_POSITION_NED": 5.0,
     "GLOBAL_POSITION_INT": 10.0,
     "VFR_HUD": 4.0,
-    "EKF_STATUS_REPORT": 1.0,
-    "MISSION_CURRENT": 1.0,
+    "EKF_STATUS_REPORT": None,  # EXTRA3: DroneKit asks for it, the agents too (fix health)
+    "MISSION_CURRENT": None,  # EXTENDED_STATUS; also sent when the current item changes
 }
 STREAMS: dict[int, str] = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT",
@@ -245,7 +247,7 @@ class Endpoint:
             self.address = conn_str
         self.counters = counters
         self.tlog = tlog
-        self.interval_s: dict[str, float | None] = {name: 1.0 / hz for name, hz in DEFAULT_RATES_HZ.items()}
+        self.interval_s: dict[str, float | None] = {name: None if hz is None else 1.0 / hz for name, hz in DEFAULT_RATES_HZ.items()}
         self.next_due: dict[str, float] = {name: 0.0 for name in DEFAULT_RATES_HZ}
         self.aligned = False  # stream schedule not yet started (no peer so far)
 
@@ -784,7 +786,8 @@ class MavlinkVehicle:
         if interval_us == -1:
             ep.interval_s[name] = None
         elif interval_us == 0:
-            ep.interval_s[name] = 1.0 / DEFAULT_RATES_HZ[name]
+            hz = DEFAULT_RATES_HZ[name]
+            ep.interval_s[name] = None if hz is None else 1.0 / hz
         elif interval_us > 0:
             ep.interval_s[name] = max(MIN_INTERVAL_S, interval_us * 1e-6)
         else:

@@ -64,13 +64,13 @@ class ParamTable:
     def __init__(self, overrides: dict[str, float] | None = None) -> None:
         self.specs = PARAM_SPECS
         self.index = {s.name: i for i, s in enumerate(self.specs)}
-        self.values = [float(s.default) for s in self.specs]
+        self.values = {s.name: float(s.default) for s in self.specs}  # read at every physics step: one dict lookup
         for name, value in (overrides or {}).items():
             if self.set(name, value) is None:
                 raise KeyError(name)
 
     def __getitem__(self, name: str) -> float:
-        return self.values[self.index[name]]
+        return self.values[name]
 
     def __len__(self) -> int:
         return len(self.specs)
@@ -85,9 +85,9 @@ class ParamTable:
         v = min(max(float(value), s.low), s.high)
         if s.kind != MAV_PARAM_TYPE_REAL32:
             v = float(round(v))
-        self.values[i] = v
+        self.values[name] = v
         return v
 
     def item(self, i: int) -> tuple[str, float, int]:
         s = self.specs[i]
-        return s.name, self.values[i], s.kind
+        return s.name, self.values[s.name], s.kind

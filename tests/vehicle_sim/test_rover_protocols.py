@@ -89,6 +89,8 @@ def test_ftp_is_refused_at_once_and_timesync_home_version_health_answer(emulator
     ss = g.wait("SYS_STATUS", timeout=3)
     for bit in (mavlink.MAV_SYS_STATUS_PREARM_CHECK, mavlink.MAV_SYS_STATUS_SENSOR_3D_ACCEL, mavlink.MAV_SYS_STATUS_SENSOR_GPS, mavlink.MAV_SYS_STATUS_GEOFENCE):
         assert ss.onboard_control_sensors_present & bit and ss.onboard_control_sensors_health & bit, bit
+    assert g.wait("EKF_STATUS_REPORT", timeout=0.5) is None  # off until asked for (it costs every boat)
+    assert g.command(511, 193, 1_000_000).result == 0
     ekf = g.wait("EKF_STATUS_REPORT", timeout=3)
     assert ekf is not None and ekf.flags & mavlink.EKF_PRED_POS_HORIZ_ABS and not ekf.flags & mavlink.EKF_CONST_POS_MODE
 
@@ -191,6 +193,7 @@ def test_gps_noise_fix_loss_refuses_arming_with_prearm_text_and_ekf_flags(emulat
     err = [math.hypot(x, y) for x, y in xs]
     rms = math.sqrt(sum(v * v for v in err) / len(err))
     assert 0.3 < rms < 5.0 and max(err) > 0.1, rms  # a plain receiver: metres, not millimetres
+    g.mav.request_data_stream_send(1, 1, 12, 2, 1)  # EXTRA3 (EKF_STATUS_REPORT) at 2 Hz, as DroneKit asks
     g.mav.param_set_send(1, 1, b"SIM_GPS_DISABLE", 1, 2)
     assert g.wait("GPS_RAW_INT", lambda m: m.fix_type == 1, 2) is not None
     ekf = g.wait("EKF_STATUS_REPORT", timeout=3)
