@@ -184,7 +184,7 @@ def simulate(
     for k in range(steps):
         t = k * dt
         if views is not None:
-            ticked = views.tick(k, state.position_m, state.velocity_mps)
+            ticked = views.tick(k, state.position_m, state.velocity_mps, heading(state))
             if ticked is not None:  # each boat's setpoint is held until its own next tick
                 rb, ri, d = ticked
                 speed_ref[rb, ri] = d.speed_mps
@@ -193,7 +193,9 @@ def simulate(
             positions = state.position_m
             if views is None:
                 mask = link_mask(t, positions) if link_mask is not None else None
-                cmd = command(positions, state.velocity_mps, s, path, mission.swarm, gd, mask=mask, follow=follow)
+                cmd = command(
+                    positions, state.velocity_mps, s, path, mission.swarm, gd, mask=mask, follow=follow, headings_rad=heading(state)
+                )
                 speed_ref, heading_ref = cmd.speed_mps, cmd.heading_rad
                 s_fleet = s
             else:
