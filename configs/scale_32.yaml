@@ -11,7 +11,7 @@ fleet:
   count: 32
   start: {kind: random, center_m: [0, 0], radius_m: 40, heading_deg: 90}
 swarm: {law: paper, alpha: 1.0, beta: 2.0, eta_m: 3.0, k_mps: 0.5, inner: barrier, range_m: 10.0}
-guidance: {speed_mps: 1.0, k_rho: 1.0, k_nu: 0.3, approach_angle_deg: 60, rate_hz: 10}
+guidance: {speed_mps: 1.0, k_rho: 1.0, k_nu: 0.3, approach_angle_deg: 60, rate_hz: 10, course_control: false}
 path: {kind: line, start_m: [0, 0], end_m: [0, 57]}
 vehicle:
   model: transfer_function

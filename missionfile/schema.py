@@ -172,6 +172,10 @@ class GuidanceParams:
     approach_angle_rad: float = math.pi / 3  # ψa of eq. 27
     rate_hz: float = 10.0  # setpoint rate of each agent (and guidance rate of the batch simulator)
     centroid_velocity: str = "measured"  # U, β of eq. 24 from the boats' measured or commanded velocity
+    # steer the course over ground, not the heading: each boat's heading setpoint is corrected by
+    # its crab angle (ground course − heading, from its own GPS velocity and compass), so a
+    # current no longer leaves the steady cross-track offset of eq. 27 (docs/formation-safety.md)
+    course_control: bool = True
     end_tolerance_m: float = 3.0  # mission done: target at the path's end and centroid this close to it
 
 
@@ -467,6 +471,7 @@ def _guidance(s: Section) -> GuidanceParams:
         approach_angle_rad=math.radians(s.float("approach_angle_deg", 60.0, gt=0, lt=90)),
         rate_hz=s.float("rate_hz", d.rate_hz, gt=0, le=200),
         centroid_velocity=s.choice("centroid_velocity", ("measured", "commanded"), d.centroid_velocity),
+        course_control=s.bool("course_control", d.course_control),
         end_tolerance_m=s.float("end_tolerance_m", d.end_tolerance_m, gt=0),
     )
     s.done()

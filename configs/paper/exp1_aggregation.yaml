@@ -8,7 +8,7 @@ fleet:
   count: 4
   start: {kind: random, center_m: [0, 0], radius_m: 15, heading_deg: 90}
 swarm: {law: paper, alpha: 1.0, beta: 2.0, eta_m: 3.0, k_mps: 0.5, inner: barrier}
-guidance: {speed_mps: 1.0}
+guidance: {speed_mps: 1.0, course_control: false}
 path: {kind: course, course_deg: 90}
 vehicle:
   # The paper simulates its boats as closed-loop linear transfer functions (§IX) without giving

@@ -8,7 +8,7 @@ fleet:
   count: 4
   start: {kind: random, center_m: [0, 0], radius_m: 15, heading_deg: 90}
 swarm: {law: paper, alpha: 1.0, beta: 2.0, eta_m: 3.0, k_mps: 0.5, inner: barrier, range_m: null}
-guidance: {speed_mps: 1.0, k_rho: 1.0, k_nu: 0.3, approach_angle_deg: 60, rate_hz: 10}
+guidance: {speed_mps: 1.0, k_rho: 1.0, k_nu: 0.3, approach_angle_deg: 60, rate_hz: 10, course_control: false}
 path:
   # x(τ) = 8 sin(2πτ) fitted by least squares with x(0) = x(1) = 0, y(τ) = 60 τ, τ ∈ [0, 1]:
   # length 69.5 m, max curvature 0.090 1/m (radius 11.1 m) — see docs/reproduction.md

@@ -15,7 +15,7 @@ fleet:
 swarm:
   # `barrier`: gr = β / max(d − 2η, ε_r) plus gca: repulsive for every d > 0, a pair pushed inside is pushed out
   {law: paper, alpha: 1.0, beta: 2.0, eta_m: 3.0, k_mps: 0.5, inner: barrier, epsilon_r_m: 0.05, range_m: null}
-guidance: {speed_mps: 1.0, k_rho: 1.0, k_nu: 0.3, approach_angle_deg: 60, rate_hz: 10}
+guidance: {speed_mps: 1.0, k_rho: 1.0, k_nu: 0.3, approach_angle_deg: 60, rate_hz: 10, course_control: false}
 path:
   # experiment 2's quasi-sinusoid: x(τ) = 8 sin(2πτ) fitted by a 6th-order polynomial, y(τ) = 60 τ;
   # length 69.5 m, max curvature 0.090 1/m

@@ -3,6 +3,7 @@ turned into the speed and heading setpoints an autopilot takes. Vectorised over 
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -30,6 +31,22 @@ def to_setpoints(velocity_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.hypot(velocity_mps[..., 0], velocity_mps[..., 1]), np.arctan2(velocity_mps[..., 1], velocity_mps[..., 0])
 
 
+MAX_CRAB_RAD = math.radians(30.0)  # a larger measured crab is a turn or a stop, not a current
+MIN_CRAB_SPEED_MPS = 0.3  # below this the ground course is GPS noise
+
+
+def crab_angle(velocity_mps: np.ndarray, heading_rad: np.ndarray) -> np.ndarray:
+    """β_c = χ − ψ: the ground course of ``velocity_mps (..., 2)`` less the compass heading
+    ``(...)``, wrapped, clipped to ±:data:`MAX_CRAB_RAD`, 0 below :data:`MIN_CRAB_SPEED_MPS`.
+
+    Steering ψ* − β_c holds the course χ = ψ* whatever drifts the boat (current, wind), the way a
+    helmsman crabs across a tide; it needs no speed-through-water sensor."""
+    chi = np.arctan2(velocity_mps[..., 1], velocity_mps[..., 0])
+    beta = np.angle(np.exp(1j * (chi - heading_rad)))
+    moving = np.hypot(velocity_mps[..., 0], velocity_mps[..., 1]) >= MIN_CRAB_SPEED_MPS
+    return np.where(moving, np.clip(beta, -MAX_CRAB_RAD, MAX_CRAB_RAD), 0.0)
+
+
 def command(
     positions_m: np.ndarray,
     velocities_mps: np.ndarray,
@@ -43,6 +60,7 @@ def command(
     follow: bool = True,
     rows: np.ndarray | None = None,
     obstacles: Obstacles | None = None,
+    headings_rad: np.ndarray | None = None,
 ) -> Command:
     """The whole law for boats ``(..., n, 2)`` with velocities ``(..., n, 2)`` and target s ``(...)``.
 
@@ -58,6 +76,8 @@ def command(
     ``rows (m,)``: compute the boats' setpoints only for these (an agent: ``[0]``, itself); the
     centroid still takes every present boat. Speeds, headings, velocities are then ``(..., m)``.
     ``obstacles``: boats remembered but not heard (eq. L3), for the boats ``rows`` (or all).
+    ``headings_rad (..., n)``: the boats' compass headings; with ``guidance.course_control`` each
+    heading setpoint is corrected by the boat's crab angle (:func:`crab_angle`).
     """
     if present is None:
         w = np.ones(positions_m.shape[:-1])
@@ -87,4 +107,9 @@ def command(
     ug = guidance_velocity(law.psi_star_rad, guidance.speed_mps)  # eq. 29
     v = us + ug[..., None, :]  # eq. 28
     speed, heading = to_setpoints(v)
+    if guidance.course_control and headings_rad is not None:
+        own = (slice(None),) if rows is None else (rows,)
+        vel = velocities_mps if rows is None else velocities_mps[..., rows, :]
+        # eq. 28 asks for a velocity over ground; the autopilot holds a heading through the water
+        heading = heading - crab_angle(vel, np.asarray(headings_rad)[(..., *own)])
     return Command(speed_mps=speed, heading_rad=heading, velocity_mps=v, swarm_mps=us, target=law)

@@ -56,6 +56,7 @@ class View:
     # (..., k) bool: a state is there though perhaps no longer fresh (None: only the heard ones);
     # a known slot not heard is a remembered obstacle (eq. L3) while its age ≤ swarm.memory_s
     known: np.ndarray | None = None
+    own_heading_rad: np.ndarray | None = None  # (...) its compass heading (course control; None: off)
 
 
 @dataclass(frozen=True)
@@ -173,6 +174,9 @@ def decide(
         pos, vel, s, path, swarm, guidance, mask=mask, present=centre, follow=follow,
         rows=OWN_ROW,  # the swarm term of this boat only: O(k), not the O(k²) of everyone's
         obstacles=obstacles,
+        headings_rad=None if view.own_heading_rad is None else np.broadcast_to(
+            np.asarray(view.own_heading_rad, float)[..., None], pos.shape[:-1]
+        ),  # only the own row (OWN_ROW) is read
     )
     s_dot = np.asarray(cmd.target.s_dot_mps)
     return Decision(
