@@ -211,6 +211,7 @@ class Supervisor:
             f"--start={start[0]:.3f},{start[1]:.3f},{start[2]:.2f}", "--mavlink", f"udpin:{host}:{port}",
             "--speedup", f"{self.speedup:g}", "--tlog", str(self.out / f"vehicle_{b.vid}{tag}.tlog"),
             "--stats-file", str(self.out / f"vehicle_{b.vid}{tag}.stats.json"),
+            "--die-with-parent",  # a supervisor that dies (kill -9) takes its emulators with it
         ] + self.keys.signing_args(b.vid)
         if self.gcs:
             cmd += ["--mavlink", self.gcs]
