@@ -11,7 +11,8 @@ Byte layout (offsets in bytes, ``<`` = little endian, no padding)::
     1   u8    flags          (FLAG_ARMED | FLAG_GUIDED | FLAG_PATH_DONE; other bits reserved, 0)
     2   u16   vehicle_id     (1..65535; equals the <id> of the key expression it came on)
     4   u32   seq            (per-sender counter, starts at 0, wraps at 2**32)
-    8   f64   t_s            emulated (mission) time of the sample [s]
+    8   f64   t_s            the fleet clock at the sample [s]: Unix time by default (epoch 0,
+                                 speedup 1), F × (Unix time − epoch) with --epoch/--speedup
     16  f64   wall_s         sender's wall clock at send, time.time() [s] (one-way latency)
     24  f64   x_m            North, local NED [m]
     32  f64   y_m            East, local NED [m]
@@ -53,7 +54,10 @@ BASE_SIZE = _STRUCT.size  # 68
 _MAX_ABS_POS_M = 1.0e7  # further than this from home is not a local NED frame any more
 _MAX_SPEED_MPS = 100.0  # a USV doing 200 knots is a bug
 _MAX_ABS_S_DOT_MPS = 100.0
-_MAX_T_S = 1.0e9  # ~30 years of emulated mission time
+# The fleet clock is Unix time by default (docs/deployment.md, "The fleet clock"), ≈ 1.8e9 s
+# today, and F × Unix time at --speedup F ≤ 100 with epoch 0: 1e12 s leaves centuries of both
+# and still refuses garbage (a bound of 1e9 s refused every state of a fleet on Unix time).
+_MAX_T_S = 1.0e12
 
 
 class PayloadError(ValueError):

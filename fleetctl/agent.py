@@ -68,6 +68,7 @@ class AgentConfig:
     fleet_key: bytes | None = None  # MAC on fleet states (comms.auth); None: unauthenticated
     degrade: bool = True  # apply the mission's network model on receipt (off on real radios)
     exit_without_supervisor: bool = False  # launched by a supervisor: after the dead-man's HOLD, exit too
+    clock_offset_s: float = 0.0  # testing only: this computer's clock runs this far ahead [wall s] (--clock-offset-s)
 
 
 # wall: a supervisor never heard at all (an agent started before it, or it died while the agent
@@ -104,7 +105,9 @@ class Agent:
         self.path = path_for(m)
         self.follow = m.path.kind != "course"
         self.period_s = 1.0 / m.guidance.rate_hz
-        self.clock = EmulatedClock(cfg.epoch_wall_s, cfg.speedup)
+        # a computer whose clock is δ ahead stamps its states as if its fleet clock's zero were δ
+        # earlier (--clock-offset-s simulates it for tests; fleetctl/readiness.py catches it)
+        self.clock = EmulatedClock(cfg.epoch_wall_s - cfg.clock_offset_s, cfg.speedup)
         self.phase = "connecting"
         self.t0_s: float | None = None
         self.s: float | None = None

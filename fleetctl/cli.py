@@ -416,6 +416,8 @@ def agent_config(args: argparse.Namespace):
         raise BadInput(f"--speedup: must be in (0, 100], got {args.speedup:g}")
     if args.epoch is not None and not 0 <= args.epoch < 1e10:
         raise BadInput(f"--epoch: must be a Unix time in [0, 1e10) s, got {args.epoch:g}")
+    if not (abs(args.clock_offset_s) <= 3600):  # also NaN
+        raise BadInput(f"--clock-offset-s: must be within ±3600 s, got {args.clock_offset_s:g}")
     if not 1 <= args.boat <= mission.count:
         raise BadInput(f"--boat: must be in 1..{mission.count} (fleet.count of {mission.source}), got {args.boat}")
     try:
@@ -434,7 +436,7 @@ def agent_config(args: argparse.Namespace):
         listen=tuple(args.zenoh_listen), connect=tuple(args.zenoh_connect), zenoh_mode=args.zenoh_mode,
         zenoh_overrides=args.zenoh_config, epoch_wall_s=args.epoch if args.epoch is not None else 0.0,
         speedup=args.speedup, signing_key=key, fleet_key=fleet_key, degrade=not args.no_degrade,
-        exit_without_supervisor=args.exit_without_supervisor,
+        exit_without_supervisor=args.exit_without_supervisor, clock_offset_s=args.clock_offset_s,
     )
     return cfg
 
@@ -490,6 +492,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--no-degrade", action="store_true", help="do not apply the mission's network model (real radios)")
     a.add_argument("--exit-without-supervisor", action="store_true",
                    help="after the dead-man's HOLD (failsafe.supervisor_timeout_s without the supervisor), exit (as launched by `fleetctl mission`)")
+    a.add_argument("--clock-offset-s", type=float, default=0.0, metavar="S",
+                   help="testing only: behave as if this computer's clock were S s ahead (the supervisor's clock check refuses go)")
     a.set_defaults(func=cmd_agent)
 
     k = sub.add_parser("keys", help="generate key files (mode 0600): the fleet state key, or per-boat MAVLink signing keys")

@@ -17,6 +17,7 @@ import subprocess
 import sys
 import threading
 import time
+from collections import deque
 from dataclasses import dataclass, field, replace
 from pathlib import Path as FsPath
 from typing import Any, Callable
@@ -32,6 +33,7 @@ from fleetctl.fleet_protocol import (
     Ack, Command, Telemetry, ack_key, cmd_key, group_range, key_id, supervisor_key, telemetry_group_key, telemetry_key,
 )
 from fleetctl.processes import ProcessEntry, start_ticks, write_json_atomic
+from fleetctl.readiness import blind_in_flight, fit_to_fly
 from fleetctl.run_log import RunLog
 from fleetctl.guidance.swarm import algebraic_connectivity, pair_distances
 from fleetctl.launch import (
@@ -88,6 +90,11 @@ class Recorder:
     invalid: int = 0
     run_log: RunLog | None = None  # every accepted sample on disk as it arrives (fleetctl/run_log.py)
     sink: Callable[[Telemetry], None] | None = None  # each item, as it arrives (fleet.mcap, --live)
+    # the fleet clock's readiness check (fleetctl/readiness.py): per boat, its recent telemetry
+    # stamps minus this clock at receipt, and the fleet time it last heard a neighbour
+    clock: EmulatedClock | None = None
+    offsets: dict[int, deque] = field(default_factory=dict)
+    last_heard_t_s: dict[int, float] = field(default_factory=dict)
 
     def on_telemetry(self, sample: zenoh.Sample) -> None:
         t = Telemetry.decode(sample.payload.to_bytes())
@@ -122,6 +129,11 @@ class Recorder:
             self.latest_wall[vid] = wall_s
             if t.link:
                 self.link_stats[vid] = t.link
+            if self.clock is not None:
+                now = (wall_s - self.clock.epoch_wall_s) * self.clock.speedup
+                self.offsets.setdefault(vid, deque(maxlen=50)).append(t.t_s - now)
+            if t.heard:
+                self.last_heard_t_s[vid] = t.t_s
         if self.run_log is not None:
             self.run_log.telemetry(t)
         if self.sink is not None:
@@ -168,6 +180,7 @@ class Supervisor:
         self.clock = EmulatedClock(layout.fleet_epoch(launch), speedup)
         self.t0_s: float | None = None
         self.recorder = Recorder(mission.count)
+        self.recorder.clock = self.clock  # each agent's clock offset, from its telemetry (fleetctl/readiness.py)
         from fleetctl.record.mcap_writer import FleetRecorder  # fleet.mcap as the run goes; --live serves it
 
         self.views = FleetRecorder(out, mission, self.path, epoch_wall_s=self.clock.epoch_wall_s, t0_s=lambda: self.t0_s, live=live)
@@ -200,7 +213,7 @@ class Supervisor:
         if self.runlog is not None:
             self.runlog.event({**self.events[-1], "t0_s": self.t0_s})
         self.views.event(t, kind, boat, detail)
-        self.log(f"[{'' if t is None else f'{t:7.1f} s'}] {kind}{'' if boat is None else f' boat {boat}'}{': ' + detail if detail else ''}")
+        self.log(f"{'' if t is None else f'[{t:7.1f} s] '}{kind}{'' if boat is None else f' boat {boat}'}{': ' + detail if detail else ''}")
 
     # ------------------------------------------------------------------ processes
     def _emulator_cmd(self, b: BoatProcs, start: tuple[float, float, float]) -> list[str]:
@@ -421,6 +434,10 @@ class Supervisor:
             with self.recorder.lock:
                 phases = {vid: t.phase for vid, t in self.recorder.latest.items()}
             if all(phases.get(v) not in (None, "connecting") for v in self.boats):
+                # ready is not fit to fly: clocks, start separation, neighbours heard (fleetctl/readiness.py)
+                why = fit_to_fly(self)
+                if why is not None:
+                    raise MissionError(why)
                 return
             for b in self.boats.values():
                 for name, p in (("vehicle-sim", b.emulator), ("agent", b.agent)):
@@ -533,6 +550,9 @@ class Supervisor:
             while faults and faults[0].at_s <= t:
                 self.apply_fault(faults.pop(0))
             self.watch_boats(time.time())
+            blind = blind_in_flight(self, t)
+            if blind is not None:
+                raise MissionError(blind)
             if t >= self.mission.duration_s:
                 self.event("end", detail=f"duration {self.mission.duration_s:g} s reached")
                 return
@@ -699,6 +719,10 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields:
     fails = ([str(error)] if error is not None else []) + ([] if sup.partial else failures_of(figures, m.path.kind))
     for vid in lost_at_end:
         fails.append(f"boat {vid} lost: not in the fleet at the end")
+    if m.count > 1 and error is None and not sup.partial and sup.t0_s is not None and m.network.dropout < 1.0 and not network.get("delivered"):
+        # a fleet that flew on without hearing itself did not fly as a swarm (fleetctl/readiness.py)
+        fails.append(f"network: no state delivered between boats (sent {network.get('sent', 0)}, "
+                     f"invalid payloads {network.get('invalid_payloads', 0)})")
     tlogs = sorted(p.name for p in out.glob("*.tlog"))
     extra = {
         "mode": "mission",

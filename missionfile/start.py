@@ -1,4 +1,9 @@
-"""Initial placement of the fleet (mission ``fleet.start``), one draw per run seed."""
+"""Initial placement of the fleet (mission ``fleet.start``), one draw per run seed.
+
+Here, not in fleetctl, so that every process placing a boat draws the same: `fleetctl simulate`
+and `montecarlo` (per run seed), `fleetctl mission` (the mission seed), and an emulator started
+by hand on a boat's own computer (`vehicle-sim --mission M --sysid N`, vehicle_sim/__main__.py).
+"""
 
 from __future__ import annotations
 
@@ -6,7 +11,7 @@ import math
 
 import numpy as np
 
-from missionfile import Mission
+from .schema import Mission
 
 
 def initial_poses(mission: Mission, run_seeds: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -38,6 +43,17 @@ def initial_poses(mission: Mission, run_seeds: np.ndarray) -> tuple[np.ndarray, 
         rng = np.random.default_rng([int(seed), 0x57A27])
         pos[b] = _random_disc(rng, n, st.radius_m, sep) + centre
     return pos, head
+
+
+def start_pose(mission: Mission, vehicle_id: int) -> tuple[float, float, float]:
+    """Boat ``vehicle_id``'s start in the mission's own run (its ``seed``): North, East [m] and
+    heading [deg from North], as `fleetctl mission` starts it. Raises ValueError for an id
+    outside 1..fleet.count."""
+    if not 1 <= vehicle_id <= mission.count:
+        raise ValueError(f"boat {vehicle_id} is not in the fleet (fleet.count {mission.count})")
+    pos, head = initial_poses(mission, np.array([mission.seed]))
+    k = vehicle_id - 1
+    return float(pos[0, k, 0]), float(pos[0, k, 1]), math.degrees(float(head[0, k]))
 
 
 def _random_disc(rng: np.random.Generator, n: int, radius: float, sep: float) -> np.ndarray:

@@ -24,6 +24,7 @@ import numpy as np
 
 from comms.mavlink import SigningError, default_connection, load_key_file, parse_connection, parse_key_hex, setup_signing
 from missionfile import BoatParams, ConfigError, Disturbance, Home, load_mission
+from missionfile.start import start_pose
 
 from .autopilot import Autopilot, AutopilotParams
 from .disturbance import boat_keys
@@ -68,7 +69,8 @@ def parser() -> argparse.ArgumentParser:
     ap = argparse.ArgumentParser(prog="vehicle-sim", description="One emulated boat speaking MAVLink 2 like ArduPilot Rover.")
     ap.add_argument("--sysid", type=int, required=True, help="MAVLink system id of the boat (1..254)")
     ap.add_argument("--home", help="LAT,LON of the local NED origin (degrees; default: the mission's home)")
-    ap.add_argument("--start", default="0,0,0", help="X,Y,HEADING_DEG start pose in local NED (m, m, deg from North)")
+    ap.add_argument("--start", help="X,Y,HEADING_DEG start pose in local NED (m, m, deg from North); default: with --mission "
+                    "this boat's place in the mission's fleet.start (the draw of `fleetctl mission` and `simulate`), else 0,0,0")
     ap.add_argument("--mavlink", action="append", default=[], metavar="CONN", help="udpin:HOST:PORT or udpout:HOST:PORT (repeatable)")
     ap.add_argument("--speedup", type=float, default=1.0, help="emulated time runs F times faster than the wall clock")
     ap.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key, 64 hex digits")
@@ -92,11 +94,21 @@ def build(args: argparse.Namespace) -> tuple[MavlinkVehicle, Plant, list[Endpoin
         raise UsageError(f"--speedup must be in (0, 10000], got {args.speedup}")
     if args.gcs_failsafe is not None and not (math.isfinite(args.gcs_failsafe) and args.gcs_failsafe > 0):
         raise UsageError(f"--gcs-failsafe must be > 0 s, got {args.gcs_failsafe}")
-    x, y, hdg = _floats(args.start, 3, "--start")
+    x, y, hdg = _floats(args.start, 3, "--start") if args.start is not None else (0.0, 0.0, 0.0)
     boat, home, dist, key = BoatParams(), Home(), Disturbance(), None
     if args.mission:
         mission = load_mission(args.mission)
         boat, home, dist = mission.boat(args.sysid), mission.home, mission.disturbance
+        if args.start is None:
+            # every boat's start from the mission file, on whichever computer it runs: the same
+            # seeded draw as the supervisor's and the simulator's (missionfile.start)
+            if args.sysid > mission.count:
+                raise UsageError(f"--sysid {args.sysid}: not in the fleet of {args.mission} (fleet.count {mission.count}); "
+                                 "give --start X,Y,HEADING_DEG")
+            try:
+                x, y, hdg = start_pose(mission, args.sysid)
+            except ValueError as exc:  # a random start that cannot place the fleet
+                raise UsageError(f"{args.mission}: fleet.start: {exc}") from None
         # boat i's key does not depend on the fleet size, so boats beyond fleet.count still work
         key = boat_keys(mission.seed, max(mission.count, args.sysid))[..., args.sysid - 1]
     if args.home:
