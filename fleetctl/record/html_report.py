@@ -15,6 +15,7 @@ import html
 import json
 import math
 import os
+import warnings
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -25,7 +26,7 @@ from .mcap_read import read_json_topics
 from .mcap_writer import MCAP_NAME, METADATA_NAME
 
 REPORT_NAME = "report.html"
-LINK_FRAMES_HZ = 2.0  # the page's link drawing is sampled at this rate (64 boats: 4032 directed links)
+LINK_FRAMES_HZ = 1.0  # the page's links are the fleet state's (1 Hz; 64 boats: 4032 directed pairs a frame)
 _HERE = FsPath(__file__).resolve().parent
 SUMMARY_KEYS = (
     ("collisions", "collisions", ""), ("centroid_cross_track_rms_m", "centroid cross-track RMS", "m"),
@@ -76,21 +77,40 @@ def report_data(run_dir: FsPath) -> dict[str, Any]:
               ("uref", "speed_ref_mps", 3), ("hdref", "heading_ref_deg", 1))
     out_boats = []
     col = {v: k for k, v in enumerate(ids)}
+    xy = np.full((2, G, n), np.nan)
+    s_each = np.full((G, n), np.nan)
     for k, vid in enumerate(ids):
         docs = boats[vid]
         ts = np.array([d["t_s"] for d in docs])
         idx, ok = _on_grid(grid, ts, 2 * dt)
         b: dict[str, Any] = {"id": vid, "colour": sc.boat_colour_hex(vid)}
-        for key, name, nd in fields:
+        for key, name, nd in (*fields, ("s", "s_m", 3)):
             v = np.array([np.nan if d.get(name) is None else d[name] for d in docs]) if docs else np.zeros(0)
-            b[key] = _series(np.where(ok, v[idx] if len(v) else np.nan, np.nan), nd)
+            on = np.where(ok, v[idx] if len(v) else np.nan, np.nan)
+            if key == "s":
+                s_each[:, k] = on
+            else:
+                b[key] = _series(on, nd)
+                if key in ("x", "y"):
+                    xy["xy".index(key), :, k] = on
         out_boats.append(b)
+    # centroid and virtual target at every frame, from the boats (the fleet state is at 1 Hz):
+    # the target is the furthest s any boat holds, placed on the path's polyline by arc length
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # frames where no boat flew
+        cx, cy = np.nanmean(xy[0], axis=1), np.nanmean(xy[1], axis=1)
+        s_fleet = np.nanmax(s_each, axis=1)
+    poly = np.array(json.loads(meta["path_ne"]))
+    arc = np.concatenate([[0.0], np.cumsum(np.hypot(*np.diff(poly, axis=0).T))])
+    ok_s = np.isfinite(s_fleet)
+    tx, ty = np.full(G, np.nan), np.full(G, np.nan)
+    tx[ok_s] = np.interp(s_fleet[ok_s], arc, poly[:, 0])
+    ty[ok_s] = np.interp(s_fleet[ok_s], arc, poly[:, 1])
     fleet_docs = sorted((d for _, d in msgs.get(sc.FLEET_STATE, []) if d.get("t_s") is not None), key=lambda d: d["t_s"])
     fts = np.array([d["t_s"] for d in fleet_docs])
-    fi, fok = _on_grid(grid, fts, 0.6)
-    fleet = {}
-    for key, name, nd in (("cx", "centroid_x_m", 2), ("cy", "centroid_y_m", 2), ("tx", "target_x_m", 2), ("ty", "target_y_m", 2),
-                          ("lam2", "lambda2", 3), ("nu", "nu_m", 3), ("dmin", "min_distance_m", 2)):
+    fi, fok = _on_grid(grid, fts, 1.5)
+    fleet = {"cx": _series(cx, 2), "cy": _series(cy, 2), "tx": _series(tx, 2), "ty": _series(ty, 2)}
+    for key, name, nd in (("lam2", "lambda2", 3), ("nu", "nu_m", 3), ("dmin", "min_distance_m", 2)):
         v = np.array([np.nan if d.get(name) is None else d[name] for d in fleet_docs]) if fleet_docs else np.zeros(0)
         fleet[key] = _series(np.where(fok, v[fi] if len(v) else np.nan, np.nan), nd)
     # links: a character per directed pair (i heard j), sampled at LINK_FRAMES_HZ from the fleet

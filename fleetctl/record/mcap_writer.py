@@ -38,9 +38,8 @@ from . import schemas as sc
 MCAP_NAME = "fleet.mcap"
 FLUSH_WALL_S = 1.0  # the most a SIGKILL loses [wall s]
 CHUNK_BYTES = 512 * 1024
-SCENE_PERIOD_S = 0.5  # emulated: centroid, target and links in 3D, the fleet state, odometry (2 Hz; the boats move with /tf)
-TF_PERIOD_S = 0.2  # emulated: /tf, which moves the boats' marks in the 3D panel (5 Hz)
-LINKS_PERIOD_S = 1.0  # emulated: the link matrix (its delivery shares change every few seconds)
+SCENE_PERIOD_S = 1.0  # emulated: the fleet state, the links (3D and matrix), odometry (1 Hz; the marks move with /tf)
+TF_PERIOD_S = 0.2  # emulated: the fixes (map) and /tf, which moves the marks in the 3D panel (5 Hz)
 PATH_PERIOD_S = 5.0  # emulated: the path and the boats' marks again, for a live viewer that joined late
 STALE_BOAT_S = 3.0  # emulated: a boat silent this long leaves the scene (mission.LOST_AFTER_S)
 PATH_POINTS = 400
@@ -59,20 +58,20 @@ def path_polyline(path: Path, points: int = PATH_POINTS) -> np.ndarray:
 
 @dataclass
 class _Item:
-    """One boat's sample, as the recorder keeps it."""
+    """One boat's sample from the simulator or export, with the fields of the agents' telemetry
+    (fleetctl.fleet_protocol.Telemetry), which the supervisor's items are."""
 
-    vid: int
+    vehicle_id: int
     t_s: float  # fleet clock [emulated s]
     phase: str
-    x: float
-    y: float
-    vn: float
-    ve: float
-    speed: float
-    heading: float
-    speed_ref: float
-    heading_ref: float
-    s: float
+    x_m: float
+    y_m: float
+    vn_mps: float
+    ve_mps: float
+    heading_rad: float
+    speed_ref_mps: float
+    heading_ref_rad: float
+    s_m: float
     heard: tuple[int, ...]  # the neighbours it used this tick
 
 
@@ -140,12 +139,14 @@ class FleetRecorder:
             "home": json.dumps({"lat": home.lat, "lon": home.lon, "alt_m": home.alt_m}),
             "path_ne": json.dumps(np.round(self._path_xy, 3).tolist()), "path_length_m": repr(path.length_m),
         })
-        self._pending: list[_Item] = []
-        self._latest: dict[int, _Item] = {}
+        self._pending: list[Any] = []  # Telemetry or _Item
+        self._latest: dict[int, Any] = {}
+        self._period_s = 1.0 / mission.guidance.rate_hz
         self._last_fresh = np.full((self.n, self.n), -np.inf)  # [receiver, sender] fleet clock of the last fresh use
         self._share = np.full((self.n, self.n), np.nan)  # [receiver, sender] delivered / sent
         self._next_boats = -math.inf
-        self._next_scene = self._next_links = self._next_path = self._next_odometry = self._next_tf = -math.inf
+        self._next_scene = self._next_path = self._next_tf = -math.inf
+        self._fixed: dict[int, float] = {}  # each boat's latest fix time
         self._last_flush_wall = time.monotonic()
         self.messages = 0
         self.errors, self.error = 0, None
@@ -175,19 +176,16 @@ class FleetRecorder:
 
     def _telemetry(self, t: Any) -> None:
         c0 = time.thread_time()
-        vn, ve = t.vn_mps, t.ve_mps
-        item = _Item(t.vehicle_id, t.t_s, t.phase, t.x_m, t.y_m, vn, ve, math.hypot(vn, ve), t.heading_rad,
-                     t.speed_ref_mps, t.heading_ref_rad, t.s_m, tuple(t.heard))
         with self._lock:
-            if self.closed or not 1 <= item.vid <= self.n:
+            if self.closed or not 0 < t.vehicle_id <= self.n:
                 return
-            self._pending.append(item)
+            self._pending.append(t)
             if t.link:
                 self._take_link_stats(t.link)
             # a tick per guidance period (fleet clock), or sooner when many items wait
-            if item.t_s >= self._next_boats or len(self._pending) >= 4 * self.n:
-                self._next_boats = item.t_s + 1.0 / self.mission.guidance.rate_hz
-                self._drain(item.t_s)
+            if t.t_s >= self._next_boats or len(self._pending) >= 4 * self.n:
+                self._next_boats = t.t_s + self._period_s
+                self._drain(t.t_s)
             self._maybe_flush()
         self.cpu_s += time.thread_time() - c0
 
@@ -209,7 +207,7 @@ class FleetRecorder:
             for k, vid in enumerate(self.ids):
                 if math.isfinite(x[k]):
                     self._pending.append(_Item(vid, t_s, "flying", float(x[k]), float(y[k]), float(vn[k]), float(ve[k]),
-                                               float(speed[k]), float(heading[k]), float(speed_ref[k]), float(heading_ref[k]),
+                                               float(heading[k]), float(speed_ref[k]), float(heading_ref[k]),
                                                float(s_each[k]), tuple(heard[k])))
             self._drain(t_s)
             self._maybe_flush()
@@ -269,43 +267,27 @@ class FleetRecorder:
         items, self._pending = self._pending, []
         if items:
             self._log_items(items)
-        if now_s >= self._next_path:
+        if now_s >= self._next_tf - 1e-6:  # (a tolerance: fleet times are sums of periods)
+            self._next_tf = now_s + TF_PERIOD_S
+            self._log_frames(now_s)
+        if now_s >= self._next_path - 1e-6:
             self._next_path = now_s + PATH_PERIOD_S
             ns = self._ns(now_s)
             self._path_ch.log(sc.path_scene(sc.stamp(ns), self._path_xy, self.ids, self.mission.swarm.eta_m), log_time=ns)
             self.messages += 1
-        if now_s >= self._next_scene:
+        if now_s >= self._next_scene - 1e-6:
             self._next_scene = now_s + SCENE_PERIOD_S
-            links_due = now_s >= self._next_links
-            if links_due:
-                self._next_links = now_s + LINKS_PERIOD_S
-            self._log_fleet(now_s, links_due)
+            self._log_fleet(now_s)
 
-    def _log_items(self, items: list[_Item]) -> None:
-        """Each item's fix and state; one /tf of the boats that reported (and their odometry
-        when the scene is due: the 3D panel moves the boats with /tf)."""
-        ok = [it for it in items if math.isfinite(it.x) and math.isfinite(it.y)]
-        if ok:
-            lat, lon = self._geo(np.array([it.x for it in ok]), np.array([it.y for it in ok]))
-            lat, lon = lat.tolist(), lon.tolist()
-        alt = self._home[2]
-        odometry_due = bool(items) and items[-1].t_s >= self._next_odometry
-        if odometry_due:
-            self._next_odometry = items[-1].t_s + SCENE_PERIOD_S
+    def _log_items(self, items: list[Any]) -> None:
+        """Each item's state (JSON, the guidance rate); the latest of each boat kept for the
+        fixes, frames and fleet channels."""
         t0 = self._t0() if self._t0 is not None else 0.0
-        k = 0
+        latest = self._latest
         for it in items:
+            vid = it.vehicle_id
             ns = self._ns(it.t_s)
-            ts = sc.stamp(ns)
-            vid = it.vid
-            if k < len(ok) and ok[k] is it:
-                self._fix[vid].log(sc.location_fix(ts, vid, lat[k], lon[k], alt, it.heading), log_time=ns)
-                if odometry_due:
-                    self._odo[vid].log(sc.odometry(ts, vid, it.x, it.y, it.heading, it.vn, it.ve), log_time=ns)
-                    self.messages += 1
-                k += 1
-                self.messages += 1
-            vals = (it.x, it.y, it.speed, it.speed_ref, it.heading * _DEG, it.heading_ref * _DEG, it.s)
+            vals = (it.x_m, it.y_m, math.hypot(it.vn_mps, it.ve_mps), it.speed_ref_mps, it.heading_rad * _DEG, it.heading_ref_rad * _DEG, it.s_m)
             tm = math.nan if t0 is None else it.t_s - t0
             if math.isfinite(math.fsum(vals) + tm) and it.phase in PHASES:
                 # the common case as one format: a flat object of numbers, ~5x faster than json.dumps
@@ -314,43 +296,63 @@ class FleetRecorder:
                 v = [round(v, 3) if math.isfinite(v) else None for v in (tm, *vals)]
                 doc = json.dumps(dict(zip(_STATE_KEYS, (v[0], vid, str(it.phase), *v[1:], len(it.heard))))).encode()
             self._state[vid].log(doc, log_time=ns)
-            self.messages += 1
-            prev = self._latest.get(vid)
+            prev = latest.get(vid)
             if prev is None or it.t_s >= prev.t_s:
-                self._latest[vid] = it
-        if ok and items[-1].t_s >= self._next_tf:
-            self._next_tf = items[-1].t_s + TF_PERIOD_S
-            last = {it.vid: it for it in ok}
-            ns = self._ns(max(it.t_s for it in last.values()))
-            v = list(last.values())
-            self._tf.log(sc.transforms(sc.stamp(ns), [it.vid for it in v], [it.x for it in v], [it.y for it in v],
-                                       [it.heading for it in v]), log_time=ns)
-            self.messages += 1
+                latest[vid] = it
+        self.messages += len(items)
 
-    def _log_fleet(self, now_s: float, links_due: bool) -> None:
-        """The fleet state (centroid, target, ρ/ν of eq. 23, min distance, λ2), the scene of the
-        centroid, target and links, and (when due) the link matrix."""
-        view = [it for it in self._latest.values() if now_s - it.t_s < STALE_BOAT_S and math.isfinite(it.x) and math.isfinite(it.y)]
+    def _log_frames(self, now_s: float) -> None:
+        """At TF_PERIOD_S: each boat's latest fix (the map), /tf with map → ned → boat_{id},
+        centroid and target (the 3D panel moves the marks locked to those frames)."""
+        view = [it for it in self._latest.values() if now_s - it.t_s < STALE_BOAT_S and math.isfinite(it.x_m) and math.isfinite(it.y_m)]
+        fresh = [it for it in view if it.t_s > self._fixed.get(it.vehicle_id, -math.inf)]
+        if fresh:
+            lat, lon = self._geo(np.array([it.x_m for it in fresh]), np.array([it.y_m for it in fresh]))
+            alt = self._home[2]
+            for it, la, lo in zip(fresh, lat.tolist(), lon.tolist()):
+                ns = self._ns(it.t_s)
+                self._fix[it.vehicle_id].log(sc.location_fix(sc.stamp(ns), it.vehicle_id, la, lo, alt, it.heading_rad), log_time=ns)
+                self._fixed[it.vehicle_id] = it.t_s
+            self.messages += len(fresh)
+        if not view:
+            return
+        centroid = (sum(it.x_m for it in view) / len(view), sum(it.y_m for it in view) / len(view))
+        target = self._target(view)
+        ns = self._ns(now_s)
+        self._tf.log(sc.transforms(sc.stamp(ns), view, centroid, None if target is None else target[1]), log_time=ns)
+        self.messages += 1
+
+    def _target(self, view: list[Any]) -> tuple[float, tuple[float, float]] | None:
+        """The fleet's virtual target (the furthest any flying boat holds) and its position."""
+        s_all = [it.s_m for it in view if it.phase == "flying" and math.isfinite(it.s_m)]
+        if not s_all:
+            return None
+        s = min(max(s_all), self.path.length_m)
+        p = self.path.position(s)
+        return s, (float(p[0]), float(p[1]))
+
+    def _log_fleet(self, now_s: float) -> None:
+        """At SCENE_PERIOD_S: the fleet state (centroid, target, ρ/ν of eq. 23, min distance, λ2,
+        who heard whom), the links in 3D, the link matrix, the boats' odometry."""
+        view = [it for it in self._latest.values() if now_s - it.t_s < STALE_BOAT_S and math.isfinite(it.x_m) and math.isfinite(it.y_m)]
         ns = self._ns(now_s)
         tm = self._mission_t(now_s)
-        idx = np.array([it.vid - 1 for it in view], int)
-        pos = np.array([(it.x, it.y) for it in view]).reshape(-1, 2)
-        centroid = (float(pos[:, 0].mean()), float(pos[:, 1].mean())) if len(view) else None
-        s_all = [it.s for it in view if it.phase == "flying" and math.isfinite(it.s)]
-        s = min(max(s_all), self.path.length_m) if s_all else math.nan
-        target = rho = nu = None
-        if math.isfinite(s):
-            target = tuple(float(v) for v in self.path.position(s))
-            if centroid is not None:
-                f = self.path.frenet(np.array(centroid), s)
-                rho, nu = float(f.rho_m), float(f.nu_m)
+        idx = np.array([it.vehicle_id - 1 for it in view], int)
+        pos = np.array([(it.x_m, it.y_m) for it in view]).reshape(-1, 2)
+        m = len(view)
+        centroid = (float(pos[:, 0].mean()), float(pos[:, 1].mean())) if m else None
+        tg = self._target(view)
+        s, target = (tg if tg is not None else (math.nan, None))
+        rho = nu = None
+        if target is not None and centroid is not None:
+            f = self.path.frenet(np.array(centroid), s)
+            rho, nu = float(f.rho_m), float(f.nu_m)
         heard = np.zeros((self.n, self.n), bool)  # [receiver, sender], at each boat's latest tick
         for it in view:
             js = [j - 1 for j in it.heard if 0 < j <= self.n]
-            heard[it.vid - 1, js] = True
-            self._last_fresh[it.vid - 1, js] = it.t_s  # sampled at this rate: silent_s is good to SCENE_PERIOD_S
+            heard[it.vehicle_id - 1, js] = True
+            self._last_fresh[it.vehicle_id - 1, js] = it.t_s  # sampled at this rate: silent_s is good to SCENE_PERIOD_S
         sub = heard[np.ix_(idx, idx)]
-        m = len(idx)
         lam2 = float(algebraic_connectivity(sub)) if m > 1 else None
         dmin = float(pair_distances(pos[:, 0], pos[:, 1]).min()) if m > 1 else None
         heard_share = float(sub.sum() / (m * (m - 1))) if m > 1 else None
@@ -358,25 +360,26 @@ class FleetRecorder:
         share = np.where(sub, self._share[np.ix_(idx, idx)], np.nan)
         share = np.where(sub & np.isnan(share), 1.0, np.where(sub, share, 0.0))
         a, b = np.nonzero(np.triu(sub | sub.T, 1))
-        segments = np.stack([pos[a], pos[b]], axis=1)
-        quality = np.minimum(share[a, b], share[b, a])
-        self._scene.log(sc.fleet_scene(sc.stamp(ns), centroid, target, segments, quality, lifetime_s=2 * SCENE_PERIOD_S), log_time=ns)
+        ts = sc.stamp(ns)
+        self._scene.log(sc.links_scene(ts, np.stack([pos[a], pos[b]], axis=1), np.minimum(share[a, b], share[b, a]),
+                                       lifetime_s=2 * SCENE_PERIOD_S), log_time=ns)
         r = lambda v, nd=3: None if v is None else round(v, nd)  # noqa: E731
         self._fleet.log({
             "t_s": tm, "boats": m, "centroid_x_m": r(centroid and centroid[0]), "centroid_y_m": r(centroid and centroid[1]),
             "target_s_m": r(s) if math.isfinite(s) else None, "target_x_m": r(target and target[0]), "target_y_m": r(target and target[1]),
             "rho_m": r(rho), "nu_m": r(nu), "min_distance_m": r(dmin), "lambda2": r(lam2, 4), "heard_share": r(heard_share),
-            "heard": {str(it.vid): it.heard for it in view},
+            "heard": {str(it.vehicle_id): it.heard for it in view},
         }, log_time=ns)
-        self.messages += 2
-        if links_due:
-            silent = np.where(np.isfinite(self._last_fresh), np.maximum(now_s - self._last_fresh, 0.0), np.nan)
-            self._links.log({
-                "t_s": tm, "ids": self.ids,
-                "silent_s": [[None if v != v else round(v, 2) for v in row] for row in silent.tolist()],
-                "delivery_share": [[None if v != v else round(v, 3) for v in row] for row in self._share.tolist()],
-            }, log_time=ns)
-            self.messages += 1
+        silent = np.where(np.isfinite(self._last_fresh), np.maximum(now_s - self._last_fresh, 0.0), np.nan)
+        self._links.log({
+            "t_s": tm, "ids": self.ids,
+            "silent_s": [[None if v != v else round(v, 2) for v in row] for row in silent.tolist()],
+            "delivery_share": [[None if v != v else round(v, 3) for v in row] for row in self._share.tolist()],
+        }, log_time=ns)
+        for it in view:
+            ins = self._ns(it.t_s)
+            self._odo[it.vehicle_id].log(sc.odometry(sc.stamp(ins), it.vehicle_id, it.x_m, it.y_m, it.heading_rad, it.vn_mps, it.ve_mps), log_time=ins)
+        self.messages += 3 + m
 
     def _maybe_flush(self) -> None:
         now = time.monotonic()

@@ -23,7 +23,7 @@ from foxglove.messages import (
     SpherePrimitive, TextPrimitive, Timestamp, Vector3,
 )
 
-NED, MAP = "ned", "map"
+NED, MAP, CENTROID, TARGET = "ned", "map", "centroid", "target"
 
 # topics: {id} is the boat's id (MAVLink system id)
 BOAT_FIX = "/boat/{id}/fix"  # foxglove.LocationFix: the map panel
@@ -190,24 +190,34 @@ def odometry(ts: Timestamp, vid: int, x: float, y: float, heading_rad: float, vn
     )
 
 
-def transforms(ts: Timestamp, ids: list[int], x: list[float], y: list[float], heading_rad: list[float]) -> FrameTransforms:
-    """map → ned (fixed) and ned → boat_{id} for the boats given."""
+def transforms(ts: Timestamp, boats: list, centroid: tuple[float, float], target: tuple[float, float] | None) -> FrameTransforms:
+    """map → ned (fixed), ned → boat_{id} for the boats given (telemetry items), ned → centroid
+    and ned → target."""
     out = [FrameTransform(timestamp=ts, parent_frame_id=MAP, child_frame_id=NED, translation=Vector3(), rotation=MAP_FROM_NED)]
-    for vid, xi, yi, pi in zip(ids, x, y, heading_rad):
-        out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=f"boat_{vid}",
-                                  translation=Vector3(x=xi, y=yi, z=0.0), rotation=yaw_quaternion(_f0(pi))))
+    for it in boats:
+        out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=f"boat_{it.vehicle_id}",
+                                  translation=Vector3(x=it.x_m, y=it.y_m, z=0.0), rotation=yaw_quaternion(_f0(it.heading_rad))))
+    ident = Quaternion(w=1.0)
+    out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=CENTROID,
+                              translation=Vector3(x=centroid[0], y=centroid[1], z=0.0), rotation=ident))
+    if target is not None:
+        out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=TARGET,
+                                  translation=Vector3(x=target[0], y=target[1], z=0.0), rotation=ident))
     return FrameTransforms(transforms=out)
 
 
 def path_scene(ts: Timestamp, path_xy: np.ndarray, ids: list[int], eta_m: float) -> SceneUpdate:
-    """What does not move with the fleet's state: the path (black strip, ``path_xy (P, 2)`` in
-    ned) and each boat's marks in its own frame ``boat_{id}``, frame-locked so they follow the
-    boat at the rate of /tf: an arrow along its heading, its id, its 2η circle (diameter 2η: two
-    circles touch at the collision distance)."""
+    """What is drawn once: the path (black strip, ``path_xy (P, 2)`` in ned); the centroid
+    (black) and the virtual target (red) in their frames; each boat's marks in its frame
+    ``boat_{id}``: an arrow along its heading, its id, its 2η circle (diameter 2η: two circles
+    touch at the collision distance). Frame-locked: they move with /tf."""
     pts = [Point3(x=float(a), y=float(b), z=0.0) for a, b in path_xy]
     line = LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=2.0, scale_invariant=True, points=pts, color=Color(r=0, g=0, b=0, a=0.8))
     ents = [SceneEntity(timestamp=ts, frame_id=NED, id="path", lines=[line])]
     ident = Quaternion(w=1.0)
+    for frame, size, col in ((CENTROID, 0.8, Color(r=0, g=0, b=0, a=1)), (TARGET, 1.0, Color(r=0.85, g=0.1, b=0.1, a=1))):
+        ents.append(SceneEntity(timestamp=ts, frame_id=frame, id=frame, frame_locked=True, spheres=[
+            SpherePrimitive(pose=Pose(position=Vector3(), orientation=ident), size=Vector3(x=size, y=size, z=size), color=col)]))
     for vid in ids:
         c = boat_colour_hex(vid)
         ents.append(SceneEntity(
@@ -225,23 +235,9 @@ def path_scene(ts: Timestamp, path_xy: np.ndarray, ids: list[int], eta_m: float)
 LINK_BUCKETS = ((0.9, Color(r=0.15, g=0.7, b=0.2, a=0.8)), (0.5, Color(r=0.9, g=0.7, b=0.1, a=0.7)), (0.0, Color(r=0.85, g=0.1, b=0.1, a=0.6)))
 
 
-def fleet_scene(
-    ts: Timestamp, centroid: tuple[float, float] | None, target: tuple[float, float] | None,
-    segments: np.ndarray, quality: np.ndarray, lifetime_s: float,
-) -> SceneUpdate:
-    """The centroid (black), the virtual target (red) and the links heard: ``segments (L, 2, 2)``
-    between two boats' positions, ``quality (L,)`` the delivery share of the worse direction,
-    drawn green (≥ 0.9), amber (≥ 0.5) or red."""
-    life = Duration.from_secs(lifetime_s)
-    ident = Quaternion(w=1.0)
-    marks = []
-    if centroid is not None:
-        marks.append(SpherePrimitive(pose=Pose(position=Vector3(x=centroid[0], y=centroid[1]), orientation=ident),
-                                     size=Vector3(x=0.8, y=0.8, z=0.8), color=Color(r=0, g=0, b=0, a=1)))
-    if target is not None:
-        marks.append(SpherePrimitive(pose=Pose(position=Vector3(x=target[0], y=target[1]), orientation=ident),
-                                     size=Vector3(x=1.0, y=1.0, z=1.0), color=Color(r=0.85, g=0.1, b=0.1, a=1)))
-    ents = [SceneEntity(timestamp=ts, frame_id=NED, id="centroid_target", lifetime=life, spheres=marks)]
+def links_scene(ts: Timestamp, segments: np.ndarray, quality: np.ndarray, lifetime_s: float) -> SceneUpdate:
+    """The links heard: ``segments (L, 2, 2)`` between two boats' positions (ned), ``quality
+    (L,)`` the delivery share of the worse direction, drawn green (≥ 0.9), amber (≥ 0.5) or red."""
     lines = []
     placed = np.zeros(len(quality), bool)
     for lo, col in LINK_BUCKETS:
@@ -250,8 +246,7 @@ def fleet_scene(
         if sel.any():
             pts = [Point3(x=a, y=b, z=0.0) for a, b in segments[sel].reshape(-1, 2).tolist()]
             lines.append(LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=1.5, scale_invariant=True, points=pts, color=col))
-    ents.append(SceneEntity(timestamp=ts, frame_id=NED, id="links", lifetime=life, lines=lines))
-    return SceneUpdate(entities=ents)
+    return SceneUpdate(entities=[SceneEntity(timestamp=ts, frame_id=NED, id="links", lifetime=Duration.from_secs(lifetime_s), lines=lines)])
 
 
 def log(ts: Timestamp, kind: str, message: str) -> Log:
