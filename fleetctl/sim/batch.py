@@ -156,7 +156,7 @@ def simulate(
 
     d_prev = pair_d(state)
     collisions = np.zeros(B, dtype=np.int64)
-    min_d = d_prev.min(axis=1) if n > 1 else np.full(B, np.inf)
+    min_pairs = d_prev.copy()  # (B, P) each pair's closest approach (reduced over pairs at the end)
     done_s = np.full(B, np.nan)
     end_point = path.position(path.length_m)
     rec: dict[str, list[np.ndarray]] = {k: [] for k in ("t", "pos", "u", "psi", "uref", "psiref", "s", "centroid")}
@@ -171,13 +171,15 @@ def simulate(
     # state of their own). Results go back by each row's run index.
     compact = not record and stop_when_done and views is None and link_mask is None
     live = np.arange(B)  # the run index of each row
-    out_collisions, out_min_d, out_done = collisions.copy(), min_d.copy(), done_s.copy()
+    out_collisions, out_min_d, out_done = collisions.copy(), np.full(B, np.inf), done_s.copy()
     out_pos, out_s = np.zeros((B, n, 2)), np.zeros(B)
 
     def retire(rows: np.ndarray) -> None:
         """Write rows' figures into the outputs (by run index)."""
         r = live[rows]
-        out_collisions[r], out_min_d[r], out_done[r] = collisions[rows], min_d[rows], done_s[rows]
+        out_collisions[r], out_done[r] = collisions[rows], done_s[rows]
+        if n > 1:
+            out_min_d[r] = min_pairs[rows].min(axis=1)
         out_pos[r], out_s[r] = state.position_m[rows], (s if views is None else views.mean_s())[rows]
 
     k = 0
@@ -206,6 +208,7 @@ def simulate(
                 np.hypot(*(centroid - end_point).T) <= gd.end_tolerance_m
             )
             done_s = np.where(finished, t, done_s)
+            active = np.isnan(done_s)  # done_s changes only here: the physics steps reuse it
             rec["t"].append(np.float64(t))
             if compact:
                 full = np.full((B, 2), np.nan)
@@ -235,7 +238,8 @@ def simulate(
                 speed_noise, heading_noise = speed_noise[rows], heading_noise[rows]
                 if np.ndim(sigma_pos):
                     sigma_pos = sigma_pos[rows]
-                d_prev, collisions, min_d, done_s = d_prev[rows], collisions[rows], min_d[rows], done_s[rows]
+                d_prev, collisions, min_pairs, done_s = d_prev[rows], collisions[rows], min_pairs[rows], done_s[rows]
+                active = active[rows]
         if k % n_noise == 0:
             speed_noise, heading_noise, kick = draw_disturbance(
                 keys, k // n_noise, dist.speed_sigma_mps, dist.heading_sigma_rad, sigma_pos
@@ -245,10 +249,9 @@ def simulate(
                 state.y_m = state.y_m + kick[..., 1]
         state = step(state, speed_ref, heading_ref, boat, dt, current, speed_noise, heading_noise)
         d_now = pair_d(state)
-        active = np.isnan(done_s)
-        if n > 1:
-            collisions += np.where(active, pairs_entered(d_prev, d_now, mission.swarm.eta_m), 0)
-            min_d = np.where(active, np.minimum(min_d, d_now.min(axis=1)), min_d)
+        if n > 1:  # nothing counts for a run once it is done
+            np.add(collisions, pairs_entered(d_prev, d_now, mission.swarm.eta_m), out=collisions, where=active)
+            np.minimum(min_pairs, d_now, out=min_pairs, where=active[:, None])
         d_prev = d_now
         if progress is not None and k % 50 == 0:
             progress(k, steps)
