@@ -140,3 +140,15 @@ def test_bad_input_exits_2_with_one_line(args, start, tmp_path):
     assert r.returncode == 2, r.stderr
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(start), r.stderr
+
+
+def test_dask_local_cluster_gives_the_same_numbers():
+    distributed = pytest.importorskip("distributed")
+    cells = grid(_raw(duration_s=8), str(EXP2), [parse_set("network.dropout=0,0.4")])
+    local = run_sweep(cells, 4, workers=1, chunk_runs=2)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+        remote = run_sweep(cells, 4, chunk_runs=2, scheduler=cluster.scheduler_address)
+    assert remote.units == 4 and remote.scheduler.startswith("tcp://127.0.0.1:")
+    for a, b in zip(local.per_run, remote.per_run):
+        for k in a:
+            np.testing.assert_array_equal(a[k], b[k])

@@ -15,7 +15,8 @@ delays anything).
 
 Work is split into **units** of at most ``chunk_runs`` runs of one cell (a fixed size, so the
 result never depends on the number of workers) and the units go to a process pool of every
-local core by default. Table I is a sweep with its own protocol (per-run current and σd,
+local core by default, or to a Dask distributed cluster (``--scheduler tcp://HOST:PORT``,
+the optional extra ``distributed``: :func:`run_units_dask`). Table I is a sweep with its own protocol (per-run current and σd,
 :mod:`fleetctl.sim.montecarlo`), through the same units and pool.
 
 Per run: collisions (pair entries into 2η, every physics step), closest approach, whether and
@@ -228,10 +229,14 @@ def start_method() -> str:
 
 
 def run_units(
-    units: Sequence[Unit], workers: int | None = None, progress: Callable[[int], None] | None = None
+    units: Sequence[Unit], workers: int | None = None, progress: Callable[[int], None] | None = None,
+    scheduler: str | None = None,
 ) -> list[tuple[int, int, int, dict[str, np.ndarray], float]]:
-    """Every unit, on a process pool of ``workers`` (default: every core; 1: in this process).
-    ``progress(runs)`` after each unit. Results in the order of ``units``."""
+    """Every unit, on a process pool of ``workers`` (default: every core; 1: in this process),
+    or on the Dask cluster whose scheduler is at ``scheduler`` (``tcp://HOST:PORT``; the optional
+    extra ``distributed``). ``progress(runs)`` after each unit. Results in the order of ``units``."""
+    if scheduler is not None:
+        return run_units_dask(units, scheduler, progress)
     workers = default_workers() if workers is None else workers
     if workers <= 1 or len(units) <= 1:
         out = []
@@ -249,6 +254,31 @@ def run_units(
         from concurrent.futures import as_completed
 
         for f in as_completed(futures):
+            i = futures[f]
+            results[i] = f.result()
+            if progress is not None:
+                progress(units[i].hi - units[i].lo)
+    return results
+
+
+def run_units_dask(
+    units: Sequence[Unit], scheduler: str, progress: Callable[[int], None] | None = None
+) -> list[tuple[int, int, int, dict[str, np.ndarray], float]]:
+    """The units as tasks of a Dask distributed cluster (its workers need usvfleet installed, the
+    same version). Dask, not Ray: a pure-Python wheel that speaks concurrent.futures (submit,
+    as_completed), whose scheduler and workers are two commands on any machine with SSH or a
+    batch system (dask-scheduler, dask-worker; dask-jobqueue for SLURM/PBS), and that starts a
+    local cluster in a second; Ray brings a 100 MB binary, its own object store and daemons for a
+    workload that is a bag of independent tasks of a few MB each."""
+    try:
+        from dask.distributed import Client, as_completed
+    except ImportError:
+        raise RuntimeError("the Dask engine needs the optional extra: pip install 'usvfleet[distributed]'") from None
+    order = sorted(range(len(units)), key=lambda i: -(units[i].hi - units[i].lo) * units[i].mission.count)
+    results: list[Any] = [None] * len(units)
+    with Client(scheduler, timeout=30) as client:
+        futures = {client.submit(run_unit, units[i], pure=False): i for i in order}
+        for f in as_completed(list(futures)):
             i = futures[f]
             results[i] = f.result()
             if progress is not None:
@@ -354,6 +384,7 @@ class Sweep:
     workers: int
     units: int
     unit_wall_s: list[float] = field(default_factory=list)
+    scheduler: str | None = None  # the Dask scheduler the units ran on (None: the local pool)
 
 
 def run_sweep(
@@ -364,6 +395,7 @@ def run_sweep(
     workers: int | None = None,
     chunk_runs: int | None = None,
     progress: Callable[[int], None] | None = None,
+    scheduler: str | None = None,
 ) -> Sweep:
     """``runs`` runs of every cell (module doc)."""
     if runs < 1:
@@ -371,13 +403,13 @@ def run_sweep(
     t0 = time.perf_counter()
     units = sweep_units(cells, runs, information, chunk_runs)
     w = default_workers() if workers is None else workers
-    results = run_units(units, w, progress)
+    results = run_units(units, w, progress, scheduler)
     per_run = gather(results, len(cells), runs)
     return Sweep(
         cells=list(cells), keys=list(cells[0].values) if cells else [], runs=runs,
         information=[resolve_information(c.mission, information) for c in cells], per_run=per_run,
         summary=[summarise_cell(m) for m in per_run], wall_time_s=time.perf_counter() - t0, workers=w,
-        units=len(units), unit_wall_s=[r[4] for r in results],
+        units=len(units), unit_wall_s=[r[4] for r in results], scheduler=scheduler,
     )
 
 

@@ -25,6 +25,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--information", choices=("auto", "full", "own"), default="auto",
                    help="full information, each boat's own view, or auto: own views when the network loses or delays anything")
     p.add_argument("--seed", type=int, help="override the mission's seed")
+    p.add_argument("--scheduler", metavar="tcp://HOST:PORT",
+                   help="run the cells' units on this Dask distributed cluster instead of the local pool (extra: distributed)")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -63,11 +65,17 @@ def run(args: argparse.Namespace) -> int:
         console=Console(stderr=True), transient=True,
     ) as bar:
         task = bar.add_task(f"{len(cells)} cells x {args.runs} runs", total=total)
-        sw = run_sweep(cells, args.runs, information=args.information, workers=args.workers,
-                       progress=lambda runs: bar.advance(task, runs))
+        try:
+            sw = run_sweep(cells, args.runs, information=args.information, workers=args.workers,
+                           progress=lambda runs: bar.advance(task, runs), scheduler=args.scheduler)
+        except RuntimeError as exc:  # the Dask extra missing
+            raise SweepInput(f"--scheduler: {exc}") from None
+        except OSError as exc:  # no scheduler there
+            raise SweepInput(f"--scheduler: cannot reach {args.scheduler}: {exc}") from None
     out = FsPath(args.out)
     files = write_sweep(out, sw, mission_file=args.mission, command=" ".join(["fleetctl", "sweep", *sys.argv[2:]]))
-    print(f"{args.mission}: {len(cells)} cells x {args.runs} runs = {total} runs in {time.perf_counter() - t0:.1f} s ({sw.workers} workers)")
+    where = f"Dask cluster {sw.scheduler}" if sw.scheduler else f"{sw.workers} workers"
+    print(f"{args.mission}: {len(cells)} cells x {args.runs} runs = {total} runs in {time.perf_counter() - t0:.1f} s ({where})")
     print(files["md"].read_text(), end="")
     print(f"report: {files['json']}, {files['md']}, " + ", ".join(str(f) for f in files["figures"]))
     return 0

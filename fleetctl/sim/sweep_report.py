@@ -39,6 +39,7 @@ def sweep_doc(sw: Sweep, *, mission_file: str, command: str, per_run: bool = Tru
         "cells": [],
         "wall_time_s": round(sw.wall_time_s, 3),
         "workers": sw.workers,
+        "scheduler": sw.scheduler,
         "units": sw.units,
         "cpu_s": round(sum(sw.unit_wall_s), 3),
         "command": command,
