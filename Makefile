@@ -22,7 +22,6 @@ SPEEDUP ?= 5
 MISSION ?= configs/paper/exp2_path_following.yaml
 mission: $(STAMP)
 	$(BIN)/fleetctl mission $(MISSION) --speedup $(SPEEDUP) --out runs/paper-exp2-mission
-	@echo "report: runs/paper-exp2-mission/ (summary.json, trajectory.png, profiles.png, network.png, vehicle_*.tlog)"
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -381,6 +381,24 @@ def cmd_report(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_plan(args: argparse.Namespace) -> int:
+    """`fleetctl plan M.yaml`: the commands of every host of a fleet across computers (fleetctl/plan.py)."""
+    from fleetctl.plan import ROUTER_PORT, plan, render
+    from fleetctl.validate import check_endpoint
+
+    why = check_endpoint(f"tcp/{args.ground}:{ROUTER_PORT}", "--ground")
+    if why:
+        raise BadInput(why)
+    mission = _load(args.mission)
+    _feasibility(mission, args.allow_infeasible)
+    try:
+        hosts = plan(mission, args.mission, args.ground, args.hosts, args.out)
+    except ValueError as exc:
+        raise BadInput(str(exc)) from None
+    print(render(hosts), end="")
+    return EXIT_OK
+
+
 def cmd_agent(args: argparse.Namespace) -> int:
     from fleetctl.agent import run_agent
 
@@ -475,7 +493,12 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
     m.set_defaults(func=cmd_mission)
 
-    a = sub.add_parser("agent", help="one boat's guidance agent (its onboard computer)")
+    a = sub.add_parser(
+        "agent", help="one boat's guidance agent (its onboard computer)",
+        epilog="Several boats' agents in one process (one Zenoh session): the arguments of each boat's agent joined by ':::', "
+               "e.g. fleetctl agent --mission M --boat 1 --mavlink udpout:127.0.0.1:14560 ::: --mission M --boat 2 "
+               "--mavlink udpout:127.0.0.1:14570 (docs/deployment.md)",
+    )
     a.add_argument("--mission", required=True, help="mission YAML file")
     a.add_argument("--boat", type=int, required=True, help="boat id (MAVLink system id), 1..fleet.count")
     a.add_argument("--mavlink", required=True, metavar="CONN", help="the autopilot: udpout:HOST:PORT (or udpin:HOST:PORT)")
@@ -495,6 +518,15 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--clock-offset-s", type=float, default=0.0, metavar="S",
                    help="testing only: behave as if this computer's clock were S s ahead (the supervisor's clock check refuses go)")
     a.set_defaults(func=cmd_agent)
+
+    pl = sub.add_parser("plan", help="print, host by host, the exact commands of a fleet across computers (docs/deployment.md)")
+    pl.add_argument("mission", help="mission YAML file (the same file on every host)")
+    pl.add_argument("--ground", default="127.0.0.1", metavar="ADDR",
+                    help="the ground host's address on the boats' network: the router and the supervisor (default 127.0.0.1: one computer)")
+    pl.add_argument("--hosts", nargs="+", metavar="NAME=ID,ID", help="boats sharing a computer (default: one computer per boat)")
+    pl.add_argument("--out", help="the supervisor's run folder (default runs/<mission name>)")
+    pl.add_argument("--allow-infeasible", action="store_true", help="plan a path above the fleet's curvature limit")
+    pl.set_defaults(func=cmd_plan)
 
     k = sub.add_parser("keys", help="generate key files (mode 0600): the fleet state key, or per-boat MAVLink signing keys")
     k.add_argument("which", choices=("fleet", "boats"), help="fleet: DIR/fleet.key; boats: DIR/boat_1.key .. boat_N.key")

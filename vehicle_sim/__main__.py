@@ -66,7 +66,11 @@ def _param(text: str) -> tuple[str, float]:
 
 
 def parser() -> argparse.ArgumentParser:
-    ap = argparse.ArgumentParser(prog="vehicle-sim", description="One emulated boat speaking MAVLink 2 like ArduPilot Rover.")
+    ap = argparse.ArgumentParser(
+        prog="vehicle-sim", description="One emulated boat speaking MAVLink 2 like ArduPilot Rover.",
+        epilog="Several boats in one process: python -m vehicle_sim.multi ARGS ::: ARGS ..., each ARGS the arguments of one "
+               "vehicle-sim, e.g. --sysid 1 --mission M ::: --sysid 2 --mission M (docs/deployment.md)",
+    )
     ap.add_argument("--sysid", type=int, required=True, help="MAVLink system id of the boat (1..254)")
     ap.add_argument("--home", help="LAT,LON of the local NED origin (degrees; default: the mission's home)")
     ap.add_argument("--start", help="X,Y,HEADING_DEG start pose in local NED (m, m, deg from North); default: with --mission "
