@@ -109,7 +109,9 @@ def plot_key(out: FsPath, sw: Sweep, key: str) -> FsPath:
             order = np.argsort(xs)
             xs_a = np.asarray(xs, float)[order]
             label = ", ".join(f"{k}={v}" for k, v in zip(others, g)) or None
-            ax.errorbar(xs_a, mean[order], yerr=[np.nan_to_num(mean - lo)[order], np.nan_to_num(hi - mean)[order]], fmt="o-", capsize=3, label=label)
+            # (an interval's end can sit a rounding below its mean: matplotlib wants no negative bar)
+            yerr = [np.maximum(np.nan_to_num(mean - lo), 0.0)[order], np.maximum(np.nan_to_num(hi - mean), 0.0)[order]]
+            ax.errorbar(xs_a, mean[order], yerr=yerr, fmt="o-", capsize=3, label=label)
         name, unit = labels[m]
         ax.set_title(name + (f" [{unit}]" if unit else ""), fontsize=10)
         ax.set_xlabel(key)
