@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import errno
+import math
 import os
 import sys
 from pathlib import Path as FsPath
@@ -97,7 +98,11 @@ def cmd_check_path(args: argparse.Namespace) -> int:
     mission = _load(args.mission)
     path, feas = _feasibility(mission, allow_infeasible=True)
     print(f"mission:              {mission.name} ({mission.source})")
-    print(f"path:                 {path.kind}, length {path.length_m:.2f} m")
+    if path.kind == "course":  # no path: its "length" would be the horizon the simulator draws the course to
+        print(f"path:                 course {math.degrees(mission.path.course_rad) % 360:.1f}° (no path to follow: "
+              f"measured against the line from the start centre)")
+    else:
+        print(f"path:                 {path.kind}, length {path.length_m:.2f} m")
     print(f"max path curvature:   {feas.max_curvature_per_m:.4f} 1/m")
     print(f"boat max curvature:   {feas.boat_max_curvature_per_m:.4f} 1/m (r_max / u*)")
     print(f"formation radius L:   {feas.formation_radius_m:.2f} m ({mission.count} boats, d_eq {mission.swarm.d_eq_m:.2f} m)")

@@ -222,3 +222,86 @@ def test_every_help_that_takes_several_boats_names_the_grammar() -> None:
     for cmd in (["fleetctl", "agent", "--help"], ["vehicle-sim", "--help"], ["python", "-m", "vehicle_sim.multi", "--help"]):
         r = subprocess.run([str(BIN / cmd[0]), *cmd[1:]], cwd=REPO, env=env_with_venv(), capture_output=True, text=True, timeout=60)
         assert r.returncode == 0 and ":::" in r.stdout, (cmd, r.stdout[-800:])
+
+
+# ------------------------------------------------------------------------------------------
+# docs/mission-file.md: the required keys are the parser's
+# ------------------------------------------------------------------------------------------
+def _mission_variants() -> dict[str, dict]:
+    """Full missions (optional keys included), one per path kind and start kind worth probing."""
+    base = {"name": "x", "seed": 1, "duration_s": 30, "fleet": {"count": 2, "start": {"kind": "parallel", "spacing_m": 8}}}
+    paths = {
+        "polynomial": {"kind": "polynomial", "x": [0, 10], "y": [0, 5]},
+        "line": {"kind": "line", "start_m": [0, 0], "end_m": [0, 20]},
+        "arc": {"kind": "arc", "center_m": [0, 0], "radius_m": 50, "start_deg": 0, "sweep_deg": 30},
+        "waypoints": {"kind": "waypoints", "points_m": [[0, 0], [0, 20], [20, 20]], "turn_radius_m": 10},
+        "course": {"kind": "course", "course_deg": 90},
+    }
+    out = {f"path.kind: {k}": {**base, "path": p} for k, p in paths.items()}
+    out["fleet.start.kind: explicit"] = {
+        **base, "path": paths["line"],
+        "fleet": {"count": 2, "start": {"kind": "explicit", "positions_m": [[0, 0], [0, 9]], "headings_deg": [90, 90]}},
+    }
+    return out
+
+
+def _required_by_parser(tmp_path: Path) -> dict[str, set[str]]:
+    """Per variant, every key whose removal the parser refuses, naming it (or a key below it)."""
+    import copy
+
+    import yaml
+
+    from missionfile import ConfigError, load_mission
+
+    def refusal(doc: dict) -> str | None:
+        f = tmp_path / "probe.yaml"
+        f.write_text(yaml.safe_dump(doc))
+        try:
+            load_mission(str(f))
+        except ConfigError as exc:
+            return str(exc)
+        return None
+
+    def key_paths(d: dict, pre: str = ""):
+        for k, v in d.items():
+            yield pre + k
+            if isinstance(v, dict):
+                yield from key_paths(v, f"{pre}{k}.")
+
+    out = {}
+    for name, doc in _mission_variants().items():
+        assert refusal(doc) is None, (name, refusal(doc))
+        req = set()
+        for key in key_paths(doc):
+            d = copy.deepcopy(doc)
+            *parents, last = key.split(".")
+            node = d
+            for p in parents:
+                node = node[p]
+            del node[last]
+            why = refusal(d)
+            m = re.match(r".*?: ([\w.]+)(?:\[\d+\])?: ", why or "")  # the key the refusal names
+            if m and (m[1] == key or m[1].startswith(key + ".")):
+                req.add(key)
+        out[name] = req
+    return out
+
+
+def test_mission_file_doc_marks_the_parsers_required_keys(tmp_path: Path) -> None:
+    text = (REPO / "docs" / "mission-file.md").read_text(encoding="utf-8")
+    section = text.split("## Required keys", 1)[1].split("\n## ", 1)[0]
+    common: set[str] = set()
+    per: dict[str, set[str]] = {}
+    for line in section.splitlines():
+        if not line.startswith("- "):
+            continue
+        ctx = re.match(r"- `([\w.]+: \w+)`: (.*)", line)
+        if ctx:
+            per[ctx[1]] = set(re.findall(r"`([\w.]+)`", ctx[2]))
+        else:
+            common |= set(re.findall(r"`([\w.]+)`", line))
+    parser = _required_by_parser(tmp_path)
+    assert set(per) == set(parser)
+    for name, req in parser.items():
+        doc = common | per[name] | (per["path.kind: line"] if name.startswith("fleet.") else set())  # that variant flies a line
+        assert req == doc, (name, sorted(req), sorted(doc))
