@@ -140,3 +140,35 @@ def test_boats_starting_inside_2_eta_are_refused(tmp_path: Path) -> None:
     r, s = _fly(tmp_path, [[(1,), (2,), (3,), (4,)]], emulator_args=("--start=0,0,90",))
     assert r.returncode == 1, r.stderr[-2000:]
     assert s["failures"][0].startswith("boats 1 and 2 start 0.00 m apart, inside 2η = 6.00 m"), s["failures"]
+
+
+def test_flying_blind_in_flight_is_named_unless_the_network_model_explains_it() -> None:
+    """`blind_in_flight` on the supervisor's real Recorder fed the telemetry of four boats that
+    heard each other until 2 s into the flight and nobody after."""
+    import dataclasses
+    from types import SimpleNamespace
+
+    from fleetctl.fleet_protocol import Telemetry
+    from fleetctl.mission import Recorder
+    from fleetctl.readiness import blind_in_flight
+    from missionfile import Partition, load_mission
+
+    m = load_mission(str(MISSION))
+    rec = Recorder(4)
+    t0 = 1000.0
+    for k in range(0, 81):  # 8 s at 10 Hz
+        for v in range(1, 5):
+            heard = tuple(j for j in range(1, 5) if j != v) if k <= 20 else ()
+            rec._record(Telemetry(v, t0 + k / 10, "flying", x_m=8.0 * v, y_m=0.0, heard=heard,
+                                  link={"links": [{"delivered": 20}], "invalid": {"time_window": 60}}), 0.0)
+
+    def sup(mission):
+        latest = list(rec.latest.values())
+        return SimpleNamespace(mission=mission, recorder=rec, t0_s=t0, fleet_view=lambda: (latest, None, 0.0))
+
+    assert blind_in_flight(sup(m), 6.9) is None  # heard 4.9 s ago: within the 5 s window
+    why = blind_in_flight(sup(m), 8.0)
+    assert why is not None and why.startswith("flying blind: no boat has heard another for 5 s") and "time_window 240" in why, why
+    # a partition that cuts every boat off from every other explains it
+    alone = dataclasses.replace(m, network=dataclasses.replace(m.network, partitions=(Partition(0.0, 60.0, ((1,), (2,), (3,), (4,))),)))
+    assert blind_in_flight(sup(alone), 8.0) is None
