@@ -25,7 +25,7 @@ import signal
 import sys
 import threading
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path as FsPath
 from typing import Any, Callable
 
@@ -36,7 +36,7 @@ from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_PATH_DONE
 from fleetctl.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_EKF_STATUS_REPORT, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
-from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_key
+from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_key
 from fleetctl.keys import mission_fleet_key
 from fleetctl.guidance.decision import View, decide
 from fleetctl.sim.batch import path_for
@@ -66,6 +66,9 @@ class AgentConfig:
     speedup: float = 1.0
     signing_key: bytes | None = None  # MAVLink 2 signing with the autopilot (docs/security.md)
     fleet_key: bytes | None = None  # MAC on fleet states (comms.auth); None: unauthenticated
+    # MAC on the supervisor's commands and this agent's acks (fleetctl.fleet_protocol.ProtocolAuth);
+    # None: the fleet key; neither: commands unauthenticated (docs/security.md)
+    command_key: bytes | None = None
     degrade: bool = True  # apply the mission's network model on receipt (off on real radios)
     exit_without_supervisor: bool = False  # launched by a supervisor: after the dead-man's HOLD, exit too
     clock_offset_s: float = 0.0  # testing only: this computer's clock runs this far ahead [wall s] (--clock-offset-s)
@@ -125,6 +128,8 @@ class Agent:
         self.ap = AutopilotLink(cfg.mavlink, cfg.boat, m.home, signing_key=cfg.signing_key, speedup=cfg.speedup)
         self.link: FleetLink | None = None
         self.fleet_key: bytes | None = None  # set by open(): the config's or the mission's key file
+        self.protocol: ProtocolAuth | None = None  # set by open(): commands checked, acks sealed
+        self._command_rejects_logged = 0
         # where telemetry goes instead of its own key: a process of several boats sends theirs
         # together (fleetctl.agent_host.TelemetryGroup)
         self.report_sink: Callable[[Telemetry], None] | None = None
@@ -142,6 +147,7 @@ class Agent:
     def open(self) -> None:
         cfg = self.cfg
         self.fleet_key = cfg.fleet_key or mission_fleet_key(self.mission)
+        self.protocol = ProtocolAuth(cfg.command_key or self.fleet_key, cfg.fleet, self.mission.security.fleet_time_window_s)
         self.link = FleetLink(
             cfg.boat, fleet=cfg.fleet, network=self.mission.network, seed=self.mission.seed, clock=self.clock,
             listen=cfg.listen, connect=cfg.connect, mode=cfg.zenoh_mode, zenoh_overrides=cfg.zenoh_overrides, degrade=cfg.degrade,
@@ -215,9 +221,14 @@ class Agent:
         self._stop.set()
 
     def _on_command(self, sample: zenoh.Sample) -> None:
-        c = Command.decode(sample.payload.to_bytes())
+        assert self.protocol is not None
+        # MAC, time window and order before anything is queued: a stranger's quit never acts
+        c, why = self.protocol.open_command(self.cfg.boat, sample.payload.to_bytes(), self.clock.now_s())
         if c is not None:
             self._commands.put(c)
+        elif self._command_rejects_logged < 20:  # the first few in the log; all counted in the stats
+            self._command_rejects_logged += 1
+            self.log.append(f"{self.clock.now_s():.2f} command refused: {why}")
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> None:
@@ -382,8 +393,9 @@ class Agent:
         self._publish_ack(ack)
 
     def _publish_ack(self, ack: Ack) -> None:
-        if self._ack_pub is not None:
-            self._ack_pub.put(ack.encode())
+        if self._ack_pub is not None and self.protocol is not None:
+            # stamped and sealed at each send: a repeated ack is as fresh as a first one
+            self._ack_pub.put(self.protocol.seal_ack(self.cfg.boat, replace(ack, t_s=self.clock.now_s())))
 
     def _report(self, now: float) -> None:
         own = self.ap.own
@@ -443,6 +455,7 @@ def write_agent_stats(agent: Agent, stats_file: FsPath) -> None:
     doc = {
         "vehicle_id": agent.cfg.boat, "setpoints_sent": agent.ap.setpoints_sent, "log": agent.log[-200:], **agent.link.stats_dict(),
         "use_latency": agent.use_latency.to_dict(), "setpoint_latency": agent.setpoint_latency.to_dict(),
+        "commands_rejected": dict(agent.protocol.rejected) if agent.protocol is not None else {},
     }
     tmp = stats_file.with_suffix(".tmp")
     tmp.write_text(json.dumps(doc, indent=1))

@@ -327,8 +327,8 @@ def _check_keys(mission: Mission) -> None:
         raise BadInput(f"{mission.source}: security: {exc}") from None
 
 
-def _fleet_key(path: str | None) -> bytes | None:
-    """The fleet state key from its file (None: states unauthenticated)."""
+def _fleet_key(path: str | None, what: str = "fleet key") -> bytes | None:
+    """A fleet key (states, or the supervisor's commands) from its file (None: no file given)."""
     from fleetctl.keys import KeyFileError, read_key_file
 
     if path is None:
@@ -336,7 +336,7 @@ def _fleet_key(path: str | None) -> bytes | None:
     try:
         return read_key_file(path)
     except KeyFileError as exc:
-        raise BadInput(f"fleet key: {exc}") from None
+        raise BadInput(f"{what}: {exc}") from None
 
 
 def cmd_keys(args: argparse.Namespace) -> int:
@@ -454,11 +454,12 @@ def agent_config(args: argparse.Namespace):
         except SigningError as exc:
             raise BadInput(f"--signing-key-file: {exc}") from None
     fleet_key = _fleet_key(args.fleet_key_file or mission.security.fleet_key_file)
+    command_key = _fleet_key(args.command_key_file, "--command-key-file")
     cfg = AgentConfig(
         mission=mission, boat=args.boat, mavlink=args.mavlink, fleet=args.fleet,
         listen=tuple(args.zenoh_listen), connect=tuple(args.zenoh_connect), zenoh_mode=args.zenoh_mode,
         zenoh_overrides=args.zenoh_config, epoch_wall_s=args.epoch if args.epoch is not None else 0.0,
-        speedup=args.speedup, signing_key=key, fleet_key=fleet_key, degrade=not args.no_degrade,
+        speedup=args.speedup, signing_key=key, fleet_key=fleet_key, command_key=command_key, degrade=not args.no_degrade,
         exit_without_supervisor=args.exit_without_supervisor, clock_offset_s=args.clock_offset_s,
     )
     return cfg
@@ -516,6 +517,8 @@ def build_parser() -> argparse.ArgumentParser:
     a.add_argument("--speedup", type=float, default=1.0)
     a.add_argument("--signing-key-file", metavar="PATH", help="MAVLink 2 signing key (sign setpoints and commands)")
     a.add_argument("--fleet-key-file", metavar="PATH", help="fleet state key (default: the mission's security.fleet_key_file)")
+    a.add_argument("--command-key-file", metavar="PATH",
+                   help="key of the supervisor's commands and this agent's acks (default: the fleet key; docs/security.md)")
     a.add_argument("--stats-file", metavar="PATH", help="write link statistics here at exit")
     a.add_argument("--no-degrade", action="store_true", help="do not apply the mission's network model (real radios)")
     a.add_argument("--exit-without-supervisor", action="store_true",

@@ -3,12 +3,12 @@
 The mission supervisor never talks MAVLink to a boat: each autopilot has one MAVLink peer, its
 agent (SPEC.md). The supervisor commands agents and listens to them on these key expressions:
 
-- ``usvfleet/<fleet>/cmd/<id>`` — supervisor → agent: ``{"seq", "verb", ...}``; verbs
+- ``usvfleet/<fleet>/cmd/<id>`` — supervisor → agent: ``{"seq", "verb", "t_s", ...}``; verbs
   ``arm`` (GUIDED + arm, ACKs checked), ``go`` (start guidance; carries ``t0_s``, the fleet
   clock's mission start), ``hold`` (HOLD, setpoints stop), ``disarm``, ``quit``;
 - ``usvfleet/<fleet>/supervisor/alive`` — the supervisor's liveliness token, held while it
   runs: an agent that has not seen it for ``failsafe.supervisor_timeout_s`` puts its boat in HOLD;
-- ``usvfleet/<fleet>/ack/<id>`` — agent → supervisor: ``{"seq", "verb", "ok", "detail"}``;
+- ``usvfleet/<fleet>/ack/<id>`` — agent → supervisor: ``{"seq", "verb", "ok", "detail", "t_s"}``;
 - ``usvfleet/<fleet>/telemetry/<id>`` — agent → supervisor, at the guidance rate: what the agent
   sees and commands (:class:`Telemetry`), the source of the run folder's recordings;
 - ``usvfleet/<fleet>/telemetry/group/<first>-<last>`` — a process holding the agents of boats
@@ -20,18 +20,29 @@ Payloads are small JSON objects: commands are rare and telemetry is for people a
 so readability beats bytes here (the 10 Hz boat-to-boat state stays binary, comms/payload.py).
 Every decoder validates and returns None for anything malformed: a stranger's garbage is
 counted by the caller, never a crash.
+
+Commands and acks are authenticated (:class:`ProtocolAuth`, docs/security.md "Supervisor
+commands"): each one sealed with a MAC (comms.auth.MessageAuthenticator) bound to the fleet,
+the boat and the direction, over a body holding ``seq`` and the sender's fleet clock ``t_s`` at
+that very send (a re-send is sealed afresh). An agent refuses, and counts, a command without a
+valid tag, outside the time window or not newer than the last one it took; the supervisor
+refuses acks the same way. ``t_s`` is the fleet clock (comms.link.EmulatedClock) both sides share.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import threading
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
+from comms.auth import ACK_DOMAIN, COMMAND_DOMAIN, DEFAULT_WINDOW_S, REJECT_REASONS, MessageAuthenticator
 from comms.link import KEY_ROOT
 
 VERBS = ("arm", "go", "hold", "disarm", "quit")
+# what a side refuses a command or an ack for: comms.auth's reasons, and a body that is not one
+PROTOCOL_REJECT_REASONS = REJECT_REASONS + ("malformed",)
 PHASES = ("connecting", "ready", "arming", "armed", "flying", "holding", "disarmed", "lost_autopilot")
 
 
@@ -79,6 +90,7 @@ class Command:
     seq: int
     verb: str
     t0_s: float | None = None  # "go": mission start on the fleet clock [emulated s]
+    t_s: float | None = None  # the supervisor's fleet clock at this send [emulated s] (freshness)
 
     def encode(self) -> bytes:
         return json.dumps(asdict(self)).encode()
@@ -86,12 +98,12 @@ class Command:
     @staticmethod
     def decode(buf: bytes) -> "Command | None":
         d = _json(buf)
-        if d is None or d.get("verb") not in VERBS or not isinstance(d.get("seq"), int):
+        if d is None or d.get("verb") not in VERBS or not _int(d.get("seq")):
             return None
-        t0 = d.get("t0_s")
-        if t0 is not None and not _finite(t0):
+        t0, t = d.get("t0_s"), d.get("t_s")
+        if (t0 is not None and not _finite(t0)) or (t is not None and not _finite(t)):
             return None
-        return Command(seq=d["seq"], verb=d["verb"], t0_s=t0)
+        return Command(seq=d["seq"], verb=d["verb"], t0_s=t0, t_s=t)
 
 
 @dataclass(frozen=True)
@@ -100,6 +112,7 @@ class Ack:
     verb: str
     ok: bool
     detail: str = ""
+    t_s: float | None = None  # the agent's fleet clock at this send [emulated s] (freshness)
 
     def encode(self) -> bytes:
         return json.dumps(asdict(self)).encode()
@@ -107,9 +120,54 @@ class Ack:
     @staticmethod
     def decode(buf: bytes) -> "Ack | None":
         d = _json(buf)
-        if d is None or not isinstance(d.get("seq"), int) or not isinstance(d.get("ok"), bool):
+        if d is None or not _int(d.get("seq")) or not isinstance(d.get("ok"), bool):
             return None
-        return Ack(seq=d["seq"], verb=str(d.get("verb", "")), ok=d["ok"], detail=str(d.get("detail", ""))[:500])
+        t = d.get("t_s")
+        if t is not None and not _finite(t):
+            return None
+        return Ack(seq=d["seq"], verb=str(d.get("verb", "")), ok=d["ok"], detail=str(d.get("detail", ""))[:500], t_s=t)
+
+
+class ProtocolAuth:
+    """One side's MAC of the supervisor protocol: seals what it sends, opens (checks, decodes,
+    counts) what it receives. ``key`` None: an unauthenticated fleet, everything taken as it
+    comes. ``rejected``: per reason (:data:`PROTOCOL_REJECT_REASONS`), what this side refused."""
+
+    def __init__(self, key: bytes | None, fleet: str, window_s: float = DEFAULT_WINDOW_S) -> None:
+        self.commands = MessageAuthenticator(key, fleet, COMMAND_DOMAIN, window_s)
+        self.acks = MessageAuthenticator(key, fleet, ACK_DOMAIN, window_s)
+        self.rejected = dict.fromkeys(PROTOCOL_REJECT_REASONS, 0)
+        self._lock = threading.Lock()  # Zenoh callbacks may run on several threads
+
+    @property
+    def enabled(self) -> bool:
+        return self.commands.enabled
+
+    def seal_command(self, vehicle_id: int, c: Command) -> bytes:
+        return self.commands.seal(vehicle_id, c.encode())
+
+    def seal_ack(self, vehicle_id: int, a: Ack) -> bytes:
+        return self.acks.seal(vehicle_id, a.encode())
+
+    def open_command(self, vehicle_id: int, buf: bytes, now_s: float) -> tuple[Command | None, str | None]:
+        """``(command, None)``, or ``(None, reason)`` counted in :attr:`rejected`."""
+        return self._open(self.commands, Command.decode, vehicle_id, buf, now_s)
+
+    def open_ack(self, vehicle_id: int, buf: bytes, now_s: float) -> tuple[Ack | None, str | None]:
+        return self._open(self.acks, Ack.decode, vehicle_id, buf, now_s)
+
+    def _open(self, auth: MessageAuthenticator, decode: Any, vehicle_id: int, buf: bytes, now_s: float) -> tuple[Any, str | None]:
+        body, why = auth.verify(vehicle_id, buf)  # the MAC before parsing a stranger's JSON
+        msg = decode(body) if why is None else None
+        if why is None and msg is None:
+            why = "malformed"
+        with self._lock:
+            if why is None:
+                why = auth.fresh(vehicle_id, msg.seq, msg.t_s, now_s)
+            if why is not None:
+                self.rejected[why] += 1
+                return None, why
+        return msg, None
 
 
 @dataclass(frozen=True)
@@ -190,6 +248,10 @@ def _json(buf: bytes) -> dict | None:
     except (UnicodeDecodeError, ValueError):
         return None
     return d if isinstance(d, dict) else None
+
+
+def _int(v: Any) -> bool:
+    return isinstance(v, int) and not isinstance(v, bool) and 0 <= v < 2**63
 
 
 def _finite(v: Any) -> bool:

@@ -30,7 +30,7 @@ from comms.link import EmulatedClock
 from comms.mavlink import free_udp_port
 from comms.zenoh_config import fleet_config, free_tcp_port
 from fleetctl.fleet_protocol import (
-    Ack, Command, Telemetry, ack_key, cmd_key, group_range, key_id, supervisor_key, telemetry_group_key, telemetry_key,
+    Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, group_range, key_id, supervisor_key, telemetry_group_key, telemetry_key,
 )
 from fleetctl.processes import ProcessEntry, start_ticks, write_json_atomic
 from fleetctl.readiness import blind_in_flight, fit_to_fly
@@ -90,6 +90,8 @@ class Recorder:
     invalid: int = 0
     run_log: RunLog | None = None  # every accepted sample on disk as it arrives (fleetctl/run_log.py)
     sink: Callable[[Telemetry], None] | None = None  # each item, as it arrives (fleet.mcap, --live)
+    # the supervisor protocol's MAC (docs/security.md): acks are opened with it; None: taken as they come
+    protocol: ProtocolAuth | None = None
     # the fleet clock's readiness check (fleetctl/readiness.py): per boat, its recent telemetry
     # stamps minus this clock at receipt, and the fleet time it last heard a neighbour
     clock: EmulatedClock | None = None
@@ -140,9 +142,17 @@ class Recorder:
             self.sink(t)
 
     def on_ack(self, sample: zenoh.Sample) -> None:
-        a = Ack.decode(sample.payload.to_bytes())
         vid = key_id(str(sample.key_expr))
-        if a is not None and vid is not None:
+        if vid is None or not 1 <= vid <= self.n:
+            with self.lock:
+                self.invalid += 1
+            return
+        if self.protocol is not None:  # a forged, replayed or stale ack never answers a command
+            now = time.time() if self.clock is None else self.clock.now_s()
+            a, _ = self.protocol.open_ack(vid, sample.payload.to_bytes(), now)
+        else:
+            a = Ack.decode(sample.payload.to_bytes())
+        if a is not None:
             with self.lock:
                 self.acks[(vid, a.seq)] = a
 
@@ -247,13 +257,15 @@ class Supervisor:
         ]
         for o in others:
             cmd += ["--zenoh-connect", o]
-        return cmd + self.keys.signing_args(b.vid)
+        return cmd + self.keys.signing_args(b.vid) + self.keys.command_args()
 
     def _spawn(self, cmd: list[str], logname: str, role: str = "", boats: tuple[int, ...] = ()) -> subprocess.Popen:
         with (self.out / "logs").joinpath(logname).open("ab") as logf:
             # own session: a Ctrl-C in the terminal reaches the supervisor only, which then puts
             # every boat in HOLD before ending the processes in order
-            p = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True)
+            # the run's in-memory keys as inherited descriptors (fleetctl/security.py): none on disk
+            p = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
+                                 pass_fds=self.keys.pass_fds(role, boats))
         # in fleet.json at once: a later `fleetctl stop` finds it even if this supervisor dies now
         self.processes.append(ProcessEntry(p.pid, start_ticks(p.pid) or 0, role, boats))
         self.write_fleet_file()
@@ -281,7 +293,11 @@ class Supervisor:
                 zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}",
                 launch_emulator=own_conn is None,
             )
-        self.keys = provision(self.mission, self.boats)
+        self.keys = provision(self.mission, self.boats, launch=self.launch)
+        self.recorder.protocol = ProtocolAuth(self.keys.command, self.fleet, self.mission.security.fleet_time_window_s)
+        if self.keys.command is None:
+            self.log("warning: commands unauthenticated (no security.fleet_key_file and --no-launch): "
+                     "anyone on the fleet's Zenoh network can command the boats (docs/security.md)")
         self.write_fleet_file()
         if not self.launch:
             return
@@ -344,6 +360,7 @@ class Supervisor:
             "epoch_wall_s": self.clock.epoch_wall_s, "speedup": self.speedup,
             "mavlink": {str(b.vid): b.mavlink for b in self.boats.values()},
             "mission_file": str(FsPath(self.mission.source).resolve()),
+            "command_key": self.keys.command_source,  # fleet_key, per_run or None (unauthenticated); never the key
             # every process (pid, start time, role, boats): `fleetctl stop RUN_DIR` (fleetctl/processes.py)
             "supervisor": ProcessEntry(me, start_ticks(me) or 0, "supervisor").to_dict(),
             "processes": [e.to_dict() for e in self.processes],
@@ -407,14 +424,14 @@ class Supervisor:
         """Send a command to some agents, re-sending every 0.3 s until each has acknowledged."""
         self._seq += 1
         seq = self._seq
-        payload = Command(seq=seq, verb=verb, t0_s=t0_s).encode()
+        auth = self.recorder.protocol or ProtocolAuth(None, self.fleet)
         pending, got = set(vids), {}
         end = time.time() + timeout_wall_s
         last_sent = 0.0
         while pending and time.time() < end:
             if time.time() - last_sent > 0.3:
-                for vid in pending:
-                    self._pubs[vid].put(payload)
+                for vid in pending:  # stamped and sealed at each send (fleetctl/fleet_protocol.py)
+                    self._pubs[vid].put(auth.seal_command(vid, Command(seq=seq, verb=verb, t0_s=t0_s, t_s=self.clock.now_s())))
                 last_sent = time.time()
             time.sleep(0.01)
             with self.recorder.lock:
@@ -739,7 +756,10 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields:
         "fleet": sup.fleet,
         "zenoh_endpoint": sup.zenoh_listen,
         "processes": [{"name": name, "pid": pid} for b in sup.boats.values() for name, pid in b.history],
-        "security": security_summary(out, m, sup.boats),
+        "security": security_summary(
+            out, m, sup.boats, command_source=sup.keys.command_source,
+            acks_rejected=sup.recorder.protocol.rejected if sup.recorder.protocol is not None else None,
+        ),
         **(extra_fields or {}),
     }
     fails.extend(write_errors)
@@ -862,6 +882,6 @@ def rebuild_run_folder(out: FsPath, command: str = "report") -> MissionOutcome:
         mission=mission, out=out, t_end_s=t_end, t0_s=t0, recorder=rec, boats=boats, path=path_for(mission), lost=lost,
         partial=not any(e.get("kind") == "end" for e in events), events=[{k: v for k, v in e.items() if k != "t0_s"} for e in events],
         speedup=fleet.get("speedup", 1.0), fleet=fleet.get("fleet"), zenoh_listen=(fleet.get("zenoh_endpoints") or [None])[0],
-        mission_time=lambda: t_end,
+        mission_time=lambda: t_end, keys=SimpleNamespace(command_source=fleet.get("command_key")),
     )
     return write_run_folder(replay, 0.0, command, {"rebuilt_from_disk": True, "samples_on_disk": len(samples)})  # type: ignore[arg-type]

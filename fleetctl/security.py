@@ -1,46 +1,96 @@
-"""The mission launcher's side of docs/security.md: which key file each process gets, and the
-``security`` block of summary.json.
+"""The mission launcher's side of docs/security.md: which keys each process gets, the
+supervisor's command key, and the ``security`` block of summary.json.
 
-Keys reach processes only as file paths (``--signing-key-file``; the fleet key through the
-mission's ``security.fleet_key_file``, which each agent reads itself): a command line is visible
-to every user of the machine (``ps``) and lands in logs. With ``security.mavlink_signing`` and no
-key in the mission, :func:`provision` makes fresh per-boat keys for this run in a private
-temporary folder (mode 0700, files 0600) outside the run folder, removed by :meth:`RunKeys.close`.
+Keys reach processes only as file paths (``--signing-key-file``, ``--command-key-file``; the
+fleet key through the mission's ``security.fleet_key_file``, which each agent reads itself): a
+command line is visible to every user of the machine (``ps``) and lands in logs.
+
+Keys made for one run (MAVLink keys with ``security.mavlink_signing`` and no key in the
+mission; the command key of a fleet without ``security.fleet_key_file``) never touch a disk:
+each is an in-memory file (Linux ``memfd_create``: mode 0600, sealed read-only) that the
+supervisor hands to the processes that need it as an inherited file descriptor, read by them
+as ``/dev/fd/<n>``. It exists while some process of the fleet holds it and is gone when the
+last one ends, however it ends: a ``kill -9`` of the supervisor and the agents' dead-man exit
+leave no key behind (the per-run folder in /tmp this replaced did).
 """
 
 from __future__ import annotations
 
+import fcntl
 import json
-import shutil
-import tempfile
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Iterable
 
 from comms.auth import REJECT_REASONS
-from fleetctl.keys import boat_key_name, read_key_file, write_boat_keys
+from fleetctl.fleet_protocol import PROTOCOL_REJECT_REASONS
+from fleetctl.keys import generate_key, mission_fleet_key, read_key_file
 from missionfile import Mission
 
-__all__ = ["EMULATOR_COUNTERS", "RunKeys", "check_keys", "provision", "security_summary"]
+__all__ = ["EMULATOR_COUNTERS", "RunKeys", "check_keys", "memory_key_file", "provision", "security_summary"]
 
 EMULATOR_COUNTERS = ("unsigned_rejected", "bad_signature", "replayed")
+_SEALS = fcntl.F_SEAL_SHRINK | fcntl.F_SEAL_GROW | fcntl.F_SEAL_WRITE | fcntl.F_SEAL_SEAL
 
 
-@dataclass(frozen=True)
+def memory_key_file(key: bytes, name: str = "usvfleet-key") -> int:
+    """An in-memory key file holding ``key`` in the key-file format (fleetctl.keys): returns its
+    descriptor (close-on-exec: only the children it is passed to get it, ``pass_fds``)."""
+    fd = os.memfd_create(name, os.MFD_CLOEXEC | os.MFD_ALLOW_SEALING)
+    try:
+        os.fchmod(fd, 0o600)  # read_key_file refuses what others could read, as for a file on disk
+        os.write(fd, (key.hex() + "\n").encode())
+        fcntl.fcntl(fd, fcntl.F_ADD_SEALS, _SEALS)  # nobody holding it can change the key
+    except BaseException:
+        os.close(fd)
+        raise
+    return fd
+
+
+def fd_path(fd: int) -> str:
+    """How a child that inherited ``fd`` opens it (a fresh read from the start each time)."""
+    return f"/dev/fd/{fd}"
+
+
+@dataclass
 class RunKeys:
-    """Per boat, the MAVLink key file its emulator and agent get (empty: signing off)."""
+    """The keys of one launched fleet.
 
-    mavlink: dict[int, Path] = field(default_factory=dict)
-    scratch: Path | None = None  # a folder made for this run, removed by close()
+    ``mavlink``: per boat, the key file its emulator and agent read (a mission's file, or an
+    in-memory one's ``/dev/fd/<n>``; empty: signing off). ``command``: the key of the supervisor
+    protocol (commands and acks; None: unauthenticated). ``command_file``: what agents get as
+    ``--command-key-file`` (None: they use the fleet key they read themselves). ``command_source``:
+    ``fleet_key``, ``per_run`` or None. ``fds``: path → descriptor of the in-memory files."""
+
+    mavlink: dict[int, str] = field(default_factory=dict)
+    command: bytes | None = None
+    command_file: str | None = None
+    command_source: str | None = None
+    fds: dict[str, int] = field(default_factory=dict)
 
     def signing_args(self, vehicle_id: int) -> list[str]:
         """``["--signing-key-file", PATH]`` for boat ``vehicle_id``'s processes, or ``[]``."""
         p = self.mavlink.get(vehicle_id)
-        return [] if p is None else ["--signing-key-file", str(p)]
+        return [] if p is None else ["--signing-key-file", p]
+
+    def command_args(self) -> list[str]:
+        """``["--command-key-file", PATH]`` for an agent, or ``[]`` (it reads the fleet key)."""
+        return [] if self.command_file is None else ["--command-key-file", self.command_file]
+
+    def pass_fds(self, role: str, vehicle_ids: Iterable[int]) -> tuple[int, ...]:
+        """The descriptors a ``role`` process (``vehicle-sim`` or ``agent``) of these boats reads."""
+        paths = [self.mavlink.get(v) for v in vehicle_ids] + ([self.command_file] if role == "agent" else [])
+        return tuple(sorted({self.fds[p] for p in paths if p in self.fds}))
 
     def close(self) -> None:
-        if self.scratch is not None:
-            shutil.rmtree(self.scratch, ignore_errors=True)
+        """Drop the supervisor's descriptors (the children keep theirs while they run)."""
+        for fd in self.fds.values():
+            try:
+                os.close(fd)
+            except OSError:
+                pass
+        self.fds = {}
 
 
 def check_keys(mission: Mission) -> None:
@@ -53,18 +103,37 @@ def check_keys(mission: Mission) -> None:
         read_key_file(p)
 
 
-def provision(mission: Mission, vehicle_ids: Iterable[int]) -> RunKeys:
-    """Key files for a run (see the module docstring); raises like :func:`check_keys`."""
+def provision(mission: Mission, vehicle_ids: Iterable[int], launch: bool = True) -> RunKeys:
+    """The keys of a run (module docstring); raises like :func:`check_keys`.
+
+    The command key is the fleet key when the mission names one, else (``launch``: the
+    supervisor starts every agent, so it can hand each the key) a fresh one for this run;
+    without either (``--no-launch`` and no fleet key) commands go unauthenticated."""
     sec = mission.security
     ids = list(vehicle_ids)
     check_keys(mission)
-    if not sec.mavlink_signing:
-        return RunKeys()
-    if sec.mavlink_key_file is None and sec.mavlink_key_dir is None:
-        scratch = Path(tempfile.mkdtemp(prefix="usvfleet-keys-"))  # mode 0700
-        write_boat_keys(max(ids), scratch)
-        return RunKeys({i: scratch / boat_key_name(i) for i in ids}, scratch)
-    return RunKeys({i: Path(sec.mavlink_key_path(i)) for i in ids})  # type: ignore[arg-type]
+    keys = RunKeys()
+    try:
+        fleet_key = mission_fleet_key(mission)
+        if fleet_key is not None:
+            keys.command, keys.command_source = fleet_key, "fleet_key"
+        elif launch:
+            keys.command, keys.command_source = generate_key(), "per_run"
+            fd = memory_key_file(keys.command, "usvfleet-command-key")
+            keys.command_file = fd_path(fd)
+            keys.fds[keys.command_file] = fd
+        if sec.mavlink_signing:
+            if sec.mavlink_key_file is None and sec.mavlink_key_dir is None:
+                for i in ids:  # independent keys: a stolen boat's opens that boat only
+                    fd = memory_key_file(generate_key(), f"usvfleet-boat-{i}-key")
+                    keys.mavlink[i] = fd_path(fd)
+                    keys.fds[keys.mavlink[i]] = fd
+            else:
+                keys.mavlink = {i: str(sec.mavlink_key_path(i)) for i in ids}
+    except BaseException:
+        keys.close()
+        raise
+    return keys
 
 
 def _read_json(path: Path) -> dict[str, Any] | None:
@@ -74,21 +143,30 @@ def _read_json(path: Path) -> dict[str, Any] | None:
         return None
 
 
-def security_summary(out: Path, mission: Mission, vehicle_ids: Iterable[int]) -> dict[str, Any]:
+def security_summary(
+    out: Path, mission: Mission, vehicle_ids: Iterable[int], *, command_source: str | None = None,
+    acks_rejected: dict[str, int] | None = None,
+) -> dict[str, Any]:
     """Rejection counters from the run folder's stats files.
 
     ``mavlink``: per boat and in total, what its emulator(s) refused (``vehicle_<i>.stats.json``
     and those of restarts, ``vehicle_<i>.restart<k>.stats.json``). ``fleet_states``: per boat and
     in total, the states its agent dropped as ``unauthenticated`` / ``bad_mac`` /
-    ``time_window`` / ``replayed`` (``agent_<i>.stats.json``)."""
+    ``time_window`` / ``replayed`` (``agent_<i>.stats.json``). ``commands_rejected``: the same for
+    the supervisor's commands (and ``malformed``), per agent; ``acks_rejected``: the acks the
+    supervisor refused (None when not known, e.g. rebuilt from disk). ``command_key``:
+    ``fleet_key``, ``per_run`` or None (commands unauthenticated)."""
     sec = mission.security
+    vids = list(vehicle_ids)
     mav: dict[str, dict[str, int]] = {}
     states: dict[str, dict[str, int]] = {}
-    for vid in vehicle_ids:
+    cmds: dict[str, dict[str, int]] = {}
+    for vid in vids:
         docs = [d for f in sorted(out.glob(f"vehicle_{vid}.*stats.json")) if (d := _read_json(f)) is not None]
         mav[str(vid)] = {k: sum(int(d.get(k, 0)) for d in docs) for k in EMULATOR_COUNTERS}
         agent = _read_json(out / f"agent_{vid}.stats.json") or {}
         states[str(vid)] = {k: int(agent.get("invalid", {}).get(k, 0)) for k in REJECT_REASONS}
+        cmds[str(vid)] = {k: int((agent.get("commands_rejected") or {}).get(k, 0)) for k in PROTOCOL_REJECT_REASONS}
 
     def total(per: dict[str, dict[str, int]], keys: tuple[str, ...]) -> dict[str, int]:
         return {k: sum(v[k] for v in per.values()) for k in keys}
@@ -97,6 +175,10 @@ def security_summary(out: Path, mission: Mission, vehicle_ids: Iterable[int]) ->
         "mavlink_signing": sec.mavlink_signing,
         "fleet_auth": sec.fleet_key_file is not None,
         "fleet_time_window_s": sec.fleet_time_window_s,
+        "commands_auth": command_source is not None,
+        "command_key": command_source,
         "mavlink_rejected": {**total(mav, EMULATOR_COUNTERS), "per_boat": mav},
         "fleet_states_rejected": {**total(states, REJECT_REASONS), "per_boat": states},
+        "commands_rejected": {**total(cmds, PROTOCOL_REJECT_REASONS), "per_boat": cmds},
+        "acks_rejected": None if acks_rejected is None else dict(acks_rejected),
     }
