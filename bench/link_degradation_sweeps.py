@@ -19,6 +19,9 @@ from pathlib import Path as FsPath
 
 import numpy as np
 
+sys.path.insert(0, str(FsPath(__file__).resolve().parent.parent))
+from fleetctl.sim.sweep import summarise_cell  # noqa: E402
+
 REPO = FsPath(__file__).resolve().parent.parent
 MISSION = "configs/paper/exp2_path_following.yaml"
 PARTS = ",".join(f"[{{from_s: 20, to_s: {20 + L}, groups: [[1, 2], [3, 4]]}}]" for L in (2, 5, 10, 20, 40))
@@ -54,8 +57,23 @@ def run(root: FsPath, runs: int, reuse: bool) -> dict[str, dict]:
                 cmd += ["--set", s]
             print(" ".join(cmd), file=sys.stderr)
             subprocess.run(cmd, check=True, cwd=REPO, stdout=subprocess.DEVNULL)
-        docs[name] = json.loads((out / "sweep.json").read_text())
+        docs[name] = doc = json.loads((out / "sweep.json").read_text())
+        for c in doc["cells"]:  # the summaries from the runs, by this version's statistics
+            c["metrics"] = summarise_cell({k: np.array([np.nan if x is None else x for x in v], float) for k, v in c["per_run"].items()})
+        replot(out, doc)
     return docs
+
+
+def replot(out: FsPath, doc: dict) -> None:
+    """A figure per swept key from sweep.json (a folder whose figures were not written)."""
+    from fleetctl.sim.sweep import Cell, Sweep
+    from fleetctl.sim.sweep_report import plot_key
+
+    cells = [Cell(c["values"], None) for c in doc["cells"]]  # type: ignore[arg-type]
+    sw = Sweep(cells=cells, keys=doc["keys"], runs=doc["runs_per_cell"], information=[c["information"] for c in doc["cells"]],
+               per_run=[], summary=[c["metrics"] for c in doc["cells"]], wall_time_s=doc["wall_time_s"], workers=doc["workers"], units=doc["units"])
+    for key in doc["keys"]:
+        plot_key(out, sw, key)
 
 
 def _ci(m: dict, nd: int = 3) -> str:

@@ -317,15 +317,19 @@ def gather(results, cells: int, runs: int) -> list[dict[str, np.ndarray]]:
 # --------------------------------------------------------------------------------------------
 # Statistics
 # --------------------------------------------------------------------------------------------
-def mean_ci(x: np.ndarray) -> dict[str, float | int | None]:
-    """Mean of the finite values with a 95 % interval (mean ± 1.96 s/√N), and N."""
+def mean_ci(x: np.ndarray, ge: float | None = None) -> dict[str, float | int | None]:
+    """Mean of the finite values with a 95 % interval (mean ± 1.96 s/√N), and N; ``ge``: a bound
+    the values cannot pass (0 for counts), which the interval does not pass either."""
     v = np.asarray(x, float)
     v = v[np.isfinite(v)]
     if v.size == 0:
         return {"mean": None, "ci95": [None, None], "n": 0}
     m = float(v.mean())
     half = Z95 * float(v.std(ddof=1)) / math.sqrt(v.size) if v.size > 1 else math.nan
-    return {"mean": m, "ci95": [m - half, m + half] if math.isfinite(half) else [None, None], "n": int(v.size)}
+    if not math.isfinite(half):
+        return {"mean": m, "ci95": [None, None], "n": int(v.size)}
+    lo = m - half if ge is None else max(ge, m - half)
+    return {"mean": m, "ci95": [lo, m + half], "n": int(v.size)}
 
 
 def share_ci(hits: np.ndarray) -> dict[str, float | int | None]:
@@ -358,7 +362,7 @@ def summarise_cell(m: dict[str, np.ndarray]) -> dict[str, dict]:
     """Each metric of a cell over its runs: mean with its 95 % interval."""
     out = {
         "p_collision": share_ci(m["collisions"] > 0),
-        "collisions": mean_ci(m["collisions"]),
+        "collisions": mean_ci(m["collisions"], ge=0.0),
         "min_pair_distance_m": mean_ci(m["min_pair_distance_m"]),
         "p_path_done": share_ci(np.isfinite(m["done_s"])),
         "delivered_share": mean_ci(m["delivered_share"]),
