@@ -210,17 +210,25 @@ class Obstacles:
     mask: np.ndarray  # (..., k) bool: the slot is a remembered obstacle
 
 
+def obstacle_floor_m(p: SwarmParams) -> float:
+    """The nearest distance an obstacle's repulsion is evaluated at (eq. L3): (2η + d_eq)/2."""
+    return 0.5 * (2.0 * p.eta_m + p.d_eq_m)
+
+
 def obstacle_sum(own_m: np.ndarray, obs: Obstacles, p: SwarmParams) -> np.ndarray:
     """The repulsion of remembered obstacles on boats ``own_m (..., m, 2)``, ``(..., m, 2)`` (eq. L3):
 
-        S_i += Σ_o −y_io min(gain(max(d_io − δ_o, 0)), 0)
+        S_i += Σ_o −y_io min(gain(max(d_io − δ_o, (2η + d_eq)/2)), 0)
 
     the law's own pair function (eq. 9, and L1 for the lattice law) at the distance shortened by
     the obstacle's uncertainty δ_o, repulsive part only: an obstacle never attracts (it is not in
     the centroid either), and its repulsion grows as its dead-reckoned position gets less sure."""
     y = own_m[..., :, None, :] - obs.position_m[..., None, :, :]  # (..., m, k, 2)
     d = np.sqrt(np.einsum("...k,...k->...", y, y))
-    near = np.maximum(d - obs.shrink_m[..., None, :], _D_MIN_M)
+    # an obstacle's position is a guess: its push is bounded by that of a boat halfway between 2η
+    # and d_eq, never the barrier's singular one (measured: without the bound, remembered boats
+    # placed wrongly by a 20 s partition squeezed boats that hear each other into 2η)
+    near = np.maximum(d - obs.shrink_m[..., None, :], obstacle_floor_m(p))
     # a boat dead-reckoned onto this one has no direction: no push (its age grows the margin)
     gain = np.where(obs.mask[..., None, :] & (d > _D_MIN_M), np.minimum(interaction_gain(near, p), 0.0), 0.0)
     return -np.einsum("...ijk,...ij->...ik", y, gain)
