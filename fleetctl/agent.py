@@ -39,7 +39,7 @@ from fleetctl.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_EKF_STATUS_REPOR
 from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_key
 from fleetctl.keys import mission_fleet_key
 from fleetctl.guidance.decision import View, decide
-from fleetctl.sim.batch import path_for
+from fleetctl.guidance.paths import path_for
 from missionfile import Mission
 
 # ATTITUDE, GPS_RAW_INT, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS, MISSION_CURRENT: not read by the agent

@@ -5,6 +5,15 @@
   agents, one shared Zenoh session). K = 1 (the default) is one process per emulator and per
   agent, as a real fleet is: the commands of a group are exactly the one-boat commands joined
   by ``:::``, so every option a boat gets alone (keys, tlog, stats) it gets in a group.
+- The launch plan is pure (:class:`ProcessPlan`: what runs, for which boats, with which command
+  line and log): :func:`emulator_plans` and :func:`agent_plans` build it from the fleet's
+  :class:`FleetArgs` and each boat's endpoints; the supervisor (fleetctl/mission.py) only starts,
+  watches and stops what the plan says.
+- Ports: an emulator launched by fleetctl binds MAVLink port 0 (:data:`ANY_PORT`) and reports
+  the port the system gave it on its READY line (:func:`ready_endpoints`), so no port is picked
+  free and then lost to another program before the emulator binds it. Agents' Zenoh listen
+  endpoints are still picked free beforehand: in a mesh every agent must know the others'
+  endpoints when it starts.
 - Topology: ``mesh`` (every agent process a peer, listening on its own port, connected to the
   supervisor and every other agent process) or ``router`` (the supervisor's session is a
   Zenoh router; every agent process is a client of it). ``auto``: router above
@@ -14,15 +23,17 @@
 
 from __future__ import annotations
 
+import re
 import sys
 import time
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Sequence
+from pathlib import Path as FsPath
+from typing import Mapping, Protocol, Sequence
 
 from fleetctl.grouping import SEPARATOR, group_command  # noqa: F401  (the A ::: B grammar)
+from fleetctl.security import RunKeys
 
-if TYPE_CHECKING:
-    from fleetctl.mission import BoatProcs, Supervisor
+ANY_PORT = "udpin:127.0.0.1:0"  # an emulator's MAVLink endpoint before it is bound: the system picks the port
 
 MESH_MAX_PARTICIPANTS = 16
 # --boats-per-process auto: one boat per process up to this many boats (a real fleet's layout,
@@ -85,53 +96,143 @@ def resolve_topology(topology: str, n: int, k: int) -> str:
     return "router" if len(groups_of(range(n), k)) > MESH_MAX_PARTICIPANTS else "mesh"
 
 
-def share_group_endpoints(sup: "Supervisor") -> None:
-    """The boats of one agent process share its Zenoh session: one listen endpoint per group."""
-    for group in groups_of(sorted(sup.boats), sup.boats_per_process):
-        for vid in group[1:]:
-            sup.boats[vid].zenoh_listen = sup.boats[group[0]].zenoh_listen
+class BoatEndpoints(Protocol):
+    """What the plan reads of a boat (fleetctl.mission.BoatProcs has it)."""
+
+    vid: int
+    mavlink: str  # the emulator's udpin (ANY_PORT before its first start), or the mission's connection
+    zenoh_listen: str
+    launch_emulator: bool
+    emulator_starts: int
+
+    @property
+    def agent_mavlink(self) -> str: ...
 
 
-def _name(kind: str, boats: Sequence["BoatProcs"]) -> str:
-    return f"{kind} {boats[0].vid}" if len(boats) == 1 else f"{kind} {boats[0].vid}-{boats[-1].vid}"
+@dataclass(frozen=True)
+class FleetArgs:
+    """What every process of one fleet is told: the mission, the run folder, the fleet clock
+    (epoch [Unix s] and speedup), the fleet name, the topology (``mesh`` or ``router``), the
+    supervisor's Zenoh endpoint and a ground station's MAVLink endpoint (``gcs``)."""
+
+    mission_source: str
+    out: FsPath
+    speedup: float
+    fleet: str
+    epoch_wall_s: float
+    topology: str
+    supervisor_endpoint: str
+    gcs: str | None = None
+    python: str = sys.executable
 
 
-def emulator_groups(sup: "Supervisor") -> list[list["BoatProcs"]]:
-    """The boats whose emulators one process holds (K consecutive ids; only boats we launch)."""
+@dataclass(frozen=True)
+class ProcessPlan:
+    """One process to start: ``role`` (``vehicle-sim`` or ``agent``), the boats it holds, its
+    command line, its log file (in the run folder's logs/) and its name in the summary."""
+
+    role: str
+    boats: tuple[int, ...]
+    argv: tuple[str, ...]
+    log: str
+    name: str
+
+
+def emulator_argv(f: FleetArgs, b: BoatEndpoints, start: tuple[float, float, float], keys: RunKeys) -> list[str]:
+    """The ``vehicle_sim`` command of boat ``b`` at ``start`` = (North m, East m, heading deg)."""
+    _, host, port = b.mavlink.split(":")
+    tag = "" if b.emulator_starts == 0 else f".restart{b.emulator_starts}"
+    cmd = [
+        f.python, "-m", "vehicle_sim", "--sysid", str(b.vid), "--mission", f.mission_source,
+        f"--start={start[0]:.3f},{start[1]:.3f},{start[2]:.2f}", "--mavlink", f"udpin:{host}:{port}",
+        "--speedup", f"{f.speedup:g}", "--tlog", str(f.out / f"vehicle_{b.vid}{tag}.tlog"),
+        "--stats-file", str(f.out / f"vehicle_{b.vid}{tag}.stats.json"),
+        "--die-with-parent",  # a launched emulator ends with its supervisor, its tlog flushed
+    ] + keys.signing_args(b.vid)
+    if f.gcs:
+        cmd += ["--mavlink", f.gcs]
+    return cmd
+
+
+def agent_argv(f: FleetArgs, b: BoatEndpoints, peers: Sequence[str], keys: RunKeys) -> list[str]:
+    """The ``fleetctl agent`` command of boat ``b``. mesh: it listens on its endpoint and
+    connects to the supervisor and ``peers`` (every other agent process's endpoint); router: a
+    client of the supervisor's router."""
+    cmd = [
+        f.python, "-m", "fleetctl", "agent", "--mission", f.mission_source, "--boat", str(b.vid),
+        "--mavlink", b.agent_mavlink, "--fleet", f.fleet,
+        "--epoch", repr(f.epoch_wall_s), "--speedup", f"{f.speedup:g}",
+        *(["--zenoh-mode", "client"] if f.topology == "router" else ["--zenoh-listen", b.zenoh_listen]),
+        "--zenoh-connect", f.supervisor_endpoint,
+        "--stats-file", str(f.out / f"agent_{b.vid}.stats.json"),
+        "--exit-without-supervisor",  # the dead-man: HOLD, then exit, if this supervisor dies
+    ]
+    if f.topology != "router":
+        for o in peers:
+            cmd += ["--zenoh-connect", o]
+    return cmd + keys.signing_args(b.vid) + keys.command_args()
+
+
+def _name(kind: str, vids: Sequence[int]) -> str:
+    return f"{kind} {vids[0]}" if len(vids) == 1 else f"{kind} {vids[0]}-{vids[-1]}"
+
+
+def emulator_log(vids: Sequence[int]) -> str:
+    """The log file (in the run folder's logs/) of the process holding the emulators of ``vids``."""
+    return f"vehicle_{vids[0]}.log" if len(vids) == 1 else f"vehicles_{vids[0]}-{vids[-1]}.log"
+
+
+def emulator_plan(f: FleetArgs, emus: Sequence[BoatEndpoints], starts: Mapping[int, tuple[float, float, float]], keys: RunKeys) -> ProcessPlan:
+    """One process for the emulators of ``emus``: the plain ``vehicle_sim`` for one boat, else
+    ``vehicle_sim.multi`` with the one-boat commands joined by ``:::``."""
+    vids = tuple(b.vid for b in emus)
+    cmds = [emulator_argv(f, b, starts[b.vid], keys) for b in emus]
+    argv = cmds[0] if len(cmds) == 1 else group_command(cmds, [f.python, "-m", "vehicle_sim"], [f.python, "-m", "vehicle_sim.multi"])
+    return ProcessPlan("vehicle-sim", vids, tuple(argv), emulator_log(vids), _name("vehicle-sim", vids))
+
+
+def emulator_plans(f: FleetArgs, boats: Mapping[int, BoatEndpoints], k: int, starts: Mapping[int, tuple[float, float, float]],
+                   keys: RunKeys) -> list[ProcessPlan]:
+    """The emulator processes of the fleet: K consecutive ids each, only the boats we launch."""
     out = []
-    for group in groups_of(sorted(sup.boats), sup.boats_per_process):
-        emus = [sup.boats[v] for v in group if sup.boats[v].launch_emulator]
+    for group in groups_of(sorted(boats), k):
+        emus = [boats[v] for v in group if boats[v].launch_emulator]
         if emus:
-            out.append(emus)
+            out.append(emulator_plan(f, emus, starts, keys))
     return out
 
 
-def start_emulator_group(sup: "Supervisor", emus: Sequence["BoatProcs"]) -> None:
-    """One ``vehicle_sim.multi`` process for the emulators of ``emus`` (one boat: the plain one)."""
-    if len(emus) == 1:
-        sup.start_emulator(emus[0], sup.start_pose[emus[0].vid])
-        return
-    py = sys.executable
-    cmd = group_command([sup._emulator_cmd(b, sup.start_pose[b.vid]) for b in emus], [py, "-m", "vehicle_sim"], [py, "-m", "vehicle_sim.multi"])
-    p = sup._spawn(cmd, emulator_log(emus), "vehicle-sim", tuple(b.vid for b in emus))
-    for b in emus:
-        b.emulator, b.emulator_starts = p, b.emulator_starts + 1
-    emus[0].history.append((_name("vehicle-sim", emus), p.pid))
+def agent_plan(f: FleetArgs, group: Sequence[BoatEndpoints], all_boats: Mapping[int, BoatEndpoints], keys: RunKeys) -> ProcessPlan:
+    """One agent process for the boats of ``group`` (one boat: the plain ``fleetctl agent``)."""
+    vids = tuple(b.vid for b in group)
+    own = group[0].zenoh_listen
+    peers = sorted({o.zenoh_listen for o in all_boats.values() if o.zenoh_listen != own})
+    cmds = [agent_argv(f, b, peers, keys) for b in group]
+    head = [f.python, "-m", "fleetctl", "agent"]
+    argv = cmds[0] if len(cmds) == 1 else group_command(cmds, head, head)
+    log = f"agent_{vids[0]}.log" if len(vids) == 1 else f"agents_{vids[0]}-{vids[-1]}.log"
+    return ProcessPlan("agent", vids, tuple(argv), log, _name("agent", vids))
 
 
-def emulator_log(emus: Sequence["BoatProcs"]) -> str:
-    """The log file (in the run folder's logs/) of the process holding the emulators ``emus``."""
-    return f"vehicle_{emus[0].vid}.log" if len(emus) == 1 else f"vehicles_{emus[0].vid}-{emus[-1].vid}.log"
+def agent_plans(f: FleetArgs, boats: Mapping[int, BoatEndpoints], k: int, keys: RunKeys) -> list[ProcessPlan]:
+    """One agent process per group of K boats."""
+    return [agent_plan(f, [boats[v] for v in group], boats, keys) for group in groups_of(sorted(boats), k)]
 
 
-def launch_agent_groups(sup: "Supervisor") -> None:
-    """Start one agent process per group of K boats."""
-    py = sys.executable
-    for group in groups_of(sorted(sup.boats), sup.boats_per_process):
-        boats = [sup.boats[v] for v in group]
-        head = [py, "-m", "fleetctl", "agent"]
-        p = sup._spawn(group_command([sup._agent_cmd(b) for b in boats], head, head), f"agents_{boats[0].vid}-{boats[-1].vid}.log",
-                       "agent", tuple(b.vid for b in boats))
-        for b in boats:
-            b.agent, b.agent_starts = p, b.agent_starts + 1
-        boats[0].history.append((_name("agent", boats), p.pid))
+def group_listen(vids: Sequence[int], k: int, listen: Mapping[int, str]) -> dict[int, str]:
+    """Each boat's Zenoh listen endpoint when the boats of one agent process share its session:
+    the group's first boat's."""
+    return {v: listen[group[0]] for group in groups_of(sorted(vids), k) for v in group}
+
+
+def ready_endpoints(text: str, boats: int, per_boat: int) -> list[str] | None:
+    """Each boat's MAVLink endpoint from an emulator process's ``READY`` line (the bound ports
+    of ``--mavlink`` port 0): the first of every ``per_boat`` endpoints (the rest: ``--gcs``).
+    None until the line is complete, or if it does not hold ``boats × per_boat`` endpoints."""
+    m = re.search(r"^READY (.*)\n", text, re.M)  # a whole line: the process flushes it at once
+    if m is None:
+        return None
+    eps = m.group(1).split()
+    if len(eps) != boats * per_boat:
+        return None
+    return [eps[i * per_boat] for i in range(boats)]

@@ -14,7 +14,6 @@ import math
 import os
 import signal
 import subprocess
-import sys
 import threading
 import time
 from collections import deque
@@ -27,7 +26,6 @@ import zenoh
 
 from comms.degradation import LinkStats, network_summary
 from comms.link import EmulatedClock
-from comms.mavlink import free_udp_port
 from comms.zenoh_config import fleet_config, free_tcp_port
 from fleetctl.fleet_protocol import (
     Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, group_range, key_id, supervisor_key, telemetry_group_key, telemetry_key,
@@ -37,12 +35,13 @@ from fleetctl.readiness import blind_in_flight, fit_to_fly
 from fleetctl.run_log import RunLog
 from fleetctl.guidance.swarm import algebraic_connectivity, pair_distances
 from fleetctl.launch import (
-    Layout, emulator_groups, emulator_log, launch_agent_groups, resolve_topology, share_group_endpoints, start_emulator_group,
+    ANY_PORT, FleetArgs, Layout, ProcessPlan, agent_plan, agent_plans, emulator_plan, emulator_plans, group_listen, ready_endpoints,
+    resolve_topology,
 )
 from fleetctl.report.plots import plot_network, plot_profiles, plot_trajectory
 from fleetctl.report.run_folder import write_summary, write_telemetry
 from fleetctl.security import RunKeys, provision, security_summary
-from fleetctl.sim.batch import path_for
+from fleetctl.guidance.paths import path_for
 from fleetctl.sim.metrics import fleet_metrics
 from fleetctl.sim.run import failures_of
 from fleetctl.sim.start import initial_poses
@@ -226,60 +225,37 @@ class Supervisor:
         self.log(f"{'' if t is None else f'[{t:7.1f} s] '}{kind}{'' if boat is None else f' boat {boat}'}{': ' + detail if detail else ''}")
 
     # ------------------------------------------------------------------ processes
-    def _emulator_cmd(self, b: BoatProcs, start: tuple[float, float, float]) -> list[str]:
-        _, host, port = b.mavlink.split(":")
-        tag = "" if b.emulator_starts == 0 else f".restart{b.emulator_starts}"
-        cmd = [
-            sys.executable, "-m", "vehicle_sim", "--sysid", str(b.vid), "--mission", self.mission.source,
-            f"--start={start[0]:.3f},{start[1]:.3f},{start[2]:.2f}", "--mavlink", f"udpin:{host}:{port}",
-            "--speedup", f"{self.speedup:g}", "--tlog", str(self.out / f"vehicle_{b.vid}{tag}.tlog"),
-            "--stats-file", str(self.out / f"vehicle_{b.vid}{tag}.stats.json"),
-            "--die-with-parent",  # a supervisor that dies (kill -9) takes its emulators with it
-        ] + self.keys.signing_args(b.vid)
-        if self.gcs:
-            cmd += ["--mavlink", self.gcs]
-        return cmd
+    def fleet_args(self) -> FleetArgs:
+        """What every process of this fleet is told (fleetctl/launch.py)."""
+        return FleetArgs(self.mission.source, self.out, self.speedup, self.fleet, self.clock.epoch_wall_s, self.topology,
+                         self.zenoh_listen, self.gcs)
 
-    def _agent_cmd(self, b: BoatProcs) -> list[str]:
-        # mesh: listen, connect to the supervisor and every other agent process; router: a
-        # client of the supervisor's router (fleetctl/launch.py)
-        others = sorted({o.zenoh_listen for o in self.boats.values() if o.zenoh_listen != b.zenoh_listen})
-        if self.topology == "router":
-            others = []
-        cmd = [
-            sys.executable, "-m", "fleetctl", "agent", "--mission", self.mission.source, "--boat", str(b.vid),
-            "--mavlink", b.agent_mavlink, "--fleet", self.fleet,
-            "--epoch", repr(self.clock.epoch_wall_s), "--speedup", f"{self.speedup:g}",
-            *(["--zenoh-mode", "client"] if self.topology == "router" else ["--zenoh-listen", b.zenoh_listen]),
-            "--zenoh-connect", self.zenoh_listen,
-            "--stats-file", str(self.out / f"agent_{b.vid}.stats.json"),
-            "--exit-without-supervisor",  # the dead-man: HOLD, then exit, if this supervisor dies
-        ]
-        for o in others:
-            cmd += ["--zenoh-connect", o]
-        return cmd + self.keys.signing_args(b.vid) + self.keys.command_args()
-
-    def _spawn(self, cmd: list[str], logname: str, role: str = "", boats: tuple[int, ...] = ()) -> subprocess.Popen:
-        with (self.out / "logs").joinpath(logname).open("ab") as logf:
+    def spawn(self, plan: ProcessPlan) -> subprocess.Popen:
+        """Start one process of the launch plan."""
+        with (self.out / "logs").joinpath(plan.log).open("ab") as logf:
             # own session: a Ctrl-C in the terminal reaches the supervisor only, which then puts
-            # every boat in HOLD before ending the processes in order
-            # the run's in-memory keys as inherited descriptors (fleetctl/security.py): none on disk
-            p = subprocess.Popen(cmd, stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL, start_new_session=True,
-                                 pass_fds=self.keys.pass_fds(role, boats))
+            # every boat in HOLD before ending the processes in order; the run's in-memory keys
+            # as inherited descriptors (fleetctl/security.py): none on disk
+            p = subprocess.Popen(list(plan.argv), stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
+                                 start_new_session=True, pass_fds=self.keys.pass_fds(plan.role, plan.boats))
         # in fleet.json at once: a later `fleetctl stop` finds it even if this supervisor dies now
-        self.processes.append(ProcessEntry(p.pid, start_ticks(p.pid) or 0, role, boats))
+        self.processes.append(ProcessEntry(p.pid, start_ticks(p.pid) or 0, plan.role, plan.boats))
         self.write_fleet_file()
+        self.boats[plan.boats[0]].history.append((plan.name, p.pid))
+        for vid in plan.boats:
+            b = self.boats[vid]
+            if plan.role == "agent":
+                b.agent, b.agent_starts = p, b.agent_starts + 1
+            else:
+                b.emulator, b.emulator_starts = p, b.emulator_starts + 1
         return p
 
     def start_emulator(self, b: BoatProcs, start: tuple[float, float, float]) -> None:
-        b.emulator = self._spawn(self._emulator_cmd(b, start), f"vehicle_{b.vid}.log", "vehicle-sim", (b.vid,))
-        b.emulator_starts += 1
-        b.history.append((f"vehicle-sim {b.vid}", b.emulator.pid))
+        """(Re)start one boat's emulator (a restart binds the port the agent knows)."""
+        self.spawn(emulator_plan(self.fleet_args(), [b], {b.vid: start}, self.keys))
 
     def start_agent(self, b: BoatProcs) -> None:
-        b.agent = self._spawn(self._agent_cmd(b), f"agent_{b.vid}.log", "agent", (b.vid,))
-        b.agent_starts += 1
-        b.history.append((f"agent {b.vid}", b.agent.pid))
+        self.spawn(agent_plan(self.fleet_args(), [b], self.boats, self.keys))
 
     def launch_fleet(self) -> None:
         (self.out / "logs").mkdir(parents=True, exist_ok=True)
@@ -289,7 +265,7 @@ class Supervisor:
             own_conn = ov.mavlink if ov is not None and ov.mavlink else None
             self.boats[vid] = BoatProcs(
                 vid=vid,
-                mavlink=own_conn or f"udpin:127.0.0.1:{free_udp_port()}",
+                mavlink=own_conn or ANY_PORT,  # ours bind port 0 and say which port they got (READY)
                 zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}",
                 launch_emulator=own_conn is None,
             )
@@ -301,54 +277,45 @@ class Supervisor:
         self.write_fleet_file()
         if not self.launch:
             return
-        if self.boats_per_process > 1:
-            share_group_endpoints(self)
+        for vid, listen in group_listen(self.boats, self.boats_per_process, {v: b.zenoh_listen for v, b in self.boats.items()}).items():
+            self.boats[vid].zenoh_listen = listen  # the boats of one agent process share its session
         self.start_emulators_listening()
         if self._stop.is_set():
             return
-        if self.boats_per_process > 1:
-            launch_agent_groups(self)
-            return
-        for b in self.boats.values():
-            self.start_agent(b)
+        for plan in agent_plans(self.fleet_args(), self.boats, self.boats_per_process, self.keys):
+            self.spawn(plan)
 
-    def start_emulators_listening(self, attempts: int = 3) -> None:
-        """Start every emulator process and wait until each prints READY (it listens), before
-        any agent starts. A free port is only free when asked (``free_udp_port``): a process
-        that lost its port to someone else in between is started again on fresh ports."""
-        todo = emulator_groups(self)
-        for attempt in range(attempts):
-            logs = {id(emus): self.out / "logs" / emulator_log(emus) for emus in todo}
-            start = {k: (f.stat().st_size if f.exists() else 0) for k, f in logs.items()}  # this attempt's part of the log
-            for emus in todo:
-                start_emulator_group(self, emus)
-            end = time.time() + READY_TIMEOUT_WALL_S
-            waiting, lost = list(todo), []
-            while waiting and time.time() < end and not self._stop.is_set():
-                for emus in list(waiting):
-                    text = logs[id(emus)].read_bytes()[start[id(emus)]:].decode(errors="replace")
-                    exited = emus[0].emulator.poll() is not None
-                    if not exited and "READY" in text:
-                        waiting.remove(emus)
-                    elif exited:
-                        waiting.remove(emus)
-                        if "port in use" not in text or attempt == attempts - 1:
-                            raise MissionError(f"boat {emus[0].vid}: its vehicle-sim process exited with code "
-                                               f"{emus[0].emulator.returncode} at start (see {logs[id(emus)]})")
-                        lost.append(emus)
-                time.sleep(0.05)
-            if self._stop.is_set():
-                return  # interrupted: the caller lands and reaps what started
-            if waiting:
-                raise MissionError(f"boats {[e[0].vid for e in waiting]}: vehicle-sim not listening after {READY_TIMEOUT_WALL_S:.0f} s")
-            if not lost:
-                return
-            for emus in lost:
-                for b in emus:
-                    b.mavlink = f"udpin:127.0.0.1:{free_udp_port()}"
-                self.log(f"boats {emus[0].vid}-{emus[-1].vid}: MAVLink port taken by another program, starting on fresh ports")
-            self.write_fleet_file()
-            todo = lost
+    def start_emulators_listening(self) -> None:
+        """Start every emulator process and wait until each prints READY with the MAVLink ports
+        it bound (port 0: the system's choice, so no other program can take them in between),
+        before any agent starts: the agents are told those ports."""
+        per_boat = 1 + (self.gcs is not None)
+        plans = emulator_plans(self.fleet_args(), self.boats, self.boats_per_process, self.start_pose, self.keys)
+        logs = {plan.boats: self.out / "logs" / plan.log for plan in plans}
+        offset = {k: (f.stat().st_size if f.exists() else 0) for k, f in logs.items()}  # this start's part of the log
+        for plan in plans:
+            self.spawn(plan)
+        end = time.time() + READY_TIMEOUT_WALL_S
+        waiting = list(plans)
+        while waiting and time.time() < end and not self._stop.is_set():
+            for plan in list(waiting):
+                text = logs[plan.boats].read_bytes()[offset[plan.boats]:].decode(errors="replace")
+                proc = self.boats[plan.boats[0]].emulator
+                assert proc is not None
+                eps = ready_endpoints(text, len(plan.boats), per_boat)
+                if eps is not None:
+                    waiting.remove(plan)
+                    for vid, ep in zip(plan.boats, eps):
+                        self.boats[vid].mavlink = ep
+                elif proc.poll() is not None:
+                    raise MissionError(f"boat {plan.boats[0]}: its vehicle-sim process exited with code {proc.returncode} "
+                                       f"at start (see {logs[plan.boats]})")
+            time.sleep(0.05)
+        if self._stop.is_set():
+            return  # interrupted: the caller lands and reaps what started
+        if waiting:
+            raise MissionError(f"boats {[p.boats[0] for p in waiting]}: vehicle-sim not listening after {READY_TIMEOUT_WALL_S:.0f} s")
+        self.write_fleet_file()  # with the bound ports
 
     def write_fleet_file(self) -> None:
         """``fleet.json`` in the run folder at launch: how a tool joins this fleet while it flies

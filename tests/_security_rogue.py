@@ -148,7 +148,8 @@ class Rogue:
     def attack_setpoints(self) -> None:
         """Every boat's autopilot, as its agent, at 20 Hz wall until SETPOINTS_TO_S."""
         conns, outs = [], {}
-        for vid, conn in self.fleet["mavlink"].items():
+        # read again: the emulators bind port 0 and fleet.json gets the ports they were given (READY)
+        for vid, conn in json.loads((self.run / "fleet.json").read_text())["mavlink"].items():
             _, host, port = conn.split(":")
             out = outs[int(vid)] = f"udpout:{host}:{port}"
             plain = mavutil.mavlink_connection(out, source_system=int(vid), source_component=191, dialect="ardupilotmega")

@@ -71,36 +71,35 @@ def test_faults_need_one_boat_per_process(tmp_path: Path) -> None:
 
 
 @pytest.mark.parametrize("per_process", [1, 2])
-def test_a_port_taken_between_asking_and_binding_is_replaced(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, per_process: int) -> None:
-    """The launcher asks the kernel for free UDP ports, then the emulators bind them; another
-    program may bind one in between. Here a real socket holds the first port handed out: that
-    emulator process fails to bind, is started again on fresh ports, and the fleet flies."""
+def test_emulators_bind_their_own_ports(tmp_path: Path, per_process: int) -> None:
+    """No free port is picked and then raced for: every emulator binds MAVLink port 0 and says
+    on its READY line which port it got; the supervisor gives the agents those ports (fleet.json
+    has them) and the fleet flies. A squatter on a port the old launcher would have handed out
+    changes nothing."""
+    import json
     import socket
 
     import fleetctl.mission as mission_mod
-    from comms.mavlink import free_udp_port
     from missionfile import load_mission
 
     squatter = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     squatter.bind(("127.0.0.1", 0))
-    handed = iter([squatter.getsockname()[1]])
-    monkeypatch.setattr(mission_mod, "free_udp_port", lambda: next(handed, None) or free_udp_port())
     raw = yaml.safe_load((CONFIGS / "scale_32.yaml").read_text())
     raw["fleet"]["count"], raw["fleet"]["start"]["radius_m"], raw["duration_s"] = 2, 10, 6
     f = tmp_path / "two.yaml"
     f.write_text(yaml.safe_dump(raw, sort_keys=False))
-    lines: list[str] = []
     try:
         outcome = mission_mod.run_mission(
-            load_mission(f), tmp_path / "run", speedup=5.0, log=lines.append,
-            layout=mission_mod.Layout(boats_per_process=per_process),
+            load_mission(f), tmp_path / "run", speedup=5.0, log=lambda _: None, layout=mission_mod.Layout(boats_per_process=per_process),
         )
     finally:
         squatter.close()
-    assert any("port taken" in line for line in lines), lines
     s = outcome.summary
     assert s["setpoints"]["sent"] > 0 and not s["lost_boats"], outcome.failures
     assert all(v > 0 for v in s["setpoints"]["per_boat"].values())
+    ports = {v: int(c.rsplit(":", 1)[1]) for v, c in json.loads((tmp_path / "run" / "fleet.json").read_text())["mavlink"].items()}
+    ready = " ".join(p.read_text() for p in (tmp_path / "run" / "logs").glob("vehicle*.log"))
+    assert all(port > 0 and f"udpin:127.0.0.1:{port}" in ready for port in ports.values()), (ports, ready)
     assert_all_reaped(s)
 
 

@@ -19,7 +19,7 @@ from typing import Callable
 
 import numpy as np
 
-from missionfile import PathSpec
+from missionfile import Mission, PathSpec
 
 Curve = Callable[[np.ndarray], np.ndarray]  # τ (...) → (..., 2)
 
@@ -264,3 +264,13 @@ def from_spec(spec: PathSpec, *, origin_m: tuple[float, float] = (0.0, 0.0), cou
         p.kind = "course"
         return p
     raise ValueError(f"unknown path kind {spec.kind!r}")
+
+
+def path_for(mission: Mission) -> Path:
+    """The mission's path; a ``course`` starts at the fleet's start centre and is long enough
+    (1.5 × the distance at u* over the mission, + 10 m). One function for the simulator, the
+    supervisor and every agent, so all three follow the same path."""
+    st = mission.start
+    origin = tuple(np.mean(st.positions_m, axis=0)) if st.kind == "explicit" else st.center_m
+    length = mission.guidance.speed_mps * mission.duration_s * 1.5 + 10.0
+    return from_spec(mission.path, origin_m=origin, course_length_m=length)

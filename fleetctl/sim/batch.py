@@ -27,10 +27,9 @@ from typing import Callable
 
 import numpy as np
 
-from fleetctl.guidance import paths as paths_mod
 from fleetctl.guidance.combined import command
 from fleetctl.guidance.path_following import advance_target
-from fleetctl.guidance.paths import Path
+from fleetctl.guidance.paths import Path, path_for  # noqa: F401  (path_for lives with the paths; re-exported)
 from fleetctl.guidance.swarm import pairs_entered
 from comms.degradation import BatchLinkModel, degrades, passes_all
 from missionfile import Mission
@@ -67,14 +66,6 @@ class BatchResult:
     centroid_m: np.ndarray | None = None  # (T, B, 2) the fleet's true centroid at t_s (always recorded)
     sent: np.ndarray | None = None  # (B,) own views: state messages on links (one per receiver)
     delivered: np.ndarray | None = None  # (B,) own views: of them delivered
-
-
-def path_for(mission: Mission) -> Path:
-    """The mission's path; a ``course`` starts at the fleet's start centre and is long enough."""
-    st = mission.start
-    origin = tuple(np.mean(st.positions_m, axis=0)) if st.kind == "explicit" else st.center_m
-    length = mission.guidance.speed_mps * mission.duration_s * 1.5 + 10.0
-    return paths_mod.from_spec(mission.path, origin_m=origin, course_length_m=length)
 
 
 def run_seeds_for(mission: Mission, runs: int) -> np.ndarray:
