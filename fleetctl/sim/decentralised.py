@@ -43,6 +43,9 @@ from fleetctl.guidance.decision import Decision, View, decide
 from missionfile import Home, Mission
 
 _PHASE_KEY = 0x9A5E  # the per-run stream of tick phases
+# a state message's row: position N, E; velocity N, E; s; ṡ; send time; guided (0/1); message
+# number (a float holds it exactly)
+_POS, _VEL, _S, _SDOT, _T, _GUIDED, _NUM, _FIELDS = slice(0, 2), slice(2, 4), 4, 5, 6, 7, 8, 9
 
 Probe = Callable[[int, np.ndarray, np.ndarray, View, np.ndarray, Decision], None]
 
@@ -140,17 +143,14 @@ class OwnViews:
         self.last_publish_s = np.full((B, n), -np.inf)
         self.published_m = np.zeros((B, n, 2))  # each boat's last published position (range model)
         self.count = np.zeros((B, n), np.int64)  # messages published per boat
-        # the delay line: deliveries by the physics step from which they are there, each a tuple
-        # of flat arrays (run, receiver, sender, message number, then the state's fields)
+        # the delay line: deliveries by the physics step from which they are there, each
+        # (run, receiver, sender) flat index arrays and the messages' rows (K, _FIELDS)
         self.pending: dict[int, list[tuple[np.ndarray, ...]]] = {}
-        # per link: the newest state delivered so far
-        self.l_pos = np.zeros((B, n, n, 2))
-        self.l_vel = np.zeros((B, n, n, 2))
-        self.l_s = np.zeros((B, n, n))
-        self.l_sdot = np.zeros((B, n, n))
-        self.l_t = np.full((B, n, n), -np.inf)
-        self.l_guided = np.zeros((B, n, n), bool)
-        self.l_num = np.full((B, n, n), -1, np.int64)
+        # per link (B, receiver, sender): the newest state delivered so far, one row of _FIELDS
+        # (one gather per tick and one scatter per delivery, not one per field)
+        self.link = np.zeros((B, n, n, _FIELDS))
+        self.link[..., _T] = -np.inf  # never delivered
+        self.link[..., _NUM] = -1.0
         self.sent = np.zeros(B, np.int64)  # messages on links (sender, receiver ≠ sender)
         self.delivered = np.zeros(B, np.int64)
 
@@ -172,12 +172,13 @@ class OwnViews:
         t = k * self.dt
         pos, vel = self.gpi(positions_m[rb, ri], velocities_mps[rb, ri])
         own_s = self.s[rb, ri]
-        age = t - self.l_t[rb, ri]  # (M, n): the boat's own slot was never delivered (-inf: not heard)
+        held = self.link[rb, ri]  # (M, n, _FIELDS), a copy
+        age = t - held[..., _T]  # (M, n): the boat's own slot was never delivered (-inf: not heard)
         view = View(
             own_position_m=pos, own_velocity_mps=vel, own_age_s=np.zeros(len(rb)),
-            position_m=self.l_pos[rb, ri], velocity_mps=self.l_vel[rb, ri], age_s=np.where(np.isfinite(age), age, 0.0),
-            s_m=self.l_s[rb, ri], s_dot_mps=self.l_sdot[rb, ri],
-            heard=age <= self.m.network.stale_after_s, guided=self.l_guided[rb, ri],
+            position_m=held[..., _POS], velocity_mps=held[..., _VEL], age_s=np.where(np.isfinite(age), age, 0.0),
+            s_m=held[..., _S], s_dot_mps=held[..., _SDOT],
+            heard=age <= self.m.network.stale_after_s, guided=held[..., _GUIDED] > 0.5,
             known=np.isfinite(age),  # ever delivered: a remembered obstacle once stale (eq. L3)
             # the compass heading GLOBAL_POSITION_INT reports (cdeg), for course control
             own_heading_rad=None if headings_rad is None else np.radians(np.round(np.degrees(headings_rad[rb, ri]) * 100) / 100),
@@ -199,7 +200,9 @@ class OwnViews:
         """Boats ``(rb, ri)`` publish their state at ``t``: each receiver's link model decides
         (its distance from its own last published position, as the agent's FleetLink does),
         and each delivered copy joins the delay line."""
-        num = self.count[rb, ri].copy()
+        rows = np.empty((len(rb), _FIELDS))
+        rows[:, _POS], rows[:, _VEL], rows[:, _S], rows[:, _SDOT] = pos, vel, s, s_dot
+        rows[:, _T], rows[:, _GUIDED], rows[:, _NUM] = t, float(guided), self.count[rb, ri]
         self.count[rb, ri] += 1
         self.last_publish_s[rb, ri] = t
         self.published_m[rb, ri] = pos
@@ -215,30 +218,24 @@ class OwnViews:
         # was sent: the receivers ticking now built their views before anyone published
         k_sent = round(t / self.dt)
         due = np.maximum(np.ceil((t + step.delay_ms[m_idx, i] / 1000.0) / self.dt - 1e-9).astype(np.int64), k_sent + 1)
-        msg = (rb[m_idx], i, ri[m_idx], num[m_idx], pos[m_idx], vel[m_idx], s[m_idx], s_dot[m_idx])
+        msg = (rb[m_idx], i, ri[m_idx], rows[m_idx])
         first, last = int(due.min()), int(due.max())
         if first == last:  # no jitter: every copy is due at the same step
-            self.pending.setdefault(first, []).append(msg + (t, guided))
+            self.pending.setdefault(first, []).append(msg)
             return
         for k in np.unique(due).tolist():
             sel = due == k
-            self.pending.setdefault(k, []).append(tuple(a[sel] for a in msg) + (t, guided))
+            self.pending.setdefault(k, []).append(tuple(a[sel] for a in msg))
 
     def _deliver(self, k: int) -> None:
         """Every message due by step ``k`` becomes its link's state unless a newer one is already
         there (an older one arriving late is discarded, as on receipt)."""
         for kd in [x for x in self.pending if x <= k]:
-            for b, i, j, num, pos, vel, s, s_dot, t, guided in self.pending.pop(kd):
-                newer = num > self.l_num[b, i, j]
+            for b, i, j, rows in self.pending.pop(kd):
+                newer = rows[:, _NUM] > self.link[b, i, j, _NUM]
                 if not newer.all():
-                    b, i, j, num, pos, vel, s, s_dot = (a[newer] for a in (b, i, j, num, pos, vel, s, s_dot))
-                self.l_pos[b, i, j] = pos
-                self.l_vel[b, i, j] = vel
-                self.l_s[b, i, j] = s
-                self.l_sdot[b, i, j] = s_dot
-                self.l_t[b, i, j] = t
-                self.l_guided[b, i, j] = guided
-                self.l_num[b, i, j] = num
+                    b, i, j, rows = b[newer], i[newer], j[newer], rows[newer]
+                self.link[b, i, j] = rows
 
     def fleet_s(self) -> np.ndarray:
         """The furthest target any boat of each run holds, ``(B,)`` (the supervisor's 'done')."""
