@@ -136,7 +136,11 @@ class OwnViews:
         phase = tick_phases(run_seeds, n, self.steps_per_tick)
         self.gpi = GlobalPositionInt(mission.home)
         self.ticking = [np.nonzero(phase == r) for r in range(self.steps_per_tick)]  # (run, boat) per residue
-        self.model = BatchLinkModel(net, n, seed=net.seed if net.seed is not None else mission.seed, batch_shape=(B,))
+        # the links' random stream: the network's seed and this batch's runs, so that two units
+        # of one sweep cell (other runs, the same mission) do not replay each other's draws
+        base = net.seed if net.seed is not None else mission.seed
+        seed = int(np.random.SeedSequence([int(base), int(run_seeds[0]), B]).generate_state(1)[0])
+        self.model = BatchLinkModel(net, n, seed=seed, batch_shape=(B,))
         # the guidance state of every boat
         self.s = np.full((B, n), np.nan)  # NaN: no value yet (adopt the neighbours' median)
         self.s_dot = np.zeros((B, n))
