@@ -12,7 +12,10 @@ this 2-core machine, so the load average and the CPU seconds are recorded beside
    view, against the same runs with full information (the network's masks): per-run CPU time
    and its ratio; and the same for the 4-boat mission;
 3. ``sweep_pool``: a 4-cell sweep (network.dropout × network.latency_ms) with 1 worker and with
-   every core: the pool's speedup on cells of own-view runs.
+   every core: the pool's speedup on cells of own-view runs;
+4. ``dask``: the same sweep on a Dask distributed local cluster of as many single-threaded
+   worker processes (the optional extra): the cluster's start-up and its overhead per unit
+   against the process pool.
 """
 
 from __future__ import annotations
@@ -115,13 +118,35 @@ def bench_sweep_pool(runs: int, workers: int) -> dict:
     return res
 
 
+def bench_dask(runs: int, workers: int) -> dict:
+    from distributed import LocalCluster
+
+    raw = yaml.safe_load(EXP2.read_text())
+    cells = grid(raw, str(EXP2), [parse_set("network.dropout=0.1,0.5"), parse_set("network.latency_ms=0,200")])
+    pool, wall_pool, cpu_pool, l0, l1 = timed(lambda: run_sweep(cells, runs, workers=workers))
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, host="127.0.0.1", dashboard_address=None) as cluster:
+        start_s = time.perf_counter() - t0
+        dask, wall_dask, _cpu, l2, l3 = timed(lambda: run_sweep(cells, runs, scheduler=cluster.scheduler_address))
+    same = all(np.array_equal(a[k], b[k], equal_nan=True) for a, b in zip(pool.per_run, dask.per_run) for k in a)
+    res = {
+        "cells": len(cells), "runs_per_cell": runs, "units": pool.units, "workers": workers,
+        "pool_wall_s": wall_pool, "dask_wall_s": wall_dask, "cluster_start_s": round(start_s, 2),
+        "overhead_per_unit_s": round((wall_dask - wall_pool) / pool.units, 3),
+        "overhead_per_cell_s": round((wall_dask - wall_pool) / len(cells), 3),
+        "same_numbers": same, "load": [l0, l1, l2, l3],
+    }
+    print(f"  dask: {wall_dask} s against the pool's {wall_pool} s, cluster start {start_s:.1f} s (load {l0} → {l3})", file=sys.stderr)
+    return res
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=1000, help="Table I runs per σd set")
     ap.add_argument("--dec-runs", type=int, default=1000, help="runs of the own-view against full-information cell")
     ap.add_argument("--sweep-runs", type=int, default=200, help="runs per cell of the pool's sweep")
     ap.add_argument("--workers", type=int, default=default_workers())
-    ap.add_argument("--skip", nargs="*", default=[], choices=("table1", "own_vs_full", "sweep_pool"))
+    ap.add_argument("--skip", nargs="*", default=[], choices=("table1", "own_vs_full", "sweep_pool", "dask"))
     ap.add_argument("--out", default=str(REPO / "runs" / "bench-sweep.json"))
     args = ap.parse_args()
     res: dict = {"cpus": os.cpu_count(), "workers": args.workers, "argv": sys.argv, "started": time.strftime("%Y-%m-%d %H:%M:%S")}
@@ -134,6 +159,12 @@ def main() -> int:
     if "sweep_pool" not in args.skip:
         print("sweep on the pool ...", file=sys.stderr)
         res["sweep_pool"] = bench_sweep_pool(args.sweep_runs, args.workers)
+    if "dask" not in args.skip:
+        print("sweep on a Dask local cluster ...", file=sys.stderr)
+        try:
+            res["dask"] = bench_dask(args.sweep_runs, args.workers)
+        except ImportError:
+            res["dask"] = "not installed (pip install 'usvfleet[distributed]')"
     FsPath(args.out).parent.mkdir(parents=True, exist_ok=True)
     FsPath(args.out).write_text(json.dumps(res, indent=2) + "\n")
     print(json.dumps(res, indent=2))
