@@ -35,7 +35,7 @@ REPO = FsPath(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
 from fleetctl.sim.batch import simulate  # noqa: E402
-from fleetctl.sim.montecarlo import DEFAULT_SIGMAS, default_chunk, plan, protocol_mission, run_table  # noqa: E402
+from fleetctl.sim.montecarlo import DEFAULT_SIGMAS, plan, protocol_mission, run_table  # noqa: E402
 from missionfile import load_mission  # noqa: E402
 
 CONFIG = REPO / "configs" / "paper" / "table1_montecarlo.yaml"
@@ -117,7 +117,7 @@ def bench_fleet_sizes(mission, sizes: list[int], runs: int | None) -> list[dict]
     out = []
     for n in sizes:
         m = protocol_mission(fleet_mission(mission, n))
-        runs_n = runs or default_chunk(m)
+        runs_n = runs or max(1, 4096 // m.count)  # the chunk size these figures were first measured with
         p = plan(m, [0.14], runs_n)
         l0 = load()
         t0 = time.perf_counter()

@@ -66,7 +66,7 @@ def bench_table1(runs: int, workers: int) -> dict:
     m = load_mission(TABLE1)
     res = {}
     for w in (1, workers):
-        table, wall, cpu, l0, l1 = timed(lambda w=w: run_table(m, DEFAULT_SIGMAS, runs, workers=w, chunk_runs=runs * len(DEFAULT_SIGMAS) // w + 1))
+        table, wall, cpu, l0, l1 = timed(lambda w=w: run_table(m, DEFAULT_SIGMAS, runs, workers=w))
         res[f"workers_{w}"] = {
             "wall_s": wall, "cpu_s": cpu, "load_before": l0, "load_after": l1,
             "runs": runs * len(DEFAULT_SIGMAS), "means": [round(r.mean_collisions, 4) for r in table.rows],

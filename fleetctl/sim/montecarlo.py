@@ -35,12 +35,12 @@ PAPER_TABLE1: dict[float, tuple[float, float]] = {
     0.20: (2.5990, 2.9204),
     0.25: (8.8600, 6.0326),
 }
-# boats per batch.simulate call, B·n. A batch steps until its slowest run is done, and the
-# strongest currents (|N(0, 0.25)| reaches 0.9 m/s) leave a few fleets unable to finish the
-# path, holding their whole batch to duration_s; chunks confine such a run to its own chunk,
-# while below ≈ 500 runs per call the per-step Python overhead starts to dominate. For n = 4:
-# chunks of 1024 runs, 13.5 s for the full table against 17.2 s in one batch (docs/benchmarks.md)
-CHUNK_BOATS = 4096
+# at most this many boats per batch.simulate call, B·n. A batch drops its runs as they finish
+# (fleetctl.sim.batch), so a fleet that cannot finish the path against a strong current no longer
+# holds a whole chunk to duration_s, and bigger batches spread numpy's per-call cost thinner:
+# 11.0 s CPU for the table in chunks of 2501 runs against 12.1 s in chunks of 1024
+# (docs/benchmarks.md). The chunks are as equal as the workers need (one each, or more)
+CHUNK_BOATS = 16384
 
 Progress = Callable[[float], None]  # share of the work done, 0..1
 
@@ -111,9 +111,15 @@ def plan(mission: Mission, sigmas: Sequence[float], runs: int) -> Plan:
     return Plan(sigma_d=sig, set_index=sets, run_seeds=seeds, current_ne_mps=current)
 
 
-def default_chunk(mission: Mission) -> int:
-    """Runs per batch.simulate call for this fleet size (see CHUNK_BOATS)."""
-    return max(1, CHUNK_BOATS // mission.count)
+def default_chunk(mission: Mission, runs: int | None = None, workers: int = 1) -> int:
+    """Runs per batch.simulate call for this fleet size (see CHUNK_BOATS): at most CHUNK_BOATS
+    boats, and with ``runs`` in all, equal chunks, as many as a multiple of ``workers``."""
+    cap = max(1, CHUNK_BOATS // mission.count)
+    if runs is None:
+        return cap
+    units = max(1, math.ceil(runs / cap))
+    units = math.ceil(units / workers) * workers
+    return max(1, math.ceil(runs / units))
 
 
 def simulate_plan(
@@ -125,7 +131,11 @@ def simulate_plan(
     from .sweep import Unit, run_units
 
     B = len(p.run_seeds)
-    chunk = chunk_runs or default_chunk(mission)
+    if workers is None:
+        from .sweep import default_workers
+
+        workers = default_workers()
+    chunk = chunk_runs or default_chunk(mission, B, workers)
     units = [
         Unit(int(p.set_index[lo]), lo, min(lo + chunk, B), mission, p.run_seeds[lo : lo + chunk], "full",
              p.current_ne_mps[lo : lo + chunk], p.sigma_d[lo : lo + chunk], track=False)
@@ -182,6 +192,10 @@ def run_table(
     """Table I for ``mission``: ``runs`` runs for each σd, all in one batch axis (chunked), on
     ``workers`` processes (None: every core; the result does not depend on it)."""
     t0 = time.perf_counter()
+    if workers is None:
+        from .sweep import default_workers
+
+        workers = default_workers()
     m = protocol_mission(mission)
     p = plan(m, sigmas, runs)
     collisions, min_d, done_s = simulate_plan(m, p, chunk_runs=chunk_runs, progress=progress, workers=workers)
@@ -193,7 +207,7 @@ def run_table(
         collisions=c,
         min_pair_distance_m=d,
         wall_time_s=time.perf_counter() - t0,
-        chunk_runs=chunk_runs or default_chunk(m),
+        chunk_runs=chunk_runs or default_chunk(m, len(p.run_seeds), workers),
     )
 
 
