@@ -45,6 +45,7 @@ from fleetctl.guidance.paths import path_for
 from fleetctl.sim.metrics import fleet_metrics
 from fleetctl.sim.run import failures_of
 from fleetctl.sim.start import initial_poses
+from fleetctl.truth import true_pair_figures
 from missionfile import Mission
 
 SAMPLE_S = 0.1  # emulated: the recording grid of telemetry.csv and the metrics
@@ -677,6 +678,12 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields:
         figures = {k: None for k in ("centroid_cross_track_rms_m", "centroid_cross_track_max_m", "convergence_time_s",
                                      "min_pair_distance_m", "final_mean_neighbour_distance_m")}
         figures.update(collisions=0, path_progress=0.0, duration_s=0.0)
+    # collisions from the emulators' own position records (every fix, no telemetry gaps:
+    # fleetctl/truth.py) where every boat's emulator is ours; the telemetry's figures kept beside
+    truth = true_pair_figures(out, m, sup.t0_s, t_end) if sup.t0_s is not None and ok_rows.any() else None
+    if truth is not None:
+        truth.update(telemetry_collisions=figures["collisions"], telemetry_min_pair_distance_m=figures["min_pair_distance_m"])
+        figures.update(collisions=truth["collisions"], min_pair_distance_m=truth["min_pair_distance_m"])
     lambda2 = algebraic_connectivity(r["heard"]) if m.count > 1 else np.zeros(len(r["t_s"]))
     title = f"{m.name} (mission, ×{sup.speedup:g})"
     ids = list(range(1, m.count + 1))
@@ -719,6 +726,8 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields:
         "lost_boats": lost_at_end,
         "algebraic_connectivity_min": round(float(np.min(lambda2[ok_rows])), 4) if ok_rows.any() else None,
         "tlogs": tlogs,
+        "collisions_from": "emulator tlogs" if truth is not None else "agent telemetry",
+        "truth": truth,
         "path_length_m": round(sup.path.length_m, 3),
         "fleet": sup.fleet,
         "zenoh_endpoint": sup.zenoh_listen,

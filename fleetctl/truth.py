@@ -1,0 +1,143 @@
+"""Collisions of a mission counted from the emulators' own records, not from agent telemetry.
+
+The supervisor's recordings are what the agents *report*: a sample lost on the way, an agent
+killed or a stalled process leaves a gap, and a near-miss inside a gap is never seen. Every
+emulator fleetctl launches writes a tlog of every message it sends, on its own side of the
+link, so its GLOBAL_POSITION_INT stream (requested at the guidance rate) is complete for as
+long as the boat exists. The emulators run the ideal GPS (``vehicle-sim --gps ideal``, the
+launcher's choice): that position *is* the boat's true position, to the 1e-7° (≈ 1 cm) of the
+message. Not the physics rate (a pair that dips inside 2η and out again between two fixes
+0.1 s apart at ≤ 3 m/s closing speed moves < 0.3 m; the batch simulator checks every physics
+step), but every fix of every boat, on one clock.
+
+The clock: a tlog record is stamped with the emulator's wall start plus its emulated time, and
+GLOBAL_POSITION_INT carries that emulated time (``time_boot_ms``); their difference is the
+emulator's wall start, so the fleet clock of a fix is ``(wall start − epoch) × speedup +
+time_boot`` (fleet.json has epoch and speedup). A restarted emulator writes
+``vehicle_<i>.restart<k>.tlog``: its fixes continue the boat's.
+"""
+
+from __future__ import annotations
+
+import json
+import struct
+from pathlib import Path
+
+import numpy as np
+import pymap3d
+
+from fleetctl.guidance.swarm import pairs_entered
+from missionfile import Mission
+
+__all__ = ["tlog_fixes", "true_pair_figures"]
+
+_GPI = 33  # GLOBAL_POSITION_INT
+_GPI_LEN = 28  # its payload; MAVLink 2 trims trailing zero bytes
+_GAP_FIXES = 3.0  # a boat with no fix for this many fix periods is not interpolated across
+_CHUNK_ROWS = 512
+
+
+def tlog_fixes(path: Path, sysid: int) -> np.ndarray:
+    """``(K, 4)``: [tlog stamp s, time_boot s, lat deg, lon deg] of the GLOBAL_POSITION_INT that
+    autopilot ``sysid`` (component 1) sent, in file order. Stops at a truncated last record (a
+    process killed mid-write) or at bytes that are no record."""
+    data = path.read_bytes()
+    out: list[tuple[float, float, float, float]] = []
+    i, n = 0, len(data)
+    while i + 8 + 8 <= n:
+        stamp = int.from_bytes(data[i : i + 8], "big") * 1e-6
+        j = i + 8
+        if data[j] == 0xFD:  # MAVLink 2: len, incompat, compat, seq, sys, comp, msgid (3 bytes)
+            ln, signed = data[j + 1], data[j + 2] & 0x01
+            src, comp, msgid, hdr = data[j + 5], data[j + 6], int.from_bytes(data[j + 7 : j + 10], "little"), 10
+            size = hdr + ln + 2 + (13 if signed else 0)
+        elif data[j] == 0xFE:  # MAVLink 1: len, seq, sys, comp, msgid
+            ln = data[j + 1]
+            src, comp, msgid, hdr = data[j + 3], data[j + 4], data[j + 5], 6
+            size = hdr + ln + 2
+        else:
+            break
+        if j + size > n:
+            break
+        if msgid == _GPI and src == sysid and comp == 1:
+            boot_ms, lat, lon = struct.unpack_from("<Iii", data[j + hdr : j + hdr + ln].ljust(_GPI_LEN, b"\0"))
+            out.append((stamp, boot_ms * 1e-3, lat * 1e-7, lon * 1e-7))
+        i = j + size
+    return np.array(out, float).reshape(-1, 4)
+
+
+def _boat_track(out: Path, vid: int, mission: Mission, epoch_wall_s: float, speedup: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(fleet-clock times ``(K,)``, NED positions ``(K, 2)``) of boat ``vid`` over its tlogs."""
+    files = [out / f"vehicle_{vid}.tlog"] + sorted(out.glob(f"vehicle_{vid}.restart*.tlog"))
+    ts, xy = [], []
+    for f in files:
+        if not f.exists():
+            continue
+        fx = tlog_fixes(f, vid)
+        if len(fx) == 0:
+            continue
+        wall_start = float(np.median(fx[:, 0] - fx[:, 1]))  # one per emulator process
+        h = mission.home
+        north, east, _ = pymap3d.geodetic2ned(fx[:, 2], fx[:, 3], h.alt_m, h.lat, h.lon, h.alt_m)
+        ts.append((wall_start - epoch_wall_s) * speedup + fx[:, 1])
+        xy.append(np.stack([north, east], axis=1))
+    if not ts:
+        return None
+    t, p = np.concatenate(ts), np.concatenate(xy)
+    order = np.argsort(t, kind="stable")
+    return t[order], p[order]
+
+
+def true_pair_figures(out: Path, mission: Mission, t0_s: float, t_end_s: float) -> dict | None:
+    """``collisions`` (entries of a pair into d ≤ 2η: fleetctl.sim.metrics.count_collisions) and
+    ``min_pair_distance_m`` over mission time [0, ``t_end_s``] from every boat's tlogs, with
+    ``fix_rate_hz`` (emulated) and ``step_s`` of the common grid. None when some boat has no
+    tlog in ``out`` (not launched by us: its truth is not ours to read) or fleet.json is missing."""
+    try:
+        fleet = json.loads((out / "fleet.json").read_text())
+        epoch, speedup = float(fleet["epoch_wall_s"]), float(fleet["speedup"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    n = mission.count
+    tracks = [_boat_track(out, vid, mission, epoch, speedup) for vid in range(1, n + 1)]
+    if n < 2 or any(tr is None for tr in tracks):
+        return None
+    periods = [float(np.median(np.diff(t))) for t, _ in tracks if len(t) > 1]  # type: ignore[misc]
+    if not periods:
+        return None
+    period = max(min(periods), 1e-3)
+    step = period / 2  # two grid points per fix: the closest approach between fixes is sampled
+    grid = t0_s + np.arange(0.0, max(t_end_s, step) + 1e-9, step)
+    pos = np.full((len(grid), n, 2), np.nan)
+    for k, (t, p) in enumerate(tracks):  # type: ignore[misc]
+        if len(t) < 2:
+            continue
+        idx = np.clip(np.searchsorted(t, grid), 1, len(t) - 1)
+        ok = (grid >= t[0]) & (grid <= t[-1]) & (t[idx] - t[idx - 1] <= _GAP_FIXES * period)
+        for c in range(2):
+            pos[:, k, c] = np.where(ok, np.interp(grid, t, p[:, c]), np.nan)
+    # pair distances in chunks of grid rows: (T, P) for 64 boats over a long mission would not fit
+    iu = np.triu_indices(n, 1)
+    eta = mission.swarm.eta_m
+    collisions, dmin, samples, prev = 0, np.inf, 0, None
+    for c in range(0, len(grid), _CHUNK_ROWS):
+        y = pos[c : c + _CHUNK_ROWS, iu[0]] - pos[c : c + _CHUNK_ROWS, iu[1]]
+        dp = np.hypot(y[..., 0], y[..., 1])
+        dp = np.where(np.isfinite(dp), dp, np.inf)  # a pair with a boat not there is no pair
+        if prev is None:
+            collisions += int((dp[0] <= 2 * eta).sum())  # inside at the start counts once (count_collisions)
+        else:
+            dp = np.concatenate([prev[None], dp])
+        collisions += int(pairs_entered(dp[:-1], dp[1:], eta).sum())
+        finite = np.isfinite(dp)
+        if finite.any():
+            dmin = min(dmin, float(dp[finite].min()))
+        samples += int(finite.any(axis=1).sum()) - (prev is not None and bool(np.isfinite(prev).any()))
+        prev = dp[-1]
+    return {
+        "collisions": collisions,
+        "min_pair_distance_m": round(dmin, 6) if np.isfinite(dmin) else None,
+        "fix_rate_hz": round(1.0 / period, 3),
+        "step_s": round(step, 4),
+        "samples": samples,
+    }
