@@ -129,3 +129,24 @@ def test_kill_9_of_the_supervisor_leaves_no_key_anywhere(tmp_path: Path) -> None
                 data = file.read_bytes()
                 for k in keys:
                     assert k.encode() not in data and bytes.fromhex(k) not in data, f"key in {file}"
+
+
+def test_which_command_key(tmp_path: Path) -> None:
+    """The fleet key when the mission has one; a per-run key when the supervisor launches the
+    agents; none (commands unauthenticated, the supervisor warns) with --no-launch and no fleet key."""
+    from fleetctl.keys import write_fleet_key
+
+    key_file = write_fleet_key(tmp_path / "keys")
+    base = {"name": "k", "fleet": {"count": 2}, "path": {"kind": "line", "start_m": [0, 0], "end_m": [50, 0]}}
+    f = tmp_path / "m.yaml"
+    f.write_text(yaml.safe_dump(base))
+    m = parse_mission(yaml.safe_load(f.read_text()), str(f))
+    no_launch = provision(m, [1, 2], launch=False)
+    assert (no_launch.command, no_launch.command_source, no_launch.command_args(), no_launch.fds) == (None, None, [], {})
+    f.write_text(yaml.safe_dump({**base, "security": {"fleet_key_file": str(key_file)}}))
+    m = parse_mission(yaml.safe_load(f.read_text()), str(f))
+    for launch in (True, False):
+        keys = provision(m, [1, 2], launch=launch)
+        # agents read the fleet key themselves: no descriptor, no --command-key-file
+        assert keys.command == read_key_file(key_file) and keys.command_source == "fleet_key" and keys.command_args() == []
+        assert keys.pass_fds("agent", [1, 2]) == ()
