@@ -1,0 +1,35 @@
+"""The lattice law in the agents (issue 12): six default boats over a lossy radio, flown as
+processes over MAVLink and Zenoh, finish a waypoint path without any pair entering 2η.
+
+The same mission with the paper's law is not flown here: in the batch simulator it enters 2η
+in every run (tests/test_lattice.py), and docs/formation-safety.md has its HIL figures."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+import yaml
+
+from _support import CONFIGS
+from test_mission_hil import assert_all_reaped, fleetctl
+
+
+@pytest.mark.slow
+def test_six_default_boats_lossy_radio_waypoints(tmp_path: Path) -> None:
+    raw = yaml.safe_load((CONFIGS / "fleet" / "waypoints_6_lossy.yaml").read_text())
+    raw["path"]["points_m"] = [[0, 0], [0, 45], [30, 75], [30, 105]]  # shorter: ≈ 115 s instead of 160
+    raw["duration_s"] = 160
+    f = tmp_path / "m.yaml"
+    f.write_text(yaml.safe_dump(raw, sort_keys=False))
+    run = tmp_path / "run"
+    r = fleetctl("mission", str(f), "--speedup", "4", "--out", str(run), timeout=200)
+    s = json.loads((run / "summary.json").read_text())
+    assert r.returncode == 0, (s.get("failures"), r.stdout[-2000:], r.stderr[-2000:])
+    assert s["collisions"] == 0
+    assert s["path_progress"] > 0.99
+    assert s["min_pair_distance_m"] > 6.3  # measured 6.82 (6 boats) and 6.73 (8 boats, 2×) on the full path
+    lost = 1 - s["network"]["delivered"] / s["network"]["sent"]
+    assert 0.25 < lost < 0.35  # the radio really lost ≈ 30 %
+    assert_all_reaped(s)
