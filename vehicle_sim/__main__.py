@@ -207,6 +207,13 @@ def parent_gone_check(enabled: bool) -> Callable[[], bool]:
     return lambda: os.getppid() != ppid
 
 
+def hold_all(vehicles: Sequence[MavlinkVehicle], t_s: float) -> bool:
+    """The launcher is gone: every boat of this process to HOLD (recorded), then stop (True)."""
+    for v in vehicles:
+        v.hold_before_exit(t_s)
+    return True
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
@@ -245,7 +252,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             after_step=vehicle.service_streams,
             on_readable=lambda fds: vehicle.handle_readable(plant.t_s, set(fds)),
             fds=lambda: list(by_fd),
-            should_stop=lambda: stop["flag"] or parent_gone(),
+            should_stop=lambda: stop["flag"] or (parent_gone() and hold_all([vehicle], plant.t_s)),
             on_idle=on_idle,
             next_due=vehicle.next_due,
             until_t_s=args.duration,

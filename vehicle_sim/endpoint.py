@@ -405,6 +405,16 @@ class MavlinkVehicle:
         exactly the same value twice: DroneKit, for one, waits for a non-zero altitude)."""
         return self.home.alt_m + SEA_OFFSET_M + SWELL_AMPLITUDE_M * math.sin(2.0 * math.pi * t_s / SWELL_PERIOD_S)
 
+    def hold_before_exit(self, t_s: float) -> None:
+        """The emulator is about to end with its launcher (``--die-with-parent``): the boat stops
+        in HOLD, as Rover's failsafe would leave it, and says so in a heartbeat on every link, so
+        the tlog ends in HOLD and a ground station sees the last mode."""
+        self.ap.set_mode(int(Mode.HOLD), t_s)
+        for ep in self.endpoints:
+            hb = self._build("HEARTBEAT", ep, t_s)
+            if hb is not None:
+                ep.send(hb, t_s)
+
     # ---- telemetry ------------------------------------------------------------------------------
     def _build(self, name: str, ep: Endpoint, t_s: float) -> mavlink.MAVLink_message | None:
         s, ap, mav = self.plant.state, self.ap, ep.mav

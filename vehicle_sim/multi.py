@@ -27,7 +27,7 @@ import pymap3d
 
 from missionfile import ConfigError
 
-from .__main__ import UsageError, build, parent_gone_check, parser, stats_extra, stop_on_signals
+from .__main__ import UsageError, build, hold_all, parent_gone_check, parser, stats_extra, stop_on_signals
 from .endpoint import Endpoint, MavlinkVehicle, Tlog, write_json_atomic
 from .sim_loop import LoopStats, Plant, run
 
@@ -177,7 +177,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             after_step=lambda t: None,
             on_readable=on_readable,
             fds=lambda: fds,
-            should_stop=lambda: stop["flag"] or parent_gone(),
+            should_stop=lambda: stop["flag"] or (parent_gone() and hold_all([b.vehicle for b in boats], boats[0].plant.t_s)),
             on_idle=on_idle,
             next_due=group.next_due,
             until_t_s=arg_sets[0].duration,
