@@ -1,36 +1,6 @@
-"""The ``A ::: B`` grammar of a process holding several boats (``fleetctl agent A ::: B``,
-``python -m vehicle_sim.multi A ::: B``): each group the argument list of one boat.
+"""The ``A ::: B`` grammar (one definition, in :mod:`vehicle_sim.grouping`, which the emulator's
+command line uses too; vehicle_sim never imports fleetctl, so the grammar lives on its side)."""
 
-vehicle_sim (which never imports fleetctl) has the same two lines for its own command line;
-tests/test_failsafe.py checks the separators agree.
-"""
+from vehicle_sim.grouping import SEPARATOR, group_command, split_groups
 
-from __future__ import annotations
-
-from typing import Sequence
-
-SEPARATOR = ":::"
-
-
-def split_groups(argv: Sequence[str]) -> list[list[str]]:
-    """``a b ::: c d`` → ``[[a, b], [c, d]]`` (empty groups refused)."""
-    groups: list[list[str]] = [[]]
-    for a in argv:
-        if a == SEPARATOR:
-            groups.append([])
-        else:
-            groups[-1].append(a)
-    if any(not g for g in groups):
-        raise ValueError(f"empty boat between '{SEPARATOR}' separators")
-    return groups
-
-
-def group_command(cmds: Sequence[list[str]], head: list[str], new_head: list[str]) -> list[str]:
-    """One process's command for several boats: each one-boat command with its ``head``
-    (interpreter and module) dropped, joined by ``:::`` after ``new_head``."""
-    out = list(new_head)
-    for k, c in enumerate(cmds):
-        if c[: len(head)] != head:
-            raise ValueError(f"unexpected command head {c[:len(head)]}, wanted {head}")
-        out += ([SEPARATOR] if k else []) + c[len(head) :]
-    return out
+__all__ = ["SEPARATOR", "group_command", "split_groups"]

@@ -27,11 +27,11 @@ import pymap3d
 
 from missionfile import ConfigError
 
+from .grouping import SEPARATOR, split_groups  # noqa: F401  (the A ::: B grammar)
 from .__main__ import UsageError, build, hold_all, parent_gone_check, parser, stats_extra, stop_on_signals
 from .endpoint import Endpoint, MavlinkVehicle, Tlog, write_json_atomic
 from .sim_loop import LoopStats, Plant, run
 
-SEPARATOR = ":::"
 STATS_EVERY_S = 2.0  # wall seconds between stats-file writes
 
 
@@ -101,19 +101,6 @@ class PlantGroup:
     def next_due(self, t_s: float) -> float:
         """The earliest message due out of any boat (emulated s)."""
         return min(b.vehicle.next_due(t_s) for b in self.boats)
-
-
-def split_groups(argv: Sequence[str]) -> list[list[str]]:
-    """``a b ::: c d`` → ``[[a, b], [c, d]]`` (empty groups refused)."""
-    groups: list[list[str]] = [[]]
-    for a in argv:
-        if a == SEPARATOR:
-            groups.append([])
-        else:
-            groups[-1].append(a)
-    if any(not g for g in groups):
-        raise ValueError(f"empty boat between '{SEPARATOR}' separators")
-    return groups
 
 
 def main(argv: Sequence[str] | None = None) -> int:
