@@ -212,9 +212,12 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     with Progress(
         TextColumn("[bold]montecarlo[/] {task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"),
         TimeElapsedColumn(), TimeRemainingColumn(), console=Console(stderr=True), transient=True,
+        auto_refresh=False,  # no refresh thread: the pool's workers fork from a single-threaded process
     ) as bar:
         task = bar.add_task(f"{mission.name}: {total} runs", total=1.0)
-        table = run_table(mission, sigmas, args.runs, progress=lambda share: bar.update(task, completed=share), workers=args.workers)
+        table = run_table(
+            mission, sigmas, args.runs, progress=lambda share: bar.update(task, completed=share, refresh=True), workers=args.workers
+        )
     files = write_table(out, table, mission, command="montecarlo")
     print(f"{mission.name}: {total} runs ({len(sigmas)} sets x {args.runs}) in {time.perf_counter() - t0:.1f} s")
     for r in table.rows:

@@ -248,6 +248,10 @@ def run_units(
     # the biggest units first: the last to finish should be small (fewer idle cores at the end)
     order = sorted(range(len(units)), key=lambda i: -(units[i].hi - units[i].lo) * units[i].mission.count)
     ctx = multiprocessing.get_context(start_method())
+    if ctx.get_start_method() == "forkserver":
+        # the server imports the simulator once and forks every worker from it (else each worker
+        # imports numpy, pymap3d and the package itself: ≈ 3 s more for Table I on 2 workers)
+        ctx.set_forkserver_preload(["fleetctl.sim.sweep"])
     results: list[Any] = [None] * len(units)
     with ProcessPoolExecutor(max_workers=min(workers, len(units)), mp_context=ctx) as pool:
         futures: dict[Future, int] = {pool.submit(run_unit, units[i]): i for i in order}

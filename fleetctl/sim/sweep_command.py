@@ -63,11 +63,13 @@ def run(args: argparse.Namespace) -> int:
     with Progress(
         TextColumn("[bold]sweep[/] {task.description}"), BarColumn(), MofNCompleteColumn(), TimeElapsedColumn(), TimeRemainingColumn(),
         console=Console(stderr=True), transient=True,
+        auto_refresh=False,  # no refresh thread: the pool's workers fork from a single-threaded process
     ) as bar:
         task = bar.add_task(f"{len(cells)} cells x {args.runs} runs", total=total)
+        bar.refresh()
         try:
             sw = run_sweep(cells, args.runs, information=args.information, workers=args.workers,
-                           progress=lambda runs: bar.advance(task, runs), scheduler=args.scheduler)
+                           progress=lambda runs: (bar.advance(task, runs), bar.refresh()), scheduler=args.scheduler)
         except RuntimeError as exc:  # the Dask extra missing
             raise SweepInput(f"--scheduler: {exc}") from None
         except OSError as exc:  # no scheduler there
