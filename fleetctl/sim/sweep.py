@@ -367,13 +367,13 @@ def summarise_cell(m: dict[str, np.ndarray]) -> dict[str, dict]:
     out = {
         "p_collision": share_ci(m["collisions"] > 0),
         "collisions": mean_ci(m["collisions"], ge=0.0),
-        "min_pair_distance_m": mean_ci(m["min_pair_distance_m"]),
+        "min_pair_distance_m": mean_ci(m["min_pair_distance_m"], ge=0.0),
         "p_path_done": share_ci(np.isfinite(m["done_s"])),
-        "delivered_share": mean_ci(m["delivered_share"]),
+        "delivered_share": mean_ci(m["delivered_share"], ge=0.0),
     }
     if "cross_track_rms_m" in m:
-        out["cross_track_rms_m"] = mean_ci(m["cross_track_rms_m"])
-        out["convergence_time_s"] = mean_ci(m["convergence_time_s"])  # over the runs that converged
+        out["cross_track_rms_m"] = mean_ci(m["cross_track_rms_m"], ge=0.0)
+        out["convergence_time_s"] = mean_ci(m["convergence_time_s"], ge=0.0)  # over the runs that converged
         out["p_converged"] = share_ci(np.isfinite(m["convergence_time_s"]))
     return out
 
