@@ -1,0 +1,42 @@
+"""20,000 pieces of garbage at a flying fleet (issue 15): datagrams at the agents' MAVLink
+sockets, puts on the fleet's Zenoh keys, junk TCP connections to its endpoints. The mission must
+not notice: exit 0, no entry into 2η, every boat flying to the end."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from _support import CONFIGS, PYTHON, REPO, cli_env
+
+EXP2 = CONFIGS / "paper" / "exp2_path_following.yaml"
+
+
+@pytest.mark.slow
+def test_garbage_at_the_agents_and_at_zenoh_during_exp2(tmp_path: Path) -> None:
+    run = tmp_path / "run"
+    mission = subprocess.Popen(
+        [PYTHON, "-m", "fleetctl", "mission", str(EXP2), "--speedup", "5", "--out", str(run)],
+        cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    spec = {"run": str(run), "datagrams": 10000, "puts": 10000, "max_wall_s": 90}
+    attacker = subprocess.run(
+        [PYTHON, str(Path(__file__).with_name("_garbage_attacker.py")), json.dumps(spec)],
+        cwd=REPO, env=cli_env(), capture_output=True, text=True, timeout=120,
+    )
+    out, err = mission.communicate(timeout=240)
+    assert attacker.returncode == 0, attacker.stderr[-2000:]
+    sent = json.loads(attacker.stdout.strip().splitlines()[-1])
+    assert sent["datagrams"] == 10000 and sent["puts"] == 10000, sent
+    assert len(sent["agent_ports"]) >= 4, sent  # every agent's MAVLink socket was hit
+    s = json.loads((run / "summary.json").read_text())
+    assert mission.returncode == 0, (s.get("failures"), err[-2000:])
+    assert s["collisions"] == 0
+    assert s["path_progress"] >= 0.95
+    assert s["lost_boats"] == []
+    # the garbage reached the fleet and was refused, not ignored by accident
+    assert s["network"]["invalid_payloads"] > 1000, s["network"]
