@@ -196,6 +196,8 @@ def test_simulator_gives_the_same_fleet_either_way(monkeypatch: pytest.MonkeyPat
     finals = {}
     for threshold in (DENSE, 2):
         monkeypatch.setattr(swarm, "CELL_LIST_MIN_N", threshold)
-        finals[threshold] = simulate(mission, 2, record=False, stop_when_done=False).final_positions_m
+        # full information: the network model's masks (B, n, n) on the whole-fleet sum (the own-view
+        # mode computes each boat's own row, which never takes the cell list)
+        finals[threshold] = simulate(mission, 2, record=False, stop_when_done=False, information="full").final_positions_m
     assert len(calls) == 30  # 3 s at 10 Hz, every call on the cell list when the threshold allows
     np.testing.assert_allclose(finals[2], finals[DENSE], rtol=0, atol=1e-9)
