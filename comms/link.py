@@ -71,6 +71,9 @@ __all__ = [
 KEY_ROOT = "usvfleet"
 
 
+PUBLISH_SLACK = 0.25  # of a period: how early a tick may be and still publish in its slot
+
+
 def state_key(fleet: str, vehicle_id: int | str) -> str:
     """``usvfleet/<fleet>/state/<id>`` (``"*"`` as id for a subscription to all)."""
     return f"{KEY_ROOT}/{fleet}/state/{vehicle_id}"
@@ -226,6 +229,7 @@ class FleetLink:
         self._own_xy: tuple[float, float] | None = None
         self._seq = 0
         self._last_publish_t_s = -math.inf
+        self._next_publish_t_s = -math.inf  # the cadence of publish_if_due (emulated s)
         self._closed = False
         self._entities: list[Any] = []
         # mission start on the fleet clock: partitions are scheduled in mission time (t − t0),
@@ -304,11 +308,21 @@ class FleetLink:
         return msg
 
     def publish_if_due(self, **state: float) -> StateMsg | None:
-        """:meth:`publish` if ``1 / network.state_rate_hz`` (emulated) has passed since the last."""
+        """:meth:`publish` at ``network.state_rate_hz`` (emulated), on a fixed cadence.
+
+        The agent calls this from ticks that follow its positions, so they come a period apart
+        give or take the scheduling jitter. Comparing each tick with the last send skipped every
+        tick that came a little early, and the state went out every other tick (the HIL agents
+        published 66 % of their ticks: 6.6 Hz for 10). The cadence is kept instead: due from a
+        quarter period before the slot, the next slot one period after this one (or after now,
+        when the ticks stopped for longer than a period)."""
         now = state.get("t_s")
         now = self.clock.now_s() if now is None else now
-        if now - self._last_publish_t_s < 1.0 / self.network.state_rate_hz:
+        period = 1.0 / self.network.state_rate_hz
+        if now < self._next_publish_t_s - PUBLISH_SLACK * period:
             return None
+        slot = self._next_publish_t_s if now - self._next_publish_t_s < period else now
+        self._next_publish_t_s = slot + period
         return self.publish(**{**state, "t_s": now})  # type: ignore[arg-type]
 
     # ------------------------------------------------------------------ receiving (Zenoh threads)
