@@ -121,6 +121,9 @@ def test_sweep_cli_writes_the_table_and_a_figure_per_key(tmp_path):
     assert "P(any entry into 2η)" in md and md.count("\n| 0.5 |") == 2
     for key in ("network.dropout", "network.latency_ms"):
         assert (out / f"sweep_{key}.png").stat().st_size > 10_000
+    page = (out / "index.html").read_text()  # the table and both figures in one offline page
+    assert page.count("data:image/png;base64,") == 2 and "<script src=" not in page and "http" not in page.split("Made by")[0]
+    assert page.count("<tr>") == 1 + 4
 
 
 @pytest.mark.parametrize(

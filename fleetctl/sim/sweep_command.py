@@ -79,5 +79,5 @@ def run(args: argparse.Namespace) -> int:
     where = f"Dask cluster {sw.scheduler}" if sw.scheduler else f"{sw.workers} workers"
     print(f"{args.mission}: {len(cells)} cells x {args.runs} runs = {total} runs in {time.perf_counter() - t0:.1f} s ({where})")
     print(files["md"].read_text(), end="")
-    print(f"report: {files['json']}, {files['md']}, " + ", ".join(str(f) for f in files["figures"]))
+    print(f"report: {files['html']}, {files['json']}, {files['md']}, " + ", ".join(str(f) for f in files["figures"]))
     return 0

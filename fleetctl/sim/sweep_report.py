@@ -134,4 +134,24 @@ def write_sweep(out: FsPath, sw: Sweep, *, mission_file: str, command: str) -> d
     (out / "sweep.json").write_text(json.dumps(sweep_doc(sw, mission_file=mission_file, command=command), indent=1) + "\n")
     (out / "sweep.md").write_text(sweep_markdown(sw, mission_file))
     figs = [plot_key(out, sw, k) for k in sw.keys]
-    return {"json": out / "sweep.json", "md": out / "sweep.md", "figures": figs}
+    page = sweep_index(out, sw, mission_file, command, figs)
+    return {"json": out / "sweep.json", "md": out / "sweep.md", "figures": figs, "html": page}
+
+
+def sweep_index(out: FsPath, sw: Sweep, mission_file: str, command: str, figures: list[FsPath]) -> FsPath:
+    """``out/index.html``: the sweep's table and figures in one self-contained page (the run
+    folders' report.html for a folder of many runs)."""
+    from fleetctl.record.html_report import write_index_html
+
+    cols = [(k, label, unit) for k, label, unit in METRICS if any(k in s for s in sw.summary)]
+    columns = list(sw.keys) + ["view"] + [f"{label}{f' [{u}]' if u else ''}" for _, label, u in cols]
+    rows = [
+        [*(str(v) for v in cell.values.values()), info, *(_cell_fmt(summ.get(k), u) for k, _, u in cols)]
+        for cell, info, summ in zip(sw.cells, sw.information, sw.summary)
+    ]
+    notes = [
+        f"{mission_file}: {len(sw.cells)} cells × {sw.runs} runs, {sw.workers} workers, {sw.wall_time_s:.1f} s.",
+        "Each figure: mean [95 % interval] over the runs (Wilson's interval for probabilities).",
+        f"Made by: {command}",
+    ]
+    return write_index_html(out, f"Sweep of {mission_file}", columns, rows, figures, notes)
