@@ -434,6 +434,8 @@ def agent_config(args: argparse.Namespace):
     from fleetctl.validate import check_endpoint, check_name
 
     mission = _load(args.mission)
+    # a boat's computer refuses a path its fleet cannot follow, as `fleetctl mission` does (§VIII)
+    _feasibility(mission, getattr(args, "allow_infeasible", False))
     for why in [check_name(args.fleet, "--fleet")] + [check_endpoint(e, "--zenoh-listen") for e in args.zenoh_listen] + [
             check_endpoint(e, "--zenoh-connect") for e in args.zenoh_connect]:
         if why:
@@ -509,6 +511,8 @@ def build_parser() -> argparse.ArgumentParser:
                "--mavlink udpout:127.0.0.1:14570 (docs/deployment.md)",
     )
     a.add_argument("--mission", required=True, help="mission YAML file")
+    a.add_argument("--allow-infeasible", action="store_true",
+                   help="steer a path above the fleet's curvature limit (fleetctl mission passes it to the agents it launches: it checked)")
     a.add_argument("--boat", type=int, required=True, help="boat id (MAVLink system id), 1..fleet.count")
     a.add_argument("--mavlink", required=True, metavar="CONN", help="the autopilot: udpout:HOST:PORT (or udpin:HOST:PORT)")
     a.add_argument("--fleet", default="default", help="fleet name in the Zenoh key expressions")

@@ -160,6 +160,7 @@ def agent_argv(f: FleetArgs, b: BoatEndpoints, peers: Sequence[str], keys: RunKe
     client of the supervisor's router."""
     cmd = [
         f.python, "-m", "fleetctl", "agent", "--mission", f.mission_source, "--boat", str(b.vid),
+        "--allow-infeasible",  # the supervisor checked the path before it launched anything
         "--mavlink", b.agent_mavlink, "--fleet", f.fleet,
         "--epoch", repr(f.epoch_wall_s), "--speedup", f"{f.speedup:g}",
         *(["--zenoh-mode", "client"] if f.topology == "router" else ["--zenoh-listen", b.zenoh_listen]),
