@@ -145,7 +145,7 @@ def emulator_argv(f: FleetArgs, b: BoatEndpoints, start: tuple[float, float, flo
     cmd = [
         f.python, "-m", "vehicle_sim", "--sysid", str(b.vid), "--mission", f.mission_source,
         f"--start={start[0]:.3f},{start[1]:.3f},{start[2]:.2f}", "--mavlink", f"udpin:{host}:{port}",
-        "--speedup", f"{f.speedup:g}", "--tlog", str(f.out / f"vehicle_{b.vid}{tag}.tlog"),
+        "--speedup", f"{f.speedup:g}", "--tlog", str(f.out / f"vehicle_{b.vid}{tag}.tlog"), "--truth",
         "--stats-file", str(f.out / f"vehicle_{b.vid}{tag}.stats.json"),
         "--die-with-parent",  # a launched emulator ends with its supervisor, its tlog flushed
     ] + keys.signing_args(b.vid)

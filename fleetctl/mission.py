@@ -726,7 +726,7 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields:
         "lost_boats": lost_at_end,
         "algebraic_connectivity_min": round(float(np.min(lambda2[ok_rows])), 4) if ok_rows.any() else None,
         "tlogs": tlogs,
-        "collisions_from": "emulator tlogs" if truth is not None else "agent telemetry",
+        "collisions_from": f"emulators' {truth['source']}" if truth is not None else "agent telemetry",
         "truth": truth,
         "path_length_m": round(sup.path.length_m, 3),
         "fleet": sup.fleet,

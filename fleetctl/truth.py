@@ -6,9 +6,11 @@ emulator fleetctl launches writes a tlog of every message it sends, on its own s
 link, so its GLOBAL_POSITION_INT stream (requested at the guidance rate) is complete for as
 long as the boat exists. The emulators run the ideal GPS (``vehicle-sim --gps ideal``, the
 launcher's choice): that position *is* the boat's true position, to the 1e-7° (≈ 1 cm) of the
-message. Not the physics rate (a pair that dips inside 2η and out again between two fixes
-0.1 s apart at ≤ 3 m/s closing speed moves < 0.3 m; the batch simulator checks every physics
-step), but every fix of every boat, on one clock.
+message. The emulators fleetctl launches also write their true position at every physics step
+beside the tlog (``vehicle-sim --truth``: ``vehicle_<i>.truth``, vehicle_sim.endpoint.TruthTrack):
+when every boat has one, collisions are counted at the physics rate, as the batch simulator
+counts them; otherwise from every fix of every boat (0.1 s apart: a pair closing at ≤ 3 m/s
+moves < 0.3 m between two), on one clock.
 
 The clock: a tlog record is stamped with the emulator's wall start plus its emulated time, and
 GLOBAL_POSITION_INT carries that emulated time (``time_boot_ms``); their difference is the
@@ -29,7 +31,7 @@ import pymap3d
 from fleetctl.guidance.swarm import pairs_entered
 from missionfile import Mission
 
-__all__ = ["tlog_fixes", "true_pair_figures"]
+__all__ = ["tlog_fixes", "truth_track", "true_pair_figures"]
 
 _GPI = 33  # GLOBAL_POSITION_INT
 _GPI_LEN = 28  # its payload; MAVLink 2 trims trailing zero bytes
@@ -66,6 +68,37 @@ def tlog_fixes(path: Path, sysid: int) -> np.ndarray:
     return np.array(out, float).reshape(-1, 4)
 
 
+def truth_track(path: Path) -> tuple[float, np.ndarray] | None:
+    """(wall start [Unix s], ``(K, 3)`` [emulated s, North m, East m]) of a ``.truth`` file
+    (vehicle_sim.endpoint.TruthTrack); a record cut short by ``kill -9`` is dropped. None when
+    the file is not one."""
+    data = path.read_bytes()
+    if len(data) < 16 or data[:8] != b"USVTRUTH":
+        return None
+    (wall_start,) = struct.unpack_from("<d", data, 8)
+    body = data[16 : 16 + (len(data) - 16) // 24 * 24]
+    return wall_start, np.frombuffer(body, "<f8").reshape(-1, 3)
+
+
+def _truth_tracks(out: Path, vid: int, epoch_wall_s: float, speedup: float) -> tuple[np.ndarray, np.ndarray] | None:
+    """(fleet-clock times, NED positions) of boat ``vid`` from its physics-rate ``.truth`` files
+    (one a process: the first and every restart), or None when it has none."""
+    files = [out / f"vehicle_{vid}.truth"] + sorted(out.glob(f"vehicle_{vid}.restart*.truth"))
+    ts, xy = [], []
+    for f in files:
+        tr = truth_track(f) if f.exists() else None
+        if tr is None or len(tr[1]) == 0:
+            continue
+        wall_start, rows = tr
+        ts.append((wall_start - epoch_wall_s) * speedup + rows[:, 0])
+        xy.append(rows[:, 1:3])
+    if not ts:
+        return None
+    t, p = np.concatenate(ts), np.concatenate(xy)
+    order = np.argsort(t, kind="stable")
+    return t[order], p[order]
+
+
 def _boat_track(out: Path, vid: int, mission: Mission, epoch_wall_s: float, speedup: float) -> tuple[np.ndarray, np.ndarray] | None:
     """(fleet-clock times ``(K,)``, NED positions ``(K, 2)``) of boat ``vid`` over its tlogs."""
     files = [out / f"vehicle_{vid}.tlog"] + sorted(out.glob(f"vehicle_{vid}.restart*.tlog"))
@@ -99,14 +132,22 @@ def true_pair_figures(out: Path, mission: Mission, t0_s: float, t_end_s: float) 
     except (OSError, ValueError, KeyError, TypeError):
         return None
     n = mission.count
-    tracks = [_boat_track(out, vid, mission, epoch, speedup) for vid in range(1, n + 1)]
+    # the physics-rate true tracks when every emulator wrote one (launched with --truth), else
+    # the tlogs' fixes at the guidance rate
+    tracks = [_truth_tracks(out, vid, epoch, speedup) for vid in range(1, n + 1)]
+    source = "truth tracks (every physics step)"
+    if any(tr is None for tr in tracks):
+        tracks = [_boat_track(out, vid, mission, epoch, speedup) for vid in range(1, n + 1)]
+        source = "tlog fixes"
     if n < 2 or any(tr is None for tr in tracks):
         return None
     periods = [float(np.median(np.diff(t))) for t, _ in tracks if len(t) > 1]  # type: ignore[misc]
     if not periods:
         return None
     period = max(min(periods), 1e-3)
-    step = period / 2  # two grid points per fix: the closest approach between fixes is sampled
+    # fixes: two grid points per fix, so the closest approach between fixes is sampled; truth:
+    # the physics step itself (the emulators' steps are not aligned: each is interpolated)
+    step = period if source.startswith("truth") else period / 2
     grid = t0_s + np.arange(0.0, max(t_end_s, step) + 1e-9, step)
     pos = np.full((len(grid), n, 2), np.nan)
     for k, (t, p) in enumerate(tracks):  # type: ignore[misc]
@@ -137,6 +178,7 @@ def true_pair_figures(out: Path, mission: Mission, t0_s: float, t_end_s: float) 
     return {
         "collisions": collisions,
         "min_pair_distance_m": round(dmin, 6) if np.isfinite(dmin) else None,
+        "source": source,
         "fix_rate_hz": round(1.0 / period, 3),
         "step_s": round(step, 4),
         "samples": samples,

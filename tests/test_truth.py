@@ -72,3 +72,38 @@ def test_no_figures_without_every_boats_tlog(tmp_path: Path) -> None:
     _write_tlog(tmp_path / "vehicle_1.tlog", 1, lambda t: (0.0, t), m)
     (tmp_path / "fleet.json").write_text(json.dumps({"epoch_wall_s": EPOCH, "speedup": SPEEDUP}))
     assert true_pair_figures(tmp_path, m, 10.0, 20.0) is None  # boat 2's autopilot is not ours (vehicles: / --no-launch)
+
+
+def _write_truth(path: Path, track, dt: float = 0.02, seconds: float = 20.0) -> None:
+    """The emulator's own writer (vehicle_sim.endpoint.TruthTrack): ``track(t)`` every physics step."""
+    from vehicle_sim.endpoint import TruthTrack
+
+    tr = TruthTrack(path, WALL_START)
+    for k in range(1, int(round(seconds / dt)) + 1):
+        tr.add(k * dt, *track(k * dt))
+        if k % 100 == 0:
+            tr.flush()
+    tr.close()
+
+
+def test_a_dip_between_two_fixes_is_counted_at_the_physics_rate(tmp_path: Path) -> None:
+    m = _mission(tmp_path)
+    eta = m.swarm.eta_m
+    # boat 2 holds 2η + 0.5 m from boat 1 but dips 1 m towards it for 0.06 s around t = 10.05 s:
+    # between the 10 Hz fixes at 10.0 and 10.1 s, so the tlogs see nothing
+    def dip(t: float) -> tuple[float, float]:
+        return (2 * eta + 0.5 - (1.0 if abs(t - 10.05) <= 0.03 else 0.0), t)
+
+    for track, vid in ((lambda t: (0.0, t), 1), (dip, 2)):
+        _write_tlog(tmp_path / f"vehicle_{vid}.tlog", vid, track, m)
+    (tmp_path / "fleet.json").write_text(json.dumps({"epoch_wall_s": EPOCH, "speedup": SPEEDUP}))
+    t0 = (WALL_START - EPOCH) * SPEEDUP
+    by_fixes = true_pair_figures(tmp_path, m, t0, 20.0)
+    assert by_fixes is not None and by_fixes["collisions"] == 0 and by_fixes["source"] == "tlog fixes"
+    for track, vid in ((lambda t: (0.0, t), 1), (dip, 2)):
+        _write_truth(tmp_path / f"vehicle_{vid}.truth", track)
+    with (tmp_path / "vehicle_2.truth").open("ab") as fh:
+        fh.write(b"\x00" * 13)  # killed mid-write: a record cut short is dropped
+    fig = true_pair_figures(tmp_path, m, t0, 20.0)
+    assert fig is not None and fig["source"].startswith("truth") and fig["fix_rate_hz"] == 50.0
+    assert fig["collisions"] == 1 and math.isclose(fig["min_pair_distance_m"], 2 * eta - 0.5, abs_tol=1e-6)

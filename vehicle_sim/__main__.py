@@ -28,7 +28,7 @@ from missionfile.start import start_pose
 
 from .autopilot import Autopilot, AutopilotParams
 from .disturbance import boat_keys
-from .endpoint import Counters, Endpoint, MavlinkVehicle, Tlog, write_json_atomic
+from .endpoint import Counters, Endpoint, MavlinkVehicle, Tlog, TruthTrack, write_json_atomic
 from .gps import GPS_PRESETS, Gps
 from .params import ParamTable
 from .sim_loop import LoopStats, Plant, run
@@ -80,6 +80,8 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key, 64 hex digits")
     ap.add_argument("--signing-key-file", metavar="PATH", help="file holding the signing key (hex text or 32 raw bytes)")
     ap.add_argument("--tlog", metavar="PATH", help="record every message in and out to this .tlog")
+    ap.add_argument("--truth", action="store_true",
+                    help="with --tlog: the true position at every physics step beside it (PATH with .truth for .tlog; fleetctl counts collisions from it)")
     ap.add_argument("--mission", metavar="YAML", help="boat parameters, home and disturbances from a mission file")
     ap.add_argument("--gcs-failsafe", type=float, metavar="S", help="GCS failsafe: no GCS heartbeat for S emulated s → HOLD")
     ap.add_argument("--ready-file", metavar="PATH", help="write {pid, sysid, endpoints} as JSON here once listening")
@@ -167,6 +169,8 @@ def build(args: argparse.Namespace) -> tuple[MavlinkVehicle, Plant, list[Endpoin
     autopilot = Autopilot(limits, table, heading_rad=plant.heading_rad, t_s=0.0)
     gps = Gps(table, seed=int(key) if key is not None else args.sysid, fix_type=fix)
     vehicle = MavlinkVehicle(args.sysid, autopilot, plant, home, endpoints, counters, table, gps)
+    if args.truth and tlog is not None:
+        tlog.truth = vehicle.truth = TruthTrack(tlog.path.with_suffix(".truth"), wall0)
     return vehicle, plant, endpoints, tlog, wall0
 
 

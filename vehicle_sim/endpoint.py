@@ -181,6 +181,7 @@ class Tlog:
         self.path = Path(path)
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._f: IO[bytes] = open(self.path, "wb")
+        self.truth: TruthTrack | None = None  # the true track beside it (``--truth``), flushed with it
         self._t0 = wall_start_s
         self._flush_every = flush_every_s
         self._last_flush = time.monotonic()
@@ -210,6 +211,8 @@ class Tlog:
         if now - self._last_flush >= self._flush_every:
             self._last_flush = now
             self.flush()
+            if self.truth is not None:
+                self.truth.flush()
 
     def flush(self) -> None:
         if self.failed is None and not self._f.closed:
@@ -219,6 +222,8 @@ class Tlog:
                 self._fail(exc)
 
     def close(self) -> None:
+        if self.truth is not None:
+            self.truth.close()
         if self._f.closed:
             return
         self.flush()
@@ -227,6 +232,60 @@ class Tlog:
         except OSError as exc:  # the buffer could not be written: already said, if at all
             if self.failed is None:
                 self._fail(exc)
+
+
+class TruthTrack:
+    """The boat's true position at every physics step, beside its tlog (``vehicle_<i>.truth``):
+    what a fleet's collisions are counted from (fleetctl/truth.py), at the physics rate the
+    batch simulator checks, where the tlog's fixes come at the guidance rate.
+
+    Layout: the 8 bytes ``USVTRUTH``, the wall start [Unix s, float64 little-endian] (the tlog's
+    stamps are wall start + emulated time), then one record a step: emulated time [s], North,
+    East [m], three float64 little-endian (24 bytes; 1.2 kB/s at 50 Hz). Written in blocks with
+    the tlog's flushes, so ``kill -9`` keeps all but the last quarter second; a failed write
+    stops it with one line, like the tlog."""
+
+    MAGIC = b"USVTRUTH"
+
+    def __init__(self, path: str | Path, wall_start_s: float) -> None:
+        self.path = Path(path)
+        self._rows: list[tuple[float, float, float]] = []
+        self.failed: str | None = None
+        try:
+            self._f: IO[bytes] | None = open(self.path, "wb")
+            self._f.write(self.MAGIC + struct.pack("<d", wall_start_s))
+        except OSError as exc:
+            self._f = None
+            self._fail(exc)
+
+    def _fail(self, exc: OSError) -> None:
+        if self.failed is None:
+            self.failed = exc.strerror or str(exc)
+            print(f"vehicle-sim: error: truth track {self.path}: {self.failed}; recording stopped, the boat goes on", file=sys.stderr, flush=True)
+        self._rows.clear()
+
+    def add(self, t_s: float, north_m: float, east_m: float) -> None:
+        if self.failed is None:
+            self._rows.append((t_s, north_m, east_m))
+
+    def flush(self) -> None:
+        if self._f is None or self.failed is not None or not self._rows:
+            return
+        rows, self._rows = self._rows, []
+        try:
+            self._f.write(struct.pack(f"<{3 * len(rows)}d", *(v for row in rows for v in row)))
+            self._f.flush()
+        except OSError as exc:
+            self._fail(exc)
+
+    def close(self) -> None:
+        if self._f is None or self._f.closed:
+            return
+        self.flush()
+        try:
+            self._f.close()
+        except OSError as exc:
+            self._fail(exc)
 
 
 def _finite(*vals: float) -> bool:
@@ -352,6 +411,7 @@ class MavlinkVehicle:
         self.geodetic_hook: Callable[[], None] | None = None
         self._last_ref = (0.0, plant.heading_rad)
         self.nav_ne = plant.position_ne  # the position the autopilot believes (GPS/EKF estimate)
+        self.truth: TruthTrack | None = None  # set by the command line (--truth): the physics-rate true track
         self._home_announced = False
 
     # ---- state --------------------------------------------------------------------------------
@@ -485,6 +545,8 @@ class MavlinkVehicle:
 
     def service_streams(self, t_s: float) -> None:
         """Send every stream message that fell due at emulated time ``t_s`` (called each step)."""
+        if self.truth is not None:
+            self.truth.add(t_s, *self.plant.position_ne)
         ap = self.ap
         for ev in ap.pop_events():
             if ev.reached_seq >= 0:
