@@ -228,7 +228,6 @@ class FleetLink:
         self._tiebreak = itertools.count()
         self._own_xy: tuple[float, float] | None = None
         self._seq = 0
-        self._last_publish_t_s = -math.inf
         self._next_publish_t_s = -math.inf  # the cadence of publish_if_due (emulated s)
         self._closed = False
         self._entities: list[Any] = []
@@ -304,7 +303,6 @@ class FleetLink:
         block = encode(msg)
         self._publisher.put(block + self._auth.trailer(block) if self._auth is not None else block)
         self._seq = (self._seq + 1) & 0xFFFFFFFF
-        self._last_publish_t_s = msg.t_s
         return msg
 
     def publish_if_due(self, **state: float) -> StateMsg | None:

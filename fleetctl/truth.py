@@ -80,6 +80,15 @@ def truth_track(path: Path) -> tuple[float, np.ndarray] | None:
     return wall_start, np.frombuffer(body, "<f8").reshape(-1, 3)
 
 
+def _merged(ts: list[np.ndarray], xy: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
+    """A boat's pieces (its first emulator, then each restart) as one track in time order."""
+    if not ts:
+        return None
+    t, p = np.concatenate(ts), np.concatenate(xy)
+    order = np.argsort(t, kind="stable")
+    return t[order], p[order]
+
+
 def _truth_tracks(out: Path, vid: int, epoch_wall_s: float, speedup: float) -> tuple[np.ndarray, np.ndarray] | None:
     """(fleet-clock times, NED positions) of boat ``vid`` from its physics-rate ``.truth`` files
     (one a process: the first and every restart), or None when it has none."""
@@ -92,11 +101,7 @@ def _truth_tracks(out: Path, vid: int, epoch_wall_s: float, speedup: float) -> t
         wall_start, rows = tr
         ts.append((wall_start - epoch_wall_s) * speedup + rows[:, 0])
         xy.append(rows[:, 1:3])
-    if not ts:
-        return None
-    t, p = np.concatenate(ts), np.concatenate(xy)
-    order = np.argsort(t, kind="stable")
-    return t[order], p[order]
+    return _merged(ts, xy)
 
 
 def _boat_track(out: Path, vid: int, mission: Mission, epoch_wall_s: float, speedup: float) -> tuple[np.ndarray, np.ndarray] | None:
@@ -114,11 +119,7 @@ def _boat_track(out: Path, vid: int, mission: Mission, epoch_wall_s: float, spee
         north, east, _ = pymap3d.geodetic2ned(fx[:, 2], fx[:, 3], h.alt_m, h.lat, h.lon, h.alt_m)
         ts.append((wall_start - epoch_wall_s) * speedup + fx[:, 1])
         xy.append(np.stack([north, east], axis=1))
-    if not ts:
-        return None
-    t, p = np.concatenate(ts), np.concatenate(xy)
-    order = np.argsort(t, kind="stable")
-    return t[order], p[order]
+    return _merged(ts, xy)
 
 
 def true_pair_figures(out: Path, mission: Mission, t0_s: float, t_end_s: float) -> dict | None:

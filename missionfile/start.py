@@ -41,7 +41,7 @@ def initial_poses(mission: Mission, run_seeds: np.ndarray) -> tuple[np.ndarray, 
     sep = st.min_separation_m if st.min_separation_m is not None else 2 * mission.swarm.eta_m + 1.0
     for b, seed in enumerate(seeds):
         rng = np.random.default_rng([int(seed), 0x57A27])
-        pos[b] = _random_disc(rng, n, st.radius_m, sep) + centre
+        pos[b] = random_disc(rng, n, st.radius_m, sep) + centre
     return pos, head
 
 
@@ -56,7 +56,9 @@ def start_pose(mission: Mission, vehicle_id: int) -> tuple[float, float, float]:
     return float(pos[0, k, 0]), float(pos[0, k, 1]), math.degrees(float(head[0, k]))
 
 
-def _random_disc(rng: np.random.Generator, n: int, radius: float, sep: float) -> np.ndarray:
+def random_disc(rng: np.random.Generator, n: int, radius: float, sep: float) -> np.ndarray:
+    """``(n, 2)`` points uniform in a disc of ``radius`` about 0, each pair ≥ ``sep`` apart
+    (ValueError when they do not fit)."""
     for _attempt in range(200):
         pts: list[np.ndarray] = []
         for _ in range(2000):

@@ -38,5 +38,6 @@ def test_garbage_at_the_agents_and_at_zenoh_during_exp2(tmp_path: Path) -> None:
     assert s["collisions"] == 0
     assert s["path_progress"] >= 0.95
     assert s["lost_boats"] == []
-    # the garbage reached the fleet and was refused, not ignored by accident
-    assert s["network"]["invalid_payloads"] > 1000, s["network"]
+    # the garbage reached every agent and was refused, not ignored by accident (measured: all
+    # 10,000 puts at each of the 4 agents)
+    assert s["network"]["invalid_payloads"] >= 0.9 * 4 * sent["puts"], s["network"]

@@ -81,14 +81,14 @@ def test_check_exits_2_for_the_paper_law_on_the_default_boat(tmp_path: Path) -> 
         assert ("ENTERS 2η" in r.stdout) == (law == "paper")
 
 
-@pytest.mark.parametrize("count", [6, 12])
-def test_default_boat_fleets_never_enter_2eta(count: int) -> None:
+@pytest.mark.parametrize("count, paper_entries", [(6, 100), (12, 550)])  # half the paper's measured 194 and 1133
+def test_default_boat_fleets_never_enter_2eta(count: int, paper_entries: int) -> None:
     runs = 12
     lattice = simulate(_mission(count, "lattice"), runs, record=False, stop_when_done=False)
     paper = simulate(_mission(count, "paper"), runs, record=False, stop_when_done=False)
-    assert lattice.collisions.sum() == 0 and lattice.min_pair_distance_m.min() > 6.4  # measured 6.67 (n = 16)
+    assert lattice.collisions.sum() == 0 and lattice.min_pair_distance_m.min() > 6.4  # measured 7.02 (n = 6), 6.70 (n = 12)
     assert np.isfinite(lattice.done_s).all()
-    assert paper.collisions.sum() > 10 * runs  # measured 36–57 a run at n = 6 (issue 12)
+    assert paper.collisions.sum() > paper_entries
 
 
 def test_steady_heading_and_speed_settle_on_a_line() -> None:
@@ -103,8 +103,8 @@ def test_steady_heading_and_speed_settle_on_a_line() -> None:
     psi = r.heading_rad[last]
     mean = np.angle(np.exp(1j * psi).mean(axis=-1, keepdims=True))
     heading_std = np.degrees(np.sqrt((np.angle(np.exp(1j * (psi - mean))) ** 2).mean(axis=0)))
-    assert heading_std.max() < 3.0  # measured < 1° (docs/formation-safety.md)
-    assert r.speed_mps[last].std(axis=0).max() < 0.03
+    assert heading_std.max() < 2.4  # measured 1.61° (the issue's target: 3°)
+    assert r.speed_mps[last].std(axis=0).max() < 0.017  # measured 0.011 m/s (target: 0.03)
 
 
 def test_remembered_boats_keep_a_partitioned_fleet_apart() -> None:
@@ -114,5 +114,5 @@ def test_remembered_boats_keep_a_partitioned_fleet_apart() -> None:
     runs = 6
     kept = simulate(m, runs, record=False)
     lost = simulate(forget, runs, record=False)
-    assert kept.collisions.sum() == 0 and kept.min_pair_distance_m.min() > 6.5  # measured 6.98
-    assert lost.collisions.sum() >= 3  # measured 14 in 10 runs, min 0.53 m
+    assert kept.collisions.sum() == 0 and kept.min_pair_distance_m.min() > 6.9  # measured 7.19
+    assert lost.collisions.sum() >= 5  # measured 10 in these 6 runs, min 0.53 m

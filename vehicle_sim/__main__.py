@@ -211,13 +211,6 @@ def parent_gone_check(enabled: bool) -> Callable[[], bool]:
     return lambda: os.getppid() != ppid
 
 
-def hold_all(vehicles: Sequence[MavlinkVehicle], t_s: float) -> bool:
-    """The launcher is gone: every boat of this process to HOLD (recorded), then stop (True)."""
-    for v in vehicles:
-        v.hold_before_exit(t_s)
-    return True
-
-
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     try:
@@ -256,13 +249,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             after_step=vehicle.service_streams,
             on_readable=lambda fds: vehicle.handle_readable(plant.t_s, set(fds)),
             fds=lambda: list(by_fd),
-            should_stop=lambda: stop["flag"] or (parent_gone() and hold_all([vehicle], plant.t_s)),
+            should_stop=lambda: stop["flag"] or parent_gone(),
             on_idle=on_idle,
             next_due=vehicle.next_due,
             until_t_s=args.duration,
             stats=loop_stats,
         )
     finally:
+        if parent_gone():  # ending with the launcher: the boat stops in HOLD, recorded in the tlog
+            vehicle.hold_before_exit(plant.t_s)
         if args.stats_file:
             write_json_atomic(args.stats_file, vehicle.stats(plant.t_s, extra()))
         if tlog is not None:

@@ -28,7 +28,7 @@ import pymap3d
 from missionfile import ConfigError
 
 from .grouping import SEPARATOR, split_groups  # noqa: F401  (the A ::: B grammar)
-from .__main__ import UsageError, build, hold_all, parent_gone_check, parser, stats_extra, stop_on_signals
+from .__main__ import UsageError, build, parent_gone_check, parser, stats_extra, stop_on_signals
 from .endpoint import Endpoint, MavlinkVehicle, Tlog, write_json_atomic
 from .sim_loop import LoopStats, Plant, run
 
@@ -164,13 +164,16 @@ def main(argv: Sequence[str] | None = None) -> int:
             after_step=lambda t: None,
             on_readable=on_readable,
             fds=lambda: fds,
-            should_stop=lambda: stop["flag"] or (parent_gone() and hold_all([b.vehicle for b in boats], boats[0].plant.t_s)),
+            should_stop=lambda: stop["flag"] or parent_gone(),
             on_idle=on_idle,
             next_due=group.next_due,
             until_t_s=arg_sets[0].duration,
             stats=loop_stats,
         )
     finally:
+        if parent_gone():  # ending with the launcher: every boat stops in HOLD, recorded in its tlog
+            for b in boats:
+                b.vehicle.hold_before_exit(b.plant.t_s)
         write_stats()
         for b in boats:
             if b.tlog is not None:

@@ -108,8 +108,9 @@ def command(
     v = us + ug[..., None, :]  # eq. 28
     speed, heading = to_setpoints(v)
     if guidance.course_control and headings_rad is not None:
-        own = (slice(None),) if rows is None else (rows,)
-        vel = velocities_mps if rows is None else velocities_mps[..., rows, :]
+        vel, hdg = velocities_mps, np.asarray(headings_rad)
+        if rows is not None:
+            vel, hdg = vel[..., rows, :], hdg[..., rows]
         # eq. 28 asks for a velocity over ground; the autopilot holds a heading through the water
-        heading = heading - crab_angle(vel, np.asarray(headings_rad)[(..., *own)])
+        heading = heading - crab_angle(vel, hdg)
     return Command(speed_mps=speed, heading_rad=heading, velocity_mps=v, swarm_mps=us, target=law)

@@ -26,6 +26,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from missionfile import BoatParams, Mission, SwarmParams
+from missionfile.start import random_disc
 
 from .swarm import cohesion_velocity, pairwise, swarm_velocity
 
@@ -100,17 +101,7 @@ def random_starts(count: int, p: SwarmParams, runs: int, seed: int) -> np.ndarra
     apart (the gradient flow then finds the equilibrium the fleet would find)."""
     rng = np.random.default_rng([seed, 0xF0A7])
     radius = p.d_eq_m * (0.9 * math.sqrt(count) + 1.0)
-    sep = 2 * p.eta_m + 1.0
-    out = np.empty((runs, count, 2))
-    for b in range(runs):
-        pts: list[np.ndarray] = []
-        while len(pts) < count:
-            r, th = radius * math.sqrt(rng.random()), 2 * math.pi * rng.random()
-            q = np.array([r * math.cos(th), r * math.sin(th)])
-            if all(np.hypot(*(q - o)) >= sep for o in pts):
-                pts.append(q)
-        out[b] = pts
-    return out
+    return np.stack([random_disc(rng, count, radius, 2 * p.eta_m + 1.0) for _ in range(runs)])
 
 
 def jacobian(x_m: np.ndarray, p: SwarmParams, h_m: float = 1e-4) -> np.ndarray:
