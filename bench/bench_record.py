@@ -61,8 +61,9 @@ def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False) -> dict
             prof = cProfile.Profile()
             prof.enable()
         c0 = time.thread_time()
+        sink = rec.telemetry  # as the supervisor calls it (fleetctl/mission.py: Recorder.sink)
         for it in items:
-            rec.telemetry(it)
+            sink(it)
         rec.close()
         cpu = time.thread_time() - c0
         if prof is not None:
@@ -72,7 +73,8 @@ def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False) -> dict
             pstats.Stats(prof).sort_stats("tottime").print_stats(25)
         size = (Path(d) / "fleet.mcap").stat().st_size
     return {"boats": n, "flight_s": seconds, "items": len(items), "cpu_s": round(cpu, 3), "us_per_item": round(1e6 * cpu / len(items), 1),
-            "cpu_ms_per_flight_s": round(1e3 * cpu / seconds, 2), "recorder_cpu_s": round(rec.cpu_s, 3), "mcap_bytes": size}
+            "cpu_ms_per_flight_s": round(1e3 * cpu / seconds, 2), "cpu_parts_s": {k: round(v, 4) for k, v in rec.cpu_parts.items()},
+            "mcap_bytes": size}
 
 
 def mission_run(n: int = 16, duration_s: float = 60.0, speedup: float = 1.0) -> dict:
@@ -97,7 +99,10 @@ def mission_run(n: int = 16, duration_s: float = 60.0, speedup: float = 1.0) -> 
         return {"boats": n, "speedup": speedup, "flight_s": summary.get("duration_s"), "messages": msgs, "recorder_cpu_s": cpu,
                 "supervisor_cpu_s_recorder_span": proc, "share": round(cpu / proc, 4) if proc > 0 else None,
                 "supervisor_cpu_s_total": round(sampler.root_cpu_s, 2), "wall_s": round(wall, 1), "mcap_bytes": (out / "fleet.mcap").stat().st_size,
-                "load_before_after": [la0, loadavg()], "errors": r.get("errors")}
+                "load_before_after": [la0, loadavg()], "errors": r.get("errors"), "items": int(r.get("items", 0)),
+                "us_per_item": round(1e6 * cpu / max(1, int(r.get("items", 0))), 1),
+                "supervisor_us_per_item": round(1e6 * proc / max(1, int(r.get("items", 0))), 1),
+                "cpu_parts_s": json.loads(r.get("cpu_parts", "{}"))}
 
 
 def page(n: int = 64, duration_s: float = 120.0) -> dict:

@@ -232,3 +232,54 @@ def test_the_shipped_foxglove_layout_is_current_and_names_recorded_topics(exp2_r
     assert {sc.SCENE, sc.PATH, sc.EVENTS, sc.FLEET_STATE, sc.LINKS, "/boat/1/state", "/boat/1/fix"} <= named
     # every topic it names is recorded (boats past the 4 of exp2 follow the same pattern)
     assert {t for t in named if not t.startswith("/boat/") or int(t.split("/")[2]) <= 4} <= recorded
+
+
+def test_the_supervisors_feed_logs_every_item_once_a_tick_with_null_where_unknown(tmp_path: Path) -> None:
+    """FleetRecorder.telemetry as the supervisor calls it (one call per item, from Zenoh's
+    thread): every valid item becomes one state, in order, logged at the first item past each
+    tick; before the start and before a boat's autopilot answers, the unknowns are null."""
+    from fleetctl.fleet_protocol import Telemetry
+    from fleetctl.record.mcap_writer import FleetRecorder
+    from fleetctl.sim.batch import path_for
+    from missionfile import load_mission
+
+    m = load_mission(EXP2)
+    start = {"t0": None}
+    rec = FleetRecorder(tmp_path, m, path_for(m), epoch_wall_s=1.7e9, t0_s=lambda: start["t0"])
+    sent: dict[int, list[float]] = defaultdict(list)
+    for k in range(60):  # 6 s at 10 Hz; the start at 2 s of fleet time
+        t = 10.0 + 0.1 * k
+        if k == 20:
+            start["t0"] = t
+        for v in range(1, m.count + 1):
+            known = k >= 5  # the first 0.5 s: no autopilot position yet
+            rec.telemetry(Telemetry(
+                vehicle_id=v, t_s=t + 0.003 * v, phase="flying" if start["t0"] is not None else "armed",
+                x_m=float(v) if known else float("nan"), y_m=0.1 * k if known else float("nan"), vn_mps=0.5, ve_mps=0.0,
+                heading_rad=0.0, speed_ref_mps=0.5, heading_ref_rad=float("nan") if k < 20 else 0.1, s_m=0.05 * k, heard=(1,)))
+            sent[v].append(t + 0.003 * v)
+        rec.telemetry(Telemetry(vehicle_id=99, t_s=t, phase="flying"))  # not a boat of this mission: not recorded
+        if k == 30:  # logged as the run goes: the items up to the last tick are in already
+            assert 0 < rec.items <= 31 * m.count
+    rec.close()
+    assert rec.errors == 0, rec.error
+    states: dict[int, list[dict]] = defaultdict(list)
+    for ch, msg in iter_records(tmp_path / "fleet.mcap", Recording()):
+        if ch.topic.startswith("/boat/") and ch.topic.endswith("/state"):
+            states[int(ch.topic.split("/")[2])].append((msg.log_time, json.loads(msg.data)))
+    assert sorted(states) == list(range(1, m.count + 1))
+    for v, got in states.items():
+        assert [lt for lt, _ in got] == [int(round(1.7e9 * 1e9)) + int(round(t * 1e9)) for t in sent[v]]  # each item once, in order
+        docs = [d for _, d in got]
+        assert docs[0]["x_m"] is None and docs[0]["t_s"] is None and docs[0]["heading_ref_deg"] is None and docs[0]["phase"] == "armed"
+        assert docs[10]["x_m"] == pytest.approx(v) and docs[10]["t_s"] is None
+        assert docs[25]["t_s"] == pytest.approx(0.5 + 0.003 * v, abs=1e-3) and docs[25]["heading_ref_deg"] == pytest.approx(5.73, abs=0.01)
+        assert docs[25]["speed_mps"] == pytest.approx(0.5) and docs[25]["heard"] == 1
+    # the links heard (every boat heard boat 1): one line per pair, by index into the boats' points
+    with open(tmp_path / "fleet.mcap", "rb") as fh:
+        scenes = [msg for _, _, _, msg in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=[sc.SCENE])]
+    lines = [ln for ent in scenes[-1].entities for ln in ent.lines]
+    pts = lines[0].points
+    pairs = {tuple(sorted(ln.indices[k:k + 2])) for ln in lines for k in range(0, len(ln.indices), 2)}
+    assert len(pts) == m.count and len(pairs) == m.count - 1
+    assert {(round(pts[a].x), round(pts[b].x)) for a, b in pairs} == {(1, v) for v in range(2, m.count + 1)}  # x_m = the boat's id

@@ -6,11 +6,13 @@ the live view carry the same channels (fleetctl/record/schemas.py). The writer c
 and flushes at least every ``FLUSH_WALL_S`` of wall time, so a supervisor killed with SIGKILL
 leaves a file readable up to its last chunk.
 
-Two ways in: the supervisor calls :meth:`FleetRecorder.telemetry` with every agent's telemetry
-item as it arrives (and :meth:`event`); the simulator and ``fleetctl export`` call
-:meth:`FleetRecorder.boats` with a whole fleet sample at a time. Items are logged once per
-guidance period of fleet time (a tick), the fleet's own channels at ``SCENE_PERIOD_S``.
-What it costs the supervisor is measured (``cpu_s``, bench/bench_record.py).
+Two ways in: the supervisor calls :meth:`FleetRecorder.telemetry` with every agent's
+telemetry item as it arrives (an append to the inbox; the inbox is logged in one burst a tick,
+when the first item past the tick arrives) and :meth:`event`; the simulator and ``fleetctl
+export`` call :meth:`FleetRecorder.boats` with a whole fleet sample at a time. Each boat's state
+is logged at the guidance rate; fixes and /tf at ``TF_PERIOD_S``, the fleet's own channels at
+``SCENE_PERIOD_S`` of fleet time. What it costs the supervisor is measured (``cpu_s``, its
+parts in ``cpu_parts``; bench/bench_record.py, docs/benchmarks.md).
 """
 
 from __future__ import annotations
@@ -30,12 +32,12 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from fleetctl.fleet_protocol import PHASES
 from fleetctl.guidance.paths import Path
-from fleetctl.guidance.swarm import algebraic_connectivity, pair_distances
 from missionfile import Mission
 
 from . import schemas as sc
 
 MCAP_NAME = "fleet.mcap"
+FEED_SAMPLE = 16  # telemetry(): one item in this many timed
 FLUSH_WALL_S = 1.0  # the most a SIGKILL loses [wall s]
 CHUNK_BYTES = 512 * 1024
 SCENE_PERIOD_S = 1.0  # emulated: the fleet state, the links (3D and matrix), odometry (1 Hz; the marks move with /tf)
@@ -43,12 +45,42 @@ TF_PERIOD_S = 0.2  # emulated: the fixes (map) and /tf, which moves the marks in
 PATH_PERIOD_S = 5.0  # emulated: the path and the boats' marks again, for a live viewer that joined late
 STALE_BOAT_S = 3.0  # emulated: a boat silent this long leaves the scene (mission.LOST_AFTER_S)
 PATH_POINTS = 400
+PATH_TABLE_STEP_M, PATH_TABLE_MAX = 0.05, 50_000  # the table of the path the target is placed on (_path_at; coarser beyond 2.5 km)
 METADATA_NAME = "usvfleet"
-_STATE_KEYS = ("t_s", "vehicle", "phase", "x_m", "y_m", "speed_mps", "speed_ref_mps", "heading_deg", "heading_ref_deg", "s_m", "heard")
-_STATE_JSON = ('{{"t_s":{:.3f},"vehicle":{},"phase":"{}","x_m":{:.3f},"y_m":{:.3f},"speed_mps":{:.4f},"speed_ref_mps":{:.4f},'
-               '"heading_deg":{:.2f},"heading_ref_deg":{:.2f},"s_m":{:.3f},"heard":{}}}')
+# a boat's state (usvfleet.BoatState, schemas.py): one %-format of a flat object of numbers, ~5x cheaper than json.dumps
 _DEG = 180.0 / math.pi
+# (bytes: ≈ 25 % cheaper than str.format then encode)
+_STATE_JSON_B = (b'{"t_s":%.3f,"vehicle":%d,"phase":"%s","x_m":%.3f,"y_m":%.3f,"speed_mps":%.4f,"speed_ref_mps":%.4f,'
+                 b'"heading_deg":%.2f,"heading_ref_deg":%.2f,"s_m":%.3f,"heard":%d}')
+_PHASE_BYTES = {p: p.encode() for p in PHASES}
+# the same object with every value already a string ("null" where NaN or inf)
+_STATE_JSON_STR = ('{{"t_s":{},"vehicle":{},"phase":{},"x_m":{},"y_m":{},"speed_mps":{},"speed_ref_mps":{},'
+                   '"heading_deg":{},"heading_ref_deg":{},"s_m":{},"heard":{}}}')
+_STATE_FORMATS = ("{:.3f}", "{:.3f}", "{:.3f}", "{:.4f}", "{:.4f}", "{:.2f}", "{:.2f}", "{:.3f}")  # t, x, y, u, u_ref, ψ, ψ_ref, s
+_LINKS_JSON = '{{"t_s":{},"ids":{},"silent_s":{},"delivery_share":{}}}'
 EVENT_METADATA = "event "  # + a sequence number: one metadata record per event
+
+
+def _state_with_nulls(tm: float, vid: int, phase: str, vals: tuple[float, ...], heard: int) -> str:
+    """A boat's state with null where a value is missing (NaN is not JSON) and a phase of
+    its own (not one of PHASES); ``vals`` x, y, u, u_ref, ψ, ψ_ref [deg], s."""
+    nums = [fm.format(v) if math.isfinite(v) else "null" for v, fm in zip((tm, *vals), _STATE_FORMATS)]
+    return _STATE_JSON_STR.format(nums[0], vid, json.dumps(str(phase)), *nums[1:], heard)
+
+
+_MATRIX_FORMATS: dict[tuple[int, int], str] = {}
+
+
+def _matrix_json(a: np.ndarray, nd: int) -> str:
+    """``a (n, n)`` as JSON rows rounded to ``nd`` decimals, null where NaN or inf: one
+    %-format of n² numbers (a third of json.dumps' cost on floats)."""
+    n = a.shape[0]
+    fmt = _MATRIX_FORMATS.get((n, nd))
+    if fmt is None:
+        row = "[" + ",".join([f"%.{nd}f"] * n) + "]"
+        fmt = _MATRIX_FORMATS[(n, nd)] = "[" + ",".join([row] * n) + "]"
+    out = fmt % tuple(a.ravel().tolist())
+    return out.replace("-inf", "null").replace("inf", "null").replace("nan", "null") if not np.isfinite(a).all() else out
 
 
 def path_polyline(path: Path, points: int = PATH_POINTS) -> np.ndarray:
@@ -122,6 +154,7 @@ class FleetRecorder:
         self._fix = {v: LocationFixChannel(sc.BOAT_FIX.format(id=v), context=ctx) for v in self.ids}
         self._odo = {v: OdometryChannel(sc.BOAT_ODOMETRY.format(id=v), context=ctx) for v in self.ids}
         self._state = {v: foxglove.Channel(sc.BOAT_STATE.format(id=v), schema=sc.BOAT_STATE_SCHEMA, context=ctx) for v in self.ids}
+        self._state_base = {v: ch.base for v, ch in self._state.items()}  # log(bytes, log_time): the SDK's call without its wrapper
         self._tf = FrameTransformsChannel(sc.TF, context=ctx)
         self._scene = SceneUpdateChannel(sc.SCENE, context=ctx)
         self._path_ch = SceneUpdateChannel(sc.PATH, context=ctx)
@@ -129,6 +162,12 @@ class FleetRecorder:
         self._links = foxglove.Channel(sc.LINKS, schema=sc.LINKS_SCHEMA, context=ctx)
         self._events = LogChannel(sc.EVENTS, context=ctx)
         self._path_xy = path_polyline(path)
+        self._tab_k = max(PATH_POINTS, min(PATH_TABLE_MAX, int(math.ceil(path.length_m / PATH_TABLE_STEP_M)) + 1))
+        self._tab_ds = path.length_m / (self._tab_k - 1)
+        tab = path.position(np.linspace(0.0, path.length_m, self._tab_k))
+        self._tab_x, self._tab_y = tab[:, 0].tolist(), tab[:, 1].tolist()
+        self._tab_psi = np.unwrap(path.tangent_angle(np.linspace(0.0, path.length_m, self._tab_k))).tolist()
+        self._triu: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # the pairs i < j of m boats
         home = mission.home
         self._home = (home.lat, home.lon, home.alt_m)
         self._geo = sc.LocalGeodetic(*self._home)
@@ -139,7 +178,14 @@ class FleetRecorder:
             "home": json.dumps({"lat": home.lat, "lon": home.lon, "alt_m": home.alt_m}),
             "path_ne": json.dumps(np.round(self._path_xy, 3).tolist()), "path_length_m": repr(path.length_m),
         })
-        self._pending: list[Any] = []  # Telemetry or _Item
+        self._pending: list[Any] = []  # Telemetry or _Item, for the next tick
+        self._inbox: list[Any] = []  # the supervisor's items as they arrive, for the next tick
+        self._feeds = 0
+        self._max_pending = 4 * self.n
+        self._ids_json = json.dumps(self.ids)
+        self._share_json: str | None = None  # the delivery shares as JSON, until they change
+        self.cpu_parts = {"feed": 0.0, "states": 0.0, "frames": 0.0, "fleet": 0.0}  # the per-item feed (sampled), and of cpu_s the parts [s]
+        self.items = 0  # telemetry items (or simulator samples) logged
         self._latest: dict[int, Any] = {}
         self._period_s = 1.0 / mission.guidance.rate_hz
         self._last_fresh = np.full((self.n, self.n), -np.inf)  # [receiver, sender] fleet clock of the last fresh use
@@ -151,7 +197,7 @@ class FleetRecorder:
         self.messages = 0
         self.errors, self.error = 0, None
         self.closed = False
-        self.cpu_s = time.thread_time() - c0  # CPU the recording cost its callers' threads [s]
+        self.cpu_s = time.thread_time() - c0  # CPU the recording cost its callers' threads and its own [s]
 
     # ------------------------------------------------------------------ time
     def _ns(self, t_fleet_s: float) -> int:
@@ -165,29 +211,58 @@ class FleetRecorder:
 
     # ------------------------------------------------------------------ input
     def telemetry(self, t: Any) -> None:
-        """One agent's telemetry item (fleetctl.fleet_protocol.Telemetry), as it arrives. Never
-        raises: a recording fault must not stop a mission (the first is kept in ``self.error``)."""
-        try:
-            self._telemetry(t)
-        except Exception as exc:  # noqa: BLE001 - counted, reported at close
-            self.errors += 1
-            if self.error is None:
-                self.error = f"{type(exc).__name__}: {exc}"
+        """One agent's telemetry item (fleetctl.fleet_protocol.Telemetry), as it arrives (the
+        supervisor's Zenoh callback). Never raises: a recording fault must not stop a mission
+        (the first is kept in ``self.error``).
 
-    def _telemetry(self, t: Any) -> None:
+        Per item this only appends to the inbox; the inbox is logged once per tick of fleet
+        time (a guidance period), when an item past the tick arrives, or sooner when many
+        items wait: one burst of work a tick, not one per item (on a loaded machine each burst
+        of Python starts with cold caches, bench/bench_record.py). The per-item part is timed
+        one item in FEED_SAMPLE and counted × FEED_SAMPLE (the timer's own calls included: an
+        overestimate); each tick times itself."""
+        self._feeds += 1
+        if self._feeds % FEED_SAMPLE:
+            self._inbox.append(t)
+            due = t.t_s >= self._next_boats or len(self._inbox) >= self._max_pending
+        else:
+            c0 = time.thread_time()
+            self._inbox.append(t)
+            due = t.t_s >= self._next_boats or len(self._inbox) >= self._max_pending
+            self.cpu_parts["feed"] += FEED_SAMPLE * (time.thread_time() - c0)
+        if due:
+            self.tick()
+
+    def tick(self) -> None:
+        """Log what the inbox holds (the states), then the fleet's channels that are due."""
         c0 = time.thread_time()
         with self._lock:
-            if self.closed or not 0 < t.vehicle_id <= self.n:
-                return
-            self._pending.append(t)
-            if t.link:
-                self._take_link_stats(t.link)
-            # a tick per guidance period (fleet clock), or sooner when many items wait
-            if t.t_s >= self._next_boats or len(self._pending) >= 4 * self.n:
-                self._next_boats = t.t_s + self._period_s
-                self._drain(t.t_s)
-            self._maybe_flush()
-        self.cpu_s += time.thread_time() - c0
+            inbox = self._inbox
+            k = len(inbox)
+            items = inbox[:k]
+            del inbox[:k]  # (other threads may append meanwhile, at the end: both atomic under the GIL)
+            try:
+                if self.closed:
+                    return
+                take = self._pending.append
+                n = self.n
+                for t in items:
+                    if 0 < t.vehicle_id <= n:
+                        take(t)
+                        if t.link:  # the agents' link statistics, every few seconds
+                            self._take_link_stats(t.link)
+                if self._pending and not self.closed:
+                    now = max(it.t_s for it in self._pending)
+                    self._next_boats = now + self._period_s
+                    self._drain(now)
+            except Exception as exc:  # noqa: BLE001 - counted, reported at close
+                self._fault(exc)
+            self.cpu_s += time.thread_time() - c0
+
+    def _fault(self, exc: Exception) -> None:
+        self.errors += 1
+        if self.error is None:
+            self.error = f"{type(exc).__name__}: {exc}"
 
     def boats(
         self, t_s: float, x: np.ndarray, y: np.ndarray, speed: np.ndarray, heading: np.ndarray,
@@ -210,7 +285,6 @@ class FleetRecorder:
                                                float(heading[k]), float(speed_ref[k]), float(heading_ref[k]),
                                                float(s_each[k]), tuple(heard[k])))
             self._drain(t_s)
-            self._maybe_flush()
         self.cpu_s += time.thread_time() - c0
 
     def _visible(self, x: np.ndarray, y: np.ndarray) -> list[tuple[int, ...]]:
@@ -260,16 +334,23 @@ class FleetRecorder:
                 continue
             if 1 <= src <= self.n and 1 <= dst <= self.n and sent > 0:
                 self._share[dst - 1, src - 1] = min(1.0, delivered / sent)
+                self._share_json = None
 
     # ------------------------------------------------------------------ output
     def _drain(self, now_s: float) -> None:
-        """Log the pending items (per boat), then the fleet's channels when they are due."""
+        """Log the pending items (per boat), then the fleet's channels when they are due, each
+        on its own timer of fleet time; the file flushed every FLUSH_WALL_S of wall time."""
         items, self._pending = self._pending, []
         if items:
+            c0 = time.thread_time()
             self._log_items(items)
+            self.cpu_parts["states"] += time.thread_time() - c0
+            self.items += len(items)
         if now_s >= self._next_tf - 1e-6:  # (a tolerance: fleet times are sums of periods)
             self._next_tf = now_s + TF_PERIOD_S
+            c0 = time.thread_time()
             self._log_frames(now_s)
+            self.cpu_parts["frames"] += time.thread_time() - c0
         if now_s >= self._next_path - 1e-6:
             self._next_path = now_s + PATH_PERIOD_S
             ns = self._ns(now_s)
@@ -277,46 +358,63 @@ class FleetRecorder:
             self.messages += 1
         if now_s >= self._next_scene - 1e-6:
             self._next_scene = now_s + SCENE_PERIOD_S
+            c0 = time.thread_time()
             self._log_fleet(now_s)
+            self.cpu_parts["fleet"] += time.thread_time() - c0
+        self._maybe_flush()
 
     def _log_items(self, items: list[Any]) -> None:
         """Each item's state (JSON, the guidance rate); the latest of each boat kept for the
-        fixes, frames and fleet channels."""
+        fixes, frames and fleet channels. The one part of the recording per item: one
+        %-format of bytes (a flat object of numbers) and one log, the SDK's call itself."""
         t0 = self._t0() if self._t0 is not None else 0.0
-        latest = self._latest
+        latest, state, epoch = self._latest, self._state_base, self.epoch_ns
+        phases = _PHASE_BYTES
+        hypot, isfinite, nan = math.hypot, math.isfinite, math.nan
         for it in items:
-            vid = it.vehicle_id
-            ns = self._ns(it.t_s)
-            vals = (it.x_m, it.y_m, math.hypot(it.vn_mps, it.ve_mps), it.speed_ref_mps, it.heading_rad * _DEG, it.heading_ref_rad * _DEG, it.s_m)
-            tm = math.nan if t0 is None else it.t_s - t0
-            if math.isfinite(math.fsum(vals) + tm) and it.phase in PHASES:
-                # the common case as one format: a flat object of numbers, ~5x faster than json.dumps
-                doc = _STATE_JSON.format(tm, vid, it.phase, *vals, len(it.heard)).encode()
-            else:  # NaN is not JSON: null where a value is missing
-                v = [round(v, 3) if math.isfinite(v) else None for v in (tm, *vals)]
-                doc = json.dumps(dict(zip(_STATE_KEYS, (v[0], vid, str(it.phase), *v[1:], len(it.heard))))).encode()
-            self._state[vid].log(doc, log_time=ns)
+            vid, t = it.vehicle_id, it.t_s
+            x, y, sp, sr = it.x_m, it.y_m, hypot(it.vn_mps, it.ve_mps), it.speed_ref_mps
+            hd, hr, s = it.heading_rad * _DEG, it.heading_ref_rad * _DEG, it.s_m
+            ph = phases.get(it.phase)
+            tm = nan if t0 is None else t - t0
+            if ph is not None:
+                doc = _STATE_JSON_B % (tm, vid, ph, x, y, sp, sr, hd, hr, s, len(it.heard))
+                if not isfinite(x + y + sp + sr + hd + hr + s + tm):  # (a sum: any NaN or inf makes it NaN)
+                    # before the start, before the autopilot answers: null where a value is missing
+                    # (no key and no phase contains "nan" or "inf")
+                    doc = doc.replace(b"-inf", b"null").replace(b"inf", b"null").replace(b"nan", b"null")
+            else:
+                doc = _state_with_nulls(tm, vid, it.phase, (x, y, sp, sr, hd, hr, s), len(it.heard)).encode()
+            state[vid].log(doc, epoch + int(round(t * 1e9)))
             prev = latest.get(vid)
-            if prev is None or it.t_s >= prev.t_s:
+            if prev is None or t >= prev.t_s:
                 latest[vid] = it
         self.messages += len(items)
+
+    def _view(self, now_s: float) -> list[Any]:
+        """The boats in the fleet now: each one's latest item, heard within STALE_BOAT_S, placed."""
+        isfinite = math.isfinite
+        return [it for it in self._latest.values() if now_s - it.t_s < STALE_BOAT_S and isfinite(it.x_m + it.y_m)]
 
     def _log_frames(self, now_s: float) -> None:
         """At TF_PERIOD_S: each boat's latest fix (the map), /tf with map → ned → boat_{id},
         centroid and target (the 3D panel moves the marks locked to those frames)."""
-        view = [it for it in self._latest.values() if now_s - it.t_s < STALE_BOAT_S and math.isfinite(it.x_m) and math.isfinite(it.y_m)]
-        fresh = [it for it in view if it.t_s > self._fixed.get(it.vehicle_id, -math.inf)]
+        view = self._view(now_s)
+        fixed = self._fixed
+        fresh = [it for it in view if it.t_s > fixed.get(it.vehicle_id, -math.inf)]
         if fresh:
             lat, lon = self._geo(np.array([it.x_m for it in fresh]), np.array([it.y_m for it in fresh]))
-            alt = self._home[2]
+            alt, epoch, fix, location_fix, stamp = self._home[2], self.epoch_ns, self._fix, sc.location_fix, sc.stamp
             for it, la, lo in zip(fresh, lat.tolist(), lon.tolist()):
-                ns = self._ns(it.t_s)
-                self._fix[it.vehicle_id].log(sc.location_fix(sc.stamp(ns), it.vehicle_id, la, lo, alt, it.heading_rad), log_time=ns)
-                self._fixed[it.vehicle_id] = it.t_s
+                vid, t = it.vehicle_id, it.t_s
+                ns = epoch + int(round(t * 1e9))
+                fix[vid].log(location_fix(stamp(ns), vid, la, lo, alt, it.heading_rad), log_time=ns)
+                fixed[vid] = t
             self.messages += len(fresh)
         if not view:
             return
-        centroid = (sum(it.x_m for it in view) / len(view), sum(it.y_m for it in view) / len(view))
+        m = len(view)
+        centroid = (sum(it.x_m for it in view) / m, sum(it.y_m for it in view) / m)
         target = self._target(view)
         ns = self._ns(now_s)
         self._tf.log(sc.transforms(sc.stamp(ns), view, centroid, None if target is None else target[1]), log_time=ns)
@@ -328,56 +426,86 @@ class FleetRecorder:
         if not s_all:
             return None
         s = min(max(s_all), self.path.length_m)
-        p = self.path.position(s)
-        return s, (float(p[0]), float(p[1]))
+        x, y, _ = self._path_at(s)
+        return s, (x, y)
+
+    def _path_at(self, s: float) -> tuple[float, float, float]:
+        """p(s) [m] and ψf(s) [rad] from a table of the path every ≤ PATH_TABLE_STEP_M (linear
+        between: within step²·κ/8 of the path, 3e-4 m at κ = 1/m), a few multiplications
+        instead of numpy's calls on one point."""
+        u = min(max(s, 0.0), self.path.length_m) / self._tab_ds
+        k = min(int(u), self._tab_k - 2)
+        f = u - k
+        px, py, pa = self._tab_x, self._tab_y, self._tab_psi
+        return px[k] + f * (px[k + 1] - px[k]), py[k] + f * (py[k + 1] - py[k]), pa[k] + f * (pa[k + 1] - pa[k])
 
     def _log_fleet(self, now_s: float) -> None:
         """At SCENE_PERIOD_S: the fleet state (centroid, target, ρ/ν of eq. 23, min distance, λ2,
         who heard whom), the links in 3D, the link matrix, the boats' odometry."""
-        view = [it for it in self._latest.values() if now_s - it.t_s < STALE_BOAT_S and math.isfinite(it.x_m) and math.isfinite(it.y_m)]
+        view = self._view(now_s)
         ns = self._ns(now_s)
         tm = self._mission_t(now_s)
+        n = self.n
         idx = np.array([it.vehicle_id - 1 for it in view], int)
-        pos = np.array([(it.x_m, it.y_m) for it in view]).reshape(-1, 2)
+        xs, ys = [it.x_m for it in view], [it.y_m for it in view]
+        pos = np.array([xs, ys]).T.reshape(-1, 2)
         m = len(view)
-        centroid = (float(pos[:, 0].mean()), float(pos[:, 1].mean())) if m else None
+        centroid = (sum(xs) / m, sum(ys) / m) if m else None
         tg = self._target(view)
         s, target = (tg if tg is not None else (math.nan, None))
         rho = nu = None
         if target is not None and centroid is not None:
-            f = self.path.frenet(np.array(centroid), s)
-            rho, nu = float(f.rho_m), float(f.nu_m)
-        heard = np.zeros((self.n, self.n), bool)  # [receiver, sender], at each boat's latest tick
+            # the centroid in the Serret–Frenet frame of the target (eq. 23): ρ along, ν across
+            px, py, psi = self._path_at(s)
+            ex, ey = centroid[0] - px, centroid[1] - py
+            c, sn = math.cos(psi), math.sin(psi)
+            rho, nu = ex * c + ey * sn, -ex * sn + ey * c
+        # who heard whom at each boat's latest tick: [receiver, sender], one fancy assignment
+        rows: list[int] = []
+        cols: list[int] = []
+        when: list[float] = []
         for it in view:
-            js = [j - 1 for j in it.heard if 0 < j <= self.n]
-            heard[it.vehicle_id - 1, js] = True
-            self._last_fresh[it.vehicle_id - 1, js] = it.t_s  # sampled at this rate: silent_s is good to SCENE_PERIOD_S
+            js = [j - 1 for j in it.heard if 0 < j <= n]
+            rows += [it.vehicle_id - 1] * len(js)
+            cols += js
+            when += [it.t_s] * len(js)
+        heard = np.zeros((n, n), bool)
+        heard[rows, cols] = True
+        self._last_fresh[rows, cols] = when  # sampled at this rate: silent_s is good to SCENE_PERIOD_S
         sub = heard[np.ix_(idx, idx)]
-        lam2 = float(algebraic_connectivity(sub)) if m > 1 else None
-        dmin = float(pair_distances(pos[:, 0], pos[:, 1]).min()) if m > 1 else None
+        lam2 = dmin = None
+        if m > 1:
+            sym = (sub | sub.T).astype(float)  # λ2 of the Laplacian Δ − A of the symmetrised graph (§III)
+            lam2 = float(np.linalg.eigvalsh(np.diag(sym.sum(axis=1)) - sym)[1])
+            ij = self._triu.get(m)
+            if ij is None:
+                ij = self._triu[m] = np.triu_indices(m, 1)
+            d = pos[ij[0]] - pos[ij[1]]
+            dmin = math.sqrt(float((d * d).sum(axis=1).min()))
         heard_share = float(sub.sum() / (m * (m - 1))) if m > 1 else None
         # links as pairs of the view: a line per pair heard in either direction, as good as its worse direction
         share = np.where(sub, self._share[np.ix_(idx, idx)], np.nan)
         share = np.where(sub & np.isnan(share), 1.0, np.where(sub, share, 0.0))
         a, b = np.nonzero(np.triu(sub | sub.T, 1))
         ts = sc.stamp(ns)
-        self._scene.log(sc.links_scene(ts, np.stack([pos[a], pos[b]], axis=1), np.minimum(share[a, b], share[b, a]),
+        self._scene.log(sc.links_scene(ts, pos, np.stack([a, b], axis=1), np.minimum(share[a, b], share[b, a]),
                                        lifetime_s=2 * SCENE_PERIOD_S), log_time=ns)
         r = lambda v, nd=3: None if v is None else round(v, nd)  # noqa: E731
-        self._fleet.log({
+        self._fleet.base.log(json.dumps({
             "t_s": tm, "boats": m, "centroid_x_m": r(centroid and centroid[0]), "centroid_y_m": r(centroid and centroid[1]),
             "target_s_m": r(s) if math.isfinite(s) else None, "target_x_m": r(target and target[0]), "target_y_m": r(target and target[1]),
             "rho_m": r(rho), "nu_m": r(nu), "min_distance_m": r(dmin), "lambda2": r(lam2, 4), "heard_share": r(heard_share),
             "heard": {str(it.vehicle_id): it.heard for it in view},
-        }, log_time=ns)
-        silent = np.where(np.isfinite(self._last_fresh), np.maximum(now_s - self._last_fresh, 0.0), np.nan)
-        self._links.log({
-            "t_s": tm, "ids": self.ids,
-            "silent_s": [[None if v != v else round(v, 2) for v in row] for row in silent.tolist()],
-            "delivery_share": [[None if v != v else round(v, 3) for v in row] for row in self._share.tolist()],
-        }, log_time=ns)
+        }).encode(), ns)
+        with np.errstate(invalid="ignore"):  # -inf: never heard, NaN in the JSON (null)
+            silent = np.maximum(now_s - self._last_fresh, 0.0)
+        silent[~np.isfinite(self._last_fresh)] = np.nan
+        if self._share_json is None:  # the share changes with the agents' link statistics, every few seconds
+            self._share_json = _matrix_json(self._share, 3)
+        self._links.base.log(_LINKS_JSON.format(json.dumps(tm), self._ids_json, _matrix_json(silent, 2), self._share_json).encode(), ns)
+        epoch = self.epoch_ns
         for it in view:
-            ins = self._ns(it.t_s)
+            ins = epoch + int(round(it.t_s * 1e9))
             self._odo[it.vehicle_id].log(sc.odometry(sc.stamp(ins), it.vehicle_id, it.x_m, it.y_m, it.heading_rad, it.vn_mps, it.ve_mps), log_time=ins)
         self.messages += 3 + m
 
@@ -389,6 +517,8 @@ class FleetRecorder:
 
     def close(self) -> None:
         """Log what is pending, stop the live server, finish the file (idempotent)."""
+        if not self.closed:
+            self.tick()
         c0 = time.thread_time()
         with self._lock:
             if self.closed:
@@ -396,10 +526,11 @@ class FleetRecorder:
             newest = max([it.t_s for it in self._pending] + [it.t_s for it in self._latest.values()], default=0.0)
             self._drain(newest)
             self.closed = True
-            self.cpu_s += time.thread_time() - c0
+            self.cpu_s += time.thread_time() - c0 + self.cpu_parts["feed"]
             self._writer.write_metadata("recording", {"messages": str(self.messages), "cpu_s": f"{self.cpu_s:.4f}",
                                                       "process_cpu_s": f"{time.process_time() - self._process_cpu0:.4f}",
-                                                      "errors": str(self.errors), "first_error": self.error or ""})
+                                                      "errors": str(self.errors), "first_error": self.error or "", "items": str(self.items),
+                                                      "cpu_parts": json.dumps({k: round(v, 4) for k, v in self.cpu_parts.items()})})
             self._writer.close()
             if self.server is not None:
                 self.server.stop()

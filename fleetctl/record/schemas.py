@@ -128,7 +128,7 @@ MAP_FROM_NED = Quaternion(x=math.sqrt(0.5), y=math.sqrt(0.5), z=0.0, w=0.0)
 
 class LocalGeodetic:
     """ned (x North, y East, 0) → latitude, longitude [deg] near ``home``: pymap3d's conversion
-    fitted by a cubic in (x, y) over ±``radius_m`` (within 1e-6 m of pymap3d over 500 m, 3e-4 m
+    fitted by a cubic in (x, y) over ±``radius_m`` (within 5e-6 m of pymap3d over 500 m, 3e-4 m
     at 2 km: tests/test_mcap.py), so a fix costs a few multiplications instead of pymap3d's
     iterative ≈ 0.14 ms per call; points further out go through pymap3d itself."""
 
@@ -143,6 +143,7 @@ class LocalGeodetic:
         basis = self._basis(gx, gy)
         self._c_lat = np.linalg.lstsq(basis, la - lat, rcond=None)[0]
         self._c_lon = np.linalg.lstsq(basis, lo - lon, rcond=None)[0]
+        self._c = np.stack([self._c_lat, self._c_lon], axis=1)  # (10, 2)
 
     @staticmethod
     def _basis(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -150,13 +151,12 @@ class LocalGeodetic:
 
     def __call__(self, x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``x, y (m,)`` [m] → ``lat, lon (m,)`` [deg]."""
-        xx, xy, yy = x * x, x * y, y * y
-        out = []
-        for h, c in ((self.home[0], self._c_lat), (self.home[1], self._c_lon)):
-            # the basis of _basis, term by term (a matrix product costs more for a handful of points)
-            out.append(h + c[0] + c[1] * x + c[2] * y + c[3] * xx + c[4] * xy + c[5] * yy + c[6] * xx * x + c[7] * xx * y + c[8] * x * yy + c[9] * yy * y)
-        lat, lon = out
-        far = (xx + yy) > self.radius_m**2
+        c = self._c  # the basis' coefficients (1, x, y, x², xy, y², x³, x²y, xy², y³) of lat and lon
+        xc, yc = x[:, None], y[:, None]
+        # Horner's form, both at once (a handful of points: numpy's per-call cost is the cost)
+        d = c[0] + xc * (c[1] + xc * (c[3] + c[6] * xc + c[7] * yc) + yc * (c[4] + c[8] * yc)) + yc * (c[2] + yc * (c[5] + c[9] * yc))
+        lat, lon = self.home[0] + d[:, 0], self.home[1] + d[:, 1]
+        far = (x * x + y * y) > self.radius_m**2
         if far.any():
             import pymap3d
 
@@ -174,17 +174,28 @@ def boat_colour(vid: int) -> Color:
     return c
 
 
+_FRAMES: dict[int, str] = {}
+
+
+def boat_frame(vid: int) -> str:
+    """``boat_{id}``, the boat's frame (made once per boat)."""
+    f = _FRAMES.get(vid)
+    if f is None:
+        f = _FRAMES[vid] = f"boat_{vid}"
+    return f
+
+
 def location_fix(ts: Timestamp, vid: int, lat: float, lon: float, alt: float, heading_rad: float) -> LocationFix:
     """A boat's fix and heading (its velocity is on /boat/{id}/odometry)."""
     return LocationFix(
-        timestamp=ts, frame_id=f"boat_{vid}", latitude=lat, longitude=lon, altitude=alt,
+        timestamp=ts, frame_id=boat_frame(vid), latitude=lat, longitude=lon, altitude=alt,
         heading=_finite(math.degrees(heading_rad) % 360.0), color=boat_colour(vid),
     )
 
 
 def odometry(ts: Timestamp, vid: int, x: float, y: float, heading_rad: float, vn: float, ve: float) -> Odometry:
     return Odometry(
-        timestamp=ts, frame_id=NED, body_frame_id=f"boat_{vid}",
+        timestamp=ts, frame_id=NED, body_frame_id=boat_frame(vid),
         pose=Pose(position=Vector3(x=x, y=y, z=0.0), orientation=yaw_quaternion(_f0(heading_rad))),
         linear_velocity=Vector3(x=_f0(vn), y=_f0(ve), z=0.0),
     )
@@ -195,7 +206,7 @@ def transforms(ts: Timestamp, boats: list, centroid: tuple[float, float], target
     and ned → target."""
     out = [FrameTransform(timestamp=ts, parent_frame_id=MAP, child_frame_id=NED, translation=Vector3(), rotation=MAP_FROM_NED)]
     for it in boats:
-        out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=f"boat_{it.vehicle_id}",
+        out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=boat_frame(it.vehicle_id),
                                   translation=Vector3(x=it.x_m, y=it.y_m, z=0.0), rotation=yaw_quaternion(_f0(it.heading_rad))))
     ident = Quaternion(w=1.0)
     out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=CENTROID,
@@ -235,17 +246,22 @@ def path_scene(ts: Timestamp, path_xy: np.ndarray, ids: list[int], eta_m: float)
 LINK_BUCKETS = ((0.9, Color(r=0.15, g=0.7, b=0.2, a=0.8)), (0.5, Color(r=0.9, g=0.7, b=0.1, a=0.7)), (0.0, Color(r=0.85, g=0.1, b=0.1, a=0.6)))
 
 
-def links_scene(ts: Timestamp, segments: np.ndarray, quality: np.ndarray, lifetime_s: float) -> SceneUpdate:
-    """The links heard: ``segments (L, 2, 2)`` between two boats' positions (ned), ``quality
-    (L,)`` the delivery share of the worse direction, drawn green (≥ 0.9), amber (≥ 0.5) or red."""
+def links_scene(ts: Timestamp, positions: np.ndarray, pairs: np.ndarray, quality: np.ndarray, lifetime_s: float) -> SceneUpdate:
+    """The links heard: ``pairs (L, 2)`` indices into the boats' ``positions (m, 2)`` (ned),
+    ``quality (L,)`` the delivery share of the worse direction, drawn green (≥ 0.9), amber
+    (≥ 0.5) or red. Each boat's point once, the lines by index (LinePrimitive.indices): m points
+    instead of 2L (at 16 boats, 16 instead of up to 240)."""
     lines = []
     placed = np.zeros(len(quality), bool)
+    pts = None
     for lo, col in LINK_BUCKETS:
         sel = ~placed & (quality >= lo)
         placed |= sel
         if sel.any():
-            pts = [Point3(x=a, y=b, z=0.0) for a, b in segments[sel].reshape(-1, 2).tolist()]
-            lines.append(LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=1.5, scale_invariant=True, points=pts, color=col))
+            if pts is None:
+                pts = [Point3(x=a, y=b, z=0.0) for a, b in positions.tolist()]
+            lines.append(LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=1.5, scale_invariant=True, points=pts,
+                                       indices=pairs[sel].ravel().tolist(), color=col))
     return SceneUpdate(entities=[SceneEntity(timestamp=ts, frame_id=NED, id="links", lifetime=Duration.from_secs(lifetime_s), lines=lines)])
 
 
