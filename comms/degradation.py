@@ -183,11 +183,11 @@ def _decide(
     burst_loss = u[..., _U_GE_LOSS] < np.where(bad_next, p.loss_bad, p.loss_good)
     range_loss = u[..., _U_RANGE] < p_range
     drop = u[..., _U_DROPOUT] < p.dropout
-    cause = np.select(
-        [cut, range_loss, burst_loss, drop],
-        [Cause.PARTITION, Cause.RANGE, Cause.BURST, Cause.DROPOUT],
-        Cause.DELIVERED,
-    ).astype(np.int8)
+    # the first cause that holds, in this order (np.select's rule, without its copies)
+    cause = np.where(drop, np.int8(Cause.DROPOUT), np.int8(Cause.DELIVERED))
+    cause = np.where(burst_loss, np.int8(Cause.BURST), cause)
+    cause = np.where(range_loss, np.int8(Cause.RANGE), cause)
+    cause = np.where(cut, np.int8(Cause.PARTITION), cause).astype(np.int8, copy=False)
     delay_ms = np.maximum(0.0, p.latency_ms + p.jitter_ms * z)
     return cause, delay_ms, bad_next
 

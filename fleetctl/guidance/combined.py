@@ -31,6 +31,15 @@ def to_setpoints(velocity_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.hypot(velocity_mps[..., 0], velocity_mps[..., 1]), np.arctan2(velocity_mps[..., 1], velocity_mps[..., 0])
 
 
+def boat_sum(a: np.ndarray, w: np.ndarray) -> np.ndarray:
+    """Σ_i w_i a_i over the boats: ``a (..., n, 2)`` weighted by ``w (..., n)``, ``(..., 2)``.
+
+    The same products and the same order of the sum as ``(a * w[..., None]).sum(-2)``, whose
+    loops run along the 2 coordinates; einsum's run along the boats: 4× faster for a batch of
+    thousands of fleets (docs/benchmarks.md, Table I)."""
+    return np.einsum("...nk,...n->...k", a, w)
+
+
 MAX_CRAB_RAD = math.radians(30.0)  # a larger measured crab is a turn or a stop, not a current
 MIN_CRAB_SPEED_MPS = 0.3  # below this the ground course is GPS noise
 
@@ -84,10 +93,10 @@ def command(
     else:
         w = present.astype(float)
     count = np.maximum(w.sum(-1), 1.0)[..., None]
-    centroid = (positions_m * w[..., None]).sum(-2) / count  # x̄, the barycentre of §III
+    centroid = boat_sum(positions_m, w) / count  # x̄, the barycentre of §III
     if guidance.centroid_velocity == "measured":
         us = swarm_velocity(positions_m, swarm, mask, rows, obstacles)  # eq. 14 (+ L3)
-        vbar = (velocities_mps * w[..., None]).sum(-2) / count
+        vbar = boat_sum(velocities_mps, w) / count
         law = target_law(path, s_m, centroid, vbar, guidance, follow)
     else:
         # commanded: ψ* does not depend on U or β, so the centroid's commanded velocity
@@ -96,7 +105,7 @@ def command(
         us = swarm_velocity(positions_m, swarm, mask, None, obstacles)  # eq. 14 (+ L3)
         law0 = target_law(path, s_m, centroid, np.zeros_like(centroid), guidance, follow)
         ug0 = guidance_velocity(law0.psi_star_rad, guidance.speed_mps)
-        vbar = (us * w[..., None]).sum(-2) / count + ug0
+        vbar = boat_sum(us, w) / count + ug0
         law = target_law(path, s_m, centroid, vbar, guidance, follow)
         if rows is not None:
             us = us[..., rows, :]

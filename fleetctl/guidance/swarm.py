@@ -143,14 +143,32 @@ def interaction_sum(
         and np.isfinite(positions).all()  # the cell list needs finite positions; dense keeps NaN
     ):
         return interaction_sum_pairs(positions, p, mask)
-    if rows is None:
-        y, d = pairwise(positions)
-    else:
-        y = positions[..., rows, None, :] - positions[..., None, :, :]  # (..., m, n, 2)
-        d = np.sqrt(np.einsum("...k,...k->...", y, y))
-    m = neighbour_mask(d, p.range_m, mask, rows)
-    gain = np.where(m, interaction_gain(d, p), 0.0)
-    return -np.einsum("...ijk,...ij->...ik", y, gain)  # g(y) = −y [ga − gr − gca]
+    positions = np.asarray(positions, dtype=np.float64)
+    n = positions.shape[-2]
+    batch = positions.shape[:-2] if mask is None else np.broadcast_shapes(positions.shape[:-2], np.shape(mask)[:-2])
+    # batch-last layout: the run axis innermost, (n, B) per coordinate. numpy's loops then run
+    # along the B runs instead of along 2 coordinates or n boats (a (B, n, n, 2) offset array
+    # costs ≈ 5× more per element); the arithmetic per pair, and the order of the sum over j,
+    # are those of the (..., n, n, 2) form: the results are the same bit for bit
+    runs = int(np.prod(batch, dtype=np.int64))
+    flat = np.broadcast_to(positions, batch + (n, 2)).reshape(runs, n, 2)
+    x, y = flat[..., 0].T, flat[..., 1].T  # (n, B)
+    rows_ = np.arange(n) if rows is None else np.asarray(rows)
+    dx = x[rows_, None, :] - x[None, :, :]  # (m, n, B)  y_ij = x_i − x_j, North
+    dy = y[rows_, None, :] - y[None, :, :]  # East
+    d = np.sqrt(dx * dx + dy * dy)
+    heard = (rows_[:, None] != np.arange(n)[None, :])[..., None]  # N_i: never oneself (§III)
+    if p.range_m is not None:
+        heard = heard & (d <= p.range_m)  # within the visibility range R
+    if mask is not None:
+        mask = np.asarray(mask, dtype=bool)
+        m = len(rows_)
+        given = rows is not None and mask.shape[-2] == m  # already the rows' (..., m, n), as neighbour_mask takes it
+        adj = np.broadcast_to(mask, batch + ((m if given else n), n)).reshape(runs, (m if given else n), n)
+        heard = heard & np.moveaxis(adj if given else adj[:, rows_, :], 0, -1)  # (m, n, B)
+    gain = np.where(heard, interaction_gain(d, p), 0.0)
+    sx, sy = (dx * gain).sum(axis=1), (dy * gain).sum(axis=1)  # (m, B), j summed in order
+    return -np.stack([sx.T, sy.T], axis=-1).reshape(batch + (len(rows_), 2))  # g(y) = −y [ga − gr − gca]
 
 
 def interaction_sum_pairs(positions: np.ndarray, p: SwarmParams, mask: np.ndarray | None = None) -> np.ndarray:
@@ -263,7 +281,10 @@ def pairs_entered(d_prev: np.ndarray, d_now: np.ndarray, eta_m: float) -> np.nda
     """Pairs that entered d ≤ 2η between two samples (Table I's collision), ``(...,)`` int, from
     pair distances ``(..., P)`` (:func:`pair_distances`)."""
     two_eta = 2.0 * eta_m
-    return ((d_now <= two_eta) & (d_prev > two_eta)).sum(axis=-1)
+    entered = (d_now <= two_eta) & (d_prev > two_eta)
+    if not entered.any():  # nearly every physics step: the sum per run is most of the cost
+        return np.zeros(entered.shape[:-1], dtype=np.intp)
+    return entered.sum(axis=-1)
 
 
 def collisions_entered(d_prev: np.ndarray, d_now: np.ndarray, eta_m: float) -> np.ndarray:

@@ -21,13 +21,14 @@ Timing mirrors the HIL fleet: the boats' plant and loops at ``vehicle.physics_dt
 
 from __future__ import annotations
 
+import ctypes
 import math
 from dataclasses import dataclass, fields
 from typing import Callable
 
 import numpy as np
 
-from fleetctl.guidance.combined import command
+from fleetctl.guidance.combined import boat_sum, command
 from fleetctl.guidance.path_following import advance_target
 from fleetctl.guidance.paths import Path, path_for  # noqa: F401  (path_for lives with the paths; re-exported)
 from fleetctl.guidance.swarm import pairs_entered
@@ -68,6 +69,28 @@ class BatchResult:
     delivered: np.ndarray | None = None  # (B,) own views: of them delivered
 
 
+# glibc's M_TOP_PAD: the free memory malloc keeps at the top of the heap instead of handing it
+# back to the kernel. A batch step makes and frees dozens of (B, n) temporaries; with the default
+# pad (128 kB) the heap shrinks and grows again at every numpy call, and each regrowth is page
+# faults: 480,000 of them (0.7 s of system time, and cold caches) in Table I's 5000 runs, 22,000
+# with 64 MB kept (−10 % CPU, the same peak RSS; docs/benchmarks.md). Linux/glibc only.
+HEAP_TOP_PAD_BYTES = 64 << 20
+_M_TOP_PAD = -2  # from glibc's malloc.h
+_heap_pad_set = False
+
+
+def keep_heap_top(pad_bytes: int = HEAP_TOP_PAD_BYTES) -> bool:
+    """Ask glibc's malloc to keep ``pad_bytes`` at the top of the heap (once per process; the
+    process pool's forked workers inherit it). False where there is no glibc (musl, macOS)."""
+    global _heap_pad_set
+    if not _heap_pad_set:
+        try:
+            _heap_pad_set = bool(ctypes.CDLL(None).mallopt(_M_TOP_PAD, int(pad_bytes)))
+        except (OSError, AttributeError):  # no mallopt in this libc
+            _heap_pad_set = False
+    return _heap_pad_set
+
+
 def run_seeds_for(mission: Mission, runs: int) -> np.ndarray:
     """Seeds of runs 0..runs−1 of a mission: run 0 uses the mission's seed itself."""
     return mission.seed + np.arange(runs, dtype=np.int64) * 1_000_003
@@ -104,6 +127,7 @@ def simulate(
     ``information``: ``full``, ``own`` or ``auto`` (module doc). ``probe``: called with every
     own-view tick's inputs and decision (tests).
     """
+    keep_heap_top()
     information = "full" if link_mask is not None else resolve_information(mission, information)
     seeds = run_seeds_for(mission, runs) if run_seeds is None else np.asarray(run_seeds, dtype=np.int64)
     B, n = len(seeds), mission.count
@@ -141,9 +165,16 @@ def simulate(
     # between two guidance ticks still counts (Table I). The pairs' indices once, not per step
     iu, ju = np.triu_indices(n, 1)
 
-    def pair_d(st: BoatState) -> np.ndarray:  # swarm.pair_distances with the indices cached
-        dx, dy = st.x_m[..., iu] - st.x_m[..., ju], st.y_m[..., iu] - st.y_m[..., ju]
-        return np.sqrt(dx * dx + dy * dy)
+    def pair_d(st: BoatState) -> np.ndarray:
+        """swarm.pair_distances with the indices cached and in place (no temporaries: the same
+        bits, half the time at every physics step of a big batch)."""
+        dx, dy = st.x_m[..., iu], st.y_m[..., iu]
+        dx -= st.x_m[..., ju]
+        dy -= st.y_m[..., ju]
+        dx *= dx
+        dy *= dy
+        dx += dy
+        return np.sqrt(dx, out=dx)
 
     d_prev = pair_d(state)
     collisions = np.zeros(B, dtype=np.int64)
@@ -187,14 +218,15 @@ def simulate(
             if views is None:
                 mask = link_mask(t, positions) if link_mask is not None else None
                 cmd = command(
-                    positions, state.velocity_mps, s, path, mission.swarm, gd, mask=mask, follow=follow, headings_rad=heading(state)
+                    positions, state.velocity_mps, s, path, mission.swarm, gd, mask=mask, follow=follow,
+                    headings_rad=heading(state) if gd.course_control else None,  # read only by course control
                 )
                 speed_ref, heading_ref = cmd.speed_mps, cmd.heading_rad
                 s_fleet = s
             else:
                 s_fleet = views.fleet_s()  # the supervisor's rule: the furthest target any boat holds
             active = np.isnan(done_s)
-            centroid = positions.mean(axis=1)
+            centroid = boat_sum(positions, np.ones((len(positions), n))) / n  # the fleet's true centroid
             finished = active & (s_fleet >= path.length_m - 1e-9) & (
                 np.hypot(*(centroid - end_point).T) <= gd.end_tolerance_m
             )

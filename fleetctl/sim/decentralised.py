@@ -147,8 +147,8 @@ class OwnViews:
         self.last_publish_s = np.full((B, n), -np.inf)
         self.published_m = np.zeros((B, n, 2))  # each boat's last published position (range model)
         self.count = np.zeros((B, n), np.int64)  # messages published per boat
-        # the delay line: deliveries by the physics step from which they are there, each
-        # (run, receiver, sender) flat index arrays and the messages' rows (K, _FIELDS)
+        # the delay line: deliveries by the physics step from which they are there, each the
+        # links' flat (run, receiver, sender) indices into ``link`` and the messages' rows (K, _FIELDS)
         self.pending: dict[int, list[tuple[np.ndarray, ...]]] = {}
         # per link (B, receiver, sender): the newest state delivered so far, one row of _FIELDS
         # (one gather per tick and one scatter per delivery, not one per field)
@@ -210,7 +210,8 @@ class OwnViews:
         self.count[rb, ri] += 1
         self.last_publish_s[rb, ri] = t
         self.published_m[rb, ri] = pos
-        dist = np.linalg.norm(self.published_m[rb] - pos[:, None, :], axis=-1)  # (M, n)
+        dx = self.published_m[rb] - pos[:, None, :]  # (M, n, 2)
+        dist = np.sqrt(dx[..., 0] * dx[..., 0] + dx[..., 1] * dx[..., 1])  # ‖·‖ as np.linalg.norm, its bits, 3× faster
         step = self.model.send(t, rb, ri, dist)
         ok = step.mask
         self.sent += np.bincount(rb, minlength=self.B) * (self.n - 1)
@@ -222,7 +223,8 @@ class OwnViews:
         # was sent: the receivers ticking now built their views before anyone published
         k_sent = round(t / self.dt)
         due = np.maximum(np.ceil((t + step.delay_ms[m_idx, i] / 1000.0) / self.dt - 1e-9).astype(np.int64), k_sent + 1)
-        msg = (rb[m_idx], i, ri[m_idx], rows[m_idx])
+        link = (rb[m_idx] * self.n + i) * self.n + ri[m_idx]  # the flat (run, receiver, sender) index
+        msg = (link, rows[m_idx])
         first, last = int(due.min()), int(due.max())
         if first == last:  # no jitter: every copy is due at the same step
             self.pending.setdefault(first, []).append(msg)
@@ -234,12 +236,13 @@ class OwnViews:
     def _deliver(self, k: int) -> None:
         """Every message due by step ``k`` becomes its link's state unless a newer one is already
         there (an older one arriving late is discarded, as on receipt)."""
+        flat = self.link.reshape(-1, _FIELDS)  # a view: (B n n, _FIELDS)
         for kd in [x for x in self.pending if x <= k]:
-            for b, i, j, rows in self.pending.pop(kd):
-                newer = rows[:, _NUM] > self.link[b, i, j, _NUM]
+            for link, rows in self.pending.pop(kd):
+                newer = rows[:, _NUM] > flat[link, _NUM]
                 if not newer.all():
-                    b, i, j, rows = b[newer], i[newer], j[newer], rows[newer]
-                self.link[b, i, j] = rows
+                    link, rows = link[newer], rows[newer]
+                flat[link] = rows
 
     def fleet_s(self) -> np.ndarray:
         """The furthest target any boat of each run holds, ``(B,)`` (the supervisor's 'done')."""
