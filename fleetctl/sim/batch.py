@@ -208,7 +208,7 @@ def simulate(
     for k in range(steps):
         t = k * dt
         if views is not None:
-            ticked = views.tick(k, state.position_m, state.velocity_mps, heading(state))
+            ticked = views.tick(k, state.position_m, state.velocity_mps, heading(state) if gd.course_control else None)
             if ticked is not None:  # each boat's setpoint is held until its own next tick
                 rb, ri, d = ticked
                 speed_ref[rb, ri] = d.speed_mps

@@ -83,13 +83,18 @@ class GlobalPositionInt:
 
     @staticmethod
     def _terms(u: np.ndarray, v: np.ndarray) -> np.ndarray:
-        """The monomials u^i v^j, i + j ≤ 4, ``(..., 15)``."""
-        pu = [np.ones_like(u), u, u * u, u * u * u, (u * u) * (u * u)]
-        pv = [np.ones_like(v), v, v * v, v * v * v, (v * v) * (v * v)]
-        return np.stack([pu[i] * pv[j] for i in range(5) for j in range(5 - i)], axis=-1)
+        """The monomials u^i v^j, i + j ≤ 4, ``(15, ...)`` (stacked first: contiguous copies,
+        and the fit is then one ``coef @ terms``)."""
+        u2, v2 = u * u, v * v
+        pu = [None, u, u2, u2 * u, u2 * u2]
+        pv = [None, v, v2, v2 * v, v2 * v2]
+        terms = [np.ones_like(u)] + pv[1:]  # i = 0
+        for i in range(1, 5):
+            terms += [pu[i]] + [pu[i] * pv[j] for j in range(1, 5 - i)]
+        return np.stack(terms)
 
     def _fit(self, u, v, a, b, tol):
-        A = self._terms(u, v)
+        A = self._terms(u, v).T
         ca, *_ = np.linalg.lstsq(A, a, rcond=None)
         cb, *_ = np.linalg.lstsq(A, b, rcond=None)
         err = max(np.abs(A @ ca - a).max(), np.abs(A @ cb - b).max())
@@ -107,10 +112,10 @@ class GlobalPositionInt:
             n, e, _ = pymap3d.geodetic2ned(lat_q, lon_q, h.alt_m, h.lat, h.lon, h.alt_m)
             return np.stack([np.asarray(n, float), np.asarray(e, float)], axis=-1), vel
         A = self._terms(x / self.RADIUS_M, y / self.RADIUS_M)
-        lat_i = np.round(self.lat0_e7 + A @ self._fwd[0])  # the emulator: int(round(lat * 1e7))
-        lon_i = np.round(self.lon0_e7 + A @ self._fwd[1])
+        lat_i = np.round(self.lat0_e7 + np.tensordot(self._fwd[0], A, 1))  # the emulator: int(round(lat * 1e7))
+        lon_i = np.round(self.lon0_e7 + np.tensordot(self._fwd[1], A, 1))
         B = self._terms((lat_i - self.lat0_e7) / self._sl, (lon_i - self.lon0_e7) / self._so)
-        return np.stack([B @ self._inv[0], B @ self._inv[1]], axis=-1), vel
+        return np.stack([np.tensordot(self._inv[0], B, 1), np.tensordot(self._inv[1], B, 1)], axis=-1), vel
 
 
 def tick_phases(run_seeds: np.ndarray, n: int, steps_per_tick: int) -> np.ndarray:
