@@ -43,7 +43,8 @@ def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False) -> dict
     rng = np.random.default_rng(1)
     ids = list(range(1, n + 1))
     with tempfile.TemporaryDirectory() as d:
-        rec = FleetRecorder(Path(d), mission, path, epoch_wall_s=time.time(), t0_s=lambda: 0.0)
+        clock = [0.0]  # the flushes' wall clock: the fleet time fed so far (a flight at 1×, one flush a second)
+        rec = FleetRecorder(Path(d), mission, path, epoch_wall_s=time.time(), t0_s=lambda: 0.0, wall_clock=lambda: clock[0])
         items = []
         for k in range(int(seconds * rate)):
             t = k / rate
@@ -62,8 +63,10 @@ def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False) -> dict
             prof.enable()
         c0 = time.thread_time()
         sink = rec.telemetry  # as the supervisor calls it (fleetctl/mission.py: Recorder.sink)
-        for it in items:
-            sink(it)
+        for k in range(0, len(items), n):
+            clock[0] = items[k].t_s
+            for it in items[k:k + n]:
+                sink(it)
         rec.close()
         cpu = time.thread_time() - c0
         if prof is not None:

@@ -119,12 +119,12 @@ def test_live_foxglove_client_sees_the_boats_at_the_guidance_rate_and_the_run_fo
     ch = got["channels"]
     assert ch["/boat/1/fix"]["schemaName"] == "foxglove.LocationFix" and ch["/boat/1/fix"]["encoding"] == "protobuf"
     assert ch["/fleet/scene"]["schemaName"] == "foxglove.SceneUpdate" and ch["/events"]["schemaName"] == "foxglove.Log"
-    # the boats' states at the guidance rate on the fleet clock (RATE_HZ × SPEEDUP a wall second), fixes at 5 Hz
+    # the boats' states at the guidance rate on the fleet clock (RATE_HZ × SPEEDUP a wall second), fixes at 2 Hz
     expected = RATE_HZ * SPEEDUP * WATCH_WALL_S
     for topic in ("/boat/1/state", "/boat/2/state", "/boat/3/state"):
         assert 0.75 * expected <= got["counts"].get(topic, 0) <= 1.2 * expected, (topic, got["counts"])
     for topic in ("/boat/1/fix", "/boat/2/fix", "/boat/3/fix"):
-        assert 0.75 * expected / 2 <= got["counts"].get(topic, 0) <= 1.2 * expected / 2, (topic, got["counts"])
+        assert 0.75 * expected / 5 <= got["counts"].get(topic, 0) <= 1.2 * expected / 5, (topic, got["counts"])
     # fresh: within two guidance periods (≤ 1 tick in the recorder + the network), emulated
     assert np.percentile(got["ages"], 95) < 2.0 / RATE_HZ + 0.05 * SPEEDUP, np.percentile(got["ages"], [50, 95, 100])
     mt = got["mission_t"]
@@ -139,7 +139,7 @@ def test_live_foxglove_client_sees_the_boats_at_the_guidance_rate_and_the_run_fo
     assert rec.complete and [e["kind"] for e in rec.events][:1] == ["go"] and rec.events[-1]["kind"] == "end"
     for topic, ts in per_topic.items():
         assert ts == sorted(ts), f"{topic}: out of time order"
-    # a fix is a boat's latest sample every 0.2 s; telemetry.csv takes the latest sample at each 0.1 s grid point
+    # a fix is a boat's latest sample every 0.5 s; telemetry.csv takes the latest sample at each 0.1 s grid point
     epoch = float(rec.metadata["usvfleet"]["epoch_wall_s"])
     t0 = float(json.loads((run / "summary.json").read_text())["events"][0]["t_s"])  # go, before the start (mission time)
     fixes: dict[int, list[tuple[float, float, float]]] = defaultdict(list)
@@ -158,4 +158,4 @@ def test_live_foxglove_client_sees_the_boats_at_the_guidance_rate_and_the_run_fo
         items = [json.loads(ln) for ln in (run / "telemetry.jsonl").read_text().splitlines() if ln.strip()]
         xy = np.array([(it["x_m"], it["y_m"]) for it in items if it["vehicle_id"] == vid and it["x_m"] is not None], float)
         d = np.hypot(*(f[:, None, 1:] - xy[None, :, :]).transpose(2, 0, 1)).min(axis=1)
-        assert len(f) > 100 and np.percentile(d, 95) < 0.002, (vid, np.percentile(d, [50, 95]))
+        assert len(f) > 40 and np.percentile(d, 95) < 0.002, (vid, np.percentile(d, [50, 95]))

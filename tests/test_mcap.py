@@ -79,8 +79,8 @@ def assert_fixes_match_telemetry(run: Path, tol_m: float) -> None:
         f = np.array(fixes[vid])
         csv_t = np.array([r["t_s"] for r in rs])
         csv_xy = np.array([(r["x_m"], r["y_m"]) for r in rs])
-        # a fix every other sample (5 Hz), each at its sample's time and place
-        assert len(f) == (len(rs) + 1) // 2, f"boat {vid}: {len(f)} fixes for {len(rs)} telemetry rows"
+        # a fix every fifth sample (2 Hz), each at its sample's time and place
+        assert len(f) == (len(rs) + 4) // 5, f"boat {vid}: {len(f)} fixes for {len(rs)} telemetry rows"
         k = np.searchsorted(csv_t, f[:, 0] - 1e-4)
         assert np.abs(f[:, 0] - csv_t[k]).max() < 1e-3  # fix times are the samples' times
         err = np.hypot(*(f[:, 1:] - csv_xy[k]).T)
@@ -100,8 +100,8 @@ def test_simulate_records_every_channel_with_its_schema(exp2_run: Path) -> None:
         expected[sc.BOAT_STATE.format(id=v)] = ("usvfleet.BoatState", "json")
     assert chans == expected
     assert all(counts[t] > 0 for t in expected), counts
-    # the boats' states at the guidance rate (10 Hz over the 71.6 s run), fixes and /tf at 5 Hz, the fleet's at 1 Hz
-    assert counts["/boat/1/state"] == 717 and counts["/boat/1/fix"] == counts[sc.TF] == 359
+    # the boats' states at the guidance rate (10 Hz over the 71.6 s run), /tf at 5 Hz, fixes at 2 Hz, the fleet's at 1 Hz
+    assert counts["/boat/1/state"] == 717 and counts[sc.TF] == 359 and counts["/boat/1/fix"] == 144
     assert counts[sc.FLEET_STATE] == counts[sc.LINKS] == counts["/boat/1/odometry"] == 72
 
 
@@ -113,7 +113,7 @@ def test_fixes_match_telemetry_csv(exp2_run: Path) -> None:
 def test_messages_are_in_time_order_and_states_carry_the_references(exp2_run: Path) -> None:
     rec = Recording()
     times = [m.log_time for _, m in iter_records(exp2_run / "fleet.mcap", rec)]
-    assert rec.complete and len(times) > 5_000
+    assert rec.complete and len(times) > 4_000
     assert all(a <= b for a, b in zip(times, times[1:])), "messages out of time order in the file"
     rows = telemetry_rows(exp2_run)[3]
     states = [json.loads(m.data) for ch, m in iter_records(exp2_run / "fleet.mcap", Recording()) if ch.topic == "/boat/3/state"]
@@ -190,7 +190,7 @@ def test_a_writer_killed_with_sigkill_leaves_a_readable_file_up_to_its_last_chun
     assert "usvfleet" in rec.metadata and rec.schemas and rec.channels
     # the writer flushes a chunk at least every FLUSH_WALL_S = 1 s (≈ 4 s of fleet time here)
     assert max(fix_t) >= t_logged - 6.0, (max(fix_t), t_logged)
-    assert fix_t == sorted(fix_t) and len(fix_t) == round(max(fix_t) / 0.2) + 1  # (5 Hz) nothing lost before the cut
+    assert fix_t == sorted(fix_t) and len(fix_t) == round(max(fix_t) / 0.5) + 1  # (2 Hz) nothing lost before the cut
     with pytest.raises(Exception):  # the summary-based reader refuses it: a stream read is how to get it back
         with open(tmp_path / "fleet.mcap", "rb") as fh:
             list(make_reader(fh).iter_messages())

@@ -37,11 +37,11 @@ from missionfile import Mission
 from . import schemas as sc
 
 MCAP_NAME = "fleet.mcap"
-FEED_SAMPLE = 16  # telemetry(): one item in this many timed
 FLUSH_WALL_S = 1.0  # the most a SIGKILL loses [wall s]
 CHUNK_BYTES = 512 * 1024
 SCENE_PERIOD_S = 1.0  # emulated: the fleet state, the links (3D and matrix), odometry (1 Hz; the marks move with /tf)
-TF_PERIOD_S = 0.2  # emulated: the fixes (map) and /tf, which moves the marks in the 3D panel (5 Hz)
+TF_PERIOD_S = 0.2  # emulated: /tf, which moves the marks in the 3D panel (5 Hz)
+FIX_PERIOD_S = 0.5  # emulated: the fixes on the map (2 Hz: a boat at ≈ 1 m/s moves 0.5 m, a ground station draws 1-4 Hz)
 PATH_PERIOD_S = 5.0  # emulated: the path and the boats' marks again, for a live viewer that joined late
 STALE_BOAT_S = 3.0  # emulated: a boat silent this long leaves the scene (mission.LOST_AFTER_S)
 PATH_POINTS = 400
@@ -83,6 +83,19 @@ def _matrix_json(a: np.ndarray, nd: int) -> str:
     return out.replace("-inf", "null").replace("inf", "null").replace("nan", "null") if not np.isfinite(a).all() else out
 
 
+def _timer_pair() -> float:
+    c0 = time.thread_time()
+    return time.thread_time() - c0
+
+
+def _next_on_grid(due_s: float, period_s: float, now_s: float) -> float:
+    """The next time a channel on a grid of ``period_s`` is due, after it ran at ``now_s`` [s]:
+    one period past the last due time (a tick late by jitter does not lower the rate), one past
+    now after a gap or at the first."""
+    nxt = due_s + period_s
+    return nxt if nxt > now_s else now_s + period_s
+
+
 def path_polyline(path: Path, points: int = PATH_POINTS) -> np.ndarray:
     """``(P, 2)`` points along the path, ned [m]."""
     return path.position(np.linspace(0.0, path.length_m, points))
@@ -105,6 +118,7 @@ class _Item:
     heading_ref_rad: float
     s_m: float
     heard: tuple[int, ...]  # the neighbours it used this tick
+    link: dict | None = None  # (the agents' link statistics: none in a simulation)
 
 
 class FleetRecorder:
@@ -126,6 +140,7 @@ class FleetRecorder:
         t0_s: Callable[[], float | None] | None = None,
         live: str | None = None,
         file_name: str = MCAP_NAME,
+        wall_clock: Callable[[], float] = time.monotonic,
     ) -> None:
         c0 = time.thread_time()
         self._process_cpu0 = time.process_time()  # the whole process (every thread), for the share the recording takes
@@ -137,9 +152,9 @@ class FleetRecorder:
         self.file = FsPath(out_dir) / file_name
         self._lock = threading.Lock()
         self.ctx = foxglove.Context()
-        # zstd in the logging thread (compression_threads=0): no pool of threads per recording,
-        # and its cost shows in that thread's CPU time (self.cpu_s)
-        opts = MCAPWriteOptions(compression=MCAPCompression.Zstd, chunk_size=CHUNK_BYTES, compression_threads=0)
+        # lz4 in the logging thread: a flush a second compresses its chunk in the tick that flushes
+        # (its cost in self.cpu_s); 0.55x zstd's CPU for a 1.3x larger file (bench/bench_record.py)
+        opts = MCAPWriteOptions(compression=MCAPCompression.Lz4, chunk_size=CHUNK_BYTES)
         self._writer = foxglove.open_mcap(self.file, allow_overwrite=True, context=self.ctx, writer_options=opts)
         self.server = None
         if live is not None:
@@ -162,6 +177,7 @@ class FleetRecorder:
         self._links = foxglove.Channel(sc.LINKS, schema=sc.LINKS_SCHEMA, context=ctx)
         self._events = LogChannel(sc.EVENTS, context=ctx)
         self._path_xy = path_polyline(path)
+        self._path_scene = sc.PathScene(self._path_xy, self.ids, mission.swarm.eta_m)
         self._tab_k = max(PATH_POINTS, min(PATH_TABLE_MAX, int(math.ceil(path.length_m / PATH_TABLE_STEP_M)) + 1))
         self._tab_ds = path.length_m / (self._tab_k - 1)
         tab = path.position(np.linspace(0.0, path.length_m, self._tab_k))
@@ -178,22 +194,27 @@ class FleetRecorder:
             "home": json.dumps({"lat": home.lat, "lon": home.lon, "alt_m": home.alt_m}),
             "path_ne": json.dumps(np.round(self._path_xy, 3).tolist()), "path_length_m": repr(path.length_m),
         })
-        self._pending: list[Any] = []  # Telemetry or _Item, for the next tick
         self._inbox: list[Any] = []  # the supervisor's items as they arrive, for the next tick
-        self._feeds = 0
+        self._feed_sample = 0.0  # [s] CPU of the latest timed feed (the first item of a tick)
+        self._timer_s = min(_timer_pair() for _ in range(32))  # [s] what a timing pair alone reads (≈ 0.2-0.5 µs here)
         self._max_pending = 4 * self.n
+        self._heard_rows: dict[tuple[int, ...], tuple[bytes, str]] = {}  # a heard tuple → its row of the (n, n) matrix, its JSON
         self._ids_json = json.dumps(self.ids)
         self._share_json: str | None = None  # the delivery shares as JSON, until they change
-        self.cpu_parts = {"feed": 0.0, "states": 0.0, "frames": 0.0, "fleet": 0.0}  # the per-item feed (sampled), and of cpu_s the parts [s]
+        # of cpu_s [s]: the per-item feed (sampled); the states (the ticks less what they timed of the rest); /tf,
+        # fixes, the fleet's channels (with the path), the flushes, each timed where it runs (a few times a second)
+        self.cpu_parts = {"feed": 0.0, "states": 0.0, "tf": 0.0, "fixes": 0.0, "fleet": 0.0, "flush": 0.0}
+        self._ticks_cpu = 0.0
         self.items = 0  # telemetry items (or simulator samples) logged
         self._latest: dict[int, Any] = {}
         self._period_s = 1.0 / mission.guidance.rate_hz
         self._last_fresh = np.full((self.n, self.n), -np.inf)  # [receiver, sender] fleet clock of the last fresh use
         self._share = np.full((self.n, self.n), np.nan)  # [receiver, sender] delivered / sent
         self._next_boats = -math.inf
-        self._next_scene = self._next_path = self._next_tf = -math.inf
+        self._next_scene = self._next_path = self._next_tf = self._next_fix = -math.inf
         self._fixed: dict[int, float] = {}  # each boat's latest fix time
-        self._last_flush_wall = time.monotonic()
+        self._wall = wall_clock  # [s] the flushes' clock (a bench replays a flight faster than it flew)
+        self._last_flush_wall = wall_clock()
         self.messages = 0
         self.errors, self.error = 0, None
         self.closed = False
@@ -219,19 +240,20 @@ class FleetRecorder:
         time (a guidance period), when an item past the tick arrives, or sooner when many
         items wait: one burst of work a tick, not one per item (on a loaded machine each burst
         of Python starts with cold caches, bench/bench_record.py). The per-item part is timed
-        one item in FEED_SAMPLE and counted × FEED_SAMPLE (the timer's own calls included: an
-        overestimate); each tick times itself."""
-        self._feeds += 1
-        if self._feeds % FEED_SAMPLE:
-            self._inbox.append(t)
-            due = t.t_s >= self._next_boats or len(self._inbox) >= self._max_pending
+        on the first item of each tick, less what a timing pair alone reads, and counted × the
+        tick's items; each tick times itself, once."""
+        inbox = self._inbox
+        if inbox:
+            inbox.append(t)
+            if t.t_s >= self._next_boats or len(inbox) >= self._max_pending:
+                self.tick()
         else:
             c0 = time.thread_time()
-            self._inbox.append(t)
-            due = t.t_s >= self._next_boats or len(self._inbox) >= self._max_pending
-            self.cpu_parts["feed"] += FEED_SAMPLE * (time.thread_time() - c0)
-        if due:
-            self.tick()
+            inbox.append(t)
+            due = t.t_s >= self._next_boats or len(inbox) >= self._max_pending
+            self._feed_sample = max(0.0, time.thread_time() - c0 - self._timer_s)
+            if due:
+                self.tick()
 
     def tick(self) -> None:
         """Log what the inbox holds (the states), then the fleet's channels that are due."""
@@ -241,23 +263,18 @@ class FleetRecorder:
             k = len(inbox)
             items = inbox[:k]
             del inbox[:k]  # (other threads may append meanwhile, at the end: both atomic under the GIL)
+            self.cpu_parts["feed"] += k * self._feed_sample
             try:
-                if self.closed:
-                    return
-                take = self._pending.append
-                n = self.n
-                for t in items:
-                    if 0 < t.vehicle_id <= n:
-                        take(t)
-                        if t.link:  # the agents' link statistics, every few seconds
-                            self._take_link_stats(t.link)
-                if self._pending and not self.closed:
-                    now = max(it.t_s for it in self._pending)
-                    self._next_boats = now + self._period_s
-                    self._drain(now)
+                if not self.closed:
+                    newest = self._log_items(items)
+                    if newest > -math.inf:
+                        self._next_boats = newest + self._period_s
+                        self._drain(newest)
             except Exception as exc:  # noqa: BLE001 - counted, reported at close
                 self._fault(exc)
-            self.cpu_s += time.thread_time() - c0
+            dt = time.thread_time() - c0
+            self.cpu_s += dt
+            self._ticks_cpu += dt
 
     def _fault(self, exc: Exception) -> None:
         self.errors += 1
@@ -279,13 +296,14 @@ class FleetRecorder:
         if heard is None:
             heard = self._visible(x, y)
         with self._lock:
-            for k, vid in enumerate(self.ids):
-                if math.isfinite(x[k]):
-                    self._pending.append(_Item(vid, t_s, "flying", float(x[k]), float(y[k]), float(vn[k]), float(ve[k]),
-                                               float(heading[k]), float(speed_ref[k]), float(heading_ref[k]),
-                                               float(s_each[k]), tuple(heard[k])))
+            items = [_Item(vid, t_s, "flying", float(x[k]), float(y[k]), float(vn[k]), float(ve[k]), float(heading[k]),
+                           float(speed_ref[k]), float(heading_ref[k]), float(s_each[k]), tuple(heard[k]))
+                     for k, vid in enumerate(self.ids) if math.isfinite(x[k])]
+            self._log_items(items)
             self._drain(t_s)
-        self.cpu_s += time.thread_time() - c0
+            dt = time.thread_time() - c0
+            self.cpu_s += dt
+            self._ticks_cpu += dt
 
     def _visible(self, x: np.ndarray, y: np.ndarray) -> list[tuple[int, ...]]:
         """The simulator's full information: each boat hears every boat within the swarm's
@@ -315,7 +333,7 @@ class FleetRecorder:
             })
             self.messages += 1
             self._writer.flush()  # events are rare and what one looks for after a crash
-            self._last_flush_wall = time.monotonic()
+            self._last_flush_wall = self._wall()
         self.cpu_s += time.thread_time() - c0
 
     def _fleet_t(self, t_mission_s: float | None) -> float:
@@ -338,41 +356,54 @@ class FleetRecorder:
 
     # ------------------------------------------------------------------ output
     def _drain(self, now_s: float) -> None:
-        """Log the pending items (per boat), then the fleet's channels when they are due, each
-        on its own timer of fleet time; the file flushed every FLUSH_WALL_S of wall time."""
-        items, self._pending = self._pending, []
-        if items:
-            c0 = time.thread_time()
-            self._log_items(items)
-            self.cpu_parts["states"] += time.thread_time() - c0
-            self.items += len(items)
+        """After a tick's states: the fleet's channels that are due, each on its own grid of fleet
+        time (a late tick does not shift the next one), each timed; the file flushed every
+        FLUSH_WALL_S of wall time."""
         if now_s >= self._next_tf - 1e-6:  # (a tolerance: fleet times are sums of periods)
-            self._next_tf = now_s + TF_PERIOD_S
+            self._next_tf = _next_on_grid(self._next_tf, TF_PERIOD_S, now_s)
             c0 = time.thread_time()
             self._log_frames(now_s)
-            self.cpu_parts["frames"] += time.thread_time() - c0
-        if now_s >= self._next_path - 1e-6:
-            self._next_path = now_s + PATH_PERIOD_S
-            ns = self._ns(now_s)
-            self._path_ch.log(sc.path_scene(sc.stamp(ns), self._path_xy, self.ids, self.mission.swarm.eta_m), log_time=ns)
-            self.messages += 1
+            self.cpu_parts["tf"] += time.thread_time() - c0
+        if now_s >= self._next_fix - 1e-6:
+            self._next_fix = _next_on_grid(self._next_fix, FIX_PERIOD_S, now_s)
+            c0 = time.thread_time()
+            self._log_fixes(now_s)
+            self.cpu_parts["fixes"] += time.thread_time() - c0
         if now_s >= self._next_scene - 1e-6:
-            self._next_scene = now_s + SCENE_PERIOD_S
+            self._next_scene = _next_on_grid(self._next_scene, SCENE_PERIOD_S, now_s)
             c0 = time.thread_time()
             self._log_fleet(now_s)
+            if now_s >= self._next_path - 1e-6:
+                self._next_path = _next_on_grid(self._next_path, PATH_PERIOD_S, now_s)
+                ns = self._ns(now_s)
+                self._path_ch.log(self._path_scene(sc.stamp(ns)), log_time=ns)
+                self.messages += 1
             self.cpu_parts["fleet"] += time.thread_time() - c0
-        self._maybe_flush()
+        if self._wall() - self._last_flush_wall >= FLUSH_WALL_S:
+            c0 = time.thread_time()
+            self._writer.flush()
+            self._last_flush_wall = self._wall()
+            self.cpu_parts["flush"] += time.thread_time() - c0
 
-    def _log_items(self, items: list[Any]) -> None:
+    def _log_items(self, items: list[Any]) -> float:
         """Each item's state (JSON, the guidance rate); the latest of each boat kept for the
-        fixes, frames and fleet channels. The one part of the recording per item: one
-        %-format of bytes (a flat object of numbers) and one log, the SDK's call itself."""
+        fixes, frames and fleet channels; items of no boat of the mission skipped. The one part
+        of the recording per item: one %-format of bytes (a flat object of numbers) and one log,
+        the SDK's call itself. Returns the newest item's fleet time (-inf: none newer)."""
         t0 = self._t0() if self._t0 is not None else 0.0
         latest, state, epoch = self._latest, self._state_base, self.epoch_ns
         phases = _PHASE_BYTES
         hypot, isfinite, nan = math.hypot, math.isfinite, math.nan
+        newest = -math.inf
+        logged = 0
         for it in items:
-            vid, t = it.vehicle_id, it.t_s
+            vid = it.vehicle_id
+            ch = state.get(vid)
+            if ch is None:
+                continue
+            if it.link:  # the agents' link statistics, every few seconds
+                self._take_link_stats(it.link)
+            t = it.t_s
             x, y, sp, sr = it.x_m, it.y_m, hypot(it.vn_mps, it.ve_mps), it.speed_ref_mps
             hd, hr, s = it.heading_rad * _DEG, it.heading_ref_rad * _DEG, it.s_m
             ph = phases.get(it.phase)
@@ -385,32 +416,41 @@ class FleetRecorder:
                     doc = doc.replace(b"-inf", b"null").replace(b"inf", b"null").replace(b"nan", b"null")
             else:
                 doc = _state_with_nulls(tm, vid, it.phase, (x, y, sp, sr, hd, hr, s), len(it.heard)).encode()
-            state[vid].log(doc, epoch + int(round(t * 1e9)))
+            ch.log(doc, epoch + round(t * 1e9))
+            logged += 1
             prev = latest.get(vid)
             if prev is None or t >= prev.t_s:
                 latest[vid] = it
-        self.messages += len(items)
+                if t > newest:
+                    newest = t
+        self.messages += logged
+        self.items += logged
+        return newest
 
     def _view(self, now_s: float) -> list[Any]:
         """The boats in the fleet now: each one's latest item, heard within STALE_BOAT_S, placed."""
         isfinite = math.isfinite
         return [it for it in self._latest.values() if now_s - it.t_s < STALE_BOAT_S and isfinite(it.x_m + it.y_m)]
 
-    def _log_frames(self, now_s: float) -> None:
-        """At TF_PERIOD_S: each boat's latest fix (the map), /tf with map → ned → boat_{id},
-        centroid and target (the 3D panel moves the marks locked to those frames)."""
-        view = self._view(now_s)
+    def _log_fixes(self, now_s: float) -> None:
+        """At FIX_PERIOD_S: each boat's latest fix (the map), for the boats with an item since their last."""
         fixed = self._fixed
-        fresh = [it for it in view if it.t_s > fixed.get(it.vehicle_id, -math.inf)]
-        if fresh:
-            lat, lon = self._geo(np.array([it.x_m for it in fresh]), np.array([it.y_m for it in fresh]))
-            alt, epoch, fix, location_fix, stamp = self._home[2], self.epoch_ns, self._fix, sc.location_fix, sc.stamp
-            for it, la, lo in zip(fresh, lat.tolist(), lon.tolist()):
-                vid, t = it.vehicle_id, it.t_s
-                ns = epoch + int(round(t * 1e9))
-                fix[vid].log(location_fix(stamp(ns), vid, la, lo, alt, it.heading_rad), log_time=ns)
-                fixed[vid] = t
-            self.messages += len(fresh)
+        fresh = [it for it in self._view(now_s) if it.t_s > fixed.get(it.vehicle_id, -math.inf)]
+        if not fresh:
+            return
+        lat, lon = self._geo(np.array([it.x_m for it in fresh]), np.array([it.y_m for it in fresh]))
+        alt, epoch, fix, location_fix, stamp = self._home[2], self.epoch_ns, self._fix, sc.location_fix, sc.stamp
+        for it, la, lo in zip(fresh, lat.tolist(), lon.tolist()):
+            vid, t = it.vehicle_id, it.t_s
+            ns = epoch + round(t * 1e9)
+            fix[vid].log(location_fix(stamp(ns), vid, la, lo, alt, it.heading_rad), log_time=ns)
+            fixed[vid] = t
+        self.messages += len(fresh)
+
+    def _log_frames(self, now_s: float) -> None:
+        """At TF_PERIOD_S: /tf, one FrameTransforms with map → ned → boat_{id}, centroid and
+        target (the 3D panel moves the marks locked to those frames)."""
+        view = self._view(now_s)
         if not view:
             return
         m = len(view)
@@ -460,19 +500,27 @@ class FleetRecorder:
             ex, ey = centroid[0] - px, centroid[1] - py
             c, sn = math.cos(psi), math.sin(psi)
             rho, nu = ex * c + ey * sn, -ex * sn + ey * c
-        # who heard whom at each boat's latest tick: [receiver, sender], one fancy assignment
-        rows: list[int] = []
-        cols: list[int] = []
-        when: list[float] = []
+        # who heard whom at each boat's latest tick: [receiver, sender], each boat's row of the
+        # matrix (and its JSON) made once per distinct heard tuple (they change rarely)
+        rows_of = self._heard_rows
+        rows, heard_json = [], []
         for it in view:
-            js = [j - 1 for j in it.heard if 0 < j <= n]
-            rows += [it.vehicle_id - 1] * len(js)
-            cols += js
-            when += [it.t_s] * len(js)
-        heard = np.zeros((n, n), bool)
-        heard[rows, cols] = True
-        self._last_fresh[rows, cols] = when  # sampled at this rate: silent_s is good to SCENE_PERIOD_S
-        sub = heard[np.ix_(idx, idx)]
+            r = rows_of.get(it.heard)
+            if r is None:
+                if len(rows_of) > 64 * n:  # (a bound on the cache for a fleet whose graph keeps changing)
+                    rows_of.clear()
+                row = bytearray(n)
+                for j in it.heard:
+                    if 0 < j <= n:
+                        row[j - 1] = 1
+                r = rows_of[it.heard] = (bytes(row), json.dumps(list(it.heard)))
+            rows.append(r[0])
+            heard_json.append(f'"{it.vehicle_id}":{r[1]}')
+        hv = np.frombuffer(b"".join(rows), np.bool_).reshape(m, n)  # [view's receiver, sender id - 1]
+        if m:
+            lf = self._last_fresh  # sampled at this rate: silent_s is good to SCENE_PERIOD_S
+            lf[idx] = np.where(hv, np.array([it.t_s for it in view])[:, None], lf[idx])
+        sub = hv[:, idx]
         lam2 = dmin = None
         if m > 1:
             sym = (sub | sub.T).astype(float)  # λ2 of the Laplacian Δ − A of the symmetrised graph (§III)
@@ -484,19 +532,19 @@ class FleetRecorder:
             dmin = math.sqrt(float((d * d).sum(axis=1).min()))
         heard_share = float(sub.sum() / (m * (m - 1))) if m > 1 else None
         # links as pairs of the view: a line per pair heard in either direction, as good as its worse direction
-        share = np.where(sub, self._share[np.ix_(idx, idx)], np.nan)
-        share = np.where(sub & np.isnan(share), 1.0, np.where(sub, share, 0.0))
+        share = self._share[idx][:, idx]  # (a link heard before its first statistics: as good as delivered)
+        share = np.where(sub, np.where(np.isnan(share), 1.0, share), 0.0)
         a, b = np.nonzero(np.triu(sub | sub.T, 1))
         ts = sc.stamp(ns)
         self._scene.log(sc.links_scene(ts, pos, np.stack([a, b], axis=1), np.minimum(share[a, b], share[b, a]),
                                        lifetime_s=2 * SCENE_PERIOD_S), log_time=ns)
         r = lambda v, nd=3: None if v is None else round(v, nd)  # noqa: E731
-        self._fleet.base.log(json.dumps({
+        doc = json.dumps({
             "t_s": tm, "boats": m, "centroid_x_m": r(centroid and centroid[0]), "centroid_y_m": r(centroid and centroid[1]),
             "target_s_m": r(s) if math.isfinite(s) else None, "target_x_m": r(target and target[0]), "target_y_m": r(target and target[1]),
             "rho_m": r(rho), "nu_m": r(nu), "min_distance_m": r(dmin), "lambda2": r(lam2, 4), "heard_share": r(heard_share),
-            "heard": {str(it.vehicle_id): it.heard for it in view},
-        }).encode(), ns)
+        })
+        self._fleet.base.log(f'{doc[:-1]}, "heard": {{{", ".join(heard_json)}}}}}'.encode(), ns)
         with np.errstate(invalid="ignore"):  # -inf: never heard, NaN in the JSON (null)
             silent = np.maximum(now_s - self._last_fresh, 0.0)
         silent[~np.isfinite(self._last_fresh)] = np.nan
@@ -509,12 +557,6 @@ class FleetRecorder:
             self._odo[it.vehicle_id].log(sc.odometry(sc.stamp(ins), it.vehicle_id, it.x_m, it.y_m, it.heading_rad, it.vn_mps, it.ve_mps), log_time=ins)
         self.messages += 3 + m
 
-    def _maybe_flush(self) -> None:
-        now = time.monotonic()
-        if now - self._last_flush_wall >= FLUSH_WALL_S:
-            self._writer.flush()
-            self._last_flush_wall = now
-
     def close(self) -> None:
         """Log what is pending, stop the live server, finish the file (idempotent)."""
         if not self.closed:
@@ -523,10 +565,12 @@ class FleetRecorder:
         with self._lock:
             if self.closed:
                 return
-            newest = max([it.t_s for it in self._pending] + [it.t_s for it in self._latest.values()], default=0.0)
+            newest = max([it.t_s for it in self._latest.values()], default=0.0)
             self._drain(newest)
             self.closed = True
-            self.cpu_s += time.thread_time() - c0 + self.cpu_parts["feed"]
+            parts = self.cpu_parts
+            parts["states"] = self._ticks_cpu - sum(v for k, v in parts.items() if k not in ("feed", "states"))
+            self.cpu_s += time.thread_time() - c0 + parts["feed"]
             self._writer.write_metadata("recording", {"messages": str(self.messages), "cpu_s": f"{self.cpu_s:.4f}",
                                                       "process_cpu_s": f"{time.process_time() - self._process_cpu0:.4f}",
                                                       "errors": str(self.errors), "first_error": self.error or "", "items": str(self.items),

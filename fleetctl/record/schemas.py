@@ -201,46 +201,61 @@ def odometry(ts: Timestamp, vid: int, x: float, y: float, heading_rad: float, vn
     )
 
 
+_ORIGIN, _IDENTITY = Vector3(), Quaternion(w=1.0)  # (immutable: shared by every message)
+
+
 def transforms(ts: Timestamp, boats: list, centroid: tuple[float, float], target: tuple[float, float] | None) -> FrameTransforms:
     """map → ned (fixed), ned → boat_{id} for the boats given (telemetry items), ned → centroid
     and ned → target."""
-    out = [FrameTransform(timestamp=ts, parent_frame_id=MAP, child_frame_id=NED, translation=Vector3(), rotation=MAP_FROM_NED)]
+    sin, cos, isfinite = math.sin, math.cos, math.isfinite
+    out = [FrameTransform(timestamp=ts, parent_frame_id=MAP, child_frame_id=NED, translation=_ORIGIN, rotation=MAP_FROM_NED)]
     for it in boats:
+        h = it.heading_rad * 0.5 if isfinite(it.heading_rad) else 0.0  # a yaw about ned's z (yaw_quaternion)
         out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=boat_frame(it.vehicle_id),
-                                  translation=Vector3(x=it.x_m, y=it.y_m, z=0.0), rotation=yaw_quaternion(_f0(it.heading_rad))))
-    ident = Quaternion(w=1.0)
+                                  translation=Vector3(x=it.x_m, y=it.y_m, z=0.0), rotation=Quaternion(x=0.0, y=0.0, z=sin(h), w=cos(h))))
     out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=CENTROID,
-                              translation=Vector3(x=centroid[0], y=centroid[1], z=0.0), rotation=ident))
+                              translation=Vector3(x=centroid[0], y=centroid[1], z=0.0), rotation=_IDENTITY))
     if target is not None:
         out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=TARGET,
-                                  translation=Vector3(x=target[0], y=target[1], z=0.0), rotation=ident))
+                                  translation=Vector3(x=target[0], y=target[1], z=0.0), rotation=_IDENTITY))
     return FrameTransforms(transforms=out)
 
 
-def path_scene(ts: Timestamp, path_xy: np.ndarray, ids: list[int], eta_m: float) -> SceneUpdate:
+class PathScene:
     """What is drawn once: the path (black strip, ``path_xy (P, 2)`` in ned); the centroid
     (black) and the virtual target (red) in their frames; each boat's marks in its frame
     ``boat_{id}``: an arrow along its heading, its id, its 2η circle (diameter 2η: two circles
-    touch at the collision distance). Frame-locked: they move with /tf."""
-    pts = [Point3(x=float(a), y=float(b), z=0.0) for a, b in path_xy]
-    line = LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=2.0, scale_invariant=True, points=pts, color=Color(r=0, g=0, b=0, a=0.8))
-    ents = [SceneEntity(timestamp=ts, frame_id=NED, id="path", lines=[line])]
-    ident = Quaternion(w=1.0)
-    for frame, size, col in ((CENTROID, 0.8, Color(r=0, g=0, b=0, a=1)), (TARGET, 1.0, Color(r=0.85, g=0.1, b=0.1, a=1))):
-        ents.append(SceneEntity(timestamp=ts, frame_id=frame, id=frame, frame_locked=True, spheres=[
-            SpherePrimitive(pose=Pose(position=Vector3(), orientation=ident), size=Vector3(x=size, y=size, z=size), color=col)]))
-    for vid in ids:
-        c = boat_colour_hex(vid)
-        ents.append(SceneEntity(
-            timestamp=ts, frame_id=f"boat_{vid}", id=f"boat_{vid}", frame_locked=True,
-            arrows=[ArrowPrimitive(pose=Pose(position=Vector3(), orientation=ident), shaft_length=1.6, shaft_diameter=0.5,
-                                   head_length=1.0, head_diameter=1.2, color=_rgb(c))],
-            cylinders=[CylinderPrimitive(pose=Pose(position=Vector3(z=0.05), orientation=ident), size=Vector3(x=2 * eta_m, y=2 * eta_m, z=0.02),
-                                         bottom_scale=1.0, top_scale=1.0, color=_rgb(c, 0.18))],
-            texts=[TextPrimitive(pose=Pose(position=Vector3(z=-1.5), orientation=ident), billboard=True, font_size=14.0,
-                                 scale_invariant=True, color=_rgb(c), text=str(vid))],
-        ))
-    return SceneUpdate(entities=ents)
+    touch at the collision distance). Frame-locked: they move with /tf. The primitives are made
+    once (the path's P points, the boats' marks); a call makes the entities of one stamp."""
+
+    def __init__(self, path_xy: np.ndarray, ids: list[int], eta_m: float) -> None:
+        pts = [Point3(x=a, y=b, z=0.0) for a, b in np.asarray(path_xy, float).tolist()]
+        ident = Quaternion(w=1.0)
+        # (frame, id, frame_locked, primitives as SceneEntity keywords)
+        self._parts: list[tuple[str, str, bool, dict[str, list]]] = [
+            (NED, "path", False, {"lines": [LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=2.0, scale_invariant=True,
+                                                          points=pts, color=Color(r=0, g=0, b=0, a=0.8))]})]
+        for frame, size, col in ((CENTROID, 0.8, Color(r=0, g=0, b=0, a=1)), (TARGET, 1.0, Color(r=0.85, g=0.1, b=0.1, a=1))):
+            self._parts.append((frame, frame, True, {"spheres": [
+                SpherePrimitive(pose=Pose(position=Vector3(), orientation=ident), size=Vector3(x=size, y=size, z=size), color=col)]}))
+        for vid in ids:
+            c = boat_colour_hex(vid)
+            self._parts.append((boat_frame(vid), boat_frame(vid), True, {
+                "arrows": [ArrowPrimitive(pose=Pose(position=Vector3(), orientation=ident), shaft_length=1.6, shaft_diameter=0.5,
+                                          head_length=1.0, head_diameter=1.2, color=_rgb(c))],
+                "cylinders": [CylinderPrimitive(pose=Pose(position=Vector3(z=0.05), orientation=ident),
+                                                size=Vector3(x=2 * eta_m, y=2 * eta_m, z=0.02), bottom_scale=1.0, top_scale=1.0, color=_rgb(c, 0.18))],
+                "texts": [TextPrimitive(pose=Pose(position=Vector3(z=-1.5), orientation=ident), billboard=True, font_size=14.0,
+                                        scale_invariant=True, color=_rgb(c), text=str(vid))],
+            }))
+
+    def __call__(self, ts: Timestamp) -> SceneUpdate:
+        return SceneUpdate(entities=[SceneEntity(timestamp=ts, frame_id=f, id=i, frame_locked=lk, **prims) for f, i, lk, prims in self._parts])
+
+
+def path_scene(ts: Timestamp, path_xy: np.ndarray, ids: list[int], eta_m: float) -> SceneUpdate:
+    """:class:`PathScene` of one stamp."""
+    return PathScene(path_xy, ids, eta_m)(ts)
 
 
 LINK_BUCKETS = ((0.9, Color(r=0.15, g=0.7, b=0.2, a=0.8)), (0.5, Color(r=0.9, g=0.7, b=0.1, a=0.7)), (0.0, Color(r=0.85, g=0.1, b=0.1, a=0.6)))
