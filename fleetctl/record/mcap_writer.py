@@ -83,6 +83,31 @@ def _matrix_json(a: np.ndarray, nd: int) -> str:
     return out.replace("-inf", "null").replace("inf", "null").replace("nan", "null") if not np.isfinite(a).all() else out
 
 
+class _Centis(dict):
+    """k → ``"%.2f" % (k / 100)``, made on first use (the silences repeat: a few hundred distinct)."""
+
+    def __missing__(self, k: int) -> str:
+        v = self[k] = "%.2f" % (k / 100)
+        return v
+
+
+_CENTIS = _Centis()
+
+
+def _centis_json(a: np.ndarray) -> str:
+    """``a (n, n)`` ≥ 0 as JSON rows to 0.01, null where NaN or inf: the strings of whole
+    hundredths looked up (half the cost of formatting n² floats)."""
+    n = a.shape[0]
+    c = np.rint(a * 100.0)
+    ok = c < 1e6  # (False where NaN or inf)
+    strs = list(map(_CENTIS.__getitem__, np.where(ok, c, 0.0).astype(np.int64).ravel().tolist()))
+    if not ok.all():
+        for k in np.flatnonzero(~ok).tolist():
+            v = float(a.flat[k])
+            strs[k] = "%.2f" % v if math.isfinite(v) else "null"
+    return "[[" + "],[".join([",".join(strs[i * n:(i + 1) * n]) for i in range(n)]) + "]]"
+
+
 def _timer_pair() -> float:
     c0 = time.thread_time()
     return time.thread_time() - c0
@@ -201,6 +226,7 @@ class FleetRecorder:
         self._heard_rows: dict[tuple[int, ...], tuple[bytes, str]] = {}  # a heard tuple → its row of the (n, n) matrix, its JSON
         self._ids_json = json.dumps(self.ids)
         self._share_json: str | None = None  # the delivery shares as JSON, until they change
+        self._share_known = np.ones((self.n, self.n))  # the shares, 1 where none known yet
         # of cpu_s [s]: the per-item feed (sampled); the states (the ticks less what they timed of the rest); /tf,
         # fixes, the fleet's channels (with the path), the flushes, each timed where it runs (a few times a second)
         self.cpu_parts = {"feed": 0.0, "states": 0.0, "tf": 0.0, "fixes": 0.0, "fleet": 0.0, "flush": 0.0}
@@ -521,20 +547,25 @@ class FleetRecorder:
             lf = self._last_fresh  # sampled at this rate: silent_s is good to SCENE_PERIOD_S
             lf[idx] = np.where(hv, np.array([it.t_s for it in view])[:, None], lf[idx])
         sub = hv[:, idx]
-        lam2 = dmin = None
+        lam2 = dmin = heard_share = None
+        ij = self._triu.get(m)
+        if ij is None:
+            ij = self._triu[m] = np.triu_indices(m, 1)
+        either = sub | sub.T  # heard in either direction
         if m > 1:
-            sym = (sub | sub.T).astype(float)  # λ2 of the Laplacian Δ − A of the symmetrised graph (§III)
-            lam2 = float(np.linalg.eigvalsh(np.diag(sym.sum(axis=1)) - sym)[1])
-            ij = self._triu.get(m)
-            if ij is None:
-                ij = self._triu[m] = np.triu_indices(m, 1)
+            lap = -either.astype(float)  # λ2 of the Laplacian Δ − A of the symmetrised graph (§III)
+            lap.flat[::m + 1] = either.sum(axis=1)
+            lam2 = float(np.linalg.eigvalsh(lap)[1])
             d = pos[ij[0]] - pos[ij[1]]
             dmin = math.sqrt(float((d * d).sum(axis=1).min()))
-        heard_share = float(sub.sum() / (m * (m - 1))) if m > 1 else None
+            heard_share = float(sub.sum()) / (m * (m - 1))
         # links as pairs of the view: a line per pair heard in either direction, as good as its worse direction
-        share = self._share[idx][:, idx]  # (a link heard before its first statistics: as good as delivered)
-        share = np.where(sub, np.where(np.isnan(share), 1.0, share), 0.0)
-        a, b = np.nonzero(np.triu(sub | sub.T, 1))
+        if self._share_json is None:  # the share changes with the agents' link statistics, every few seconds
+            self._share_json = _matrix_json(self._share, 3)
+            self._share_known = np.where(np.isnan(self._share), 1.0, self._share)  # (heard before its first statistics: as delivered)
+        share = np.where(sub, self._share_known[idx][:, idx], 0.0)  # [receiver, sender], 0 where not heard
+        on = either[ij]
+        a, b = ij[0][on], ij[1][on]
         ts = sc.stamp(ns)
         self._scene.log(sc.links_scene(ts, pos, np.stack([a, b], axis=1), np.minimum(share[a, b], share[b, a]),
                                        lifetime_s=2 * SCENE_PERIOD_S), log_time=ns)
@@ -545,12 +576,8 @@ class FleetRecorder:
             "rho_m": r(rho), "nu_m": r(nu), "min_distance_m": r(dmin), "lambda2": r(lam2, 4), "heard_share": r(heard_share),
         })
         self._fleet.base.log(f'{doc[:-1]}, "heard": {{{", ".join(heard_json)}}}}}'.encode(), ns)
-        with np.errstate(invalid="ignore"):  # -inf: never heard, NaN in the JSON (null)
-            silent = np.maximum(now_s - self._last_fresh, 0.0)
-        silent[~np.isfinite(self._last_fresh)] = np.nan
-        if self._share_json is None:  # the share changes with the agents' link statistics, every few seconds
-            self._share_json = _matrix_json(self._share, 3)
-        self._links.base.log(_LINKS_JSON.format(json.dumps(tm), self._ids_json, _matrix_json(silent, 2), self._share_json).encode(), ns)
+        silent = np.maximum(now_s - self._last_fresh, 0.0)  # (never heard: -inf, so inf, null in the JSON)
+        self._links.base.log(_LINKS_JSON.format(json.dumps(tm), self._ids_json, _centis_json(silent), self._share_json).encode(), ns)
         epoch = self.epoch_ns
         for it in view:
             ins = epoch + int(round(it.t_s * 1e9))

@@ -194,10 +194,11 @@ def location_fix(ts: Timestamp, vid: int, lat: float, lon: float, alt: float, he
 
 
 def odometry(ts: Timestamp, vid: int, x: float, y: float, heading_rad: float, vn: float, ve: float) -> Odometry:
+    h = 0.5 * heading_rad if math.isfinite(heading_rad) else 0.0  # (yaw_quaternion, inline)
     return Odometry(
         timestamp=ts, frame_id=NED, body_frame_id=boat_frame(vid),
-        pose=Pose(position=Vector3(x=x, y=y, z=0.0), orientation=yaw_quaternion(_f0(heading_rad))),
-        linear_velocity=Vector3(x=_f0(vn), y=_f0(ve), z=0.0),
+        pose=Pose(position=Vector3(x=x, y=y, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=math.sin(h), w=math.cos(h))),
+        linear_velocity=Vector3(x=vn if math.isfinite(vn) else 0.0, y=ve if math.isfinite(ve) else 0.0, z=0.0),
     )
 
 
