@@ -129,7 +129,11 @@ def polynomial(cx: tuple[float, ...], cy: tuple[float, ...]) -> Path:
     ddx, ddy = dx.deriv(), dy.deriv()
 
     def stack(fx: np.polynomial.Polynomial, fy: np.polynomial.Polynomial) -> Curve:
-        return lambda t: np.stack([fx(t), fy(t)], axis=-1)
+        # domain = window = [−1, 1] (the default): fx(t) is polyval(t, fx.coef) exactly, without
+        # the domain map's two array operations per call (the batch evaluates this every tick)
+        assert all(np.array_equal(f.domain, f.window) for f in (fx, fy))
+        ax, ay = fx.coef, fy.coef
+        return lambda t: np.stack([np.polynomial.polynomial.polyval(t, ax), np.polynomial.polynomial.polyval(t, ay)], axis=-1)
 
     return Path(stack(px, py), stack(dx, dy), stack(ddx, ddy), "polynomial")
 

@@ -112,10 +112,15 @@ class GlobalPositionInt:
             n, e, _ = pymap3d.geodetic2ned(lat_q, lon_q, h.alt_m, h.lat, h.lon, h.alt_m)
             return np.stack([np.asarray(n, float), np.asarray(e, float)], axis=-1), vel
         A = self._terms(x / self.RADIUS_M, y / self.RADIUS_M)
-        lat_i = np.round(self.lat0_e7 + np.tensordot(self._fwd[0], A, 1))  # the emulator: int(round(lat * 1e7))
-        lon_i = np.round(self.lon0_e7 + np.tensordot(self._fwd[1], A, 1))
+        lat_i = np.round(self.lat0_e7 + _apply(self._fwd[0], A))  # the emulator: int(round(lat * 1e7))
+        lon_i = np.round(self.lon0_e7 + _apply(self._fwd[1], A))
         B = self._terms((lat_i - self.lat0_e7) / self._sl, (lon_i - self.lon0_e7) / self._so)
-        return np.stack([np.tensordot(self._inv[0], B, 1), np.tensordot(self._inv[1], B, 1)], axis=-1), vel
+        return np.stack([_apply(self._inv[0], B), _apply(self._inv[1], B)], axis=-1), vel
+
+
+def _apply(coef: np.ndarray, terms: np.ndarray) -> np.ndarray:
+    """Σ_k coef_k terms_k: a fit ``(15,)`` on its terms ``(15, ...)``, ``(...)`` (one matmul)."""
+    return (coef @ terms.reshape(len(coef), -1)).reshape(terms.shape[1:])
 
 
 def tick_phases(run_seeds: np.ndarray, n: int, steps_per_tick: int) -> np.ndarray:
