@@ -237,7 +237,7 @@ def test_the_shipped_foxglove_layout_is_current_and_names_recorded_topics(exp2_r
 def test_the_supervisors_feed_logs_every_item_once_a_tick_with_null_where_unknown(tmp_path: Path) -> None:
     """FleetRecorder.telemetry as the supervisor calls it (one call per item, from Zenoh's
     thread): every valid item becomes one state, in order, logged at the first item past each
-    tick; before the start and before a boat's autopilot answers, the unknowns are null."""
+    burst; before the start and before a boat's autopilot answers, the unknowns are null."""
     from fleetctl.fleet_protocol import Telemetry
     from fleetctl.record.mcap_writer import FleetRecorder
     from fleetctl.sim.batch import path_for
@@ -272,7 +272,9 @@ def test_the_supervisors_feed_logs_every_item_once_a_tick_with_null_where_unknow
         assert [lt for lt, _ in got] == [int(round(1.7e9 * 1e9)) + int(round(t * 1e9)) for t in sent[v]]  # each item once, in order
         docs = [d for _, d in got]
         assert docs[0]["x_m"] is None and docs[0]["t_s"] is None and docs[0]["heading_ref_deg"] is None and docs[0]["phase"] == "armed"
-        assert docs[10]["x_m"] == pytest.approx(v) and docs[10]["t_s"] is None
+        # (no live viewer: the inbox is logged once a second, so an item of the last second before
+        # "go" may be logged once the start is known: its mission time then negative, not null)
+        assert docs[10]["x_m"] == pytest.approx(v) and (docs[10]["t_s"] is None or -1.01 < docs[10]["t_s"] < 0)
         assert docs[25]["t_s"] == pytest.approx(0.5 + 0.003 * v, abs=1e-3) and docs[25]["heading_ref_deg"] == pytest.approx(5.73, abs=0.01)
         assert docs[25]["speed_mps"] == pytest.approx(0.5) and docs[25]["heard"] == 1
     # the links heard (every boat heard boat 1): one line per pair, by index into the boats' points
@@ -283,3 +285,38 @@ def test_the_supervisors_feed_logs_every_item_once_a_tick_with_null_where_unknow
     pairs = {tuple(sorted(ln.indices[k:k + 2])) for ln in lines for k in range(0, len(ln.indices), 2)}
     assert len(pts) == m.count and len(pairs) == m.count - 1
     assert {(round(pts[a].x), round(pts[b].x)) for a, b in pairs} == {(1, v) for v in range(2, m.count + 1)}  # x_m = the boat's id
+
+
+def test_a_burst_a_second_logs_the_same_messages_in_the_same_order_as_a_tick_a_period(tmp_path: Path) -> None:
+    """Without a live viewer the supervisor's items are logged once a second, cut at each
+    guidance period inside the burst: the file is the one a tick a period writes, message for
+    message (items out of order across boats, jittered times, link statistics, an event)."""
+    from fleetctl.fleet_protocol import Telemetry
+    from fleetctl.record.mcap_writer import FleetRecorder
+    from fleetctl.sim.batch import path_for
+    from missionfile import load_mission
+
+    m = load_mission(EXP2)
+    ids = list(range(1, m.count + 1))
+
+    def record(out: Path, burst_s: float) -> tuple[list[tuple[str, int, bytes]], int]:
+        out.mkdir()
+        rec = FleetRecorder(out, m, path_for(m), epoch_wall_s=1.7e9, t0_s=lambda: 0.0, wall_clock=lambda: 0.0, burst_s=burst_s)
+        rng = np.random.default_rng(3)
+        for k in range(200):
+            for v in rng.permutation(ids).tolist():
+                heard = tuple(j for j in ids if j != v and rng.random() < 0.7)
+                link = {"links": [{"src": j, "dst": v, "sent": 100, "delivered": int(rng.integers(30, 100))} for j in ids if j != v]} if k % 20 == v else {}
+                rec.telemetry(Telemetry(vehicle_id=v, t_s=0.1 * k + 0.01 * rng.random(), phase="flying", x_m=3.0 * v + rng.normal(),
+                                        y_m=0.1 * k + rng.normal(), vn_mps=0.5, ve_mps=0.1, heading_rad=0.2, speed_ref_mps=0.5,
+                                        heading_ref_rad=0.21, s_m=0.05 * k, heard=heard, link=link))
+            if k == 77:
+                rec.event(7.7, "lost", 3, "test")
+        rec.close()
+        assert rec.errors == 0, rec.error
+        return [(ch.topic, msg.log_time, msg.data) for ch, msg in iter_records(out / "fleet.mcap", Recording())], rec.bursts
+
+    per_period, ticks = record(tmp_path / "period", 0.1)
+    per_second, bursts = record(tmp_path / "second", 1.0)
+    assert bursts < ticks / 5 and len(per_period) > 1000
+    assert per_second == per_period

@@ -39,6 +39,7 @@ from . import schemas as sc
 MCAP_NAME = "fleet.mcap"
 FLUSH_WALL_S = 1.0  # the most a SIGKILL loses [wall s]
 CHUNK_BYTES = 512 * 1024
+FILE_BURST_S = 1.0  # emulated: without a live viewer the inbox is logged once a second (with one, every guidance period)
 SCENE_PERIOD_S = 1.0  # emulated: the fleet state, the links (3D and matrix), odometry (1 Hz; the marks move with /tf)
 TF_PERIOD_S = 0.2  # emulated: /tf, which moves the marks in the 3D panel (5 Hz)
 FIX_PERIOD_S = 0.5  # emulated: the fixes on the map (2 Hz: a boat at ≈ 1 m/s moves 0.5 m, a ground station draws 1-4 Hz)
@@ -153,6 +154,8 @@ class FleetRecorder:
     ``epoch + t`` with ``t`` on the fleet clock (emulated s), so Foxglove shows dates. ``t0_s``
     gives the mission start on the fleet clock once known (the JSON fields' ``t_s`` is mission
     time); ``None`` means the fleet clock is mission time already (simulate, export).
+    ``burst_s``: how often the supervisor's items are logged [emulated s] (default: every
+    guidance period with ``live``, FILE_BURST_S without); ``wall_clock``: the flushes' clock.
     """
 
     def __init__(
@@ -166,6 +169,7 @@ class FleetRecorder:
         live: str | None = None,
         file_name: str = MCAP_NAME,
         wall_clock: Callable[[], float] = time.monotonic,
+        burst_s: float | None = None,
     ) -> None:
         c0 = time.thread_time()
         self._process_cpu0 = time.process_time()  # the whole process (every thread), for the share the recording takes
@@ -222,7 +226,13 @@ class FleetRecorder:
         self._inbox: list[Any] = []  # the supervisor's items as they arrive, for the next tick
         self._feed_sample = 0.0  # [s] CPU of the latest timed feed (the first item of a tick)
         self._timer_s = min(_timer_pair() for _ in range(32))  # [s] what a timing pair alone reads (≈ 0.2-0.5 µs here)
-        self._max_pending = 4 * self.n
+        self._period_s = 1.0 / mission.guidance.rate_hz
+        # a live viewer wants each state within a guidance period; a file only wants it before
+        # the next flush: one burst a second is the same messages, warmer (docs/benchmarks.md)
+        if burst_s is None:
+            burst_s = self._period_s if self.server is not None else FILE_BURST_S
+        self._burst_s = max(self._period_s, burst_s)
+        self._max_pending = 4 * self.n * max(1, round(self._burst_s / self._period_s))
         self._heard_rows: dict[tuple[int, ...], tuple[bytes, str]] = {}  # a heard tuple → its row of the (n, n) matrix, its JSON
         self._ids_json = json.dumps(self.ids)
         self._share_json: str | None = None  # the delivery shares as JSON, until they change
@@ -232,11 +242,11 @@ class FleetRecorder:
         self.cpu_parts = {"feed": 0.0, "states": 0.0, "tf": 0.0, "fixes": 0.0, "fleet": 0.0, "flush": 0.0}
         self._ticks_cpu = 0.0
         self.items = 0  # telemetry items (or simulator samples) logged
+        self.bursts = 0  # the supervisor's feed logged in this many bursts
         self._latest: dict[int, Any] = {}
-        self._period_s = 1.0 / mission.guidance.rate_hz
         self._last_fresh = np.full((self.n, self.n), -np.inf)  # [receiver, sender] fleet clock of the last fresh use
         self._share = np.full((self.n, self.n), np.nan)  # [receiver, sender] delivered / sent
-        self._next_boats = -math.inf
+        self._next_boats = self._next_burst = -math.inf
         self._next_scene = self._next_path = self._next_tf = self._next_fix = -math.inf
         self._fixed: dict[int, float] = {}  # each boat's latest fix time
         self._wall = wall_clock  # [s] the flushes' clock (a bench replays a flight faster than it flew)
@@ -262,27 +272,30 @@ class FleetRecorder:
         supervisor's Zenoh callback). Never raises: a recording fault must not stop a mission
         (the first is kept in ``self.error``).
 
-        Per item this only appends to the inbox; the inbox is logged once per tick of fleet
-        time (a guidance period), when an item past the tick arrives, or sooner when many
-        items wait: one burst of work a tick, not one per item (on a loaded machine each burst
-        of Python starts with cold caches, bench/bench_record.py). The per-item part is timed
-        on the first item of each tick, less what a timing pair alone reads, and counted × the
-        tick's items; each tick times itself, once."""
+        Per item this only appends to the inbox; the inbox is logged in one burst when an
+        item past the burst's end arrives (or sooner when many items wait): every guidance
+        period with a live viewer, every FILE_BURST_S of fleet time without (on a loaded
+        machine each burst of Python starts with cold caches: docs/benchmarks.md). Inside a
+        burst the items are cut at each guidance period, as one tick a period would have
+        seen them: the same messages, in the same order. The per-item part is timed on the
+        first item of each burst, less what a timing pair alone reads, and counted × the
+        burst's items; each burst times itself, once."""
         inbox = self._inbox
         if inbox:
             inbox.append(t)
-            if t.t_s >= self._next_boats or len(inbox) >= self._max_pending:
+            if t.t_s >= self._next_burst or len(inbox) >= self._max_pending:
                 self.tick()
         else:
             c0 = time.thread_time()
             inbox.append(t)
-            due = t.t_s >= self._next_boats or len(inbox) >= self._max_pending
+            due = t.t_s >= self._next_burst or len(inbox) >= self._max_pending
             self._feed_sample = max(0.0, time.thread_time() - c0 - self._timer_s)
             if due:
                 self.tick()
 
     def tick(self) -> None:
-        """Log what the inbox holds (the states), then the fleet's channels that are due."""
+        """Log what the inbox holds: per guidance period its states, then the fleet's channels
+        that are due."""
         c0 = time.thread_time()
         with self._lock:
             inbox = self._inbox
@@ -290,17 +303,33 @@ class FleetRecorder:
             items = inbox[:k]
             del inbox[:k]  # (other threads may append meanwhile, at the end: both atomic under the GIL)
             self.cpu_parts["feed"] += k * self._feed_sample
+            self.bursts += 1
             try:
                 if not self.closed:
-                    newest = self._log_items(items)
+                    newest = self._replay(items)
                     if newest > -math.inf:
-                        self._next_boats = newest + self._period_s
-                        self._drain(newest)
+                        self._next_burst = newest + self._burst_s
             except Exception as exc:  # noqa: BLE001 - counted, reported at close
                 self._fault(exc)
             dt = time.thread_time() - c0
             self.cpu_s += dt
             self._ticks_cpu += dt
+
+    def _replay(self, items: list[Any]) -> float:
+        """The items in arrival order, cut after each item past the period (what a tick a
+        period logged): each cut's states, then the channels due. Returns the newest fleet time."""
+        newest, start, nxt = -math.inf, 0, self._next_boats
+        for k, it in enumerate(items):
+            if it.t_s >= nxt:
+                now = self._log_items(items[start:k + 1])
+                start = k + 1
+                if now > -math.inf:
+                    newest = max(newest, now)
+                    nxt = self._next_boats = now + self._period_s
+                    self._drain(now)
+        if start < len(items):  # the rest of the current period: its states now, its channels at its end
+            newest = max(newest, self._log_items(items[start:]))
+        return newest
 
     def _fault(self, exc: Exception) -> None:
         self.errors += 1
@@ -345,6 +374,8 @@ class FleetRecorder:
     def event(self, t_s: float | None, kind: str, boat: int | None = None, detail: str = "") -> None:
         """A mission event (go, faults, lost/rejoined, end, failures) as a foxglove.Log at
         mission time ``t_s`` (None: before the start)."""
+        if self._inbox:  # the states before it first (the file stays in time order)
+            self.tick()
         c0 = time.thread_time()
         with self._lock:
             if self.closed:
@@ -600,7 +631,7 @@ class FleetRecorder:
             self.cpu_s += time.thread_time() - c0 + parts["feed"]
             self._writer.write_metadata("recording", {"messages": str(self.messages), "cpu_s": f"{self.cpu_s:.4f}",
                                                       "process_cpu_s": f"{time.process_time() - self._process_cpu0:.4f}",
-                                                      "errors": str(self.errors), "first_error": self.error or "", "items": str(self.items),
+                                                      "errors": str(self.errors), "first_error": self.error or "", "items": str(self.items), "bursts": str(self.bursts),
                                                       "cpu_parts": json.dumps({k: round(v, 4) for k, v in self.cpu_parts.items()})})
             self._writer.close()
             if self.server is not None:
