@@ -36,7 +36,7 @@ from missionfile import load_mission  # noqa: E402
 EXP2 = REPO / "configs/paper/exp2_path_following.yaml"
 
 
-def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False) -> dict:
+def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False, burst_s: float | None = None) -> dict:
     mission = dataclasses.replace(load_mission(EXP2), count=n)
     path = path_for(mission)
     rate = mission.guidance.rate_hz
@@ -44,7 +44,8 @@ def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False) -> dict
     ids = list(range(1, n + 1))
     with tempfile.TemporaryDirectory() as d:
         clock = [0.0]  # the flushes' wall clock: the fleet time fed so far (a flight at 1×, one flush a second)
-        rec = FleetRecorder(Path(d), mission, path, epoch_wall_s=time.time(), t0_s=lambda: 0.0, wall_clock=lambda: clock[0])
+        rec = FleetRecorder(Path(d), mission, path, epoch_wall_s=time.time(), t0_s=lambda: 0.0, wall_clock=lambda: clock[0],
+                            burst_s=burst_s)
         items = []
         for k in range(int(seconds * rate)):
             t = k / rate
@@ -105,7 +106,7 @@ def mission_run(n: int = 16, duration_s: float = 60.0, speedup: float = 1.0) -> 
                 "load_before_after": [la0, loadavg()], "errors": r.get("errors"), "items": int(r.get("items", 0)),
                 "us_per_item": round(1e6 * cpu / max(1, int(r.get("items", 0))), 1),
                 "supervisor_us_per_item": round(1e6 * proc / max(1, int(r.get("items", 0))), 1),
-                "cpu_parts_s": json.loads(r.get("cpu_parts", "{}"))}
+                "bursts": int(r.get("bursts", 0)), "cpu_parts_s": json.loads(r.get("cpu_parts", "{}"))}
 
 
 def page(n: int = 64, duration_s: float = 120.0) -> dict:
@@ -150,9 +151,10 @@ def main() -> None:
     ap.add_argument("--page", action="store_true")
     ap.add_argument("--boats", type=int, default=16)
     ap.add_argument("--speedup", type=float, default=1.0)
+    ap.add_argument("--burst", type=float, default=None, help="--synthetic: log the feed every BURST s of fleet time (default: as without --live)")
     a = ap.parse_args()
     if a.synthetic or a.profile:
-        print("synthetic", json.dumps(synthetic(a.boats, profile=a.profile)))
+        print("synthetic", json.dumps(synthetic(a.boats, profile=a.profile, burst_s=a.burst)))
     if a.mission:
         print("mission", json.dumps(mission_run(a.boats, speedup=a.speedup)))
     if a.page:

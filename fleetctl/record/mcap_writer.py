@@ -7,12 +7,14 @@ and flushes at least every ``FLUSH_WALL_S`` of wall time, so a supervisor killed
 leaves a file readable up to its last chunk.
 
 Two ways in: the supervisor calls :meth:`FleetRecorder.telemetry` with every agent's
-telemetry item as it arrives (an append to the inbox; the inbox is logged in one burst a tick,
-when the first item past the tick arrives) and :meth:`event`; the simulator and ``fleetctl
-export`` call :meth:`FleetRecorder.boats` with a whole fleet sample at a time. Each boat's state
-is logged at the guidance rate; fixes and /tf at ``TF_PERIOD_S``, the fleet's own channels at
-``SCENE_PERIOD_S`` of fleet time. What it costs the supervisor is measured (``cpu_s``, its
-parts in ``cpu_parts``; bench/bench_record.py, docs/benchmarks.md).
+telemetry item as it arrives (an append to the inbox; the inbox is logged in one burst when the
+first item past the burst arrives: every guidance period with a live viewer, every
+``FILE_BURST_S`` without) and :meth:`event`; the simulator and ``fleetctl export`` call
+:meth:`FleetRecorder.boats` with a whole fleet sample at a time. Each boat's state is logged at
+the guidance rate; /tf at ``TF_PERIOD_S``, the fixes at ``FIX_PERIOD_S``, the fleet's own
+channels at ``SCENE_PERIOD_S`` of fleet time, each on its own grid. What it costs the
+supervisor is measured (``cpu_s``, its parts in ``cpu_parts``; bench/bench_record.py,
+docs/benchmarks.md).
 """
 
 from __future__ import annotations

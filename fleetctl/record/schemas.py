@@ -254,11 +254,6 @@ class PathScene:
         return SceneUpdate(entities=[SceneEntity(timestamp=ts, frame_id=f, id=i, frame_locked=lk, **prims) for f, i, lk, prims in self._parts])
 
 
-def path_scene(ts: Timestamp, path_xy: np.ndarray, ids: list[int], eta_m: float) -> SceneUpdate:
-    """:class:`PathScene` of one stamp."""
-    return PathScene(path_xy, ids, eta_m)(ts)
-
-
 LINK_BUCKETS = ((0.9, Color(r=0.15, g=0.7, b=0.2, a=0.8)), (0.5, Color(r=0.9, g=0.7, b=0.1, a=0.7)), (0.0, Color(r=0.85, g=0.1, b=0.1, a=0.6)))
 
 
@@ -287,10 +282,6 @@ def log(ts: Timestamp, kind: str, message: str) -> Log:
 
 def _finite(v: float) -> float | None:
     return v if math.isfinite(v) else None
-
-
-def _f0(v: float) -> float:
-    return v if math.isfinite(v) else 0.0
 
 
 def num(v: float, nd: int = 3) -> float | None:
