@@ -115,3 +115,20 @@ def test_vectorised_step_equals_single_boats() -> None:
     for _ in range(100):
         one = step(one, ref_u[1, 2], ref_psi[1, 2], OTTER, 0.02)
     assert float(one.x_m) == s.x_m[1, 2] and float(one.psi_rad) == s.psi_rad[1, 2]
+
+
+def test_wrap_angle_is_the_mod_formula_bit_for_bit():
+    """wrap_angle mods only the angles outside one turn (vehicle_sim/control.py): its results
+    must be exactly π − mod(π − a, 2π) everywhere, inside a turn, outside it, at ±π, NaN."""
+    rng = np.random.default_rng(5)
+    for scale in (0.5, 3.0, 40.0, 1e6):
+        a = rng.normal(size=5000) * scale
+        a[:6] = [math.pi, -math.pi, 0.0, 3 * math.pi, -3 * math.pi, math.nan]
+        want = np.pi - np.mod(np.pi - a, 2.0 * np.pi)
+        got = wrap_angle(a)
+        assert np.array_equal(got, want, equal_nan=True)
+        assert got is not a and np.all((got[~np.isnan(got)] > -math.pi) & (got[~np.isnan(got)] <= math.pi))
+    x = np.array([7.0, 1.0])
+    wrap_angle(x)
+    assert x.tolist() == [7.0, 1.0]  # the caller's array is never written
+    assert float(wrap_angle(7.0)) == float(np.pi - np.mod(np.pi - 7.0, 2.0 * np.pi)) and np.ndim(wrap_angle(7.0)) == 0

@@ -116,3 +116,15 @@ def test_bad_input_exits_2_naming_the_option(args, option):
     assert r.returncode == 2
     lines = r.stderr.strip().splitlines()
     assert len(lines) == 1 and lines[0].startswith(option), r.stderr
+
+
+def test_batch_keeps_the_heap_top_on_glibc():
+    """batch.simulate asks glibc to keep 64 MB at the heap's top (page faults between numpy
+    calls were 10 % of Table I, docs/benchmarks.md); where there is glibc the call must work."""
+    import platform
+
+    from fleetctl.sim.batch import keep_heap_top
+
+    if platform.libc_ver()[0] != "glibc":
+        pytest.skip("not glibc: nothing to tune")
+    assert keep_heap_top() is True

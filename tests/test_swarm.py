@@ -133,3 +133,28 @@ def test_rows_are_the_same_law_as_the_whole_fleet(range_m: float | None) -> None
         np.testing.assert_allclose(interaction_sum(x, p, adj, rows=np.array([k]))[..., 0, :], full[..., k, :], atol=1e-12)
     rows = np.array([2, 7])
     np.testing.assert_allclose(swarm_velocity(x, p, adj, rows), swarm_velocity(x, p, adj)[..., rows, :], atol=1e-12)
+
+
+@pytest.mark.parametrize("p", [PAPER, BARRIER, SwarmParams(), SwarmParams(law="paper", inner="barrier", range_m=12.0)], ids=["paper", "barrier", "lattice", "range"])
+@pytest.mark.parametrize("n", [2, 4, 8, 16])
+def test_batched_pair_sum_is_the_offsets_form_bit_for_bit(p: SwarmParams, n: int) -> None:
+    """interaction_sum runs batch-last ((n, n, B) per coordinate) for speed; it must give the
+    (..., n, n, 2) offsets form, exactly below 8 boats: Σ_j −y_ij gain(d_ij) over the
+    mask of neighbour_mask (eqs 9, 12), with masks and with an agent's rows."""
+    rng = np.random.default_rng(n)
+    x = rng.normal(size=(300, n, 2)) * 6.0
+    adj = rng.random((300, n, n)) < 0.7
+    y, d = pairwise(x)
+    want = -np.einsum("...ijk,...ij->...ik", y, np.where(neighbour_mask(d, p.range_m, adj), interaction_gain(d, p), 0.0))
+    def same(a: np.ndarray, b: np.ndarray) -> bool:
+        # bit for bit below 8 boats (Table I's 4); from 8 einsum sums j in blocks of 8: 1e-16
+        if n < 8:
+            return np.array_equal(a, b)
+        return bool(np.abs(a - b).max() <= 1e-15 * np.abs(b).max())
+
+    assert same(interaction_sum(x, p, adj), want)
+    rows = np.array([n - 1, 0] if n > 2 else [n - 1])  # (m = n would make a given mask ambiguous: neighbour_mask's rule)
+    assert same(interaction_sum(x, p, adj, rows), want[:, rows])
+    assert same(interaction_sum(x, p, adj[:, rows], rows), want[:, rows])  # the rows' mask given as (..., m, n)
+    one = np.stack([interaction_sum(x[b], p, adj[b]) for b in range(5)])  # a single fleet: rounding only
+    np.testing.assert_allclose(one, want[:5], rtol=1e-12, atol=1e-9)

@@ -76,14 +76,14 @@ class BatchResult:
 # with 64 MB kept (−10 % CPU, the same peak RSS; docs/benchmarks.md). Linux/glibc only.
 HEAP_TOP_PAD_BYTES = 64 << 20
 _M_TOP_PAD = -2  # from glibc's malloc.h
-_heap_pad_set = False
+_heap_pad_set: bool | None = None  # None: not asked yet in this process
 
 
 def keep_heap_top(pad_bytes: int = HEAP_TOP_PAD_BYTES) -> bool:
-    """Ask glibc's malloc to keep ``pad_bytes`` at the top of the heap (once per process; the
+    """Ask glibc's malloc to keep ``pad_bytes`` at the top of the heap, once per process (the
     process pool's forked workers inherit it). False where there is no glibc (musl, macOS)."""
     global _heap_pad_set
-    if not _heap_pad_set:
+    if _heap_pad_set is None:
         try:
             _heap_pad_set = bool(ctypes.CDLL(None).mallopt(_M_TOP_PAD, int(pad_bytes)))
         except (OSError, AttributeError):  # no mallopt in this libc
