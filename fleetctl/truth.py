@@ -29,6 +29,7 @@ import numpy as np
 import pymap3d
 
 from fleetctl.guidance.swarm import pairs_entered
+from fleetctl.sim.metrics import count_collisions
 from missionfile import Mission
 
 __all__ = ["tlog_fixes", "truth_track", "true_pair_figures"]
@@ -80,6 +81,13 @@ def truth_track(path: Path) -> tuple[float, np.ndarray] | None:
     return wall_start, np.frombuffer(body, "<f8").reshape(-1, 3)
 
 
+def _process_files(out: Path, vid: int, ext: str) -> list[Path]:
+    """Boat ``vid``'s files of one kind (``tlog`` or ``truth``), one an emulator process: its
+    first, then every restart's."""
+    files = [out / f"vehicle_{vid}.{ext}"] + sorted(out.glob(f"vehicle_{vid}.restart*.{ext}"))
+    return [f for f in files if f.exists()]
+
+
 def _merged(ts: list[np.ndarray], xy: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray] | None:
     """A boat's pieces (its first emulator, then each restart) as one track in time order."""
     if not ts:
@@ -90,12 +98,11 @@ def _merged(ts: list[np.ndarray], xy: list[np.ndarray]) -> tuple[np.ndarray, np.
 
 
 def _truth_tracks(out: Path, vid: int, epoch_wall_s: float, speedup: float) -> tuple[np.ndarray, np.ndarray] | None:
-    """(fleet-clock times, NED positions) of boat ``vid`` from its physics-rate ``.truth`` files
-    (one a process: the first and every restart), or None when it has none."""
-    files = [out / f"vehicle_{vid}.truth"] + sorted(out.glob(f"vehicle_{vid}.restart*.truth"))
+    """(fleet-clock times, NED positions) of boat ``vid`` from its physics-rate ``.truth`` files,
+    or None when it has none."""
     ts, xy = [], []
-    for f in files:
-        tr = truth_track(f) if f.exists() else None
+    for f in _process_files(out, vid, "truth"):
+        tr = truth_track(f)
         if tr is None or len(tr[1]) == 0:
             continue
         wall_start, rows = tr
@@ -106,16 +113,13 @@ def _truth_tracks(out: Path, vid: int, epoch_wall_s: float, speedup: float) -> t
 
 def _boat_track(out: Path, vid: int, mission: Mission, epoch_wall_s: float, speedup: float) -> tuple[np.ndarray, np.ndarray] | None:
     """(fleet-clock times ``(K,)``, NED positions ``(K, 2)``) of boat ``vid`` over its tlogs."""
-    files = [out / f"vehicle_{vid}.tlog"] + sorted(out.glob(f"vehicle_{vid}.restart*.tlog"))
+    h = mission.home
     ts, xy = [], []
-    for f in files:
-        if not f.exists():
-            continue
+    for f in _process_files(out, vid, "tlog"):
         fx = tlog_fixes(f, vid)
         if len(fx) == 0:
             continue
         wall_start = float(np.median(fx[:, 0] - fx[:, 1]))  # one per emulator process
-        h = mission.home
         north, east, _ = pymap3d.geodetic2ned(fx[:, 2], fx[:, 3], h.alt_m, h.lat, h.lon, h.alt_m)
         ts.append((wall_start - epoch_wall_s) * speedup + fx[:, 1])
         xy.append(np.stack([north, east], axis=1))
@@ -136,10 +140,9 @@ def true_pair_figures(out: Path, mission: Mission, t0_s: float, t_end_s: float) 
     # the physics-rate true tracks when every emulator wrote one (launched with --truth), else
     # the tlogs' fixes at the guidance rate
     tracks = [_truth_tracks(out, vid, epoch, speedup) for vid in range(1, n + 1)]
-    source = "truth tracks (every physics step)"
-    if any(tr is None for tr in tracks):
+    physics = all(tr is not None for tr in tracks)
+    if not physics:
         tracks = [_boat_track(out, vid, mission, epoch, speedup) for vid in range(1, n + 1)]
-        source = "tlog fixes"
     if n < 2 or any(tr is None for tr in tracks):
         return None
     periods = [float(np.median(np.diff(t))) for t, _ in tracks if len(t) > 1]  # type: ignore[misc]
@@ -148,7 +151,7 @@ def true_pair_figures(out: Path, mission: Mission, t0_s: float, t_end_s: float) 
     period = max(min(periods), 1e-3)
     # fixes: two grid points per fix, so the closest approach between fixes is sampled; truth:
     # the physics step itself (the emulators' steps are not aligned: each is interpolated)
-    step = period if source.startswith("truth") else period / 2
+    step = period if physics else period / 2
     grid = t0_s + np.arange(0.0, max(t_end_s, step) + 1e-9, step)
     pos = np.full((len(grid), n, 2), np.nan)
     for k, (t, p) in enumerate(tracks):  # type: ignore[misc]
@@ -158,7 +161,8 @@ def true_pair_figures(out: Path, mission: Mission, t0_s: float, t_end_s: float) 
         ok = (grid >= t[0]) & (grid <= t[-1]) & (t[idx] - t[idx - 1] <= _GAP_FIXES * period)
         for c in range(2):
             pos[:, k, c] = np.where(ok, np.interp(grid, t, p[:, c]), np.nan)
-    # pair distances in chunks of grid rows: (T, P) for 64 boats over a long mission would not fit
+    # pair distances in chunks of grid rows: (T, P) for 64 boats over a long mission would not
+    # fit; each chunk after the first counts its entries from the last row of the one before
     iu = np.triu_indices(n, 1)
     eta = mission.swarm.eta_m
     collisions, dmin, samples, prev = 0, np.inf, 0, None
@@ -167,19 +171,16 @@ def true_pair_figures(out: Path, mission: Mission, t0_s: float, t_end_s: float) 
         dp = np.hypot(y[..., 0], y[..., 1])
         dp = np.where(np.isfinite(dp), dp, np.inf)  # a pair with a boat not there is no pair
         if prev is None:
-            collisions += int((dp[0] <= 2 * eta).sum())  # inside at the start counts once (count_collisions)
+            collisions += count_collisions(dp, eta)  # inside at the start counts once
         else:
-            dp = np.concatenate([prev[None], dp])
-        collisions += int(pairs_entered(dp[:-1], dp[1:], eta).sum())
-        finite = np.isfinite(dp)
-        if finite.any():
-            dmin = min(dmin, float(dp[finite].min()))
-        samples += int(finite.any(axis=1).sum()) - (prev is not None and bool(np.isfinite(prev).any()))
+            collisions += int(pairs_entered(np.concatenate([prev[None], dp[:-1]]), dp, eta).sum())
+        dmin = min(dmin, float(dp.min()))
+        samples += int(np.isfinite(dp).any(axis=1).sum())
         prev = dp[-1]
     return {
         "collisions": collisions,
         "min_pair_distance_m": round(dmin, 6) if np.isfinite(dmin) else None,
-        "source": source,
+        "source": "truth tracks (every physics step)" if physics else "tlog fixes",
         "fix_rate_hz": round(1.0 / period, 3),
         "step_s": round(step, 4),
         "samples": samples,
