@@ -53,8 +53,7 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
     if np.ndim(c) == 0:
         return np.pi - (np.mod(c, _TWO_PI) if out_of_turn else c)
     if out_of_turn.any():
-        c = c.copy()  # never write into a caller's array (c is new unless a was not float)
-        c[out_of_turn] = np.mod(c[out_of_turn], _TWO_PI)
+        c[out_of_turn] = np.mod(c[out_of_turn], _TWO_PI)  # (c is a new array: the caller's is never written)
     return np.pi - c
 
 

@@ -160,16 +160,14 @@ def decide(
     counts = heard & np.asarray(view.guided, bool)
     s_est = np.minimum(view.s_m + view.s_dot_mps * np.maximum(view.age_s, 0.0), path.length_m)
     s = reconcile_target(own_s_m, np.where(counts, s_est, np.nan), counts)
-    # who hears whom in the view: everyone hears the boats present. The law reads only this
-    # boat's row of it (rows=OWN_ROW), which is ``present`` itself (it is present); the
-    # commanded centroid velocity needs everyone's swarm term, so the whole matrix
-    whole = guidance.centroid_velocity != "measured"
-
-    def hears(p: np.ndarray) -> np.ndarray:
-        return p[..., :, None] & p[..., None, :] if whole else p[..., None, :]
-
-    mask = None if present.all() else hears(present)
-    centre = None if mask is None else present
+    # who hears whom in the view (None: everyone, the law's default): every boat present hears
+    # every other. The law reads only this boat's row of it (rows=OWN_ROW), which is
+    # ``present`` itself; the commanded centroid velocity needs everyone's swarm term: all rows
+    mask = centre = None
+    if obstacles is not None or not present.all():
+        whole = guidance.centroid_velocity != "measured"
+        mask = present[..., :, None] & present[..., None, :] if whole else present[..., None, :]
+        centre = present
     if obstacles is not None:
         # eq. L3: the remembered boats stay in the centroid at their dead-reckoned positions,
         # so that losing a boat's messages does not jump the centroid (a burst) or split the
@@ -177,7 +175,6 @@ def decide(
         # take no part in the pair sum (the obstacle term gives their repulsion)
         pos = np.concatenate([pos[..., :1, :], np.where(obstacles.mask[..., None], obstacles.position_m, pos[..., 1:, :])], axis=-2)
         centre = present | np.concatenate([np.zeros(heard.shape[:-1] + (1,), bool), obstacles.mask], axis=-1)
-        mask = hears(present)
     cmd = command(
         pos, vel, s, path, swarm, guidance, mask=mask, present=centre, follow=follow,
         rows=OWN_ROW,  # the swarm term of this boat only: O(k), not the O(k²) of everyone's

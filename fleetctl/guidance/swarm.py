@@ -7,6 +7,7 @@ True when boat i hears boat j. Nothing here knows about sockets or clocks.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -158,15 +159,9 @@ def interaction_sum(
     dx = x[rows_, None, :] - x[None, :, :]  # (m, n, B)  y_ij = x_i − x_j, North
     dy = y[rows_, None, :] - y[None, :, :]  # East
     d = np.sqrt(dx * dx + dy * dy)
-    heard = (rows_[:, None] != np.arange(n)[None, :])[..., None]  # N_i: never oneself (§III)
-    if p.range_m is not None:
-        heard = heard & (d <= p.range_m)  # within the visibility range R
-    if mask is not None:
-        mask = np.asarray(mask, dtype=bool)
-        m = len(rows_)
-        given = rows is not None and mask.shape[-2] == m  # already the rows' (..., m, n), as neighbour_mask takes it
-        adj = np.broadcast_to(mask, batch + ((m if given else n), n)).reshape(runs, (m if given else n), n)
-        heard = heard & np.moveaxis(adj if given else adj[:, rows_, :], 0, -1)  # (m, n, B)
+    adj = None if mask is None else np.broadcast_to(mask, batch + np.shape(mask)[-2:]).reshape((runs,) + np.shape(mask)[-2:])
+    # N_i (§III) by its one definition, on (B, m, n) views of the batch-last arrays
+    heard = np.moveaxis(neighbour_mask(np.moveaxis(d, -1, 0), p.range_m, adj, rows), 0, -1)  # (m, n, B)
     gain = np.where(heard, interaction_gain(d, p), 0.0)
     sx, sy = (dx * gain).sum(axis=1), (dy * gain).sum(axis=1)  # (m, B), j summed in order
     return -np.stack([sx.T, sy.T], axis=-1).reshape(batch + (len(rows_), 2))  # g(y) = −y [ga − gr − gca]
@@ -272,10 +267,24 @@ def swarm_velocity(
 def pair_distances(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     """Distances of the pairs i < j, ``(..., n(n−1)/2)`` in ``np.triu_indices`` order, from the
     North and East coordinates ``(..., n)``. The cheap form of :func:`pairwise` for checks at
-    every physics step (a sixth of the work for n = 4: no offsets, no diagonal, no lower half)."""
-    i, j = np.triu_indices(x_m.shape[-1], 1)
-    dx, dy = x_m[..., i] - x_m[..., j], y_m[..., i] - y_m[..., j]
-    return np.sqrt(dx * dx + dy * dy)
+    every physics step (a sixth of the work for n = 4: no offsets, no diagonal, no lower half;
+    the pairs' indices cached per n, the arithmetic in place: half the time of a big batch)."""
+    i, j = _upper_pairs(x_m.shape[-1])
+    dx, dy = x_m[..., i], y_m[..., i]  # (fancy indexing: new arrays, safe to work in)
+    dx -= x_m[..., j]
+    dy -= y_m[..., j]
+    dx *= dx
+    dy *= dy
+    dx += dy
+    return np.sqrt(dx, out=dx)
+
+
+@functools.lru_cache(maxsize=64)
+def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+    """``np.triu_indices(n, 1)``, made once per fleet size (read-only: shared by every caller)."""
+    i, j = np.triu_indices(n, 1)
+    i.flags.writeable = j.flags.writeable = False
+    return i, j
 
 
 def pairs_entered(d_prev: np.ndarray, d_now: np.ndarray, eta_m: float) -> np.ndarray:

@@ -31,7 +31,7 @@ import numpy as np
 from fleetctl.guidance.combined import boat_sum, command
 from fleetctl.guidance.path_following import advance_target
 from fleetctl.guidance.paths import Path, path_for  # noqa: F401  (path_for lives with the paths; re-exported)
-from fleetctl.guidance.swarm import pairs_entered
+from fleetctl.guidance.swarm import pair_distances, pairs_entered
 from comms.degradation import BatchLinkModel, degrades, passes_all
 from missionfile import Mission
 from vehicle_sim.disturbance import boat_keys, draw_disturbance
@@ -162,21 +162,8 @@ def simulate(
     heading_ref = head0.copy()
     speed_noise = heading_noise = np.zeros((B, n))
     # pair distances (B, n(n−1)/2), checked at every physics step: a pair entering d ≤ 2η
-    # between two guidance ticks still counts (Table I). The pairs' indices once, not per step
-    iu, ju = np.triu_indices(n, 1)
-
-    def pair_d(st: BoatState) -> np.ndarray:
-        """swarm.pair_distances with the indices cached and in place (no temporaries: the same
-        bits, half the time at every physics step of a big batch)."""
-        dx, dy = st.x_m[..., iu], st.y_m[..., iu]
-        dx -= st.x_m[..., ju]
-        dy -= st.y_m[..., ju]
-        dx *= dx
-        dy *= dy
-        dx += dy
-        return np.sqrt(dx, out=dx)
-
-    d_prev = pair_d(state)
+    # between two guidance ticks still counts (Table I)
+    d_prev = pair_distances(state.x_m, state.y_m)
     collisions = np.zeros(B, dtype=np.int64)
     min_pairs = d_prev.copy()  # (B, P) each pair's closest approach (reduced over pairs at the end)
     done_s = np.full(B, np.nan)
@@ -271,7 +258,7 @@ def simulate(
                 state.x_m = state.x_m + kick[..., 0]  # Table I: positions perturbed by N(0, σd)
                 state.y_m = state.y_m + kick[..., 1]
         state = step(state, speed_ref, heading_ref, boat, dt, current, speed_noise, heading_noise)
-        d_now = pair_d(state)
+        d_now = pair_distances(state.x_m, state.y_m)
         if n > 1:  # nothing counts for a run once it is done
             np.add(collisions, pairs_entered(d_prev, d_now, mission.swarm.eta_m), out=collisions, where=active)
             np.minimum(min_pairs, d_now, out=min_pairs, where=active[:, None])
