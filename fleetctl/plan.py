@@ -15,7 +15,7 @@ import shlex
 from dataclasses import dataclass
 
 from comms.mavlink import boat_port
-from fleetctl.grouping import SEPARATOR
+from fleetctl.grouping import group_command
 from missionfile import Mission
 from missionfile.start import start_pose
 
@@ -86,20 +86,11 @@ def plan(mission: Mission, mission_arg: str, ground: str = "127.0.0.1", hosts: l
         if len(emus) == 1:
             cmds.append(("vehicle-sim", *emus[0]))
         elif emus:
-            cmds.append(("python", "-m", "vehicle_sim.multi", *_joined(emus)))
-        if len(agents) == 1:
-            cmds.append(("fleetctl", "agent", *agents[0]))
-        elif agents:
-            cmds.append(("fleetctl", "agent", *_joined(agents)))
+            cmds.append(tuple(group_command(emus, [], ["python", "-m", "vehicle_sim.multi"])))
+        if agents:  # one boat's arguments, or several joined by :::
+            cmds.append(tuple(group_command(agents, [], ["fleetctl", "agent"])))
         result.append(Host(name, boats, tuple(cmds), tuple(notes)))
     return result
-
-
-def _joined(groups: list[list[str]]) -> list[str]:
-    out: list[str] = []
-    for k, g in enumerate(groups):
-        out += ([SEPARATOR] if k else []) + g
-    return out
 
 
 def render(hosts: list[Host]) -> str:
