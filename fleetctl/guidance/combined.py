@@ -31,13 +31,14 @@ def to_setpoints(velocity_mps: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return np.hypot(velocity_mps[..., 0], velocity_mps[..., 1]), np.arctan2(velocity_mps[..., 1], velocity_mps[..., 0])
 
 
-def boat_sum(a: np.ndarray, w: np.ndarray) -> np.ndarray:
-    """Σ_i w_i a_i over the boats: ``a (..., n, 2)`` weighted by ``w (..., n)``, ``(..., 2)``.
+def boat_sum(a: np.ndarray, w: np.ndarray | None = None) -> np.ndarray:
+    """Σ_i w_i a_i over the boats: ``a (..., n, 2)`` weighted by ``w (..., n)`` (None: all 1),
+    ``(..., 2)``.
 
     The same products and the same order of the sum as ``(a * w[..., None]).sum(-2)``, whose
     loops run along the 2 coordinates; einsum's run along the boats: 4× faster for a batch of
     thousands of fleets (docs/benchmarks.md, Table I)."""
-    return np.einsum("...nk,...n->...k", a, w)
+    return np.einsum("...nk->...k", a) if w is None else np.einsum("...nk,...n->...k", a, w)
 
 
 MAX_CRAB_RAD = math.radians(30.0)  # a larger measured crab is a turn or a stop, not a current

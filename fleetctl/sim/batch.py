@@ -213,7 +213,7 @@ def simulate(
             else:
                 s_fleet = views.fleet_s()  # the supervisor's rule: the furthest target any boat holds
             active = np.isnan(done_s)
-            centroid = boat_sum(positions, np.ones((len(positions), n))) / n  # the fleet's true centroid
+            centroid = boat_sum(positions) / n  # the fleet's true centroid (positions.mean(axis=1), its bits)
             finished = active & (s_fleet >= path.length_m - 1e-9) & (
                 np.hypot(*(centroid - end_point).T) <= gd.end_tolerance_m
             )
