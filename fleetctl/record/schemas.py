@@ -118,8 +118,10 @@ def stamp(ns: int) -> Timestamp:
 
 
 def yaw_quaternion(psi_rad: float) -> Quaternion:
-    """A rotation by ψ about ned's z (down): heading from North towards East."""
-    return Quaternion(x=0.0, y=0.0, z=math.sin(psi_rad / 2), w=math.cos(psi_rad / 2))
+    """A rotation by ψ about ned's z (down): heading from North towards East (none where ψ is
+    not known)."""
+    h = 0.5 * psi_rad if math.isfinite(psi_rad) else 0.0
+    return Quaternion(x=0.0, y=0.0, z=math.sin(h), w=math.cos(h))
 
 
 # map (x East, y North, z up) ← ned: a half turn about (x + y)/√2 swaps x and y and flips z
@@ -141,9 +143,8 @@ class LocalGeodetic:
         gx, gy = (a.ravel() for a in np.meshgrid(g, g))
         la, lo, _ = pymap3d.ned2geodetic(gx, gy, np.zeros_like(gx), lat, lon, alt_m)
         basis = self._basis(gx, gy)
-        self._c_lat = np.linalg.lstsq(basis, la - lat, rcond=None)[0]
-        self._c_lon = np.linalg.lstsq(basis, lo - lon, rcond=None)[0]
-        self._c = np.stack([self._c_lat, self._c_lon], axis=1)  # (10, 2)
+        # (10, 2): the basis' coefficients of lat and lon, each fitted on its own
+        self._c = np.stack([np.linalg.lstsq(basis, d, rcond=None)[0] for d in (la - lat, lo - lon)], axis=1)
 
     @staticmethod
     def _basis(x: np.ndarray, y: np.ndarray) -> np.ndarray:
@@ -194,10 +195,9 @@ def location_fix(ts: Timestamp, vid: int, lat: float, lon: float, alt: float, he
 
 
 def odometry(ts: Timestamp, vid: int, x: float, y: float, heading_rad: float, vn: float, ve: float) -> Odometry:
-    h = 0.5 * heading_rad if math.isfinite(heading_rad) else 0.0  # (yaw_quaternion, inline)
     return Odometry(
         timestamp=ts, frame_id=NED, body_frame_id=boat_frame(vid),
-        pose=Pose(position=Vector3(x=x, y=y, z=0.0), orientation=Quaternion(x=0.0, y=0.0, z=math.sin(h), w=math.cos(h))),
+        pose=Pose(position=Vector3(x=x, y=y, z=0.0), orientation=yaw_quaternion(heading_rad)),
         linear_velocity=Vector3(x=vn if math.isfinite(vn) else 0.0, y=ve if math.isfinite(ve) else 0.0, z=0.0),
     )
 
@@ -211,7 +211,7 @@ def transforms(ts: Timestamp, boats: list, centroid: tuple[float, float], target
     sin, cos, isfinite = math.sin, math.cos, math.isfinite
     out = [FrameTransform(timestamp=ts, parent_frame_id=MAP, child_frame_id=NED, translation=_ORIGIN, rotation=MAP_FROM_NED)]
     for it in boats:
-        h = it.heading_rad * 0.5 if isfinite(it.heading_rad) else 0.0  # a yaw about ned's z (yaw_quaternion)
+        h = it.heading_rad * 0.5 if isfinite(it.heading_rad) else 0.0  # yaw_quaternion inline (n boats at 5 Hz)
         out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=boat_frame(it.vehicle_id),
                                   translation=Vector3(x=it.x_m, y=it.y_m, z=0.0), rotation=Quaternion(x=0.0, y=0.0, z=sin(h), w=cos(h))))
     out.append(FrameTransform(timestamp=ts, parent_frame_id=NED, child_frame_id=CENTROID,
