@@ -34,6 +34,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from fleetctl.fleet_protocol import PHASES
 from fleetctl.guidance.paths import Path
+from fleetctl.guidance.swarm import pair_distances
 from missionfile import Mission
 
 from . import schemas as sc
@@ -589,8 +590,7 @@ class FleetRecorder:
             lap = -either.astype(float)  # λ2 of the Laplacian Δ − A of the symmetrised graph (§III)
             lap.flat[::m + 1] = either.sum(axis=1)
             lam2 = float(np.linalg.eigvalsh(lap)[1])
-            d = pos[ij[0]] - pos[ij[1]]
-            dmin = math.sqrt(float((d * d).sum(axis=1).min()))
+            dmin = float(pair_distances(pos[:, 0], pos[:, 1]).min())
             heard_share = float(sub.sum()) / (m * (m - 1))
         # links as pairs of the view: a line per pair heard in either direction, as good as its worse direction
         if self._share_json is None:  # the share changes with the agents' link statistics, every few seconds
