@@ -150,12 +150,12 @@ def test_live_foxglove_client_sees_the_boats_at_the_guidance_rate_and_the_run_fo
     with (run / "telemetry.csv").open() as fh:
         rows = [r for r in csv.DictReader(fh) if r["vehicle"] in ("1", "2")]
     assert len(rows) > 300 and t0 < 0
+    # each fix is one of the boat's telemetry items as the supervisor got them (telemetry.jsonl:
+    # every item; telemetry.csv keeps one a 0.1 s grid point, so two items in one cell leave
+    # the earlier out of the csv though a fix may carry it)
+    items = [json.loads(ln) for ln in (run / "telemetry.jsonl").read_text().splitlines() if ln.strip()]
     for vid in (1, 2):
         f = np.array(fixes[vid])
-        # each fix is one of the boat's telemetry items as the supervisor got them (telemetry.jsonl:
-        # every item; telemetry.csv keeps one a 0.1 s grid point, so two items in one cell leave
-        # the earlier out of the csv though a fix may carry it)
-        items = [json.loads(ln) for ln in (run / "telemetry.jsonl").read_text().splitlines() if ln.strip()]
         xy = np.array([(it["x_m"], it["y_m"]) for it in items if it["vehicle_id"] == vid and it["x_m"] is not None], float)
         d = np.hypot(*(f[:, None, 1:] - xy[None, :, :]).transpose(2, 0, 1)).min(axis=1)
         assert len(f) > 40 and np.percentile(d, 95) < 0.002, (vid, np.percentile(d, [50, 95]))

@@ -20,8 +20,12 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from _support import CONFIGS, PYTHON, REPO, cli_env
+from fleetctl.fleet_protocol import Telemetry
 from fleetctl.record import schemas as sc
 from fleetctl.record.mcap_read import Recording, iter_records
+from fleetctl.record.mcap_writer import FleetRecorder
+from fleetctl.sim.batch import path_for
+from missionfile import load_mission
 
 EXP2 = CONFIGS / "paper/exp2_path_following.yaml"
 HOME = (44.4056, 8.9463, 0.0)  # exp2's home
@@ -238,11 +242,6 @@ def test_the_supervisors_feed_logs_every_item_once_a_tick_with_null_where_unknow
     """FleetRecorder.telemetry as the supervisor calls it (one call per item, from Zenoh's
     thread): every valid item becomes one state, in order, logged at the first item past each
     burst; before the start and before a boat's autopilot answers, the unknowns are null."""
-    from fleetctl.fleet_protocol import Telemetry
-    from fleetctl.record.mcap_writer import FleetRecorder
-    from fleetctl.sim.batch import path_for
-    from missionfile import load_mission
-
     m = load_mission(EXP2)
     start = {"t0": None}
     rec = FleetRecorder(tmp_path, m, path_for(m), epoch_wall_s=1.7e9, t0_s=lambda: start["t0"])
@@ -291,11 +290,6 @@ def test_a_burst_a_second_logs_the_same_messages_in_the_same_order_as_a_tick_a_p
     """Without a live viewer the supervisor's items are logged once a second, cut at each
     guidance period inside the burst: the file is the one a tick a period writes, message for
     message (items out of order across boats, jittered times, link statistics, an event)."""
-    from fleetctl.fleet_protocol import Telemetry
-    from fleetctl.record.mcap_writer import FleetRecorder
-    from fleetctl.sim.batch import path_for
-    from missionfile import load_mission
-
     m = load_mission(EXP2)
     ids = list(range(1, m.count + 1))
 
