@@ -30,7 +30,7 @@ from dataclasses import dataclass
 from pathlib import Path as FsPath
 from typing import Mapping, Protocol, Sequence
 
-from fleetctl.grouping import SEPARATOR, group_command  # noqa: F401  (the A ::: B grammar)
+from fleetctl.grouping import group_command  # the A ::: B grammar
 from fleetctl.security import RunKeys
 
 ANY_PORT = "udpin:127.0.0.1:0"  # an emulator's MAVLink endpoint before it is bound: the system picks the port
@@ -140,11 +140,10 @@ class ProcessPlan:
 
 def emulator_argv(f: FleetArgs, b: BoatEndpoints, start: tuple[float, float, float], keys: RunKeys) -> list[str]:
     """The ``vehicle_sim`` command of boat ``b`` at ``start`` = (North m, East m, heading deg)."""
-    _, host, port = b.mavlink.split(":")
     tag = "" if b.emulator_starts == 0 else f".restart{b.emulator_starts}"
     cmd = [
         f.python, "-m", "vehicle_sim", "--sysid", str(b.vid), "--mission", f.mission_source,
-        f"--start={start[0]:.3f},{start[1]:.3f},{start[2]:.2f}", "--mavlink", f"udpin:{host}:{port}",
+        f"--start={start[0]:.3f},{start[1]:.3f},{start[2]:.2f}", "--mavlink", b.mavlink,
         "--speedup", f"{f.speedup:g}", "--tlog", str(f.out / f"vehicle_{b.vid}{tag}.tlog"), "--truth",
         "--stats-file", str(f.out / f"vehicle_{b.vid}{tag}.stats.json"),
         "--die-with-parent",  # a launched emulator ends with its supervisor, its tlog flushed

@@ -27,7 +27,7 @@ import pymap3d
 
 from missionfile import ConfigError
 
-from .grouping import SEPARATOR, split_groups  # noqa: F401  (the A ::: B grammar)
+from .grouping import split_groups  # the A ::: B grammar
 from .__main__ import UsageError, build, parent_gone_check, parser, stats_extra, stop_on_signals
 from .endpoint import Endpoint, MavlinkVehicle, Tlog, write_json_atomic
 from .sim_loop import LoopStats, Plant, run
