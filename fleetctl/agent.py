@@ -129,7 +129,6 @@ class Agent:
         self.link: FleetLink | None = None
         self.fleet_key: bytes | None = None  # set by open(): the config's or the mission's key file
         self.protocol: ProtocolAuth | None = None  # set by open(): commands checked, acks sealed
-        self._command_rejects_logged = 0
         # where telemetry goes instead of its own key: a process of several boats sends theirs
         # together (fleetctl.agent_host.TelemetryGroup)
         self.report_sink: Callable[[Telemetry], None] | None = None
@@ -226,8 +225,7 @@ class Agent:
         c, why = self.protocol.open_command(self.cfg.boat, sample.payload.to_bytes(), self.clock.now_s())
         if c is not None:
             self._commands.put(c)
-        elif self._command_rejects_logged < 20:  # the first few in the log; all counted in the stats
-            self._command_rejects_logged += 1
+        elif sum(self.protocol.rejected.values()) <= 20:  # the first few in the log; all counted in the stats
             self.log.append(f"{self.clock.now_s():.2f} command refused: {why}")
 
     # ------------------------------------------------------------------ the loop
