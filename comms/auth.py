@@ -152,10 +152,6 @@ class MessageAuthenticator:
         self.domain = domain
         self.guard = ReplayGuard(window_s)
 
-    @property
-    def enabled(self) -> bool:
-        return self._key is not None
-
     def seal(self, vehicle_id: int, body: bytes) -> bytes:
         """``body`` as sent: with ``0x00`` and its tag appended when there is a key."""
         if self._key is None:

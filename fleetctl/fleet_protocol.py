@@ -139,10 +139,6 @@ class ProtocolAuth:
         self.rejected = dict.fromkeys(PROTOCOL_REJECT_REASONS, 0)
         self._lock = threading.Lock()  # Zenoh callbacks may run on several threads
 
-    @property
-    def enabled(self) -> bool:
-        return self.commands.enabled
-
     def seal_command(self, vehicle_id: int, c: Command) -> bytes:
         return self.commands.seal(vehicle_id, c.encode())
 
