@@ -23,7 +23,7 @@ from _support import CONFIGS, PYTHON, REPO, cli_env
 from fleetctl.fleet_protocol import Telemetry
 from fleetctl.record import schemas as sc
 from fleetctl.record.mcap_read import Recording, iter_records
-from fleetctl.record.mcap_writer import FleetRecorder
+from fleetctl.record.mcap_writer import FILE_BURST_S, FleetRecorder
 from fleetctl.sim.batch import path_for
 from missionfile import load_mission
 
@@ -270,9 +270,10 @@ def test_the_supervisors_feed_logs_every_item_once_a_tick_with_null_where_unknow
     for v, got in states.items():
         assert [lt for lt, _ in got] == [int(round(1.7e9 * 1e9)) + int(round(t * 1e9)) for t in sent[v]]  # each item once, in order
         docs = [d for _, d in got]
-        assert docs[0]["x_m"] is None and docs[0]["t_s"] is None and docs[0]["heading_ref_deg"] is None and docs[0]["phase"] == "armed"
-        # (no live viewer: the inbox is logged once a second, so an item of the last second before
-        # "go" may be logged once the start is known: its mission time then negative, not null)
+        # (no live viewer: the inbox is logged every FILE_BURST_S = 2 s, so an item of the last 2 s
+        # before "go" may be logged once the start is known: its mission time then negative, not null)
+        assert docs[0]["x_m"] is None and docs[0]["heading_ref_deg"] is None and docs[0]["phase"] == "armed"
+        assert docs[0]["t_s"] is None or -2.01 < docs[0]["t_s"] < -1.9
         assert docs[10]["x_m"] == pytest.approx(v) and (docs[10]["t_s"] is None or -1.01 < docs[10]["t_s"] < 0)
         assert docs[25]["t_s"] == pytest.approx(0.5 + 0.003 * v, abs=1e-3) and docs[25]["heading_ref_deg"] == pytest.approx(5.73, abs=0.01)
         assert docs[25]["speed_mps"] == pytest.approx(0.5) and docs[25]["heard"] == 1
@@ -286,8 +287,8 @@ def test_the_supervisors_feed_logs_every_item_once_a_tick_with_null_where_unknow
     assert {(round(pts[a].x), round(pts[b].x)) for a, b in pairs} == {(1, v) for v in range(2, m.count + 1)}  # x_m = the boat's id
 
 
-def test_a_burst_a_second_logs_the_same_messages_in_the_same_order_as_a_tick_a_period(tmp_path: Path) -> None:
-    """Without a live viewer the supervisor's items are logged once a second, cut at each
+def test_bursts_log_the_same_messages_in_the_same_order_as_a_tick_a_period(tmp_path: Path) -> None:
+    """Without a live viewer the supervisor's items are logged every FILE_BURST_S, cut at each
     guidance period inside the burst: the file is the one a tick a period writes, message for
     message (items out of order across boats, jittered times, link statistics, an event)."""
     m = load_mission(EXP2)
@@ -311,6 +312,81 @@ def test_a_burst_a_second_logs_the_same_messages_in_the_same_order_as_a_tick_a_p
         return [(ch.topic, msg.log_time, msg.data) for ch, msg in iter_records(out / "fleet.mcap", Recording())], rec.bursts
 
     per_period, ticks = record(tmp_path / "period", 0.1)
-    per_second, bursts = record(tmp_path / "second", 1.0)
-    assert bursts < ticks / 5 and len(per_period) > 1000
-    assert per_second == per_period
+    per_burst, bursts = record(tmp_path / "burst", FILE_BURST_S)
+    assert bursts < ticks / 10 and len(per_period) > 1000
+    assert per_burst == per_period
+
+
+def test_the_fleet_channels_follow_the_graph_as_it_changes(tmp_path: Path) -> None:
+    """λ2, the share of links heard and the links drawn are made again only when the graph (who
+    is in view, what each heard) or the delivery shares change: through a ring, the complete
+    graph, the ring again, two islands, a drop in delivery and a boat gone silent, every second's
+    /fleet/state and /fleet/links scene agree with that second's own heard lists."""
+    import dataclasses
+
+    from fleetctl.guidance.swarm import algebraic_connectivity
+
+    m = dataclasses.replace(load_mission(EXP2), count=6)
+    ids = list(range(1, 7))
+    ring = {v: (v % 6 + 1, (v - 2) % 6 + 1) for v in ids}
+    graphs = [ring, {v: tuple(j for j in ids if j != v) for v in ids}, ring,
+              {v: tuple(j for j in ((1, 2, 3) if v <= 3 else (4, 5, 6)) if j != v) for v in ids}]
+    rec = FleetRecorder(tmp_path, m, path_for(m), epoch_wall_s=1.7e9, t0_s=lambda: 0.0, wall_clock=lambda: 0.0)
+    for k in range(200):  # 20 s at 10 Hz: each graph for 3 s, then the complete graph at lower delivery, then boat 6 silent
+        t = 0.1 * k
+        g = graphs[k // 30] if k < 120 else graphs[1]
+        for v in ids:
+            if k >= 150 and v == 6:
+                continue
+            link = {}
+            if k == 135:  # boat 2's states reach the others at 60 %, the graph unchanged: its links amber from here
+                link = {"links": [{"src": 2, "dst": v, "sent": 100, "delivered": 60}]} if v != 2 else {}
+            rec.telemetry(Telemetry(vehicle_id=v, t_s=t, phase="flying", x_m=4.0 * v, y_m=0.1 * k, vn_mps=0.5, ve_mps=0.0,
+                                    heading_rad=0.0, speed_ref_mps=0.5, heading_ref_rad=0.0, s_m=0.05 * k,
+                                    heard=tuple(j for j in g[v] if not (k >= 150 and j == 6)), link=link))
+    rec.close()
+    assert rec.errors == 0, rec.error
+    _, fleet = read_json_topics_for(tmp_path / "fleet.mcap", sc.FLEET_STATE)
+    with open(tmp_path / "fleet.mcap", "rb") as fh:
+        scenes = {m_.log_time: msg for _, _, m_, msg in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=[sc.SCENE])}
+    assert len(fleet) >= 15
+    seen = set()
+    for ns, doc in fleet:
+        view = sorted(int(v) for v in doc["heard"])
+        pos = {v: k for k, v in enumerate(view)}
+        mask = np.zeros((len(view), len(view)), bool)
+        for v, heard in doc["heard"].items():
+            for j in heard:
+                if j in pos:
+                    mask[pos[int(v)], pos[j]] = True
+        assert doc["boats"] == len(view)
+        if len(view) < 2:  # (the first second: one boat heard of yet)
+            assert doc["lambda2"] is None
+            continue
+        assert doc["lambda2"] == pytest.approx(float(algebraic_connectivity(mask)), abs=1e-4)
+        assert doc["heard_share"] == pytest.approx(mask.sum() / (len(view) * (len(view) - 1)), abs=1e-3)
+        either = mask | mask.T
+        lines = [ln for ent in scenes[ns].entities for ln in ent.lines]
+        drawn = {}
+        for ln in lines:
+            xs = [round(p.x / 4.0) for p in ln.points]  # x_m = 4 × the boat's id
+            for a in range(0, len(ln.indices), 2):
+                pair = tuple(sorted((xs[ln.indices[a]], xs[ln.indices[a + 1]])))
+                drawn[pair] = (round(ln.color.r, 2), round(ln.color.g, 2))
+        want = {(view[a], view[b]) for a, b in zip(*np.nonzero(np.triu(either, 1)))}
+        assert set(drawn) == want
+        if abs(doc["t_s"] - 13.5) > 0.15:  # (at 13.5 s each receiver's statistics arrive one by one)
+            green, amber, red = (0.15, 0.7), (0.9, 0.7), (0.85, 0.1)
+            for (a, b), colour in drawn.items():  # each link as good as its worse direction, a direction not heard 0
+                both = mask[pos[a], pos[b]] and mask[pos[b], pos[a]]
+                assert colour == (red if not both else amber if 2 in (a, b) and doc["t_s"] > 13.5 else green), (doc["t_s"], a, b)
+        seen.add((len(view), round(doc["lambda2"], 2)))
+    # the ring (λ2 = 1 at 6 boats), the complete graph (6), the islands (0), the complete graph of 5 (5)
+    assert {(6, 1.0), (6, 6.0), (6, 0.0), (5, 5.0)} <= seen
+
+
+def read_json_topics_for(file: Path, topic: str) -> tuple[Recording, list[tuple[int, dict]]]:
+    from fleetctl.record.mcap_read import read_json_topics
+
+    rec, docs = read_json_topics(file, (topic,))
+    return rec, docs[topic]

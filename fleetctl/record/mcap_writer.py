@@ -42,7 +42,10 @@ from . import schemas as sc
 MCAP_NAME = "fleet.mcap"
 FLUSH_WALL_S = 1.0  # the most a SIGKILL loses [wall s]
 CHUNK_BYTES = 512 * 1024
-FILE_BURST_S = 1.0  # emulated: without a live viewer the inbox is logged once a second (with one, every guidance period)
+# emulated: without a live viewer the inbox is logged every 2 s (with one, every guidance period): each
+# burst starts with cold caches, 2 s against 1 s took the 16-boat mission 5.0 → 4.3 % (docs/benchmarks.md);
+# a supervisor killed with SIGKILL loses up to this much of the file (telemetry.jsonl: 1 s of wall time)
+FILE_BURST_S = 2.0
 SCENE_PERIOD_S = 1.0  # emulated: the fleet state, the links (3D and matrix), odometry (1 Hz; the marks move with /tf)
 TF_PERIOD_S = 0.2  # emulated: /tf, which moves the marks in the 3D panel (5 Hz)
 FIX_PERIOD_S = 0.5  # emulated: the fixes on the map (2 Hz: a boat at ≈ 1 m/s moves 0.5 m, a ground station draws 1-4 Hz)
@@ -62,7 +65,16 @@ _STATE_JSON_STR = ('{{"t_s":{},"vehicle":{},"phase":{},"x_m":{},"y_m":{},"speed_
                    '"heading_deg":{},"heading_ref_deg":{},"s_m":{},"heard":{}}}')
 _STATE_FORMATS = ("{:.3f}", "{:.3f}", "{:.3f}", "{:.4f}", "{:.4f}", "{:.2f}", "{:.2f}", "{:.3f}")  # t, x, y, u, u_ref, ψ, ψ_ref, s
 _LINKS_JSON = '{{"t_s":{},"ids":{},"silent_s":{},"delivery_share":{}}}'
+# the fleet's state (usvfleet.FleetState) as json.dumps wrote it, by one %-format (json's encoder
+# starts cold in a burst a second: 59 against ≈ 10 µs, docs/benchmarks.md)
+_FLEET_JSON = ('{"t_s": %s, "boats": %d, "centroid_x_m": %s, "centroid_y_m": %s, "target_s_m": %s, "target_x_m": %s, '
+               '"target_y_m": %s, "rho_m": %s, "nu_m": %s, "min_distance_m": %s, "lambda2": %s, "heard_share": %s, "heard": {%s}}')
 EVENT_METADATA = "event "  # + a sequence number: one metadata record per event
+
+
+def _json_num(v: float) -> str:
+    """A number as json.dumps writes it (the float's repr), null where NaN or inf."""
+    return repr(v) if math.isfinite(v) else "null"
 
 
 def _state_with_nulls(tm: float, vid: int, phase: str, vals: tuple[float, ...], heard: int) -> str:
@@ -110,11 +122,6 @@ def _centis_json(a: np.ndarray) -> str:
             v = float(a.flat[k])
             strs[k] = "%.2f" % v if math.isfinite(v) else "null"
     return "[[" + "],[".join([",".join(strs[i * n:(i + 1) * n]) for i in range(n)]) + "]]"
-
-
-def _timer_pair() -> float:
-    c0 = time.thread_time()
-    return time.thread_time() - c0
 
 
 def _next_on_grid(due_s: float, period_s: float, now_s: float) -> float:
@@ -200,7 +207,9 @@ class FleetRecorder:
         ctx = self.ctx
         self._fix = {v: LocationFixChannel(sc.BOAT_FIX.format(id=v), context=ctx) for v in self.ids}
         self._odo = {v: OdometryChannel(sc.BOAT_ODOMETRY.format(id=v), context=ctx) for v in self.ids}
-        self._state = {v: foxglove.Channel(sc.BOAT_STATE.format(id=v), schema=sc.BOAT_STATE_SCHEMA, context=ctx) for v in self.ids}
+        # the boats' states share one schema, encoded once (the SDK's dict form dumps it per channel)
+        state_schema = foxglove.Schema(name=sc.BOAT_STATE_SCHEMA["title"], encoding="jsonschema", data=json.dumps(sc.BOAT_STATE_SCHEMA).encode())
+        self._state = {v: foxglove.Channel(sc.BOAT_STATE.format(id=v), schema=state_schema, message_encoding="json", context=ctx) for v in self.ids}
         self._state_base = {v: ch.base for v, ch in self._state.items()}  # log(bytes, log_time): the SDK's call without its wrapper
         self._tf = FrameTransformsChannel(sc.TF, context=ctx)
         self._scene = SceneUpdateChannel(sc.SCENE, context=ctx)
@@ -228,7 +237,6 @@ class FleetRecorder:
         })
         self._inbox: list[Any] = []  # the supervisor's items as they arrive, for the next tick
         self._feed_sample = 0.0  # [s] CPU of the latest timed feed (the first item of a tick)
-        self._timer_s = min(_timer_pair() for _ in range(32))  # [s] what a timing pair alone reads (≈ 0.2-0.5 µs here)
         self._period_s = 1.0 / mission.guidance.rate_hz
         # a live viewer wants each state within a guidance period; a file only wants it before
         # the next flush: one burst a second is the same messages, warmer (docs/benchmarks.md)
@@ -240,6 +248,7 @@ class FleetRecorder:
         self._ids_json = json.dumps(self.ids)
         self._share_json: str | None = None  # the delivery shares as JSON, until they change
         self._share_known = np.ones((self.n, self.n))  # the shares, 1 where none known yet
+        self._graph: tuple | None = None  # (the graph's key, then _graph_of's results) of the latest fleet channels
         # of cpu_s [s]: the per-item feed (sampled); the states (the ticks less what they timed of the rest); /tf,
         # fixes, the fleet's channels (with the path), the flushes, each timed where it runs (a few times a second)
         self.cpu_parts = {"feed": 0.0, "states": 0.0, "tf": 0.0, "fixes": 0.0, "fleet": 0.0, "flush": 0.0}
@@ -281,7 +290,7 @@ class FleetRecorder:
         machine each burst of Python starts with cold caches: docs/benchmarks.md). Inside a
         burst the items are cut at each guidance period, as one tick a period would have
         seen them: the same messages, in the same order. The per-item part is timed on the
-        first item of each burst, less what a timing pair alone reads, and counted × the
+        first item of each burst, less an empty timing pair read beside it, and counted × the
         burst's items; each burst times itself, once."""
         inbox = self._inbox
         if inbox:
@@ -292,7 +301,10 @@ class FleetRecorder:
             c0 = time.thread_time()
             inbox.append(t)
             due = t.t_s >= self._next_burst or len(inbox) >= self._max_pending
-            self._feed_sample = max(0.0, time.thread_time() - c0 - self._timer_s)
+            c1 = time.thread_time()
+            # less an empty pair read at the same point (a cold clock read on a loaded machine costs
+            # several times the warm one, and × the burst's items that was most of the estimate)
+            self._feed_sample = max(0.0, 2 * c1 - c0 - time.thread_time())
             if due:
                 self.tick()
 
@@ -576,46 +588,60 @@ class FleetRecorder:
                 r = rows_of[it.heard] = (bytes(row), json.dumps(list(it.heard)))
             rows.append(r[0])
             heard_json.append(f'"{it.vehicle_id}":{r[1]}')
-        hv = np.frombuffer(b"".join(rows), np.bool_).reshape(m, n)  # [view's receiver, sender id - 1]
+        heard_rows = b"".join(rows)
+        hv = np.frombuffer(heard_rows, np.bool_).reshape(m, n)  # [view's receiver, sender id - 1]
         if m:
             lf = self._last_fresh  # sampled at this rate: silent_s is good to SCENE_PERIOD_S
             lf[idx] = np.where(hv, np.array([it.t_s for it in view])[:, None], lf[idx])
-        sub = hv[:, idx]
-        lam2 = dmin = heard_share = None
-        ij = self._triu.get(m)
-        if ij is None:
-            ij = self._triu[m] = np.triu_indices(m, 1)
-        either = sub | sub.T  # heard in either direction
-        if m > 1:
-            lap = -either.astype(float)  # λ2 of the Laplacian Δ − A of the symmetrised graph (§III)
-            lap.flat[::m + 1] = either.sum(axis=1)
-            lam2 = float(np.linalg.eigvalsh(lap)[1])
-            dmin = float(pair_distances(pos[:, 0], pos[:, 1]).min())
-            heard_share = float(sub.sum()) / (m * (m - 1))
-        # links as pairs of the view: a line per pair heard in either direction, as good as its worse direction
         if self._share_json is None:  # the share changes with the agents' link statistics, every few seconds
             self._share_json = _matrix_json(self._share, 3)
             self._share_known = np.where(np.isnan(self._share), 1.0, self._share)  # (heard before its first statistics: as delivered)
-        share = np.where(sub, self._share_known[idx][:, idx], 0.0)  # [receiver, sender], 0 where not heard
-        on = either[ij]
-        a, b = ij[0][on], ij[1][on]
+            self._graph = None
+        # what depends on the graph alone (λ2, the links and their quality) is made again only when
+        # the graph changes: who is in view and what each heard (on a steady fleet, once)
+        key = heard_rows, idx.tobytes()
+        if self._graph is None or self._graph[0] != key:
+            self._graph = (key, *self._graph_of(hv, idx))
+        lam2, heard_share, buckets = self._graph[1:]
+        dmin = float(pair_distances(pos[:, 0], pos[:, 1]).min()) if m > 1 else None
         ts = sc.stamp(ns)
-        self._scene.log(sc.links_scene(ts, pos, np.stack([a, b], axis=1), np.minimum(share[a, b], share[b, a]),
-                                       lifetime_s=2 * SCENE_PERIOD_S), log_time=ns)
-        r = lambda v, nd=3: None if v is None else round(v, nd)  # noqa: E731
-        doc = json.dumps({
-            "t_s": tm, "boats": m, "centroid_x_m": r(centroid and centroid[0]), "centroid_y_m": r(centroid and centroid[1]),
-            "target_s_m": r(s) if math.isfinite(s) else None, "target_x_m": r(target and target[0]), "target_y_m": r(target and target[1]),
-            "rho_m": r(rho), "nu_m": r(nu), "min_distance_m": r(dmin), "lambda2": r(lam2, 4), "heard_share": r(heard_share),
-        })
-        self._fleet.base.log(f'{doc[:-1]}, "heard": {{{", ".join(heard_json)}}}}}'.encode(), ns)
+        self._scene.log(sc.links_scene(ts, pos, buckets, lifetime_s=2 * SCENE_PERIOD_S), log_time=ns)
+        r = lambda v, nd=3: "null" if v is None else _json_num(round(v, nd))  # noqa: E731
+        cx, cy = (None, None) if centroid is None else centroid
+        gx, gy = (None, None) if target is None else target
+        tm_json = "null" if tm is None else _json_num(tm)
+        self._fleet.base.log((_FLEET_JSON % (
+            tm_json, m, r(cx), r(cy), r(s) if math.isfinite(s) else "null", r(gx), r(gy), r(rho), r(nu), r(dmin), r(lam2, 4),
+            r(heard_share), ", ".join(heard_json))).encode(), ns)
         silent = np.maximum(now_s - self._last_fresh, 0.0)  # (never heard: -inf, so inf, null in the JSON)
-        self._links.base.log(_LINKS_JSON.format(json.dumps(tm), self._ids_json, _centis_json(silent), self._share_json).encode(), ns)
+        self._links.base.log(_LINKS_JSON.format(tm_json, self._ids_json, _centis_json(silent), self._share_json).encode(), ns)
         epoch = self.epoch_ns
         for it in view:
             ins = epoch + int(round(it.t_s * 1e9))
             self._odo[it.vehicle_id].log(sc.odometry(sc.stamp(ins), it.vehicle_id, it.x_m, it.y_m, it.heading_rad, it.vn_mps, it.ve_mps), log_time=ins)
         self.messages += 3 + m
+
+    def _graph_of(self, hv: np.ndarray, idx: np.ndarray) -> tuple[float | None, float | None, list]:
+        """From who heard whom, ``hv (m, n)`` [view's receiver, sender id − 1], and the view's
+        ``idx (m,)`` (id − 1): λ2 of the symmetrised graph, the share of directed links heard, and
+        the links (pairs of the view heard in either direction) by the delivery share of their
+        worse direction (schemas.link_buckets)."""
+        m = len(idx)
+        sub = hv[:, idx]
+        ij = self._triu.get(m)
+        if ij is None:
+            ij = self._triu[m] = np.triu_indices(m, 1)
+        either = sub | sub.T  # heard in either direction
+        lam2 = heard_share = None
+        if m > 1:
+            lap = -either.astype(float)  # λ2 of the Laplacian Δ − A of the symmetrised graph (§III)
+            lap.flat[::m + 1] = either.sum(axis=1)
+            lam2 = float(np.linalg.eigvalsh(lap)[1])
+            heard_share = float(sub.sum()) / (m * (m - 1))
+        share = np.where(sub, self._share_known[idx][:, idx], 0.0)  # [receiver, sender], 0 where not heard
+        on = either[ij]
+        a, b = ij[0][on], ij[1][on]
+        return lam2, heard_share, sc.link_buckets(np.stack([a, b], axis=1), np.minimum(share[a, b], share[b, a]))
 
     def close(self) -> None:
         """Log what is pending, stop the live server, finish the file (idempotent)."""

@@ -257,22 +257,29 @@ class PathScene:
 LINK_BUCKETS = ((0.9, Color(r=0.15, g=0.7, b=0.2, a=0.8)), (0.5, Color(r=0.9, g=0.7, b=0.1, a=0.7)), (0.0, Color(r=0.85, g=0.1, b=0.1, a=0.6)))
 
 
-def links_scene(ts: Timestamp, positions: np.ndarray, pairs: np.ndarray, quality: np.ndarray, lifetime_s: float) -> SceneUpdate:
-    """The links heard: ``pairs (L, 2)`` indices into the boats' ``positions (m, 2)`` (ned),
-    ``quality (L,)`` the delivery share of the worse direction, drawn green (≥ 0.9), amber
-    (≥ 0.5) or red. Each boat's point once, the lines by index (LinePrimitive.indices): m points
-    instead of 2L (at 16 boats, 16 instead of up to 240)."""
-    lines = []
+def link_buckets(pairs: np.ndarray, quality: np.ndarray) -> list[tuple[Color, list[int]]]:
+    """The links heard, ``pairs (L, 2)`` indices into the boats' positions, by the delivery share
+    of their worse direction ``quality (L,)``: green (≥ 0.9), amber (≥ 0.5) or red; per colour
+    the pairs' indices flat (LinePrimitive.indices). Made once per graph (links_scene per call)."""
+    out = []
     placed = np.zeros(len(quality), bool)
-    pts = None
     for lo, col in LINK_BUCKETS:
         sel = ~placed & (quality >= lo)
         placed |= sel
         if sel.any():
-            if pts is None:
-                pts = [Point3(x=a, y=b, z=0.0) for a, b in positions.tolist()]
-            lines.append(LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=1.5, scale_invariant=True, points=pts,
-                                       indices=pairs[sel].ravel().tolist(), color=col))
+            out.append((col, pairs[sel].ravel().tolist()))
+    return out
+
+
+def links_scene(ts: Timestamp, positions: np.ndarray, buckets: list[tuple[Color, list[int]]], lifetime_s: float) -> SceneUpdate:
+    """The links heard (:func:`link_buckets`) between the boats' ``positions (m, 2)`` (ned): each
+    boat's point once, the lines by index (m points instead of 2L: at 16 boats, 16 instead of
+    up to 240)."""
+    lines = []
+    if buckets:
+        pts = [Point3(x=a, y=b, z=0.0) for a, b in positions.tolist()]
+        lines = [LinePrimitive(type=LinePrimitiveLineType.LineList, thickness=1.5, scale_invariant=True, points=pts,
+                               indices=ind, color=col) for col, ind in buckets]
     return SceneUpdate(entities=[SceneEntity(timestamp=ts, frame_id=NED, id="links", lifetime=Duration.from_secs(lifetime_s), lines=lines)])
 
 
