@@ -43,7 +43,7 @@ def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False, burst_s
     rng = np.random.default_rng(1)
     ids = list(range(1, n + 1))
     with tempfile.TemporaryDirectory() as d:
-        clock = [0.0]  # the flushes' wall clock: the fleet time fed so far (a flight at 1×, one flush a second)
+        clock = [0.0]  # the flushes' wall clock: the fleet time fed so far (a flight at 1×)
         rec = FleetRecorder(Path(d), mission, path, epoch_wall_s=time.time(), t0_s=lambda: 0.0, wall_clock=lambda: clock[0],
                             burst_s=burst_s)
         items = []
