@@ -9,6 +9,7 @@
    from navigation to the first frame drawn, and the file's size.
 
     .venv/bin/python bench/bench_record.py --synthetic --mission --page
+    .venv/bin/python bench/bench_record.py --mission --live     (the same mission serving --live)
 """
 
 from __future__ import annotations
@@ -81,7 +82,7 @@ def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False, burst_s
             "mcap_bytes": size}
 
 
-def mission_run(n: int = 16, duration_s: float = 60.0, speedup: float = 1.0) -> dict:
+def mission_run(n: int = 16, duration_s: float = 60.0, speedup: float = 1.0, live: bool = False) -> dict:
     from _fleetrun import fly, loadavg
     import yaml
 
@@ -95,12 +96,13 @@ def mission_run(n: int = 16, duration_s: float = 60.0, speedup: float = 1.0) -> 
         f.write_text(yaml.safe_dump(doc))
         out = Path(d) / "run"
         la0 = loadavg()
-        summary, sampler, wall = fly(f, out, "--speedup", f"{speedup:g}", "--boats-per-process", "1")
+        extra = ("--live", "127.0.0.1:0") if live else ()  # a live server (no viewer connected): a burst every guidance period
+        summary, sampler, wall = fly(f, out, "--speedup", f"{speedup:g}", "--boats-per-process", "1", *extra)
         rec = Recording()
         msgs = sum(1 for _ in iter_records(out / "fleet.mcap", rec))
         r = rec.metadata.get("recording", {})
         cpu, proc = float(r.get("cpu_s", "nan")), float(r.get("process_cpu_s", "nan"))
-        return {"boats": n, "speedup": speedup, "flight_s": summary.get("duration_s"), "messages": msgs, "recorder_cpu_s": cpu,
+        return {"boats": n, "speedup": speedup, "live": live, "flight_s": summary.get("duration_s"), "messages": msgs, "recorder_cpu_s": cpu,
                 "supervisor_cpu_s_recorder_span": proc, "share": round(cpu / proc, 4) if proc > 0 else None,
                 "supervisor_cpu_s_total": round(sampler.root_cpu_s, 2), "wall_s": round(wall, 1), "mcap_bytes": (out / "fleet.mcap").stat().st_size,
                 "load_before_after": [la0, loadavg()], "errors": r.get("errors"), "items": int(r.get("items", 0)),
@@ -149,6 +151,7 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--mission", action="store_true")
     ap.add_argument("--page", action="store_true")
+    ap.add_argument("--live", action="store_true", help="--mission with --live 127.0.0.1:0 (a server, no viewer)")
     ap.add_argument("--boats", type=int, default=16)
     ap.add_argument("--speedup", type=float, default=1.0)
     ap.add_argument("--burst", type=float, default=None, help="--synthetic: log the feed every BURST s of fleet time (default: as without --live)")
@@ -156,7 +159,7 @@ def main() -> None:
     if a.synthetic or a.profile:
         print("synthetic", json.dumps(synthetic(a.boats, profile=a.profile, burst_s=a.burst)))
     if a.mission:
-        print("mission", json.dumps(mission_run(a.boats, speedup=a.speedup)))
+        print("mission", json.dumps(mission_run(a.boats, speedup=a.speedup, live=a.live)))
     if a.page:
         print("page", json.dumps(page()))
 

@@ -159,3 +159,59 @@ def test_live_foxglove_client_sees_the_boats_at_the_guidance_rate_and_the_run_fo
         xy = np.array([(it["x_m"], it["y_m"]) for it in items if it["vehicle_id"] == vid and it["x_m"] is not None], float)
         d = np.hypot(*(f[:, None, 1:] - xy[None, :, :]).transpose(2, 0, 1)).min(axis=1)
         assert len(f) > 40 and np.percentile(d, 95) < 0.002, (vid, np.percentile(d, [50, 95]))
+
+
+def test_the_recorder_logs_every_guidance_period_only_while_a_viewer_watches(tmp_path: Path) -> None:
+    """With --live and nobody connected the recorder bursts as a file does (every FILE_BURST_S);
+    from a viewer's first subscription every guidance period, and the viewer receives each
+    boat's state as its period is logged; when it leaves, every FILE_BURST_S again."""
+    from fleetctl.fleet_protocol import Telemetry
+    from fleetctl.record.mcap_writer import FILE_BURST_S, FleetRecorder
+    from fleetctl.sim.batch import path_for
+    from missionfile import load_mission
+
+    m = load_mission(EXP2)
+    port = free_port()
+    rec = FleetRecorder(tmp_path, m, path_for(m), epoch_wall_s=1.7e9, t0_s=lambda: 0.0, live=f"127.0.0.1:{port}")
+
+    def feed(k0: int, k1: int) -> int:
+        b = rec.bursts
+        for k in range(k0, k1):
+            for v in range(1, m.count + 1):
+                rec.telemetry(Telemetry(vehicle_id=v, t_s=0.1 * k, phase="flying", x_m=float(v), y_m=0.1 * k, vn_mps=0.5, ve_mps=0.0,
+                                        heading_rad=0.0, speed_ref_mps=0.5, heading_ref_rad=0.0, s_m=0.05 * k, heard=(1,)))
+        return rec.bursts - b
+
+    async def viewer() -> tuple[int, int, int]:
+        alone = feed(0, 60)  # 6 s, nobody watching
+        async with websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None, open_timeout=5) as ws:
+            channels: dict[str, dict] = {}
+            end = time.time() + 10
+            while "/boat/1/state" not in channels and time.time() < end:
+                msg = await asyncio.wait_for(ws.recv(), timeout=5)
+                if isinstance(msg, str) and json.loads(msg)["op"] == "advertise":
+                    channels.update({c["topic"]: c for c in json.loads(msg)["channels"]})
+            await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": channels["/boat/1/state"]["id"]}]}))
+            while rec._viewers.open == 0 and time.time() < end:
+                await asyncio.sleep(0.02)
+            watched = feed(60, 120)  # 6 s watched
+            got = 0
+            while time.time() < end:
+                try:
+                    msg = await asyncio.wait_for(ws.recv(), timeout=1.0)
+                except asyncio.TimeoutError:
+                    break
+                got += isinstance(msg, bytes) and msg[0] == 0x01
+        while rec._viewers.open and time.time() < end + 5:
+            await asyncio.sleep(0.02)
+        return alone, watched, got
+
+    try:
+        alone, watched, got = asyncio.run(viewer())
+        left = feed(120, 180)  # 6 s after the viewer left
+    finally:
+        rec.close()
+    assert rec.errors == 0, rec.error
+    assert alone <= 6.0 / FILE_BURST_S + 1 and left <= 6.0 / FILE_BURST_S + 1, (alone, left)
+    assert watched >= 55, watched  # a burst each of the 60 guidance periods (the first may join two)
+    assert got >= 55, got  # boat 1's state of each period (60) reached the viewer

@@ -7,7 +7,11 @@ operator's explicit choice (docs/visualisation.md).
 
 from __future__ import annotations
 
+import threading
+from typing import Callable
+
 import foxglove
+from foxglove.websocket import ChannelView, Client, ServerListener
 
 DEFAULT_LIVE = "127.0.0.1:8765"
 
@@ -31,11 +35,32 @@ def parse_host_port(spec: str) -> tuple[str, int]:
     return host, port
 
 
-def start_live(spec: str, context: foxglove.Context, name: str = "usvfleet") -> foxglove.WebSocketServer:
+class Viewers(ServerListener):
+    """The live viewers' open subscriptions, counted from the server's callbacks (on its own
+    threads); ``on_first`` is called when the first opens."""
+
+    def __init__(self, on_first: Callable[[], None] = lambda: None) -> None:
+        self.open = 0
+        self._on_first = on_first
+        self._lock = threading.Lock()
+
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
+        with self._lock:
+            self.open += 1
+            first = self.open == 1
+        if first:
+            self._on_first()
+
+    def on_unsubscribe(self, client: Client, channel: ChannelView) -> None:
+        with self._lock:
+            self.open = max(0, self.open - 1)
+
+
+def start_live(spec: str, context: foxglove.Context, name: str = "usvfleet", viewers: Viewers | None = None) -> foxglove.WebSocketServer:
     """A Foxglove WebSocket server for every channel of ``context`` (port 0: any free port;
-    ``server.port()`` tells which)."""
+    ``server.port()`` tells which); ``viewers`` counts its subscriptions."""
     host, port = parse_host_port(spec)
-    return foxglove.start_server(name=name, host=host, port=port, context=context)
+    return foxglove.start_server(name=name, host=host, port=port, context=context, server_listener=viewers)
 
 
 def check_live(spec: str) -> tuple[str, int]:

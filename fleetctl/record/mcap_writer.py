@@ -8,8 +8,8 @@ leaves a file readable up to its last chunk.
 
 Two ways in: the supervisor calls :meth:`FleetRecorder.telemetry` with every agent's
 telemetry item as it arrives (an append to the inbox; the inbox is logged in one burst when the
-first item past the burst arrives: every guidance period with a live viewer, every
-``FILE_BURST_S`` without) and :meth:`event`; the simulator and ``fleetctl export`` call
+first item past the burst arrives: every guidance period while a live viewer watches, every
+``FILE_BURST_S`` otherwise) and :meth:`event`; the simulator and ``fleetctl export`` call
 :meth:`FleetRecorder.boats` with a whole fleet sample at a time. Each boat's state is logged at
 the guidance rate; /tf at ``TF_PERIOD_S``, the fixes at ``FIX_PERIOD_S``, the fleet's own
 channels at ``SCENE_PERIOD_S`` of fleet time, each on its own grid. What it costs the
@@ -66,7 +66,7 @@ _STATE_JSON_STR = ('{{"t_s":{},"vehicle":{},"phase":{},"x_m":{},"y_m":{},"speed_
 _STATE_FORMATS = ("{:.3f}", "{:.3f}", "{:.3f}", "{:.4f}", "{:.4f}", "{:.2f}", "{:.2f}", "{:.3f}")  # t, x, y, u, u_ref, ψ, ψ_ref, s
 _LINKS_JSON = '{{"t_s":{},"ids":{},"silent_s":{},"delivery_share":{}}}'
 # the fleet's state (usvfleet.FleetState) as json.dumps wrote it, by one %-format (json's encoder
-# starts cold in a burst a second: 59 against ≈ 10 µs, docs/benchmarks.md)
+# starts cold in each burst: 59 against ≈ 10 µs, docs/benchmarks.md)
 _FLEET_JSON = ('{"t_s": %s, "boats": %d, "centroid_x_m": %s, "centroid_y_m": %s, "target_s_m": %s, "target_x_m": %s, '
                '"target_y_m": %s, "rho_m": %s, "nu_m": %s, "min_distance_m": %s, "lambda2": %s, "heard_share": %s, "heard": {%s}}')
 EVENT_METADATA = "event "  # + a sequence number: one metadata record per event
@@ -165,7 +165,8 @@ class FleetRecorder:
     gives the mission start on the fleet clock once known (the JSON fields' ``t_s`` is mission
     time); ``None`` means the fleet clock is mission time already (simulate, export).
     ``burst_s``: how often the supervisor's items are logged [emulated s] (default: every
-    guidance period with ``live``, FILE_BURST_S without); ``wall_clock``: the flushes' clock.
+    guidance period while a live viewer has a subscription open, FILE_BURST_S otherwise);
+    ``wall_clock``: the flushes' clock.
     """
 
     def __init__(
@@ -195,12 +196,13 @@ class FleetRecorder:
         # (its cost in self.cpu_s); 0.55x zstd's CPU for a 1.3x larger file (bench/bench_record.py)
         opts = MCAPWriteOptions(compression=MCAPCompression.Lz4, chunk_size=CHUNK_BYTES)
         self._writer = foxglove.open_mcap(self.file, allow_overwrite=True, context=self.ctx, writer_options=opts)
-        self.server = None
+        self.server = self._viewers = None
         if live is not None:
-            from .live import start_live
+            from .live import Viewers, start_live
 
+            self._viewers = Viewers(on_first=self._viewer_joined)
             try:
-                self.server = start_live(live, self.ctx, name=f"usvfleet {mission.name}")
+                self.server = start_live(live, self.ctx, name=f"usvfleet {mission.name}", viewers=self._viewers)
             except (RuntimeError, ValueError) as exc:
                 self._writer.close()
                 raise ValueError(f"--live {live}: {exc}") from None
@@ -239,11 +241,10 @@ class FleetRecorder:
         self._feed_sample = 0.0  # [s] CPU of the latest timed feed (the first item of a tick)
         self._period_s = 1.0 / mission.guidance.rate_hz
         # a live viewer wants each state within a guidance period; a file only wants it before
-        # the next flush: one burst a second is the same messages, warmer (docs/benchmarks.md)
-        if burst_s is None:
-            burst_s = self._period_s if self.server is not None else FILE_BURST_S
-        self._burst_s = max(self._period_s, burst_s)
-        self._max_pending = 4 * self.n * max(1, round(self._burst_s / self._period_s))
+        # the next flush: a burst every FILE_BURST_S is the same messages, warmer (docs/benchmarks.md).
+        # With --live: every guidance period while a viewer has a subscription open, else as a file.
+        self._burst_s = None if burst_s is None else max(self._period_s, burst_s)
+        self._max_pending = 4 * self.n * max(1, round(max(self._burst_s or 0.0, FILE_BURST_S) / self._period_s))
         self._heard_rows: dict[tuple[int, ...], tuple[bytes, str]] = {}  # a heard tuple → its row of the (n, n) matrix, its JSON
         self._ids_json = json.dumps(self.ids)
         self._share_json: str | None = None  # the delivery shares as JSON, until they change
@@ -286,7 +287,7 @@ class FleetRecorder:
 
         Per item this only appends to the inbox; the inbox is logged in one burst when an
         item past the burst's end arrives (or sooner when many items wait): every guidance
-        period with a live viewer, every FILE_BURST_S of fleet time without (on a loaded
+        period while a live viewer watches, every FILE_BURST_S of fleet time otherwise (on a loaded
         machine each burst of Python starts with cold caches: docs/benchmarks.md). Inside a
         burst the items are cut at each guidance period, as one tick a period would have
         seen them: the same messages, in the same order. The per-item part is timed on the
@@ -323,12 +324,23 @@ class FleetRecorder:
                 if not self.closed:
                     newest = self._replay(items)
                     if newest > -math.inf:
-                        self._next_burst = newest + self._burst_s
+                        self._next_burst = newest + self._burst_now()
             except Exception as exc:  # noqa: BLE001 - counted, reported at close
                 self._fault(exc)
             dt = time.thread_time() - c0
             self.cpu_s += dt
             self._ticks_cpu += dt
+
+    def _burst_now(self) -> float:
+        """The fleet time to the next burst [s]: as asked, else a guidance period while a live
+        viewer watches, FILE_BURST_S while none does."""
+        if self._burst_s is not None:
+            return self._burst_s
+        return self._period_s if self._viewers is not None and self._viewers.open else FILE_BURST_S
+
+    def _viewer_joined(self) -> None:
+        """(The live server's thread) the first viewer subscribed: the next item starts a burst."""
+        self._next_burst = -math.inf
 
     def _replay(self, items: list[Any]) -> float:
         """The items in arrival order, cut after each item past the period (what a tick a
