@@ -9,17 +9,20 @@
    from navigation to the first frame drawn, and the file's size.
 
     .venv/bin/python bench/bench_record.py --synthetic --mission --page
-    .venv/bin/python bench/bench_record.py --mission --live     (the same mission serving --live)
+    .venv/bin/python bench/bench_record.py --mission --live     (the same mission serving --live, nobody watching)
+    .venv/bin/python bench/bench_record.py --mission --viewer   (... and a viewer subscribed to every channel)
 """
 
 from __future__ import annotations
 
 import argparse
+import asyncio
 import dataclasses
 import json
 import math
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -82,7 +85,48 @@ def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False, burst_s
             "mcap_bytes": size}
 
 
-def mission_run(n: int = 16, duration_s: float = 60.0, speedup: float = 1.0, live: bool = False) -> dict:
+class Viewer(threading.Thread):
+    """A Foxglove WebSocket client (the v1 wire format) subscribed to every channel the server
+    advertises, reading everything until the server goes: what an operator's Foxglove does."""
+
+    def __init__(self, port: int, deadline_s: float) -> None:
+        super().__init__(daemon=True)
+        self.port, self.deadline = port, time.time() + deadline_s
+        self.messages = 0
+        self.subscribed = 0
+
+    def run(self) -> None:
+        asyncio.run(self._watch())
+
+    async def _watch(self) -> None:
+        import websockets
+
+        while time.time() < self.deadline:
+            try:
+                ws = await websockets.connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.websocket.v1", "foxglove.sdk.v1"],
+                                              max_size=None, open_timeout=2)
+                break
+            except (OSError, asyncio.TimeoutError, websockets.InvalidHandshake):
+                await asyncio.sleep(0.2)
+        else:
+            return
+        try:
+            async with ws:
+                while time.time() < self.deadline:
+                    msg = await asyncio.wait_for(ws.recv(), timeout=max(0.1, self.deadline - time.time()))
+                    if isinstance(msg, str):
+                        doc = json.loads(msg)
+                        if doc.get("op") == "advertise":
+                            subs = [{"id": c["id"], "channelId": c["id"]} for c in doc["channels"]]
+                            self.subscribed += len(subs)
+                            await ws.send(json.dumps({"op": "subscribe", "subscriptions": subs}))
+                    else:
+                        self.messages += 1
+        except Exception:  # noqa: BLE001 - the server went away with the mission
+            return
+
+
+def mission_run(n: int = 16, duration_s: float = 60.0, speedup: float = 1.0, live: bool = False, viewer: bool = False) -> dict:
     from _fleetrun import fly, loadavg
     import yaml
 
@@ -96,13 +140,27 @@ def mission_run(n: int = 16, duration_s: float = 60.0, speedup: float = 1.0, liv
         f.write_text(yaml.safe_dump(doc))
         out = Path(d) / "run"
         la0 = loadavg()
-        extra = ("--live", "127.0.0.1:0") if live else ()  # a live server (no viewer connected): a burst every guidance period
+        extra: tuple[str, ...] = ()
+        watcher = None
+        if live or viewer:  # a live server; with ``viewer`` a client subscribed to every channel all along
+            import socket
+
+            with socket.socket() as s:
+                s.bind(("127.0.0.1", 0))
+                port = s.getsockname()[1]
+            extra = ("--live", f"127.0.0.1:{port}")
+            if viewer:
+                watcher = Viewer(port, deadline_s=duration_s / speedup + 120)
+                watcher.start()
         summary, sampler, wall = fly(f, out, "--speedup", f"{speedup:g}", "--boats-per-process", "1", *extra)
+        if watcher is not None:
+            watcher.join(timeout=5)
         rec = Recording()
         msgs = sum(1 for _ in iter_records(out / "fleet.mcap", rec))
         r = rec.metadata.get("recording", {})
         cpu, proc = float(r.get("cpu_s", "nan")), float(r.get("process_cpu_s", "nan"))
-        return {"boats": n, "speedup": speedup, "live": live, "flight_s": summary.get("duration_s"), "messages": msgs, "recorder_cpu_s": cpu,
+        seen = {} if watcher is None else {"viewer_messages": watcher.messages, "viewer_subscriptions": watcher.subscribed}
+        return {"boats": n, "speedup": speedup, "live": live or viewer, **seen, "flight_s": summary.get("duration_s"), "messages": msgs, "recorder_cpu_s": cpu,
                 "supervisor_cpu_s_recorder_span": proc, "share": round(cpu / proc, 4) if proc > 0 else None,
                 "supervisor_cpu_s_total": round(sampler.root_cpu_s, 2), "wall_s": round(wall, 1), "mcap_bytes": (out / "fleet.mcap").stat().st_size,
                 "load_before_after": [la0, loadavg()], "errors": r.get("errors"), "items": int(r.get("items", 0)),
@@ -151,7 +209,8 @@ def main() -> None:
     ap.add_argument("--profile", action="store_true")
     ap.add_argument("--mission", action="store_true")
     ap.add_argument("--page", action="store_true")
-    ap.add_argument("--live", action="store_true", help="--mission with --live 127.0.0.1:0 (a server, no viewer)")
+    ap.add_argument("--live", action="store_true", help="--mission with --live (a server, no viewer)")
+    ap.add_argument("--viewer", action="store_true", help="--mission with --live and a viewer subscribed to every channel")
     ap.add_argument("--boats", type=int, default=16)
     ap.add_argument("--speedup", type=float, default=1.0)
     ap.add_argument("--burst", type=float, default=None, help="--synthetic: log the feed every BURST s of fleet time (default: as without --live)")
@@ -159,7 +218,7 @@ def main() -> None:
     if a.synthetic or a.profile:
         print("synthetic", json.dumps(synthetic(a.boats, profile=a.profile, burst_s=a.burst)))
     if a.mission:
-        print("mission", json.dumps(mission_run(a.boats, speedup=a.speedup, live=a.live)))
+        print("mission", json.dumps(mission_run(a.boats, speedup=a.speedup, live=a.live, viewer=a.viewer)))
     if a.page:
         print("page", json.dumps(page()))
 
