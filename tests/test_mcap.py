@@ -4,6 +4,7 @@ against telemetry.csv, time order, `fleetctl export`, and a writer killed with S
 from __future__ import annotations
 
 import csv
+import dataclasses
 import json
 import shutil
 import signal
@@ -21,8 +22,9 @@ from mcap_protobuf.decoder import DecoderFactory
 
 from _support import CONFIGS, PYTHON, REPO, cli_env
 from fleetctl.fleet_protocol import Telemetry
+from fleetctl.guidance.swarm import algebraic_connectivity
 from fleetctl.record import schemas as sc
-from fleetctl.record.mcap_read import Recording, iter_records
+from fleetctl.record.mcap_read import Recording, iter_records, read_json_topics
 from fleetctl.record.mcap_writer import FILE_BURST_S, FleetRecorder
 from fleetctl.sim.batch import path_for
 from missionfile import load_mission
@@ -322,10 +324,6 @@ def test_the_fleet_channels_follow_the_graph_as_it_changes(tmp_path: Path) -> No
     is in view, what each heard) or the delivery shares change: through a ring, the complete
     graph, the ring again, two islands, a drop in delivery and a boat gone silent, every second's
     /fleet/state and /fleet/links scene agree with that second's own heard lists."""
-    import dataclasses
-
-    from fleetctl.guidance.swarm import algebraic_connectivity
-
     m = dataclasses.replace(load_mission(EXP2), count=6)
     ids = list(range(1, 7))
     ring = {v: (v % 6 + 1, (v - 2) % 6 + 1) for v in ids}
@@ -346,7 +344,7 @@ def test_the_fleet_channels_follow_the_graph_as_it_changes(tmp_path: Path) -> No
                                     heard=tuple(j for j in g[v] if not (k >= 150 and j == 6)), link=link))
     rec.close()
     assert rec.errors == 0, rec.error
-    _, fleet = read_json_topics_for(tmp_path / "fleet.mcap", sc.FLEET_STATE)
+    fleet = read_json_topics(tmp_path / "fleet.mcap", (sc.FLEET_STATE,))[1][sc.FLEET_STATE]
     with open(tmp_path / "fleet.mcap", "rb") as fh:
         scenes = {m_.log_time: msg for _, _, m_, msg in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=[sc.SCENE])}
     assert len(fleet) >= 15
@@ -383,10 +381,3 @@ def test_the_fleet_channels_follow_the_graph_as_it_changes(tmp_path: Path) -> No
         seen.add((len(view), round(doc["lambda2"], 2)))
     # the ring (λ2 = 1 at 6 boats), the complete graph (6), the islands (0), the complete graph of 5 (5)
     assert {(6, 1.0), (6, 6.0), (6, 0.0), (5, 5.0)} <= seen
-
-
-def read_json_topics_for(file: Path, topic: str) -> tuple[Recording, list[tuple[int, dict]]]:
-    from fleetctl.record.mcap_read import read_json_topics
-
-    rec, docs = read_json_topics(file, (topic,))
-    return rec, docs[topic]

@@ -269,7 +269,7 @@ def pair_distances(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
     North and East coordinates ``(..., n)``. The cheap form of :func:`pairwise` for checks at
     every physics step (a sixth of the work for n = 4: no offsets, no diagonal, no lower half;
     the pairs' indices cached per n, the arithmetic in place: half the time of a big batch)."""
-    i, j = _upper_pairs(x_m.shape[-1])
+    i, j = upper_pairs(x_m.shape[-1])
     dx, dy = x_m[..., i], y_m[..., i]  # (fancy indexing: new arrays, safe to work in)
     dx -= x_m[..., j]
     dy -= y_m[..., j]
@@ -280,7 +280,7 @@ def pair_distances(x_m: np.ndarray, y_m: np.ndarray) -> np.ndarray:
 
 
 @functools.lru_cache(maxsize=64)
-def _upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
+def upper_pairs(n: int) -> tuple[np.ndarray, np.ndarray]:
     """``np.triu_indices(n, 1)``, made once per fleet size (read-only: shared by every caller)."""
     i, j = np.triu_indices(n, 1)
     i.flags.writeable = j.flags.writeable = False

@@ -34,7 +34,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions
 
 from fleetctl.fleet_protocol import PHASES
 from fleetctl.guidance.paths import Path
-from fleetctl.guidance.swarm import pair_distances
+from fleetctl.guidance.swarm import algebraic_connectivity, pair_distances, upper_pairs
 from missionfile import Mission
 
 from . import schemas as sc
@@ -72,9 +72,12 @@ _FLEET_JSON = ('{"t_s": %s, "boats": %d, "centroid_x_m": %s, "centroid_y_m": %s,
 EVENT_METADATA = "event "  # + a sequence number: one metadata record per event
 
 
-def _json_num(v: float) -> str:
-    """A number as json.dumps writes it (the float's repr), null where NaN or inf."""
-    return repr(v) if math.isfinite(v) else "null"
+def _json_num(v: float | None, nd: int | None = None) -> str:
+    """A number as json.dumps writes it (the float's repr; rounded to ``nd`` decimals when
+    given), null where None, NaN or inf."""
+    if v is None or not math.isfinite(v):
+        return "null"
+    return repr(v if nd is None else round(v, nd))
 
 
 def _state_with_nulls(tm: float, vid: int, phase: str, vals: tuple[float, ...], heard: int) -> str:
@@ -226,7 +229,6 @@ class FleetRecorder:
         tab = path.position(np.linspace(0.0, path.length_m, self._tab_k))
         self._tab_x, self._tab_y = tab[:, 0].tolist(), tab[:, 1].tolist()
         self._tab_psi = np.unwrap(path.tangent_angle(np.linspace(0.0, path.length_m, self._tab_k))).tolist()
-        self._triu: dict[int, tuple[np.ndarray, np.ndarray]] = {}  # the pairs i < j of m boats
         home = mission.home
         self._home = (home.lat, home.lon, home.alt_m)
         self._geo = sc.LocalGeodetic(*self._home)
@@ -249,7 +251,8 @@ class FleetRecorder:
         self._ids_json = json.dumps(self.ids)
         self._share_json: str | None = None  # the delivery shares as JSON, until they change
         self._share_known = np.ones((self.n, self.n))  # the shares, 1 where none known yet
-        self._graph: tuple | None = None  # (the graph's key, then _graph_of's results) of the latest fleet channels
+        self._graph_key: tuple[bytes, bytes] | None = None  # who was in view and what each heard, at the latest fleet channels
+        self._graph: tuple = ()  # _graph_of's results for that graph
         # of cpu_s [s]: the per-item feed (sampled); the states (the ticks less what they timed of the rest); /tf,
         # fixes, the fleet's channels (with the path), the flushes, each timed where it runs (a few times a second)
         self.cpu_parts = {"feed": 0.0, "states": 0.0, "tf": 0.0, "fixes": 0.0, "fleet": 0.0, "flush": 0.0}
@@ -608,23 +611,22 @@ class FleetRecorder:
         if self._share_json is None:  # the share changes with the agents' link statistics, every few seconds
             self._share_json = _matrix_json(self._share, 3)
             self._share_known = np.where(np.isnan(self._share), 1.0, self._share)  # (heard before its first statistics: as delivered)
-            self._graph = None
+            self._graph_key = None
         # what depends on the graph alone (λ2, the links and their quality) is made again only when
         # the graph changes: who is in view and what each heard (on a steady fleet, once)
         key = heard_rows, idx.tobytes()
-        if self._graph is None or self._graph[0] != key:
-            self._graph = (key, *self._graph_of(hv, idx))
-        lam2, heard_share, buckets = self._graph[1:]
+        if key != self._graph_key:
+            self._graph_key, self._graph = key, self._graph_of(hv, idx)
+        lam2, heard_share, buckets = self._graph
         dmin = float(pair_distances(pos[:, 0], pos[:, 1]).min()) if m > 1 else None
         ts = sc.stamp(ns)
         self._scene.log(sc.links_scene(ts, pos, buckets, lifetime_s=2 * SCENE_PERIOD_S), log_time=ns)
-        r = lambda v, nd=3: "null" if v is None else _json_num(round(v, nd))  # noqa: E731
         cx, cy = (None, None) if centroid is None else centroid
         gx, gy = (None, None) if target is None else target
-        tm_json = "null" if tm is None else _json_num(tm)
+        tm_json = _json_num(tm)
         self._fleet.base.log((_FLEET_JSON % (
-            tm_json, m, r(cx), r(cy), r(s) if math.isfinite(s) else "null", r(gx), r(gy), r(rho), r(nu), r(dmin), r(lam2, 4),
-            r(heard_share), ", ".join(heard_json))).encode(), ns)
+            tm_json, m, *(_json_num(v, 3) for v in (cx, cy, s, gx, gy, rho, nu, dmin)), _json_num(lam2, 4),
+            _json_num(heard_share, 3), ", ".join(heard_json))).encode(), ns)
         silent = np.maximum(now_s - self._last_fresh, 0.0)  # (never heard: -inf, so inf, null in the JSON)
         self._links.base.log(_LINKS_JSON.format(tm_json, self._ids_json, _centis_json(silent), self._share_json).encode(), ns)
         epoch = self.epoch_ns
@@ -640,19 +642,14 @@ class FleetRecorder:
         worse direction (schemas.link_buckets)."""
         m = len(idx)
         sub = hv[:, idx]
-        ij = self._triu.get(m)
-        if ij is None:
-            ij = self._triu[m] = np.triu_indices(m, 1)
-        either = sub | sub.T  # heard in either direction
         lam2 = heard_share = None
         if m > 1:
-            lap = -either.astype(float)  # λ2 of the Laplacian Δ − A of the symmetrised graph (§III)
-            lap.flat[::m + 1] = either.sum(axis=1)
-            lam2 = float(np.linalg.eigvalsh(lap)[1])
+            lam2 = float(algebraic_connectivity(sub))  # λ2 of the symmetrised graph (§III)
             heard_share = float(sub.sum()) / (m * (m - 1))
         share = np.where(sub, self._share_known[idx][:, idx], 0.0)  # [receiver, sender], 0 where not heard
-        on = either[ij]
-        a, b = ij[0][on], ij[1][on]
+        i, j = upper_pairs(m)
+        on = (sub | sub.T)[i, j]  # heard in either direction
+        a, b = i[on], j[on]
         return lam2, heard_share, sc.link_buckets(np.stack([a, b], axis=1), np.minimum(share[a, b], share[b, a]))
 
     def close(self) -> None:
