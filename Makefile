@@ -4,14 +4,15 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.installed
 
-.PHONY: mission test bench clean venv
+.PHONY: mission test bench clean venv lock
 
 $(BIN)/python:
 	$(PY) -m venv $(VENV)
 	$(BIN)/python -m pip install -q --upgrade pip
 
-$(STAMP): $(BIN)/python pyproject.toml
-	$(BIN)/python -m pip install -q -e '.[test]'
+# installs from constraints.txt: the same versions on every machine (`make lock` refreshes it)
+$(STAMP): $(BIN)/python pyproject.toml constraints.txt
+	$(BIN)/python -m pip install -q -c constraints.txt -e '.[test]'
 	touch $(STAMP)
 
 venv: $(STAMP)
@@ -28,6 +29,13 @@ test: $(STAMP)
 
 bench: $(STAMP)
 	$(BIN)/python bench/run_all.py
+
+# refresh constraints.txt: newest releases that pyproject.toml admits, in a throwaway venv
+lock:
+	rm -rf .lockenv && $(PY) -m venv .lockenv && .lockenv/bin/python -m pip install -q --upgrade pip
+	.lockenv/bin/python -m pip install -q -e '.[test]'
+	{ head -2 constraints.txt; .lockenv/bin/python -m pip freeze --exclude-editable | grep -v '^#'; } > constraints.new && mv constraints.new constraints.txt
+	rm -rf .lockenv
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
