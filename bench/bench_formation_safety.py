@@ -13,7 +13,7 @@ when the network degrades). Figures per cell:
   of its heading less the fleet's mean heading at that instant (on a curved path everyone turns
   with the path; the formation's own swinging is the rest), and of its surge speed;
 - centroid cross-track RMS over the second half, and the convergence time (|ν| < 1 m from then
-  on; fleetctl.sim.metrics);
+  on; fleetctl.evaluation.metrics);
 - the share of runs that finished the path.
 """
 
@@ -34,7 +34,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from fleetctl.sim.batch import simulate  # noqa: E402
-from fleetctl.sim.metrics import convergence_time  # noqa: E402
+from fleetctl.evaluation.metrics import convergence_time  # noqa: E402
 from missionfile import parse_mission  # noqa: E402
 
 BASE = ROOT / "configs" / "otter" / "exp2_path_following.yaml"

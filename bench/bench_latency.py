@@ -3,7 +3,7 @@
     .venv/bin/python bench/bench_latency.py [--json OUT.json] [--mission configs/paper/exp2_path_following.yaml]
 
 - position → setpoint: the agent's own GLOBAL_POSITION_INT received → its setpoint sent (each
-  agent's `setpoint_latency` histogram; the tick is driven by the position, fleetctl/agent_host.py).
+  agent's `setpoint_latency` histogram; the tick is driven by the position, fleetctl/onboard/host.py).
   The two loopback UDP hops around it (emulator → agent, agent → emulator) are not in it: a
   pymavlink UDP round trip is ≈ 0.2 ms p50 here (SPEC.md, measured).
 - state → delivered: a neighbour's state published over Zenoh → in the receiving agent's link

@@ -32,8 +32,8 @@ sys.path.insert(0, str(REPO))
 import numpy as np  # noqa: E402
 
 from fleetctl.fleet_protocol import Telemetry  # noqa: E402
-from fleetctl.record.mcap_read import Recording, iter_records  # noqa: E402
-from fleetctl.record.mcap_writer import FleetRecorder  # noqa: E402
+from fleetctl.recording.mcap_read import Recording, iter_records  # noqa: E402
+from fleetctl.recording.mcap_writer import FleetRecorder  # noqa: E402
 from fleetctl.sim.batch import path_for  # noqa: E402
 from missionfile import load_mission  # noqa: E402
 
@@ -67,7 +67,7 @@ def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False, burst_s
             prof = cProfile.Profile()
             prof.enable()
         c0 = time.thread_time()
-        sink = rec.telemetry  # as the supervisor calls it (fleetctl/mission.py: Recorder.sink)
+        sink = rec.telemetry  # as the supervisor calls it (fleetctl/ground/supervisor.py: Recorder.sink)
         for k in range(0, len(items), n):
             clock[0] = items[k].t_s
             for it in items[k:k + n]:

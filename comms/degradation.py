@@ -32,7 +32,6 @@ Per-link overrides (``network.links``) replace dropout, latency, jitter or burst
 from __future__ import annotations
 
 import math
-from array import array
 from collections import Counter
 from dataclasses import dataclass, field, replace
 from enum import IntEnum

@@ -32,6 +32,7 @@ from pathlib import Path
 from typing import Callable
 
 from pymavlink import mavutil
+from missionfile.errors import BadInput
 
 __all__ = [
     "BASE_PORT",
@@ -68,7 +69,7 @@ _SIGNING_EPOCH_S = 1420070400  # 2015-01-01T00:00:00Z, the MAVLink signing time 
 _NEW_STREAM_SLACK = 6_000_000  # 60 s in 10 µs units: how far behind ours a new stream may start (pymavlink's)
 
 
-class SigningError(ValueError):
+class SigningError(BadInput):
     """A signing key that is not 32 bytes of hex, or an unreadable key file."""
 
 

@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass
+from missionfile.errors import BadInput
 
 __all__ = [
     "BASE_SIZE",
@@ -60,7 +61,7 @@ _MAX_ABS_S_DOT_MPS = 100.0
 _MAX_T_S = 1.0e12
 
 
-class PayloadError(ValueError):
+class PayloadError(BadInput):
     """A received payload was rejected; ``reason`` is the statistics key it is counted under.
 
     Reasons: ``short``, ``version``, ``nonfinite``, ``impossible``.

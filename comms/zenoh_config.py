@@ -23,6 +23,7 @@ from pathlib import Path
 from typing import Any, Mapping, Sequence
 
 import zenoh
+from missionfile.errors import BadInput
 
 __all__ = ["ConfigRefused", "fleet_config", "free_tcp_port", "loopback_endpoint", "make_config", "safe_defaults"]
 
@@ -32,7 +33,7 @@ _SCOUTING_OFF: dict[str, Any] = {
 }
 
 
-class ConfigRefused(ValueError):
+class ConfigRefused(BadInput):
     """A user configuration asked for something the fleet never does (multicast scouting, gossip)."""
 
 

@@ -8,43 +8,22 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import errno
 import math
 import os
 import sys
 from pathlib import Path as FsPath
 from typing import Sequence
 
-from missionfile import ConfigError, Mission, load_mission
-from missionfile.schema import MAX_SEED
+from missionfile import ConfigError, Mission
 
-EXIT_OK, EXIT_FAILED, EXIT_BAD_INPUT = 0, 1, 2
-
-
-class BadInput(Exception):
-    """A one-line message for the user; exit code 2."""
-
-
-class RunFailed(Exception):
-    """The command started but could not finish (a one-line message); exit code 1."""
-
-
-def _load(path: str, seed: int | None = None) -> Mission:
-    """The mission, checked once for every command (fleetctl.validate)."""
-    from fleetctl.validate import check_mission
-
-    mission = load_mission(path)
-    if seed is not None:
-        if not 0 <= seed <= MAX_SEED:
-            raise BadInput(f"--seed: must be in 0..{MAX_SEED}, got {str(seed)[:40]}")
-        mission = dataclasses.replace(mission, seed=seed)
-    check_mission(mission)
-    return mission
+from fleetctl.validate import feasibility, load_checked
+from fleetctl.exits import run_guarded
+from missionfile.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, BadInput, RunFailed
 
 
 def _out_dir(arg: str | None, mission: Mission) -> FsPath:
     """The run folder, created and proven writable before anything runs (exit 2 otherwise)."""
-    from fleetctl.report.run_folder import default_out_dir
+    from fleetctl.recording.run_folder import default_out_dir
 
     out = FsPath(arg) if arg else default_out_dir(mission)
     try:
@@ -64,26 +43,9 @@ def _out_dir(arg: str | None, mission: Mission) -> FsPath:
     return out
 
 
-def _feasibility(mission: Mission, allow_infeasible: bool = False):
-    from fleetctl.guidance.feasibility import check
-    from fleetctl.validate import check_mission
-
-    path = check_mission(mission)
-    feas = check(mission, path)
-    if not feas.feasible and not allow_infeasible:
-        raise ConfigError(
-            mission.source,
-            "path",
-            f"infeasible for this fleet: max curvature {feas.max_curvature_per_m:.4f} 1/m exceeds the limit "
-            f"{feas.limit_per_m:.4f} 1/m (boat {feas.boat_max_curvature_per_m:.4f} 1/m, formation radius "
-            f"{feas.formation_radius_m:.2f} m); use --allow-infeasible to fly it anyway",
-        )
-    return path, feas
-
-
 def cmd_export(args: argparse.Namespace) -> int:
     """`fleetctl export RUN_DIR --mcap`: fleet.mcap (and report.html) rebuilt from an older run's telemetry.csv."""
-    from fleetctl.record.views import export_run
+    from fleetctl.recording.views import export_run
 
     if not args.mcap:
         raise BadInput("export: say what to export (--mcap)")
@@ -95,8 +57,8 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 
 def cmd_check_path(args: argparse.Namespace) -> int:
-    mission = _load(args.mission)
-    path, feas = _feasibility(mission, allow_infeasible=True)
+    mission = load_checked(args.mission)
+    path, feas = feasibility(mission, allow_infeasible=True)
     print(f"mission:              {mission.name} ({mission.source})")
     if path.kind == "course":  # no path: its "length" would be the horizon the simulator draws the course to
         print(f"path:                 course {math.degrees(mission.path.course_rad) % 360:.1f}° (no path to follow: "
@@ -149,8 +111,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
 
     from fleetctl.sim.run import run_simulation
 
-    mission = _load(args.mission, args.seed)
-    _feasibility(mission, args.allow_infeasible)
+    mission = load_checked(args.mission, args.seed)
+    feasibility(mission, args.allow_infeasible)
     out = _out_dir(args.out, mission)
     with Progress(
         TextColumn("[bold]simulate[/] {task.description}"), BarColumn(), TextColumn("{task.percentage:>3.0f}%"), TimeRemainingColumn(),
@@ -182,7 +144,7 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
     from rich.console import Console
     from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 
-    from fleetctl.report.table1 import write_table
+    from fleetctl.recording.table1 import write_table
     from fleetctl.sim.montecarlo import DEFAULT_SIGMAS, run_table
 
     if args.runs < 1:
@@ -202,10 +164,10 @@ def cmd_montecarlo(args: argparse.Namespace) -> int:
             raise BadInput(f"--sigmas: values must be distinct, got {args.sigmas!r}")
     if args.noise_period is not None and not 0 < args.noise_period <= 10:
         raise BadInput(f"--noise-period: must be in (0, 10] s, got {args.noise_period:g}")
-    mission = _load(args.mission, args.seed)
+    mission = load_checked(args.mission, args.seed)
     if args.noise_period is not None:
         mission = dataclasses.replace(mission, disturbance=dataclasses.replace(mission.disturbance, noise_period_s=args.noise_period))
-    _feasibility(mission, args.allow_infeasible)
+    feasibility(mission, args.allow_infeasible)
     out = _out_dir(args.out, mission)
     total = len(sigmas) * args.runs
     t0 = time.perf_counter()
@@ -260,20 +222,20 @@ def cmd_mission(args: argparse.Namespace) -> int:
         except ValueError as exc:
             raise BadInput(f"--gcs: {exc}") from None
     if args.live is not None:
-        from fleetctl.record.live import check_live
+        from fleetctl.recording.live import check_live
 
         try:
             check_live(args.live)
         except ValueError as exc:
             raise BadInput(f"--live: {exc}") from None
-    mission = _load(args.mission, args.seed)
-    _feasibility(mission, args.allow_infeasible)
+    mission = load_checked(args.mission, args.seed)
+    feasibility(mission, args.allow_infeasible)
     _check_keys(mission)
     layout = _layout(args, mission)
     out = _out_dir(args.out, mission)
     # imported once the input is known good: a bad file is refused before anything heavy loads
-    from fleetctl.mission import run_mission
-    from fleetctl.report.live import MissionProgress
+    from fleetctl.ground.supervisor import run_mission
+    from fleetctl.ground.progress import MissionProgress
 
     with MissionProgress(mission) as live:
         outcome = run_mission(
@@ -297,8 +259,8 @@ def cmd_mission(args: argparse.Namespace) -> int:
 
 
 def _layout(args: argparse.Namespace, mission: Mission):
-    """`fleetctl mission`'s process and network layout (fleetctl/launch.py), checked."""
-    from fleetctl.launch import Layout, auto_boats_per_process
+    """`fleetctl mission`'s process and network layout (fleetctl/ground/launch.py), checked."""
+    from fleetctl.ground.launch import Layout, auto_boats_per_process
 
     if args.boats_per_process == "auto":
         k = auto_boats_per_process(mission.count, bool(mission.faults))
@@ -322,24 +284,12 @@ def _fmt(v: float | None) -> str:
 def _check_keys(mission: Mission) -> None:
     """Every key file the mission names exists, holds a key and is owner-only (exit 2 if not)."""
     from fleetctl.keys import KeyFileError
-    from fleetctl.security import check_keys
+    from fleetctl.ground.security import check_keys
 
     try:
         check_keys(mission)
     except KeyFileError as exc:
         raise BadInput(f"{mission.source}: security: {exc}") from None
-
-
-def _fleet_key(path: str | None, what: str = "fleet key") -> bytes | None:
-    """A fleet key (states, or the supervisor's commands) from its file (None: no file given)."""
-    from fleetctl.keys import KeyFileError, read_key_file
-
-    if path is None:
-        return None
-    try:
-        return read_key_file(path)
-    except KeyFileError as exc:
-        raise BadInput(f"{what}: {exc}") from None
 
 
 def cmd_keys(args: argparse.Namespace) -> int:
@@ -356,8 +306,8 @@ def cmd_keys(args: argparse.Namespace) -> int:
 
 
 def cmd_stop(args: argparse.Namespace) -> int:
-    """`fleetctl stop RUN_DIR`: the processes of fleet.json still running, stopped (fleetctl/processes.py)."""
-    from fleetctl.processes import stop_fleet
+    """`fleetctl stop RUN_DIR`: the processes of fleet.json still running, stopped (fleetctl/ground/processes.py)."""
+    from fleetctl.ground.processes import stop_fleet
 
     run = FsPath(args.run)
     try:
@@ -371,7 +321,7 @@ def cmd_stop(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     """`fleetctl report RUN_DIR`: summary.json and friends rebuilt from telemetry.jsonl / events.jsonl."""
-    from fleetctl.mission import rebuild_run_folder
+    from fleetctl.ground.supervisor import rebuild_run_folder
 
     run = FsPath(args.run)
     if not (run / "telemetry.jsonl").exists():
@@ -390,84 +340,21 @@ def cmd_report(args: argparse.Namespace) -> int:
 
 
 def cmd_plan(args: argparse.Namespace) -> int:
-    """`fleetctl plan M.yaml`: the commands of every host of a fleet across computers (fleetctl/plan.py)."""
-    from fleetctl.plan import ROUTER_PORT, plan, render
+    """`fleetctl plan M.yaml`: the commands of every host of a fleet across computers (fleetctl/ground/plan.py)."""
+    from fleetctl.ground.plan import ROUTER_PORT, plan, render
     from fleetctl.validate import check_endpoint
 
     why = check_endpoint(f"tcp/{args.ground}:{ROUTER_PORT}", "--ground")
     if why:
         raise BadInput(why)
-    mission = _load(args.mission)
-    _feasibility(mission, args.allow_infeasible)
+    mission = load_checked(args.mission)
+    feasibility(mission, args.allow_infeasible)
     try:
         hosts = plan(mission, args.mission, args.ground, args.hosts, args.out)
     except ValueError as exc:
         raise BadInput(str(exc)) from None
     print(render(hosts), end="")
     return EXIT_OK
-
-
-def cmd_agent(args: argparse.Namespace) -> int:
-    from fleetctl.agent import run_agent
-
-    return run_agent(agent_config(args), FsPath(args.stats_file) if args.stats_file else None)
-
-
-def cmd_agents(groups: list[list[str]]) -> int:
-    """`fleetctl agent A ::: B ...`: several boats' agents in one process, each group the
-    arguments of one `fleetctl agent` (fleetctl.agent_host)."""
-    from fleetctl.agent_host import run_agents
-
-    parser = build_parser()
-    parsed = [parser.parse_args(["agent", *g]) for g in groups]
-    try:
-        return run_agents([agent_config(a) for a in parsed], [FsPath(a.stats_file) if a.stats_file else None for a in parsed])
-    except ValueError as exc:
-        raise BadInput(str(exc)) from None
-
-
-def agent_config(args: argparse.Namespace):
-    """The parsed arguments of one `fleetctl agent` → its AgentConfig (BadInput if bad)."""
-    from comms.mavlink import SigningError, load_key_file, parse_connection
-    from fleetctl.agent import AgentConfig
-
-    from fleetctl.validate import check_endpoint, check_name
-
-    mission = _load(args.mission)
-    # a boat's computer refuses a path its fleet cannot follow, as `fleetctl mission` does (§VIII)
-    _feasibility(mission, getattr(args, "allow_infeasible", False))
-    for why in [check_name(args.fleet, "--fleet")] + [check_endpoint(e, "--zenoh-listen") for e in args.zenoh_listen] + [
-            check_endpoint(e, "--zenoh-connect") for e in args.zenoh_connect]:
-        if why:
-            raise BadInput(why)
-    if not 0 < args.speedup <= 100:
-        raise BadInput(f"--speedup: must be in (0, 100], got {args.speedup:g}")
-    if args.epoch is not None and not 0 <= args.epoch < 1e10:
-        raise BadInput(f"--epoch: must be a Unix time in [0, 1e10) s, got {args.epoch:g}")
-    if not (abs(args.clock_offset_s) <= 3600):  # also NaN
-        raise BadInput(f"--clock-offset-s: must be within ±3600 s, got {args.clock_offset_s:g}")
-    if not 1 <= args.boat <= mission.count:
-        raise BadInput(f"--boat: must be in 1..{mission.count} (fleet.count of {mission.source}), got {args.boat}")
-    try:
-        parse_connection(args.mavlink)
-    except ValueError as exc:
-        raise BadInput(f"--mavlink: {exc}") from None
-    key = None
-    if args.signing_key_file:
-        try:
-            key = load_key_file(args.signing_key_file)
-        except SigningError as exc:
-            raise BadInput(f"--signing-key-file: {exc}") from None
-    fleet_key = _fleet_key(args.fleet_key_file or mission.security.fleet_key_file)
-    command_key = _fleet_key(args.command_key_file, "--command-key-file")
-    cfg = AgentConfig(
-        mission=mission, boat=args.boat, mavlink=args.mavlink, fleet=args.fleet,
-        listen=tuple(args.zenoh_listen), connect=tuple(args.zenoh_connect), zenoh_mode=args.zenoh_mode,
-        zenoh_overrides=args.zenoh_config, epoch_wall_s=args.epoch if args.epoch is not None else 0.0,
-        speedup=args.speedup, signing_key=key, fleet_key=fleet_key, command_key=command_key, degrade=not args.no_degrade,
-        exit_without_supervisor=args.exit_without_supervisor, clock_offset_s=args.clock_offset_s,
-    )
-    return cfg
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -504,35 +391,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
     m.set_defaults(func=cmd_mission)
 
-    a = sub.add_parser(
-        "agent", help="one boat's guidance agent (its onboard computer)",
-        epilog="Several boats' agents in one process (one Zenoh session): the arguments of each boat's agent joined by ':::', "
-               "e.g. fleetctl agent --mission M --boat 1 --mavlink udpout:127.0.0.1:14560 ::: --mission M --boat 2 "
-               "--mavlink udpout:127.0.0.1:14570 (docs/deployment.md)",
-    )
-    a.add_argument("--mission", required=True, help="mission YAML file")
-    a.add_argument("--allow-infeasible", action="store_true",
-                   help="steer a path above the fleet's curvature limit (fleetctl mission passes it to the agents it launches: it checked)")
-    a.add_argument("--boat", type=int, required=True, help="boat id (MAVLink system id), 1..fleet.count")
-    a.add_argument("--mavlink", required=True, metavar="CONN", help="the autopilot: udpout:HOST:PORT (or udpin:HOST:PORT)")
-    a.add_argument("--fleet", default="default", help="fleet name in the Zenoh key expressions")
-    a.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
-    a.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT")
-    a.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer")
-    a.add_argument("--zenoh-config", metavar="JSON5", help="Zenoh configuration overrides (file)")
-    a.add_argument("--epoch", type=float, help="wall time (Unix s) of the fleet clock's zero (default 0: the clock is Unix time)")
-    a.add_argument("--speedup", type=float, default=1.0)
-    a.add_argument("--signing-key-file", metavar="PATH", help="MAVLink 2 signing key (sign setpoints and commands)")
-    a.add_argument("--fleet-key-file", metavar="PATH", help="fleet state key (default: the mission's security.fleet_key_file)")
-    a.add_argument("--command-key-file", metavar="PATH",
-                   help="key of the supervisor's commands and this agent's acks (default: the fleet key; docs/security.md)")
-    a.add_argument("--stats-file", metavar="PATH", help="write link statistics here at exit")
-    a.add_argument("--no-degrade", action="store_true", help="do not apply the mission's network model (real radios)")
-    a.add_argument("--exit-without-supervisor", action="store_true",
-                   help="after the dead-man's HOLD (failsafe.supervisor_timeout_s without the supervisor), exit (as launched by `fleetctl mission`)")
-    a.add_argument("--clock-offset-s", type=float, default=0.0, metavar="S",
-                   help="testing only: behave as if this computer's clock were S s ahead (the supervisor's clock check refuses go)")
-    a.set_defaults(func=cmd_agent)
+    from fleetctl.onboard.cli import add_agent_parser
+
+    add_agent_parser(sub)
 
     pl = sub.add_parser("plan", help="print, host by host, the exact commands of a fleet across computers (docs/deployment.md)")
     pl.add_argument("mission", help="mission YAML file (the same file on every host)")
@@ -593,56 +454,14 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    from fleetctl.grouping import SEPARATOR, split_groups
-
     argv = list(sys.argv[1:] if argv is None else argv)
+    if argv[:1] == ["agent"]:  # the onboard room: nothing of the ground's is imported
+        from fleetctl.onboard.cli import main as agent_main
+
+        return agent_main(argv[1:])
     parser = build_parser()
-    if argv[:1] == ["agent"] and SEPARATOR in argv:  # several boats in one process
-        try:
-            groups = split_groups(argv[1:])
-        except ValueError as exc:
-            parser.error(str(exc))
-        run = lambda: cmd_agents(groups)  # noqa: E731
-    else:
-        args = parser.parse_args(argv)
-        run = lambda: args.func(args)  # noqa: E731
-    try:
-        return int(run())
-    except ConfigError as exc:
-        print(str(exc), file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except BadInput as exc:
-        print(str(exc), file=sys.stderr)
-        return EXIT_BAD_INPUT
-    except RunFailed as exc:
-        print(f"FAILED: {exc}", file=sys.stderr)
-        return EXIT_FAILED
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
-    except OSError as exc:
-        # the disk filled up, a folder became unwritable, a port was refused... while running
-        _traceback()
-        where = f"{exc.filename}: " if getattr(exc, "filename", None) else ""
-        full = " (disk full)" if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT) else ""
-        print(f"FAILED: {where}{exc.strerror or exc}{full}", file=sys.stderr)
-        return EXIT_FAILED
-    except (MemoryError, RecursionError) as exc:
-        _traceback()
-        print(f"FAILED: {type(exc).__name__}: the input is too big or too deep to handle", file=sys.stderr)
-        return EXIT_FAILED
-    except Exception as exc:  # noqa: BLE001 - a bug still ends in one line and exit 1
-        _traceback()
-        text = str(exc).splitlines()[0][:300] if str(exc) else ""
-        print(f"FAILED: internal error {type(exc).__name__}: {text} (USVFLEET_TRACEBACK=1 shows where)", file=sys.stderr)
-        return EXIT_FAILED
-
-
-def _traceback() -> None:
-    if os.environ.get("USVFLEET_TRACEBACK"):
-        import traceback
-
-        traceback.print_exc()
+    args = parser.parse_args(argv)
+    return run_guarded(lambda: args.func(args))
 
 
 if __name__ == "__main__":

@@ -19,13 +19,14 @@ from pathlib import Path
 
 from comms.mavlink import KEY_BYTES, SigningError, load_key_file
 from missionfile import Mission
+from missionfile.errors import BadInput
 
 __all__ = ["FLEET_KEY_NAME", "KeyFileError", "boat_key_name", "generate_key", "mission_fleet_key", "read_key_file", "write_boat_keys", "write_fleet_key", "write_key_file"]
 
 FLEET_KEY_NAME = "fleet.key"
 
 
-class KeyFileError(ValueError):
+class KeyFileError(BadInput):
     """A key file that cannot be written or read safely (one line for the user)."""
 
 

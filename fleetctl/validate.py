@@ -13,10 +13,18 @@ from __future__ import annotations
 import math
 import re
 
-from missionfile import ConfigError, Mission
-from missionfile.schema import NAME_RE
+import dataclasses
+from typing import TYPE_CHECKING
 
-__all__ = ["check_mission", "check_name", "check_endpoint", "ZENOH_ENDPOINT_RE"]
+from missionfile import ConfigError, Mission, load_mission
+from missionfile.errors import BadInput
+from missionfile.schema import MAX_SEED, NAME_RE
+
+if TYPE_CHECKING:
+    from fleetctl.guidance.feasibility import Feasibility
+    from fleetctl.guidance.paths import Path
+
+__all__ = ["check_mission", "check_name", "check_endpoint", "feasibility", "load_checked", "read_fleet_key", "ZENOH_ENDPOINT_RE"]
 
 # RFC 1123 host names: dot-separated labels of letters, digits and inner hyphens
 HOST_RE = re.compile(r"^(?=.{1,253}$)([A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*$")
@@ -24,10 +32,52 @@ HOST_RE = re.compile(r"^(?=.{1,253}$)([A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])
 ZENOH_ENDPOINT_RE = re.compile(r"^(tcp|udp|tls|quic)/(\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+):(\d{1,5})$")
 
 
-def check_mission(mission: Mission):
+def load_checked(path: str, seed: int | None = None) -> Mission:
+    """The mission file, checked once for every command (the schema, then :func:`check_mission`);
+    ``seed`` overrides the file's (``--seed``)."""
+    mission = load_mission(path)
+    if seed is not None:
+        if not 0 <= seed <= MAX_SEED:
+            raise BadInput(f"--seed: must be in 0..{MAX_SEED}, got {str(seed)[:40]}")
+        mission = dataclasses.replace(mission, seed=seed)
+    check_mission(mission)
+    return mission
+
+
+def feasibility(mission: Mission, allow_infeasible: bool = False) -> tuple[Path, Feasibility]:
+    """The path and the curvature check of §VIII; ConfigError when the fleet cannot follow the path
+    (unless ``allow_infeasible``). A boat's computer refuses such a path as the ground does."""
+    from fleetctl.guidance.feasibility import check
+
+    path = check_mission(mission)
+    feas = check(mission, path)
+    if not feas.feasible and not allow_infeasible:
+        raise ConfigError(
+            mission.source,
+            "path",
+            f"infeasible for this fleet: max curvature {feas.max_curvature_per_m:.4f} 1/m exceeds the limit "
+            f"{feas.limit_per_m:.4f} 1/m (boat {feas.boat_max_curvature_per_m:.4f} 1/m, formation radius "
+            f"{feas.formation_radius_m:.2f} m); use --allow-infeasible to fly it anyway",
+        )
+    return path, feas
+
+
+def read_fleet_key(path: str | None, what: str = "fleet key") -> bytes | None:
+    """A fleet key (states, or the supervisor's commands) from its file (None: no file given)."""
+    from fleetctl.keys import KeyFileError, read_key_file
+
+    if path is None:
+        return None
+    try:
+        return read_key_file(path)
+    except KeyFileError as exc:
+        raise BadInput(f"{what}: {exc}") from None
+
+
+def check_mission(mission: Mission) -> Path:
     """Raise ConfigError for what the schema alone cannot see; returns the mission's path."""
     from comms.mavlink import parse_connection
-    from fleetctl.sim.batch import path_for
+    from fleetctl.guidance.paths import path_for
 
     for i, v in enumerate(mission.vehicles):
         if v.mavlink is not None:

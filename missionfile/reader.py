@@ -12,6 +12,7 @@ import math
 from typing import Any, Iterable, Sequence
 
 import yaml
+from .errors import BadInput
 
 # Bounds of what a mission file may be at all, before its keys are read. A mission is a few
 # hundred lines: these are far above any real one and far below what exhausts memory or the
@@ -23,7 +24,7 @@ MAX_NODES = 200_000  # scalars + collections, aliases counted with what they poi
 MAX_INT_DIGITS = 30  # longer integers are kept as OversizedNumber (Python refuses > 4300 digits)
 
 
-class ConfigError(ValueError):
+class ConfigError(BadInput):
     """Bad input in a mission file. ``str(err)`` is the one-line message for the user."""
 
     def __init__(self, file: str, key: str, what: str) -> None:
@@ -120,8 +121,9 @@ def load_yaml(text: str, file: str) -> Any:
     the line otherwise."""
     if len(text.encode("utf-8", errors="replace")) > MAX_FILE_BYTES:
         raise ConfigError(file, "", f"larger than {MAX_FILE_BYTES // 1024} KiB: not a mission file")
-    loader = _SafeLoader(text)
+    loader = None
     try:
+        loader = _SafeLoader(text)  # its reader refuses unprintable characters (a NUL byte) here already
         node = loader.get_single_node()
         if node is not None and _expanded_size(node, MAX_NODES) > MAX_NODES:
             raise ConfigError(file, "", f"unreadable YAML: more than {MAX_NODES} values once aliases are expanded")
@@ -137,7 +139,8 @@ def load_yaml(text: str, file: str) -> Any:
         # the constructors' own conversions (a timestamp out of range, ...): still one line
         raise ConfigError(file, "", f"unreadable YAML: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}") from None
     finally:
-        loader.dispose()
+        if loader is not None:
+            loader.dispose()
 
 
 class Section:

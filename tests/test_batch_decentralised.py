@@ -23,7 +23,7 @@ import yaml
 from _support import CONFIGS
 from comms.link import NeighbourView
 from comms.payload import FLAG_GUIDED
-from fleetctl.agent import own_view
+from fleetctl.onboard.agent import own_view
 from fleetctl.guidance.combined import command
 from fleetctl.guidance.decision import View, decide
 from fleetctl.guidance.path_following import advance_target
@@ -85,7 +85,7 @@ def test_decide_is_the_agents_rule():
 
 def test_batch_tick_equals_the_agents_tick_on_the_same_inputs():
     """Every boat-tick of a degraded decentralised batch, handed to the agent's own code path
-    (its NeighbourView → fleetctl.agent.own_view → decide, a batch of one), gives the same
+    (its NeighbourView → fleetctl.onboard.agent.own_view → decide, a batch of one), gives the same
     setpoints and s: the masked slots of the batch are the neighbours the agent does not have."""
     m = _mission({"dropout": 0.3, "latency_ms": 150, "jitter_ms": 40}, duration_s=12.0)
     path = path_for(m)

@@ -34,7 +34,7 @@ def test_states_on_unix_time_are_valid() -> None:
 
 
 def test_clock_problem_names_the_computer_off() -> None:
-    from fleetctl.readiness import clock_problem, start_problem
+    from fleetctl.ground.readiness import clock_problem, start_problem
     from missionfile import load_mission
 
     m = load_mission(str(MISSION))  # network.stale_after_s 1 s: ±0.25 s allowed
@@ -49,7 +49,7 @@ def test_clock_problem_names_the_computer_off() -> None:
 def test_expected_neighbours_follow_the_network_model() -> None:
     import dataclasses
 
-    from fleetctl.readiness import expected_neighbours
+    from fleetctl.ground.readiness import expected_neighbours
     from missionfile import Partition, load_mission
 
     m = load_mission(str(MISSION))
@@ -149,8 +149,8 @@ def test_flying_blind_in_flight_is_named_unless_the_network_model_explains_it() 
     from types import SimpleNamespace
 
     from fleetctl.fleet_protocol import Telemetry
-    from fleetctl.mission import Recorder
-    from fleetctl.readiness import blind_in_flight
+    from fleetctl.ground.supervisor import Recorder
+    from fleetctl.ground.readiness import blind_in_flight
     from missionfile import Partition, load_mission
 
     m = load_mission(str(MISSION))

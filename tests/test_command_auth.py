@@ -119,7 +119,7 @@ def test_forged_quit_and_disarm_ignored_and_counted_the_boats_fly_on(attacked: d
         stats = json.loads((attacked["run"] / f"agent_{vid}.stats.json").read_text())
         assert any("command refused: unauthenticated" in line for line in stats["log"])
     assert sec["acks_rejected"]["unauthenticated"] > 0 and sec["acks_rejected"]["bad_mac"] > 0
-    # collisions counted from the emulators' physics-rate truth tracks (fleetctl/truth.py); the
+    # collisions counted from the emulators' physics-rate truth tracks (fleetctl/evaluation/truth.py); the
     # telemetry (each agent's report, resampled) agrees to its resampling
     tr = s["truth"]
     assert s["collisions_from"] == "emulators' truth tracks (every physics step)" and tr["fix_rate_hz"] == 50.0 and tr["samples"] > 1000

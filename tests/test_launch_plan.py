@@ -1,4 +1,4 @@
-"""The supervisor split (issue 15): a pure launch plan (fleetctl/launch.py) that knows nothing of
+"""The supervisor split (issue 15): a pure launch plan (fleetctl/ground/launch.py) that knows nothing of
 the Supervisor, ports bound by the emulators themselves (port 0, reported on READY), the agent
 free of the batch simulator, path_for with the paths."""
 
@@ -10,8 +10,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from _support import REPO, cli_env
-from fleetctl.launch import ANY_PORT, FleetArgs, agent_plans, emulator_plans, group_listen, ready_endpoints
-from fleetctl.security import RunKeys
+from fleetctl.ground.launch import ANY_PORT, FleetArgs, agent_plans, emulator_plans, group_listen, ready_endpoints
+from fleetctl.ground.security import RunKeys
 
 
 @dataclass
@@ -85,8 +85,8 @@ def test_ready_line_gives_the_bound_ports() -> None:
 
 def test_agent_and_launch_plan_import_no_simulator_and_no_supervisor() -> None:
     # vehicle_sim.grouping (the A ::: B grammar, no imports) is all of vehicle_sim either may load
-    code = ("import sys, fleetctl.agent, fleetctl.launch; "
-            "print(sorted(m for m in sys.modules if m.startswith(('fleetctl.sim', 'vehicle_sim', 'fleetctl.mission')) "
+    code = ("import sys, fleetctl.onboard.agent, fleetctl.ground.launch; "
+            "print(sorted(m for m in sys.modules if m.startswith(('fleetctl.sim', 'vehicle_sim', 'fleetctl.ground.supervisor')) "
             "and m not in ('vehicle_sim', 'vehicle_sim.grouping')))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=REPO, env=cli_env())
     assert r.returncode == 0 and r.stdout.strip() == "[]", (r.stdout, r.stderr[-1000:])

@@ -23,7 +23,7 @@ from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
 from _support import CONFIGS, PYTHON, REPO, cli_env
-from fleetctl.record.mcap_read import Recording, iter_records
+from fleetctl.recording.mcap_read import Recording, iter_records
 
 EXP2 = CONFIGS / "paper/exp2_path_following.yaml"
 SPEEDUP = 5.0
@@ -166,7 +166,7 @@ def test_the_recorder_logs_every_guidance_period_only_while_a_viewer_watches(tmp
     from a viewer's first subscription every guidance period, and the viewer receives each
     boat's state as its period is logged; when it leaves, every FILE_BURST_S again."""
     from fleetctl.fleet_protocol import Telemetry
-    from fleetctl.record.mcap_writer import FILE_BURST_S, FleetRecorder
+    from fleetctl.recording.mcap_writer import FILE_BURST_S, FleetRecorder
     from fleetctl.sim.batch import path_for
     from missionfile import load_mission
 

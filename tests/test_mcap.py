@@ -23,9 +23,9 @@ from mcap_protobuf.decoder import DecoderFactory
 from _support import CONFIGS, PYTHON, REPO, cli_env
 from fleetctl.fleet_protocol import Telemetry
 from fleetctl.guidance.swarm import algebraic_connectivity
-from fleetctl.record import schemas as sc
-from fleetctl.record.mcap_read import Recording, iter_records, read_json_topics
-from fleetctl.record.mcap_writer import FILE_BURST_S, FleetRecorder
+from fleetctl.recording import schemas as sc
+from fleetctl.recording.mcap_read import Recording, iter_records, read_json_topics
+from fleetctl.recording.mcap_writer import FILE_BURST_S, FleetRecorder
 from fleetctl.sim.batch import path_for
 from missionfile import load_mission
 
@@ -159,7 +159,7 @@ from pathlib import Path
 import numpy as np
 from missionfile import load_mission
 from fleetctl.sim.batch import path_for
-from fleetctl.record.mcap_writer import FleetRecorder
+from fleetctl.recording.mcap_writer import FleetRecorder
 m = load_mission(sys.argv[1])
 rec = FleetRecorder(Path(sys.argv[2]), m, path_for(m), epoch_wall_s=1.7e9)
 n = m.count
@@ -225,10 +225,10 @@ def test_the_local_fit_of_the_geodetic_conversion_matches_pymap3d() -> None:
 
 
 def test_the_shipped_foxglove_layout_is_current_and_names_recorded_topics(exp2_run: Path) -> None:
-    from fleetctl.record.layout import layout
+    from fleetctl.recording.layout import layout
 
     shipped = json.loads((REPO / "docs/foxglove-layout.json").read_text())
-    assert shipped == json.loads(layout().to_json()), "docs/foxglove-layout.json is stale: python -m fleetctl.record.layout"
+    assert shipped == json.loads(layout().to_json()), "docs/foxglove-layout.json is stale: python -m fleetctl.recording.layout"
     with open(exp2_run / "fleet.mcap", "rb") as fh:
         recorded = {c.topic for c in make_reader(fh).get_summary().channels.values()}
     named: set[str] = set()

@@ -9,7 +9,7 @@ import matplotlib.image as mpimg
 import numpy as np
 
 from fleetctl.guidance import paths
-from fleetctl.report import plots
+from fleetctl.recording import plots
 
 
 def test_big_fleet_figures_are_drawn_without_warnings(tmp_path: Path) -> None:

@@ -19,7 +19,7 @@ import pytest
 
 from _chromium import Chromium, chromium_path
 from _support import CONFIGS, REPO
-from fleetctl.record import schemas as sc
+from fleetctl.recording import schemas as sc
 from fleetctl.sim.run import run_simulation
 from missionfile import load_mission
 

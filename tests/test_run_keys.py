@@ -2,7 +2,7 @@
 
 `fleetctl mission` with `security.mavlink_signing: true` and no key in the mission makes per-boat
 MAVLink keys for the run, and a command key for the supervisor protocol: in-memory files
-(memfd) handed to the children as inherited descriptors (fleetctl/security.py). A kill -9 of the
+(memfd) handed to the children as inherited descriptors (fleetctl/ground/security.py). A kill -9 of the
 supervisor, the agents' dead-man exit and `fleetctl stop` then leave no key anywhere: not in
 TMPDIR (where a per-run key folder used to stay behind), not in the run folder.
 """
@@ -22,7 +22,7 @@ import yaml
 
 from _support import PYTHON, REPO, cli_env
 from fleetctl.keys import read_key_file
-from fleetctl.security import fd_path, memory_key_file, provision
+from fleetctl.ground.security import fd_path, memory_key_file, provision
 from missionfile import parse_mission
 
 KEY = bytes(range(32))

@@ -16,7 +16,7 @@ import yaml
 from _support import CONFIGS
 from test_mission_hil import alive, assert_all_reaped, centroid_track, fleetctl
 
-from fleetctl.launch import auto_boats_per_process, group_command, groups_of, resolve_topology
+from fleetctl.ground.launch import auto_boats_per_process, group_command, groups_of, resolve_topology
 
 
 def test_groups_and_topology() -> None:
@@ -79,7 +79,7 @@ def test_emulators_bind_their_own_ports(tmp_path: Path, per_process: int) -> Non
     import json
     import socket
 
-    import fleetctl.mission as mission_mod
+    import fleetctl.ground.supervisor as mission_mod
     from missionfile import load_mission
 
     squatter = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -113,7 +113,7 @@ def test_group_telemetry_is_recorded_and_checked() -> None:
 
     from comms.zenoh_config import fleet_config, free_tcp_port
     from fleetctl.fleet_protocol import Telemetry, telemetry_group_key
-    from fleetctl.mission import Recorder
+    from fleetctl.ground.supervisor import Recorder
 
     port = free_tcp_port()
     rx = zenoh.open(fleet_config(listen=[f"tcp/127.0.0.1:{port}"]))

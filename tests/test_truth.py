@@ -1,4 +1,4 @@
-"""Collisions of a mission from the emulators' tlogs (fleetctl/truth.py): real tlog files in the
+"""Collisions of a mission from the emulators' tlogs (fleetctl/evaluation/truth.py): real tlog files in the
 emulator's format (8-byte big-endian µs stamp + MAVLink 2 frame), two boats crossing."""
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ import pymap3d
 import yaml
 from pymavlink.dialects.v20 import ardupilotmega as mav2
 
-from fleetctl.truth import tlog_fixes, true_pair_figures
+from fleetctl.evaluation.truth import tlog_fixes, true_pair_figures
 from missionfile import parse_mission
 
 EPOCH, SPEEDUP, WALL_START = 1_000.0, 5.0, 1_002.0  # the emulators started 2 s (wall) after the fleet clock's zero

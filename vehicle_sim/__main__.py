@@ -32,11 +32,12 @@ from .endpoint import Counters, Endpoint, MavlinkVehicle, Tlog, TruthTrack, writ
 from .gps import GPS_PRESETS, Gps
 from .params import ParamTable
 from .sim_loop import LoopStats, Plant, run
+from missionfile.errors import BadInput
 
 STATS_EVERY_S = 2.0  # wall seconds between stats-file writes
 
 
-class UsageError(Exception):
+class UsageError(BadInput):
     """Bad input: reported as one line, exit code 2."""
 
 

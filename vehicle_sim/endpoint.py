@@ -236,7 +236,7 @@ class Tlog:
 
 class TruthTrack:
     """The boat's true position at every physics step, beside its tlog (``vehicle_<i>.truth``):
-    what a fleet's collisions are counted from (fleetctl/truth.py), at the physics rate the
+    what a fleet's collisions are counted from (fleetctl/evaluation/truth.py), at the physics rate the
     batch simulator checks, where the tlog's fixes come at the guidance rate.
 
     Layout: the 8 bytes ``USVTRUTH``, the wall start [Unix s, float64 little-endian] (the tlog's

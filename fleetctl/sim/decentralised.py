@@ -32,7 +32,6 @@ Arrays: runs B, boats n, in-flight slots D per link; link arrays are ``(B, recei
 
 from __future__ import annotations
 
-import math
 from typing import Callable
 
 import numpy as np

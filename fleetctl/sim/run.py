@@ -9,12 +9,12 @@ from typing import Any, Callable
 
 import numpy as np
 
-from fleetctl.report.plots import plot_profiles, plot_trajectory
-from fleetctl.report.run_folder import write_summary, write_telemetry
+from fleetctl.recording.plots import plot_profiles, plot_trajectory
+from fleetctl.recording.run_folder import write_summary, write_telemetry
 from missionfile import Mission
 
 from .batch import BatchResult, simulate
-from .metrics import fleet_metrics
+from fleetctl.evaluation.metrics import fleet_metrics
 
 
 @dataclass(frozen=True)
@@ -74,7 +74,7 @@ def run_simulation(
     fails = failures_of(fig, mission.path.kind)
     extra = {"mode": "simulate", "information": r.information, "partial": False, "failures": fails, "path_length_m": round(r.path.length_m, 3)}
     write_summary(out, fig, mission, command=command, wall_time_s=time.perf_counter() - t0, extra=extra)
-    from fleetctl.record.views import write_views  # fleet.mcap and report.html (docs/visualisation.md)
+    from fleetctl.recording.views import write_views  # fleet.mcap and report.html (docs/visualisation.md)
 
     write_views(out, mission, r.path, r.t_s, r.positions_m[:, 0], r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0], r.heading_ref_rad[:, 0], r.s_m[:, 0])
     return Outcome(summary={**fig, **extra}, failures=fails, out=out)

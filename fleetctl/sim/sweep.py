@@ -47,7 +47,7 @@ from comms.degradation import passes_all
 from missionfile import ConfigError, Mission, parse_mission
 
 from .batch import resolve_information, run_seeds_for, simulate
-from .metrics import CONVERGED_M
+from fleetctl.evaluation.metrics import CONVERGED_M
 
 CHUNK_BOATS = 4096  # boats per unit of work (runs × n), as the Monte Carlo's chunks
 Z95 = 1.959963984540054  # two-sided 95 % quantile of N(0, 1)

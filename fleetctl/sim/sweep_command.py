@@ -9,9 +9,10 @@ import time
 from pathlib import Path as FsPath
 
 from .sweep import grid, load_raw, parse_set, run_sweep
+from missionfile.errors import BadInput
 
 
-class SweepInput(ValueError):
+class SweepInput(BadInput):
     """A one-line message naming the option; the CLI exits 2."""
 
 

@@ -141,7 +141,7 @@ def write_sweep(out: FsPath, sw: Sweep, *, mission_file: str, command: str) -> d
 def sweep_index(out: FsPath, sw: Sweep, mission_file: str, command: str, figures: list[FsPath]) -> FsPath:
     """``out/index.html``: the sweep's table and figures in one self-contained page (the run
     folders' report.html for a folder of many runs)."""
-    from fleetctl.record.html_report import write_index_html
+    from fleetctl.recording.html_report import write_index_html
 
     cols = [(k, label, unit) for k, label, unit in METRICS if any(k in s for s in sw.summary)]
     columns = list(sw.keys) + ["view"] + [f"{label}{f' [{u}]' if u else ''}" for _, label, u in cols]

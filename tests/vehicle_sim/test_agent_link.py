@@ -1,4 +1,4 @@
-"""The agent's MAVLink socket (fleetctl.autopilot_link) against a hand-made autopilot socket:
+"""The agent's MAVLink socket (fleetctl.onboard.autopilot_link) against a hand-made autopilot socket:
 it hears only its own autopilot's address, a truncated frame never swallows the next
 datagram's messages, garbage is dropped, and with signing on unsigned frames are refused."""
 
@@ -11,7 +11,7 @@ import time
 import pytest
 
 from comms.mavlink import open_connection, setup_signing  # noqa: F401  (MAVLINK20 before pymavlink)
-from fleetctl.autopilot_link import AutopilotLink
+from fleetctl.onboard.autopilot_link import AutopilotLink
 from missionfile import Home
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 

@@ -3,7 +3,7 @@ Foxglove SDK's layout types (foxglove.layouts).
 
 Tabs: *Fleet* (the map of the boats' fixes, the 3D scene from above in ``map``, the events),
 *Figs 6/8* (speed and heading against their references, boats 1–4), *Network* (λ2, the share
-heard, the link matrix as a table). Regenerate with ``python -m fleetctl.record.layout``.
+heard, the link matrix as a table). Regenerate with ``python -m fleetctl.recording.layout``.
 """
 
 from __future__ import annotations

@@ -31,6 +31,7 @@ from comms.mavlink import COMP_AUTOPILOT, COMP_ONBOARD, open_connection, parse_c
 from missionfile import Home
 
 from pymavlink import mavutil  # noqa: E402  (comms.mavlink set MAVLink 2 before this import)
+from missionfile.errors import RunFailed
 
 MODE_HOLD, MODE_GUIDED = 4, 15  # Rover custom_mode numbers
 MAV_CMD_DO_SET_MODE = 176
@@ -59,7 +60,7 @@ class OwnState:
     received_wall_s: float  # time.time() at receipt
 
 
-class CommandFailed(RuntimeError):
+class CommandFailed(RunFailed):
     pass
 
 

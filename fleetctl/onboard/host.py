@@ -22,88 +22,19 @@ tick's own computing time instead of up to a period later; without one it ticks 
 
 from __future__ import annotations
 
-import gc
-import select
 import signal
 import sys
 import threading
-import time
-from dataclasses import dataclass
 from pathlib import Path as FsPath
-from typing import TYPE_CHECKING, Callable, Sequence
+from typing import Sequence
 
 import zenoh
 
 from comms.link import SharedReceiver
 from fleetctl.fleet_protocol import Telemetry, telemetry_group_key
+from fleetctl.onboard.agent import Agent, AgentConfig, write_agent_stats
+from fleetctl.onboard.loop import tick_loop
 from comms.zenoh_config import fleet_config
-from fleetctl.grouping import SEPARATOR, split_groups  # noqa: F401  (the A ::: B grammar of the CLI)
-
-if TYPE_CHECKING:
-    from fleetctl.agent import Agent, AgentConfig
-
-FALLBACK_PERIODS = 1.25  # without a new position, tick after this many periods
-MIN_PERIODS = 0.75  # never tick twice within this share of a period (an autopilot may send positions faster)
-MAX_SELECT_WALL_S = 0.05  # wake at least this often to see a stop request
-
-
-@dataclass
-class _Due:
-    """When one agent last ticked, and on which position (wall s, time_boot_ms)."""
-
-    last_tick_wall: float = 0.0  # time.time()
-    last_boot_ms: int = -1
-
-
-def _fresh_position(agent: "Agent", due: _Due, min_wall_s: float) -> bool:
-    """A position not yet ticked on that *arrived* at least ``min_wall_s`` after the last tick
-    (one that arrived earlier was skipped on purpose and would be stale by now)."""
-    own = agent.ap.own
-    return own is not None and own.time_boot_ms != due.last_boot_ms and own.received_wall_s - due.last_tick_wall >= min_wall_s
-
-
-def tick_loop(agents: Sequence["Agent"], stop: threading.Event, after_round: Callable[[], None] | None = None) -> None:
-    """Tick every agent until ``stop`` is set, each on its autopilot's positions (module doc).
-
-    ``stop``: set by a signal handler or by a ``quit`` command (each agent's own stop event is
-    also honoured: an agent that was told to quit stops ticking, the others go on).
-    ``after_round``: called after each pass over the agents (the group telemetry's send).
-    """
-    # what start-up allocated (pymavlink's dialect, numpy, zenoh, the mission) lives as long as
-    # the process: keep it out of the collector, whose full pass over it took ≈ 30 ms, a stall
-    # of every boat of the process at once (docs/benchmarks.md, "Scale")
-    gc.freeze()
-    dues = [_Due() for _ in agents]
-    fd_index = {a.ap.mav.fd: k for k, a in enumerate(agents) if getattr(a.ap.mav, "fd", None) is not None}
-    while not stop.is_set():
-        live = [k for k, a in enumerate(agents) if not a._stop.is_set()]
-        if not live:
-            return
-        now = time.time()  # wall clock: the positions' arrival times are time.time()
-        # the next fallback deadline over the live agents
-        wake = min(dues[k].last_tick_wall + FALLBACK_PERIODS * agents[k].period_s / agents[k].cfg.speedup for k in live)
-        timeout = min(max(0.0, wake - now), MAX_SELECT_WALL_S)
-        fds = [fd for fd, k in fd_index.items() if k in live]
-        readable, _, _ = select.select(fds, [], [], timeout) if fds else ([], [], time.sleep(timeout))
-        for fd in readable:
-            agents[fd_index[fd]].ap.pump()
-        for k in live:
-            a, d = agents[k], dues[k]
-            wall_period = a.period_s / a.cfg.speedup
-            now = time.time()
-            if _fresh_position(a, d, MIN_PERIODS * wall_period):
-                # timed from the position's arrival, not from when this process got to it, so
-                # a tick started late (other boats of the process first) does not skip the next
-                assert a.ap.own is not None
-                d.last_tick_wall = a.ap.own.received_wall_s
-                a.tick()
-            elif now - d.last_tick_wall >= FALLBACK_PERIODS * wall_period:
-                d.last_tick_wall = now
-                a.tick()
-                d.last_boot_ms = a.ap.own.time_boot_ms if a.ap.own is not None else -1
-        if after_round is not None:
-            after_round()
-
 
 class TelemetryGroup:
     """The telemetry of a process's boats, sent as one message per round of ticks on
@@ -129,7 +60,7 @@ class TelemetryGroup:
             pass
 
 
-def shared_session(cfgs: Sequence["AgentConfig"]) -> zenoh.Session:
+def shared_session(cfgs: Sequence[AgentConfig]) -> zenoh.Session:
     """One Zenoh session for the boats of a process: the first boat's mode and overrides, every
     boat's listen and connect endpoints (duplicates once)."""
     first = cfgs[0]
@@ -141,11 +72,9 @@ def shared_session(cfgs: Sequence["AgentConfig"]) -> zenoh.Session:
     return zenoh.open(cfg)
 
 
-def run_agents(cfgs: Sequence["AgentConfig"], stats_files: Sequence[FsPath | None]) -> int:
+def run_agents(cfgs: Sequence[AgentConfig], stats_files: Sequence[FsPath | None]) -> int:
     """Run several agents in this process until SIGINT/SIGTERM or every one was told to quit;
     always closes cleanly (each agent's stats file written, the shared session closed last)."""
-    from fleetctl.agent import Agent, write_agent_stats
-
     fleets = {c.fleet for c in cfgs}
     if len(fleets) != 1:
         raise ValueError(f"the boats of one process must be in one fleet, got {sorted(fleets)}")
@@ -193,6 +122,6 @@ def run_agents(cfgs: Sequence["AgentConfig"], stats_files: Sequence[FsPath | Non
 
 
 if __name__ == "__main__":  # pragma: no cover - `fleetctl agent A ::: B` is the way in
-    from fleetctl.cli import main
+    from fleetctl.onboard.cli import main
 
-    sys.exit(main(["agent", *sys.argv[1:]]))
+    sys.exit(main(sys.argv[1:]))

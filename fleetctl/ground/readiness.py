@@ -33,7 +33,7 @@ from comms.degradation import partition_cut
 from missionfile import Mission
 
 if TYPE_CHECKING:
-    from fleetctl.mission import Supervisor
+    from fleetctl.ground.supervisor import Supervisor
 
 # one computer may be this share of network.stale_after_s off the fleet's median clock: two
 # computers on opposite sides then differ by half of it, leaving the other half for latency
@@ -162,7 +162,7 @@ def neighbour_problem(heard: Mapping[int, set[int]], expected: Mapping[int, set[
 
 
 # ------------------------------------------------------------------------------------------
-# The supervisor's side: wait for the evidence, then judge (fleetctl.mission calls these)
+# The supervisor's side: wait for the evidence, then judge (fleetctl.ground.supervisor calls these)
 # ------------------------------------------------------------------------------------------
 NEIGHBOURS_WAIT_WALL_S = 10.0  # after every agent is ready: how long its neighbours may take to be heard
 BLIND_AFTER_S = 5.0  # emulated, in flight: nobody hearing anybody this long (or 3 × stale_after_s) is a failure

@@ -14,7 +14,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from fleetctl.report.run_folder import _jsonable, resolved_mission, versions  # noqa: E402
+from fleetctl.recording.run_folder import _jsonable, resolved_mission, versions  # noqa: E402
 from fleetctl.sim.montecarlo import PAPER_TABLE1, Table, paper_row  # noqa: E402
 from missionfile import Mission  # noqa: E402
 
@@ -104,7 +104,7 @@ def write_table(out: FsPath, table: Table, mission: Mission, *, command: str) ->
 
 def write_table_page(out: FsPath, table: Table, mission: Mission, png: FsPath) -> FsPath:
     """index.html: our rows beside the paper's and the figure, one self-contained page."""
-    from fleetctl.record.html_report import write_index_html
+    from fleetctl.recording.html_report import write_index_html
 
     columns = ["σd", "runs", "μc", "σc", "max", "share with collision", "mean min distance [m]", "paper μc", "paper σc"]
     rows = []

@@ -22,7 +22,6 @@ from __future__ import annotations
 import math
 import queue
 import signal
-import sys
 import threading
 import time
 from dataclasses import dataclass, field, replace
@@ -35,11 +34,12 @@ import zenoh
 from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_PATH_DONE
-from fleetctl.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_EKF_STATUS_REPORT, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
+from fleetctl.onboard.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_EKF_STATUS_REPORT, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
 from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_key
 from fleetctl.keys import mission_fleet_key
 from fleetctl.guidance.decision import View, decide
 from fleetctl.guidance.paths import path_for
+from fleetctl.onboard.loop import tick_loop
 from missionfile import Mission
 
 # ATTITUDE, GPS_RAW_INT, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS, MISSION_CURRENT: not read by the agent
@@ -97,7 +97,7 @@ def own_view(
 class Agent:
     def __init__(self, cfg: AgentConfig, session: zenoh.Session | None = None, link_lock: threading.Lock | None = None) -> None:
         self.cfg = cfg
-        self._shared_session = session  # several boats in one process share it (fleetctl.agent_host)
+        self._shared_session = session  # several boats in one process share it (fleetctl.onboard.host)
         self._link_lock = link_lock  # ... and the lock of their links (comms.link.SharedReceiver)
         # publish → used by this agent's guidance, per neighbour state (emulated ms; docs/benchmarks.md)
         self.use_latency = LatencyHistogram()
@@ -109,7 +109,7 @@ class Agent:
         self.follow = m.path.kind != "course"
         self.period_s = 1.0 / m.guidance.rate_hz
         # a computer whose clock is δ ahead stamps its states as if its fleet clock's zero were δ
-        # earlier (--clock-offset-s simulates it for tests; fleetctl/readiness.py catches it)
+        # earlier (--clock-offset-s simulates it for tests; fleetctl/ground/readiness.py catches it)
         self.clock = EmulatedClock(cfg.epoch_wall_s - cfg.clock_offset_s, cfg.speedup)
         self.phase = "connecting"
         self.t0_s: float | None = None
@@ -130,7 +130,7 @@ class Agent:
         self.fleet_key: bytes | None = None  # set by open(): the config's or the mission's key file
         self.protocol: ProtocolAuth | None = None  # set by open(): commands checked, acks sealed
         # where telemetry goes instead of its own key: a process of several boats sends theirs
-        # together (fleetctl.agent_host.TelemetryGroup)
+        # together (fleetctl.onboard.host.TelemetryGroup)
         self.report_sink: Callable[[Telemetry], None] | None = None
         self._cmd_sub: Any = None
         self._ack_pub: Any = None
@@ -230,9 +230,15 @@ class Agent:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> None:
-        from fleetctl.agent_host import tick_loop  # one loop serves one agent or a process of them
+        tick_loop([self], self._stop)  # one loop serves one agent or a process of them
 
-        tick_loop([self], self._stop)
+    @property
+    def speedup(self) -> float:
+        return self.cfg.speedup
+
+    def stopped(self) -> bool:
+        """Told to stop (a quit command, the dead-man's exit, a signal)."""
+        return self._stop.is_set()
 
     def autopilot_ok(self) -> bool:
         own = self.ap.own
@@ -337,7 +343,7 @@ class Agent:
     def _ready(self) -> None:
         self.phase = "ready"
         # GLOBAL_POSITION_INT at the guidance rate: the tick follows each position
-        # (fleetctl.agent_host), so the setpoint answers a position ≈ 1 ms old. The swarm law is
+        # (fleetctl.onboard.host), so the setpoint answers a position ≈ 1 ms old. The swarm law is
         # stiff (≈ 4 1/s near equilibrium) and own-position age shows as formation jitter; when
         # ticks ran on their own period, 2× the rate halved it, but with position-driven ticks 2×
         # only doubles the messages (exp2 at --speedup 5: speed-reference std 0.030 m/s at 2×,

@@ -7,7 +7,7 @@
   by ``:::``, so every option a boat gets alone (keys, tlog, stats) it gets in a group.
 - The launch plan is pure (:class:`ProcessPlan`: what runs, for which boats, with which command
   line and log): :func:`emulator_plans` and :func:`agent_plans` build it from the fleet's
-  :class:`FleetArgs` and each boat's endpoints; the supervisor (fleetctl/mission.py) only starts,
+  :class:`FleetArgs` and each boat's endpoints; the supervisor (fleetctl/ground/supervisor.py) only starts,
   watches and stops what the plan says.
 - Ports: an emulator launched by fleetctl binds MAVLink port 0 (:data:`ANY_PORT`) and reports
   the port the system gave it on its READY line (:func:`ready_endpoints`), so no port is picked
@@ -31,7 +31,7 @@ from pathlib import Path as FsPath
 from typing import Mapping, Protocol, Sequence
 
 from fleetctl.grouping import group_command  # the A ::: B grammar
-from fleetctl.security import RunKeys
+from fleetctl.ground.security import RunKeys
 
 ANY_PORT = "udpin:127.0.0.1:0"  # an emulator's MAVLink endpoint before it is bound: the system picks the port
 
@@ -97,7 +97,7 @@ def resolve_topology(topology: str, n: int, k: int) -> str:
 
 
 class BoatEndpoints(Protocol):
-    """What the plan reads of a boat (fleetctl.mission.BoatProcs has it)."""
+    """What the plan reads of a boat (fleetctl.ground.supervisor.BoatProcs has it)."""
 
     vid: int
     mavlink: str  # the emulator's udpin (ANY_PORT before its first start), or the mission's connection
@@ -166,6 +166,7 @@ def agent_argv(f: FleetArgs, b: BoatEndpoints, peers: Sequence[str], keys: RunKe
         "--zenoh-connect", f.supervisor_endpoint,
         "--stats-file", str(f.out / f"agent_{b.vid}.stats.json"),
         "--exit-without-supervisor",  # the dead-man: HOLD, then exit, if this supervisor dies
+        "--degrade",  # an emulated fleet on loopback: the mission's network model is the radio
     ]
     if f.topology != "router":
         for o in peers:

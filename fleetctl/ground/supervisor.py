@@ -17,7 +17,7 @@ import subprocess
 import threading
 import time
 from collections import deque
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any, Callable
 
@@ -30,23 +30,24 @@ from comms.zenoh_config import fleet_config, free_tcp_port
 from fleetctl.fleet_protocol import (
     Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, group_range, key_id, supervisor_key, telemetry_group_key, telemetry_key,
 )
-from fleetctl.processes import ProcessEntry, start_ticks, write_json_atomic
-from fleetctl.readiness import blind_in_flight, fit_to_fly
-from fleetctl.run_log import RunLog
+from fleetctl.ground.processes import ProcessEntry, start_ticks, write_json_atomic
+from fleetctl.ground.readiness import blind_in_flight, fit_to_fly
+from fleetctl.recording.run_log import RunLog
 from fleetctl.guidance.swarm import algebraic_connectivity, pair_distances
-from fleetctl.launch import (
+from fleetctl.ground.launch import (
     ANY_PORT, FleetArgs, Layout, ProcessPlan, agent_plan, agent_plans, emulator_plan, emulator_plans, group_listen, ready_endpoints,
     resolve_topology,
 )
-from fleetctl.report.plots import plot_network, plot_profiles, plot_trajectory
-from fleetctl.report.run_folder import write_summary, write_telemetry
-from fleetctl.security import RunKeys, provision, security_summary
+from fleetctl.recording.plots import plot_network, plot_profiles, plot_trajectory
+from fleetctl.recording.run_folder import write_summary, write_telemetry
+from fleetctl.ground.security import RunKeys, provision, security_summary
 from fleetctl.guidance.paths import path_for
-from fleetctl.sim.metrics import fleet_metrics
+from fleetctl.evaluation.metrics import fleet_metrics
 from fleetctl.sim.run import failures_of
 from fleetctl.sim.start import initial_poses
-from fleetctl.truth import true_pair_figures
+from fleetctl.evaluation.truth import true_pair_figures
 from missionfile import Mission
+from missionfile.errors import RunFailed
 
 SAMPLE_S = 0.1  # emulated: the recording grid of telemetry.csv and the metrics
 LOST_AFTER_S = 3.0  # emulated: a boat whose agent or autopilot is silent this long is lost
@@ -88,11 +89,11 @@ class Recorder:
     acks: dict[tuple[int, int], Ack] = field(default_factory=dict)
     link_stats: dict[int, dict] = field(default_factory=dict)
     invalid: int = 0
-    run_log: RunLog | None = None  # every accepted sample on disk as it arrives (fleetctl/run_log.py)
+    run_log: RunLog | None = None  # every accepted sample on disk as it arrives (fleetctl/recording/run_log.py)
     sink: Callable[[Telemetry], None] | None = None  # each item, as it arrives (fleet.mcap, --live)
     # the supervisor protocol's MAC (docs/security.md): acks are opened with it; None: taken as they come
     protocol: ProtocolAuth | None = None
-    # the fleet clock's readiness check (fleetctl/readiness.py): per boat, its recent telemetry
+    # the fleet clock's readiness check (fleetctl/ground/readiness.py): per boat, its recent telemetry
     # stamps minus this clock at receipt, and the fleet time it last heard a neighbour
     clock: EmulatedClock | None = None
     offsets: dict[int, deque] = field(default_factory=dict)
@@ -157,7 +158,7 @@ class Recorder:
                 self.acks[(vid, a.seq)] = a
 
 
-class MissionError(RuntimeError):
+class MissionError(RunFailed):
     """The mission could not go on (a boat never reported, a command was refused)."""
 
 
@@ -190,8 +191,8 @@ class Supervisor:
         self.clock = EmulatedClock(layout.fleet_epoch(launch), speedup)
         self.t0_s: float | None = None
         self.recorder = Recorder(mission.count)
-        self.recorder.clock = self.clock  # each agent's clock offset, from its telemetry (fleetctl/readiness.py)
-        from fleetctl.record.mcap_writer import FleetRecorder  # fleet.mcap as the run goes; --live serves it
+        self.recorder.clock = self.clock  # each agent's clock offset, from its telemetry (fleetctl/ground/readiness.py)
+        from fleetctl.recording.mcap_writer import FleetRecorder  # fleet.mcap as the run goes; --live serves it
 
         self.views = FleetRecorder(out, mission, self.path, epoch_wall_s=self.clock.epoch_wall_s, t0_s=lambda: self.t0_s, live=live)
         self.recorder.sink = self.views.telemetry
@@ -227,7 +228,7 @@ class Supervisor:
 
     # ------------------------------------------------------------------ processes
     def fleet_args(self) -> FleetArgs:
-        """What every process of this fleet is told (fleetctl/launch.py)."""
+        """What every process of this fleet is told (fleetctl/ground/launch.py)."""
         return FleetArgs(self.mission.source, self.out, self.speedup, self.fleet, self.clock.epoch_wall_s, self.topology,
                          self.zenoh_listen, self.gcs)
 
@@ -236,7 +237,7 @@ class Supervisor:
         with (self.out / "logs").joinpath(plan.log).open("ab") as logf:
             # own session: a Ctrl-C in the terminal reaches the supervisor only, which then puts
             # every boat in HOLD before ending the processes in order; the run's in-memory keys
-            # as inherited descriptors (fleetctl/security.py): none on disk
+            # as inherited descriptors (fleetctl/ground/security.py): none on disk
             p = subprocess.Popen(list(plan.argv), stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
                                  start_new_session=True, pass_fds=self.keys.pass_fds(plan.role, plan.boats))
         # in fleet.json at once: a later `fleetctl stop` finds it even if this supervisor dies now
@@ -329,7 +330,7 @@ class Supervisor:
             "mavlink": {str(b.vid): b.mavlink for b in self.boats.values()},
             "mission_file": str(FsPath(self.mission.source).resolve()),
             "command_key": self.keys.command_source,  # fleet_key, per_run or None (unauthenticated); never the key
-            # every process (pid, start time, role, boats): `fleetctl stop RUN_DIR` (fleetctl/processes.py)
+            # every process (pid, start time, role, boats): `fleetctl stop RUN_DIR` (fleetctl/ground/processes.py)
             "supervisor": ProcessEntry(me, start_ticks(me) or 0, "supervisor").to_dict(),
             "processes": [e.to_dict() for e in self.processes],
         }
@@ -419,7 +420,7 @@ class Supervisor:
             with self.recorder.lock:
                 phases = {vid: t.phase for vid, t in self.recorder.latest.items()}
             if all(phases.get(v) not in (None, "connecting") for v in self.boats):
-                # ready is not fit to fly: clocks, start separation, neighbours heard (fleetctl/readiness.py)
+                # ready is not fit to fly: clocks, start separation, neighbours heard (fleetctl/ground/readiness.py)
                 why = fit_to_fly(self)
                 if why is not None:
                     raise MissionError(why)
@@ -679,7 +680,7 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields:
                                      "min_pair_distance_m", "final_mean_neighbour_distance_m")}
         figures.update(collisions=0, path_progress=0.0, duration_s=0.0)
     # collisions from the emulators' own position records (every fix, no telemetry gaps:
-    # fleetctl/truth.py) where every boat's emulator is ours; the telemetry's figures kept beside
+    # fleetctl/evaluation/truth.py) where every boat's emulator is ours; the telemetry's figures kept beside
     truth = true_pair_figures(out, m, sup.t0_s, t_end) if sup.t0_s is not None and ok_rows.any() else None
     if truth is not None:
         truth.update(telemetry_collisions=figures["collisions"], telemetry_min_pair_distance_m=figures["min_pair_distance_m"])
@@ -711,7 +712,7 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields:
     for vid in lost_at_end:
         fails.append(f"boat {vid} lost: not in the fleet at the end")
     if m.count > 1 and error is None and not sup.partial and sup.t0_s is not None and m.network.dropout < 1.0 and not network.get("delivered"):
-        # a fleet that flew on without hearing itself did not fly as a swarm (fleetctl/readiness.py)
+        # a fleet that flew on without hearing itself did not fly as a swarm (fleetctl/ground/readiness.py)
         fails.append(f"network: no state delivered between boats (sent {network.get('sent', 0)}, "
                      f"invalid payloads {network.get('invalid_payloads', 0)})")
     tlogs = sorted(p.name for p in out.glob("*.tlog"))
@@ -807,7 +808,7 @@ def run_mission(
                 sup.error = error
                 sup.views.close()
                 outcome = write_run_folder(sup, time.perf_counter() - t_wall, command)
-                from fleetctl.record.html_report import write_report_html
+                from fleetctl.recording.html_report import write_report_html
 
                 write_report_html(out)
             finally:
@@ -824,12 +825,12 @@ def run_mission(
 # ------------------------------------------------------------------------------------------
 def rebuild_run_folder(out: FsPath, command: str = "report") -> MissionOutcome:
     """summary.json, telemetry.csv and the plots of a mission rebuilt from its run log
-    (telemetry.jsonl, events.jsonl: fleetctl/run_log.py), fleet.json and its mission.yaml: what a
+    (telemetry.jsonl, events.jsonl: fleetctl/recording/run_log.py), fleet.json and its mission.yaml: what a
     supervisor killed mid-flight never wrote. Without an ``end`` event the summary is partial."""
     from types import SimpleNamespace
 
-    from fleetctl.processes import read_fleet_file
-    from fleetctl.run_log import read_events, read_telemetry
+    from fleetctl.ground.processes import read_fleet_file
+    from fleetctl.recording.run_log import read_events, read_telemetry
     from missionfile import parse_mission
     from missionfile.reader import load_yaml
 

@@ -2,7 +2,7 @@
 
 :class:`FleetRecorder` logs on its own Foxglove SDK context; the MCAP writer and (with
 ``live=HOST:PORT``) the Foxglove WebSocket server are two sinks of that context, so the file and
-the live view carry the same channels (fleetctl/record/schemas.py). The writer closes a chunk
+the live view carry the same channels (fleetctl/recording/schemas.py). The writer closes a chunk
 and flushes at least every ``FLUSH_WALL_S`` of wall time, so a supervisor killed with SIGKILL
 leaves a file readable up to its last chunk.
 

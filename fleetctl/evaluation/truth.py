@@ -29,7 +29,7 @@ import numpy as np
 import pymap3d
 
 from fleetctl.guidance.swarm import pairs_entered
-from fleetctl.sim.metrics import count_collisions
+from fleetctl.evaluation.metrics import count_collisions
 from missionfile import Mission
 
 __all__ = ["tlog_fixes", "truth_track", "true_pair_figures"]
@@ -127,7 +127,7 @@ def _boat_track(out: Path, vid: int, mission: Mission, epoch_wall_s: float, spee
 
 
 def true_pair_figures(out: Path, mission: Mission, t0_s: float, t_end_s: float) -> dict | None:
-    """``collisions`` (entries of a pair into d ≤ 2η: fleetctl.sim.metrics.count_collisions) and
+    """``collisions`` (entries of a pair into d ≤ 2η: fleetctl.evaluation.metrics.count_collisions) and
     ``min_pair_distance_m`` over mission time [0, ``t_end_s``] from every boat's tlogs, with
     ``fix_rate_hz`` (emulated) and ``step_s`` of the common grid. None when some boat has no
     tlog in ``out`` (not launched by us: its truth is not ours to read) or fleet.json is missing."""
