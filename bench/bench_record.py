@@ -67,7 +67,7 @@ def synthetic(n: int = 16, seconds: float = 60.0, profile: bool = False, burst_s
             prof = cProfile.Profile()
             prof.enable()
         c0 = time.thread_time()
-        sink = rec.telemetry  # as the supervisor calls it (fleetctl/ground/supervisor.py: Recorder.sink)
+        sink = rec.telemetry  # as the supervisor calls it (fleetctl/ground/inbox.py: Inbox.sink)
         for k in range(0, len(items), n):
             clock[0] = items[k].t_s
             for it in items[k:k + n]:

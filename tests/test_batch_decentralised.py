@@ -10,7 +10,6 @@ Real simulations throughout, short missions.
 
 from __future__ import annotations
 
-import dataclasses
 import inspect
 import math
 import statistics

@@ -17,7 +17,6 @@ import subprocess
 import time
 from pathlib import Path
 
-import pytest
 
 from _support import CONFIGS, PYTHON, REPO, cli_env
 
@@ -143,18 +142,17 @@ def test_boats_starting_inside_2_eta_are_refused(tmp_path: Path) -> None:
 
 
 def test_flying_blind_in_flight_is_named_unless_the_network_model_explains_it() -> None:
-    """`blind_in_flight` on the supervisor's real Recorder fed the telemetry of four boats that
+    """`blind_in_flight` on the supervisor's real Inbox fed the telemetry of four boats that
     heard each other until 2 s into the flight and nobody after."""
     import dataclasses
-    from types import SimpleNamespace
 
     from fleetctl.fleet_protocol import Telemetry
-    from fleetctl.ground.supervisor import Recorder
+    from fleetctl.ground.inbox import Inbox
     from fleetctl.ground.readiness import blind_in_flight
     from missionfile import Partition, load_mission
 
     m = load_mission(str(MISSION))
-    rec = Recorder(4)
+    rec = Inbox(4)
     t0 = 1000.0
     for k in range(0, 81):  # 8 s at 10 Hz
         for v in range(1, 5):
@@ -162,13 +160,10 @@ def test_flying_blind_in_flight_is_named_unless_the_network_model_explains_it() 
             rec._record(Telemetry(v, t0 + k / 10, "flying", x_m=8.0 * v, y_m=0.0, heard=heard,
                                   link={"links": [{"delivered": 20}], "invalid": {"time_window": 60}}), 0.0)
 
-    def sup(mission):
-        latest = list(rec.latest.values())
-        return SimpleNamespace(mission=mission, recorder=rec, t0_s=t0, fleet_view=lambda: (latest, None, 0.0))
-
-    assert blind_in_flight(sup(m), 6.9) is None  # heard 4.9 s ago: within the 5 s window
-    why = blind_in_flight(sup(m), 8.0)
+    latest = list(rec.latest.values())
+    assert blind_in_flight(rec, m, 6.9, t0, latest) is None  # heard 4.9 s ago: within the 5 s window
+    why = blind_in_flight(rec, m, 8.0, t0, latest)
     assert why is not None and why.startswith("flying blind: no boat has heard another for 5 s") and "time_window 240" in why, why
     # a partition that cuts every boat off from every other explains it
     alone = dataclasses.replace(m, network=dataclasses.replace(m.network, partitions=(Partition(0.0, 60.0, ((1,), (2,), (3,), (4,))),)))
-    assert blind_in_flight(sup(alone), 8.0) is None
+    assert blind_in_flight(rec, alone, 8.0, t0, latest) is None

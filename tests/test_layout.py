@@ -1,7 +1,6 @@
 """The architecture rule: vehicle_sim never imports fleetctl; comms imports neither."""
 
 import ast
-from pathlib import Path
 
 import pytest
 

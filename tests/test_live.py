@@ -16,7 +16,6 @@ from pathlib import Path
 
 import numpy as np
 import pymap3d
-import pytest
 import websockets
 import yaml
 from mcap.reader import make_reader

@@ -7,14 +7,13 @@ accelerated, against the same mission flown by `fleetctl simulate`.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import pytest
 import yaml
 
 from _support import CONFIGS
-from test_mission_hil import alive, assert_all_reaped, centroid_track, fleetctl
+from test_mission_hil import assert_all_reaped, centroid_track, fleetctl
 
 from fleetctl.ground.launch import auto_boats_per_process, group_command, groups_of, resolve_topology
 
@@ -113,12 +112,12 @@ def test_group_telemetry_is_recorded_and_checked() -> None:
 
     from comms.zenoh_config import fleet_config, free_tcp_port
     from fleetctl.fleet_protocol import Telemetry, telemetry_group_key
-    from fleetctl.ground.supervisor import Recorder
+    from fleetctl.ground.inbox import Inbox
 
     port = free_tcp_port()
     rx = zenoh.open(fleet_config(listen=[f"tcp/127.0.0.1:{port}"]))
     tx = zenoh.open(fleet_config(connect=[f"tcp/127.0.0.1:{port}"]))
-    rec = Recorder(n=6)
+    rec = Inbox(n=6)
     sub = rx.declare_subscriber(telemetry_group_key("t", "*"), rec.on_telemetry_group)
     try:
         time.sleep(0.5)

@@ -28,11 +28,12 @@ from missionfile.start import start_pose
 
 from .autopilot import Autopilot, AutopilotParams
 from .disturbance import boat_keys
-from .endpoint import Counters, Endpoint, MavlinkVehicle, Tlog, TruthTrack, write_json_atomic
+from .endpoint import Counters, Endpoint, MavlinkVehicle, Tlog, TruthTrack
 from .gps import GPS_PRESETS, Gps
 from .params import ParamTable
 from .sim_loop import LoopStats, Plant, run
 from missionfile.errors import BadInput
+from missionfile.files import write_json_atomic
 
 STATS_EVERY_S = 2.0  # wall seconds between stats-file writes
 
@@ -225,7 +226,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     addresses = [e.address for e in endpoints]
     if args.ready_file:  # before the READY line, so whoever reads that line finds the file
-        write_json_atomic(args.ready_file, {"pid": os.getpid(), "sysid": args.sysid, "endpoints": addresses})
+        write_json_atomic(args.ready_file, {"pid": os.getpid(), "sysid": args.sysid, "endpoints": addresses}, sort_keys=True)
     print("READY " + " ".join(addresses), flush=True)
 
     loop_stats = LoopStats()
@@ -239,7 +240,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if tlog is not None:
             tlog.maybe_flush()
         if args.stats_file and time.monotonic() - last_stats[0] >= STATS_EVERY_S:
-            write_json_atomic(args.stats_file, vehicle.stats(plant.t_s, extra()))
+            write_json_atomic(args.stats_file, vehicle.stats(plant.t_s, extra()), sort_keys=True)
             last_stats[0] = time.monotonic()
 
     try:
@@ -260,7 +261,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if parent_gone():  # ending with the launcher: the boat stops in HOLD, recorded in the tlog
             vehicle.hold_before_exit(plant.t_s)
         if args.stats_file:
-            write_json_atomic(args.stats_file, vehicle.stats(plant.t_s, extra()))
+            write_json_atomic(args.stats_file, vehicle.stats(plant.t_s, extra()), sort_keys=True)
         if tlog is not None:
             tlog.close()
         for e in endpoints:

@@ -20,7 +20,6 @@ import os
 
 os.environ["MAVLINK20"] = "1"  # MAVLink 2 framing: must be set before pymavlink.mavutil is imported
 
-import json
 import math
 import struct
 import sys
@@ -934,14 +933,6 @@ class MavlinkVehicle:
         if extra:
             d.update(extra)
         return d
-
-
-def write_json_atomic(path: str | Path, data: dict) -> None:
-    """Write JSON so a reader never sees half a file (write aside, then rename)."""
-    p = Path(path)
-    tmp = p.with_name(p.name + ".tmp")
-    tmp.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n")
-    os.replace(tmp, p)
 
 
 def _cms(v: float) -> int:

@@ -15,7 +15,7 @@ import time
 from dataclasses import asdict, dataclass
 from pathlib import Path
 
-__all__ = ["ProcessEntry", "start_ticks", "is_running", "read_fleet_file", "stop_fleet", "write_json_atomic"]
+__all__ = ["ProcessEntry", "start_ticks", "is_running", "read_fleet_file", "stop_fleet"]
 
 
 @dataclass(frozen=True)
@@ -49,17 +49,6 @@ def start_ticks(pid: int) -> int | None:
 
 def is_running(e: ProcessEntry) -> bool:
     return start_ticks(e.pid) == e.start_ticks
-
-
-def write_json_atomic(path: Path, doc: dict) -> None:
-    """Write ``doc`` to ``path`` whole or not at all (a temporary file, then a rename)."""
-    tmp = path.with_name(path.name + ".tmp")
-    try:
-        tmp.write_text(json.dumps(doc, indent=1))
-        os.replace(tmp, path)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
 
 
 def read_fleet_file(run_dir: Path) -> dict:

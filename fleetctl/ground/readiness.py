@@ -25,15 +25,14 @@ from __future__ import annotations
 import math
 import time
 from collections.abc import Iterable, Mapping, Sequence
-from typing import TYPE_CHECKING
+from typing import Callable
 
 import numpy as np
 
 from comms.degradation import partition_cut
+from fleetctl.fleet_protocol import Telemetry
+from fleetctl.ground.inbox import Inbox
 from missionfile import Mission
-
-if TYPE_CHECKING:
-    from fleetctl.ground.supervisor import Supervisor
 
 # one computer may be this share of network.stale_after_s off the fleet's median clock: two
 # computers on opposite sides then differ by half of it, leaving the other half for latency
@@ -168,23 +167,22 @@ NEIGHBOURS_WAIT_WALL_S = 10.0  # after every agent is ready: how long its neighb
 BLIND_AFTER_S = 5.0  # emulated, in flight: nobody hearing anybody this long (or 3 × stale_after_s) is a failure
 
 
-def fit_to_fly(sup: "Supervisor", wait_wall_s: float = NEIGHBOURS_WAIT_WALL_S) -> str | None:
+def fit_to_fly(inbox: Inbox, mission: Mission, vids: Sequence[int], stopped: Callable[[], bool],
+               wait_wall_s: float = NEIGHBOURS_WAIT_WALL_S) -> str | None:
     """Once every agent is ready: why ``go`` must be refused (clocks, start, neighbours), or
-    None. Waits (bounded, ``wait_wall_s``) for each agent's telemetry and for its neighbours."""
-    rec, mission = sup.recorder, sup.mission
-    vids = sorted(sup.boats)
-    with rec.lock:
-        since = {v: len(rec.samples.get(v, ())) for v in vids}
+    None. Waits (bounded, ``wait_wall_s``; sooner if ``stopped()``) for each agent's telemetry
+    and for its neighbours."""
+    vids = sorted(vids)
+    since = inbox.snapshot().counts
     end = time.time() + wait_wall_s
-    while time.time() < end and not sup._stop.is_set():
-        with rec.lock:
-            enough = all(len(rec.offsets.get(v, ())) >= CLOCK_SAMPLES for v in vids)
-        if enough:
+    while time.time() < end and not stopped():
+        snap = inbox.snapshot()
+        if all(len(snap.offsets.get(v, ())) >= CLOCK_SAMPLES for v in vids):
             break
         time.sleep(0.05)
-    with rec.lock:
-        offsets = {v: clock_offset_s(rec.offsets[v]) for v in vids if rec.offsets.get(v)}
-        latest = {v: rec.latest[v] for v in vids if v in rec.latest}
+    snap = inbox.snapshot()
+    offsets = {v: clock_offset_s(snap.offsets[v]) for v in vids if snap.offsets.get(v)}
+    latest = {v: snap.latest[v] for v in vids if v in snap.latest}
     why = clock_problem(offsets, mission)
     if why is not None:
         return why
@@ -194,36 +192,35 @@ def fit_to_fly(sup: "Supervisor", wait_wall_s: float = NEIGHBOURS_WAIT_WALL_S) -
         return why
     expected = expected_neighbours(mission, positions, 0.0)
     while True:
-        with rec.lock:
-            heard = {v: {j for t in rec.samples.get(v, [])[since[v]:] for j in t.heard} for v in vids}
-            invalid = {v: dict(rec.link_stats.get(v, {}).get("invalid", {})) for v in vids}
+        heard = inbox.heard_since(since, vids)
+        snap = inbox.snapshot()
+        invalid = {v: dict(snap.link_stats.get(v, {}).get("invalid", {})) for v in vids}
         why = neighbour_problem(heard, expected, invalid)
-        if why is None or time.time() >= end or sup._stop.is_set():
+        if why is None or time.time() >= end or stopped():
             return why
         time.sleep(0.05)
 
 
-def blind_in_flight(sup: "Supervisor", t_s: float) -> str | None:
-    """In flight at mission time ``t_s``: the fleet flying blind (no boat that the network model
-    lets hear another has heard one for :data:`BLIND_AFTER_S` or 3 × stale_after_s), or None."""
-    mission, rec = sup.mission, sup.recorder
+def blind_in_flight(inbox: Inbox, mission: Mission, t_s: float, t0_s: float, latest: Sequence[Telemetry]) -> str | None:
+    """In flight at mission time ``t_s`` (the mission started at fleet time ``t0_s``; ``latest``:
+    the telemetry of the boats still in the fleet): the fleet flying blind (no boat that the
+    network model lets hear another has heard one for :data:`BLIND_AFTER_S` or 3 ×
+    stale_after_s), or None."""
     window = max(BLIND_AFTER_S, 3 * mission.network.stale_after_s)
     if mission.count < 2 or t_s < window:
         return None
-    latest, _, _ = sup.fleet_view()
     positions = {t.vehicle_id: (t.x_m, t.y_m) for t in latest if math.isfinite(t.x_m)}
     expected = expected_neighbours(mission, positions, t_s)
     listeners = [v for v, e in expected.items() if e]
     if not listeners:
         return None  # the network model says nobody can hear anybody now
-    t0 = sup.t0_s or 0.0
-    with rec.lock:
-        last = {v: rec.last_heard_t_s.get(v, t0) - t0 for v in listeners}
-        delivered = sum(l.get("delivered", 0) for s in rec.link_stats.values() for l in s.get("links", []))
-        invalid: dict[str, int] = {}
-        for s in rec.link_stats.values():
-            for k, n in s.get("invalid", {}).items():
-                invalid[k] = invalid.get(k, 0) + int(n)
+    snap = inbox.snapshot()
+    last = {v: snap.last_heard_t_s.get(v, t0_s) - t0_s for v in listeners}
+    delivered = sum(lk.get("delivered", 0) for s in snap.link_stats.values() for lk in s.get("links", []))
+    invalid: dict[str, int] = {}
+    for s in snap.link_stats.values():
+        for k, n in s.get("invalid", {}).items():
+            invalid[k] = invalid.get(k, 0) + int(n)
     if max(last.values()) > t_s - window:
         return None
     refused = ", ".join(f"{k} {n}" for k, n in sorted(invalid.items()) if n)

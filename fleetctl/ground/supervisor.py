@@ -16,7 +16,6 @@ import signal
 import subprocess
 import threading
 import time
-from collections import deque
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
 from typing import Any, Callable
@@ -28,9 +27,10 @@ from comms.degradation import LinkStats, network_summary
 from comms.link import EmulatedClock
 from comms.zenoh_config import fleet_config, free_tcp_port
 from fleetctl.fleet_protocol import (
-    Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, group_range, key_id, supervisor_key, telemetry_group_key, telemetry_key,
+    Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_group_key, telemetry_key,
 )
-from fleetctl.ground.processes import ProcessEntry, start_ticks, write_json_atomic
+from fleetctl.ground.processes import ProcessEntry, start_ticks
+from fleetctl.ground.inbox import Inbox
 from fleetctl.ground.readiness import blind_in_flight, fit_to_fly
 from fleetctl.recording.run_log import RunLog
 from fleetctl.guidance.swarm import algebraic_connectivity, pair_distances
@@ -48,6 +48,7 @@ from fleetctl.sim.start import initial_poses
 from fleetctl.evaluation.truth import true_pair_figures
 from missionfile import Mission
 from missionfile.errors import RunFailed
+from missionfile.files import write_json_atomic
 
 SAMPLE_S = 0.1  # emulated: the recording grid of telemetry.csv and the metrics
 LOST_AFTER_S = 3.0  # emulated: a boat whose agent or autopilot is silent this long is lost
@@ -75,87 +76,6 @@ class BoatProcs:
         """What the agent connects with: to our emulator's udpin it pushes (udpout); a mission's
         own connection string is used as written (udpin to let a real autopilot push to it)."""
         return self.mavlink.replace("udpin:", "udpout:", 1) if self.launch_emulator else self.mavlink
-
-
-@dataclass
-class Recorder:
-    """What the supervisor hears: every agent's telemetry, thread-safe."""
-
-    n: int
-    lock: threading.Lock = field(default_factory=threading.Lock)
-    samples: dict[int, list[Telemetry]] = field(default_factory=dict)
-    latest: dict[int, Telemetry] = field(default_factory=dict)
-    latest_wall: dict[int, float] = field(default_factory=dict)
-    acks: dict[tuple[int, int], Ack] = field(default_factory=dict)
-    link_stats: dict[int, dict] = field(default_factory=dict)
-    invalid: int = 0
-    run_log: RunLog | None = None  # every accepted sample on disk as it arrives (fleetctl/recording/run_log.py)
-    sink: Callable[[Telemetry], None] | None = None  # each item, as it arrives (fleet.mcap, --live)
-    # the supervisor protocol's MAC (docs/security.md): acks are opened with it; None: taken as they come
-    protocol: ProtocolAuth | None = None
-    # the fleet clock's readiness check (fleetctl/ground/readiness.py): per boat, its recent telemetry
-    # stamps minus this clock at receipt, and the fleet time it last heard a neighbour
-    clock: EmulatedClock | None = None
-    offsets: dict[int, deque] = field(default_factory=dict)
-    last_heard_t_s: dict[int, float] = field(default_factory=dict)
-
-    def on_telemetry(self, sample: zenoh.Sample) -> None:
-        t = Telemetry.decode(sample.payload.to_bytes())
-        vid = key_id(str(sample.key_expr))
-        if t is None or vid is None or t.vehicle_id != vid or not 1 <= vid <= self.n:
-            with self.lock:
-                self.invalid += 1
-            return
-        self._record(t, time.time())
-
-    def on_telemetry_group(self, sample: zenoh.Sample) -> None:
-        """A process's telemetry of boats first..last in one message: each item must be one of them."""
-        span = group_range(str(sample.key_expr))
-        items = Telemetry.decode_group(sample.payload.to_bytes())
-        if span is None or items is None:
-            with self.lock:
-                self.invalid += 1
-            return
-        wall = time.time()
-        for t in items:
-            if t is None or not span[0] <= t.vehicle_id <= span[1] or not 1 <= t.vehicle_id <= self.n:
-                with self.lock:
-                    self.invalid += 1
-                continue
-            self._record(t, wall)
-
-    def _record(self, t: Telemetry, wall_s: float) -> None:
-        vid = t.vehicle_id
-        with self.lock:
-            self.samples.setdefault(vid, []).append(t)
-            self.latest[vid] = t
-            self.latest_wall[vid] = wall_s
-            if t.link:
-                self.link_stats[vid] = t.link
-            if self.clock is not None:
-                now = (wall_s - self.clock.epoch_wall_s) * self.clock.speedup
-                self.offsets.setdefault(vid, deque(maxlen=50)).append(t.t_s - now)
-            if t.heard:
-                self.last_heard_t_s[vid] = t.t_s
-        if self.run_log is not None:
-            self.run_log.telemetry(t)
-        if self.sink is not None:
-            self.sink(t)
-
-    def on_ack(self, sample: zenoh.Sample) -> None:
-        vid = key_id(str(sample.key_expr))
-        if vid is None or not 1 <= vid <= self.n:
-            with self.lock:
-                self.invalid += 1
-            return
-        if self.protocol is not None:  # a forged, replayed or stale ack never answers a command
-            now = time.time() if self.clock is None else self.clock.now_s()
-            a, _ = self.protocol.open_ack(vid, sample.payload.to_bytes(), now)
-        else:
-            a = Ack.decode(sample.payload.to_bytes())
-        if a is not None:
-            with self.lock:
-                self.acks[(vid, a.seq)] = a
 
 
 class MissionError(RunFailed):
@@ -190,12 +110,12 @@ class Supervisor:
         # the fleet clock: every process gets this epoch and speedup
         self.clock = EmulatedClock(layout.fleet_epoch(launch), speedup)
         self.t0_s: float | None = None
-        self.recorder = Recorder(mission.count)
-        self.recorder.clock = self.clock  # each agent's clock offset, from its telemetry (fleetctl/ground/readiness.py)
+        self.inbox = Inbox(mission.count)
+        self.inbox.clock = self.clock  # each agent's clock offset, from its telemetry (fleetctl/ground/readiness.py)
         from fleetctl.recording.mcap_writer import FleetRecorder  # fleet.mcap as the run goes; --live serves it
 
         self.views = FleetRecorder(out, mission, self.path, epoch_wall_s=self.clock.epoch_wall_s, t0_s=lambda: self.t0_s, live=live)
-        self.recorder.sink = self.views.telemetry
+        self.inbox.sink = self.views.telemetry
         self.events: list[dict[str, Any]] = []
         self._seq = 0
         self._stop = threading.Event()
@@ -272,7 +192,7 @@ class Supervisor:
                 launch_emulator=own_conn is None,
             )
         self.keys = provision(self.mission, self.boats, launch=self.launch)
-        self.recorder.protocol = ProtocolAuth(self.keys.command, self.fleet, self.mission.security.fleet_time_window_s)
+        self.inbox.protocol = ProtocolAuth(self.keys.command, self.fleet, self.mission.security.fleet_time_window_s)
         if self.keys.command is None:
             self.log("warning: commands unauthenticated (no security.fleet_key_file and --no-launch): "
                      "anyone on the fleet's Zenoh network can command the boats (docs/security.md)")
@@ -372,9 +292,9 @@ class Supervisor:
         # the agents' dead-man watches this token (docs/agent.md): it goes when this process does,
         # however it ends (the TCP links close, or Zenoh's lease runs out)
         self._entities.append(s.liveliness().declare_token(supervisor_key(self.fleet)))
-        self._entities.append(s.declare_subscriber(telemetry_key(self.fleet, "*"), self.recorder.on_telemetry))
-        self._entities.append(s.declare_subscriber(telemetry_group_key(self.fleet, "*"), self.recorder.on_telemetry_group))
-        self._entities.append(s.declare_subscriber(ack_key(self.fleet, "*"), self.recorder.on_ack))
+        self._entities.append(s.declare_subscriber(telemetry_key(self.fleet, "*"), self.inbox.on_telemetry))
+        self._entities.append(s.declare_subscriber(telemetry_group_key(self.fleet, "*"), self.inbox.on_telemetry_group))
+        self._entities.append(s.declare_subscriber(ack_key(self.fleet, "*"), self.inbox.on_ack))
         self._pubs = {vid: s.declare_publisher(cmd_key(self.fleet, vid)) for vid in range(1, self.mission.count + 1)}
         self._entities.extend(self._pubs.values())
 
@@ -393,7 +313,7 @@ class Supervisor:
         """Send a command to some agents, re-sending every 0.3 s until each has acknowledged."""
         self._seq += 1
         seq = self._seq
-        auth = self.recorder.protocol or ProtocolAuth(None, self.fleet)
+        auth = self.inbox.protocol or ProtocolAuth(None, self.fleet)
         pending, got = set(vids), {}
         end = time.time() + timeout_wall_s
         last_sent = 0.0
@@ -403,9 +323,9 @@ class Supervisor:
                     self._pubs[vid].put(auth.seal_command(vid, Command(seq=seq, verb=verb, t0_s=t0_s, t_s=self.clock.now_s())))
                 last_sent = time.time()
             time.sleep(0.01)
-            with self.recorder.lock:
+            with self.inbox.lock:
                 for vid in list(pending):
-                    a = self.recorder.acks.get((vid, seq))
+                    a = self.inbox.acks.get((vid, seq))
                     if a is not None:
                         got[vid] = a
                         pending.discard(vid)
@@ -417,11 +337,11 @@ class Supervisor:
     def wait_ready(self, timeout_wall_s: float = READY_TIMEOUT_WALL_S) -> None:
         end = time.time() + timeout_wall_s
         while time.time() < end and not self._stop.is_set():
-            with self.recorder.lock:
-                phases = {vid: t.phase for vid, t in self.recorder.latest.items()}
+            with self.inbox.lock:
+                phases = {vid: t.phase for vid, t in self.inbox.latest.items()}
             if all(phases.get(v) not in (None, "connecting") for v in self.boats):
                 # ready is not fit to fly: clocks, start separation, neighbours heard (fleetctl/ground/readiness.py)
-                why = fit_to_fly(self)
+                why = fit_to_fly(self.inbox, self.mission, sorted(self.boats), self._stop.is_set)
                 if why is not None:
                     raise MissionError(why)
                 return
@@ -430,9 +350,9 @@ class Supervisor:
                     if p is not None and p.poll() is not None:
                         raise MissionError(f"boat {b.vid}: its {name} process exited with code {p.returncode} before the mission (see {self.out}/logs/)")
             time.sleep(0.05)
-        with self.recorder.lock:
-            silent = [v for v in self.boats if self.recorder.latest.get(v) is None]
-            no_ap = [v for v in self.boats if v not in silent and self.recorder.latest[v].phase == "connecting"]
+        with self.inbox.lock:
+            silent = [v for v in self.boats if self.inbox.latest.get(v) is None]
+            no_ap = [v for v in self.boats if v not in silent and self.inbox.latest[v].phase == "connecting"]
         parts = []
         if silent:
             parts.append(f"no agent reported for boat(s) {', '.join(map(str, silent))}")
@@ -461,8 +381,8 @@ class Supervisor:
             self.kill(b.emulator)
             self.event("kill_vehicle", f.target, "autopilot process killed (SIGKILL)")
         elif f.action == "restart_vehicle":
-            with self.recorder.lock:
-                last = self.recorder.latest.get(f.target)
+            with self.inbox.lock:
+                last = self.inbox.latest.get(f.target)
             pose = self.start_pose[f.target]
             if last is not None and math.isfinite(last.x_m):
                 pose = (last.x_m, last.y_m, math.degrees(last.heading_rad))
@@ -481,9 +401,9 @@ class Supervisor:
 
     def watch_boats(self, now_wall: float) -> None:
         """Lost / rejoined events; and a restarted agent is brought back into the flight."""
-        with self.recorder.lock:
-            latest = dict(self.recorder.latest)
-            walls = dict(self.recorder.latest_wall)
+        with self.inbox.lock:
+            latest = dict(self.inbox.latest)
+            walls = dict(self.inbox.latest_wall)
         for vid in self.boats:
             t = latest.get(vid)
             silent_s = (now_wall - walls.get(vid, 0.0)) * self.speedup
@@ -504,8 +424,8 @@ class Supervisor:
     def fleet_view(self) -> tuple[list[Telemetry], np.ndarray, float]:
         """The boats in the fleet now: their latest telemetry, positions ``(m, 2)`` and the
         furthest target s any of them holds."""
-        with self.recorder.lock:
-            latest = [t for v, t in self.recorder.latest.items() if v not in self.lost]
+        with self.inbox.lock:
+            latest = [t for v, t in self.inbox.latest.items() if v not in self.lost]
         pts = np.array([(t.x_m, t.y_m) for t in latest if math.isfinite(t.x_m)]).reshape(-1, 2)
         s = max((t.s_m for t in latest if math.isfinite(t.s_m)), default=0.0)
         return latest, pts, s
@@ -536,7 +456,7 @@ class Supervisor:
             while faults and faults[0].at_s <= t:
                 self.apply_fault(faults.pop(0))
             self.watch_boats(time.time())
-            blind = blind_in_flight(self, t)
+            blind = blind_in_flight(self.inbox, self.mission, t, self.t0_s or 0.0, self.fleet_view()[0])
             if blind is not None:
                 raise MissionError(blind)
             if t >= self.mission.duration_s:
@@ -577,7 +497,7 @@ class Supervisor:
 # ------------------------------------------------------------------------------------------
 # Recordings → run folder
 # ------------------------------------------------------------------------------------------
-def resample(rec: Recorder, n: int, t0_s: float, t_end_s: float) -> dict[str, np.ndarray]:
+def resample(rec: Inbox, n: int, t0_s: float, t_end_s: float) -> dict[str, np.ndarray]:
     """Agents' telemetry on a common grid of SAMPLE_S (mission time), NaN where a boat had no
     sample in the last 2 grid steps."""
     grid = np.arange(0.0, max(t_end_s, SAMPLE_S) + 1e-9, SAMPLE_S)
@@ -610,7 +530,7 @@ def resample(rec: Recorder, n: int, t0_s: float, t_end_s: float) -> dict[str, np
     return out
 
 
-def summarise_network(rec: Recorder, agent_stats: dict[int, dict]) -> dict[str, Any]:
+def summarise_network(rec: Inbox, agent_stats: dict[int, dict]) -> dict[str, Any]:
     links: list[LinkStats] = []
     invalid = 0
     with rec.lock:
@@ -642,7 +562,7 @@ class MissionOutcome:
 def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields: dict[str, Any] | None = None) -> MissionOutcome:
     m, out = sup.mission, sup.out
     t_end = sup.t_end_s if sup.t_end_s is not None else (sup.mission_time() if sup.t0_s is not None else 0.0)
-    r = resample(sup.recorder, m.count, sup.t0_s if sup.t0_s is not None else 0.0, t_end)
+    r = resample(sup.inbox, m.count, sup.t0_s if sup.t0_s is not None else 0.0, t_end)
     flying = r["flying"]
     speed = np.hypot(r["vn_mps"], r["ve_mps"])  # ground speed, what GLOBAL_POSITION_INT reports
     pos = np.stack([r["x_m"], r["y_m"]], axis=-1)
@@ -656,10 +576,10 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields:
                 agent_stats[b.vid] = json.loads(f.read_text())
             except ValueError:
                 pass
-    network = summarise_network(sup.recorder, agent_stats)
+    network = summarise_network(sup.inbox, agent_stats)
     sent = {}
-    with sup.recorder.lock:
-        for vid, t in sup.recorder.latest.items():
+    with sup.inbox.lock:
+        for vid, t in sup.inbox.latest.items():
             sent[vid] = t.setpoints_sent
     for vid, doc in agent_stats.items():
         sent[vid] = max(sent.get(vid, 0), int(doc.get("setpoints_sent", 0)))
@@ -735,7 +655,7 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields:
         "processes": [{"name": name, "pid": pid} for b in sup.boats.values() for name, pid in b.history],
         "security": security_summary(
             out, m, sup.boats, command_source=sup.keys.command_source,
-            acks_rejected=sup.recorder.protocol.rejected if sup.recorder.protocol is not None else None,
+            acks_rejected=sup.inbox.protocol.rejected if sup.inbox.protocol is not None else None,
         ),
         **(extra_fields or {}),
     }
@@ -770,7 +690,7 @@ def run_mission(
     except OSError:
         pass  # a mission from memory, or the disk: the run log below will say
     sup.runlog = RunLog(out)
-    sup.recorder.run_log = sup.runlog
+    sup.inbox.run_log = sup.runlog
 
     def _interrupt(*_: object) -> None:
         sup.partial = True
@@ -801,7 +721,7 @@ def run_mission(
                 sup.keys.close()  # a run's own keys die with it
                 if forced:
                     sup.event("killed", detail=f"did not exit on SIGTERM: {', '.join(forced)}")
-                sup.recorder.run_log = None
+                sup.inbox.run_log = None
                 sup.runlog.close()
                 if sup.runlog.error is not None and error is None:
                     error = MissionError(f"recording failed: {_os_error(sup.runlog.error)}")
@@ -841,7 +761,7 @@ def rebuild_run_folder(out: FsPath, command: str = "report") -> MissionOutcome:
     t0 = next((e["t0_s"] for e in events if isinstance(e.get("t0_s"), (int, float))), None)
     if t0 is None:
         t0 = min((t.t_s for t in samples), default=0.0)
-    rec = Recorder(mission.count)
+    rec = Inbox(mission.count)
     for t in samples:
         if 1 <= t.vehicle_id <= mission.count:
             rec._record(t, 0.0)
@@ -856,7 +776,7 @@ def rebuild_run_folder(out: FsPath, command: str = "report") -> MissionOutcome:
     history = [(f"{p.get('role')} {'-'.join(map(str, p.get('boats', [])))}".strip(), p.get("pid")) for p in fleet.get("processes", [])]
     boats = {vid: SimpleNamespace(vid=vid, history=history if vid == 1 else []) for vid in range(1, mission.count + 1)}
     replay = SimpleNamespace(
-        mission=mission, out=out, t_end_s=t_end, t0_s=t0, recorder=rec, boats=boats, path=path_for(mission), lost=lost,
+        mission=mission, out=out, t_end_s=t_end, t0_s=t0, inbox=rec, boats=boats, path=path_for(mission), lost=lost,
         partial=not any(e.get("kind") == "end" for e in events), events=[{k: v for k, v in e.items() if k != "t0_s"} for e in events],
         speedup=fleet.get("speedup", 1.0), fleet=fleet.get("fleet"), zenoh_listen=(fleet.get("zenoh_endpoints") or [None])[0],
         mission_time=lambda: t_end, keys=SimpleNamespace(command_source=fleet.get("command_key")),

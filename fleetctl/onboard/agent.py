@@ -41,6 +41,7 @@ from fleetctl.guidance.decision import View, decide
 from fleetctl.guidance.paths import path_for
 from fleetctl.onboard.loop import tick_loop
 from missionfile import Mission
+from missionfile.files import write_json_atomic
 
 # ATTITUDE, GPS_RAW_INT, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS, MISSION_CURRENT: not read by the agent
 UNREAD_STREAMS = (30, 24, 32, 74, 1, 42)
@@ -453,15 +454,11 @@ def write_agent_stats(agent: Agent, stats_file: FsPath) -> None:
     """The agent's stats file (atomic): setpoints, its log, its link's statistics and its two
     latency histograms (``use_latency``: neighbour state published → used, emulated ms;
     ``setpoint_latency``: own position received → setpoint sent, wall ms)."""
-    import json
-
     assert agent.link is not None
     doc = {
         "vehicle_id": agent.cfg.boat, "setpoints_sent": agent.ap.setpoints_sent, "log": agent.log[-200:], **agent.link.stats_dict(),
         "use_latency": agent.use_latency.to_dict(), "setpoint_latency": agent.setpoint_latency.to_dict(),
         "commands_rejected": dict(agent.protocol.rejected) if agent.protocol is not None else {},
     }
-    tmp = stats_file.with_suffix(".tmp")
-    tmp.write_text(json.dumps(doc, indent=1))
-    tmp.replace(stats_file)
+    write_json_atomic(stats_file, doc)
 

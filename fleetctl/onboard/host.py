@@ -23,7 +23,6 @@ tick's own computing time instead of up to a period later; without one it ticks 
 from __future__ import annotations
 
 import signal
-import sys
 import threading
 from pathlib import Path as FsPath
 from typing import Sequence
@@ -119,9 +118,3 @@ def run_agents(cfgs: Sequence[AgentConfig], stats_files: Sequence[FsPath | None]
             a.close()
         session.close()
     return 0
-
-
-if __name__ == "__main__":  # pragma: no cover - `fleetctl agent A ::: B` is the way in
-    from fleetctl.onboard.cli import main
-
-    sys.exit(main(sys.argv[1:]))

@@ -14,7 +14,6 @@ import base64
 import html
 import json
 import math
-import os
 import warnings
 from pathlib import Path as FsPath
 from typing import Any
@@ -24,6 +23,7 @@ import numpy as np
 from . import schemas as sc
 from .mcap_read import read_json_topics
 from .mcap_writer import MCAP_NAME, METADATA_NAME
+from missionfile.files import write_atomic
 
 REPORT_NAME = "report.html"
 LINK_FRAMES_HZ = 1.0  # the page's links are the fleet state's (1 Hz; 64 boats: 4032 directed pairs a frame)
@@ -178,10 +178,7 @@ def write_report_html(run_dir: FsPath) -> FsPath:
     body = (_HERE / "report_body.html").read_text().replace("{{TITLE}}", html.escape(title))
     page = _page(title, body, _json_for_script(data), (_HERE / "report.js").read_text())
     dest = run_dir / REPORT_NAME
-    tmp = dest.with_suffix(".html.tmp")
-    tmp.write_text(page, encoding="utf-8")
-    os.replace(tmp, dest)
-    return dest
+    return write_atomic(dest, page)
 
 
 def write_index_html(out: FsPath, title: str, columns: list[str], rows: list[list[Any]], figures: list[FsPath],

@@ -9,9 +9,7 @@ from __future__ import annotations
 import csv
 import dataclasses
 import datetime as dt
-import json
 import math
-import os
 import platform
 import sys
 from importlib import metadata
@@ -21,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from missionfile import Mission
+from missionfile.files import atomic_path, write_json_atomic
 
 
 def default_out_dir(mission: Mission, root: str = "runs") -> FsPath:
@@ -75,14 +74,7 @@ def write_summary(out: FsPath, figures: dict[str, Any], mission: Mission, *, com
         "mission": resolved_mission(mission),
     }
     path = out / "summary.json"
-    tmp = path.with_suffix(".json.tmp")
-    try:
-        tmp.write_text(json.dumps(_jsonable(doc), indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
-        os.replace(tmp, path)  # never a half-written summary
-    except BaseException:
-        tmp.unlink(missing_ok=True)  # nor a .tmp left behind (disk full)
-        raise
-    return path
+    return write_json_atomic(path, _jsonable(doc), indent=2)  # never a half-written summary (disk full: none at all)
 
 
 TELEMETRY_COLUMNS = ("t_s", "vehicle", "x_m", "y_m", "speed_mps", "heading_deg", "speed_ref_mps", "heading_ref_deg")
@@ -102,13 +94,8 @@ def write_telemetry(
     T, n = speed_mps.shape
     ids = vehicle_ids or list(range(1, n + 1))
     path = out / "telemetry.csv"
-    tmp = path.with_suffix(".csv.tmp")
-    try:
+    with atomic_path(path) as tmp:  # whole or not at all (disk full mid-write)
         _write_telemetry_rows(tmp, t_s, positions_m, speed_mps, heading_rad, speed_ref_mps, heading_ref_rad, ids)
-        os.replace(tmp, path)  # whole or not at all (disk full mid-write)
-    except BaseException:
-        tmp.unlink(missing_ok=True)
-        raise
     return path
 
 

@@ -3,8 +3,6 @@ table.png (μc ± σc against σd, ours and the paper's) and index.html (both in
 
 from __future__ import annotations
 
-import json
-import os
 from pathlib import Path as FsPath
 from typing import Any
 
@@ -17,6 +15,7 @@ import numpy as np  # noqa: E402
 from fleetctl.recording.run_folder import _jsonable, resolved_mission, versions  # noqa: E402
 from fleetctl.sim.montecarlo import PAPER_TABLE1, Table, paper_row  # noqa: E402
 from missionfile import Mission  # noqa: E402
+from missionfile.files import write_json_atomic
 
 
 def table_doc(table: Table, mission: Mission, *, command: str) -> dict[str, Any]:
@@ -93,9 +92,7 @@ def write_table(out: FsPath, table: Table, mission: Mission, *, command: str) ->
     """Write table.json, table.md and table.png into ``out`` (created if needed)."""
     out.mkdir(parents=True, exist_ok=True)
     js = out / "table.json"
-    tmp = js.with_suffix(".json.tmp")
-    tmp.write_text(json.dumps(_jsonable(table_doc(table, mission, command=command)), indent=2, ensure_ascii=False) + "\n", encoding="utf-8")
-    os.replace(tmp, js)  # never a half-written table
+    write_json_atomic(js, _jsonable(table_doc(table, mission, command=command)), indent=2)  # never a half-written table
     md = out / "table.md"
     md.write_text(table_markdown(table, mission), encoding="utf-8")
     png = plot_table(out, table, mission)
