@@ -357,6 +357,32 @@ def cmd_plan(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_schema(args: argparse.Namespace) -> int:
+    """`fleetctl schema`: every declared mission key (missionfile.fields), as a table, JSON, or into the doc."""
+    import json
+
+    from missionfile.fields import markdown, rows, sync_doc
+    from missionfile.schema import KEY_SECTIONS
+
+    if args.write_doc:
+        doc = FsPath(args.write_doc)
+        text = doc.read_text(encoding="utf-8")
+        try:
+            new = sync_doc(text, KEY_SECTIONS)
+        except ValueError as exc:
+            raise BadInput(f"{doc}: {exc}") from None
+        if new != text:
+            doc.write_text(new, encoding="utf-8")
+        print(f"{doc}: {'updated' if new != text else 'already current'}")
+        return EXIT_OK
+    if args.json:
+        print(json.dumps({name: rows(cls) for name, cls in KEY_SECTIONS}, indent=1, ensure_ascii=False))
+        return EXIT_OK
+    for name, cls in KEY_SECTIONS:
+        print(f"## {name}\n\n{markdown(cls)}\n")
+    return EXIT_OK
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="fleetctl", description="Swarm-based path following for cooperative USVs.")
     sub = p.add_subparsers(dest="command", required=True)
@@ -433,6 +459,11 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("mission", help="mission YAML file")
         c.add_argument("--path-only", action="store_true", help="only the curvature check of §VIII")
         c.set_defaults(func=cmd_check_path)
+
+    sc = sub.add_parser("schema", help="every mission key: default, unit, bounds, meaning, source (docs/mission-file.md)")
+    sc.add_argument("--json", action="store_true", help="as JSON, section by section")
+    sc.add_argument("--write-doc", metavar="FILE", help="rewrite the generated key tables of FILE (docs/mission-file.md)")
+    sc.set_defaults(func=cmd_schema)
 
     mc = sub.add_parser("montecarlo", help="the paper's Table I: collisions per run against sigma_d, many runs at once")
     mc.add_argument("mission", help="mission YAML file (e.g. configs/paper/table1_montecarlo.yaml)")

@@ -14,6 +14,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
+from .fields import key, read_fields
 from .reader import ConfigError, Section, load_yaml
 
 __all__ = [
@@ -41,6 +42,7 @@ __all__ = [
     "MAX_SEED",
     "MAX_RANGE_M",
     "HEADING_POLE_DT_STABLE",
+    "KEY_SECTIONS",
 ]
 
 # Names become Zenoh key-expression chunks (usvfleet/<fleet>/...): no '/', '*', '$', '#', '?',
@@ -72,22 +74,32 @@ class BoatParams:
     limit are our choices (docs/mission-file.md says why).
     """
 
-    model: str = "dynamic"  # "dynamic" (eq. 3 + loops 4–7) or "transfer_function" (closed loops only)
-    physics_dt_s: float = 0.02  # fixed step of the plant and the inner loops (50 Hz, an autopilot's loop rate)
-    surge_mass_kg: float = 85.5  # m_u incl. added mass
-    surge_linear_drag_nspm: float = -77.6  # k_u  [N s/m]
-    surge_quadratic_drag_ns2pm2: float = -20.0  # k_u|u| [N s²/m²]
-    max_thrust_n: float = 239.0  # forward thrust saturation
-    max_reverse_thrust_n: float = 120.0  # astern thrust saturation (propellers are less efficient astern)
-    yaw_inertia_kgm2: float = 42.7  # I_r incl. added inertia
-    yaw_linear_drag_nmsprad: float = -42.7  # k_r  [N m s/rad]
-    yaw_quadratic_drag_nms2prad2: float = -426.5  # k_r|r| [N m s²/rad²]
-    max_yaw_moment_nm: float = 120.0  # differential-thrust moment limit
-    speed_loop_sigma_ps: float = 1.0  # σ of eq. 5 [1/s]
-    speed_loop_omega_n_rps: float = 0.5  # ω_n of eq. 5 [rad/s]
-    heading_loop_pole_rps: float = 1.5  # triple real pole p of eq. 7: a3=1/p³, a2=3/p², a1=3/p
-    max_speed_mps: float = 1.5  # setpoints are clamped to [0, max_speed_mps] (paper §IX band top)
-    setpoint_timeout_s: float = 3.0  # Rover GUID_TIMEOUT: no setpoint for this long → stop
+    model: str = key("dynamic", choices=("dynamic", "transfer_function"), source="SPEC.md",
+                     doc="`dynamic`: eq. 3 plant with the loops of eqs 4–7; `transfer_function`: the closed loops only (the paper's own simulation, §IX)")
+    # ≥ 1 ms: the emulator steps in Python on the wall clock (× speedup) and the simulator steps
+    # duration / dt times; an autopilot's own loop is 50-400 Hz
+    physics_dt_s: float = key(0.02, unit="s", ge=0.001, le=0.05, source="a 50 Hz autopilot loop",
+                              doc="fixed step of the plant and the loops (semi-implicit Euler)")
+    surge_mass_kg: float = key(85.5, unit="kg", gt=0, doc="m_u (with added mass)", source="Otter")
+    surge_linear_drag_nspm: float = key(-77.6, unit="N·s/m", le=0, doc="k_u of eq. 3 (negative: it opposes motion)", source="Otter")
+    surge_quadratic_drag_ns2pm2: float = key(-20.0, unit="N·s²/m²", le=0, doc="k_u\\|u\\| of eq. 3",
+                                             source="our choice: ~25 % of the drag at 1 m/s")
+    max_thrust_n: float = key(239.0, unit="N", gt=0, doc="forward thrust saturation", source="Otter")
+    max_reverse_thrust_n: float = key(120.0, unit="N", ge=0, doc="astern saturation",
+                                      source="our choice: propellers are about half as effective astern")
+    yaw_inertia_kgm2: float = key(42.7, unit="kg·m²", gt=0, doc="I_r (with added inertia)", source="Otter")
+    yaw_linear_drag_nmsprad: float = key(-42.7, unit="N·m·s/rad", le=0, doc="k_r of eq. 3", source="Otter")
+    yaw_quadratic_drag_nms2prad2: float = key(-426.5, unit="N·m·s²/rad²", le=0, doc="k_r\\|r\\| of eq. 3", source="Otter")
+    max_yaw_moment_nm: float = key(120.0, unit="N·m", gt=0, doc="differential-thrust moment limit; gives r_max ≈ 0.48 rad/s",
+                                   source="our choice")
+    speed_loop_sigma_ps: float = key(1.0, unit="1/s", gt=0, doc="σ of eq. 5", source="SPEC.md")
+    speed_loop_omega_n_rps: float = key(0.5, unit="rad/s", ge=0, doc="ωn of eq. 5", source="SPEC.md")
+    heading_loop_pole_rps: float = key(1.5, unit="rad/s", gt=0, doc="triple real pole p of eq. 7: a3 = 1/p³, a2 = 3/p², a1 = 3/p",
+                                       source="SPEC.md")
+    max_speed_mps: float = key(1.5, unit="m/s", gt=0, doc="speed setpoints clamped to [0, this]",
+                               source="paper §IX (operative band 0.5–1.5)")
+    setpoint_timeout_s: float = key(3.0, unit="s", gt=0, doc="no setpoint for this long → the boat stops",
+                                    source="ArduPilot Rover `GUID_TIMEOUT`")
 
     @property
     def max_yaw_rate_rps(self) -> float:
@@ -100,8 +112,9 @@ class BoatParams:
 
 @dataclass(frozen=True)
 class Current:
-    speed_mps: float = 0.0
-    direction_rad: float = 0.0  # direction the water flows towards, from North towards East
+    speed_mps: float = key(0.0, unit="m/s", ge=0, le=5, doc="sea current", source="paper exp. 4: 0.25")
+    direction_rad: float = key(0.0, unit="deg", yaml="direction_deg", deg=True,
+                               doc="direction the water flows towards (from North towards East)", source="paper exp. 4: North")
 
     @property
     def velocity_ne(self) -> tuple[float, float]:
@@ -112,10 +125,14 @@ class Current:
 class Disturbance:
     """Noise and sea current acting on the kinematics (paper §IX, experiments 3–5 and Table I)."""
 
-    speed_sigma_mps: float = 0.0  # σu, added to the surge speed in the kinematics
-    heading_sigma_rad: float = 0.0  # σψ, added to the heading in the kinematics
-    position_sigma_m: float = 0.0  # σd of Table I: per-draw position perturbation, each axis
-    noise_period_s: float = 0.1  # how often the disturbances are drawn (held in between)
+    speed_sigma_mps: float = key(0.0, unit="m/s", ge=0, le=2, doc="σu, Gaussian noise added to the surge speed in the kinematics",
+                                 source="paper exp. 3: 0.05")
+    heading_sigma_rad: float = key(0.0, unit="rad", ge=0, le=1, doc="σψ, Gaussian noise added to the heading in the kinematics",
+                                   source="paper exp. 3: 0.01")
+    position_sigma_m: float = key(0.0, unit="m", ge=0, le=5, doc="σd of Table I: position perturbation per draw, each axis",
+                                  source="Table I")
+    noise_period_s: float = key(0.1, unit="s", gt=0, le=10, doc="how often the disturbances are drawn (held in between)",
+                                source="one guidance period; docs/reproduction.md")
     current: Current = field(default_factory=Current)
 
 
@@ -126,26 +143,33 @@ class Disturbance:
 class SwarmParams:
     """Eqs 9, 14, 33, 34. ``inner`` picks the model inside 2η (SPEC.md)."""
 
-    alpha: float = 1.0  # ga = α  [1/s]
-    beta: float = 2.0  # gr = β/(d − 2η)  [m/s]
-    eta_m: float = 3.0  # η: safety radius; collision when d ≤ 2η
-    k_mps: float = 0.5  # saturation gain k of eq. 14
-    inner: str = "barrier"  # "paper" | "barrier"
-    epsilon_r_m: float = 0.05  # barrier model: gr = β / max(d − 2η, ε_r)
-    range_m: float | None = None  # visibility range R; None = every boat sees every other
-    # "lattice" (default, docs/formation-safety.md): g of eq. 9 scaled by lattice_gain and cut
-    # off smoothly between d_eq and lattice_range_factor·d_eq, plus a cohesion term that acts
-    # only outside the formation's expected radius. "paper": eqs 9, 14 as published.
-    law: str = "lattice"
-    lattice_gain: float = 0.05  # γ: scale of g (stiffness ≈ 0.1 1/s per pair, below the boat's loops)
-    lattice_range_factor: float = 1.6  # r = factor · d_eq: beyond r a pair does not interact (< √3)
-    cohesion_mps: float = 0.3  # speed of the pull towards the centroid for boats outside the formation
-    cohesion_ramp_m: float = 2.0  # distance outside the formation over which that pull ramps up (tanh)
-    # remembered obstacles (docs/formation-safety.md, eq. L3): a boat not heard for longer than
-    # network.stale_after_s stays a repulsive-only obstacle, dead-reckoned, its distance reduced
-    # by memory_growth_mps × age (the dead reckoning's uncertainty), for memory_s; 0 = forget
-    memory_s: float = 30.0
-    memory_growth_mps: float = 0.0  # measured: any growth > 0 made partitions worse (docs/formation-safety.md)
+    alpha: float = key(1.0, unit="1/s", gt=0, doc="attraction ga = α (eq. 9)", source="paper §IX")
+    beta: float = key(2.0, unit="m/s", ge=0, doc="repulsion gr = β/(d − 2η) (eq. 9)", source="paper §IX")
+    eta_m: float = key(3.0, unit="m", gt=0, doc="safety radius η; a collision is d ≤ 2η", source="paper §IX")
+    k_mps: float = key(0.5, unit="m/s", gt=0, doc="saturation gain k of eq. 14; must be < `guidance.speed_mps` (eq. 30)",
+                       source="paper §IX")
+    inner: str = key("barrier", choices=("paper", "barrier"), source="SPEC.md",
+                     doc="model inside 2η: `paper` (eq. 33 only outside 2η) or `barrier` (β / max(d − 2η, ε_r))")
+    epsilon_r_m: float = key(0.05, unit="m", gt=0, doc="ε_r of the barrier model", source="SPEC.md")
+    range_m: float | None = key(None, unit="m", gt=0, doc="visibility range R (§III); null = every boat sees every other")
+    law: str = key("lattice", choices=("lattice", "paper"), source="docs/formation-safety.md",
+                   doc="`lattice` (eqs L1–L3, safe on the default boat at any fleet size) or `paper` (eqs 9, 14 as published; "
+                       "configs/paper and Table I)")
+    lattice_gain: float = key(0.05, gt=0, le=10, source="docs/formation-safety.md (closed-loop poles; γ = 0.1 doubled the heading swing)",
+                              doc="γ: eq. 9 scaled so the formation's fastest mode stays below the default boat's loop bandwidth")
+    lattice_range_factor: float = key(1.6, gt=1, le=10, source="docs/formation-safety.md",
+                                      doc="r = f d_eq: beyond r a pair does not interact; f < √3 keeps second neighbours out "
+                                          "(no compression with n)")
+    cohesion_mps: float = key(0.3, unit="m/s", ge=0, source="docs/formation-safety.md",
+                              doc="c of eq. L2: pull towards the centroid outside the formation's radius; k + c must be < u* (eq. 30)")
+    cohesion_ramp_m: float = key(2.0, unit="m", gt=0, le=1000, source="docs/formation-safety.md (5 m left boats creeping for 60 s)",
+                                 doc="w of eq. L2: the pull ramps up (tanh) over this distance outside R_f")
+    # remembered obstacles (docs/formation-safety.md, eq. L3)
+    memory_s: float = key(30.0, unit="s", ge=0, le=3600, source="docs/formation-safety.md (a 20 s partition)",
+                          doc="eq. L3: a boat not heard for longer than `network.stale_after_s` stays a repulsive obstacle and in "
+                              "the centroid this long; 0 = forget (the paper)")
+    memory_growth_mps: float = key(0.0, unit="m/s", ge=0, le=20, source="measured: 0.05–0.25 made partitions worse",
+                                   doc="eq. L3: the remembered boat's distance is shortened by this × its age (dead-reckoning uncertainty)")
 
     @property
     def d_eq_m(self) -> float:
@@ -166,17 +190,20 @@ class SwarmParams:
 class GuidanceParams:
     """Eqs 24, 27, 29 and the agent's timing."""
 
-    speed_mps: float = 1.0  # u*
-    k_rho: float = 1.0  # Kρ of eq. 24
-    k_nu: float = 0.3  # Kν of eq. 27
-    approach_angle_rad: float = math.pi / 3  # ψa of eq. 27
-    rate_hz: float = 10.0  # setpoint rate of each agent (and guidance rate of the batch simulator)
-    centroid_velocity: str = "measured"  # U, β of eq. 24 from the boats' measured or commanded velocity
-    # steer the course over ground, not the heading: each boat's heading setpoint is corrected by
-    # its crab angle (ground course − heading, from its own GPS velocity and compass), so a
-    # current no longer leaves the steady cross-track offset of eq. 27 (docs/formation-safety.md)
-    course_control: bool = True
-    end_tolerance_m: float = 3.0  # mission done: target at the path's end and centroid this close to it
+    speed_mps: float = key(1.0, unit="m/s", gt=0, le=20, doc="u*, the formation's speed along the path", source="paper §IX")
+    k_rho: float = key(1.0, unit="1/s", ge=0, doc="Kρ of eq. 24", source="paper §IX")
+    k_nu: float = key(0.3, unit="1/m", gt=0, doc="Kν of eq. 27", source="paper §IX")
+    approach_angle_rad: float = key(math.pi / 3, unit="deg", yaml="approach_angle_deg", deg=True, gt=0, lt=90,
+                                    doc="ψa of eq. 27", source="paper §IX (π/3)")
+    rate_hz: float = key(10.0, unit="Hz", gt=0, le=200, doc="setpoint rate of each agent; guidance rate of the batch simulator",
+                         source="ArduPilot companion-computer practice (GUIDED setpoints at 10 Hz, well inside the 3 s timeout)")
+    centroid_velocity: str = key("measured", choices=("measured", "commanded"), source="SPEC.md",
+                                 doc="U and β of eq. 24 from the boats' reported velocities (`measured`) or the commanded ones")
+    course_control: bool = key(True, source="docs/formation-safety.md (exp4 current: cross-track 0.61 → 0.23 m RMS)",
+                               doc="steer the course over ground: each heading setpoint corrected by the boat's crab angle "
+                                   "(ground course − compass heading, clipped to ±30°, off below 0.3 m/s); false = steer the heading")
+    end_tolerance_m: float = key(3.0, unit="m", gt=0, source="η: a boat's safety radius",
+                                 doc="the path is done when the target is at its end and the centroid this close to it")
 
 
 @dataclass(frozen=True)
@@ -193,7 +220,7 @@ class PathSpec:
     start_rad: float = 0.0
     sweep_rad: float = 0.0  # > 0: clockwise seen from above (North → East)
     points_m: tuple[tuple[float, float], ...] = ()  # waypoints
-    turn_radius_m: float = 0.0
+    turn_radius_m: float = 10.0  # waypoints: corners rounded by tangent arcs of this radius
     course_rad: float = 0.0  # course: constant ug, no path following
 
 
@@ -212,9 +239,13 @@ class FleetStart:
 
 @dataclass(frozen=True)
 class Home:
-    lat: float = 44.4056
-    lon: float = 8.9463
-    alt_m: float = 0.0
+    """Origin of the local NED frame (WGS-84)."""
+
+    # the poles: a degree of longitude is 0 m there
+    lat: float = key(44.4056, unit="deg", ge=-89, le=89, doc="latitude of the local frame's origin",
+                     source="Genoa harbour (CNR-ISSIA, the paper's lab)")
+    lon: float = key(8.9463, unit="deg", ge=-180, le=180, doc="longitude of the local frame's origin", source="Genoa harbour")
+    alt_m: float = key(0.0, unit="m", ge=-1000, le=10000, doc="altitude (GLOBAL_POSITION_INT: int32 mm)", source="sea level")
 
 
 # --------------------------------------------------------------------------------------------
@@ -224,10 +255,10 @@ class Home:
 class BurstLoss:
     """Gilbert–Elliott two-state loss, per directed link, one transition per message."""
 
-    p_good_to_bad: float
-    p_bad_to_good: float
-    loss_in_bad: float = 1.0
-    loss_in_good: float = 0.0
+    p_good_to_bad: float = key(0.0, ge=0, le=1, doc="per message: good → bad (required)")
+    p_bad_to_good: float = key(1.0, gt=0, le=1, doc="per message: bad → good (required)")
+    loss_in_bad: float = key(1.0, ge=0, le=1, doc="loss probability in the bad state", source="Gilbert's model")
+    loss_in_good: float = key(0.0, ge=0, le=1, doc="loss probability in the good state", source="Gilbert's model")
 
 
 @dataclass(frozen=True)
@@ -251,18 +282,22 @@ class LinkOverride:
 
 @dataclass(frozen=True)
 class NetworkParams:
-    dropout: float = 0.0  # Bernoulli loss probability per message and link
-    burst: BurstLoss | None = None
-    latency_ms: float = 0.0  # mean one-way latency added on receipt
-    jitter_ms: float = 0.0  # std of a Gaussian added to the latency (truncated at 0)
-    range_m: float | None = None  # nothing delivered beyond this distance
-    range_loss_start_m: float | None = None  # radio-like: loss rises linearly from here to range_m
-    partitions: tuple[Partition, ...] = ()
-    links: tuple[LinkOverride, ...] = ()
-    state_rate_hz: float = 10.0  # how often each agent publishes its state
-    stale_after_s: float = 1.0  # a neighbour's state older than this is not used
-    lease_s: float = 2.5  # Zenoh liveliness lease (2–3 s: SPEC.md measured facts)
-    seed: int | None = None  # None = derived from the mission seed
+    dropout: float = key(0.0, ge=0, le=1, doc="Bernoulli probability that a state message is lost, per directed link")
+    burst: BurstLoss | None = None  # `burst:` (BurstLoss's keys): Gilbert–Elliott loss
+    latency_ms: float = key(0.0, unit="ms (emulated)", ge=0, le=60000, doc="mean one-way latency added on receipt")
+    jitter_ms: float = key(0.0, unit="ms (emulated)", ge=0, le=60000,
+                           doc="standard deviation of a Gaussian added to the latency (not below 0)")
+    range_m: float | None = key(None, unit="m", gt=0, doc="nothing delivered beyond this distance")
+    range_loss_start_m: float | None = key(None, unit="m", ge=0, doc="radio-like: loss rises linearly from here to `range_m`")
+    partitions: tuple[Partition, ...] = ()  # `partitions: [{from_s, to_s, groups}]`
+    links: tuple[LinkOverride, ...] = ()  # `links: [{from, to, dropout, latency_ms, jitter_ms, burst}]`
+    state_rate_hz: float = key(10.0, unit="Hz", gt=0, le=200, doc="how often each agent publishes its state",
+                               source="the guidance rate")
+    stale_after_s: float = key(1.0, unit="s (emulated)", gt=0, doc="a neighbour's state older than this is not used",
+                               source="ten state periods")
+    lease_s: float = key(2.5, unit="s (wall)", ge=0.5, le=60, source="SPEC.md measured facts (2–3 s)",
+                         doc="Zenoh liveliness lease; 2–3 s detects a silent boat in ≈ 2 s with no false alarms at 20 % loss")
+    seed: int | None = key(None, ge=0, kind="int", doc="seed of the degradation model; null = derived from the mission seed")
 
 
 @dataclass(frozen=True)
@@ -273,11 +308,17 @@ class Security:
     key given, the mission launcher makes fresh per-boat keys for the run (outside the run folder).
     """
 
-    mavlink_signing: bool = False  # agents sign setpoints and commands; autopilots refuse the rest
-    mavlink_key_file: str | None = None  # one MAVLink key for every boat
-    mavlink_key_dir: str | None = None  # per-boat keys: <dir>/boat_<id>.key (`fleetctl keys boats`)
-    fleet_key_file: str | None = None  # the fleet key: every state message carries a MAC
-    fleet_time_window_s: float = 5.0  # emulated: a state further than this from the receiver's clock is dropped
+    mavlink_signing: bool = key(False, doc="agents sign every setpoint and command; autopilots reject unsigned, wrongly signed "
+                                           "and replayed ones (counted in summary.json `security`)")
+    mavlink_key_file: str | None = key(None, kind="str", unit="path",
+                                       doc="one MAVLink key file for every boat (needs `mavlink_signing: true`)")
+    mavlink_key_dir: str | None = key(None, kind="str", unit="path",
+                                      doc="per-boat keys `<dir>/boat_<id>.key` (`fleetctl keys boats`); with neither key given, "
+                                          "the launcher makes per-boat keys for the run (outside the run folder)")
+    fleet_key_file: str | None = key(None, kind="str", unit="path",
+                                     doc="the fleet key (`fleetctl keys fleet`): every state message carries an HMAC-SHA256 tag")
+    fleet_time_window_s: float = key(5.0, unit="s (emulated)", gt=0, le=3600, source="five guidance-rate staleness windows",
+                                     doc="a state whose `t_s` is further than this from the receiver's clock is dropped")
 
     def mavlink_key_path(self, vehicle_id: int) -> str | None:
         """The MAVLink key file of boat ``vehicle_id`` (None: not given in the mission)."""
@@ -294,8 +335,10 @@ class Failsafe:
     ``supervisor_timeout_s`` (emulated) puts its boat in HOLD, and disarms it if ``disarm``.
     """
 
-    supervisor_timeout_s: float = 3.0  # emulated; > the Zenoh lease would only delay the verdict
-    disarm: bool = False  # after HOLD, also disarm (a boat drifting disarmed vs holding position)
+    supervisor_timeout_s: float = key(3.0, unit="s (emulated)", gt=0, le=3600, source="just above the Zenoh lease (2.5 s)",
+                                      doc="an agent that has not seen the supervisor this long puts its boat in HOLD; an agent launched by "
+                                          "`fleetctl mission` (`--exit-without-supervisor`) then exits")
+    disarm: bool = key(False, doc="after HOLD, also disarm (a boat drifting disarmed vs holding position)")
 
 
 @dataclass(frozen=True)
@@ -431,51 +474,24 @@ def parse_mission(raw: Any, file: str = "<memory>") -> Mission:
 
 
 def _home(s: Section) -> Home:
-    h = Home(
-        lat=s.float("lat", Home.lat, ge=-89, le=89),  # the poles: a degree of longitude is 0 m there
-        lon=s.float("lon", Home.lon, ge=-180, le=180),
-        alt_m=s.float("alt_m", 0.0, ge=-1000, le=10000),  # GLOBAL_POSITION_INT: int32 mm
-    )
+    h = Home(**read_fields(Home, s))
     s.done()
     return h
 
 
+
 def _swarm(s: Section) -> SwarmParams:
-    d = SwarmParams()
-    p = SwarmParams(
-        alpha=s.float("alpha", d.alpha, gt=0),
-        beta=s.float("beta", d.beta, ge=0),
-        eta_m=s.float("eta_m", d.eta_m, gt=0),
-        k_mps=s.float("k_mps", d.k_mps, gt=0),
-        inner=s.choice("inner", ("paper", "barrier"), d.inner),
-        epsilon_r_m=s.float("epsilon_r_m", d.epsilon_r_m, gt=0),
-        range_m=s.optional_float("range_m", gt=0),
-        law=s.choice("law", ("lattice", "paper"), d.law),
-        lattice_gain=s.float("lattice_gain", d.lattice_gain, gt=0, le=10),
-        lattice_range_factor=s.float("lattice_range_factor", d.lattice_range_factor, gt=1, le=10),
-        cohesion_mps=s.float("cohesion_mps", d.cohesion_mps, ge=0),
-        cohesion_ramp_m=s.float("cohesion_ramp_m", d.cohesion_ramp_m, gt=0, le=1000),
-        memory_s=s.float("memory_s", d.memory_s, ge=0, le=3600),
-        memory_growth_mps=s.float("memory_growth_mps", d.memory_growth_mps, ge=0, le=20),
-    )
+    p = SwarmParams(**read_fields(SwarmParams, s))
     s.done()
     return p
 
 
+
 def _guidance(s: Section) -> GuidanceParams:
-    d = GuidanceParams()
-    g = GuidanceParams(
-        speed_mps=s.float("speed_mps", d.speed_mps, gt=0, le=20),
-        k_rho=s.float("k_rho", d.k_rho, ge=0),
-        k_nu=s.float("k_nu", d.k_nu, gt=0),
-        approach_angle_rad=math.radians(s.float("approach_angle_deg", 60.0, gt=0, lt=90)),
-        rate_hz=s.float("rate_hz", d.rate_hz, gt=0, le=200),
-        centroid_velocity=s.choice("centroid_velocity", ("measured", "commanded"), d.centroid_velocity),
-        course_control=s.bool("course_control", d.course_control),
-        end_tolerance_m=s.float("end_tolerance_m", d.end_tolerance_m, gt=0),
-    )
+    g = GuidanceParams(**read_fields(GuidanceParams, s))
     s.done()
     return g
+
 
 
 def _path(s: Section) -> PathSpec:
@@ -509,7 +525,7 @@ def _path(s: Section) -> PathSpec:
         for i in range(1, len(pts)):
             if math.dist(pts[i - 1], pts[i]) <= 0:
                 raise s.error(f"points_m[{i}]", "repeats the previous point")
-        p = PathSpec(kind=kind, points_m=pts, turn_radius_m=s.float("turn_radius_m", 10.0, ge=0))
+        p = PathSpec(kind=kind, points_m=pts, turn_radius_m=s.float("turn_radius_m", PathSpec.turn_radius_m, ge=0))
     else:
         p = PathSpec(kind=kind, course_rad=math.radians(s.float("course_deg")))
     s.done()
@@ -557,26 +573,7 @@ def _start(s: Section, count: int, swarm: SwarmParams) -> FleetStart:
 
 
 def _boat(s: Section, base: BoatParams) -> BoatParams:
-    b = BoatParams(
-        model=s.choice("model", ("dynamic", "transfer_function"), base.model),
-        # ≥ 1 ms: the emulator steps in Python on the wall clock (× speedup) and the simulator
-        # steps duration / dt times; an autopilot's own loop is 50-400 Hz
-        physics_dt_s=s.float("physics_dt_s", base.physics_dt_s, ge=0.001, le=0.05),
-        surge_mass_kg=s.float("surge_mass_kg", base.surge_mass_kg, gt=0),
-        surge_linear_drag_nspm=s.float("surge_linear_drag_nspm", base.surge_linear_drag_nspm, le=0),
-        surge_quadratic_drag_ns2pm2=s.float("surge_quadratic_drag_ns2pm2", base.surge_quadratic_drag_ns2pm2, le=0),
-        max_thrust_n=s.float("max_thrust_n", base.max_thrust_n, gt=0),
-        max_reverse_thrust_n=s.float("max_reverse_thrust_n", base.max_reverse_thrust_n, ge=0),
-        yaw_inertia_kgm2=s.float("yaw_inertia_kgm2", base.yaw_inertia_kgm2, gt=0),
-        yaw_linear_drag_nmsprad=s.float("yaw_linear_drag_nmsprad", base.yaw_linear_drag_nmsprad, le=0),
-        yaw_quadratic_drag_nms2prad2=s.float("yaw_quadratic_drag_nms2prad2", base.yaw_quadratic_drag_nms2prad2, le=0),
-        max_yaw_moment_nm=s.float("max_yaw_moment_nm", base.max_yaw_moment_nm, gt=0),
-        speed_loop_sigma_ps=s.float("speed_loop_sigma_ps", base.speed_loop_sigma_ps, gt=0),
-        speed_loop_omega_n_rps=s.float("speed_loop_omega_n_rps", base.speed_loop_omega_n_rps, ge=0),
-        heading_loop_pole_rps=s.float("heading_loop_pole_rps", base.heading_loop_pole_rps, gt=0),
-        max_speed_mps=s.float("max_speed_mps", base.max_speed_mps, gt=0),
-        setpoint_timeout_s=s.float("setpoint_timeout_s", base.setpoint_timeout_s, gt=0),
-    )
+    b = BoatParams(**read_fields(BoatParams, s, base))
     if b.surge_linear_drag_nspm == 0 and b.surge_quadratic_drag_ns2pm2 == 0:
         raise s.error("surge_linear_drag_nspm", "surge needs some drag (both drag terms are 0)")
     if b.yaw_linear_drag_nmsprad == 0 and b.yaw_quadratic_drag_nms2prad2 == 0:
@@ -620,28 +617,21 @@ def _check_step(s: Section, b: BoatParams) -> None:
 
 def _disturbance(s: Section) -> Disturbance:
     c = s.sub("current")
-    current = Current(speed_mps=c.float("speed_mps", 0.0, ge=0, le=5), direction_rad=math.radians(c.float("direction_deg", 0.0)))
+    current = Current(**read_fields(Current, c))
     c.done()
-    d = Disturbance(
-        speed_sigma_mps=s.float("speed_sigma_mps", 0.0, ge=0, le=2),
-        heading_sigma_rad=s.float("heading_sigma_rad", 0.0, ge=0, le=1),
-        position_sigma_m=s.float("position_sigma_m", 0.0, ge=0, le=5),
-        noise_period_s=s.float("noise_period_s", 0.1, gt=0, le=10),
-        current=current,
-    )
+    d = Disturbance(**read_fields(Disturbance, s), current=current)
     s.done()
     return d
 
 
+
 def _burst(s: Section) -> BurstLoss:
-    b = BurstLoss(
-        p_good_to_bad=s.float("p_good_to_bad", ge=0, le=1),
-        p_bad_to_good=s.float("p_bad_to_good", gt=0, le=1),
-        loss_in_bad=s.float("loss_in_bad", 1.0, ge=0, le=1),
-        loss_in_good=s.float("loss_in_good", 0.0, ge=0, le=1),
-    )
+    if not s.has("p_good_to_bad") or not s.has("p_bad_to_good"):
+        raise s.error("p_good_to_bad" if not s.has("p_good_to_bad") else "p_bad_to_good", "is required")
+    b = BurstLoss(**read_fields(BurstLoss, s))
     s.done()
     return b
+
 
 
 def _boat_id(s: Section, name: str, count: int, allow_any: bool = False) -> int | None:
@@ -652,7 +642,6 @@ def _boat_id(s: Section, name: str, count: int, allow_any: bool = False) -> int 
 
 
 def _network(s: Section, count: int) -> NetworkParams:
-    d = NetworkParams()
     burst = _burst(s.sub("burst")) if s.has("burst") else None
     if not s.has("burst"):
         s._seen.add("burst")
@@ -696,27 +685,10 @@ def _network(s: Section, count: int) -> NetworkParams:
             )
         )
         ls.done()
-    range_m = s.optional_float("range_m", gt=0)
-    loss_start = s.optional_float("range_loss_start_m", ge=0)
-    if loss_start is not None and (range_m is None or loss_start >= range_m):
+    v = read_fields(NetworkParams, s)
+    if v["range_loss_start_m"] is not None and (v["range_m"] is None or v["range_loss_start_m"] >= v["range_m"]):
         raise s.error("range_loss_start_m", "needs range_m set and must be below it")
-    seed = s.int("seed", None, ge=0) if s.has("seed") else None
-    if not s.has("seed"):
-        s._seen.add("seed")
-    n = NetworkParams(
-        dropout=s.float("dropout", 0.0, ge=0, le=1),
-        burst=burst,
-        latency_ms=s.float("latency_ms", 0.0, ge=0, le=60000),
-        jitter_ms=s.float("jitter_ms", 0.0, ge=0, le=60000),
-        range_m=range_m,
-        range_loss_start_m=loss_start,
-        partitions=tuple(parts),
-        links=tuple(links),
-        state_rate_hz=s.float("state_rate_hz", d.state_rate_hz, gt=0, le=200),
-        stale_after_s=s.float("stale_after_s", d.stale_after_s, gt=0),
-        lease_s=s.float("lease_s", d.lease_s, ge=0.5, le=60),
-        seed=seed,
-    )
+    n = NetworkParams(**v, burst=burst, partitions=tuple(parts), links=tuple(links))
     s.done()
     return n
 
@@ -724,18 +696,12 @@ def _network(s: Section, count: int) -> NetworkParams:
 def _security(s: Section, file: str) -> Security:
     base = Path(file).parent if file != "<memory>" else Path.cwd()
 
-    def path(name: str) -> str | None:
+    v = read_fields(Security, s)
+    for name in ("mavlink_key_file", "mavlink_key_dir", "fleet_key_file"):
         # relative to the mission file, so the agents (which re-read it) find the same file
-        v = s.str(name, None)
-        return None if v is None else str((base / Path(v).expanduser()).resolve())
-
-    sec = Security(
-        mavlink_signing=s.bool("mavlink_signing", False),
-        mavlink_key_file=path("mavlink_key_file"),
-        mavlink_key_dir=path("mavlink_key_dir"),
-        fleet_key_file=path("fleet_key_file"),
-        fleet_time_window_s=s.float("fleet_time_window_s", Security.fleet_time_window_s, gt=0, le=3600),
-    )
+        if v[name] is not None:
+            v[name] = str((base / Path(v[name]).expanduser()).resolve())
+    sec = Security(**v)
     if sec.mavlink_key_file and sec.mavlink_key_dir:
         raise s.error("mavlink_key_dir", "give mavlink_key_file (one key) or mavlink_key_dir (per boat), not both")
     if (sec.mavlink_key_file or sec.mavlink_key_dir) and not sec.mavlink_signing:
@@ -745,11 +711,7 @@ def _security(s: Section, file: str) -> Security:
 
 
 def _failsafe(s: Section, network: NetworkParams) -> Failsafe:
-    d = Failsafe()
-    f = Failsafe(
-        supervisor_timeout_s=s.float("supervisor_timeout_s", d.supervisor_timeout_s, gt=0, le=3600),
-        disarm=s.bool("disarm", d.disarm),
-    )
+    f = Failsafe(**read_fields(Failsafe, s))
     s.done()
     return f
 
@@ -758,17 +720,17 @@ def _check_timing(top: Section, g: GuidanceParams, n: NetworkParams, sec: Securi
                   vehicle: BoatParams, vehicles: tuple[VehicleOverride, ...]) -> None:
     """Rates against timeouts: a timeout shorter than the period it waits for fires every period."""
     period = 1.0 / g.rate_hz
-    for key, b in [("vehicle", vehicle)] + [(f"vehicles[{i}].boat", v.boat) for i, v in enumerate(vehicles) if v.boat is not None]:
+    for where, b in [("vehicle", vehicle)] + [(f"vehicles[{i}].boat", v.boat) for i, v in enumerate(vehicles) if v.boat is not None]:
         if b.setpoint_timeout_s < 3 * period:
             # the autopilot stops a boat that misses its setpoints this long: allow 2 late ones
-            raise ConfigError(top.file, f"{key}.setpoint_timeout_s", f"{b.setpoint_timeout_s:g} s is shorter than three guidance "
+            raise ConfigError(top.file, f"{where}.setpoint_timeout_s", f"{b.setpoint_timeout_s:g} s is shorter than three guidance "
                               f"periods ({3 * period:g} s at guidance.rate_hz {g.rate_hz:g}): every boat would stop")
         if period < b.physics_dt_s:
             raise ConfigError(top.file, "guidance.rate_hz", f"{g.rate_hz:g} Hz is faster than the physics step "
-                              f"({key}.physics_dt_s {b.physics_dt_s:g} s): at most {1 / b.physics_dt_s:g} Hz")
+                              f"({where}.physics_dt_s {b.physics_dt_s:g} s): at most {1 / b.physics_dt_s:g} Hz")
         if dist.noise_period_s < b.physics_dt_s:
             raise ConfigError(top.file, "disturbance.noise_period_s", f"{dist.noise_period_s:g} s is shorter than the physics "
-                              f"step ({key}.physics_dt_s {b.physics_dt_s:g} s)")
+                              f"step ({where}.physics_dt_s {b.physics_dt_s:g} s)")
     state_period = 1.0 / n.state_rate_hz
     if n.stale_after_s < 2 * state_period:
         raise ConfigError(top.file, "network.stale_after_s", f"{n.stale_after_s:g} s is shorter than two state periods "
@@ -808,9 +770,9 @@ def _check_extent(top: Section, home: Home, st: FleetStart, p: PathSpec, g: Guid
     if p.kind == "course":
         # fleetctl.sim.batch.path_for: a course runs from the start's centre for u*·T·1.5 + 10 m
         reach.append(("duration_s", origin + g.speed_mps * duration_s * 1.5 + 10.0))
-    for key, r in reach:
+    for where, r in reach:
         if not r <= MAX_RANGE_M:
-            raise ConfigError(top.file, key, f"reaches {r / 1000:.4g} km from home: every point of a mission must be within "
+            raise ConfigError(top.file, where, f"reaches {r / 1000:.4g} km from home: every point of a mission must be within "
                               f"{MAX_RANGE_M / 1000:g} km of home (local NED plane, int32 lat/lon)")
     far = max((r for _, r in reach), default=0.0)
     lat_max = abs(home.lat) + far / M_PER_DEG
@@ -842,3 +804,21 @@ def _fault(s: Section, count: int, duration: float) -> Fault:
         raise s.error("at_s", f"{at:g} s is after the mission's duration_s ({duration:g})")
     s.done()
     return Fault(at_s=at, action=actions[0], target=target)
+
+
+# --------------------------------------------------------------------------------------------
+# The key table (missionfile.fields): `fleetctl schema`, docs/mission-file.md
+# --------------------------------------------------------------------------------------------
+# every section whose keys are declared by missionfile.fields.key, by its YAML path
+KEY_SECTIONS: tuple[tuple[str, type], ...] = (
+    ("home", Home),
+    ("swarm", SwarmParams),
+    ("guidance", GuidanceParams),
+    ("vehicle", BoatParams),
+    ("disturbance", Disturbance),
+    ("disturbance.current", Current),
+    ("network", NetworkParams),
+    ("network.burst", BurstLoss),
+    ("security", Security),
+    ("failsafe", Failsafe),
+)
