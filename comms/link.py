@@ -31,6 +31,10 @@ Times: ``t_s`` and every timeout of the mission file are emulated (mission) time
 :class:`EmulatedClock` shared by the fleet (the same epoch and speedup in every process); the
 model's latency is emulated too and is waited for as ``latency / speedup`` of wall time. The
 Zenoh lease is wall-clock, Zenoh's own.
+
+Why this module is long: :class:`FleetLink` is one object around one lock (its peers' records,
+the release queue, the statistics), and :class:`SharedReceiver` writes into those same records;
+split across modules, each would reach into the other's privates.
 """
 
 from __future__ import annotations

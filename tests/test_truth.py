@@ -75,8 +75,8 @@ def test_no_figures_without_every_boats_tlog(tmp_path: Path) -> None:
 
 
 def _write_truth(path: Path, track, dt: float = 0.02, seconds: float = 20.0) -> None:
-    """The emulator's own writer (vehicle_sim.endpoint.TruthTrack): ``track(t)`` every physics step."""
-    from vehicle_sim.endpoint import TruthTrack
+    """The emulator's own writer (vehicle_sim.recordings.TruthTrack): ``track(t)`` every physics step."""
+    from vehicle_sim.recordings import TruthTrack
 
     tr = TruthTrack(path, WALL_START)
     for k in range(1, int(round(seconds / dt)) + 1):

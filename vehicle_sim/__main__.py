@@ -28,7 +28,9 @@ from missionfile.start import start_pose
 
 from .autopilot import Autopilot, AutopilotParams
 from .disturbance import boat_keys
-from .endpoint import Counters, Endpoint, MavlinkVehicle, Tlog, TruthTrack
+from .mavlink.link import Counters, Endpoint
+from .mavlink.vehicle import MavlinkVehicle
+from .recordings import Tlog, TruthTrack
 from .gps import GPS_PRESETS, Gps
 from .params import ParamTable
 from .sim_loop import LoopStats, Plant, run

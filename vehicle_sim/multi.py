@@ -29,7 +29,9 @@ from missionfile import ConfigError
 
 from .grouping import split_groups  # the A ::: B grammar
 from .__main__ import UsageError, build, parent_gone_check, parser, stats_extra, stop_on_signals
-from .endpoint import Endpoint, MavlinkVehicle, Tlog
+from .mavlink.link import Endpoint
+from .mavlink.vehicle import MavlinkVehicle
+from .recordings import Tlog
 from .sim_loop import LoopStats, Plant, run
 from missionfile.files import write_json_atomic
 

@@ -7,7 +7,7 @@ link, so its GLOBAL_POSITION_INT stream (requested at the guidance rate) is comp
 long as the boat exists. The emulators run the ideal GPS (``vehicle-sim --gps ideal``, the
 launcher's choice): that position *is* the boat's true position, to the 1e-7° (≈ 1 cm) of the
 message. The emulators fleetctl launches also write their true position at every physics step
-beside the tlog (``vehicle-sim --truth``: ``vehicle_<i>.truth``, vehicle_sim.endpoint.TruthTrack):
+beside the tlog (``vehicle-sim --truth``: ``vehicle_<i>.truth``, vehicle_sim.recordings.TruthTrack):
 when every boat has one, collisions are counted at the physics rate, as the batch simulator
 counts them; otherwise from every fix of every boat (0.1 s apart: a pair closing at ≤ 3 m/s
 moves < 0.3 m between two), on one clock.
@@ -31,6 +31,7 @@ import pymap3d
 from fleetctl.guidance.swarm import pairs_entered
 from fleetctl.evaluation.metrics import count_collisions
 from missionfile import Mission
+from vehicle_sim.recordings import read_truth
 
 __all__ = ["tlog_fixes", "truth_track", "true_pair_figures"]
 
@@ -71,14 +72,9 @@ def tlog_fixes(path: Path, sysid: int) -> np.ndarray:
 
 def truth_track(path: Path) -> tuple[float, np.ndarray] | None:
     """(wall start [Unix s], ``(K, 3)`` [emulated s, North m, East m]) of a ``.truth`` file
-    (vehicle_sim.endpoint.TruthTrack); a record cut short by ``kill -9`` is dropped. None when
+    (vehicle_sim.recordings.TruthTrack); a record cut short by ``kill -9`` is dropped. None when
     the file is not one."""
-    data = path.read_bytes()
-    if len(data) < 16 or data[:8] != b"USVTRUTH":
-        return None
-    (wall_start,) = struct.unpack_from("<d", data, 8)
-    body = data[16 : 16 + (len(data) - 16) // 24 * 24]
-    return wall_start, np.frombuffer(body, "<f8").reshape(-1, 3)
+    return read_truth(path.read_bytes())  # the format's one definition is the writer's
 
 
 def _process_files(out: Path, vid: int, ext: str) -> list[Path]:

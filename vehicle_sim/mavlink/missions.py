@@ -1,83 +1,62 @@
-"""What a ground station needs from a Rover before it treats it as usable: the parameter
-protocol, the mission protocol (waypoints, fence, rally; item 0 is home) and a MAVLink FTP
-that says no at once (so QGroundControl and MAVProxy fall back to the parameter protocol
-instead of timing out). ArduPilot sources: libraries/GCS_MAVLink/GCS_Param.cpp,
-MissionItemProtocol*.cpp, GCS_FTP.cpp.
-
-Both classes are driven by :class:`~.endpoint.MavlinkVehicle`: ``handle(msg, ep, t_s)`` returns
-True when it took the message. Replies go to the endpoint the request came from, addressed to
-its sender; a parameter change is announced on every endpoint (as ArduPilot does).
-"""
+"""The mission protocol (waypoints, fence, rally; item 0 is home) and a MAVLink FTP that says no
+at once, so QGroundControl and MAVProxy fall back to the parameter protocol instead of timing
+out. ArduPilot: libraries/GCS_MAVLink/MissionItemProtocol*.cpp, GCS_FTP.cpp. Replies go to the
+endpoint the request came from, addressed to its sender."""
 
 from __future__ import annotations
 
 import os
 
-os.environ["MAVLINK20"] = "1"
+os.environ["MAVLINK20"] = "1"  # MAVLink 2 framing: before pymavlink is imported
 
 from dataclasses import dataclass, field
-from typing import TYPE_CHECKING
+from typing import Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
-from .autopilot import MissionItem
+from ..autopilot import Autopilot, MissionItem
+from .link import Endpoint
 
-if TYPE_CHECKING:
-    from .endpoint import Endpoint, MavlinkVehicle
+__all__ = ["MissionProtocol", "ftp_reply"]
 
-__all__ = ["ParamProtocol", "MissionProtocol", "ftp_reply"]
+
+class MissionHost(Protocol):
+    """What the mission protocol needs of the vehicle."""
+
+    ap: Autopilot
+
+    def home_item(self) -> MissionItem: ...
+
+    def set_mission(self, items: list[MissionItem]) -> None: ...
+
+    def send_mission_current(self, t_s: float) -> None: ...
+
+    def guided_go_to(self, lat_e7: int, lon_e7: int, t_s: float, speed_mps: float | None = None) -> bool: ...
+
+    def statustext(self, severity: int, text: str, t_s: float) -> None: ...
+
+
+
 
 MISSION, FENCE, RALLY = 0, 1, 2  # MAV_MISSION_TYPE
+
+
 MAV_MISSION_ACCEPTED, MAV_MISSION_ERROR, MAV_MISSION_UNSUPPORTED, MAV_MISSION_INVALID_SEQUENCE = 0, 1, 3, 13
+
+
 UPLOAD_TIMEOUT_S = 8.0  # emulated s without the next item: the upload is abandoned (ArduPilot: 8 s)
 
+
 FTP_OPEN_FILE_RO, FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS = 4, 1, 3
+
+
 FTP_ACK, FTP_NAK = 128, 129
+
+
 FTP_ERR_FILE_NOT_FOUND = 10
 
 
-def _name(param_id: object) -> str:
-    s = param_id.decode("ascii", "replace") if isinstance(param_id, (bytes, bytearray)) else str(param_id)
-    return s.split("\x00", 1)[0].strip()
-
-
-class ParamProtocol:
-    """PARAM_REQUEST_LIST / PARAM_REQUEST_READ / PARAM_SET → PARAM_VALUE (index and count)."""
-
-    def __init__(self, vehicle: "MavlinkVehicle") -> None:
-        self.v = vehicle
-
-    def _value(self, ep: "Endpoint", i: int) -> mavlink.MAVLink_message:
-        name, value, kind = self.v.params.item(i)
-        return ep.mav.param_value_encode(name.encode(), value, kind, len(self.v.params), i)
-
-    def handle(self, msg: mavlink.MAVLink_message, ep: "Endpoint", t_s: float) -> bool:
-        kind = msg.get_type()
-        table = self.v.params
-        if kind == "PARAM_REQUEST_LIST":
-            for i in range(len(table)):
-                ep.send(self._value(ep, i), t_s)
-            return True
-        if kind == "PARAM_REQUEST_READ":
-            i = msg.param_index if msg.param_index >= 0 else table.index.get(_name(msg.param_id), -1)
-            if 0 <= i < len(table):
-                ep.send(self._value(ep, i), t_s)
-            return True  # an unknown name: no answer (ArduPilot's, too)
-        if kind == "PARAM_SET":
-            name = _name(msg.param_id)
-            if table.set(name, float(msg.param_value)) is None:
-                # ArduPilot sends nothing for an unknown name; a line tells the operator why
-                self.v.statustext(4, f"Param set failed: {name[:16]}", t_s)
-                return True
-            self.v.param_changed(name, t_s)
-            i = table.index[name]
-            for e in self.v.endpoints:  # every ground station learns the new value
-                e.send(self._value(e, i), t_s)
-            return True
-        return False
-
-
-def ftp_reply(msg: mavlink.MAVLink_message, ep: "Endpoint") -> mavlink.MAVLink_message:
+def ftp_reply(msg: mavlink.MAVLink_message, ep: Endpoint) -> mavlink.MAVLink_message:
     """MAVLink FTP: ACK a session reset/terminate, NAK everything else with FileNotFound (no
     file system here), so a ground station falls back to the parameter protocol at once."""
     p = list(msg.payload) + [0] * (251 - len(msg.payload))
@@ -98,7 +77,7 @@ class _Upload:
     mission_type: int
     count: int
     src: tuple[int, int]
-    ep: "Endpoint"
+    ep: Endpoint
     last_s: float
     items: list[MissionItem] = field(default_factory=list)
 
@@ -108,7 +87,7 @@ class MissionProtocol:
     rally points; MISSION_CLEAR_ALL, MISSION_SET_CURRENT; MISSION_ITEM(_INT) with current=2 is
     a GUIDED go-to (``handle_guided_request``)."""
 
-    def __init__(self, vehicle: "MavlinkVehicle") -> None:
+    def __init__(self, vehicle: MissionHost) -> None:
         self.v = vehicle
         self.stored: dict[int, list[MissionItem]] = {FENCE: [], RALLY: []}
         self.upload: _Upload | None = None
@@ -119,14 +98,14 @@ class MissionProtocol:
             return [self.v.home_item()] + list(self.v.ap.mission)
         return self.stored.get(mission_type, [])
 
-    def _ack(self, ep: "Endpoint", to: tuple[int, int], result: int, mission_type: int, t_s: float) -> None:
+    def _ack(self, ep: Endpoint, to: tuple[int, int], result: int, mission_type: int, t_s: float) -> None:
         ep.send(ep.mav.mission_ack_encode(to[0], to[1], result, mission_type), t_s)
 
     def _request(self, up: _Upload, t_s: float) -> None:
         seq = len(up.items)
         up.ep.send(up.ep.mav.mission_request_int_encode(up.src[0], up.src[1], seq, up.mission_type), t_s)
 
-    def handle(self, msg: mavlink.MAVLink_message, ep: "Endpoint", t_s: float) -> bool:
+    def handle(self, msg: mavlink.MAVLink_message, ep: Endpoint, t_s: float) -> bool:
         kind = msg.get_type()
         src = (msg.get_srcSystem(), msg.get_srcComponent())
         mtype = int(getattr(msg, "mission_type", 0))
