@@ -5,7 +5,7 @@
 - position → setpoint: the agent's own GLOBAL_POSITION_INT received → its setpoint sent (each
   agent's `setpoint_latency` histogram; the tick is driven by the position, fleetctl/onboard/host.py).
   The two loopback UDP hops around it (emulator → agent, agent → emulator) are not in it: a
-  pymavlink UDP round trip is ≈ 0.2 ms p50 here (SPEC.md, measured).
+  pymavlink UDP round trip is ≈ 0.2 ms p50 here (docs/conventions.md, measured).
 - state → delivered: a neighbour's state published over Zenoh → in the receiving agent's link
   (the links' latency histograms, summary.json `network`).
 - state → used: published → first used by the neighbour's guidance tick (`use_latency`): the

@@ -8,7 +8,7 @@ and the guidance agent (``fleetctl``), or any ground-station tool.
 - MAVLink 2 signing from a 32-byte key (hex on the command line, or a key file), with an
   ``allow_unsigned`` callback that refuses every unsigned message.
 
-It imports neither ``fleetctl`` nor ``vehicle_sim`` (the layering rule of SPEC.md).
+It imports neither ``fleetctl`` nor ``vehicle_sim`` (the package rule: docs/conventions.md).
 
 Port rule: boat ``sysid`` listens on UDP ``14550 + 10·sysid + offset`` (offset 0..9), so boat 1
 is on 14560, boat 2 on 14570, ...; offset 0 is the onboard computer's (agent's) endpoint, the

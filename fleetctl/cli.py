@@ -1,6 +1,6 @@
 """`fleetctl`: thin command line over the package. Parse, call, map errors to exit codes.
 
-Exit codes (SPEC.md): 0 done, 1 the mission ran but failed (each reason named), 2 bad input.
+Exit codes (docs/conventions.md): 0 done, 1 the mission ran but failed (each reason named), 2 bad input.
 Every error is one line on stderr, never a traceback (``USVFLEET_TRACEBACK=1`` prints it too).
 """
 

@@ -1,7 +1,7 @@
 """The supervisor ↔ agent protocol over Zenoh (beside comms' boat-to-boat state messages).
 
 The mission supervisor never talks MAVLink to a boat: each autopilot has one MAVLink peer, its
-agent (SPEC.md). The supervisor commands agents and listens to them on these key expressions:
+agent (docs/agent.md). The supervisor commands agents and listens to them on these key expressions:
 
 - ``usvfleet/<fleet>/cmd/<id>`` — supervisor → agent: ``{"seq", "verb", "t_s", ...}``; verbs
   ``arm`` (GUIDED + arm, ACKs checked), ``go`` (start guidance; carries ``t0_s``, the fleet

@@ -62,7 +62,7 @@ STABILITY_MARGIN = 2.0
 
 
 # --------------------------------------------------------------------------------------------
-# The boat (paper §V; Otter-class stand-in parameters, SPEC.md)
+# The boat (paper §V; Otter-class stand-in parameters, docs/conventions.md)
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class BoatParams:
@@ -74,7 +74,7 @@ class BoatParams:
     limit are our choices (docs/mission-file.md says why).
     """
 
-    model: str = key("dynamic", choices=("dynamic", "transfer_function"), source="SPEC.md",
+    model: str = key("dynamic", choices=("dynamic", "transfer_function"), source="docs/conventions.md",
                      doc="`dynamic`: eq. 3 plant with the loops of eqs 4–7; `transfer_function`: the closed loops only (the paper's own simulation, §IX)")
     # ≥ 1 ms: the emulator steps in Python on the wall clock (× speedup) and the simulator steps
     # duration / dt times; an autopilot's own loop is 50-400 Hz
@@ -92,10 +92,10 @@ class BoatParams:
     yaw_quadratic_drag_nms2prad2: float = key(-426.5, unit="N·m·s²/rad²", le=0, doc="k_r\\|r\\| of eq. 3", source="Otter")
     max_yaw_moment_nm: float = key(120.0, unit="N·m", gt=0, doc="differential-thrust moment limit; gives r_max ≈ 0.48 rad/s",
                                    source="our choice")
-    speed_loop_sigma_ps: float = key(1.0, unit="1/s", gt=0, doc="σ of eq. 5", source="SPEC.md")
-    speed_loop_omega_n_rps: float = key(0.5, unit="rad/s", ge=0, doc="ωn of eq. 5", source="SPEC.md")
+    speed_loop_sigma_ps: float = key(1.0, unit="1/s", gt=0, doc="σ of eq. 5", source="docs/conventions.md")
+    speed_loop_omega_n_rps: float = key(0.5, unit="rad/s", ge=0, doc="ωn of eq. 5", source="docs/conventions.md")
     heading_loop_pole_rps: float = key(1.5, unit="rad/s", gt=0, doc="triple real pole p of eq. 7: a3 = 1/p³, a2 = 3/p², a1 = 3/p",
-                                       source="SPEC.md")
+                                       source="docs/conventions.md")
     max_speed_mps: float = key(1.5, unit="m/s", gt=0, doc="speed setpoints clamped to [0, this]",
                                source="paper §IX (operative band 0.5–1.5)")
     setpoint_timeout_s: float = key(3.0, unit="s", gt=0, doc="no setpoint for this long → the boat stops",
@@ -141,16 +141,16 @@ class Disturbance:
 # --------------------------------------------------------------------------------------------
 @dataclass(frozen=True)
 class SwarmParams:
-    """Eqs 9, 14, 33, 34. ``inner`` picks the model inside 2η (SPEC.md)."""
+    """Eqs 9, 14, 33, 34. ``inner`` picks the model inside 2η (docs/conventions.md)."""
 
     alpha: float = key(1.0, unit="1/s", gt=0, doc="attraction ga = α (eq. 9)", source="paper §IX")
     beta: float = key(2.0, unit="m/s", ge=0, doc="repulsion gr = β/(d − 2η) (eq. 9)", source="paper §IX")
     eta_m: float = key(3.0, unit="m", gt=0, doc="safety radius η; a collision is d ≤ 2η", source="paper §IX")
     k_mps: float = key(0.5, unit="m/s", gt=0, doc="saturation gain k of eq. 14; must be < `guidance.speed_mps` (eq. 30)",
                        source="paper §IX")
-    inner: str = key("barrier", choices=("paper", "barrier"), source="SPEC.md",
+    inner: str = key("barrier", choices=("paper", "barrier"), source="docs/conventions.md",
                      doc="model inside 2η: `paper` (eq. 33 only outside 2η) or `barrier` (β / max(d − 2η, ε_r))")
-    epsilon_r_m: float = key(0.05, unit="m", gt=0, doc="ε_r of the barrier model", source="SPEC.md")
+    epsilon_r_m: float = key(0.05, unit="m", gt=0, doc="ε_r of the barrier model", source="docs/conventions.md")
     range_m: float | None = key(None, unit="m", gt=0, doc="visibility range R (§III); null = every boat sees every other")
     law: str = key("lattice", choices=("lattice", "paper"), source="docs/formation-safety.md",
                    doc="`lattice` (eqs L1–L3, safe on the default boat at any fleet size) or `paper` (eqs 9, 14 as published; "
@@ -197,7 +197,7 @@ class GuidanceParams:
                                     doc="ψa of eq. 27", source="paper §IX (π/3)")
     rate_hz: float = key(10.0, unit="Hz", gt=0, le=200, doc="setpoint rate of each agent; guidance rate of the batch simulator",
                          source="ArduPilot companion-computer practice (GUIDED setpoints at 10 Hz, well inside the 3 s timeout)")
-    centroid_velocity: str = key("measured", choices=("measured", "commanded"), source="SPEC.md",
+    centroid_velocity: str = key("measured", choices=("measured", "commanded"), source="docs/conventions.md",
                                  doc="U and β of eq. 24 from the boats' reported velocities (`measured`) or the commanded ones")
     course_control: bool = key(True, source="docs/formation-safety.md (exp4 current: cross-track 0.61 → 0.23 m RMS)",
                                doc="steer the course over ground: each heading setpoint corrected by the boat's crab angle "
@@ -295,7 +295,7 @@ class NetworkParams:
                                source="the guidance rate")
     stale_after_s: float = key(1.0, unit="s (emulated)", gt=0, doc="a neighbour's state older than this is not used",
                                source="ten state periods")
-    lease_s: float = key(2.5, unit="s (wall)", ge=0.5, le=60, source="SPEC.md measured facts (2–3 s)",
+    lease_s: float = key(2.5, unit="s (wall)", ge=0.5, le=60, source="docs/conventions.md, measured (2–3 s)",
                          doc="Zenoh liveliness lease; 2–3 s detects a silent boat in ≈ 2 s with no false alarms at 20 % loss")
     seed: int | None = key(None, ge=0, kind="int", doc="seed of the degradation model; null = derived from the mission seed")
 

@@ -98,6 +98,12 @@ def test_exp2_flown_over_mavlink_and_zenoh_matches_simulate(tmp_path: Path) -> N
         assert types.get("SET_POSITION_TARGET_LOCAL_NED", 0) > 300
     for f in ("trajectory.png", "profiles.png", "network.png", "telemetry.csv"):
         assert (hil / f).stat().st_size > 1000
+    # the logs of every process in logs/, by `logging` (the supervisor's console lines too)
+    sup_log = (hil / "logs" / "supervisor.log").read_text()
+    assert "usvfleet.supervisor INFO" in sup_log and "path done" in sup_log, sup_log[-1000:]
+    for i in range(1, 5):
+        agent_log = next((hil / "logs").glob(f"agent*{i}*.log")).read_text()
+        assert f"usvfleet.agent.{i} INFO" in agent_log and "simulated network model on (--degrade)" in agent_log, agent_log[-500:]
     assert_all_reaped(s)
     # the same file in process: the centroid tracks agree
     assert fleetctl("simulate", str(EXP2), "--out", str(sim)).returncode == 0

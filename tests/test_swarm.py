@@ -75,7 +75,7 @@ def test_two_boats_settle_at_d_eq(p: SwarmParams, start: float) -> None:
 
 
 def test_paper_inner_model_pulls_a_pair_inside_2eta_further_in() -> None:
-    # SPEC.md: inside 2η only ga and gca act, net attractive down to α = (2η − d)/d², i.e. d = 2 m
+    # docs/conventions.md: inside 2η only ga and gca act, net attractive down to α = (2η − d)/d², i.e. d = 2 m
     x = _settle(np.array([[0.0, 0.0], [4.0, 0.0]]), PAPER, seconds=200)
     assert math.dist(x[0], x[1]) == pytest.approx(2.0, abs=0.01)
 

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import argparse
 import errno
+import logging
 import math
 import os
 import signal
@@ -22,20 +23,27 @@ from typing import Callable, Sequence
 
 import numpy as np
 
-from comms.mavlink import SigningError, default_connection, load_key_file, parse_connection, parse_key_hex, setup_signing
+from comms.mavlink import (
+    SigningError,
+    default_connection,
+    load_key_file,
+    parse_connection,
+    parse_key_hex,
+    setup_signing,
+)
 from missionfile import BoatParams, ConfigError, Disturbance, Home, load_mission
+from missionfile.errors import BadInput
+from missionfile.files import write_json_atomic
 from missionfile.start import start_pose
 
 from .autopilot import Autopilot, AutopilotParams
 from .disturbance import boat_keys
+from .gps import GPS_PRESETS, Gps
 from .mavlink.link import Counters, Endpoint
 from .mavlink.vehicle import MavlinkVehicle
-from .recordings import Tlog, TruthTrack
-from .gps import GPS_PRESETS, Gps
 from .params import ParamTable
+from .recordings import Tlog, TruthTrack
 from .sim_loop import LoopStats, Plant, run
-from missionfile.errors import BadInput
-from missionfile.files import write_json_atomic
 
 STATS_EVERY_S = 2.0  # wall seconds between stats-file writes
 
@@ -217,6 +225,7 @@ def parent_gone_check(enabled: bool) -> Callable[[], bool]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
+    logging.basicConfig(stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s", level=logging.INFO)
     try:
         vehicle, plant, endpoints, tlog, wall0 = build(args)
     except (UsageError, ConfigError) as exc:

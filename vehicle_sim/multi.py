@@ -17,6 +17,7 @@ taken from the first boat. Prints one line, flushed, once every endpoint listens
 
 from __future__ import annotations
 
+import logging
 import sys
 import time
 from dataclasses import dataclass
@@ -26,14 +27,21 @@ import numpy as np
 import pymap3d
 
 from missionfile import ConfigError
+from missionfile.files import write_json_atomic
 
+from .__main__ import (
+    UsageError,
+    build,
+    parent_gone_check,
+    parser,
+    stats_extra,
+    stop_on_signals,
+)
 from .grouping import split_groups  # the A ::: B grammar
-from .__main__ import UsageError, build, parent_gone_check, parser, stats_extra, stop_on_signals
 from .mavlink.link import Endpoint
 from .mavlink.vehicle import MavlinkVehicle
 from .recordings import Tlog
 from .sim_loop import LoopStats, Plant, run
-from missionfile.files import write_json_atomic
 
 STATS_EVERY_S = 2.0  # wall seconds between stats-file writes
 
@@ -108,6 +116,7 @@ class PlantGroup:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    logging.basicConfig(stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s", level=logging.INFO)
     boats: list[Boat] = []
     try:
         arg_sets = [parser().parse_args(g) for g in split_groups(argv)]

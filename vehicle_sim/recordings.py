@@ -5,14 +5,15 @@ A write failure (disk full) is one line on stderr and the recording stops, never
 
 from __future__ import annotations
 
+import logging
 import struct
-import sys
 import time
 from pathlib import Path
 from typing import IO
 
 import numpy as np
 
+log = logging.getLogger("vehicle_sim")
 __all__ = ["Tlog", "TruthTrack", "read_truth"]
 
 
@@ -41,7 +42,7 @@ class Tlog:
         self.errors += 1
         if self.failed is None:
             self.failed = exc.strerror or str(exc)
-            print(f"vehicle-sim: error: tlog {self.path}: {self.failed}; recording stopped, the boat goes on", file=sys.stderr, flush=True)
+            log.error("tlog %s: %s; recording stopped, the boat goes on", self.path, self.failed)
 
     def write(self, frame: bytes, t_s: float) -> None:
         if self.failed is not None:
@@ -110,7 +111,7 @@ class TruthTrack:
     def _fail(self, exc: OSError) -> None:
         if self.failed is None:
             self.failed = exc.strerror or str(exc)
-            print(f"vehicle-sim: error: truth track {self.path}: {self.failed}; recording stopped, the boat goes on", file=sys.stderr, flush=True)
+            log.error("truth track %s: %s; recording stopped, the boat goes on", self.path, self.failed)
         self._rows.clear()
 
     def add(self, t_s: float, north_m: float, east_m: float) -> None:

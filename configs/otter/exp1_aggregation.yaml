@@ -1,5 +1,5 @@
 # The paper's experiment with an Otter-class boat (eq. 3 plant, loops of eqs 4-7 at the
-# SPEC.md defaults) instead of the paper's fast transfer functions: see docs/reproduction.md.
+# defaults of docs/conventions.md) instead of the paper's fast transfer functions: see docs/reproduction.md.
 # Paper experiment 1 (Figs 5–6): pure swarm aggregation. Four boats start at rest at random
 # places; ug is a constant 1 m/s at course 90° (East), no path following.
 name: otter-exp1-aggregation

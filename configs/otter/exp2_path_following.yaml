@@ -1,5 +1,5 @@
 # The paper's experiment with an Otter-class boat (eq. 3 plant, loops of eqs 4-7 at the
-# SPEC.md defaults) instead of the paper's fast transfer functions: see docs/reproduction.md.
+# defaults of docs/conventions.md) instead of the paper's fast transfer functions: see docs/reproduction.md.
 # Paper experiment 2 (Figs 7–8): swarm aggregation combined with path following of the
 # centroid along a quasi-sinusoidal 6th-order polynomial path spanning about 60 m East.
 name: otter-exp2-path-following

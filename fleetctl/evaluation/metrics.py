@@ -1,4 +1,4 @@
-"""The run figures of SPEC.md's summary.json, from a recorded fleet track (one run).
+"""The run figures of summary.json (docs/conventions.md), from a recorded fleet track (one run).
 
 Input arrays are sampled at the guidance rate: ``t (T,)``, positions ``(T, n, 2)``, target
 ``s (T,)``. Metres and seconds throughout.
@@ -14,7 +14,7 @@ import numpy as np
 from fleetctl.guidance.paths import Path
 from fleetctl.guidance.swarm import pairs_entered, pairwise
 
-CONVERGED_M = 1.0  # |cross-track| below this counts as on the path (SPEC.md)
+CONVERGED_M = 1.0  # |cross-track| below this counts as on the path (docs/conventions.md)
 
 
 def convergence_time(t_s: np.ndarray, cross_track_m: np.ndarray, tol_m: float = CONVERGED_M) -> float | None:

@@ -18,7 +18,7 @@
   supervisor and every other agent process) or ``router`` (the supervisor's session is a
   Zenoh router; every agent process is a client of it). ``auto``: router above
   :data:`MESH_MAX_PARTICIPANTS` agent processes, where a full mesh of Python peers saturates two
-  cores (SPEC.md: ≈ 20 peers fine, 40 saturated).
+  cores (docs/conventions.md: ≈ 20 peers fine, 40 saturated).
 """
 
 from __future__ import annotations

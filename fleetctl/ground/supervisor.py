@@ -4,12 +4,13 @@ Per boat i it launches (unless the mission's ``vehicles:`` give boat i a MAVLink
 its own, or ``--no-launch``) one ``vehicle-sim`` process — the autopilot — and one
 ``fleetctl agent`` process — the onboard computer. It talks to the agents only, over Zenoh
 (fleetctl.fleet_protocol), as a ground station would talk to its companion computers; it records
-what they report into the run folder of SPEC.md. Timing is the fleet clock (emulated time).
+what they report into the run folder of docs/conventions.md. Timing is the fleet clock (emulated time).
 """
 
 from __future__ import annotations
 
 import json
+import logging
 import math
 import os
 import signal
@@ -664,6 +665,21 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields:
     return MissionOutcome(summary={**figures, **extra}, failures=fails, out=out)
 
 
+def supervisor_log(out: FsPath) -> logging.Logger:
+    """``usvfleet.supervisor``, written to ``out/logs/supervisor.log`` line by line (flushed)."""
+    (out / "logs").mkdir(parents=True, exist_ok=True)
+    logger = logging.getLogger("usvfleet.supervisor")
+    for h in list(logger.handlers):  # one run folder at a time in this process
+        logger.removeHandler(h)
+        h.close()
+    h = logging.FileHandler(out / "logs" / "supervisor.log", encoding="utf-8")
+    h.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+    logger.addHandler(h)
+    logger.setLevel(logging.INFO)
+    logger.propagate = False
+    return logger
+
+
 def run_mission(
     mission: Mission,
     out: FsPath,
@@ -682,6 +698,12 @@ def run_mission(
     flushed, a summary marked partial, every process reaped."""
     t_wall = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
+    console, file_log = log, supervisor_log(out)
+
+    def log(line: str) -> None:  # every console line also in RUN_DIR/logs/supervisor.log, as it is said
+        console(line)
+        file_log.info(line)
+
     sup = Supervisor(mission, out, speedup=speedup, gcs=gcs, launch=launch, zenoh_connect=zenoh_connect, log=log, layout=layout, fleet=layout.fleet, live=live)
     previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
@@ -734,6 +756,9 @@ def run_mission(
             finally:
                 # always: a session left open with callback subscribers hangs the interpreter at exit
                 sup.close_session()
+                for h in list(file_log.handlers):
+                    file_log.removeHandler(h)
+                    h.close()
                 for sig, h in previous.items():
                     signal.signal(sig, h)
                 signal.signal(signal.SIGXFSZ, previous_xfsz)

@@ -2,7 +2,7 @@
 
 The worst regular formation is a circle of n boats at the equilibrium spacing d_eq; its radius
 is the circumradius of a regular n-gon, L = d_eq / (2 sin(π/n)) (the paper's printed formula is
-garbled; SPEC.md). The innermost boat then turns on radius Rp − L, so the path must satisfy
+garbled; docs/equations.md). The innermost boat then turns on radius Rp − L, so the path must satisfy
 cc_p ≤ cc_max / (1 + L cc_max), cc_max the boat's own maximum curvature.
 """
 

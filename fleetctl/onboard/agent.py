@@ -19,6 +19,7 @@ back when it heals; an agent that (re)joins adopts the median of its neighbours'
 
 from __future__ import annotations
 
+import logging
 import math
 import queue
 import signal
@@ -34,11 +35,28 @@ import zenoh
 from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_PATH_DONE
-from fleetctl.onboard.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_EKF_STATUS_REPORT, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
-from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_key
-from fleetctl.keys import mission_fleet_key
+from fleetctl.fleet_protocol import (
+    Ack,
+    Command,
+    ProtocolAuth,
+    Telemetry,
+    ack_key,
+    cmd_key,
+    supervisor_key,
+    telemetry_key,
+)
 from fleetctl.guidance.decision import View, decide
 from fleetctl.guidance.paths import path_for
+from fleetctl.keys import mission_fleet_key
+from fleetctl.onboard.autopilot_link import (
+    MODE_GUIDED,
+    MODE_HOLD,
+    MSG_EKF_STATUS_REPORT,
+    MSG_GLOBAL_POSITION_INT,
+    AutopilotLink,
+    CommandFailed,
+)
+from fleetctl.onboard.log import RecentLog
 from fleetctl.onboard.loop import tick_loop
 from missionfile import Mission
 from missionfile.files import write_json_atomic
@@ -125,7 +143,7 @@ class Agent:
         self._resume_phase = "ready"
         self._last_stats_slot = -1
         self._done_seqs: dict[int, Ack] = {}
-        self.log: list[str] = []
+        self.log = RecentLog(logging.getLogger(f"usvfleet.agent.{cfg.boat}"))  # to stderr as it happens, the last lines for the stats
         self.ap = AutopilotLink(cfg.mavlink, cfg.boat, m.home, signing_key=cfg.signing_key, speedup=cfg.speedup)
         self.link: FleetLink | None = None
         self.fleet_key: bytes | None = None  # set by open(): the config's or the mission's key file
@@ -160,6 +178,8 @@ class Agent:
         if self.report_sink is None:  # else the process sends its boats' telemetry together
             self._tel_pub = session.declare_publisher(telemetry_key(cfg.fleet, cfg.boat))
         self._sup_sub = session.liveliness().declare_subscriber(supervisor_key(cfg.fleet), self._on_supervisor, history=True)
+        self.log.append(f"{self.clock.now_s():.2f} boat {cfg.boat} up: autopilot {cfg.mavlink}, fleet {cfg.fleet!r}, "
+                        f"simulated network model {'on (--degrade)' if cfg.degrade else 'off'}")
 
     def _on_supervisor(self, sample: zenoh.Sample) -> None:
         self._supervisor_present = sample.kind == zenoh.SampleKind.PUT
@@ -456,7 +476,7 @@ def write_agent_stats(agent: Agent, stats_file: FsPath) -> None:
     ``setpoint_latency``: own position received → setpoint sent, wall ms)."""
     assert agent.link is not None
     doc = {
-        "vehicle_id": agent.cfg.boat, "setpoints_sent": agent.ap.setpoints_sent, "log": agent.log[-200:], **agent.link.stats_dict(),
+        "vehicle_id": agent.cfg.boat, "setpoints_sent": agent.ap.setpoints_sent, "log": agent.log.lines(), **agent.link.stats_dict(),
         "use_latency": agent.use_latency.to_dict(), "setpoint_latency": agent.setpoint_latency.to_dict(),
         "commands_rejected": dict(agent.protocol.rejected) if agent.protocol is not None else {},
     }

@@ -26,11 +26,18 @@ import time
 from dataclasses import dataclass
 
 import pymap3d
-
-from comms.mavlink import COMP_AUTOPILOT, COMP_ONBOARD, open_connection, parse_connection, parse_datagram, restrict_to_peer, setup_signing
-from missionfile import Home
-
 from pymavlink import mavutil  # noqa: E402  (comms.mavlink set MAVLink 2 before this import)
+
+from comms.mavlink import (
+    COMP_AUTOPILOT,
+    COMP_ONBOARD,
+    open_connection,
+    parse_connection,
+    parse_datagram,
+    restrict_to_peer,
+    setup_signing,
+)
+from missionfile import Home
 from missionfile.errors import RunFailed
 
 MODE_HOLD, MODE_GUIDED = 4, 15  # Rover custom_mode numbers

@@ -21,7 +21,14 @@ from fleetctl.exits import run_guarded
 from fleetctl.grouping import SEPARATOR, split_groups
 from fleetctl.onboard.agent import AgentConfig, run_agent
 from fleetctl.onboard.host import run_agents
-from fleetctl.validate import check_endpoint, check_name, feasibility, load_checked, read_fleet_key
+from fleetctl.onboard.log import configure
+from fleetctl.validate import (
+    check_endpoint,
+    check_name,
+    feasibility,
+    load_checked,
+    read_fleet_key,
+)
 from missionfile.errors import BadInput
 
 __all__ = ["add_agent_parser", "agent_config", "cmd_agent", "cmd_agents", "main"]
@@ -129,6 +136,7 @@ def agent_config(args: argparse.Namespace) -> AgentConfig:
 
 def main(argv: Sequence[str]) -> int:
     """``fleetctl agent ARGS [::: ARGS ...]`` (``argv``: what follows ``agent``)."""
+    configure()  # the agent's log lines on stderr as they happen (RUN_DIR/logs/ under fleetctl mission)
     parser = _agent_parser()
     if SEPARATOR in argv:  # several boats in one process
         try:

@@ -30,10 +30,11 @@ from typing import Sequence
 import zenoh
 
 from comms.link import SharedReceiver
+from comms.zenoh_config import fleet_config
 from fleetctl.fleet_protocol import Telemetry, telemetry_group_key
 from fleetctl.onboard.agent import Agent, AgentConfig, write_agent_stats
 from fleetctl.onboard.loop import tick_loop
-from comms.zenoh_config import fleet_config
+
 
 class TelemetryGroup:
     """The telemetry of a process's boats, sent as one message per round of ticks on

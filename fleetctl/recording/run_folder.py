@@ -1,4 +1,4 @@
-"""The run folder of SPEC.md: summary.json, telemetry.csv and the plots a person looks at first.
+"""The run folder (docs/conventions.md): summary.json, telemetry.csv and the plots a person looks at first.
 
 Writers take plain numpy arrays so that the batch simulator and the HIL mission (which records
 what its agents and emulators report) fill the same folder the same way.

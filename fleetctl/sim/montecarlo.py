@@ -90,7 +90,7 @@ def run_seed(mission_seed: int, sigma_d: float, run: int) -> int:
 def draw_current(seed: int, sigma_d: float) -> tuple[float, float]:
     """The run's sea current (North, East) m/s: direction U[0, π/2], intensity |N(0, σd)| (§IX-A).
 
-    Directions are measured from North towards East (SPEC.md), which maps the paper's angle from
+    Directions are measured from North towards East (docs/conventions.md), which maps the paper's angle from
     its x axis unchanged. Drawn from the run's own generator, so a run alone or in a batch gets
     the same current."""
     rng = np.random.default_rng([seed, 0xC022E7])

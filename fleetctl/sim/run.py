@@ -25,7 +25,7 @@ class Outcome:
 
 
 def failures_of(figures: dict[str, Any], path_kind: str, progress_needed: float = 0.95) -> list[str]:
-    """The reasons a finished run failed, each named (SPEC.md exit code 1)."""
+    """The reasons a finished run failed, each named (exit code 1: docs/conventions.md)."""
     why = []
     if figures["collisions"]:
         why.append(f"{figures['collisions']} collision(s): pairs entered d <= 2*eta (min distance {figures['min_pair_distance_m'] or 0:.2f} m)")

@@ -111,7 +111,7 @@ def test_kernel_loss_and_partition_match_the_in_app_model(netns_pair, nodes, por
         for vid, other in ((1, 2), (2, 1)):
             node = group[vid]
             stale, fresh = _times(node, "stale", other), _times(node, "fresh", other)
-            # 20 % loss: over TCP the loss becomes delay, not silence (SPEC.md: p99 ≈ 1.6 s), so
+            # 20 % loss: over TCP the loss becomes delay, not silence (docs/conventions.md: p99 ≈ 1.6 s), so
             # a retransmission back-off may age the neighbour past the 1 s stale timeout for a
             # moment; the in-app Bernoulli model never does. Either way it must come back fresh
             # at once, never be lost for long, and the liveliness token must hold (below).

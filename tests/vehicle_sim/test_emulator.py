@@ -1,4 +1,4 @@
-"""The emulator's MAVLink contract (SPEC.md), against a real process over real UDP sockets,
+"""The emulator's MAVLink contract (docs/emulator.md), against a real process over real UDP sockets,
 with pymavlink as the ground station. Emulated time runs 5-10× faster to keep this short."""
 
 from __future__ import annotations

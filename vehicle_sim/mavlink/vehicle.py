@@ -5,12 +5,12 @@ no loop and no clock of its own: every call takes the emulated time."""
 
 from __future__ import annotations
 
+import logging
 import os
 
 os.environ["MAVLINK20"] = "1"  # MAVLink 2 framing: before pymavlink is imported
 
 import struct
-import sys
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -21,6 +21,7 @@ from .link import Endpoint, finite
 from .missions import ftp_reply
 from .setpoints import Setpoints
 
+log = logging.getLogger("vehicle_sim")
 __all__ = ["MavlinkVehicle"]
 
 
@@ -50,7 +51,7 @@ class MavlinkVehicle(Setpoints):
                 except Exception as exc:  # a bug must not sink the boat: count it, say it once
                     self.c.handler_errors += 1
                     if self.c.handler_errors == 1:
-                        print(f"vehicle-sim: warning: {msg.get_type()} not handled: {exc!r}", file=sys.stderr, flush=True)
+                        log.warning("%s not handled: %r", msg.get_type(), exc)
 
     def _for_us(self, msg: mavlink.MAVLink_message) -> bool:
         ok = msg.target_system in (0, self.sysid) and getattr(msg, "target_component", 0) in (0, COMP_AUTOPILOT)
