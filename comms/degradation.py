@@ -170,7 +170,7 @@ _U_GE_TRANSITION, _U_GE_LOSS, _U_RANGE, _U_DROPOUT, _N_UNIFORM = 0, 1, 2, 3, 4
 
 
 def _decide(
-    u: np.ndarray, z: np.ndarray, bad: np.ndarray, p: _LinkArrays, p_range: np.ndarray, cut: np.ndarray
+    u: np.ndarray, z: np.ndarray | np.float64, bad: np.ndarray | np.bool_, p: _LinkArrays, p_range: np.ndarray, cut: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The model, for any shape S of links (broadcast).
 

@@ -76,7 +76,7 @@ def read_fields(cls: type, s: Section, base: Any = None, skip: tuple[str, ...] =
             continue
         name = yaml_name(f, k)
         default = getattr(base, f.name) if base is not None else (f.default if f.default is not MISSING else None)
-        bounds = {b: v for b in ("gt", "ge", "lt", "le") if (v := getattr(k, b)) is not None}
+        bounds = {b: getattr(k, b) for b in ("gt", "ge", "lt", "le") if getattr(k, b) is not None}
         if k.kind == "bool":
             v: Any = s.bool(name, default)
         elif k.kind == "int":
@@ -87,14 +87,15 @@ def read_fields(cls: type, s: Section, base: Any = None, skip: tuple[str, ...] =
             v = _absent(s, name)
         else:
             shown = math.degrees(default) if (k.deg and isinstance(default, float)) else default
-            v = s.float(name, shown, **bounds)
+            v = s.float(name, shown, **bounds)  # a number, in the file's unit
             if k.deg:
                 v = math.radians(v)
         out[f.name] = v
     return out
 
 
-def _absent(s: Section, name: str) -> None:
+def _absent(s: Section, name: str) -> Any:
+    """An optional key left out: null (marked as read)."""
     s._seen.add(name)
     return None
 

@@ -8,6 +8,8 @@ pass silently). This is the only validation machinery in the project; the missio
 
 from __future__ import annotations
 
+import builtins
+
 import math
 from typing import Any, Iterable, Sequence
 
@@ -149,13 +151,13 @@ class Section:
     Call :meth:`done` after reading every key: any key left over is reported as unknown.
     """
 
-    def __init__(self, raw: Any, path: str, file: str) -> None:
+    def __init__(self, raw: Any, path: builtins.str, file: builtins.str) -> None:
         if raw is None:
             raw = {}
         if not isinstance(raw, dict):
             raise ConfigError(file, path or "(top level)", f"must be a mapping, got {_kind(raw)}")
         for k in raw:
-            if not isinstance(k, str):
+            if not isinstance(k, builtins.str):
                 raise ConfigError(file, path or "(top level)", f"keys must be strings, got {_show(k)}")
         self.raw: dict[str, Any] = raw
         self.path = path
@@ -163,16 +165,16 @@ class Section:
         self._seen: set[str] = set()
 
     # -- plumbing ---------------------------------------------------------------------------
-    def key(self, name: str) -> str:
+    def key(self, name: builtins.str) -> builtins.str:
         return f"{self.path}.{name}" if self.path else name
 
-    def error(self, name: str, what: str) -> ConfigError:
+    def error(self, name: builtins.str, what: builtins.str) -> ConfigError:
         return ConfigError(self.file, self.key(name), what)
 
-    def has(self, name: str) -> bool:
+    def has(self, name: builtins.str) -> bool:
         return name in self.raw and self.raw[name] is not None
 
-    def _get(self, name: str, default: Any) -> Any:
+    def _get(self, name: builtins.str, default: Any) -> Any:
         self._seen.add(name)
         value = self.raw.get(name, _MISSING)
         if value is _MISSING or value is None:
@@ -189,30 +191,30 @@ class Section:
     # -- typed getters -----------------------------------------------------------------------
     def float(
         self,
-        name: str,
+        name: builtins.str,
         default: Any = _MISSING,
         *,
-        gt: float | None = None,
-        ge: float | None = None,
-        lt: float | None = None,
-        le: float | None = None,
+        gt: builtins.float | None = None,
+        ge: builtins.float | None = None,
+        lt: builtins.float | None = None,
+        le: builtins.float | None = None,
     ) -> Any:
         value = self._get(name, default)
         if value is default and default is not _MISSING:
             return value
         return _check_number(self, name, value, gt=gt, ge=ge, lt=lt, le=le)
 
-    def optional_float(self, name: str, **bounds: float) -> float | None:
+    def optional_float(self, name: builtins.str, **bounds: builtins.float) -> builtins.float | None:
         if not self.has(name):
             self._seen.add(name)
             return None
         return self.float(name, **bounds)
 
-    def int(self, name: str, default: Any = _MISSING, *, ge: int | None = None, le: int | None = None) -> Any:
+    def int(self, name: builtins.str, default: Any = _MISSING, *, ge: builtins.int | None = None, le: builtins.int | None = None) -> Any:
         value = self._get(name, default)
         if value is default and default is not _MISSING:
             return value
-        if isinstance(value, bool) or not isinstance(value, int):
+        if isinstance(value, bool) or not isinstance(value, builtins.int):
             raise self.error(name, f"must be an integer, got {_show(value)}")
         if ge is not None and value < ge:
             raise self.error(name, f"must be >= {ge}, got {value}")
@@ -220,21 +222,21 @@ class Section:
             raise self.error(name, f"must be <= {le}, got {value}")
         return value
 
-    def bool(self, name: str, default: Any = _MISSING) -> Any:
+    def bool(self, name: builtins.str, default: Any = _MISSING) -> Any:
         value = self._get(name, default)
         if not isinstance(value, bool):
             raise self.error(name, f"must be true or false, got {_show(value)}")
         return value
 
-    def str(self, name: str, default: Any = _MISSING) -> Any:
+    def str(self, name: builtins.str, default: Any = _MISSING) -> Any:
         value = self._get(name, default)
         if value is default and default is not _MISSING:
             return value
-        if not isinstance(value, str) or not value:
+        if not isinstance(value, builtins.str) or not value:
             raise self.error(name, f"must be a non-empty string, got {_show(value)}")
         return value
 
-    def choice(self, name: str, options: Sequence[str], default: Any = _MISSING) -> str:
+    def choice(self, name: builtins.str, options: Sequence[builtins.str], default: Any = _MISSING) -> builtins.str:
         value = self.str(name, default)
         if value not in options:
             raise self.error(name, f"must be one of {', '.join(options)}; got {_show(value)}")
@@ -242,12 +244,12 @@ class Section:
 
     def floats(
         self,
-        name: str,
+        name: builtins.str,
         default: Any = _MISSING,
         *,
-        length: int | None = None,
-        min_len: int = 0,
-        max_len: int | None = None,
+        length: builtins.int | None = None,
+        min_len: builtins.int = 0,
+        max_len: builtins.int | None = None,
     ) -> Any:
         value = self._get(name, default)
         if value is default and default is not _MISSING:
@@ -262,7 +264,7 @@ class Section:
             raise self.error(name, f"must have at most {max_len} numbers, got {len(value)}")
         return tuple(_check_number(self, f"{name}[{i}]", v) for i, v in enumerate(value))
 
-    def points(self, name: str, default: Any = _MISSING, *, min_len: int = 1) -> Any:
+    def points(self, name: builtins.str, default: Any = _MISSING, *, min_len: builtins.int = 1) -> Any:
         """A list of [x, y] pairs."""
         value = self._get(name, default)
         if value is default and default is not _MISSING:
@@ -276,33 +278,33 @@ class Section:
             out.append((_check_number(self, f"{name}[{i}][0]", p[0]), _check_number(self, f"{name}[{i}][1]", p[1])))
         return tuple(out)
 
-    def sub(self, name: str) -> "Section":
+    def sub(self, name: builtins.str) -> "Section":
         self._seen.add(name)
         return Section(self.raw.get(name), self.key(name), self.file)
 
-    def list(self, name: str) -> list[Any]:
+    def list(self, name: builtins.str) -> list[Any]:
         value = self._get(name, [])
         if not isinstance(value, list):
             raise self.error(name, f"must be a list, got {_kind(value)}")
         return value
 
-    def item(self, name: str, index: int, raw: Any) -> "Section":
+    def item(self, name: builtins.str, index: builtins.int, raw: Any) -> "Section":
         return Section(raw, f"{self.key(name)}[{index}]", self.file)
 
 
 def _check_number(
     sec: Section,
-    name: str,
+    name: builtins.str,
     value: Any,
     *,
-    gt: float | None = None,
-    ge: float | None = None,
-    lt: float | None = None,
-    le: float | None = None,
-) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)):
+    gt: builtins.float | None = None,
+    ge: builtins.float | None = None,
+    lt: builtins.float | None = None,
+    le: builtins.float | None = None,
+) -> builtins.float:
+    if isinstance(value, bool) or not isinstance(value, (int, builtins.float)):
         hint = ""
-        if isinstance(value, str) and not isinstance(value, OversizedNumber):
+        if isinstance(value, builtins.str) and not isinstance(value, OversizedNumber):
             try:
                 float(value)
                 bare = value.strip().lower()
@@ -324,26 +326,26 @@ def _check_number(
     return v
 
 
-def _trim(text: str, limit: int = 40) -> str:
+def _trim(text: builtins.str, limit: builtins.int = 40) -> builtins.str:
     return text if len(text) <= limit else text[: limit - 3] + "..."
 
 
-def _show(value: Any) -> str:
+def _show(value: Any) -> builtins.str:
     """What a wrong value is, for a one-line message: its kind and (at most 40 characters of) it."""
     if isinstance(value, OversizedNumber):
         return value.describe()
     return f"{_kind(value)} {_trim(repr(value))}"
 
 
-def _kind(value: Any) -> str:
+def _kind(value: Any) -> builtins.str:
     if isinstance(value, OversizedNumber):
         return value.describe()
-    return {dict: "a mapping", list: "a list", str: "a string", bool: "a boolean"}.get(
+    return {dict: "a mapping", list: "a list", builtins.str: "a string", bool: "a boolean"}.get(
         type(value), type(value).__name__
     )
 
 
-def _hint(name: str, known: Iterable[str]) -> str:
+def _hint(name: builtins.str, known: Iterable[str]) -> builtins.str:
     import difflib
 
     close = difflib.get_close_matches(name, list(known), n=1)

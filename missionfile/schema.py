@@ -507,11 +507,11 @@ def _path(s: Section) -> PathSpec:
         end = s.floats("end_m", length=2)
         if math.dist(start, end) <= 0:
             raise s.error("end_m", "must differ from start_m")
-        p = PathSpec(kind=kind, start_m=start, end_m=end)  # type: ignore[arg-type]
+        p = PathSpec(kind=kind, start_m=start, end_m=end)
     elif kind == "arc":
         p = PathSpec(
             kind=kind,
-            center_m=s.floats("center_m", length=2),  # type: ignore[arg-type]
+            center_m=s.floats("center_m", length=2),
             radius_m=s.float("radius_m", gt=0),
             start_rad=math.radians(s.float("start_deg", 0.0)),
             sweep_rad=math.radians(s.float("sweep_deg", ge=-3600, le=3600)),  # ten turns at most
@@ -538,7 +538,7 @@ def _start(s: Section, count: int, swarm: SwarmParams) -> FleetStart:
     line = s.optional_float("line_deg")
     st = FleetStart(
         kind=kind,
-        center_m=s.floats("center_m", d.center_m, length=2),  # type: ignore[arg-type]
+        center_m=s.floats("center_m", d.center_m, length=2),
         radius_m=s.float("radius_m", d.radius_m, gt=0),
         min_separation_m=s.optional_float("min_separation_m", gt=0),
         spacing_m=s.float("spacing_m", d.spacing_m, gt=0),
@@ -555,9 +555,9 @@ def _start(s: Section, count: int, swarm: SwarmParams) -> FleetStart:
         # a pair at d <= 2η is a collision (eq. 33) before anything moved
         for i in range(count):
             for j in range(i + 1, count):
-                d = math.dist(st.positions_m[i], st.positions_m[j])
-                if d <= 2 * swarm.eta_m:
-                    raise s.error(f"positions_m[{j}]", f"{d:.2f} m from positions_m[{i}]: boats must start more than "
+                dist = math.dist(st.positions_m[i], st.positions_m[j])
+                if dist <= 2 * swarm.eta_m:
+                    raise s.error(f"positions_m[{j}]", f"{dist:.2f} m from positions_m[{i}]: boats must start more than "
                                                       f"2*eta = {2 * swarm.eta_m:g} m apart (a collision otherwise)")
     if kind in ("parallel", "aligned") and count > 1 and st.spacing_m <= 2 * swarm.eta_m:
         raise s.error("spacing_m", f"must be > 2*eta = {2 * swarm.eta_m:g} m (a collision at the start otherwise), got {st.spacing_m:g}")

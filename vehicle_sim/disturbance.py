@@ -10,6 +10,8 @@ emulator process and the batch simulator can share a seed.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 _GOLDEN = np.uint64(0x9E3779B97F4A7C15)
@@ -19,7 +21,7 @@ _M2 = np.uint64(0x94D049BB133111EB)
 CHANNEL_SPEED, CHANNEL_HEADING, CHANNEL_POS_N, CHANNEL_POS_E = 0, 1, 2, 3
 
 
-def _mix(z: np.ndarray) -> np.ndarray:
+def _mix(z: Any) -> Any:  # an ndarray or a numpy scalar of uint64, the same kind back
     """SplitMix64's finaliser: a bijective avalanche on uint64 (wrapping arithmetic)."""
     with np.errstate(over="ignore"):
         z = (z ^ (z >> np.uint64(30))) * _M1

@@ -78,7 +78,11 @@ def tick_loop(agents: Sequence[Tickable], stop: threading.Event, after_round: Ca
         wake = min(dues[k].last_tick_wall + FALLBACK_PERIODS * agents[k].period_s / agents[k].speedup for k in live)
         timeout = min(max(0.0, wake - now), MAX_SELECT_WALL_S)
         fds = [fd for fd, k in fd_index.items() if k in live]
-        readable, _, _ = select.select(fds, [], [], timeout) if fds else ([], [], time.sleep(timeout))
+        if fds:
+            readable, _, _ = select.select(fds, [], [], timeout)
+        else:
+            readable = []
+            time.sleep(timeout)
         for fd in readable:
             agents[fd_index[fd]].ap.pump()
         for k in live:

@@ -16,6 +16,7 @@ import json
 import math
 import warnings
 from pathlib import Path as FsPath
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -182,7 +183,7 @@ def write_report_html(run_dir: FsPath) -> FsPath:
 
 
 def write_index_html(out: FsPath, title: str, columns: list[str], rows: list[list[Any]], figures: list[FsPath],
-                     notes: list[str] = ()) -> FsPath:
+                     notes: Sequence[str] = ()) -> FsPath:
     """``out/index.html``: a table and its figures (inlined PNGs) in one page, for a folder of
     many runs (Table I, sweeps)."""
     head = "".join(f"<th>{html.escape(c)}</th>" for c in columns)

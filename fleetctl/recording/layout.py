@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import sys
+from typing import Any, Literal
 from pathlib import Path as FsPath
 
 import foxglove.layouts as fl
@@ -20,7 +21,7 @@ PLOT_BOATS = (1, 2, 3, 4)
 MAP_BOATS = 16  # the map shows boats 1..16 in their colours (more boats: add their /boat/N/fix topics)
 
 
-def _split(direction: str, *items: tuple[float, object]) -> fl.SplitContainer:
+def _split(direction: Literal["row", "column"], *items: tuple[float, Any]) -> fl.SplitContainer:
     return fl.SplitContainer(direction=direction, items=[fl.SplitItem(proportion=p, content=c) for p, c in items])
 
 

@@ -268,7 +268,8 @@ class FleetRecorder:
         self._wall = wall_clock  # [s] the flushes' clock (a bench replays a flight faster than it flew)
         self._last_flush_wall = wall_clock()
         self.messages = 0
-        self.errors, self.error = 0, None
+        self.errors: int = 0
+        self.error: str | None = None
         self.closed = False
         self.cpu_s = time.thread_time() - c0  # CPU the recording cost its callers' threads and its own [s]
 

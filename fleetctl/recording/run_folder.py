@@ -123,4 +123,3 @@ def _write_telemetry_rows(path: FsPath, t_s: np.ndarray, positions_m: np.ndarray
                         f"{hr[k, i]:.2f}",
                     )
                 )
-    return path

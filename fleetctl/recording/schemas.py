@@ -165,7 +165,7 @@ class LocalGeodetic:
         return lat, lon
 
 
-_COLOURS = {}
+_COLOURS: dict[int, Color] = {}
 
 
 def boat_colour(vid: int) -> Color:
@@ -233,7 +233,7 @@ class PathScene:
         pts = [Point3(x=a, y=b, z=0.0) for a, b in np.asarray(path_xy, float).tolist()]
         ident = Quaternion(w=1.0)
         # (frame, id, frame_locked, primitives as SceneEntity keywords)
-        self._parts: list[tuple[str, str, bool, dict[str, list]]] = [
+        self._parts: list[tuple[str, str, bool, dict[str, Any]]] = [
             (NED, "path", False, {"lines": [LinePrimitive(type=LinePrimitiveLineType.LineStrip, thickness=2.0, scale_invariant=True,
                                                           points=pts, color=Color(r=0, g=0, b=0, a=0.8))]})]
         for frame, size, col in ((CENTROID, 0.8, Color(r=0, g=0, b=0, a=1)), (TARGET, 1.0, Color(r=0.85, g=0.1, b=0.1, a=1))):

@@ -67,7 +67,9 @@ class Commands(Streams):
             ep.send(msg, t_s)
             return Result.ACCEPTED
         if cmd == mavlink.MAV_CMD_REQUEST_AUTOPILOT_CAPABILITIES:
-            ep.send(self.one_off(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, ep, t_s), t_s)  # type: ignore[arg-type]
+            version = self.one_off(mavlink.MAVLINK_MSG_ID_AUTOPILOT_VERSION, ep, t_s)
+            if version is not None:
+                ep.send(version, t_s)
             return Result.ACCEPTED
         if cmd == mavlink.MAV_CMD_GET_HOME_POSITION:
             if not ap.home_set:

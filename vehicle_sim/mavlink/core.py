@@ -58,8 +58,9 @@ class VehicleCore:
         self.c = counters
         self.params = params if params is not None else autopilot.params
         self.gps = gps if gps is not None else Gps(self.params)
-        self.params_proto = ParamProtocol(self)
-        self.missions = MissionProtocol(self)
+        # the protocol services, made by MavlinkVehicle once every service of the chain is there
+        self.params_proto: ParamProtocol
+        self.missions: MissionProtocol
         self._geo_k = -1
         self._geo = (home.lat, home.lon, home.alt_m)
         # set by a process holding several boats: fills set_geodetic() of all of them at once

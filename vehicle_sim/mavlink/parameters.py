@@ -22,7 +22,9 @@ class ParamHost(Protocol):
     """What the parameter protocol needs of the vehicle."""
 
     params: ParamTable
-    endpoints: Sequence[Endpoint]
+
+    @property
+    def endpoints(self) -> Sequence[Endpoint]: ...
 
     def param_changed(self, name: str, t_s: float) -> None: ...
 

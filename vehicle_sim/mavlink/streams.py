@@ -9,6 +9,7 @@ os.environ["MAVLINK20"] = "1"  # MAVLink 2 framing: before pymavlink is imported
 
 import math
 
+import numpy as np
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from ..autopilot import Result
@@ -238,7 +239,7 @@ class Streams(VehicleCore):
             ep.next_due[name] = t_s
 
 
-def _cms(v: float) -> int:
+def _cms(v: float | np.ndarray) -> int:
     """m/s → cm/s, clamped to int16."""
     return max(-32768, min(32767, int(round(float(v) * 100))))
 

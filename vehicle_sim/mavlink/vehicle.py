@@ -11,6 +11,7 @@ import os
 os.environ["MAVLINK20"] = "1"  # MAVLink 2 framing: before pymavlink is imported
 
 import struct
+from typing import Any
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
@@ -18,7 +19,8 @@ from comms.mavlink import COMP_AUTOPILOT, setup_signing
 
 from ..autopilot import Mode, Result, decode_attitude_target
 from .link import Endpoint, finite
-from .missions import ftp_reply
+from .missions import MissionProtocol, ftp_reply
+from .parameters import ParamProtocol
 from .setpoints import Setpoints
 
 log = logging.getLogger("vehicle_sim")
@@ -27,6 +29,11 @@ __all__ = ["MavlinkVehicle"]
 
 class MavlinkVehicle(Setpoints):
     """The boat as its MAVLink peers see it: telemetry out, commands and setpoints in."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.params_proto = ParamProtocol(self)
+        self.missions = MissionProtocol(self)
 
     def hold_before_exit(self, t_s: float) -> None:
         """The emulator is about to end with its launcher (``--die-with-parent``): the boat stops
