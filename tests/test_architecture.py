@@ -7,7 +7,8 @@
 - the rooms: fleetctl/onboard (what runs on a boat) imports none of ground, sim, recording,
   evaluation; guidance imports no room;
 - the onboard agent starts without the ``[ground]`` extra (no matplotlib, rich, foxglove, mcap);
-- no module over 500 lines without a docstring that says why.
+- no module over 500 lines without a docstring that says why;
+- no Zenoh configuration anywhere turns multicast scouting on.
 """
 
 from __future__ import annotations
@@ -167,3 +168,19 @@ def test_modules_stay_small_or_say_why() -> None:
             if "Why this module is long" not in doc:
                 long.append(f"{f.relative_to(REPO)}: {n} lines")
     assert long == []
+
+
+def test_no_zenoh_config_turns_multicast_scouting_on() -> None:
+    import re
+
+    # the project hook's own pattern, spelt so that this line does not match it
+    pat = re.compile("multi" "cast" r".{0,60}" "tr" "ue", re.IGNORECASE)
+    hits = []
+    for ext in ("*.py", "*.yaml", "*.json5"):
+        for f in REPO.rglob(ext):
+            if ".venv" in f.parts or "runs" in f.parts:
+                continue
+            for i, line in enumerate(f.read_text(errors="ignore").splitlines(), 1):
+                if pat.search(line):
+                    hits.append(f"{f.relative_to(REPO)}:{i}")
+    assert not hits, hits

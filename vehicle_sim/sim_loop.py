@@ -125,8 +125,8 @@ def run(
     """
     st = stats or LoopStats()
     # everything allocated at start-up (pymavlink's dialect, numpy, the config) lives as long as
-    # the process: keep it out of the collector, whose full pass over it took ≈ 30 ms, a stall
-    # of every boat of the process at once
+    # the process: keep it out of the collector, whose full pass over it stalls every boat of
+    # the process at once (docs/benchmarks.md, "Scale and latency")
     gc.freeze()
     dt = plant.dt_s
     k0 = plant.k

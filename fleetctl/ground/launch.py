@@ -37,9 +37,8 @@ ANY_PORT = "udpin:127.0.0.1:0"  # an emulator's MAVLink endpoint before it is bo
 
 MESH_MAX_PARTICIPANTS = 16
 # --boats-per-process auto: one boat per process up to this many boats (a real fleet's layout,
-# and what faults need); beyond, the fleet in AUTO_GROUPS groups. 16 boats one per process cost
-# 6.4 % of a core each and 161 MB; 32 in 4 groups 2.7 % and 20 MB, 64 in 4 groups 2.2 % and
-# 11 MB, all on time (docs/benchmarks.md, "Big fleets at 1×")
+# and what faults need); beyond, the fleet in AUTO_GROUPS groups, which keeps 32 and 64 boats on
+# time at 1× on 2 cores (the CPU and memory per boat: docs/benchmarks.md, "Big fleets at 1×")
 AUTO_ONE_PER_PROCESS_MAX = 16
 AUTO_GROUPS = 4
 TOPOLOGIES = ("auto", "mesh", "router")

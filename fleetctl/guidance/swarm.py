@@ -20,10 +20,10 @@ from .neighbours import pairs_within
 _D_MIN_M = 1e-9  # below this two boats are coincident: the direction is undefined, g = 0
 # From this many boats, with a visibility range set, interaction_sum finds the neighbours with a
 # cell list (interaction_sum_pairs) instead of forming all n × n offsets. The cell list's fixed
-# cost (≈ 40 numpy calls, ≈ 100–150 µs) loses below this: one fleet with ≈ 6 neighbours per
-# boat, dense / cell = 0.75 at n = 64, 2.4 at 128 (bench/bench_neighbours.py, docs/benchmarks.md
-# "Neighbour search (cell list)") and, in a finer sweep, 0.91 at 80, 1.60 at 96. Batches of runs
-# amortise the fixed cost and cross over earlier; the threshold is on n only.
+# cost (a few dozen numpy calls) loses below this for one fleet with a few neighbours per boat
+# (the crossover measured by bench/bench_neighbours.py: docs/benchmarks.md, "Neighbour search
+# (cell list)"). Batches of runs amortise the fixed cost and cross over earlier; the threshold
+# is on n only.
 CELL_LIST_MIN_N = 96
 
 

@@ -7,7 +7,7 @@ Every guidance tick (``guidance.rate_hz``, emulated) it
 3. reconciles the fleet's shared virtual target (below) and, when flying, runs the one law of
    fleetctl.guidance on its own view of the fleet: the swarm term over the neighbours it hears,
    the centroid of itself and them, the target's eqs 24/27, eqs 28–29;
-4. sends the speed + heading setpoint (SET_POSITION_TARGET_LOCAL_NED, type_mask 2535);
+4. sends the speed + heading setpoint (SET_POSITION_TARGET_LOCAL_NED, velocity only: autopilot_link.MASK_VELOCITY);
 5. reports its telemetry to the supervisor (fleetctl.fleet_protocol).
 
 The shared virtual target: every agent integrates its own ṡ, and every tick replaces its s by
@@ -65,8 +65,8 @@ from missionfile.files import write_json_atomic
 UNREAD_STREAMS = (30, 24, 32, 74, 1, 42)
 AUTOPILOT_STALE_S = 1.5  # emulated: an own position older than this is not steered on
 # how often (emulated s) the link statistics ride along the telemetry: every 2 s up to 8 boats,
-# every 2 s × n / 8 above (they grow with n: ≈ 7 ms and 120 kB of JSON for 63 links, so every
-# 16 s at n = 64); the agents' stats files have the final ones
+# every 2 s × n / 8 above (their JSON grows with n: docs/benchmarks.md, "Scale and latency"); the agents'
+# stats files have the final ones
 LINK_STATS_EVERY_S = 2.0
 LINK_STATS_BOATS = 8
 
@@ -364,8 +364,8 @@ class Agent:
     def _ready(self) -> None:
         self.phase = "ready"
         # GLOBAL_POSITION_INT at the guidance rate: the tick follows each position
-        # (fleetctl.onboard.host), so the setpoint answers a position ≈ 1 ms old. The swarm law is
-        # stiff (≈ 4 1/s near equilibrium) and own-position age shows as formation jitter; when
+        # (fleetctl.onboard.loop), so the setpoint answers a fresh position (its age:
+        # docs/benchmarks.md, "The latency budget"). The swarm law is stiff near equilibrium and own-position age shows as formation jitter; when
         # ticks ran on their own period, 2× the rate halved it, but with position-driven ticks 2×
         # only doubles the messages (exp2 at --speedup 5: speed-reference std 0.030 m/s at 2×,
         # 0.028 at 1×; docs/agent.md). A real Rover's SR rates are lower by default: this asks

@@ -64,8 +64,8 @@ def tick_loop(agents: Sequence[Tickable], stop: threading.Event, after_round: Ca
     ``after_round``: called after each pass over the agents (the group telemetry's send).
     """
     # what start-up allocated (pymavlink's dialect, numpy, zenoh, the mission) lives as long as
-    # the process: keep it out of the collector, whose full pass over it took ≈ 30 ms, a stall
-    # of every boat of the process at once (docs/benchmarks.md, "Scale")
+    # the process: keep it out of the collector, whose full pass over it stalls every boat of
+    # the process at once (docs/benchmarks.md, "Scale and latency")
     gc.freeze()
     dues = [_Due() for _ in agents]
     fd_index = {a.ap.mav.fd: k for k, a in enumerate(agents) if getattr(a.ap.mav, "fd", None) is not None}

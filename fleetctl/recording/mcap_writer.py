@@ -66,7 +66,7 @@ _STATE_JSON_STR = ('{{"t_s":{},"vehicle":{},"phase":{},"x_m":{},"y_m":{},"speed_
 _STATE_FORMATS = ("{:.3f}", "{:.3f}", "{:.3f}", "{:.4f}", "{:.4f}", "{:.2f}", "{:.2f}", "{:.3f}")  # t, x, y, u, u_ref, ψ, ψ_ref, s
 _LINKS_JSON = '{{"t_s":{},"ids":{},"silent_s":{},"delivery_share":{}}}'
 # the fleet's state (usvfleet.FleetState) as json.dumps wrote it, by one %-format (json's encoder
-# starts cold in each burst: 59 against ≈ 10 µs, docs/benchmarks.md)
+# starts cold in each burst and costs several times more: docs/benchmarks.md, "Recording and views")
 _FLEET_JSON = ('{"t_s": %s, "boats": %d, "centroid_x_m": %s, "centroid_y_m": %s, "target_s_m": %s, "target_x_m": %s, '
                '"target_y_m": %s, "rho_m": %s, "nu_m": %s, "min_distance_m": %s, "lambda2": %s, "heard_share": %s, "heard": {%s}}')
 EVENT_METADATA = "event "  # + a sequence number: one metadata record per event

@@ -72,8 +72,8 @@ class BatchResult:
 # glibc's M_TOP_PAD: the free memory malloc keeps at the top of the heap instead of handing it
 # back to the kernel. A batch step makes and frees dozens of (B, n) temporaries; with the default
 # pad (128 kB) the heap shrinks and grows again at every numpy call, and each regrowth is page
-# faults: 480,000 of them (0.7 s of system time, and cold caches) in Table I's 5000 runs, 22,000
-# with 64 MB kept (−10 % CPU, the same peak RSS; docs/benchmarks.md). Linux/glibc only.
+# faults (the counts with and without the pad in Table I's runs: docs/benchmarks.md, "Sweeps and
+# the decentralised batch"). Linux/glibc only.
 HEAP_TOP_PAD_BYTES = 64 << 20
 _M_TOP_PAD = -2  # from glibc's malloc.h
 _heap_pad_set: bool | None = None  # None: not asked yet in this process

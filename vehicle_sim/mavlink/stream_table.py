@@ -14,7 +14,7 @@ __all__ = ["DATA_STREAMS", "DEFAULT_RATES_HZ", "MIN_INTERVAL_S", "STREAMS"]
 # Streams and their default rates: GLOBAL_POSITION_INT at 10 Hz (what agents read), the rest at
 # Rover-like SRx rates (SITL's SR0_* are 1-10 Hz). Each is settable per endpoint. None: off
 # until asked for (SET_MESSAGE_INTERVAL, REQUEST_DATA_STREAM): every message sent costs the
-# boat a sendto (≈ 0.4 ms of a loaded core each, most of its CPU at 1×: docs/benchmarks.md)
+# boat a sendto, most of its CPU at 1× (docs/benchmarks.md, "vehicle_sim (emulator)")
 DEFAULT_RATES_HZ: dict[str, float | None] = {
     "HEARTBEAT": 1.0,
     "SYS_STATUS": 1.0,
