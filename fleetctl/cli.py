@@ -136,12 +136,28 @@ def _print_formation(mission: Mission) -> bool:
         safe = entries == 0
         verdict = f"limit cycle, {'bounded' if safe else 'ENTERS 2η'}: {entries} entries, min distance {d_min:.2f} m in 8 seeded runs"
     print(f"formation verdict:    {verdict}")
+    _print_gathering(mission)
     if not safe:
         print(
             f"{mission.source}: swarm: the {c.law} law cannot keep {mission.count} boats of this model out of 2η "
             f"({c.verdict}); use swarm.law: lattice (docs/formation-safety.md)"
         )
     return safe
+
+
+def _print_gathering(mission: Mission) -> None:
+    """The compact equilibrium's radius and whether every start gathers (fleetctl.guidance.gathering)."""
+    from fleetctl.guidance.gathering import DISC_RADII_M, LINE_GAPS_M, check_gathering
+
+    g = check_gathering(mission)
+    if g is None:
+        return
+    print(f"compact equilibrium:  radius {g.compact_radius_m:.2f} m ({g.count} boats); reached {g.radius_min_m:.2f}–{g.radius_max_m:.2f} m")
+    tried = f"discs {'/'.join(f'{r:g}' for r in DISC_RADII_M)} m, lines {'/'.join(f'{d:g}' for d in LINE_GAPS_M)} m apart"
+    if g.every_start:
+        print(f"gathering:            every start gathers ({g.gathered}/{g.starts}: {tried})")
+    else:
+        print(f"gathering:            {g.gathered}/{g.starts} starts gather ({tried}); not: {'; '.join(g.failed)}")
 
 
 def cmd_simulate(args: argparse.Namespace) -> int:

@@ -141,6 +141,12 @@ class SwarmParams:
     lattice_range_factor: float = 1.6  # r = factor · d_eq: beyond r a pair does not interact (< √3)
     cohesion_mps: float = 0.3  # speed of the pull towards the centroid for boats outside the formation
     cohesion_ramp_m: float = 2.0  # distance outside the formation over which that pull ramps up (tanh)
+    # where the cohesion's dead band ends (docs/formation-safety.md, eq. L2): "compact" (default)
+    # the radius of the compact lattice of n boats plus cohesion_margin_m, so that no sparse
+    # rest exists; "packing" the earlier bound R_f = d_eq (0.525 √n + 0.5), which left sparse
+    # fleets at rest in pieces (issue 28)
+    cohesion_band: str = "compact"
+    cohesion_margin_m: float = 0.0  # m beyond the compact lattice's radius where the pull starts (> 0 lets sparse rests exist)
     # remembered obstacles (docs/formation-safety.md, eq. L3): a boat not heard for longer than
     # network.stale_after_s stays a repulsive-only obstacle, dead-reckoned, its distance reduced
     # by memory_growth_mps × age (the dead reckoning's uncertainty), for memory_s; 0 = forget
@@ -455,6 +461,8 @@ def _swarm(s: Section) -> SwarmParams:
         lattice_range_factor=s.float("lattice_range_factor", d.lattice_range_factor, gt=1, le=10),
         cohesion_mps=s.float("cohesion_mps", d.cohesion_mps, ge=0),
         cohesion_ramp_m=s.float("cohesion_ramp_m", d.cohesion_ramp_m, gt=0, le=1000),
+        cohesion_band=s.choice("cohesion_band", ("compact", "packing"), d.cohesion_band),
+        cohesion_margin_m=s.float("cohesion_margin_m", d.cohesion_margin_m, ge=0, le=1000),
         memory_s=s.float("memory_s", d.memory_s, ge=0, le=3600),
         memory_growth_mps=s.float("memory_growth_mps", d.memory_growth_mps, ge=0, le=20),
     )

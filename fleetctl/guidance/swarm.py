@@ -83,6 +83,44 @@ def formation_radius_m(count: np.ndarray, p: SwarmParams) -> np.ndarray:
 _PACKING = math.sqrt(math.sqrt(3.0) / (2.0 * math.pi))  # 0.525
 
 
+@functools.lru_cache(maxsize=4096)
+def compact_lattice_radius(n: int) -> float:
+    """The radius, in units of d_eq, of the compact formation of ``n`` boats: the ``n`` sites of
+    a triangular lattice of unit spacing nearest to some point (45 points over a fundamental
+    triangle tried, the smallest kept), measured as the farthest site from their centroid. 0.5 for n = 2, 1/√3 for 3, √3/2 for 4, 1 for 7 (a hexagon and its centre).
+
+    Every interior pair of such a patch sits at d_eq and every second neighbour at ≥ √3 d_eq,
+    beyond the lattice law's cut-off r, so the patch is at rest under L1 (docs/formation-safety.md)."""
+    if n < 2:
+        return 0.0
+    k = int(math.ceil(math.sqrt(n))) + 2
+    i, j = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1))
+    sites = np.stack([i + 0.5 * j, j * (math.sqrt(3.0) / 2.0)], axis=-1).reshape(-1, 2)
+    best = math.inf
+    # centres over the lattice's fundamental triangle (a site, an edge's midpoint, a triangle's
+    # centre and points between): ties among equidistant sites then fall every way
+    a, b = np.meshgrid(np.linspace(0.0, 1.0, 9), np.linspace(0.0, 1.0, 9))
+    keep = a + b <= 1.0
+    centres = np.stack([a[keep] + 0.5 * b[keep], b[keep] * (math.sqrt(3.0) / 2.0)], axis=-1)
+    for centre in centres:
+        near = sites[np.argsort(np.hypot(*(sites - centre).T), kind="stable")[:n]]
+        best = min(best, float(np.hypot(*(near - near.mean(axis=0)).T).max()))
+    return best
+
+
+def cohesion_radius_m(count: np.ndarray, p: SwarmParams) -> np.ndarray:
+    """Where the cohesion of eq. L2 starts pulling, ``count.shape`` m, for a fleet of ``count (...)``
+    boats: ``cohesion_band: compact`` (default) the compact formation's radius
+    d_eq·:func:`compact_lattice_radius` plus ``cohesion_margin_m``; ``packing`` the bound R_f of
+    :func:`formation_radius_m`."""
+    if p.cohesion_band == "packing":
+        return formation_radius_m(count, p)
+    c = np.asarray(count, float)
+    values, where = np.unique(np.rint(c).astype(np.int64), return_inverse=True)
+    radii = np.array([compact_lattice_radius(int(v)) for v in values])
+    return (p.d_eq_m * radii + p.cohesion_margin_m)[where].reshape(c.shape)
+
+
 def cohesion_velocity(
     positions_m: np.ndarray, centroid_m: np.ndarray, count: np.ndarray, p: SwarmParams
 ) -> np.ndarray:
@@ -96,7 +134,7 @@ def cohesion_velocity(
     c outside it, so boats beyond the lattice's range r still gather. ‖uc_i‖ < c."""
     e = positions_m - centroid_m[..., None, :]
     dist = np.sqrt(np.einsum("...k,...k->...", e, e))
-    excess = np.maximum(dist - formation_radius_m(count, p)[..., None], 0.0)
+    excess = np.maximum(dist - cohesion_radius_m(count, p)[..., None], 0.0)
     mag = p.cohesion_mps * np.tanh(excess / p.cohesion_ramp_m)
     return -(mag / np.maximum(dist, _D_MIN_M))[..., None] * e
 
