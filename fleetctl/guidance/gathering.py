@@ -4,8 +4,10 @@ A fleet is *gathered* when it is one compact formation (issue 28's criteria):
 
 - every boat's nearest neighbour within ±10 % of d_eq;
 - the graph of the pairs within 1.3 d_eq connected (one formation, not islands);
-- the formation's radius (the farthest boat from the centroid) within 15 % of the compact
-  equilibrium's, d_eq · :func:`fleetctl.guidance.swarm.compact_lattice_radius` (n).
+- the formation's radius (the farthest boat from the centroid) at most 15 % above the compact
+  equilibrium's, d_eq · :func:`fleetctl.guidance.swarm.compact_lattice_radius` (n). Only above:
+  the law also rests in shapes a little more compact than the lattice patch (4 boats in a
+  slightly squeezed square: 0.78 of the rhombus' radius), which are no loose cloud.
 
 :func:`gathered` tests positions against these (the Monte Carlo of bench/bench_gathering.py uses
 it at every sample); :func:`check_gathering` flies the law's gradient flow (the relative motion
@@ -28,7 +30,7 @@ from .swarm import compact_lattice_radius, pairwise
 
 NN_TOLERANCE = 0.10  # nearest neighbour within ±10 % of d_eq
 LINK_FACTOR = 1.3  # pairs within 1.3 d_eq make the formation's graph
-RADIUS_TOLERANCE = 0.15  # radius within 15 % of the compact equilibrium's
+RADIUS_TOLERANCE = 0.15  # radius at most 15 % above the compact equilibrium's
 DISC_RADII_M = (15.0, 30.0, 60.0)  # the starts `check` tries (issue 28's targets)
 LINE_GAPS_M = (20.0, 40.0)
 
@@ -71,7 +73,7 @@ def gathered(positions_m: np.ndarray, p: SwarmParams) -> Gathered:
     ok = (
         (np.abs(nearest / d_eq - 1.0) <= NN_TOLERANCE).all(axis=-1)
         & link
-        & (np.abs(radius / r_c - 1.0) <= RADIUS_TOLERANCE)
+        & (radius <= (1.0 + RADIUS_TOLERANCE) * r_c)
     )
     return Gathered(nearest.min(-1), nearest.max(-1), link, radius, ok)
 
