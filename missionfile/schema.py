@@ -164,6 +164,12 @@ class SwarmParams:
                               doc="c of eq. L2: pull towards the centroid outside the formation's radius; k + c must be < u* (eq. 30)")
     cohesion_ramp_m: float = key(2.0, unit="m", gt=0, le=1000, source="docs/formation-safety.md (5 m left boats creeping for 60 s)",
                                  doc="w of eq. L2: the pull ramps up (tanh) over this distance outside R_f")
+    cohesion_band: str = key("compact", choices=("compact", "packing"), source="docs/formation-safety.md (issue 28: sparse fleets)",
+                             doc="where eq. L2's dead band ends: `compact` the radius of the compact lattice of n boats plus "
+                                 "`cohesion_margin_m` (no sparse rest exists); `packing` the earlier bound R_f = d_eq (0.525 √n + 0.5), "
+                                 "which left sparse fleets at rest in pieces")
+    cohesion_margin_m: float = key(0.0, unit="m", ge=0, le=1000, source="docs/formation-safety.md",
+                                   doc="beyond the compact lattice's radius, where the pull starts (> 0 lets sparse rests exist)")
     # remembered obstacles (docs/formation-safety.md, eq. L3)
     memory_s: float = key(30.0, unit="s", ge=0, le=3600, source="docs/formation-safety.md (a 20 s partition)",
                           doc="eq. L3: a boat not heard for longer than `network.stale_after_s` stays a repulsive obstacle and in "
