@@ -16,7 +16,7 @@ import re
 from missionfile import ConfigError, Mission
 from missionfile.schema import NAME_RE
 
-__all__ = ["check_mission", "check_name", "check_endpoint", "ZENOH_ENDPOINT_RE"]
+__all__ = ["check_mission", "check_name", "check_endpoint", "check_speed_band", "swarm_speed_bound_mps", "ZENOH_ENDPOINT_RE"]
 
 # RFC 1123 host names: dot-separated labels of letters, digits and inner hyphens
 HOST_RE = re.compile(r"^(?=.{1,253}$)([A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*$")
@@ -37,6 +37,7 @@ def check_mission(mission: Mission):
                 raise ConfigError(mission.source, f"vehicles[{i}].mavlink", str(exc)) from None
             if not (HOST_RE.match(host) or _is_ip(host)):
                 raise ConfigError(mission.source, f"vehicles[{i}].mavlink", f"{host[:60]!r} is neither an IP address nor a host name")
+    check_speed_band(mission)
     try:
         path = path_for(mission)
     except (ValueError, ArithmeticError) as exc:
@@ -46,6 +47,33 @@ def check_mission(mission: Mission):
         raise ConfigError(mission.source, "path", f"length {path.length_m:g} m, max curvature {path.max_curvature_per_m:g} 1/m: "
                           "not a path the fleet can follow")
     return path
+
+
+def swarm_speed_bound_mps(mission: Mission) -> float:
+    """The largest ‖us_i‖ the swarm term can ask for: k (eq. 14), plus the cohesion c for the
+    lattice law (‖uc_i‖ < c, eq. L2)."""
+    sw = mission.swarm
+    return sw.k_mps + (sw.cohesion_mps if sw.law == "lattice" else 0.0)
+
+
+def check_speed_band(mission: Mission) -> None:
+    """Eq. 30's band on every boat: the commanded speed ‖ug + us_i‖ lies in [u* − b, u* + b]
+    (b: :func:`swarm_speed_bound_mps`), so u* + b ≤ max_speed_mps (else the plant clamps the
+    catch-up term) and u* − b ≥ min_speed_mps (else the boat cannot steer; paper §IX: 0.5 and
+    1.5 m/s with k = 0.5). ConfigError naming the first boat out of band and its key."""
+    u, b = mission.guidance.speed_mps, swarm_speed_bound_mps(mission)
+    terms = "k_mps" + (" + cohesion_mps" if mission.swarm.law == "lattice" else "")
+    where = {v.id: f"vehicles[{i}].boat" for i, v in enumerate(mission.vehicles) if v.boat is not None}
+    for vid in range(1, mission.count + 1):
+        boat, key = mission.boat(vid), where.get(vid, "vehicle")
+        if u + b > boat.max_speed_mps + 1e-9:
+            raise ConfigError(mission.source, f"{key}.max_speed_mps", f"boat {vid}: guidance.speed_mps + swarm.{terms} = "
+                              f"{u:g} + {b:g} = {u + b:g} m/s exceeds its max_speed_mps {boat.max_speed_mps:g} (eq. 30's band): "
+                              f"lower the swarm gains or u*, or raise the boat's limit")
+        if u - b < boat.min_speed_mps - 1e-9:
+            raise ConfigError(mission.source, f"{key}.min_speed_mps", f"boat {vid}: guidance.speed_mps - swarm.{terms} = "
+                              f"{u:g} - {b:g} = {u - b:g} m/s is below its min_speed_mps {boat.min_speed_mps:g} (eq. 30's band): "
+                              f"lower the swarm gains or raise u*")
 
 
 def _is_ip(host: str) -> bool:

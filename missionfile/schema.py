@@ -87,6 +87,7 @@ class BoatParams:
     speed_loop_omega_n_rps: float = 0.5  # ω_n of eq. 5 [rad/s]
     heading_loop_pole_rps: float = 1.5  # triple real pole p of eq. 7: a3=1/p³, a2=3/p², a1=3/p
     max_speed_mps: float = 1.5  # setpoints are clamped to [0, max_speed_mps] (paper §IX band top)
+    min_speed_mps: float = 0.5  # the slowest speed the boat still steers at: eq. 30's band bottom (paper §IX)
     setpoint_timeout_s: float = 3.0  # Rover GUID_TIMEOUT: no setpoint for this long → stop
 
     @property
@@ -129,7 +130,10 @@ class SwarmParams:
     alpha: float = 1.0  # ga = α  [1/s]
     beta: float = 2.0  # gr = β/(d − 2η)  [m/s]
     eta_m: float = 3.0  # η: safety radius; collision when d ≤ 2η
-    k_mps: float = 0.5  # saturation gain k of eq. 14
+    # saturation gain k of eq. 14. With the lattice law's cohesion c the swarm term is below k + c
+    # = 0.5 m/s, so u* ± 0.5 stays in the default boat's band [0.5, 1.5] m/s (eq. 30, paper §IX;
+    # fleetctl.validate.check_speed_band). The paper's law sets k = 0.5 itself (configs/paper)
+    k_mps: float = 0.35
     inner: str = "barrier"  # "paper" | "barrier"
     epsilon_r_m: float = 0.05  # barrier model: gr = β / max(d − 2η, ε_r)
     range_m: float | None = None  # visibility range R; None = every boat sees every other
@@ -137,9 +141,9 @@ class SwarmParams:
     # off smoothly between d_eq and lattice_range_factor·d_eq, plus a cohesion term that acts
     # only outside the formation's expected radius. "paper": eqs 9, 14 as published.
     law: str = "lattice"
-    lattice_gain: float = 0.05  # γ: scale of g (stiffness ≈ 0.1 1/s per pair, below the boat's loops)
+    lattice_gain: float = 0.07  # γ: scale of g; γ·k ≈ 0.025 as before k went to 0.35 (the same small-signal stiffness)
     lattice_range_factor: float = 1.6  # r = factor · d_eq: beyond r a pair does not interact (< √3)
-    cohesion_mps: float = 0.3  # speed of the pull towards the centroid for boats outside the formation
+    cohesion_mps: float = 0.15  # speed of the pull towards the centroid for boats outside the formation (k + c ≤ 0.5: eq. 30)
     cohesion_ramp_m: float = 2.0  # distance outside the formation over which that pull ramps up (tanh)
     # remembered obstacles (docs/formation-safety.md, eq. L3): a boat not heard for longer than
     # network.stale_after_s stays a repulsive-only obstacle, dead-reckoned, its distance reduced
@@ -575,12 +579,15 @@ def _boat(s: Section, base: BoatParams) -> BoatParams:
         speed_loop_omega_n_rps=s.float("speed_loop_omega_n_rps", base.speed_loop_omega_n_rps, ge=0),
         heading_loop_pole_rps=s.float("heading_loop_pole_rps", base.heading_loop_pole_rps, gt=0),
         max_speed_mps=s.float("max_speed_mps", base.max_speed_mps, gt=0),
+        min_speed_mps=s.float("min_speed_mps", base.min_speed_mps, ge=0),
         setpoint_timeout_s=s.float("setpoint_timeout_s", base.setpoint_timeout_s, gt=0),
     )
     if b.surge_linear_drag_nspm == 0 and b.surge_quadratic_drag_ns2pm2 == 0:
         raise s.error("surge_linear_drag_nspm", "surge needs some drag (both drag terms are 0)")
     if b.yaw_linear_drag_nmsprad == 0 and b.yaw_quadratic_drag_nms2prad2 == 0:
         raise s.error("yaw_linear_drag_nmsprad", "yaw needs some drag (both drag terms are 0)")
+    if b.min_speed_mps >= b.max_speed_mps:
+        raise s.error("min_speed_mps", f"must be below max_speed_mps ({b.max_speed_mps:g}), got {b.min_speed_mps:g}")
     _check_step(s, b)
     s.done()
     return b

@@ -33,7 +33,7 @@ def heading_gains(p: BoatParams) -> tuple[float, float, float]:
     pole, inertia = p.heading_loop_pole_rps, p.yaw_inertia_kgm2
     ki = inertia * pole**3
     kp = 3.0 * inertia * pole**2
-    kd = max(3.0 * inertia * pole + p.yaw_linear_drag_nmsprad, 0.0)
+    kd = np.maximum(3.0 * inertia * pole + p.yaw_linear_drag_nmsprad, 0.0)  # per boat in a mixed fleet
     return ki, kp, kd
 
 

@@ -79,6 +79,30 @@ def yaw_accel(r: np.ndarray, moment: np.ndarray, p: BoatParams) -> np.ndarray:
     return (p.yaw_linear_drag_nmsprad * r + p.yaw_quadratic_drag_nms2prad2 * r * np.abs(r) + moment) / p.yaw_inertia_kgm2
 
 
+def _dynamic_loops(s: BoatState, u_ref: np.ndarray, heading_ref_rad: np.ndarray, p: BoatParams, dt_s: float):
+    """u, r and the loops' states after one step of eq. 3 under the loops of eqs 4 and 6."""
+    tau, i_u = surge_thrust(s.u_mps, u_ref, s.i_u, p, dt_s)  # eq. 4
+    moment, i_psi = yaw_moment(s.psi_rad, s.r_rps, heading_ref_rad, s.i_psi, p, dt_s)  # eq. 6
+    u = s.u_mps + surge_accel(s.u_mps, tau, p) * dt_s  # eq. 3
+    r = s.r_rps + yaw_accel(s.r_rps, moment, p) * dt_s  # eq. 3
+    return u, r, i_u, i_psi
+
+
+def _transfer_function_loops(s: BoatState, u_ref: np.ndarray, heading_ref_rad: np.ndarray, p: BoatParams, dt_s: float):
+    """u, r and the filters' states after one step of the closed loops as transfer functions
+    (the paper's simulation, §IX): u/u* = ω0²/(s² + 2σs + ω0²), ω0² = σ² + ωn² (eq. 5); ψ/ψ* of
+    eq. 7 with a triple pole."""
+    sig, w0sq = p.speed_loop_sigma_ps, p.speed_loop_sigma_ps**2 + p.speed_loop_omega_n_rps**2
+    i_u = s.i_u + (w0sq * (u_ref - s.u_mps) - 2.0 * sig * s.i_u) * dt_s
+    u = s.u_mps + i_u * dt_s
+    pole = p.heading_loop_pole_rps
+    jerk = pole**3 * wrap_angle(heading_ref_rad - s.psi_rad) - 3 * pole**2 * s.r_rps - 3 * pole * s.i_psi
+    i_psi = s.i_psi + jerk * dt_s
+    r_max = p.max_yaw_rate_rps
+    r = np.clip(s.r_rps + i_psi * dt_s, -r_max, r_max)
+    return u, r, i_u, i_psi
+
+
 def step(
     s: BoatState,
     speed_ref_mps: np.ndarray,
@@ -98,22 +122,15 @@ def step(
     # signed: an autopilot told to drive astern (Rover's speed_dir = −1) does; the guidance
     # laws only ever ask for speeds ≥ 0, so the batch simulator is unaffected
     u_ref = np.clip(speed_ref_mps, -p.max_speed_mps, p.max_speed_mps)
-    if p.model == "dynamic":
-        tau, i_u = surge_thrust(s.u_mps, u_ref, s.i_u, p, dt_s)  # eq. 4
-        moment, i_psi = yaw_moment(s.psi_rad, s.r_rps, heading_ref_rad, s.i_psi, p, dt_s)  # eq. 6
-        u = s.u_mps + surge_accel(s.u_mps, tau, p) * dt_s  # eq. 3
-        r = s.r_rps + yaw_accel(s.r_rps, moment, p) * dt_s  # eq. 3
+    if isinstance(p.model, str):
+        loops = _dynamic_loops if p.model == "dynamic" else _transfer_function_loops
+        u, r, i_u, i_psi = loops(s, u_ref, heading_ref_rad, p, dt_s)
     else:
-        # closed loops as linear transfer functions (the paper's simulation, §IX):
-        # u/u* = ω0²/(s² + 2σs + ω0²), ω0² = σ² + ωn² (eq. 5); ψ/ψ* of eq. 7 with a triple pole
-        sig, w0sq = p.speed_loop_sigma_ps, p.speed_loop_sigma_ps**2 + p.speed_loop_omega_n_rps**2
-        i_u = s.i_u + (w0sq * (u_ref - s.u_mps) - 2.0 * sig * s.i_u) * dt_s
-        u = s.u_mps + i_u * dt_s
-        pole = p.heading_loop_pole_rps
-        jerk = pole**3 * wrap_angle(heading_ref_rad - s.psi_rad) - 3 * pole**2 * s.r_rps - 3 * pole * s.i_psi
-        i_psi = s.i_psi + jerk * dt_s
-        r_max = p.max_yaw_rate_rps
-        r = np.clip(s.r_rps + i_psi * dt_s, -r_max, r_max)
+        # a mixed fleet (vehicle_sim.fleet_boats): both forms, each boat takes its own
+        dyn = np.asarray(p.model) == "dynamic"
+        a = _dynamic_loops(s, u_ref, heading_ref_rad, p, dt_s)
+        b = _transfer_function_loops(s, u_ref, heading_ref_rad, p, dt_s)
+        u, r, i_u, i_psi = (np.where(dyn, x, y) for x, y in zip(a, b))
     psi = s.psi_rad + r * dt_s
     cn, ce = np.asarray(current_ne_mps, float)[..., 0], np.asarray(current_ne_mps, float)[..., 1]
     u_k = u + speed_noise_mps

@@ -35,6 +35,7 @@ from fleetctl.guidance.swarm import pair_distances, pairs_entered
 from comms.degradation import BatchLinkModel, degrades, passes_all
 from missionfile import Mission
 from vehicle_sim.disturbance import boat_keys, draw_disturbance
+from vehicle_sim.fleet_boats import fleet_params, mission_boats
 from vehicle_sim.model import BoatState, heading, step
 
 from .decentralised import OwnViews, Probe
@@ -131,9 +132,8 @@ def simulate(
     information = "full" if link_mask is not None else resolve_information(mission, information)
     seeds = run_seeds_for(mission, runs) if run_seeds is None else np.asarray(run_seeds, dtype=np.int64)
     B, n = len(seeds), mission.count
-    boat, dist, gd = mission.vehicle, mission.disturbance, mission.guidance
-    if any(v.boat is not None for v in mission.vehicles):
-        raise ValueError("per-boat vehicle parameters are a HIL feature; the batch simulator uses one boat model")
+    dist, gd = mission.disturbance, mission.guidance
+    boat = fleet_params(mission_boats(mission))  # a mixed fleet: each parameter an array (n,) over the boats
     path = path_for(mission)
     follow = mission.path.kind != "course"
     dt = boat.physics_dt_s
