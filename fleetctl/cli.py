@@ -104,7 +104,7 @@ def cmd_check_path(args: argparse.Namespace) -> int:
     else:
         print(f"path:                 {path.kind}, length {path.length_m:.2f} m")
     print(f"max path curvature:   {feas.max_curvature_per_m:.4f} 1/m")
-    print(f"boat max curvature:   {feas.boat_max_curvature_per_m:.4f} 1/m (r_max / u*)")
+    print(f"boat max curvature:   {feas.boat_max_curvature_per_m:.4f} 1/m (r_max / u*, boat {feas.boat_id}: the least manoeuvrable)")
     print(f"formation radius L:   {feas.formation_radius_m:.2f} m ({mission.count} boats, d_eq {mission.swarm.d_eq_m:.2f} m)")
     print(f"fleet curvature limit: {feas.limit_per_m:.4f} 1/m")
     print(f"verdict:              {'feasible' if feas.feasible else 'INFEASIBLE'}")
@@ -123,9 +123,11 @@ def _print_formation(mission: Mission) -> bool:
 
     c = check_formation(mission)
     two_eta = 2 * mission.swarm.eta_m
-    print(f"swarm law:            {c.law} ({mission.count} boats, boat model {mission.vehicle.model})")
+    models = sorted({mission.boat(i).model for i in range(1, mission.count + 1)})
+    print(f"swarm law:            {c.law} ({mission.count} boats, boat model {', '.join(models)})")
     print(f"equilibrium spacing:  {c.spacing_min_m:.2f} m nearest pair, margin {c.spacing_margin_m:+.2f} m to 2η = {two_eta:.2f} m")
-    print(f"formation stiffness:  λmax {c.stiffness_max_ps:.3f} 1/s against the boat's loops ({c.boat_bandwidth_rps:.2f} rad/s bandwidth)")
+    print(f"formation stiffness:  λmax {c.stiffness_max_ps:.3f} 1/s against each boat's loops (slowest boat {c.slowest_boat}: "
+          f"{c.boat_bandwidth_rps:.2f} rad/s bandwidth)")
     print(f"closed loop:          rightmost pole {c.growth_ps:+.3f} 1/s, least damping ζ {c.damping:.2f}")
     verdict, safe = c.verdict, c.safe
     if c.verdict == "limit cycle":
@@ -135,7 +137,7 @@ def _print_formation(mission: Mission) -> bool:
         d_min = float(r.min_pair_distance_m.min())
         safe = entries == 0
         verdict = f"limit cycle, {'bounded' if safe else 'ENTERS 2η'}: {entries} entries, min distance {d_min:.2f} m in 8 seeded runs"
-    print(f"formation verdict:    {verdict}")
+    print(f"formation verdict:    {verdict} (slowest boat {c.slowest_boat})")
     if not safe:
         print(
             f"{mission.source}: swarm: the {c.law} law cannot keep {mission.count} boats of this model out of 2η "

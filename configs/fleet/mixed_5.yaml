@@ -15,6 +15,6 @@ fleet:
 path: {kind: line, start_m: [0, 0], end_m: [0, 40]}
 vehicles:
   - id: 4
-    boat: &slow {heading_loop_pole_rps: 0.9, speed_loop_omega_n_rps: 0.35, max_speed_mps: 1.6, min_speed_mps: 0.4}
+    boat: {heading_loop_pole_rps: 0.9, speed_loop_omega_n_rps: 0.35, max_speed_mps: 1.6, min_speed_mps: 0.4}
   - id: 5
-    boat: *slow
+    boat: {heading_loop_pole_rps: 0.9, speed_loop_omega_n_rps: 0.35, max_speed_mps: 1.6, min_speed_mps: 0.4}

@@ -40,6 +40,7 @@ class Feasibility:
     boat_max_curvature_per_m: float
     formation_radius_m: float
     limit_per_m: float
+    boat_id: int = 1  # the least manoeuvrable boat (its cc_max is boat_max_curvature_per_m)
 
     @property
     def feasible(self) -> bool:
@@ -50,7 +51,7 @@ class Feasibility:
         return (
             f"path curvature {self.max_curvature_per_m:.4f} 1/m "
             f"(radius {_radius(self.max_curvature_per_m)}), fleet limit {self.limit_per_m:.4f} 1/m "
-            f"(radius {_radius(self.limit_per_m)}; boat {self.boat_max_curvature_per_m:.4f} 1/m, "
+            f"(radius {_radius(self.limit_per_m)}; boat {self.boat_id} {self.boat_max_curvature_per_m:.4f} 1/m, "
             f"formation radius {self.formation_radius_m:.2f} m): {verdict}"
         )
 
@@ -60,8 +61,10 @@ def _radius(cc: float) -> str:
 
 
 def check(mission: Mission, path: Path) -> Feasibility:
-    """Feasibility of ``path`` for ``mission``'s fleet; the least manoeuvrable boat decides."""
-    cc_boat = min(boat_max_curvature(mission.boat(i), mission.guidance.speed_mps) for i in range(1, mission.count + 1))
+    """Feasibility of ``path`` for ``mission``'s fleet; the least manoeuvrable boat decides (each
+    boat its own r_max: a mixed fleet's ``vehicles[].boat``)."""
+    cc = [boat_max_curvature(mission.boat(i), mission.guidance.speed_mps) for i in range(1, mission.count + 1)]
+    cc_boat = min(cc)
     radius = formation_radius_m(mission.count, mission.swarm.d_eq_m)
     return Feasibility(
         path_kind=path.kind,
@@ -70,4 +73,5 @@ def check(mission: Mission, path: Path) -> Feasibility:
         boat_max_curvature_per_m=cc_boat,
         formation_radius_m=radius,
         limit_per_m=path_curvature_limit(cc_boat, radius),
+        boat_id=cc.index(cc_boat) + 1,
     )

@@ -22,12 +22,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 
 from missionfile import BoatParams, Mission, SwarmParams
 from missionfile.start import random_disc
 
+from .boat_loops import Loop, boat_loops, fleet_poles, slowest
 from .swarm import cohesion_velocity, pairwise, swarm_velocity
 
 LIGHT_DAMPING = 0.1  # ζ below which a mode rings for many periods (≈ 70 % overshoot)
@@ -46,6 +48,7 @@ class FormationCheck:
     boat_bandwidth_rps: float  # the slower loop's −3 dB frequency
     delay_s: float
     verdict: str  # settles | lightly damped | limit cycle | enters 2η
+    slowest_boat: int = 1  # id of the boat whose slower loop is the fleet's slowest (boat_bandwidth_rps is its)
 
     @property
     def safe(self) -> bool:
@@ -157,15 +160,20 @@ def closed_loop_poles(jac: np.ndarray, boat: BoatParams, delay_s: float, course_
     return np.linalg.eigvals(a)
 
 
-def check_formation(mission: Mission, *, runs: int = 4, courses: int = 4) -> FormationCheck:
-    """The three answers of the module doc for the mission's fleet size, law and boat: the
+def check_formation(mission: Mission, *, runs: int = 4, courses: int = 4, loops: Sequence[tuple[Loop, Loop]] | None = None) -> FormationCheck:
+    """The three answers of the module doc for the mission's fleet size, law and boats: the
     equilibrium from ``runs`` seeded starts, the closed loop at ``courses`` headings (the
-    formation is not isotropic), the worst pole of all."""
-    p, boat, n = mission.swarm, mission.vehicle, mission.count
+    formation is not isotropic), the worst pole of all. Each boat flies its own loops (its
+    ``vehicles[].boat`` or ``vehicle``; ``loops``: boat i's (along, across) loops instead, e.g. a
+    boat's true response); the slowest boat is named."""
+    p, n = mission.swarm, mission.count
     delay = 0.5 / mission.guidance.rate_hz  # zero-order hold: half a period (ticks follow positions)
-    bw = bandwidth_rps(boat)
+    if loops is None:
+        distinct: dict[BoatParams, tuple[Loop, Loop]] = {}
+        loops = [distinct.setdefault(b, boat_loops(b)) for b in (mission.boat(i) for i in range(1, n + 1))]
+    slow, bw = slowest(loops)
     if n < 2:
-        return FormationCheck(n, p.law, math.inf, math.inf, 0.0, -math.inf, 1.0, bw, delay, "settles")
+        return FormationCheck(n, p.law, math.inf, math.inf, 0.0, -math.inf, 1.0, bw, delay, "settles", slow + 1)
     eq = equilibrium(random_starts(n, p, runs, mission.seed), p)
     _, d = pairwise(eq)
     d = d + np.where(np.eye(n, dtype=bool), np.inf, 0.0)
@@ -175,7 +183,7 @@ def check_formation(mission: Mission, *, runs: int = 4, courses: int = 4) -> For
         jac = jacobian(x, p)
         lam = max(lam, float(np.linalg.eigvals(-jac).real.max()))
         for th in np.arange(courses) * math.pi / courses:
-            poles = closed_loop_poles(jac, boat, delay, float(th))
+            poles = fleet_poles(jac, loops, delay, float(th))  # each boat's own loops (boat_loops.py)
             # the formation's free modes (translation, rotation: λ = 0) sit at 0: not a fault
             moving = poles[np.abs(poles) > 1e-6]
             worst = max(worst, float(moving.real.max()))
@@ -190,4 +198,4 @@ def check_formation(mission: Mission, *, runs: int = 4, courses: int = 4) -> For
         verdict = "lightly damped"
     else:
         verdict = "settles"
-    return FormationCheck(n, p.law, spacing, spacing - 2 * p.eta_m, lam, worst, zeta, bw, delay, verdict)
+    return FormationCheck(n, p.law, spacing, spacing - 2 * p.eta_m, lam, worst, zeta, bw, delay, verdict, slow + 1)

@@ -44,6 +44,7 @@ import numpy as np
 import yaml
 
 from comms.degradation import passes_all
+from fleetctl.validate import check_mission
 from missionfile import ConfigError, Mission, parse_mission
 
 from .batch import resolve_information, run_seeds_for, simulate
@@ -149,7 +150,9 @@ def grid(raw: dict, file: str, sets: Sequence[tuple[str, list[Any]]], *, seed: i
                 raise ConfigError(file, key, str(exc)) from None
         if seed is not None:
             doc["seed"] = seed
-        cells.append(Cell(dict(zip(keys, combo)), parse_mission(doc, file)))
+        mission = parse_mission(doc, file)
+        check_mission(mission)  # what every command checks (eq. 30's band on every boat, the path)
+        cells.append(Cell(dict(zip(keys, combo)), mission))
     return cells
 
 
