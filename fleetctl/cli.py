@@ -241,6 +241,16 @@ def cmd_sweep(args: argparse.Namespace) -> int:
         raise BadInput(str(exc)) from None
 
 
+def cmd_identify(args: argparse.Namespace) -> int:
+    """`fleetctl identify`: fleetctl/identify/command.py (a log without enough in it: exit 2)."""
+    from fleetctl.identify.command import IdentifyInput, run
+
+    try:
+        return run(args)
+    except IdentifyInput as exc:
+        raise BadInput(str(exc)) from None
+
+
 def cmd_mission(args: argparse.Namespace) -> int:
     from fleetctl.validate import check_endpoint, check_name
 
@@ -591,6 +601,13 @@ def build_parser() -> argparse.ArgumentParser:
 
     sweep_arguments(sw)
     sw.set_defaults(func=cmd_sweep)
+
+    idf = sub.add_parser("identify", help="your boat's speed and heading loops from its logs (tlog, DataFlash .bin), "
+                         "or --plan: the manoeuvre to fly for it (docs/identification.md)")
+    from fleetctl.identify.command import add_arguments as identify_arguments
+
+    identify_arguments(idf)
+    idf.set_defaults(func=cmd_identify)
     return p
 
 

@@ -51,8 +51,10 @@ def check_mission(mission: Mission):
 
 def swarm_speed_bound_mps(mission: Mission) -> float:
     """The largest ‖us_i‖ the swarm term can ask for: k (eq. 14), plus the cohesion c for the
-    lattice law (‖uc_i‖ < c, eq. L2)."""
+    lattice law (‖uc_i‖ < c, eq. L2); 0 for a single boat (no neighbour, its own centroid)."""
     sw = mission.swarm
+    if mission.count < 2:
+        return 0.0
     return sw.k_mps + (sw.cohesion_mps if sw.law == "lattice" else 0.0)
 
 
