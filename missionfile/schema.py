@@ -86,6 +86,10 @@ class BoatParams:
     speed_loop_sigma_ps: float = 1.0  # σ of eq. 5 [1/s]
     speed_loop_omega_n_rps: float = 0.5  # ω_n of eq. 5 [rad/s]
     heading_loop_pole_rps: float = 1.5  # triple real pole p of eq. 7: a3=1/p³, a2=3/p², a1=3/p
+    # model transfer_function only: a loop that is a first-order lag a/(s + a) instead of eq. 5 /
+    # eq. 7 (a boat identified so by `fleetctl identify`, docs/identification.md); None: eqs 5, 7
+    speed_loop_lag_ps: float | None = None  # a of u/u* = a/(s + a) [1/s]
+    heading_loop_lag_ps: float | None = None  # a of ψ/ψ* = a/(s + a) [1/s]
     max_speed_mps: float = 1.5  # setpoints are clamped to [0, max_speed_mps] (paper §IX band top)
     min_speed_mps: float = 0.5  # the slowest speed the boat still steers at: eq. 30's band bottom (paper §IX)
     setpoint_timeout_s: float = 3.0  # Rover GUID_TIMEOUT: no setpoint for this long → stop
@@ -578,6 +582,8 @@ def _boat(s: Section, base: BoatParams) -> BoatParams:
         speed_loop_sigma_ps=s.float("speed_loop_sigma_ps", base.speed_loop_sigma_ps, gt=0),
         speed_loop_omega_n_rps=s.float("speed_loop_omega_n_rps", base.speed_loop_omega_n_rps, ge=0),
         heading_loop_pole_rps=s.float("heading_loop_pole_rps", base.heading_loop_pole_rps, gt=0),
+        speed_loop_lag_ps=s.optional_float("speed_loop_lag_ps", gt=0) if s.has("speed_loop_lag_ps") else base.speed_loop_lag_ps,
+        heading_loop_lag_ps=s.optional_float("heading_loop_lag_ps", gt=0) if s.has("heading_loop_lag_ps") else base.heading_loop_lag_ps,
         max_speed_mps=s.float("max_speed_mps", base.max_speed_mps, gt=0),
         min_speed_mps=s.float("min_speed_mps", base.min_speed_mps, ge=0),
         setpoint_timeout_s=s.float("setpoint_timeout_s", base.setpoint_timeout_s, gt=0),
@@ -586,6 +592,12 @@ def _boat(s: Section, base: BoatParams) -> BoatParams:
         raise s.error("surge_linear_drag_nspm", "surge needs some drag (both drag terms are 0)")
     if b.yaw_linear_drag_nmsprad == 0 and b.yaw_quadratic_drag_nms2prad2 == 0:
         raise s.error("yaw_linear_drag_nmsprad", "yaw needs some drag (both drag terms are 0)")
+    for key in ("speed_loop_lag_ps", "heading_loop_lag_ps"):
+        lag = getattr(b, key)
+        if lag is not None and b.model != "transfer_function":
+            raise s.error(key, "a first-order lag is a closed loop: needs model: transfer_function")
+        if lag is not None and lag * STABILITY_MARGIN * b.physics_dt_s >= 1.0:
+            raise s.error(key, f"{lag:g} 1/s is too fast for physics_dt_s {b.physics_dt_s:g}: needs lag*dt < 0.5 (Euler stability with margin 2)")
     if b.min_speed_mps >= b.max_speed_mps:
         raise s.error("min_speed_mps", f"must be below max_speed_mps ({b.max_speed_mps:g}), got {b.min_speed_mps:g}")
     _check_step(s, b)

@@ -18,7 +18,8 @@ from missionfile import BoatParams
 
 __all__ = ["BoatArrays", "fleet_params", "mission_boats"]
 
-_NUMERIC = tuple(f.name for f in fields(BoatParams) if f.name != "model")
+_OPTIONAL = ("speed_loop_lag_ps", "heading_loop_lag_ps")  # None in BoatParams: NaN here (that boat's eqs 5, 7)
+_NUMERIC = tuple(f.name for f in fields(BoatParams) if f.name != "model" and f.name not in _OPTIONAL)
 
 
 @dataclass(frozen=True, eq=False)
@@ -46,6 +47,8 @@ class BoatArrays:
     min_speed_mps: np.ndarray
     setpoint_timeout_s: np.ndarray
     max_yaw_rate_rps: np.ndarray  # each boat's BoatParams.max_yaw_rate_rps
+    speed_loop_lag_ps: np.ndarray | None = None  # (n,), NaN where the boat has none; None: no boat has one
+    heading_loop_lag_ps: np.ndarray | None = None
 
     def select(self, model: str) -> np.ndarray:
         """``(n,)`` bool: the boats whose ``model`` is ``model``."""
@@ -64,6 +67,8 @@ def fleet_params(boats: Sequence[BoatParams]) -> BoatParams | BoatArrays:
         model=str(models[0]) if (models == models[0]).all() else models,
         physics_dt_s=float(cols.pop("physics_dt_s").min()),
         max_yaw_rate_rps=np.array([b.max_yaw_rate_rps for b in boats], float),
+        **{k: (None if all(getattr(b, k) is None for b in boats)
+               else np.array([np.nan if getattr(b, k) is None else getattr(b, k) for b in boats], float)) for k in _OPTIONAL},
         **cols,
     )
 

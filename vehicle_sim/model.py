@@ -96,10 +96,19 @@ def _transfer_function_loops(s: BoatState, u_ref: np.ndarray, heading_ref_rad: n
     i_u = s.i_u + (w0sq * (u_ref - s.u_mps) - 2.0 * sig * s.i_u) * dt_s
     u = s.u_mps + i_u * dt_s
     pole = p.heading_loop_pole_rps
-    jerk = pole**3 * wrap_angle(heading_ref_rad - s.psi_rad) - 3 * pole**2 * s.r_rps - 3 * pole * s.i_psi
+    err = wrap_angle(heading_ref_rad - s.psi_rad)
+    jerk = pole**3 * err - 3 * pole**2 * s.r_rps - 3 * pole * s.i_psi
     i_psi = s.i_psi + jerk * dt_s
     r_max = p.max_yaw_rate_rps
     r = np.clip(s.r_rps + i_psi * dt_s, -r_max, r_max)
+    if p.speed_loop_lag_ps is not None:  # a first-order lag a/(s + a) instead (an identified boat)
+        lag = np.asarray(p.speed_loop_lag_ps, float)  # (n,) in a mixed fleet, NaN: that boat's eq. 5
+        u_lag = s.u_mps + lag * (u_ref - s.u_mps) * dt_s
+        u, i_u = np.where(np.isnan(lag), u, u_lag), np.where(np.isnan(lag), i_u, 0.0)
+    if p.heading_loop_lag_ps is not None:
+        lag = np.asarray(p.heading_loop_lag_ps, float)
+        r_lag = np.clip(lag * err, -r_max, r_max)
+        r, i_psi = np.where(np.isnan(lag), r, r_lag), np.where(np.isnan(lag), i_psi, 0.0)
     return u, r, i_u, i_psi
 
 

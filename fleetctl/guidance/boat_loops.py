@@ -74,8 +74,11 @@ def first_order(rate_ps: float) -> Loop:
 
 
 def boat_loops(boat: BoatParams) -> tuple[Loop, Loop]:
-    """(along-track, cross-track) loops of a boat as the mission file writes it."""
-    return speed_loop(boat), heading_loop(boat)
+    """(along-track, cross-track) loops of a boat as the mission file writes it: eqs 5 and 7, or
+    a first-order lag where ``speed_loop_lag_ps`` / ``heading_loop_lag_ps`` is set."""
+    along = speed_loop(boat) if boat.speed_loop_lag_ps is None else first_order(boat.speed_loop_lag_ps)
+    across = heading_loop(boat) if boat.heading_loop_lag_ps is None else first_order(boat.heading_loop_lag_ps)
+    return along, across
 
 
 def fleet_poles(jac: np.ndarray, loops: Sequence[tuple[Loop, Loop]], delay_s: float, course_rad: float) -> np.ndarray:

@@ -72,19 +72,24 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
+_UNITS = {"sigma_ps": ("sigma", "1/s"), "omega_n_rps": ("omega_n", "rad/s"), "pole_rps": ("pole", "rad/s"),
+          "speed_lag_ps": ("lag a", "1/s"), "heading_lag_ps": ("lag a", "1/s")}
+
+
+def _params(f) -> str:
+    return ", ".join(f"{_UNITS[k][0]} {v:.3f} ± {f.stderr[k]:.3f} {_UNITS[k][1]}" for k, v in f.params.items())
+
+
 def _print(r, vehicle: dict) -> None:
-    s, h = r.speed, r.heading
     print(f"identify: {len(r.sources)} log(s), {r.segments} steered segment(s), {r.steered_s:.1f} s steered")
-    print(f"speed loop (eq. 5):   sigma {s.params['sigma_ps']:.3f} ± {s.stderr['sigma_ps']:.3f} 1/s, omega_n "
-          f"{s.params['omega_n_rps']:.3f} ± {s.stderr['omega_n_rps']:.3f} rad/s; -3 dB at {s.bandwidth_rad_s:.3f} rad/s")
-    print(f"                      VAF held-out {100 * s.vaf_held_out:.1f} % (fit {100 * s.vaf_fit:.1f} %), residual RMS "
-          f"{s.rms_held_out:.4f} m/s held-out ({s.rms_fit:.4f} fit); {s.chunks_fit} fit, {s.chunks_held_out} held-out chunks")
-    print(f"heading loop (eq. 7): pole {h.params['pole_rps']:.3f} ± {h.stderr['pole_rps']:.3f} rad/s; -3 dB at {h.bandwidth_rad_s:.3f} rad/s")
-    print(f"                      VAF held-out {100 * h.vaf_held_out:.1f} % (fit {100 * h.vaf_fit:.1f} %), residual RMS "
-          f"{math.degrees(h.rms_held_out):.2f}° held-out ({math.degrees(h.rms_fit):.2f}° fit); {h.chunks_fit} fit, {h.chunks_held_out} held-out chunks")
+    for name, f, scale, unit in (("speed", r.speed, 1.0, "m/s"), ("heading", r.heading, 180 / math.pi, "°")):
+        print(f"{name + ' loop:':<22}{f.form}: {_params(f)}; -3 dB at {f.bandwidth_rad_s:.3f} rad/s")
+        print(f"{'':<22}VAF held-out {100 * f.vaf_held_out:.1f} % (fit {100 * f.vaf_fit:.1f} %), residual RMS "
+              f"{scale * f.rms_held_out:.4g} {unit} held-out ({scale * f.rms_fit:.4g} fit); {f.chunks_fit} fit, "
+              f"{f.chunks_held_out} held-out chunks; rejected {f.rejected}")
     print(f"speed limit:          {r.max_speed_mps:.2f} m/s " + ("(reached: setpoints above it were not followed)" if r.max_speed_reached
                                                                   else "(not reached: every speed asked was followed; a lower bound)"))
-    print(f"turn-rate limit:      {r.max_turn_rate_rps:.3f} rad/s " + ("(reached: the turn rate plateaued)" if r.max_turn_rate_reached
+    print(f"turn-rate limit:      {r.max_turn_rate_rps:.3f} rad/s " + ("(reached: the loop asked for faster turns)" if r.max_turn_rate_reached
                                                                          else "(the largest the manoeuvre needed; a lower bound)"))
     for note in r.notes:
         print(f"note: {note}")

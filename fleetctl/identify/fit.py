@@ -17,23 +17,24 @@ limits, each fit judged on segments it did not see (docs/identification.md).
 from __future__ import annotations
 
 import math
+import dataclasses
 from dataclasses import dataclass, field
 from typing import Sequence
 
 import numpy as np
 from scipy import optimize, signal
 
-from fleetctl.guidance.boat_loops import Loop, heading_loop, speed_loop
+from fleetctl.guidance.boat_loops import Loop, first_order, heading_loop, speed_loop
 from missionfile import BoatParams
 
 from .logs import FlightLog, Series
 
 __all__ = ["Identification", "IdentifyError", "identify", "steered_segments"]
 
-# the grid: GLOBAL_POSITION_INT's usual 10 Hz; it starts at the first setpoint, so setpoints at
-# 10 Hz fall on it (held from their arrival, not up to a grid step later). 0.05 s moved the fits by
-# < 4 % and cost twice the time (docs/identification.md)
-DT_S = 0.1
+# the grid: half GLOBAL_POSITION_INT's usual 0.1 s, so a setpoint is held from within 0.05 s of
+# its arrival (a lag here is a bias: 0.05 s of it moved ωn by −12 % on the emulator's log; with
+# 0.05 s the fit's residual was a third of that at 0.1 s, docs/identification.md)
+DT_S = 0.05
 GAP_S = 1.0  # a setpoint gap longer than this ends a steered segment (Rover's GUID_TIMEOUT is 3 s)
 MIN_SEGMENT_S = 5.0  # shorter steered stretches are dropped
 MIN_STEERED_S = 30.0  # less steered time in all than this: refused
@@ -60,6 +61,8 @@ class LoopFit:
     bandwidth_rad_s: float  # −3 dB of the fitted loop
     chunks_fit: int
     chunks_held_out: int
+    form: str = ""  # "eq. 5", "eq. 7" or "first-order lag": the structure that predicted the held-out chunks best
+    rejected: str = ""  # the other structure tried, and its held-out VAF
 
 
 @dataclass(frozen=True)
@@ -76,20 +79,22 @@ class Identification:
     notes: tuple[str, ...] = field(default=())
 
     def vehicle(self, base: BoatParams | None = None) -> dict[str, float | str]:
-        """The mission file's ``vehicle:`` block: the loops as transfer functions (eqs 5, 7,
-        what was identified), the speed limit, and the yaw-moment limit that gives the turn-rate
-        limit on ``base``'s yaw drag (BoatParams.max_yaw_rate_rps)."""
+        """The mission file's ``vehicle:`` block: the loops as transfer functions (what was
+        identified: eqs 5, 7 or first-order lags), the speed limit, and the yaw-moment limit that
+        gives the turn-rate limit on ``base``'s yaw drag (BoatParams.max_yaw_rate_rps)."""
         b = base or BoatParams()
         r = self.max_turn_rate_rps
         moment = -b.yaw_linear_drag_nmsprad * r - b.yaw_quadratic_drag_nms2prad2 * r * r  # eq. 3 at rest: N = −k_r r − k_r|r| r²
-        return {
-            "model": "transfer_function",
-            "speed_loop_sigma_ps": round(self.speed.params["sigma_ps"], 4),
-            "speed_loop_omega_n_rps": round(self.speed.params["omega_n_rps"], 4),
-            "heading_loop_pole_rps": round(self.heading.params["pole_rps"], 4),
-            "max_speed_mps": round(self.max_speed_mps, 3),
-            "max_yaw_moment_nm": round(moment, 2),
-        }
+        out: dict[str, float | str] = {"model": "transfer_function"}
+        for key, value in {**self.speed.params, **self.heading.params}.items():
+            out[_BLOCK_KEYS[key]] = round(value, 4)
+        out["max_speed_mps"] = round(self.max_speed_mps, 3)
+        out["max_yaw_moment_nm"] = round(moment, 2)
+        return out
+
+
+_BLOCK_KEYS = {"sigma_ps": "speed_loop_sigma_ps", "omega_n_rps": "speed_loop_omega_n_rps", "pole_rps": "heading_loop_pole_rps",
+               "speed_lag_ps": "speed_loop_lag_ps", "heading_lag_ps": "heading_loop_lag_ps"}
 
 
 @dataclass(frozen=True)
@@ -168,12 +173,19 @@ def _heading_boat(x: np.ndarray) -> BoatParams:
     return BoatParams(heading_loop_pole_rps=float(x[0]))
 
 
-_LOOPS = {"speed": (_speed_boat, speed_loop), "heading": (_heading_boat, heading_loop)}
+def _lag(x: np.ndarray) -> float:
+    return float(x[0])
 
 
-def _residuals(x: np.ndarray, which: str, segs: list[_Segment], chunks: set[int], u_cap: float) -> tuple[np.ndarray, np.ndarray]:
-    """Residuals (simulated − measured) on the samples of ``chunks``, and the measured there."""
-    make, loop_of = _LOOPS[which]
+# each loop's candidate structures: (make parameters, the Loop of them)
+_LOOPS = {"speed": (_speed_boat, speed_loop), "heading": (_heading_boat, heading_loop), "lag": (_lag, first_order)}
+
+
+def _residuals(x: np.ndarray, which: str, segs: list[_Segment], chunks: set[int], u_cap: float,
+               form: str | None = None) -> tuple[np.ndarray, np.ndarray]:
+    """Residuals (simulated − measured) on the samples of ``chunks``, and the measured there;
+    ``form``: the structure (default: eq. 5 for speed, eq. 7 for heading; "lag")."""
+    make, loop_of = _LOOPS[form or which]
     loop = loop_of(make(x))
     res, ys = [], []
     for seg in segs:
@@ -189,20 +201,32 @@ def _vaf(res: np.ndarray, y: np.ndarray) -> tuple[float, float]:
     return (1.0 - float(np.var(res)) / var if var > 0 else 0.0), float(np.sqrt(np.mean(res**2)))
 
 
-def _fit(which: str, x0: list[float], lo: list[float], hi: list[float], names: list[str], segs: list[_Segment],
-         fit: set[int], held: set[int], u_cap: float) -> LoopFit:
-    r = optimize.least_squares(lambda x: _residuals(x, which, segs, fit, u_cap)[0], x0, bounds=(lo, hi), x_scale="jac")
+def _fit_form(which: str, form: str | None, x0: list[float], lo: list[float], hi: list[float], names: list[str],
+              segs: list[_Segment], fit: set[int], held: set[int], u_cap: float) -> LoopFit:
+    r = optimize.least_squares(lambda x: _residuals(x, which, segs, fit, u_cap, form)[0], x0, bounds=(lo, hi), x_scale="jac")
     dof = max(1, len(r.fun) - len(r.x))
     try:  # standard errors from the Jacobian at the optimum: cov ≈ s² (JᵀJ)⁻¹ (white residuals assumed)
         cov = np.linalg.inv(r.jac.T @ r.jac) * float(r.fun @ r.fun) / dof
         se = np.sqrt(np.abs(np.diag(cov)))
     except np.linalg.LinAlgError:
         se = np.full(len(r.x), math.inf)
-    vaf_fit, rms_fit = _vaf(*_residuals(r.x, which, segs, fit, u_cap))
-    vaf_held, rms_held = _vaf(*_residuals(r.x, which, segs, held, u_cap)) if held else (math.nan, math.nan)
-    make, loop_of = _LOOPS[which]
+    vaf_fit, rms_fit = _vaf(*_residuals(r.x, which, segs, fit, u_cap, form))
+    vaf_held, rms_held = _vaf(*_residuals(r.x, which, segs, held, u_cap, form)) if held else (math.nan, math.nan)
+    make, loop_of = _LOOPS[form or which]
+    name = "first-order lag" if form == "lag" else ("eq. 5" if which == "speed" else "eq. 7")
     return LoopFit(dict(zip(names, map(float, r.x))), dict(zip(names, map(float, se))), vaf_fit, vaf_held, rms_fit, rms_held,
-                   loop_of(make(r.x)).bandwidth_rps(), len(fit), len(held))
+                   loop_of(make(r.x)).bandwidth_rps(), len(fit), len(held), name)
+
+
+def _fit(which: str, x0: list[float], lo: list[float], hi: list[float], names: list[str], segs: list[_Segment],
+         fit: set[int], held: set[int], u_cap: float) -> LoopFit:
+    """The loop's eq. 5 / eq. 7 form and a first-order lag a/(s + a), each fitted; the one that
+    predicts the held-out chunks better (the fitting ones when nothing is held out) is kept."""
+    paper = _fit_form(which, None, x0, lo, hi, names, segs, fit, held, u_cap)
+    lag = _fit_form(which, "lag", [x0[0]], [lo[0]], [hi[0]], [f"{which}_lag_ps"], segs, fit, held, u_cap)
+    score = (lambda f: f.vaf_held_out) if held else (lambda f: f.vaf_fit)
+    best, other = (lag, paper) if score(lag) > score(paper) else (paper, lag)
+    return dataclasses.replace(best, rejected=f"{other.form}: held-out VAF {100 * score(other):.1f} %")
 
 
 def _move(ref: np.ndarray, y: np.ndarray) -> float:
@@ -241,11 +265,11 @@ def _speed_limit(segs: list[_Segment]) -> tuple[float, bool]:
     return (top if reached else max(top, float(ref.max()))), bool(reached)
 
 
-def _turn_rates(segs: list[_Segment], pole_rps: float | None) -> np.ndarray:
-    """|ψ̇| measured, or (``pole_rps``) as the fitted linear heading loop would turn."""
+def _turn_rates(segs: list[_Segment], loop: Loop | None) -> np.ndarray:
+    """|ψ̇| measured, or as the fitted linear heading ``loop`` would turn."""
     out = []
     for seg in segs:
-        psi = seg.psi if pole_rps is None else _simulate(heading_loop(_heading_boat(np.array([pole_rps]))), seg, "heading", math.inf) + seg.psi
+        psi = seg.psi if loop is None else _simulate(loop, seg, "heading", math.inf) + seg.psi
         out.append(np.abs(np.gradient(psi, DT_S)))
     return np.concatenate(out)
 
@@ -282,6 +306,8 @@ def identify(logs: Sequence[FlightLog], *, chunk_s: float = CHUNK_S) -> Identifi
     rates = _turn_rates(segs, None)
     r_max = float(np.percentile(rates, 99))
     # the rate limit is reached where the linear loop would have turned faster than the boat did
-    r_reached = float(np.percentile(_turn_rates(segs, fits["heading"].params["pole_rps"]), 99)) > 1.2 * r_max
+    h = fits["heading"]
+    linear = first_order(h.params["heading_lag_ps"]) if "heading_lag_ps" in h.params else heading_loop(_heading_boat(np.array([h.params["pole_rps"]])))
+    r_reached = float(np.percentile(_turn_rates(segs, linear), 99)) > 1.2 * r_max
     return Identification(fits["speed"], fits["heading"], u_max, u_reached, r_max, bool(r_reached), steered, len(segs),
                           tuple(sorted({log.source for log in logs})), tuple(notes))
