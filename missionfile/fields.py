@@ -80,11 +80,11 @@ def read_fields(cls: type, s: Section, base: Any = None, skip: tuple[str, ...] =
         if k.kind == "bool":
             v: Any = s.bool(name, default)
         elif k.kind == "int":
-            v = s.int(name, default, ge=bounds.get("ge"), le=bounds.get("le")) if (s.has(name) or not k.optional) else _absent(s, name)
+            v = s.int(name, default, ge=bounds.get("ge"), le=bounds.get("le")) if (s.has(name) or not k.optional) else _absent(s, name, default)
         elif k.kind == "str":
-            v = s.choice(name, k.choices, default) if k.choices else (s.str(name, default) if (s.has(name) or not k.optional) else _absent(s, name))
+            v = s.choice(name, k.choices, default) if k.choices else (s.str(name, default) if (s.has(name) or not k.optional) else _absent(s, name, default))
         elif k.optional and not s.has(name):
-            v = _absent(s, name)
+            v = _absent(s, name, default)
         else:
             shown = math.degrees(default) if (k.deg and isinstance(default, float)) else default
             v = s.float(name, shown, **bounds)  # a number, in the file's unit
@@ -94,10 +94,10 @@ def read_fields(cls: type, s: Section, base: Any = None, skip: tuple[str, ...] =
     return out
 
 
-def _absent(s: Section, name: str) -> Any:
-    """An optional key left out: null (marked as read)."""
+def _absent(s: Section, name: str, default: Any) -> Any:
+    """An optional key left out (or null): its default, the base's value (marked as read)."""
     s._seen.add(name)
-    return None
+    return default
 
 
 def _show(v: Any, k: Key) -> str:

@@ -96,7 +96,15 @@ class BoatParams:
     speed_loop_omega_n_rps: float = key(0.5, unit="rad/s", ge=0, doc="ωn of eq. 5", source="docs/conventions.md")
     heading_loop_pole_rps: float = key(1.5, unit="rad/s", gt=0, doc="triple real pole p of eq. 7: a3 = 1/p³, a2 = 3/p², a1 = 3/p",
                                        source="docs/conventions.md")
-    max_speed_mps: float = key(1.5, unit="m/s", gt=0, doc="speed setpoints clamped to [0, this]",
+    # model transfer_function only: a loop that is a first-order lag a/(s + a) instead of eq. 5 /
+    # eq. 7 (a boat identified so by `fleetctl identify`, docs/identification.md)
+    speed_loop_lag_ps: float | None = key(None, unit="1/s", gt=0, source="`fleetctl identify`",
+                                          doc="`transfer_function` only: u/u* = a/(s + a) instead of eq. 5; null = eq. 5")
+    heading_loop_lag_ps: float | None = key(None, unit="1/s", gt=0, source="`fleetctl identify`",
+                                            doc="`transfer_function` only: ψ/ψ* = a/(s + a) instead of eq. 7; null = eq. 7")
+    max_speed_mps: float = key(1.5, unit="m/s", gt=0, doc="speed setpoints clamped to [0, this]; eq. 30's band top: u* + k (+ c) ≤ this",
+                               source="paper §IX (operative band 0.5–1.5)")
+    min_speed_mps: float = key(0.5, unit="m/s", ge=0, doc="the slowest speed the boat still steers at: eq. 30's band bottom, u* − k (− c) ≥ this",
                                source="paper §IX (operative band 0.5–1.5)")
     setpoint_timeout_s: float = key(3.0, unit="s", gt=0, doc="no setpoint for this long → the boat stops",
                                     source="ArduPilot Rover `GUID_TIMEOUT`")
@@ -146,8 +154,10 @@ class SwarmParams:
     alpha: float = key(1.0, unit="1/s", gt=0, doc="attraction ga = α (eq. 9)", source="paper §IX")
     beta: float = key(2.0, unit="m/s", ge=0, doc="repulsion gr = β/(d − 2η) (eq. 9)", source="paper §IX")
     eta_m: float = key(3.0, unit="m", gt=0, doc="safety radius η; a collision is d ≤ 2η", source="paper §IX")
-    k_mps: float = key(0.5, unit="m/s", gt=0, doc="saturation gain k of eq. 14; must be < `guidance.speed_mps` (eq. 30)",
-                       source="paper §IX")
+    # with the lattice law's cohesion c the swarm term is below k + c = 0.5 m/s, so u* ± 0.5 stays
+    # in the default boat's band [0.5, 1.5] m/s (eq. 30; fleetctl.validate.check_speed_band)
+    k_mps: float = key(0.35, unit="m/s", gt=0, doc="saturation gain k of eq. 14; u* ± (k + c) must stay in every boat's band (eq. 30)",
+                       source="eq. 30 in the default boat's band (configs/paper: the paper's 0.5)")
     inner: str = key("barrier", choices=("paper", "barrier"), source="docs/conventions.md",
                      doc="model inside 2η: `paper` (eq. 33 only outside 2η) or `barrier` (β / max(d − 2η, ε_r))")
     epsilon_r_m: float = key(0.05, unit="m", gt=0, doc="ε_r of the barrier model", source="docs/conventions.md")
@@ -155,12 +165,12 @@ class SwarmParams:
     law: str = key("lattice", choices=("lattice", "paper"), source="docs/formation-safety.md",
                    doc="`lattice` (eqs L1–L3, safe on the default boat at any fleet size) or `paper` (eqs 9, 14 as published; "
                        "configs/paper and Table I)")
-    lattice_gain: float = key(0.05, gt=0, le=10, source="docs/formation-safety.md (closed-loop poles; γ = 0.1 doubled the heading swing)",
+    lattice_gain: float = key(0.07, gt=0, le=10, source="docs/formation-safety.md (γ·k ≈ 0.025: the same small-signal stiffness as 0.05 at k = 0.5)",
                               doc="γ: eq. 9 scaled so the formation's fastest mode stays below the default boat's loop bandwidth")
     lattice_range_factor: float = key(1.6, gt=1, le=10, source="docs/formation-safety.md",
                                       doc="r = f d_eq: beyond r a pair does not interact; f < √3 keeps second neighbours out "
                                           "(no compression with n)")
-    cohesion_mps: float = key(0.3, unit="m/s", ge=0, source="docs/formation-safety.md",
+    cohesion_mps: float = key(0.15, unit="m/s", ge=0, source="eq. 30: k + c ≤ 0.5 m/s in the default band",
                               doc="c of eq. L2: pull towards the centroid outside the formation's radius; k + c must be < u* (eq. 30)")
     cohesion_ramp_m: float = key(2.0, unit="m", gt=0, le=1000, source="docs/formation-safety.md (5 m left boats creeping for 60 s)",
                                  doc="w of eq. L2: the pull ramps up (tanh) over this distance outside R_f")
@@ -584,6 +594,14 @@ def _boat(s: Section, base: BoatParams) -> BoatParams:
         raise s.error("surge_linear_drag_nspm", "surge needs some drag (both drag terms are 0)")
     if b.yaw_linear_drag_nmsprad == 0 and b.yaw_quadratic_drag_nms2prad2 == 0:
         raise s.error("yaw_linear_drag_nmsprad", "yaw needs some drag (both drag terms are 0)")
+    for name in ("speed_loop_lag_ps", "heading_loop_lag_ps"):
+        lag = getattr(b, name)
+        if lag is not None and b.model != "transfer_function":
+            raise s.error(name, "a first-order lag is a closed loop: needs model: transfer_function")
+        if lag is not None and lag * STABILITY_MARGIN * b.physics_dt_s >= 1.0:
+            raise s.error(name, f"{lag:g} 1/s is too fast for physics_dt_s {b.physics_dt_s:g}: needs lag*dt < 0.5 (Euler stability with margin 2)")
+    if b.min_speed_mps >= b.max_speed_mps:
+        raise s.error("min_speed_mps", f"must be below max_speed_mps ({b.max_speed_mps:g}), got {b.min_speed_mps:g}")
     _check_step(s, b)
     s.done()
     return b
