@@ -14,7 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
-from fleetctl.autopilot_link import MODE_GUIDED, AutopilotLink
+from fleetctl.onboard.autopilot_link import MODE_GUIDED, AutopilotLink
 from fleetctl.identify.plan import Manoeuvre, schedule, schedule_duration_s
 from missionfile import load_mission
 
