@@ -88,6 +88,15 @@ class BoatParams:
     heading_loop_pole_rps: float = 1.5  # triple real pole p of eq. 7: a3=1/p³, a2=3/p², a1=3/p
     max_speed_mps: float = 1.5  # setpoints are clamped to [0, max_speed_mps] (paper §IX band top)
     setpoint_timeout_s: float = 3.0  # Rover GUID_TIMEOUT: no setpoint for this long → stop
+    # the speed loop holds the speed over ground along the heading, as Rover's AR_AttitudeControl
+    # (false: through the water, the paper's eq. 3; configs/paper)
+    speed_over_ground: bool = True
+    # the battery (vehicle_sim/battery.py): a 4S LiPo pack sized so a mission never drains it
+    battery_capacity_mah: float = 10000.0  # BATT_CAPACITY
+    battery_cells: int = 4  # in series (BATT_LOW_VOLT 14.0 / BATT_CRT_VOLT 13.6 V are a 4S pack's)
+    battery_resistance_ohm: float = 0.02  # internal resistance: voltage under load = resting − I·R
+    battery_idle_current_a: float = 0.5  # drawn with the motors stopped
+    battery_full_throttle_current_a: float = 20.0  # the motors' extra draw at max_speed_mps (∝ speed³)
 
     @property
     def max_yaw_rate_rps(self) -> float:
@@ -576,6 +585,12 @@ def _boat(s: Section, base: BoatParams) -> BoatParams:
         heading_loop_pole_rps=s.float("heading_loop_pole_rps", base.heading_loop_pole_rps, gt=0),
         max_speed_mps=s.float("max_speed_mps", base.max_speed_mps, gt=0),
         setpoint_timeout_s=s.float("setpoint_timeout_s", base.setpoint_timeout_s, gt=0),
+        speed_over_ground=s.bool("speed_over_ground", base.speed_over_ground),
+        battery_capacity_mah=s.float("battery_capacity_mah", base.battery_capacity_mah, gt=0),
+        battery_cells=s.int("battery_cells", base.battery_cells, ge=1, le=24),
+        battery_resistance_ohm=s.float("battery_resistance_ohm", base.battery_resistance_ohm, ge=0),
+        battery_idle_current_a=s.float("battery_idle_current_a", base.battery_idle_current_a, ge=0),
+        battery_full_throttle_current_a=s.float("battery_full_throttle_current_a", base.battery_full_throttle_current_a, ge=0),
     )
     if b.surge_linear_drag_nspm == 0 and b.surge_quadratic_drag_ns2pm2 == 0:
         raise s.error("surge_linear_drag_nspm", "surge needs some drag (both drag terms are 0)")

@@ -27,6 +27,7 @@ from missionfile import BoatParams, ConfigError, Disturbance, Home, load_mission
 from missionfile.start import start_pose
 
 from .autopilot import Autopilot, AutopilotParams
+from .battery import Battery, BatteryPack
 from .disturbance import boat_keys
 from .endpoint import Counters, Endpoint, MavlinkVehicle, Tlog, TruthTrack, write_json_atomic
 from .gps import GPS_PRESETS, Gps
@@ -159,14 +160,18 @@ def build(args: argparse.Namespace) -> tuple[MavlinkVehicle, Plant, list[Endpoin
     noise, bias, fix = GPS_PRESETS[args.gps]
     table = ParamTable({
         "SYSID_THISMAV": args.sysid, "WP_SPEED": boat.max_speed_mps, "SIM_GPS_NOISE": noise, "SIM_GPS_BIAS": bias,
+        "BATT_CAPACITY": boat.battery_capacity_mah,
     })
     if args.gcs_failsafe is not None:  # the old switch: FS_GCS_ENABLE 1 with FS_GCS_TIMEOUT S
         table.set("FS_GCS_ENABLE", 1)
         table.set("FS_GCS_TIMEOUT", args.gcs_failsafe)
     for name, value in params:
         table.set(name, value)
-    limits = AutopilotParams(max_speed_mps=boat.max_speed_mps, guided_timeout_s=boat.setpoint_timeout_s)
+    limits = AutopilotParams(max_speed_mps=boat.max_speed_mps, guided_timeout_s=boat.setpoint_timeout_s,
+                             max_yaw_rate_rps=boat.max_yaw_rate_rps)
     autopilot = Autopilot(limits, table, heading_rad=plant.heading_rad, t_s=0.0)
+    autopilot.battery = Battery(BatteryPack(boat.battery_capacity_mah, boat.battery_cells, boat.battery_resistance_ohm,
+                                            boat.battery_idle_current_a, boat.battery_full_throttle_current_a), table)
     gps = Gps(table, seed=int(key) if key is not None else args.sysid, fix_type=fix)
     vehicle = MavlinkVehicle(args.sysid, autopilot, plant, home, endpoints, counters, table, gps)
     if args.truth and tlog is not None:

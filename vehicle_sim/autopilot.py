@@ -12,7 +12,15 @@ Rover does when told to), and the events a pilot should see (:meth:`Autopilot.po
 Sources (ArduPilot master): Rover/GCS_MAVLink_Rover.cpp (setpoint handlers, DO_REPOSITION,
 DO_CHANGE_SPEED), Rover/mode_guided.cpp (sub-modes, 3 s timeout, boats loiter), Rover/
 mode_loiter.cpp (LOIT_RADIUS, LOIT_SPEED_GAIN), Rover/events.cpp and Rover/Rover.cpp
-(failsafe_trigger, gcs_failsafe_check), Rover/defines.h (type_mask groups).
+(failsafe_trigger, gcs_failsafe_check), Rover/defines.h (type_mask groups), Rover/mode_rtl.cpp
+(boats loiter at home, still in RTL), Rover/mode_manual.cpp, Rover/mode_hold.cpp (motors at
+zero: the boat drifts), Rover/failsafe.cpp (handle_battery_failsafe), RC_Channel_Rover
+(mode_switch_changed: MODEn by the mode switch, vehicle_sim/rc.py), AP_BattMonitor
+(vehicle_sim/battery.py).
+
+Who changed the mode last is kept in ``mode_reason`` (Rover's ModeReason, by name: "gcs",
+"rc", "gcs_failsafe", "battery_failsafe", "ekf_failsafe", "mission_end", "startup", "exit");
+Rover does not send it, the stats file shows it.
 """
 
 from __future__ import annotations
@@ -21,7 +29,9 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
+from .battery import Battery, BatteryPack
 from .params import ParamTable
+from .rc import RcInput, stick
 
 __all__ = [
     "Autopilot",
@@ -147,6 +157,7 @@ class AutopilotParams:
     """What is not a Rover parameter: the boat's top speed (the plant's limit) and start-up."""
 
     max_speed_mps: float = 1.5  # the boat's physical limit (both ways): the plant clamps to it
+    max_yaw_rate_rps: float = 0.5  # full steering in MANUAL turns the heading reference this fast
     init_time_s: float = 0.5  # INITIALISING (no position yet) lasts this long after boot (emulated)
     approach_gain_ps: float = 0.25  # waypoint navigation: speed ≤ gain·distance near the point [1/s]
     guided_timeout_s: float = GUIDED_TIMEOUT_S  # Rover's is fixed at 3 s; the mission's vehicle.setpoint_timeout_s
@@ -295,6 +306,11 @@ class Autopilot:
         self._fs_since: float | None = None  # the failsafe condition holds since then
         self.setpoints_accepted = 0
         self.setpoints_ignored = 0
+        # the pilot and the battery (vehicle_sim/rc.py, vehicle_sim/battery.py)
+        self.rc = RcInput()
+        self.battery = Battery(BatteryPack(capacity_mah=params["BATT_CAPACITY"]), params)
+        self.mode_reason = "startup"
+        self._manual_t: float | None = None
 
     # ---- events ------------------------------------------------------------------------------
     def _say(self, t_s: float, severity: int, text: str) -> None:
@@ -318,9 +334,9 @@ class Autopilot:
         return self.mode in POSITION_MODES
 
     def system_status(self) -> int:
-        """MAV_STATE as Rover's vehicle_system_status(): CRITICAL in a failsafe, CALIBRATING 2
-        while initialising, STANDBY 3 in HOLD, else ACTIVE 4."""
-        if self.failsafe or self.ekf_failsafe:
+        """MAV_STATE as Rover's vehicle_system_status(): CRITICAL in a failsafe (GCS, EKF or
+        battery), CALIBRATING 2 while initialising, STANDBY 3 in HOLD, else ACTIVE 4."""
+        if self.failsafe or self.ekf_failsafe or self.battery.failsafe:
             return 5
         if self.mode == Mode.INITIALISING:
             return 2
@@ -365,10 +381,10 @@ class Autopilot:
             self._say(t_s, SEV_INFO, "Disarming motors")
         return Result.ACCEPTED
 
-    def set_mode(self, mode: int, t_s: float) -> Result:
-        """MAV_CMD_DO_SET_MODE / SET_MODE with a Rover custom_mode number: FAILED for an unknown
-        number, while initialising, or for a position mode without a position (Rover says
-        "Mode change failed: requires position")."""
+    def set_mode(self, mode: int, t_s: float, reason: str = "gcs") -> Result:
+        """MAV_CMD_DO_SET_MODE / SET_MODE with a Rover custom_mode number (or the mode switch,
+        a failsafe: ``reason``): FAILED for an unknown number, while initialising, or for a
+        position mode without a position (Rover says "Mode change failed: requires position")."""
         try:
             new = Mode(int(mode))
         except ValueError:
@@ -380,13 +396,14 @@ class Autopilot:
             return Result.FAILED
         if new == Mode.RTL and not self.home_set:
             return Result.FAILED
-        self._enter(new, t_s)
+        self._enter(new, t_s, reason)
         return Result.ACCEPTED
 
-    def _enter(self, new: Mode, t_s: float) -> None:
+    def _enter(self, new: Mode, t_s: float, reason: str = "gcs") -> None:
         if new != self.mode:
             self._say(t_s, SEV_INFO, f"Mode {new.name}")
-        self.mode = new
+        self.mode, self.mode_reason = new, reason
+        self._manual_t = None
         self._target = None
         self._nav = None
         self._loiter = None
@@ -473,7 +490,7 @@ class Autopilot:
                 return
             self.mission_current += 1  # a command this boat does not have: skipped, as Rover does
         self._say(t_s, SEV_INFO, "Mission Complete")
-        self._enter(Mode.HOLD, t_s)  # MIS_DONE_BEHAVE 0
+        self._enter(Mode.HOLD, t_s, "mission_end")  # MIS_DONE_BEHAVE 0
 
     def _auto_reached(self, t_s: float) -> None:
         it = self.mission[self.mission_current - 1]
@@ -499,9 +516,10 @@ class Autopilot:
                 self.ekf_origin_set = self.home_set = True  # home and origin at the first fix
                 self._say(t_s, SEV_INFO, "EKF3 IMU0 origin set")
                 initial = int(self.params["INITIAL_MODE"])
-                self._enter(Mode(initial) if initial in (Mode.MANUAL, Mode.HOLD) else Mode.HOLD, t_s)
+                self._enter(Mode(initial) if initial in (Mode.MANUAL, Mode.HOLD) else Mode.HOLD, t_s, "startup")
                 self._say(t_s, SEV_INFO, "Ready to drive")
             return
+        self._rc_mode_switch(t_s)
         if self.position_ok:
             self.ekf_origin_set = True
             self.ekf_failsafe = False
@@ -509,13 +527,52 @@ class Autopilot:
             # Rover's EKF failsafe (FS_EKF_ACTION 1 = Hold): no position, no navigation
             self.ekf_failsafe = True
             self._say(t_s, SEV_CRITICAL, "EKF failsafe: no position, HOLD")
-            self._enter(Mode.HOLD, t_s)
+            self._enter(Mode.HOLD, t_s, "ekf_failsafe")
         if self._target is not None and t_s - self._target_s > self.lim.guided_timeout_s:
             # mode_guided.cpp: "target not received last 3secs, stopping"; boats start_loiter()
             self._say(t_s, SEV_WARNING, f"target not received last {self.lim.guided_timeout_s:g}secs, stopping")
             self._target = None
             self._loiter = self.stopping_point()
         self._gcs_failsafe(t_s)
+        self._battery_failsafe(t_s)
+
+    def rc_override(self, chans: list[int] | tuple[int, ...], t_s: float) -> None:
+        """RC_CHANNELS_OVERRIDE's 18 channels from SYSID_MYGCS (the caller checks the sender)."""
+        self.rc.override(chans, t_s)
+
+    def _rc_mode_switch(self, t_s: float) -> None:
+        """RC_Channel_Rover::mode_switch_changed: a new debounced position of MODE_CH sets its
+        MODEn, a pilot's change (mode_reason "rc"); a mode the boat cannot enter is refused
+        ("Flight mode change failed", as Rover::set_mode says) and the switch waits for the next move."""
+        p = self.params
+        pos = self.rc.mode_switch(int(p["MODE_CH"]), t_s, p["RC_OVERRIDE_TIME"])
+        if pos is None:
+            return
+        if self.set_mode(int(p[f"MODE{pos + 1}"]), t_s, reason="rc") != Result.ACCEPTED:
+            self._say(t_s, SEV_WARNING, "Flight mode change failed")
+
+    def _failsafe_action(self, action: int, t_s: float, reason: str) -> None:
+        """Rover's FailsafeAction (failsafe_trigger, handle_battery_failsafe): 1 RTL (HOLD when
+        RTL cannot start), 2 HOLD, 3 SmartRTL and 4 SmartRTL-or-Hold (this emulator has no
+        SmartRTL: RTL, resp. HOLD, their fallbacks), 5 Terminate (disarm), 0 nothing."""
+        if action in (1, 3) and self.set_mode(Mode.RTL, t_s, reason) == Result.ACCEPTED:
+            return
+        if action in (1, 2, 3, 4):
+            self._enter(Mode.HOLD, t_s, reason)
+        elif action == 5 and self.armed:
+            self.armed = False
+            self._say(t_s, SEV_INFO, "Disarming motors")
+
+    def _battery_failsafe(self, t_s: float) -> None:
+        """AP_BattMonitor::check_failsafes → Rover::handle_battery_failsafe: "Battery 1 is low
+        14.95V used 30 mAh" (WARNING), then BATT_FS_LOW_ACT / BATT_FS_CRT_ACT, in any mode."""
+        fs = self.battery.check_failsafes(t_s, self.armed)
+        if fs is None:
+            return
+        _kind, action, text = fs
+        self._say(t_s, SEV_WARNING, text)
+        if action >= 0:
+            self._failsafe_action(action, t_s, "battery_failsafe")
 
     def _gcs_failsafe(self, t_s: float) -> None:
         """Rover::gcs_failsafe_check + failsafe_trigger: no SYSID_MYGCS heartbeat for
@@ -537,27 +594,51 @@ class Autopilot:
             return
         self.failsafe = True
         self._say(t_s, SEV_WARNING, "GCS Failsafe")
+        self.rc.clear()  # failsafe_trigger: RC_Channels::clear_overrides()
         if self.mode == Mode.AUTO and p["FS_GCS_ENABLE"] == 2:
             self._say(t_s, SEV_WARNING, "Failsafe - Continuing Auto Mode")
             return
-        action = int(p["FS_ACTION"])
-        if action == 1 and self.home_set:
-            self._enter(Mode.RTL, t_s)
-        elif action in (1, 2):
-            self._enter(Mode.HOLD, t_s)
+        self._failsafe_action(int(p["FS_ACTION"]), t_s, "gcs_failsafe")
 
     def references(self, t_s: float) -> tuple[float, float]:
         """Speed [m/s, signed: < 0 astern] and heading [rad] references for the inner loops.
 
-        Disarmed (motors off), HOLD, MANUAL (no RC sticks here) and INITIALISING: speed 0,
-        heading held (the boat drifts with the current, as a real one does). GUIDED: the last
-        setpoint, the go-to point, or loitering. AUTO/RTL: waypoint navigation. LOITER: come
-        back when pushed beyond LOIT_RADIUS."""
+        Disarmed (motors off), HOLD and INITIALISING: speed 0, heading held (the boat drifts
+        with the current, as a real one does: :attr:`speed_loop_closed` is False, the plant
+        holds no speed over ground). MANUAL: the pilot's sticks (:meth:`_manual`). GUIDED: the
+        last setpoint, the go-to point, or loitering. AUTO/RTL: waypoint navigation. LOITER:
+        come back when pushed beyond LOIT_RADIUS."""
         self._step_modes(t_s)
+        if self.armed and self.mode == Mode.MANUAL:
+            return self._manual(t_s)
         if not self.armed or self.mode in (Mode.HOLD, Mode.MANUAL, Mode.INITIALISING):
             return 0.0, self._idle_heading  # motors off: the heading it had when they stopped
         self._idle_heading = self._psi
         return self._speed_ref, self._heading_ref
+
+    @property
+    def speed_loop_closed(self) -> bool:
+        """The speed controller runs (AR_AttitudeControl, over ground when the boat's
+        vehicle.speed_over_ground): armed in an autopilot mode. Disarmed, HOLD (motors at zero,
+        Rover's ModeHold) and MANUAL (throttle straight to the motors) it does not."""
+        return self.armed and self.mode in POSITION_MODES
+
+    def _manual(self, t_s: float) -> tuple[float, float]:
+        """ModeManual: throttle and steering from the sticks (RCMAP_THROTTLE, RCMAP_ROLL). Our
+        plant takes references, so the throttle −1..1 is a through-water speed demand (its
+        steady state: throttle × top speed) and the steering a turn of the heading reference
+        at steering × max_yaw_rate, kept within 90° of the heading; no RC: motors at zero."""
+        p, lim = self.params, self.lim
+        timeout = p["RC_OVERRIDE_TIME"]
+        throttle = stick(self.rc.pwm(int(p["RCMAP_THROTTLE"]), t_s, timeout))
+        steering = stick(self.rc.pwm(int(p["RCMAP_ROLL"]), t_s, timeout))
+        if self._manual_t is None:
+            self._manual_t, self._heading_ref = t_s, self._psi
+        dt, self._manual_t = t_s - self._manual_t, t_s
+        lead = _wrap(self._heading_ref + steering * lim.max_yaw_rate_rps * dt - self._psi)
+        self._heading_ref = _wrap(self._psi + min(max(lead, -math.pi / 2), math.pi / 2))
+        self._idle_heading = self._heading_ref
+        return throttle * lim.max_speed_mps, self._heading_ref
 
     def _step_modes(self, t_s: float) -> None:
         if self.mode not in POSITION_MODES:
@@ -593,24 +674,36 @@ class Autopilot:
                 return
             if self.mode == Mode.GUIDED:
                 self._events.append(Event(t_s, SEV_INFO, "Reached destination", reached_seq=0))
-            # boats loiter where they arrived (mode_guided.cpp / mode_rtl.cpp: start_loiter)
-            self._loiter = (nav.x_m, nav.y_m)
+                self._loiter = (nav.x_m, nav.y_m)  # boats loiter where they arrived (mode_guided.cpp)
+                return
+            # mode_rtl.cpp: "Reached destination", then boats loiter (mode_loiter.enter(): at
+            # the stopping point), the mode staying RTL
+            self._say(t_s, SEV_INFO, "Reached destination")
+            self._loiter = self.stopping_point()
             return
         speed = nav.speed_mps if nav.speed_mps is not None else self.speed_default_mps
         self._speed_ref = min(speed, self.lim.approach_gain_ps * d)
         self._heading_ref = math.atan2(de, dn)
 
     def _loiter_at(self, point: tuple[float, float]) -> None:
-        """ModeLoiter::update, LOIT_TYPE 0: inside LOIT_RADIUS stop (keep the heading), outside
-        drive back at min(LOIT_SPEED_GAIN·(d − LOIT_RADIUS), WP_SPEED)."""
+        """ModeLoiter::update: inside LOIT_RADIUS speed 0 (keep the heading; with the speed
+        over ground, Rover's stop controller holding the boat's ground speed along its bow at
+        0), outside drive back at min(LOIT_SPEED_GAIN·(d − LOIT_RADIUS), WP_SPEED); LOIT_TYPE 0
+        reverses to a point behind (yaw error > 90°), and the speed is scaled by
+        1 − ½·min(|yaw error| / 90°, 1), as Rover's."""
         dn, de = point[0] - self._pos[0], point[1] - self._pos[1]
         d = math.hypot(dn, de)
         radius = self.params["LOIT_RADIUS"]
         if d <= radius:
             self._speed_ref = 0.0
             return
-        self._speed_ref = min((d - radius) * self.params["LOIT_SPEED_GAIN"], self.speed_default_mps)
-        self._heading_ref = math.atan2(de, dn)
+        speed = min((d - radius) * self.params["LOIT_SPEED_GAIN"], self.speed_default_mps)
+        bearing = math.atan2(de, dn)
+        err = _wrap(bearing - self._psi)
+        if abs(err) > math.pi / 2 and self.params["LOIT_TYPE"] == 0:
+            bearing, err, speed = _wrap(bearing + math.pi), _wrap(err + math.pi), -speed
+        self._speed_ref = speed * (1.0 - min(abs(err) / (math.pi / 2), 1.0) * 0.5)
+        self._heading_ref = bearing
 
     # ---- reporting ------------------------------------------------------------------------------
     def desired_location(self) -> tuple[float, float] | None:

@@ -74,6 +74,7 @@ DEFAULT_RATES_HZ: dict[str, float | None] = {
     "VFR_HUD": 4.0,
     "EKF_STATUS_REPORT": None,  # EXTRA3: DroneKit asks for it, the agents too (fix health)
     "MISSION_CURRENT": None,  # EXTENDED_STATUS; also sent when the current item changes
+    "BATTERY_STATUS": None,  # EXTRA3 (SYS_STATUS carries the voltage and the charge left at 1 Hz)
 }
 STREAMS: dict[int, str] = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: "HEARTBEAT",
@@ -85,6 +86,7 @@ STREAMS: dict[int, str] = {
     mavlink.MAVLINK_MSG_ID_VFR_HUD: "VFR_HUD",
     mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: "EKF_STATUS_REPORT",
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT",
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: "BATTERY_STATUS",
 }
 # REQUEST_DATA_STREAM groups, as ArduPilot maps them (GCS_Common.cpp, STREAM_* tables)
 DATA_STREAMS: dict[int, tuple[str, ...]] = {
@@ -92,7 +94,7 @@ DATA_STREAMS: dict[int, tuple[str, ...]] = {
     mavlink.MAV_DATA_STREAM_POSITION: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),
     mavlink.MAV_DATA_STREAM_EXTRA1: ("ATTITUDE",),
     mavlink.MAV_DATA_STREAM_EXTRA2: ("VFR_HUD",),
-    mavlink.MAV_DATA_STREAM_EXTRA3: ("EKF_STATUS_REPORT",),
+    mavlink.MAV_DATA_STREAM_EXTRA3: ("EKF_STATUS_REPORT", "BATTERY_STATUS"),
 }
 MIN_INTERVAL_S = 0.02  # streams are serviced once per physics step (50 Hz)
 
@@ -432,8 +434,10 @@ class MavlinkVehicle:
         ap = self.ap
         ap.position_ok = self.gps.has_fix
         ap.observe(self.nav_position_ne, self.plant.heading_rad, (float(s.vn_mps), float(s.ve_mps)))
+        ap.battery.update(self.plant.dt_s, float(s.u_mps), self.plant.p.max_speed_mps, ap.armed)
         ap.tick(t_s)
         self._last_ref = ap.references(t_s)
+        self.plant.speed_over_ground = None if ap.speed_loop_closed else False  # HOLD/MANUAL/disarmed: no speed loop
         self.c.setpoints_accepted, self.c.setpoints_ignored = ap.setpoints_accepted, ap.setpoints_ignored
         return self._last_ref
 
@@ -469,7 +473,7 @@ class MavlinkVehicle:
         """The emulator is about to end with its launcher (``--die-with-parent``): the boat stops
         in HOLD, as Rover's failsafe would leave it, and says so in a heartbeat on every link, so
         the tlog ends in HOLD and a ground station sees the last mode."""
-        self.ap.set_mode(int(Mode.HOLD), t_s)
+        self.ap.set_mode(int(Mode.HOLD), t_s, reason="exit")
         for ep in self.endpoints:
             hb = self._build("HEARTBEAT", ep, t_s)
             if hb is not None:
@@ -524,6 +528,14 @@ class MavlinkVehicle:
             return mav.ekf_status_report_encode(flags, var, var, 0.05, 0.05, 0.0, 0.0)
         if name == "MISSION_CURRENT":
             return mav.mission_current_encode(self._mission_seq(), len(ap.mission) + 1)
+        if name == "BATTERY_STATUS":
+            b = ap.battery  # as GCS_MAVLINK::send_battery_status: no cells, the pack's mV in voltages[0]
+            cells = [min(int(round(b.voltage_v * 1000)), 65534)] + [65535] * 9
+            return mav.battery_status_encode(
+                0, mavlink.MAV_BATTERY_FUNCTION_UNKNOWN, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells,
+                int(round(b.current_a * 100)), int(round(b.consumed_mah)), int(round(b.consumed_wh * 36)), b.remaining_pct,
+                0, b.charge_state, [0, 0, 0, 0], 0, 0,
+            )
         return None
 
     def _mission_seq(self) -> int:
@@ -541,7 +553,12 @@ class MavlinkVehicle:
         if not ap.armed and ap.prearm_failure() is not None:
             health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK  # ArduPilot re-runs the checks only disarmed
         errors = min(65535, self.c.garbage + self.c.bad_crc + self.c.truncated)
-        return mav.sys_status_encode(present, enabled, health, 100, 12600, -1, -1, 0, errors, 0, 0, 0, 0)
+        b = ap.battery
+        if b.failsafe:
+            health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY  # AP: battery unhealthy once failsafed
+        return mav.sys_status_encode(
+            present, enabled, health, 100, int(round(b.voltage_v * 1000)), int(round(b.current_a * 100)), b.remaining_pct, 0, errors, 0, 0, 0, 0
+        )
 
     def service_streams(self, t_s: float) -> None:
         """Send every stream message that fell due at emulated time ``t_s`` (called each step)."""
@@ -661,6 +678,7 @@ class MavlinkVehicle:
         "MISSION_REQUEST", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT",
         "MISSION_ACK", "REQUEST_DATA_STREAM", "SETUP_SIGNING", "SET_ATTITUDE_TARGET",
         "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT", "COMMAND_LONG", "COMMAND_INT",
+        "RC_CHANNELS_OVERRIDE",
     })
 
     def handle(self, msg: mavlink.MAVLink_message, ep: Endpoint, t_s: float) -> None:
@@ -705,6 +723,10 @@ class MavlinkVehicle:
             return
         if kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self.setpoint(msg, t_s)
+            return
+        if kind == "RC_CHANNELS_OVERRIDE":  # handle_rc_channels_override: only from SYSID_MYGCS (vehicle_sim/rc.py)
+            if msg.get_srcSystem() == int(self.params["SYSID_MYGCS"]):
+                self.ap.rc_override([getattr(msg, f"chan{i}_raw") for i in range(1, 19)], t_s)
             return
         if kind == "SET_ATTITUDE_TARGET":
             if self.ap.mode != Mode.GUIDED:
@@ -929,7 +951,9 @@ class MavlinkVehicle:
     # ---- the stats file -----------------------------------------------------------------------
     def stats(self, t_s: float, extra: dict | None = None) -> dict:
         self.c.setpoints_accepted, self.c.setpoints_ignored = self.ap.setpoints_accepted, self.ap.setpoints_ignored
-        d = {"sysid": self.sysid, "t_emulated_s": round(t_s, 3), "mode": self.ap.mode.name, "armed": self.ap.armed}
+        b = self.ap.battery
+        d = {"sysid": self.sysid, "t_emulated_s": round(t_s, 3), "mode": self.ap.mode.name, "armed": self.ap.armed,
+             "mode_reason": self.ap.mode_reason, "battery_v": round(b.voltage_v, 3), "battery_used_mah": round(b.consumed_mah, 1)}
         d.update(asdict(self.c))
         if extra:
             d.update(extra)

@@ -88,16 +88,30 @@ def step(
     current_ne_mps: np.ndarray | tuple[float, float] = (0.0, 0.0),
     speed_noise_mps: np.ndarray | float = 0.0,
     heading_noise_rad: np.ndarray | float = 0.0,
+    speed_over_ground: np.ndarray | bool | None = None,
 ) -> BoatState:
     """Advance the boats by one fixed step with the given references held over it.
 
     ``current_ne_mps``: sea current ``(..., 2)`` or a pair; the noises add to the surge speed and
     the heading in the kinematics only (the paper's experiment 3), so the boat reports its true
     state and the loops never see the noise directly.
+
+    ``speed_over_ground`` (default ``p.speed_over_ground``; a bool or a ``(...)`` mask): the
+    speed loop holds the speed over ground along the heading, as Rover's AR_AttitudeControl
+    does (its forward speed is the AHRS ground velocity projected on the heading), instead of
+    the speed through the water of eq. 3. The ground velocity is the last step's, so it holds
+    what the boat really does (current, and the noise that moved it); the through-water speed
+    the loop then asks for is clamped to ±``max_speed_mps``. docs/emulator.md.
     """
     # signed: an autopilot told to drive astern (Rover's speed_dir = −1) does; the guidance
     # laws only ever ask for speeds ≥ 0, so the batch simulator is unaffected
     u_ref = np.clip(speed_ref_mps, -p.max_speed_mps, p.max_speed_mps)
+    sog = getattr(p, "speed_over_ground", False) if speed_over_ground is None else speed_over_ground
+    if np.any(sog):
+        # ground speed along the heading minus the speed through the water: what the current
+        # (and the noise) add along the bow; the loop asks the water for u* minus that
+        along = s.vn_mps * np.cos(s.psi_rad) + s.ve_mps * np.sin(s.psi_rad) - s.u_mps
+        u_ref = np.where(sog, np.clip(u_ref - along, -p.max_speed_mps, p.max_speed_mps), u_ref)
     if p.model == "dynamic":
         tau, i_u = surge_thrust(s.u_mps, u_ref, s.i_u, p, dt_s)  # eq. 4
         moment, i_psi = yaw_moment(s.psi_rad, s.r_rps, heading_ref_rad, s.i_psi, p, dt_s)  # eq. 6

@@ -56,6 +56,9 @@ class Plant:
         self.k = 0  # steps taken; emulated time is k·dt
         self._speed_noise = 0.0
         self._heading_noise = 0.0
+        # the autopilot's say each step (None: the boat's vehicle.speed_over_ground; False while
+        # its speed loop is off: HOLD, MANUAL, disarmed)
+        self.speed_over_ground: bool | None = None
 
     @property
     def t_s(self) -> float:
@@ -81,7 +84,8 @@ class Plant:
                 self.state.x_m = self.state.x_m + kick[..., 0]
                 self.state.y_m = self.state.y_m + kick[..., 1]
         self.state = step(
-            self.state, speed_ref_mps, heading_ref_rad, self.p, self.dt_s, self.current_ne, self._speed_noise, self._heading_noise
+            self.state, speed_ref_mps, heading_ref_rad, self.p, self.dt_s, self.current_ne, self._speed_noise, self._heading_noise,
+            self.speed_over_ground,
         )
         self.k += 1
 

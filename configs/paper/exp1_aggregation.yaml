@@ -11,6 +11,7 @@ swarm: {law: paper, alpha: 1.0, beta: 2.0, eta_m: 3.0, k_mps: 0.5, inner: barrie
 guidance: {speed_mps: 1.0, course_control: false}
 path: {kind: course, course_deg: 90}
 vehicle:
+  speed_over_ground: false             # the paper's eq. 3: the loop holds speed through the water (Rover: over ground)
   # The paper simulates its boats as closed-loop linear transfer functions (§IX) without giving
   # their poles. Figs 5–6 settle only when those loops are fast compared with the swarm law's
   # stiffness near equilibrium (≈ 4 1/s): 12 rad/s here. configs/otter/ flies the same

@@ -15,6 +15,7 @@ path:
   x: [0.0, 45.839, 75.09, -758.753, 1063.039, -425.216, 0.001]
   y: [0.0, 60.0]
 vehicle:
+  speed_over_ground: false             # the paper's eq. 3: the loop holds speed through the water (Rover: over ground)
   # The paper simulates its boats as closed-loop linear transfer functions (§IX) without giving
   # their poles. Figs 5–6 settle only when those loops are fast compared with the swarm law's
   # stiffness near equilibrium (≈ 4 1/s): 12 rad/s here. configs/otter/ flies the same

@@ -23,6 +23,7 @@ path:
   x: [0.0, 45.839, 75.09, -758.753, 1063.039, -425.216, 0.001]
   y: [0.0, 60.0]
 vehicle:
+  speed_over_ground: false             # the paper's eq. 3: the loop holds speed through the water (Rover: over ground)
   # the paper's closed loops as transfer functions, fast (12 rad/s), as in configs/paper/exp2;
   # physics_dt_s stays 0.02 s: at 0.05 s these loops are under-resolved (p·dt = 0.6) and the
   # formation collides with no disturbance at all (docs/reproduction.md)

@@ -146,7 +146,8 @@ def test_guided_timeout_loiters_at_the_stopping_point_and_says_so_once() -> None
     assert ap.desired_location() == pytest.approx((10.5, 0.0))  # p + v|v|/(2 WP_ACCEL)
     ap.observe((10.5, -6.0), 0.0, (0.0, 0.0))  # the current pushes it 6 m West
     u, psi = ap.references(14.0)
-    assert u == pytest.approx(min(1.5, 0.5 * (6.0 - 2.0))) and psi == pytest.approx(math.pi / 2)  # drives back East
+    # drives back East; Rover's ModeLoiter halves the speed at a 90° yaw error
+    assert u == pytest.approx(min(1.5, 0.5 * (6.0 - 2.0)) * 0.5) and psi == pytest.approx(math.pi / 2)
     ap.tick(20.0)
     ev = ap.pop_events()
     assert len(ev) == 1 and "not received last 3secs" in ev[0].text and ev[0].t_s == pytest.approx(13.02)
