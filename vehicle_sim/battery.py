@@ -18,9 +18,8 @@ voltage under load = resting − current · resistance (a simple internal-resist
 
 from __future__ import annotations
 
+from bisect import bisect_right
 from dataclasses import dataclass
-
-import numpy as np
 
 from .params import ParamTable
 
@@ -32,8 +31,18 @@ FAILSAFE_NONE, FAILSAFE_LOW, FAILSAFE_CRITICAL = 0, 1, 2  # AP_BattMonitor::Fail
 FAILSAFE_PRIORITIES = (5, 2, 1, 4, 3, 0)  # Terminate, Hold, RTL, SmartRTL_Hold, SmartRTL, None
 
 # LiPo open-circuit voltage per cell against the state of charge (a typical discharge curve)
-_SOC = np.array([0.0, 0.05, 0.10, 0.20, 0.50, 0.80, 1.0])
-_CELL_V = np.array([3.30, 3.50, 3.60, 3.70, 3.80, 3.95, 4.20])
+_SOC = (0.0, 0.05, 0.10, 0.20, 0.50, 0.80, 1.0)
+_CELL_V = (3.30, 3.50, 3.60, 3.70, 3.80, 3.95, 4.20)
+CHECK_PERIOD_S = 0.1  # AP_BattMonitor::read runs at 10 Hz on Rover (read_battery)
+
+
+def cell_voltage(soc: float) -> float:
+    """The open-circuit cell voltage at a state of charge 0..1 (piecewise linear in the table;
+    a scalar twin of numpy.interp, called at every physics step of every boat)."""
+    soc = min(max(soc, 0.0), 1.0)
+    i = min(bisect_right(_SOC, soc), len(_SOC) - 1)
+    s0, s1, v0, v1 = _SOC[i - 1], _SOC[i], _CELL_V[i - 1], _CELL_V[i]
+    return v0 + (v1 - v0) * (soc - s0) / (s1 - s0)
 
 
 @dataclass(frozen=True)
@@ -60,6 +69,7 @@ class Battery:
         self._low_since: float | None = None
         self._crit_since: float | None = None
         self._priority = len(FAILSAFE_PRIORITIES)  # no action run yet
+        self._checked_s = -CHECK_PERIOD_S
 
     # ---- the pack -----------------------------------------------------------------------------
     @property
@@ -70,12 +80,12 @@ class Battery:
     @property
     def state_of_charge(self) -> float:
         """The true charge left, 0..1, of the physical pack."""
-        return float(np.clip(1.0 - self.consumed_mah / self.pack.capacity_mah, 0.0, 1.0))
+        return min(max(1.0 - self.consumed_mah / self.pack.capacity_mah, 0.0), 1.0)
 
     @property
     def resting_voltage_v(self) -> float:
         """Open-circuit voltage: the cells' curve at the charge left (AP's voltage_resting_estimate)."""
-        return self.pack.cells * float(np.interp(self.state_of_charge, _SOC, _CELL_V))
+        return self.pack.cells * cell_voltage(self.state_of_charge)
 
     @property
     def voltage_v(self) -> float:
@@ -125,8 +135,9 @@ class Battery:
         """AP_BattMonitor::check_failsafes (only while armed): on a new, higher level, its type
         ("low" / "critical"), the action to run (BATT_FS_LOW_ACT / BATT_FS_CRT_ACT, or −1 when a
         higher-priority action already ran) and Rover's STATUSTEXT; else None."""
-        if not armed:
+        if not armed or t_s - self._checked_s < CHECK_PERIOD_S - 1e-9:
             return None
+        self._checked_s = t_s
         level = self._level(t_s)
         if level <= self.failsafe:
             return None

@@ -120,7 +120,9 @@ def test_mavproxy_fetches_parameters_lists_waypoints_and_guided_moves_the_boat(e
             mp.kill()
             out = mp.communicate(timeout=5)[0]
     text = out.decode(errors="replace")
-    assert "Received 24 parameters" in text, text[-3000:]
+    from vehicle_sim.params import PARAM_SPECS
+
+    assert f"Received {len(PARAM_SPECS)} parameters" in text, text[-3000:]
     assert "WP_SPEED         1.5" in text
     assert "Saved 1 waypoints" in text  # home, item 0
     assert "DO_SET_MODE: ACCEPTED" in text and "COMPONENT_ARM_DISARM: ACCEPTED" in text
