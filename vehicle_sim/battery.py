@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 from .params import ParamTable
 
-__all__ = ["Battery", "BatteryPack", "FAILSAFE_NONE", "FAILSAFE_LOW", "FAILSAFE_CRITICAL", "FAILSAFE_PRIORITIES"]
+__all__ = ["FAILSAFE_CRITICAL", "FAILSAFE_LOW", "FAILSAFE_NONE", "FAILSAFE_PRIORITIES", "Battery", "BatteryPack"]
 
 FAILSAFE_NONE, FAILSAFE_LOW, FAILSAFE_CRITICAL = 0, 1, 2  # AP_BattMonitor::Failsafe
 # Rover's FailsafeAction numbers in priority order (Rover.h _failsafe_priorities): a later
@@ -98,7 +98,7 @@ class Battery:
         cap = self.capacity_mah
         if cap <= 0:
             return -1
-        return int(round(100.0 * min(max(1.0 - self.consumed_mah / cap, 0.0), 1.0)))
+        return round(100.0 * min(max(1.0 - self.consumed_mah / cap, 0.0), 1.0))
 
     def update(self, dt_s: float, u_mps: float, max_speed_mps: float, motors_on: bool) -> None:
         """Drain the pack over ``dt_s`` at the speed through the water ``u_mps``."""

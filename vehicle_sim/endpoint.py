@@ -530,10 +530,10 @@ class MavlinkVehicle:
             return mav.mission_current_encode(self._mission_seq(), len(ap.mission) + 1)
         if name == "BATTERY_STATUS":
             b = ap.battery  # as GCS_MAVLINK::send_battery_status: no cells, the pack's mV in voltages[0]
-            cells = [min(int(round(b.voltage_v * 1000)), 65534)] + [65535] * 9
+            cells = [min(round(b.voltage_v * 1000), 65534)] + [65535] * 9
             return mav.battery_status_encode(
                 0, mavlink.MAV_BATTERY_FUNCTION_UNKNOWN, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells,
-                int(round(b.current_a * 100)), int(round(b.consumed_mah)), int(round(b.consumed_wh * 36)), b.remaining_pct,
+                round(b.current_a * 100), round(b.consumed_mah), round(b.consumed_wh * 36), b.remaining_pct,
                 0, b.charge_state, [0, 0, 0, 0], 0, 0,
             )
         return None
@@ -557,7 +557,7 @@ class MavlinkVehicle:
         if b.failsafe:
             health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY  # AP: battery unhealthy once failsafed
         return mav.sys_status_encode(
-            present, enabled, health, 100, int(round(b.voltage_v * 1000)), int(round(b.current_a * 100)), b.remaining_pct, 0, errors, 0, 0, 0, 0
+            present, enabled, health, 100, round(b.voltage_v * 1000), round(b.current_a * 100), b.remaining_pct, 0, errors, 0, 0, 0, 0
         )
 
     def service_streams(self, t_s: float) -> None:

@@ -17,7 +17,7 @@ radio an emulated boat has): the override rules, the mode switch and the sticks.
 
 from __future__ import annotations
 
-__all__ = ["RcInput", "SWITCH_DEBOUNCE_S", "mode_switch_position", "stick"]
+__all__ = ["SWITCH_DEBOUNCE_S", "RcInput", "mode_switch_position", "stick"]
 
 UINT16_MAX = 65535
 SWITCH_DEBOUNCE_S = 0.2  # RC_Channel.cpp SWITCH_DEBOUNCE_TIME_MS

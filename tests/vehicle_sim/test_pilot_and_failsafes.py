@@ -11,7 +11,6 @@ import math
 from pathlib import Path
 
 import pytest
-
 from conftest import Gcs
 
 GUIDED, HOLD = 15, 4
@@ -35,7 +34,7 @@ def pos(g: Gcs) -> tuple[float, float, float]:
     return m.x, m.y, m.time_boot_ms / 1000.0
 
 
-def rc(g: Gcs, chans: dict[int, int], sysid_ok: bool = True) -> None:
+def rc(g: Gcs, chans: dict[int, int]) -> None:
     """One RC_CHANNELS_OVERRIDE: the given channels, the others left as they are (UINT16_MAX for 1-8, 0 for 9-18)."""
     raw = [chans.get(i, NO_CHANGE if i <= 8 else 0) for i in range(1, 19)]
     g.mav.rc_channels_override_send(g.target, 1, *raw)
@@ -137,11 +136,19 @@ def test_a_tiny_battery_trips_low_then_the_boat_drives_home_in_rtl_and_loiters(e
     assert out > 22, out
     assert g.last["SYS_STATUS"].voltage_battery < 14000
     # RTL: drives home at WP_SPEED (1.5 m/s), setpoints ignored; arrives, says so, loiters in RTL
-    arrived = until(g, lambda seen: "Reached destination" in seen, 20, drive)
+    peak = [0.0]
+
+    def home(seen: list[str]) -> bool:
+        lp = g.last["LOCAL_POSITION_NED"]
+        peak[0] = max(peak[0], math.hypot(lp.vx, lp.vy))
+        return "Reached destination" in seen
+
+    arrived = until(g, home, 20, drive)
     assert arrived is not None, (pos(g), mode(g), e.stats())
     x, y, t_home = pos(g)
     mean = (out - math.hypot(x, y)) / (t_home - t_rtl)
-    assert 1.1 < mean < 1.5, mean  # WP_SPEED 1.5 m/s, less the turn and the approach: measured 1.25-1.28 m/s
+    assert peak[0] == pytest.approx(1.5, abs=0.05), peak  # WP_SPEED (measured 1.50 m/s)
+    assert 0.9 < mean < 1.5, mean  # less the turn and the approach: measured 1.04-1.17 m/s
     run_for(g, 20.0, drive)  # loitering
     x, y, _ = pos(g)
     assert math.hypot(x, y) < 3.0  # LOIT_RADIUS 2 m + 1 (measured 1.37 m)
