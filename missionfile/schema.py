@@ -108,6 +108,19 @@ class BoatParams:
                                source="paper §IX (operative band 0.5–1.5)")
     setpoint_timeout_s: float = key(3.0, unit="s", gt=0, doc="no setpoint for this long → the boat stops",
                                     source="ArduPilot Rover `GUID_TIMEOUT`")
+    speed_over_ground: bool = key(True, source="Rover's AR_AttitudeControl (docs/emulator.md); configs/paper: false",
+                                  doc="the speed loop holds the speed over ground along the heading, as Rover does; false: "
+                                      "through the water (the paper's eq. 3)")
+    # the battery (vehicle_sim/battery.py): a 4S LiPo pack sized so a mission never drains it
+    battery_capacity_mah: float = key(10000.0, unit="mAh", gt=0, doc="pack capacity (Rover's BATT_CAPACITY)",
+                                      source="our choice: a 10 Ah pack, ≈ 29 min at full speed")
+    battery_cells: int = key(4, ge=1, le=24, doc="cells in series (BATT_LOW_VOLT 14.0 / BATT_CRT_VOLT 13.6 V are a 4S pack's)",
+                             source="our choice")
+    battery_resistance_ohm: float = key(0.02, unit="Ω", ge=0, doc="internal resistance: voltage under load = resting − I·R",
+                                        source="our choice (a 10 Ah LiPo's order)")
+    battery_idle_current_a: float = key(0.5, unit="A", ge=0, doc="drawn with the motors stopped", source="our choice")
+    battery_full_throttle_current_a: float = key(20.0, unit="A", ge=0, doc="the motors' extra draw at max_speed_mps (∝ speed³)",
+                                                 source="our choice")
 
     @property
     def max_yaw_rate_rps(self) -> float:

@@ -19,7 +19,10 @@ from missionfile import BoatParams
 __all__ = ["BoatArrays", "fleet_params", "mission_boats"]
 
 _OPTIONAL = ("speed_loop_lag_ps", "heading_loop_lag_ps")  # None in BoatParams: NaN here (that boat's eqs 5, 7)
-_NUMERIC = tuple(f.name for f in fields(BoatParams) if f.name != "model" and f.name not in _OPTIONAL)
+# what the batch plant reads: the emulator's own (speed over ground aside, the battery) stay per process
+_EMULATOR_ONLY = ("battery_capacity_mah", "battery_cells", "battery_resistance_ohm", "battery_idle_current_a",
+                  "battery_full_throttle_current_a", "speed_over_ground")
+_NUMERIC = tuple(f.name for f in fields(BoatParams) if f.name != "model" and f.name not in _OPTIONAL + _EMULATOR_ONLY)
 
 
 @dataclass(frozen=True, eq=False)
@@ -47,6 +50,7 @@ class BoatArrays:
     min_speed_mps: np.ndarray
     setpoint_timeout_s: np.ndarray
     max_yaw_rate_rps: np.ndarray  # each boat's BoatParams.max_yaw_rate_rps
+    speed_over_ground: np.ndarray | bool = False  # (n,) bool: each boat's speed loop over ground (vehicle_sim.model.step)
     speed_loop_lag_ps: np.ndarray | None = None  # (n,), NaN where the boat has none; None: no boat has one
     heading_loop_lag_ps: np.ndarray | None = None
 
@@ -67,6 +71,7 @@ def fleet_params(boats: Sequence[BoatParams]) -> BoatParams | BoatArrays:
         model=str(models[0]) if (models == models[0]).all() else models,
         physics_dt_s=float(cols.pop("physics_dt_s").min()),
         max_yaw_rate_rps=np.array([b.max_yaw_rate_rps for b in boats], float),
+        speed_over_ground=np.array([b.speed_over_ground for b in boats], bool),
         **{k: (None if all(getattr(b, k) is None for b in boats)
                else np.array([np.nan if getattr(b, k) is None else getattr(b, k) for b in boats], float)) for k in _OPTIONAL},
         **cols,

@@ -88,8 +88,10 @@ class VehicleCore:
         ap = self.ap
         ap.position_ok = self.gps.has_fix
         ap.observe(self.nav_position_ne, self.plant.heading_rad, (float(s.vn_mps), float(s.ve_mps)))
+        ap.battery.update(self.plant.dt_s, float(s.u_mps), self.plant.p.max_speed_mps, ap.armed)
         ap.tick(t_s)
         self._last_ref = ap.references(t_s)
+        self.plant.speed_over_ground = None if ap.speed_loop_closed else False  # HOLD/MANUAL/disarmed: no speed loop
         self.c.setpoints_accepted, self.c.setpoints_ignored = ap.setpoints_accepted, ap.setpoints_ignored
         return self._last_ref
 
@@ -145,7 +147,9 @@ class VehicleCore:
     # ---- the stats file -----------------------------------------------------------------------
     def stats(self, t_s: float, extra: dict | None = None) -> dict:
         self.c.setpoints_accepted, self.c.setpoints_ignored = self.ap.setpoints_accepted, self.ap.setpoints_ignored
-        d = {"sysid": self.sysid, "t_emulated_s": round(t_s, 3), "mode": self.ap.mode.name, "armed": self.ap.armed}
+        b = self.ap.battery
+        d = {"sysid": self.sysid, "t_emulated_s": round(t_s, 3), "mode": self.ap.mode.name, "armed": self.ap.armed,
+             "mode_reason": self.ap.mode_reason, "battery_v": round(b.voltage_v, 3), "battery_used_mah": round(b.consumed_mah, 1)}
         d.update(asdict(self.c))
         if extra:
             d.update(extra)

@@ -25,6 +25,7 @@ DEFAULT_RATES_HZ: dict[str, float | None] = {
     "VFR_HUD": 4.0,
     "EKF_STATUS_REPORT": None,  # EXTRA3: DroneKit asks for it, the agents too (fix health)
     "MISSION_CURRENT": None,  # EXTENDED_STATUS; also sent when the current item changes
+    "BATTERY_STATUS": None,  # EXTRA3 (SYS_STATUS carries the voltage and the charge left at 1 Hz)
 }
 
 
@@ -38,6 +39,7 @@ STREAMS: dict[int, str] = {
     mavlink.MAVLINK_MSG_ID_VFR_HUD: "VFR_HUD",
     mavlink.MAVLINK_MSG_ID_EKF_STATUS_REPORT: "EKF_STATUS_REPORT",
     mavlink.MAVLINK_MSG_ID_MISSION_CURRENT: "MISSION_CURRENT",
+    mavlink.MAVLINK_MSG_ID_BATTERY_STATUS: "BATTERY_STATUS",
 }
 
 
@@ -47,7 +49,7 @@ DATA_STREAMS: dict[int, tuple[str, ...]] = {
     mavlink.MAV_DATA_STREAM_POSITION: ("GLOBAL_POSITION_INT", "LOCAL_POSITION_NED"),
     mavlink.MAV_DATA_STREAM_EXTRA1: ("ATTITUDE",),
     mavlink.MAV_DATA_STREAM_EXTRA2: ("VFR_HUD",),
-    mavlink.MAV_DATA_STREAM_EXTRA3: ("EKF_STATUS_REPORT",),
+    mavlink.MAV_DATA_STREAM_EXTRA3: ("EKF_STATUS_REPORT", "BATTERY_STATUS"),
 }
 
 

@@ -110,6 +110,14 @@ class Streams(VehicleCore):
             return mav.ekf_status_report_encode(flags, var, var, 0.05, 0.05, 0.0, 0.0)
         if name == "MISSION_CURRENT":
             return mav.mission_current_encode(self._mission_seq(), len(ap.mission) + 1)
+        if name == "BATTERY_STATUS":
+            b = ap.battery  # as GCS_MAVLINK::send_battery_status: no cells, the pack's mV in voltages[0]
+            cells = [min(round(b.voltage_v * 1000), 65534)] + [65535] * 9
+            return mav.battery_status_encode(
+                0, mavlink.MAV_BATTERY_FUNCTION_UNKNOWN, mavlink.MAV_BATTERY_TYPE_LIPO, 32767, cells,
+                round(b.current_a * 100), round(b.consumed_mah), round(b.consumed_wh * 36), b.remaining_pct,
+                0, b.charge_state, [0, 0, 0, 0], 0, 0,
+            )
         return None
 
     def _mission_seq(self) -> int:
@@ -127,7 +135,12 @@ class Streams(VehicleCore):
         if not ap.armed and ap.prearm_failure() is not None:
             health &= ~mavlink.MAV_SYS_STATUS_PREARM_CHECK  # ArduPilot re-runs the checks only disarmed
         errors = min(65535, self.c.garbage + self.c.bad_crc + self.c.truncated)
-        return mav.sys_status_encode(present, enabled, health, 100, 12600, -1, -1, 0, errors, 0, 0, 0, 0)
+        b = ap.battery
+        if b.failsafe:
+            health &= ~mavlink.MAV_SYS_STATUS_SENSOR_BATTERY  # AP: battery unhealthy once failsafed
+        return mav.sys_status_encode(
+            present, enabled, health, 100, round(b.voltage_v * 1000), round(b.current_a * 100), b.remaining_pct, 0, errors, 0, 0, 0, 0
+        )
 
     def service_streams(self, t_s: float) -> None:
         """Send every stream message that fell due at emulated time ``t_s`` (called each step)."""

@@ -39,7 +39,7 @@ class MavlinkVehicle(Setpoints):
         """The emulator is about to end with its launcher (``--die-with-parent``): the boat stops
         in HOLD, as Rover's failsafe would leave it, and says so in a heartbeat on every link, so
         the tlog ends in HOLD and a ground station sees the last mode."""
-        self.ap.set_mode(int(Mode.HOLD), t_s)
+        self.ap.set_mode(int(Mode.HOLD), t_s, reason="exit")
         for ep in self.endpoints:
             hb = self._build("HEARTBEAT", ep, t_s)
             if hb is not None:
@@ -71,6 +71,7 @@ class MavlinkVehicle(Setpoints):
         "MISSION_REQUEST", "MISSION_COUNT", "MISSION_ITEM_INT", "MISSION_ITEM", "MISSION_CLEAR_ALL", "MISSION_SET_CURRENT",
         "MISSION_ACK", "REQUEST_DATA_STREAM", "SETUP_SIGNING", "SET_ATTITUDE_TARGET",
         "SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT", "COMMAND_LONG", "COMMAND_INT",
+        "RC_CHANNELS_OVERRIDE",
     })
 
     def handle(self, msg: mavlink.MAVLink_message, ep: Endpoint, t_s: float) -> None:
@@ -115,6 +116,10 @@ class MavlinkVehicle(Setpoints):
             return
         if kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
             self.setpoint(msg, t_s)
+            return
+        if kind == "RC_CHANNELS_OVERRIDE":  # handle_rc_channels_override: only from SYSID_MYGCS (vehicle_sim/rc.py)
+            if msg.get_srcSystem() == int(self.params["SYSID_MYGCS"]):
+                self.ap.rc_override([getattr(msg, f"chan{i}_raw") for i in range(1, 19)], t_s)
             return
         if kind == "SET_ATTITUDE_TARGET":
             if self.ap.mode != Mode.GUIDED:
