@@ -8,7 +8,8 @@ the layout of the block it authenticates.
 Byte layout (offsets in bytes, ``<`` = little endian, no padding)::
 
     0   u8    version        (= VERSION)
-    1   u8    flags          (FLAG_ARMED | FLAG_GUIDED | FLAG_PATH_DONE; other bits reserved, 0)
+    1   u8    flags          (FLAG_ARMED | FLAG_GUIDED | FLAG_PATH_DONE | FLAG_OUT_OF_FORMATION |
+                              FLAG_NO_FIX; other bits reserved, 0)
     2   u16   vehicle_id     (1..65535; equals the <id> of the key expression it came on)
     4   u32   seq            (per-sender counter, starts at 0, wraps at 2**32)
     8   f64   t_s            the fleet clock at the sample [s]: Unix time by default (epoch 0,
@@ -22,6 +23,14 @@ Byte layout (offsets in bytes, ``<`` = little endian, no padding)::
     52  f64   s_m            virtual-target arc length [m]
     60  f64   s_dot_mps      virtual-target rate ds/dt [m/s]
     68  ...   trailer        (optional; empty in version 1)
+
+Degraded states (docs/agent.md, "Who commands a boat"): ``FLAG_OUT_OF_FORMATION`` — the boat is
+not flying the formation (its agent yielded to a pilot or an autopilot failsafe, an operator
+aborted it, or it fell behind the shared target): its state is its real one, neighbours avoid
+it as an obstacle and leave it out of their centroid and target. ``FLAG_NO_FIX`` — its autopilot
+has no usable position: x, y are the last good fix, and the velocity fields carry no velocity
+but the radius of the disc the boat may be in, :func:`uncertainty_m` (growing with the fix's
+age at the boat's top speed); neighbours avoid that disc.
 """
 
 from __future__ import annotations
@@ -34,18 +43,33 @@ __all__ = [
     "BASE_SIZE",
     "FLAG_ARMED",
     "FLAG_GUIDED",
+    "FLAG_NO_FIX",
+    "FLAG_OUT_OF_FORMATION",
     "FLAG_PATH_DONE",
     "VERSION",
+    "MAX_UNCERTAINTY_M",
     "PayloadError",
     "StateMsg",
     "decode",
     "encode",
+    "uncertainty_m",
 ]
 
 VERSION = 1
 FLAG_ARMED = 0x01
 FLAG_GUIDED = 0x02
 FLAG_PATH_DONE = 0x04
+FLAG_OUT_OF_FORMATION = 0x08
+FLAG_NO_FIX = 0x10
+
+MAX_UNCERTAINTY_M = 99.0  # a no-fix disc is carried in vn_mps: under the speed bound below
+
+
+def uncertainty_m(fix_age_s: float, max_speed_mps: float) -> float:
+    """The radius [m] of the disc a boat without a fix for ``fix_age_s`` may be in: its top
+    speed over that age (it may have kept going any way), at most :data:`MAX_UNCERTAINTY_M`."""
+    return min(max(fix_age_s, 0.0) * max_speed_mps, MAX_UNCERTAINTY_M)
+
 
 _STRUCT = struct.Struct("<BBHIdddd fff dd".replace(" ", ""))
 BASE_SIZE = _STRUCT.size  # 68

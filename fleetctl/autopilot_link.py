@@ -32,7 +32,15 @@ from missionfile import Home
 
 from pymavlink import mavutil  # noqa: E402  (comms.mavlink set MAVLink 2 before this import)
 
-MODE_HOLD, MODE_GUIDED = 4, 15  # Rover custom_mode numbers
+MODE_HOLD, MODE_LOITER, MODE_RTL, MODE_GUIDED = 4, 5, 11, 15  # Rover custom_mode numbers
+# Rover's custom_mode numbers (Rover/mode.h, enum Number), for messages
+MODE_NAMES = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: "FOLLOW", 7: "SIMPLE", 8: "DOCK", 9: "CIRCLE",
+              10: "AUTO", 11: "RTL", 12: "SMART_RTL", 15: "GUIDED", 16: "INITIALISING"}
+MODE_OF = {"hold": MODE_HOLD, "loiter": MODE_LOITER, "rtl": MODE_RTL}  # failsafe / abort actions → Rover modes
+
+
+def mode_name(mode: int) -> str:
+    return MODE_NAMES.get(mode, f"mode {mode}")
 MAV_CMD_DO_SET_MODE = 176
 MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
@@ -82,6 +90,10 @@ class AutopilotLink:
         self.armed = False
         self.system_status = 0
         self.statustext: list[str] = []
+        self.statustext_wall: list[float] = []  # time.time() each of statustext arrived
+        # the autopilot's boot clock went back (time_boot_ms): it restarted; counted, the caller clears
+        self.restarts = 0
+        self._last_boot_ms: int | None = None
         self.ekf_flags: int | None = None  # last EKF_STATUS_REPORT flags (None: none heard)
         self.datagrams = 0
         self.truncated = 0
@@ -125,6 +137,10 @@ class AutopilotLink:
             n, e, _ = pymap3d.geodetic2ned(m.lat * 1e-7, m.lon * 1e-7, self.home.alt_m, self.home.lat, self.home.lon, self.home.alt_m)  # type: ignore[attr-defined]
             hdg = math.radians(m.hdg / 100.0) if m.hdg != 65535 else math.atan2(m.vy, m.vx)  # type: ignore[attr-defined]
             self.positions_received += 1
+            boot = int(m.time_boot_ms)  # type: ignore[attr-defined]
+            if self._last_boot_ms is not None and boot + 2000 < self._last_boot_ms:
+                self.restarts += 1  # a new boot: the same autopilot, restarted
+            self._last_boot_ms = boot
             self.own = OwnState(
                 x_m=float(n), y_m=float(e), vn_mps=m.vx / 100.0, ve_mps=m.vy / 100.0,  # type: ignore[attr-defined]
                 heading_rad=math.atan2(math.sin(hdg), math.cos(hdg)), time_boot_ms=int(m.time_boot_ms),  # type: ignore[attr-defined]
@@ -136,7 +152,8 @@ class AutopilotLink:
             self._acks[int(msg.command)] = int(msg.result)  # type: ignore[attr-defined]
         elif kind == "STATUSTEXT":
             self.statustext.append(str(msg.text))  # type: ignore[attr-defined]
-            del self.statustext[:-50]
+            self.statustext_wall.append(time.time())
+            del self.statustext[:-50], self.statustext_wall[:-50]
 
     @property
     def position_healthy(self) -> bool:
@@ -186,9 +203,17 @@ class AutopilotLink:
 
     def set_mode(self, mode: int) -> None:
         self.command(MAV_CMD_DO_SET_MODE, (1, mode))  # param1 = MAV_MODE_FLAG_CUSTOM_MODE_ENABLED
+        # accepted: the autopilot is in it now (its next HEARTBEAT says so; one sent before the
+        # ACK was read before it: a datagram stream keeps its order on one socket)
+        self.mode = mode
 
     def arm(self, arm: bool = True) -> None:
         self.command(MAV_CMD_COMPONENT_ARM_DISARM, (1.0 if arm else 0.0,))
+        self.armed = arm
+
+    def recent_text(self, since_wall_s: float) -> list[str]:
+        """The STATUSTEXTs received since ``since_wall_s`` (time.time()), oldest first."""
+        return [t for t, w in zip(self.statustext, self.statustext_wall) if w >= since_wall_s]
 
     def set_message_interval(self, msg_id: int, rate_hz: float) -> None:
         # the interval is in emulated time on our emulator (and wall time on a real boat)

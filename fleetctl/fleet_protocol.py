@@ -5,7 +5,10 @@ agent (SPEC.md). The supervisor commands agents and listens to them on these key
 
 - ``usvfleet/<fleet>/cmd/<id>`` — supervisor → agent: ``{"seq", "verb", "t_s", ...}``; verbs
   ``arm`` (GUIDED + arm, ACKs checked), ``go`` (start guidance; carries ``t0_s``, the fleet
-  clock's mission start), ``hold`` (HOLD, setpoints stop), ``disarm``, ``quit``;
+  clock's mission start), ``hold`` (HOLD, setpoints stop), ``disarm``, ``quit``; ``abort`` (carries ``action``:
+  ``rtl``, ``loiter``, ``hold`` or ``disarm``: the operator's stop, never taken back by the
+  agent), ``rejoin`` (an operator's word that a boat its agent yielded may fly the formation
+  again: refused while the boat is disarmed or in a mode its pilot chose; docs/agent.md);
 - ``usvfleet/<fleet>/supervisor/alive`` — the supervisor's liveliness token, held while it
   runs: an agent that has not seen it for ``failsafe.supervisor_timeout_s`` puts its boat in HOLD;
 - ``usvfleet/<fleet>/ack/<id>`` — agent → supervisor: ``{"seq", "verb", "ok", "detail", "t_s"}``;
@@ -40,10 +43,12 @@ from typing import Any
 from comms.auth import ACK_DOMAIN, COMMAND_DOMAIN, DEFAULT_WINDOW_S, REJECT_REASONS, MessageAuthenticator
 from comms.link import KEY_ROOT
 
-VERBS = ("arm", "go", "hold", "disarm", "quit")
+VERBS = ("arm", "go", "hold", "disarm", "quit", "abort", "rejoin")
+ABORT_ACTIONS = ("rtl", "loiter", "hold", "disarm")
 # what a side refuses a command or an ack for: comms.auth's reasons, and a body that is not one
 PROTOCOL_REJECT_REASONS = REJECT_REASONS + ("malformed",)
-PHASES = ("connecting", "ready", "arming", "armed", "flying", "holding", "disarmed", "lost_autopilot")
+# yielded: the pilot or the autopilot took the boat (docs/agent.md); aborted: the operator's abort
+PHASES = ("connecting", "ready", "arming", "armed", "flying", "holding", "disarmed", "lost_autopilot", "yielded", "aborted")
 
 
 def cmd_key(fleet: str, vehicle_id: int | str) -> str:
@@ -91,6 +96,7 @@ class Command:
     verb: str
     t0_s: float | None = None  # "go": mission start on the fleet clock [emulated s]
     t_s: float | None = None  # the supervisor's fleet clock at this send [emulated s] (freshness)
+    action: str | None = None  # "abort": one of ABORT_ACTIONS
 
     def encode(self) -> bytes:
         return json.dumps(asdict(self)).encode()
@@ -100,10 +106,12 @@ class Command:
         d = _json(buf)
         if d is None or d.get("verb") not in VERBS or not _int(d.get("seq")):
             return None
-        t0, t = d.get("t0_s"), d.get("t_s")
+        t0, t, action = d.get("t0_s"), d.get("t_s"), d.get("action")
         if (t0 is not None and not _finite(t0)) or (t is not None and not _finite(t)):
             return None
-        return Command(seq=d["seq"], verb=d["verb"], t0_s=t0, t_s=t)
+        if (d["verb"] == "abort") != (action is not None) or (action is not None and action not in ABORT_ACTIONS):
+            return None
+        return Command(seq=d["seq"], verb=d["verb"], t0_s=t0, t_s=t, action=action)
 
 
 @dataclass(frozen=True)
@@ -188,6 +196,9 @@ class Telemetry:
     setpoints_sent: int = 0
     autopilot_age_s: float = math.inf  # how old the newest autopilot position is [emulated s]
     link: dict[str, Any] = field(default_factory=dict)  # FleetLink.stats_dict(), every few seconds
+    # why the boat is out of the formation (yielded: "<mode>, <who>"; aborted; fell behind), "" if not
+    detail: str = ""
+    no_fix: bool = False  # its autopilot has no usable position (x, y: the last good fix)
 
     def to_dict(self) -> dict[str, Any]:
         # shallow (not dataclasses.asdict, which deep-copies the link statistics every tick)
@@ -232,6 +243,8 @@ class Telemetry:
                 setpoints_sent=int(d.get("setpoints_sent", 0)),
                 autopilot_age_s=math.inf if d.get("autopilot_age_s") is None else float(d["autopilot_age_s"]),
                 link=d.get("link") if isinstance(d.get("link"), dict) else {},
+                detail=str(d.get("detail") or "")[:200],
+                no_fix=bool(d.get("no_fix", False)),
                 **num,
             )
         except (KeyError, TypeError, ValueError):

@@ -286,6 +286,9 @@ class Security:
         return self.mavlink_key_file
 
 
+FAILSAFE_ACTIONS = ("loiter", "rtl", "hold")
+
+
 @dataclass(frozen=True)
 class Failsafe:
     """What an agent does on its own when it loses its supervisor (docs/agent.md, "Dead-man").
@@ -296,6 +299,19 @@ class Failsafe:
 
     supervisor_timeout_s: float = 3.0  # emulated; > the Zenoh lease would only delay the verdict
     disarm: bool = False  # after HOLD, also disarm (a boat drifting disarmed vs holding position)
+    # the Rover mode an agent leaves its boat in on the dead-man or when it stops, and the one an
+    # operator's `fleetctl abort` uses by default (docs/agent.md, "Who commands a boat"):
+    # loiter (station-keeping within LOIT_RADIUS), rtl (home at WP_SPEED, then loiter) or hold
+    # (motors at zero: a boat drifts). Default loiter: Rover boats station-keep in LOITER.
+    action: str = "loiter"
+    end_action: str | None = None  # the mode at the end of a mission (None: ``action``)
+    # a flying boat whose along-path position lags the fleet's shared target by more than this
+    # [m] is reported (``fell_behind``) and leaves the formation: the fleet does not wait for it
+    fell_behind_m: float = 30.0
+
+    @property
+    def end_mode(self) -> str:
+        return self.end_action or self.action
 
 
 @dataclass(frozen=True)
@@ -749,7 +765,12 @@ def _failsafe(s: Section, network: NetworkParams) -> Failsafe:
     f = Failsafe(
         supervisor_timeout_s=s.float("supervisor_timeout_s", d.supervisor_timeout_s, gt=0, le=3600),
         disarm=s.bool("disarm", d.disarm),
+        action=s.choice("action", FAILSAFE_ACTIONS, d.action),
+        end_action=s.choice("end_action", FAILSAFE_ACTIONS) if s.has("end_action") else None,
+        fell_behind_m=s.float("fell_behind_m", d.fell_behind_m, gt=0, le=1e6),
     )
+    if f.disarm and f.action != "hold":
+        raise s.error("disarm", f"disarm after the failsafe needs action: hold (a boat in {f.action.upper()} disarmed would drift)")
     s.done()
     return f
 
