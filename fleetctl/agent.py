@@ -34,8 +34,11 @@ import zenoh
 
 from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
-from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_PATH_DONE
-from fleetctl.autopilot_link import MODE_GUIDED, MODE_HOLD, MSG_EKF_STATUS_REPORT, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed
+from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_NO_FIX, FLAG_OUT_OF_FORMATION, FLAG_PATH_DONE, uncertainty_m
+from fleetctl import authority
+from fleetctl.autopilot_link import (
+    MODE_GUIDED, MODE_HOLD, MODE_INITIALISING, MODE_OF, MSG_EKF_STATUS_REPORT, MSG_GLOBAL_POSITION_INT, AutopilotLink, CommandFailed, mode_name,
+)
 from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_key
 from fleetctl.keys import mission_fleet_key
 from fleetctl.guidance.decision import View, decide
@@ -86,11 +89,16 @@ def own_view(
     """The agent's view for the shared per-tick decision (fleetctl.guidance.decision): itself and
     every neighbour of ``view``; those older than ``stale_after_s`` are known but not heard (the
     lattice law's remembered obstacles, eq. L3)."""
+    no_fix = (view.flags & FLAG_NO_FIX) != 0
+    # a no-fix state carries its disc's radius where the velocity goes (comms/payload.py)
+    velocity = np.where(no_fix[:, None], 0.0, view.velocity_mps)
     return View(
         own_position_m=np.asarray(own_position_m, float), own_velocity_mps=np.asarray(own_velocity_mps, float),
-        own_age_s=np.asarray(own_age_s, float), position_m=view.position_m, velocity_mps=view.velocity_mps,
+        own_age_s=np.asarray(own_age_s, float), position_m=view.position_m, velocity_mps=velocity,
         age_s=view.age_s, s_m=view.s_m, s_dot_mps=view.s_dot_mps, heard=view.age_s <= stale_after_s,
         guided=(view.flags & FLAG_GUIDED) != 0, known=np.ones(len(view.ids), bool), own_heading_rad=own_heading_rad,
+        out_of_formation=(view.flags & (FLAG_OUT_OF_FORMATION | FLAG_NO_FIX)) != 0,
+        uncertainty_m=np.where(no_fix, view.velocity_mps[:, 0], 0.0),
     )
 
 
@@ -120,7 +128,6 @@ class Agent:
         self.heard: tuple[int, ...] = ()
         self._commands: queue.Queue[Command] = queue.Queue()
         self._stop = threading.Event()
-        self._last_rearm_s = -math.inf
         self._resume_phase = "ready"
         self._last_stats_slot = -1
         self._done_seqs: dict[int, Ack] = {}
@@ -141,6 +148,14 @@ class Agent:
         self._supervisor_seen_wall: float | None = None
         self._started_wall = time.time()
         self.failsafe_done = False
+        # who commands the boat (fleetctl/authority.py): the mode the agent itself set last
+        # (None: none yet), why it is out of the formation ("" : it is not), the restarts seen
+        self._own_mode: int | None = None
+        self.detail = ""
+        self._restarts_seen = 0
+        self._autopilot_silent = False
+        self._fell_behind = False
+        self._last_fix: tuple[float, float, float] | None = None  # x, y [m] and fleet time of the last good fix
 
     # ------------------------------------------------------------------ set-up / tear-down
     def open(self) -> None:
@@ -188,16 +203,18 @@ class Agent:
             self._stop.set()
 
     def failsafe(self, why: str) -> None:
-        """Leave the boat safe: HOLD (setpoints stop), and disarmed if ``failsafe.disarm``. Only
-        a boat this agent may be steering and whose autopilot it hears; bounded (ACK retries)."""
+        """Leave the boat safe: ``failsafe.action`` (LOITER by default, RTL or HOLD: setpoints
+        stop), and disarmed if ``failsafe.disarm`` (with HOLD). Only a boat this agent may be
+        steering and whose autopilot it hears; bounded (ACK retries)."""
         # what the agent did last decides (the autopilot's heartbeat may not show its HOLD yet)
         steering = self.phase in ("armed", "flying") or (self.phase not in ("holding", "disarmed") and self.ap.armed and self.ap.mode == MODE_GUIDED)
         if not self.autopilot_ok() or not steering:
             return
         self.phase, self.speed_ref = "holding", 0.0
+        mode = MODE_OF[self.mission.failsafe.action]
         try:
-            self.ap.set_mode(MODE_HOLD)
-            self.log.append(f"{self.clock.now_s():.2f} {why}: HOLD")
+            self._set_mode(mode)
+            self.log.append(f"{self.clock.now_s():.2f} {why}: {mode_name(mode)}")
             if self.mission.failsafe.disarm:
                 self.ap.arm(False)
                 self.phase = "disarmed"
@@ -256,7 +273,11 @@ class Agent:
         ok = self.autopilot_ok()
         if self.phase == "connecting" and ok:
             self._ready()
-        if not ok and self.phase not in ("connecting",):
+        self._check_authority(now)
+        if ap.autopilot_age_wall_s() * self.cfg.speedup >= 3.0:
+            self._autopilot_silent = True  # no heartbeat: one that comes back has restarted
+        # a boat out of the formation is not steered anyway: it keeps its phase (and its no-fix flag)
+        if not ok and self.phase not in ("connecting", "yielded", "aborted"):
             if self.phase != "lost_autopilot":
                 self.log.append(f"{now:.2f} autopilot lost")
                 self._resume_phase = self.phase
@@ -273,12 +294,25 @@ class Agent:
         if ok:
             own = ap.own
             assert own is not None
-            flags = (FLAG_ARMED if ap.armed else 0) | (FLAG_GUIDED if flying and ap.mode == MODE_GUIDED else 0)
+            self._last_fix = (own.x_m, own.y_m, now)
+            flags = (FLAG_ARMED if ap.armed else 0) | (FLAG_GUIDED if flying and ap.mode == MODE_GUIDED and not self._fell_behind else 0)
             if self.s is not None and self.s >= self.path.length_m:
                 flags |= FLAG_PATH_DONE
+            if self.phase in ("yielded", "aborted") or self._fell_behind:
+                flags |= FLAG_OUT_OF_FORMATION  # its real state: the neighbours avoid it where it is
             link.publish_if_due(
                 x_m=own.x_m, y_m=own.y_m, vn_mps=own.vn_mps, ve_mps=own.ve_mps, heading_rad=own.heading_rad,
                 s_m=self.s if self.s is not None else 0.0, s_dot_mps=self.s_dot, flags=flags, t_s=now,
+            )
+        elif self._last_fix is not None and self.phase != "connecting" and ap.autopilot_age_wall_s() * self.cfg.speedup < 3.0:
+            # degraded, not silent: no usable fix, the autopilot alive: the last fix, and the disc
+            # the boat may be in by now (its top speed over the fix's age) where the velocity goes
+            x, y, t_fix = self._last_fix
+            r = uncertainty_m(now - t_fix, self.mission.boat(self.cfg.boat).max_speed_mps)
+            link.publish_if_due(
+                x_m=x, y_m=y, vn_mps=r, ve_mps=0.0, heading_rad=ap.own.heading_rad if ap.own else 0.0,
+                s_m=self.s if self.s is not None else 0.0, s_dot_mps=0.0,
+                flags=FLAG_NO_FIX | FLAG_OUT_OF_FORMATION | (FLAG_ARMED if ap.armed else 0), t_s=now,
             )
         if flying and ok:
             self._guide(now, view)
@@ -294,18 +328,8 @@ class Agent:
         ap = self.ap
         own = ap.own
         assert own is not None
-        if not (ap.armed and ap.mode == MODE_GUIDED):
-            # the autopilot came back (restarted) or someone changed its mode: take it back,
-            # at most every 2 s emulated so that a refusing autopilot is not flooded
-            if now - self._last_rearm_s > 2.0:
-                self._last_rearm_s = now
-                try:
-                    ap.set_mode(MODE_GUIDED)
-                    ap.arm(True)
-                    self.log.append(f"{now:.2f} re-armed in GUIDED")
-                except CommandFailed as exc:
-                    self.log.append(f"{now:.2f} {exc}")
-            return
+        if authority.taken_over(ap.armed, ap.mode):
+            return  # never taken back: _check_authority has yielded (docs/agent.md)
         wall = time.time()
         own_age = (wall - own.received_wall_s) * self.cfg.speedup
         self._note_first_use(view, wall)
@@ -325,7 +349,51 @@ class Agent:
         self.setpoint_latency.add((time.time() - own.received_wall_s) * 1000.0)
         self.s_dot = float(d.s_dot_mps)
         self.s = float(d.s_next_m)
+        self._check_behind(now, own.x_m, own.y_m)
 
+    def _check_behind(self, now: float, x_m: float, y_m: float) -> None:
+        """A boat whose along-path position lags the shared target by more than
+        ``failsafe.fell_behind_m`` leaves the formation (flag, event): the fleet's centroid and
+        target no longer wait for it; it keeps steering and comes back at half the bound."""
+        if self.s is None or not self.follow:
+            return
+        lag = self.s - float(self.path.closest_s(np.array([[x_m, y_m]]))[0])
+        bound = self.mission.failsafe.fell_behind_m
+        if not self._fell_behind and lag > bound:
+            self._fell_behind = True
+            self.detail = f"fell behind: {lag:.1f} m behind the fleet's target (bound {bound:g} m)"
+            self.log.append(f"{now:.2f} {self.detail}")
+        elif self._fell_behind and lag < 0.5 * bound:
+            self._fell_behind = False
+            self.detail = ""
+            self.log.append(f"{now:.2f} caught up with the fleet's target")
+
+    def _set_mode(self, mode: int) -> None:
+        """A mode the agent itself asks for (remembered: a boat still in it was not taken)."""
+        self.ap.set_mode(mode)
+        self._own_mode = mode
+
+    def _check_authority(self, now: float) -> None:
+        """Yield (fleetctl/authority.py): a boat the agent steers or armed that is no longer armed
+        in GUIDED, or whose autopilot restarted, was taken by somebody above the agent: stop
+        steering it at once and never take it back. Only on a fresh heartbeat of a live autopilot."""
+        ap = self.ap
+        restarted = ap.restarts > self._restarts_seen or ap.mode == MODE_INITIALISING or self._autopilot_silent
+        if self.phase not in ("armed", "flying", "lost_autopilot") or ap.autopilot_age_wall_s() * self.cfg.speedup > 1.5:
+            if self.phase not in ("armed", "flying", "lost_autopilot"):
+                self._restarts_seen, self._autopilot_silent = ap.restarts, False
+            return
+        if self.phase == "lost_autopilot" and self._resume_phase not in ("armed", "flying"):
+            return
+        if not (restarted or authority.taken_over(ap.armed, ap.mode)):
+            return
+        self._restarts_seen, self._autopilot_silent = ap.restarts, False
+        texts = ap.recent_text(time.time() - 3.0 / self.cfg.speedup)
+        self.detail = authority.yield_detail(ap.armed, ap.mode, texts, restarted)
+        self.phase = self._resume_phase = "yielded"
+        self.speed_ref = math.nan
+        self._own_mode = None
+        self.log.append(f"{now:.2f} yielded: {self.detail}")
     def _note_first_use(self, view: NeighbourView, wall_s: float) -> None:
         """Publish → use latency of every neighbour state used for the first time (emulated ms)."""
         last = self._used_seq
@@ -360,10 +428,20 @@ class Agent:
             return
         ok, detail = True, ""
         try:
-            if c.verb in ("arm", "hold", "disarm") and self.phase in ("connecting", "lost_autopilot"):
+            if c.verb in ("arm", "hold", "disarm", "abort", "rejoin") and self.phase in ("connecting", "lost_autopilot"):
                 raise CommandFailed(f"boat {self.cfg.boat}: no autopilot heard")
-            if c.verb == "arm":
-                self.ap.set_mode(MODE_GUIDED)
+            if c.verb in ("hold", "disarm") and self.phase in ("yielded", "aborted"):
+                # the landing's HOLD never overrides the pilot's, the autopilot's or the abort's mode
+                raise CommandFailed(f"boat {self.cfg.boat}: {self.phase} ({self.detail}): its mode is not the supervisor's")
+            if c.verb in ("arm", "go") and self.phase in ("yielded", "aborted"):
+                # a restarted supervisor or a late retry never takes a boat back: only rejoin does
+                raise CommandFailed(f"boat {self.cfg.boat}: {self.phase} ({self.detail}); only a rejoin flies it again")
+            if c.verb == "abort":
+                detail = self._abort(c.action or "hold")
+            elif c.verb == "rejoin":
+                detail = self._rejoin()
+            elif c.verb == "arm":
+                self._set_mode(MODE_GUIDED)
                 self.ap.arm(True)
                 if self.phase != "flying":
                     self.phase = "armed"
@@ -377,7 +455,7 @@ class Agent:
             elif c.verb == "hold":
                 self.phase = "holding"
                 self.speed_ref = 0.0
-                self.ap.set_mode(MODE_HOLD)
+                self._set_mode(MODE_OF.get(c.action or "hold", MODE_HOLD))  # the end of a mission: failsafe.end_action
             elif c.verb == "disarm":
                 self.ap.arm(False)
                 self.phase = "disarmed"
@@ -389,6 +467,35 @@ class Agent:
         if ok:
             self._done_seqs[c.seq] = ack
         self._publish_ack(ack)
+
+    def _abort(self, action: str) -> str:
+        """The operator's abort: RTL, LOITER or HOLD (or HOLD and disarm), never taken back. A
+        boat its pilot or autopilot took is left to them (they outrank the operator's abort)."""
+        if self.phase == "yielded":
+            raise CommandFailed(f"boat {self.cfg.boat}: left to its pilot / autopilot ({self.detail})")
+        self.phase, self.speed_ref = "aborted", 0.0
+        self.detail = f"aborted by the operator: {action}"
+        self._set_mode(MODE_OF.get(action, MODE_HOLD))
+        if action == "disarm":
+            self.ap.arm(False)
+        self.log.append(f"{self.clock.now_s():.2f} {self.detail}")
+        return f"{mode_name(self.ap.mode)}{'' if self.ap.armed else ' disarmed'}"
+
+    def _rejoin(self) -> str:
+        """The operator's rejoin of a yielded or aborted boat: refused while it is disarmed or
+        in a mode its pilot or autopilot chose (fleetctl/authority.py); else GUIDED, and it flies
+        with the fleet's t0, adopting the fleet's target (the median of its neighbours')."""
+        if self.phase not in ("yielded", "aborted"):
+            return f"already {self.phase}"
+        why = authority.rejoin_refusal(self.cfg.boat, self.ap.armed, self.ap.mode, self._own_mode)
+        if why is not None:
+            raise CommandFailed(why)
+        if self.ap.mode != MODE_GUIDED:
+            self._set_mode(MODE_GUIDED)
+        self._own_mode = MODE_GUIDED
+        self.phase, self.detail, self.s = ("flying" if self.t0_s is not None else "armed"), "", None
+        self.log.append(f"{self.clock.now_s():.2f} rejoined by the operator")
+        return "GUIDED"
 
     def _publish_ack(self, ack: Ack) -> None:
         if self._ack_pub is not None and self.protocol is not None:
@@ -414,7 +521,7 @@ class Agent:
             speed_ref_mps=self.speed_ref, heading_ref_rad=self.heading_ref,
             s_m=self.s if self.s is not None else math.nan, s_dot_mps=self.s_dot, heard=self.heard,
             armed=self.ap.armed, mode=self.ap.mode, setpoints_sent=self.ap.setpoints_sent,
-            autopilot_age_s=age, link=link_stats,
+            autopilot_age_s=age, link=link_stats, detail=self.detail, no_fix=not self.autopilot_ok() and self._last_fix is not None,
         )
         if self.report_sink is not None:
             self.report_sink(t)

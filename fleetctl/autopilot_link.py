@@ -36,6 +36,7 @@ MODE_HOLD, MODE_LOITER, MODE_RTL, MODE_GUIDED = 4, 5, 11, 15  # Rover custom_mod
 # Rover's custom_mode numbers (Rover/mode.h, enum Number), for messages
 MODE_NAMES = {0: "MANUAL", 1: "ACRO", 3: "STEERING", 4: "HOLD", 5: "LOITER", 6: "FOLLOW", 7: "SIMPLE", 8: "DOCK", 9: "CIRCLE",
               10: "AUTO", 11: "RTL", 12: "SMART_RTL", 15: "GUIDED", 16: "INITIALISING"}
+MODE_INITIALISING = 16
 MODE_OF = {"hold": MODE_HOLD, "loiter": MODE_LOITER, "rtl": MODE_RTL}  # failsafe / abort actions → Rover modes
 
 

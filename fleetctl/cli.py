@@ -369,6 +369,26 @@ def cmd_stop(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_abort(args: argparse.Namespace) -> int:
+    """`fleetctl abort RUN_DIR`: every boat (or --boats) to RTL / LOITER / HOLD / disarmed (fleetctl/abort.py)."""
+    from fleetctl.abort import OperatorError, abort_command
+
+    try:
+        return abort_command(FsPath(args.run), args.action, args.boats)
+    except OperatorError as exc:
+        raise BadInput(str(exc)) from None
+
+
+def cmd_rejoin(args: argparse.Namespace) -> int:
+    """`fleetctl rejoin RUN_DIR --boat N`: a yielded or aborted boat flies the formation again (fleetctl/abort.py)."""
+    from fleetctl.abort import OperatorError, rejoin_command
+
+    try:
+        return rejoin_command(FsPath(args.run), args.boat)
+    except OperatorError as exc:
+        raise BadInput(str(exc)) from None
+
+
 def cmd_report(args: argparse.Namespace) -> int:
     """`fleetctl report RUN_DIR`: summary.json and friends rebuilt from telemetry.jsonl / events.jsonl."""
     from fleetctl.mission import rebuild_run_folder
@@ -559,6 +579,19 @@ def build_parser() -> argparse.ArgumentParser:
     st = sub.add_parser("stop", help="stop what is left of a fleet (its supervisor gone): every process named in RUN_DIR/fleet.json")
     st.add_argument("run", metavar="RUN_DIR", help="the mission's run folder")
     st.set_defaults(func=cmd_stop)
+
+    ab = sub.add_parser("abort", help="stop a flying fleet: every boat (or --boats) to RTL, LOITER, HOLD or disarmed, "
+                        "through its supervisor (or straight to the boats with the fleet key); the supervisor exits 1")
+    ab.add_argument("run", metavar="RUN_DIR", help="the mission's run folder (fleet.json)")
+    ab.add_argument("--action", choices=("rtl", "loiter", "hold", "disarm"), help="default: the mission's failsafe.action (loiter)")
+    ab.add_argument("--boats", metavar="LIST", help="boat ids, e.g. 1,3-4 (default: every boat)")
+    ab.set_defaults(func=cmd_abort)
+
+    rj = sub.add_parser("rejoin", help="let a boat its agent yielded (pilot, autopilot failsafe) or an abort stopped fly the "
+                        "formation again; refused while it is disarmed or in a mode its pilot chose")
+    rj.add_argument("run", metavar="RUN_DIR", help="the mission's run folder (fleet.json)")
+    rj.add_argument("--boat", type=int, required=True, metavar="N")
+    rj.set_defaults(func=cmd_rejoin)
 
     rp = sub.add_parser("report", help="rebuild summary.json, telemetry.csv and the plots of a mission from what is on disk")
     rp.add_argument("run", metavar="RUN_DIR", help="the mission's run folder (telemetry.jsonl, events.jsonl, fleet.json)")

@@ -96,7 +96,7 @@ class Command:
     verb: str
     t0_s: float | None = None  # "go": mission start on the fleet clock [emulated s]
     t_s: float | None = None  # the supervisor's fleet clock at this send [emulated s] (freshness)
-    action: str | None = None  # "abort": one of ABORT_ACTIONS
+    action: str | None = None  # "abort": one of ABORT_ACTIONS; "hold": the mode (hold, loiter, rtl; None: hold)
 
     def encode(self) -> bytes:
         return json.dumps(asdict(self)).encode()
@@ -109,7 +109,11 @@ class Command:
         t0, t, action = d.get("t0_s"), d.get("t_s"), d.get("action")
         if (t0 is not None and not _finite(t0)) or (t is not None and not _finite(t)):
             return None
-        if (d["verb"] == "abort") != (action is not None) or (action is not None and action not in ABORT_ACTIONS):
+        if d["verb"] == "abort" and action not in ABORT_ACTIONS:
+            return None
+        if d["verb"] == "hold" and action not in (None, "hold", "loiter", "rtl"):  # the end of a mission: failsafe.end_action
+            return None
+        if d["verb"] not in ("abort", "hold") and action is not None:
             return None
         return Command(seq=d["seq"], verb=d["verb"], t0_s=t0, t_s=t, action=action)
 

@@ -30,6 +30,7 @@ from comms.zenoh_config import fleet_config, free_tcp_port
 from fleetctl.fleet_protocol import (
     Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, group_range, key_id, supervisor_key, telemetry_group_key, telemetry_key,
 )
+from fleetctl.abort import Operator, out_of_formation
 from fleetctl.processes import ProcessEntry, start_ticks, write_json_atomic
 from fleetctl.readiness import blind_in_flight, fit_to_fly
 from fleetctl.run_log import RunLog
@@ -210,6 +211,8 @@ class Supervisor:
         self.runlog: RunLog | None = None  # telemetry and events on disk as they arrive (run_mission)
         self.processes: list[ProcessEntry] = []  # every process started, in fleet.json
         self.error: MissionError | None = None  # why the flight stopped early, first of the failures
+        self.operator: Operator | None = None  # `fleetctl abort` / `rejoin` and the console (fleetctl/abort.py)
+        self.ended = False  # the flight reached its end (path done, duration): failsafe.end_action at landing
         pos, head = initial_poses(mission, np.array([mission.seed]))
         self.start_pose = {i + 1: (float(pos[0, i, 0]), float(pos[0, i, 1]), math.degrees(head[0, i])) for i in range(mission.count)}
 
@@ -332,6 +335,7 @@ class Supervisor:
             # every process (pid, start time, role, boats): `fleetctl stop RUN_DIR` (fleetctl/processes.py)
             "supervisor": ProcessEntry(me, start_ticks(me) or 0, "supervisor").to_dict(),
             "processes": [e.to_dict() for e in self.processes],
+            "control": None if self.operator is None else self.operator.address,  # `fleetctl abort RUN_DIR`
         }
         write_json_atomic(self.out / "fleet.json", doc)
 
@@ -388,8 +392,10 @@ class Supervisor:
             self._session.close()
             self._session = None
 
-    def send(self, vids: list[int], verb: str, *, t0_s: float | None = None, timeout_wall_s: float = ACK_TIMEOUT_WALL_S) -> dict[int, Ack | None]:
-        """Send a command to some agents, re-sending every 0.3 s until each has acknowledged."""
+    def send(self, vids: list[int], verb: str, *, t0_s: float | None = None, timeout_wall_s: float = ACK_TIMEOUT_WALL_S,
+             action: str | None = None, on_ack: Callable[[int], Any] | None = None) -> dict[int, Ack | None]:
+        """Send a command to some agents, re-sending every 0.3 s until each has acknowledged
+        (``on_ack(boat)`` as each ack arrives)."""
         self._seq += 1
         seq = self._seq
         auth = self.recorder.protocol or ProtocolAuth(None, self.fleet)
@@ -399,7 +405,7 @@ class Supervisor:
         while pending and time.time() < end:
             if time.time() - last_sent > 0.3:
                 for vid in pending:  # stamped and sealed at each send (fleetctl/fleet_protocol.py)
-                    self._pubs[vid].put(auth.seal_command(vid, Command(seq=seq, verb=verb, t0_s=t0_s, t_s=self.clock.now_s())))
+                    self._pubs[vid].put(auth.seal_command(vid, Command(seq=seq, verb=verb, t0_s=t0_s, t_s=self.clock.now_s(), action=action)))
                 last_sent = time.time()
             time.sleep(0.01)
             with self.recorder.lock:
@@ -408,6 +414,8 @@ class Supervisor:
                     if a is not None:
                         got[vid] = a
                         pending.discard(vid)
+                        if on_ack is not None:
+                            on_ack(vid)
         for vid in pending:
             got[vid] = None
         return got
@@ -503,8 +511,8 @@ class Supervisor:
     def fleet_view(self) -> tuple[list[Telemetry], np.ndarray, float]:
         """The boats in the fleet now: their latest telemetry, positions ``(m, 2)`` and the
         furthest target s any of them holds."""
-        with self.recorder.lock:
-            latest = [t for v, t in self.recorder.latest.items() if v not in self.lost]
+        with self.recorder.lock:  # a boat out of the formation is not waited for (fleetctl/abort.py)
+            latest = [t for v, t in self.recorder.latest.items() if v not in self.lost and not out_of_formation(t)]
         pts = np.array([(t.x_m, t.y_m) for t in latest if math.isfinite(t.x_m)]).reshape(-1, 2)
         s = max((t.s_m for t in latest if math.isfinite(t.s_m)), default=0.0)
         return latest, pts, s
@@ -532,16 +540,23 @@ class Supervisor:
             if self.runlog is not None and self.runlog.error is not None:
                 raise MissionError(f"recording failed, every boat put in HOLD: {_os_error(self.runlog.error)}")
             t = self.mission_time()
+            verdict = self.operator.poll() if self.operator is not None else None
+            if verdict is not None:
+                raise MissionError(verdict)  # an operator's abort: every boat in its mode, exit 1
             while faults and faults[0].at_s <= t:
                 self.apply_fault(faults.pop(0))
             self.watch_boats(time.time())
             blind = blind_in_flight(self, t)
             if blind is not None:
                 raise MissionError(blind)
-            if t >= self.mission.duration_s:
+            if self.operator is not None and self.operator.abort is not None:
+                pass  # aborted: recording until every boat reports its mode (Operator.poll)
+            elif t >= self.mission.duration_s:
+                self.ended = True
                 self.event("end", detail=f"duration {self.mission.duration_s:g} s reached")
                 return
-            if self.fleet_done():
+            elif self.fleet_done():
+                self.ended = True
                 self.event("end", detail="path done")
                 return
             if progress is not None:
@@ -565,11 +580,20 @@ class Supervisor:
         vids = [v for v in self.boats if v not in self.lost]
         if self._session is None or not vids:
             return
-        hold = self.send(vids, "hold", timeout_wall_s=1.5)
+        if self.operator is not None:
+            self.operator.refuse_pending("the mission is landing")
+        with self.recorder.lock:  # a boat its pilot, autopilot or the operator's abort took keeps their mode
+            taken = {v for v, t in self.recorder.latest.items() if t.phase in ("yielded", "aborted")}
+        land = [v for v in vids if v not in taken]
+        # the end of a mission: failsafe.end_action (HOLD then disarm, or LOITER / RTL armed);
+        # anything else (Ctrl-C, a failure): HOLD and disarm
+        end = self.mission.failsafe.end_mode if self.ended else "hold"
+        hold = self.send(land, "hold", timeout_wall_s=1.5, action=end) if land else {}
         refused = [v for v, a in hold.items() if a is None or not a.ok]
         if refused:
             self.event("hold_not_confirmed", detail=f"boat(s) {refused}")
-        self.send([v for v in vids if v not in refused], "disarm", timeout_wall_s=1.0)
+        if end == "hold":
+            self.send([v for v in land if v not in refused], "disarm", timeout_wall_s=1.0)
         self.send(vids, "quit", timeout_wall_s=0.5)
 
 
@@ -732,6 +756,7 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields:
         "fleet": sup.fleet,
         "zenoh_endpoint": sup.zenoh_listen,
         "processes": [{"name": name, "pid": pid} for b in sup.boats.values() for name, pid in b.history],
+        **(sup.operator.summary() if getattr(sup, "operator", None) is not None else {}),
         "security": security_summary(
             out, m, sup.boats, command_source=sup.keys.command_source,
             acks_rejected=sup.recorder.protocol.rejected if sup.recorder.protocol is not None else None,
@@ -770,6 +795,8 @@ def run_mission(
         pass  # a mission from memory, or the disk: the run log below will say
     sup.runlog = RunLog(out)
     sup.recorder.run_log = sup.runlog
+    sup.operator = Operator(sup)
+    sup.operator.start()  # `fleetctl abort RUN_DIR` and the console's keys from here on
 
     def _interrupt(*_: object) -> None:
         sup.partial = True
@@ -813,6 +840,8 @@ def run_mission(
             finally:
                 # always: a session left open with callback subscribers hangs the interpreter at exit
                 sup.close_session()
+                if sup.operator is not None:
+                    sup.operator.close()
                 for sig, h in previous.items():
                     signal.signal(sig, h)
                 signal.signal(signal.SIGXFSZ, previous_xfsz)

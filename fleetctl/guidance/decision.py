@@ -21,7 +21,7 @@ The tick (docs/agent.md "One agent", steps 3–5):
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -57,6 +57,13 @@ class View:
     # a known slot not heard is a remembered obstacle (eq. L3) while its age ≤ swarm.memory_s
     known: np.ndarray | None = None
     own_heading_rad: np.ndarray | None = None  # (...) its compass heading (course control; None: off)
+    # (..., k) bool: a heard neighbour out of the formation (yielded to its pilot or autopilot,
+    # aborted, fell behind, or without a fix): a repulsive obstacle where it is, out of the
+    # centroid and the shared target (docs/agent.md, "Who commands a boat"). None: none
+    out_of_formation: np.ndarray | None = None
+    # (..., k) the radius of the disc such a neighbour may be in [m] (no fix: comms.payload
+    # uncertainty_m), avoided as a whole; 0 for a boat with a fix. None: 0
+    uncertainty_m: np.ndarray | None = None
 
 
 @dataclass(frozen=True)
@@ -132,6 +139,34 @@ def remembered(view: View, swarm: SwarmParams) -> Obstacles | None:
     return Obstacles(position_m=pos, shrink_m=swarm.memory_growth_mps * age, mask=obs)
 
 
+def out_of_formation(view: View) -> tuple[View, Obstacles | None]:
+    """``view`` without its heard out-of-formation neighbours (they leave the pair sum, the
+    centroid and the target), and those neighbours as exact obstacles: each dead-reckoned
+    over its age like a heard boat (a no-fix one stays where it was: it reports no velocity),
+    its distance shortened by its uncertainty disc. ``(view, None)`` when there are none."""
+    if view.out_of_formation is None:
+        return view, None
+    oof = np.asarray(view.out_of_formation, bool) & np.asarray(view.heard, bool)
+    if not oof.any():
+        return view, None
+    unc = np.zeros(oof.shape) if view.uncertainty_m is None else np.asarray(view.uncertainty_m, float)
+    pos = extrapolate(np.asarray(view.position_m, float), np.asarray(view.velocity_mps, float), np.asarray(view.age_s, float))
+    rest = replace(view, heard=np.asarray(view.heard, bool) & ~oof,
+                   known=None if view.known is None else np.asarray(view.known, bool) & ~oof, out_of_formation=None)
+    return rest, Obstacles(position_m=pos, shrink_m=np.where(oof, unc, 0.0), mask=oof, exact=oof)
+
+
+def _merge(remembered_obs: Obstacles | None, oof: Obstacles | None) -> Obstacles | None:
+    """One obstacle set of the remembered slots and the out-of-formation ones (disjoint)."""
+    if remembered_obs is None or oof is None:
+        return remembered_obs or oof
+    m = oof.mask
+    return Obstacles(
+        position_m=np.where(m[..., None], oof.position_m, remembered_obs.position_m),
+        shrink_m=np.where(m, oof.shrink_m, remembered_obs.shrink_m), mask=m | remembered_obs.mask, exact=m,
+    )
+
+
 def decide(
     view: View,
     own_s_m: np.ndarray,
@@ -146,10 +181,12 @@ def decide(
 
     ``own_s_m (...)``: each boat's s before the tick (NaN: none yet). ``period_s``: the guidance
     period over which the target is advanced."""
+    view, oof = out_of_formation(view)
     heard = np.asarray(view.heard, bool)
     own_p = np.asarray(view.own_position_m, float)
     own_v = np.asarray(view.own_velocity_mps, float)
-    obstacles = remembered(view, swarm)
+    memory = remembered(view, swarm)
+    obstacles = _merge(memory, oof)
     # the view: itself first, then the neighbour slots; a slot not heard takes the boat's own
     # reported state and weight 0, so it adds exactly nothing (zero offset, zero gain)
     pos = np.concatenate([own_p[..., None, :], np.where(heard[..., None], view.position_m, own_p[..., None, :])], axis=-2)
@@ -164,17 +201,17 @@ def decide(
     # every other. The law reads only this boat's row of it (rows=OWN_ROW), which is
     # ``present`` itself; the commanded centroid velocity needs everyone's swarm term: all rows
     mask = centre = None
-    if obstacles is not None or not present.all():
+    if obstacles is not None or not present.all():  # (out-of-formation slots are not present)
         whole = guidance.centroid_velocity != "measured"
         mask = present[..., :, None] & present[..., None, :] if whole else present[..., None, :]
         centre = present
-    if obstacles is not None:
+    if memory is not None:
         # eq. L3: the remembered boats stay in the centroid at their dead-reckoned positions,
         # so that losing a boat's messages does not jump the centroid (a burst) or split the
         # fleet into groups each steering its own centroid onto the path (a partition); they
         # take no part in the pair sum (the obstacle term gives their repulsion)
-        pos = np.concatenate([pos[..., :1, :], np.where(obstacles.mask[..., None], obstacles.position_m, pos[..., 1:, :])], axis=-2)
-        centre = present | np.concatenate([np.zeros(heard.shape[:-1] + (1,), bool), obstacles.mask], axis=-1)
+        pos = np.concatenate([pos[..., :1, :], np.where(memory.mask[..., None], memory.position_m, pos[..., 1:, :])], axis=-2)
+        centre = present | np.concatenate([np.zeros(heard.shape[:-1] + (1,), bool), memory.mask], axis=-1)
     cmd = command(
         pos, vel, s, path, swarm, guidance, mask=mask, present=centre, follow=follow,
         rows=OWN_ROW,  # the swarm term of this boat only: O(k), not the O(k²) of everyone's

@@ -1,0 +1,448 @@
+"""Stopping the fleet, and letting a yielded boat rejoin: the operator's side (docs/agent.md,
+"Who commands a boat").
+
+    fleetctl abort RUN_DIR [--action rtl|loiter|hold|disarm] [--boats 1,3]
+    fleetctl rejoin RUN_DIR --boat N
+
+From any terminal of the ground host, or typed on the supervisor's console (``abort [ACTION]
+[BOATS]``, ``rejoin N``; a bare ``a`` is ``abort`` with ``failsafe.action``).
+
+Two ways to the boats, both authenticated:
+
+1. **Through the running supervisor** (``fleetctl mission``, launched or ``--no-launch``): it
+   listens on a Unix stream socket in the abstract namespace named in ``fleet.json``
+   (``control``) and takes requests only from a process of its own user (``SO_PEERCRED``: the
+   kernel's word, no secret on disk). It sends every boat a sealed ``abort`` with the run's
+   command key (fleetctl/security.py: the fleet key or the run's in-memory key, which no other
+   process has), waits for every ack, records an ``abort`` event, keeps recording until every
+   boat reports the mode (at most :data:`ABORT_RECORD_S` emulated) and exits 1 naming the abort.
+2. **Straight to the fleet** when no supervisor answers (it died; its agents' dead-man has put
+   the boats in ``failsafe.action`` already) and the mission has ``security.fleet_key_file``:
+   a Zenoh session to the endpoints in ``fleet.json``, the commands sealed with the fleet key.
+   A run keyed per run has no key outside its processes: then only the supervisor can.
+
+Each boat acknowledges (ok, the mode its autopilot accepted; or why not: no autopilot, or a
+boat its pilot or autopilot has taken, which the operator's abort does not override).
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import queue
+import socket
+import struct
+import sys
+import threading
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from fleetctl.autopilot_link import MODE_OF, mode_name
+from fleetctl.fleet_protocol import ABORT_ACTIONS, Ack
+
+if TYPE_CHECKING:
+    from fleetctl.mission import Supervisor
+
+ABORT_RECORD_S = 60.0  # emulated: after an abort the supervisor records at most this long for the modes
+REQUEST_TIMEOUT_S = 20.0  # wall: a client waits this long for the supervisor's answer
+# seqs of commands sent straight to the fleet: above any supervisor's (which count from 1), so
+# an agent never takes one for a retry of a supervisor's command (fleetctl/agent.py, _done_seqs)
+DIRECT_SEQ_BASE = 1 << 48
+
+
+class OperatorError(RuntimeError):
+    """A request that cannot be made (no fleet, no way in): one line, exit 2."""
+
+
+def control_address(fleet: str, pid: int) -> str:
+    """The supervisor's control socket (abstract namespace: no file to leave behind)."""
+    return f"usvfleet-control-{fleet}-{pid}"
+
+
+def _abstract(name: str) -> str:
+    return "\0" + name
+
+
+def parse_boats(text: str | None, count: int) -> list[int]:
+    """``"1,3-4"`` → [1, 3, 4] (None or "": every boat); OperatorError for ids outside 1..count."""
+    if not text:
+        return list(range(1, count + 1))
+    out: set[int] = set()
+    try:
+        for part in text.split(","):
+            a, _, b = part.strip().partition("-")
+            lo, hi = int(a), int(b or a)
+            out.update(range(lo, hi + 1))
+    except ValueError:
+        raise OperatorError(f"--boats: {text!r} is not a list of boat ids (1,3-4)") from None
+    bad = sorted(v for v in out if not 1 <= v <= count)
+    if bad:
+        raise OperatorError(f"--boats: no boat {bad[0]} in a fleet of {count}")
+    return sorted(out)
+
+
+def action_mode(action: str) -> int | None:
+    """The Rover mode an abort action leaves a boat in (None: disarm, any mode)."""
+    return MODE_OF.get(action)
+
+
+# ------------------------------------------------------------------------------------------
+# the supervisor's side
+# ------------------------------------------------------------------------------------------
+@dataclass
+class AbortState:
+    """An abort in progress: what, to whom, since when; per boat its ack and when it reported the mode."""
+
+    action: str
+    boats: list[int]
+    source: str
+    t_s: float  # mission time of the abort [emulated s]
+    wall_s: float
+    acks: dict[int, Ack | None] = field(default_factory=dict)
+    ack_t_s: dict[int, float] = field(default_factory=dict)  # mission time of each ack [emulated s]
+    reported_t_s: dict[int, float] = field(default_factory=dict)  # first telemetry in the mode [emulated s]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {
+            "action": self.action, "boats": self.boats, "source": self.source, "t_s": round(self.t_s, 2),
+            "acks": {str(v): (None if a is None else {"ok": a.ok, "detail": a.detail}) for v, a in sorted(self.acks.items())},
+            "ack_after_s": {str(v): round(t - self.t_s, 3) for v, t in sorted(self.ack_t_s.items())},
+            "reported_after_s": {str(v): round(t - self.t_s, 3) for v, t in sorted(self.reported_t_s.items())},
+        }
+
+
+class Operator:
+    """The supervisor's operator desk: the control socket, the console, and what they ask.
+
+    Requests are queued by their threads and done by the supervisor's flying loop
+    (:meth:`poll`), which alone sends commands. :meth:`poll` also turns the agents' telemetry
+    into events: ``yielded``, ``fell_behind``, ``no_fix`` / ``fix_back``."""
+
+    def __init__(self, sup: "Supervisor") -> None:
+        self.sup = sup
+        self.requests: queue.Queue[tuple[dict[str, Any], queue.Queue]] = queue.Queue()
+        self.abort: AbortState | None = None
+        self.address = control_address(sup.fleet, os.getpid())
+        self._sock: socket.socket | None = None
+        self._stop = threading.Event()
+        self._detail: dict[int, str] = {}
+        self._no_fix: dict[int, bool] = {}
+        self.yielded: dict[int, str] = {}
+
+    # ---- threads
+    def start(self, console: bool = True) -> None:
+        s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+        s.bind(_abstract(self.address))
+        s.listen(4)
+        s.settimeout(0.2)
+        self._sock = s
+        threading.Thread(target=self._serve, name="operator-socket", daemon=True).start()
+        if console and sys.stdin is not None and not sys.stdin.closed:
+            threading.Thread(target=self._console, name="operator-console", daemon=True).start()
+
+    def close(self) -> None:
+        self._stop.set()
+        if self._sock is not None:
+            self._sock.close()
+            self._sock = None
+
+    def _serve(self) -> None:
+        while not self._stop.is_set() and self._sock is not None:
+            try:
+                conn, _ = self._sock.accept()
+            except (TimeoutError, socket.timeout):
+                continue
+            except OSError:
+                return
+            threading.Thread(target=self._answer, args=(conn,), daemon=True).start()
+
+    def _answer(self, conn: socket.socket) -> None:
+        with conn:
+            conn.settimeout(REQUEST_TIMEOUT_S)
+            _, uid, _ = struct.unpack("3i", conn.getsockopt(socket.SOL_SOCKET, socket.SO_PEERCRED, struct.calcsize("3i")))
+            if uid != os.getuid():  # only the supervisor's own user may stop its fleet
+                conn.sendall(json.dumps({"ok": False, "error": f"refused: uid {uid} is not this fleet's operator"}).encode() + b"\n")
+                return
+            try:
+                req = json.loads(conn.makefile("rb").readline() or b"{}")
+            except ValueError:
+                req = {}
+            conn.sendall(json.dumps(self.submit(req if isinstance(req, dict) else {}, source="fleetctl")).encode() + b"\n")
+
+    def _console(self) -> None:
+        """Lines typed on the supervisor's console: ``abort [ACTION] [BOATS]`` (``a``), ``rejoin N`` (``r N``)."""
+        for line in sys.stdin:
+            words = line.split()
+            if not words:
+                continue
+            if words[0] in ("a", "abort"):
+                req: dict[str, Any] = {"verb": "abort"}
+                for w in words[1:]:
+                    req["action" if w in ABORT_ACTIONS else "boats"] = w
+            elif words[0] in ("r", "rejoin") and len(words) == 2:
+                req = {"verb": "rejoin", "boat": words[1]}
+            else:
+                self.sup.log("console: abort [rtl|loiter|hold|disarm] [BOATS] | rejoin N")
+                continue
+            reply = self.submit(req, source="console")
+            self.sup.log(f"console: {reply.get('error') or reply.get('summary')}")
+            if self._stop.is_set():
+                return
+
+    def submit(self, req: dict[str, Any], source: str, timeout_s: float = REQUEST_TIMEOUT_S) -> dict[str, Any]:
+        """Queue a request for the flying loop and wait for its answer."""
+        box: queue.Queue = queue.Queue(maxsize=1)
+        self.requests.put(({**req, "source": source}, box))
+        try:
+            return box.get(timeout=timeout_s)
+        except queue.Empty:
+            return {"ok": False, "error": "the supervisor is not flying (no answer)"}
+
+    # ---- the flying loop
+    def poll(self) -> str | None:
+        """Do the queued requests, turn telemetry into events; the abort's verdict once every
+        boat reports its mode (or :data:`ABORT_RECORD_S` passed), else None."""
+        while True:
+            try:
+                req, box = self.requests.get_nowait()
+            except queue.Empty:
+                break
+            try:
+                box.put(self._do(req))
+            except OperatorError as exc:
+                box.put({"ok": False, "error": str(exc)})
+        self._watch()
+        return self._abort_verdict()
+
+    def refuse_pending(self, why: str) -> None:
+        while True:
+            try:
+                _, box = self.requests.get_nowait()
+            except queue.Empty:
+                return
+            box.put({"ok": False, "error": why})
+
+    def _do(self, req: dict[str, Any]) -> dict[str, Any]:
+        sup = self.sup
+        verb = req.get("verb")
+        if verb == "abort":
+            action = str(req.get("action") or sup.mission.failsafe.action)
+            if action not in ABORT_ACTIONS:
+                raise OperatorError(f"--action: {action!r}, not one of {', '.join(ABORT_ACTIONS)}")
+            boats = req.get("boats")
+            vids = parse_boats(",".join(map(str, boats)) if isinstance(boats, list) else boats, sup.mission.count)
+            return self._abort(action, vids, str(req.get("source", "?")))
+        if verb == "rejoin":
+            try:
+                vid = int(req.get("boat"))  # type: ignore[arg-type]
+            except (TypeError, ValueError):
+                raise OperatorError("rejoin needs --boat N") from None
+            parse_boats(str(vid), sup.mission.count)
+            a = sup.send([vid], "rejoin", timeout_wall_s=3.0).get(vid)
+            ok = a is not None and a.ok
+            detail = "no answer" if a is None else a.detail
+            sup.event("rejoin" if ok else "rejoin_refused", vid, f"by the operator ({req.get('source')}): {detail}")
+            if ok:
+                self.yielded.pop(vid, None)
+                self._detail[vid] = ""
+            return {"ok": ok, "summary": f"boat {vid}: {'rejoined' if ok else 'refused'}: {detail}"}
+        raise OperatorError(f"unknown request {verb!r}")
+
+    def _abort(self, action: str, vids: list[int], source: str) -> dict[str, Any]:
+        sup = self.sup
+        now = sup.mission_time()
+        st = self.abort
+        if st is None:
+            st = self.abort = AbortState(action, vids, source, now, time.time())
+        else:  # a second abort (say rtl after hold): the boats and the action of the latest
+            st.action, st.boats, st.t_s, st.wall_s = action, sorted(set(st.boats) | set(vids)), now, time.time()
+            st.reported_t_s.clear()
+        sup.event("abort", detail=f"{action} by the operator ({source}), boat(s) {','.join(map(str, vids))}")
+        acks = sup.send(vids, "abort", action=action, timeout_wall_s=5.0, on_ack=lambda v: st.ack_t_s.setdefault(v, sup.mission_time()))
+        st.acks.update(acks)
+        lines = [f"boat {v}: {'no answer' if a is None else ('' if a.ok else 'refused: ') + a.detail}" for v, a in sorted(acks.items())]
+        sup.event("abort_acked", detail="; ".join(lines))
+        return {"ok": all(a is not None and a.ok for a in acks.values()), "summary": "; ".join(lines), "acks": {
+            str(v): None if a is None else {"ok": a.ok, "detail": a.detail} for v, a in acks.items()}}
+
+    def _abort_verdict(self) -> str | None:
+        st = self.abort
+        if st is None:
+            return None
+        want = action_mode(st.action)
+        with self.sup.recorder.lock:
+            latest = dict(self.sup.recorder.latest)
+        pending = []
+        for v in st.boats:
+            a = st.acks.get(v)
+            if a is None or not a.ok:
+                continue  # it said why (or nothing): not waited for
+            t = latest.get(v)
+            in_mode = t is not None and (not t.armed if want is None else t.mode == want)
+            if in_mode and t.t_s >= (self.sup.t0_s or 0.0) + st.t_s:
+                st.reported_t_s.setdefault(v, t.t_s - (self.sup.t0_s or 0.0))
+            if v not in st.reported_t_s:
+                pending.append(v)
+        late = (time.time() - st.wall_s) * self.sup.speedup > ABORT_RECORD_S
+        if pending and not late:
+            return None
+        what = "disarmed" if want is None else mode_name(want)
+        refused = [v for v in st.boats if st.acks.get(v) is None or not st.acks[v].ok]
+        tail = (f"; boat(s) {pending} not reported {what} within {ABORT_RECORD_S:g} s" if pending else "") + (
+            f"; boat(s) {refused} did not take it" if refused else "")
+        self.sup.event("abort_done", detail=f"{len(st.reported_t_s)} boat(s) {what}{tail}")
+        return f"aborted by the operator ({st.source}): {st.action} at t = {st.t_s:.1f} s, boat(s) {','.join(map(str, st.boats))}{tail}"
+
+    def _watch(self) -> None:
+        """Events from what the agents report: yielded (with their "<mode>, <who>"), fell_behind, no_fix."""
+        with self.sup.recorder.lock:
+            latest = dict(self.sup.recorder.latest)
+        for v, t in latest.items():
+            if t.detail != self._detail.get(v, ""):
+                self._detail[v] = t.detail
+                if t.phase == "yielded" and t.detail:
+                    self.yielded[v] = t.detail
+                    self.sup.event("yielded", v, t.detail)
+                elif t.detail.startswith("fell behind"):
+                    self.sup.event("fell_behind", v, t.detail.removeprefix("fell behind: "))
+            if t.no_fix != self._no_fix.get(v, False):
+                self._no_fix[v] = t.no_fix
+                self.sup.event("no_fix" if t.no_fix else "fix_back", v,
+                               "publishing its last fix and a growing uncertainty" if t.no_fix else "")
+
+    def summary(self) -> dict[str, Any]:
+        return {"abort": None if self.abort is None else self.abort.to_dict(), "yielded": {str(v): d for v, d in sorted(self.yielded.items())}}
+
+
+def out_of_formation(t: Any) -> bool:
+    """A boat's telemetry says it is not flying the formation (yielded, aborted, behind, no fix)."""
+    return t.phase in ("yielded", "aborted") or bool(t.detail) or bool(t.no_fix)
+
+
+# ------------------------------------------------------------------------------------------
+# the client's side: `fleetctl abort`, `fleetctl rejoin`
+# ------------------------------------------------------------------------------------------
+def _fleet_doc(run_dir: Path) -> dict[str, Any]:
+    from fleetctl.processes import read_fleet_file
+
+    try:
+        return read_fleet_file(run_dir)
+    except (OSError, ValueError) as exc:
+        raise OperatorError(f"{run_dir}: no fleet.json of a fleet ({exc})") from None
+
+
+def ask_supervisor(run_dir: Path, req: dict[str, Any], timeout_s: float = REQUEST_TIMEOUT_S) -> dict[str, Any] | None:
+    """The running supervisor's answer to ``req``, or None when no supervisor listens."""
+    doc = _fleet_doc(run_dir)
+    addr = doc.get("control")
+    if not addr:
+        return None
+    s = socket.socket(socket.AF_UNIX, socket.SOCK_STREAM)
+    s.settimeout(timeout_s)
+    try:
+        s.connect(_abstract(str(addr)))
+        s.sendall(json.dumps(req).encode() + b"\n")
+        line = s.makefile("rb").readline()
+    except (ConnectionRefusedError, FileNotFoundError):
+        return None
+    except OSError as exc:
+        raise OperatorError(f"the supervisor did not answer: {exc}") from None
+    finally:
+        s.close()
+    try:
+        return json.loads(line)
+    except ValueError:
+        raise OperatorError("the supervisor's answer was not JSON") from None
+
+
+def direct(run_dir: Path, verb: str, vids: list[int] | None, action: str | None, timeout_s: float = 5.0) -> dict[str, Any]:
+    """``verb`` straight to the boats over Zenoh, sealed with the mission's fleet key (no supervisor)."""
+    import zenoh
+
+    from comms.link import EmulatedClock
+    from comms.zenoh_config import fleet_config
+    from fleetctl.fleet_protocol import Command, ProtocolAuth, ack_key, cmd_key, key_id
+    from fleetctl.keys import mission_fleet_key
+    from missionfile import parse_mission
+    from missionfile.reader import load_yaml
+
+    doc = _fleet_doc(run_dir)
+    source = str(run_dir / "mission.yaml")
+    mission = parse_mission(load_yaml((run_dir / "mission.yaml").read_text(encoding="utf-8"), source), source)
+    key = mission_fleet_key(mission)
+    if key is None:
+        raise OperatorError("no supervisor answers, and the run's command key lived only in its processes "
+                            "(no security.fleet_key_file): nothing can command these boats from here")
+    fleet = str(doc["fleet"])
+    clock = EmulatedClock(float(doc.get("epoch_wall_s", 0.0)), float(doc.get("speedup", 1.0)))
+    auth = ProtocolAuth(key, fleet, mission.security.fleet_time_window_s)
+    vids = vids or list(range(1, mission.count + 1))
+    action = action or (mission.failsafe.action if verb == "abort" else None)
+    got: dict[int, Ack] = {}
+    lock = threading.Lock()
+    seq = DIRECT_SEQ_BASE + time.time_ns() // 1000 % DIRECT_SEQ_BASE
+
+    def on_ack(sample: Any) -> None:
+        vid = key_id(str(sample.key_expr))
+        if vid is None:
+            return
+        a, _ = auth.open_ack(vid, sample.payload.to_bytes(), clock.now_s())
+        if a is not None and a.seq == seq:
+            with lock:
+                got[vid] = a
+
+    session = zenoh.open(fleet_config(listen=[], connect=list(doc.get("zenoh_endpoints") or []), mode="peer",
+                                      lease_s=mission.network.lease_s))
+    try:
+        sub = session.declare_subscriber(ack_key(fleet, "*"), on_ack)
+        pubs = {v: session.declare_publisher(cmd_key(fleet, v)) for v in vids}
+        end, last = time.time() + timeout_s, 0.0
+        while time.time() < end:
+            with lock:
+                pending = [v for v in vids if v not in got]
+            if not pending:
+                break
+            if time.time() - last > 0.3:
+                for v in pending:
+                    pubs[v].put(auth.seal_command(v, Command(seq=seq, verb=verb, t_s=clock.now_s(), action=action)))
+                last = time.time()
+            time.sleep(0.02)
+        for p in pubs.values():
+            p.undeclare()
+        sub.undeclare()
+    finally:
+        session.close()
+    lines = [f"boat {v}: " + ("no answer" if got.get(v) is None else ("" if got[v].ok else "refused: ") + got[v].detail) for v in vids]
+    return {"ok": all(v in got and got[v].ok for v in vids), "summary": "; ".join(lines) + " (sent straight to the fleet)"}
+
+
+def abort_command(run_dir: Path, action: str | None, boats: str | None) -> int:
+    """`fleetctl abort`: 0 when every boat acknowledged the abort, 1 when some did not, 2 for bad input."""
+    doc = _fleet_doc(run_dir)
+    if action is not None and action not in ABORT_ACTIONS:
+        raise OperatorError(f"--action: {action!r}, not one of {', '.join(ABORT_ACTIONS)}")
+    reply = ask_supervisor(run_dir, {"verb": "abort", "action": action, "boats": boats})
+    if reply is None:
+        count = len(doc.get("mavlink") or {}) or 1
+        reply = direct(run_dir, "abort", parse_boats(boats, count), action)
+    print(reply.get("summary") or reply.get("error"))
+    if reply.get("error"):
+        raise OperatorError(str(reply["error"]))
+    return 0 if reply.get("ok") else 1
+
+
+def rejoin_command(run_dir: Path, boat: int) -> int:
+    """`fleetctl rejoin`: 0 when the boat flies the formation again, 1 when it refused."""
+    reply = ask_supervisor(run_dir, {"verb": "rejoin", "boat": boat})
+    if reply is None:
+        raise OperatorError("no supervisor answers: a rejoin needs the supervisor flying the mission")
+    print(reply.get("summary") or reply.get("error"))
+    if reply.get("error"):
+        raise OperatorError(str(reply["error"]))
+    return 0 if reply.get("ok") else 1
+
+
+__all__ = ["ABORT_RECORD_S", "AbortState", "Operator", "OperatorError", "abort_command", "action_mode", "ask_supervisor",
+           "control_address", "direct", "out_of_formation", "parse_boats", "rejoin_command"]
