@@ -48,6 +48,7 @@ from missionfile import Mission
 # ATTITUDE, GPS_RAW_INT, LOCAL_POSITION_NED, VFR_HUD, SYS_STATUS, MISSION_CURRENT: not read by the agent
 UNREAD_STREAMS = (30, 24, 32, 74, 1, 42)
 AUTOPILOT_STALE_S = 1.5  # emulated: an own position older than this is not steered on
+NO_FIX_REPORT_S = 2.0  # emulated: a fix gone this long is reported (no_fix), not a late packet
 # how often (emulated s) the link statistics ride along the telemetry: every 2 s up to 8 boats,
 # every 2 s × n / 8 above (they grow with n: ≈ 7 ms and 120 kB of JSON for 63 links, so every
 # 16 s at n = 64); the agents' stats files have the final ones
@@ -155,6 +156,7 @@ class Agent:
         self._restarts_seen = 0
         self._autopilot_silent = False
         self._fell_behind = False
+        self.no_fix = False  # no usable fix for NO_FIX_REPORT_S: publishing the last one and its disc
         self._last_fix: tuple[float, float, float] | None = None  # x, y [m] and fleet time of the last good fix
 
     # ------------------------------------------------------------------ set-up / tear-down
@@ -207,7 +209,8 @@ class Agent:
         stop), and disarmed if ``failsafe.disarm`` (with HOLD). Only a boat this agent may be
         steering and whose autopilot it hears; bounded (ACK retries)."""
         # what the agent did last decides (the autopilot's heartbeat may not show its HOLD yet)
-        steering = self.phase in ("armed", "flying") or (self.phase not in ("holding", "disarmed") and self.ap.armed and self.ap.mode == MODE_GUIDED)
+        steering = self.phase in ("armed", "flying") or (
+            self.phase not in ("holding", "disarmed", "yielded", "aborted") and self.ap.armed and self.ap.mode == MODE_GUIDED)
         if not self.autopilot_ok() or not steering:
             return
         self.phase, self.speed_ref = "holding", 0.0
@@ -295,6 +298,7 @@ class Agent:
             own = ap.own
             assert own is not None
             self._last_fix = (own.x_m, own.y_m, now)
+            self.no_fix = False
             flags = (FLAG_ARMED if ap.armed else 0) | (FLAG_GUIDED if flying and ap.mode == MODE_GUIDED and not self._fell_behind else 0)
             if self.s is not None and self.s >= self.path.length_m:
                 flags |= FLAG_PATH_DONE
@@ -308,6 +312,8 @@ class Agent:
             # degraded, not silent: no usable fix, the autopilot alive: the last fix, and the disc
             # the boat may be in by now (its top speed over the fix's age) where the velocity goes
             x, y, t_fix = self._last_fix
+            # reported (telemetry, an event) once the fix has been gone a while, not for a late packet
+            self.no_fix = now - t_fix >= NO_FIX_REPORT_S
             r = uncertainty_m(now - t_fix, self.mission.boat(self.cfg.boat).max_speed_mps)
             link.publish_if_due(
                 x_m=x, y_m=y, vn_mps=r, ve_mps=0.0, heading_rad=ap.own.heading_rad if ap.own else 0.0,
@@ -378,14 +384,16 @@ class Agent:
         in GUIDED, or whose autopilot restarted, was taken by somebody above the agent: stop
         steering it at once and never take it back. Only on a fresh heartbeat of a live autopilot."""
         ap = self.ap
-        restarted = ap.restarts > self._restarts_seen or ap.mode == MODE_INITIALISING or self._autopilot_silent
+        # restarted: its boot clock went back, it is initialising, or it was silent and is back disarmed
+        restarted = ap.restarts > self._restarts_seen or ap.mode == MODE_INITIALISING or (self._autopilot_silent and not ap.armed)
         if self.phase not in ("armed", "flying", "lost_autopilot") or ap.autopilot_age_wall_s() * self.cfg.speedup > 1.5:
             if self.phase not in ("armed", "flying", "lost_autopilot"):
                 self._restarts_seen, self._autopilot_silent = ap.restarts, False
             return
         if self.phase == "lost_autopilot" and self._resume_phase not in ("armed", "flying"):
             return
-        if not (restarted or authority.taken_over(ap.armed, ap.mode)):
+        if not authority.taken_over(ap.armed, ap.mode):
+            self._restarts_seen, self._autopilot_silent = ap.restarts, False
             return
         self._restarts_seen, self._autopilot_silent = ap.restarts, False
         texts = ap.recent_text(time.time() - 3.0 / self.cfg.speedup)
@@ -521,7 +529,7 @@ class Agent:
             speed_ref_mps=self.speed_ref, heading_ref_rad=self.heading_ref,
             s_m=self.s if self.s is not None else math.nan, s_dot_mps=self.s_dot, heard=self.heard,
             armed=self.ap.armed, mode=self.ap.mode, setpoints_sent=self.ap.setpoints_sent,
-            autopilot_age_s=age, link=link_stats, detail=self.detail, no_fix=not self.autopilot_ok() and self._last_fix is not None,
+            autopilot_age_s=age, link=link_stats, detail=self.detail, no_fix=self.no_fix,
         )
         if self.report_sink is not None:
             self.report_sink(t)
