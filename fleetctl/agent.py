@@ -528,7 +528,7 @@ class Agent:
             heading_rad=own.heading_rad if own else math.nan,
             speed_ref_mps=self.speed_ref, heading_ref_rad=self.heading_ref,
             s_m=self.s if self.s is not None else math.nan, s_dot_mps=self.s_dot, heard=self.heard,
-            armed=self.ap.armed, mode=self.ap.mode, setpoints_sent=self.ap.setpoints_sent,
+            armed=self.ap.reported_armed, mode=self.ap.reported_mode,  # what its autopilot's HEARTBEAT says setpoints_sent=self.ap.setpoints_sent,
             autopilot_age_s=age, link=link_stats, detail=self.detail, no_fix=self.no_fix,
         )
         if self.report_sink is not None:

@@ -87,8 +87,10 @@ class AutopilotLink:
             setup_signing(self.mav, signing_key)
         self.own: OwnState | None = None
         self.heartbeat_wall_s = 0.0
+        # mode and armed as the agent knows them: the last HEARTBEAT's, or a command's it saw accepted since
         self.mode = -1
         self.armed = False
+        self.reported_mode, self.reported_armed = -1, False  # the last HEARTBEAT's alone
         self.system_status = 0
         self.statustext: list[str] = []
         self.statustext_wall: list[float] = []  # time.time() each of statustext arrived
@@ -130,8 +132,8 @@ class AutopilotLink:
         kind = msg.get_type()  # type: ignore[attr-defined]
         if kind == "HEARTBEAT" and msg.get_srcComponent() == COMP_AUTOPILOT:  # type: ignore[attr-defined]
             self.heartbeat_wall_s = time.time()
-            self.mode = int(msg.custom_mode)  # type: ignore[attr-defined]
-            self.armed = bool(msg.base_mode & SAFETY_ARMED)  # type: ignore[attr-defined]
+            self.mode = self.reported_mode = int(msg.custom_mode)  # type: ignore[attr-defined]
+            self.armed = self.reported_armed = bool(msg.base_mode & SAFETY_ARMED)  # type: ignore[attr-defined]
             self.system_status = int(msg.system_status)  # type: ignore[attr-defined]
         elif kind == "GLOBAL_POSITION_INT":
             m = msg

@@ -196,7 +196,7 @@ class Telemetry:
     s_dot_mps: float = 0.0
     heard: tuple[int, ...] = ()  # fresh neighbours used this tick (the communication graph)
     armed: bool = False
-    mode: int = -1  # the autopilot's custom_mode (Rover numbers)
+    mode: int = -1  # the autopilot's custom_mode (Rover numbers) in its last HEARTBEAT
     setpoints_sent: int = 0
     autopilot_age_s: float = math.inf  # how old the newest autopilot position is [emulated s]
     link: dict[str, Any] = field(default_factory=dict)  # FleetLink.stats_dict(), every few seconds
