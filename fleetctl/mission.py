@@ -507,6 +507,8 @@ class Supervisor:
             elif in_fleet and vid in self.lost and t.phase == "flying":
                 self.lost.discard(vid)
                 self.event("rejoined", vid)
+            elif in_fleet and vid in self.lost and t.phase in ("yielded", "aborted"):
+                self.lost.discard(vid)  # back, and taken by its pilot / autopilot / the abort: reported as such (fleetctl/abort.py)
 
     def fleet_view(self) -> tuple[list[Telemetry], np.ndarray, float]:
         """The boats in the fleet now: their latest telemetry, positions ``(m, 2)`` and the

@@ -1,4 +1,4 @@
-"""A fleet that fails safe: kill -9 of the supervisor (dead-man HOLD in every agent, the fleet
+"""A fleet that fails safe: kill -9 of the supervisor (dead-man in every agent, the fleet
 found and stopped from fleet.json, the run rebuilt from disk), and a full disk (a file-size limit
 on the supervisor's process tree: HOLD, exit 1, one clear line, nothing half-written)."""
 
@@ -110,6 +110,10 @@ def test_kill_9_of_the_supervisor_leaves_every_boat_holding_and_nothing_running(
     for vid in range(1, 5):
         stats = json.loads((run / f"agent_{vid}.stats.json").read_text())
         assert any("supervisor lost" in line and "failsafe" in line for line in stats["log"]), stats["log"][-5:]
+        # launched emulators die with their supervisor (vehicle-sim --die-with-parent), leaving
+        # their boats in HOLD before the dead-man's 2 s: the agents yield to that HOLD (it is not
+        # theirs) rather than put their failsafe.action (LOITER) over it
+        assert any("yielded: HOLD" in line for line in stats["log"]), stats["log"][-5:]
         assert last_autopilot_mode(run / f"vehicle_{vid}.tlog", vid) == MODE_HOLD
     # telemetry on disk up to the kill: the fleet clock at the kill against the newest line
     clock_at_kill = (t_kill - fleet["epoch_wall_s"]) * fleet["speedup"]

@@ -160,9 +160,13 @@ def test_faults_boats_lost_and_rejoined(tmp_path: Path) -> None:
     assert s["lost_boats"] == [4]
     assert any("boat 4 lost" in f for f in s["failures"])
     kinds = [(e["kind"], e["boat"]) for e in s["events"]]
+    # a restarted autopilot boots disarmed in HOLD: its agent yields (reported, never re-armed;
+    # rejoining is the operator's decision, docs/agent.md) — the agent's restart rejoins
     for k in [("kill_agent", 2), ("lost", 2), ("restart_agent", 2), ("rejoined", 2), ("kill_vehicle", 3), ("lost", 3),
-              ("restart_vehicle", 3), ("rejoined", 3), ("kill_vehicle", 4), ("lost", 4)]:
+              ("restart_vehicle", 3), ("yielded", 3), ("kill_vehicle", 4), ("lost", 4)]:
         assert k in kinds, f"{k} missing from {kinds}"
+    assert "autopilot restarted" in next(e["detail"] for e in s["events"] if e["kind"] == "yielded" and e["boat"] == 3)
+    assert ("rejoined", 3) not in kinds
     # the rest of the fleet went on and re-formed: the target kept moving to the end of the run
     # and boats 1-3 end together. (Not asserted: collisions. The swarm term cannot brake, since
     # ‖us‖ < ‖ug‖ by eq. 30, so a boat rejoining from behind can come close to one restarted at
@@ -175,7 +179,8 @@ def test_faults_boats_lost_and_rejoined(tmp_path: Path) -> None:
         for row in csv.DictReader(fh):
             last[int(row["vehicle"])] = (float(row["t_s"]), float(row["x_m"]), float(row["y_m"]))
     ends = np.array([last[i][1:] for i in (1, 2, 3)])
-    assert all(last[i][0] > 55 for i in (1, 2, 3))
+    assert all(last[i][0] > 55 for i in (1, 2))
+    ends = ends[:2]
     assert np.max(np.linalg.norm(ends - ends.mean(axis=0), axis=1)) < 10.0
     # boat 2 without its agent: the emulator's setpoint timeout stops it (ground speed from its tlog)
     m = mavutil.mavlink_connection(str(run / "vehicle_2.tlog"), dialect="ardupilotmega")
