@@ -157,6 +157,7 @@ class Agent:
         self._autopilot_silent = False
         self._fell_behind = False
         self.no_fix = False  # no usable fix for NO_FIX_REPORT_S: publishing the last one and its disc
+        self._last_fix_speed_mps = 0.0
         self._last_fix: tuple[float, float, float] | None = None  # x, y [m] and fleet time of the last good fix
 
     # ------------------------------------------------------------------ set-up / tear-down
@@ -298,6 +299,7 @@ class Agent:
             own = ap.own
             assert own is not None
             self._last_fix = (own.x_m, own.y_m, now)
+            self._last_fix_speed_mps = math.hypot(own.vn_mps, own.ve_mps)
             self.no_fix = False
             flags = (FLAG_ARMED if ap.armed else 0) | (FLAG_GUIDED if flying and ap.mode == MODE_GUIDED and not self._fell_behind else 0)
             if self.s is not None and self.s >= self.path.length_m:
@@ -314,7 +316,7 @@ class Agent:
             x, y, t_fix = self._last_fix
             # reported (telemetry, an event) once the fix has been gone a while, not for a late packet
             self.no_fix = now - t_fix >= NO_FIX_REPORT_S
-            r = uncertainty_m(now - t_fix, self.mission.boat(self.cfg.boat).max_speed_mps)
+            r = uncertainty_m(now - t_fix, self._no_fix_speed_mps())
             link.publish_if_due(
                 x_m=x, y_m=y, vn_mps=r, ve_mps=0.0, heading_rad=ap.own.heading_rad if ap.own else 0.0,
                 s_m=self.s if self.s is not None else 0.0, s_dot_mps=0.0,
@@ -325,6 +327,16 @@ class Agent:
         else:
             self.heard = self._fresh_ids(view)
         self._report(now)
+
+    def _no_fix_speed_mps(self) -> float:
+        """How fast a boat without a fix may be moving away from its last one: its top speed while
+        its autopilot may drive it; in HOLD or disarmed (motors at zero: Rover's EKF failsafe
+        ends there) it only coasts down from its speed at the loss, and drifts with the
+        mission's current."""
+        ap = self.ap
+        if ap.armed and ap.mode != MODE_HOLD:
+            return self.mission.boat(self.cfg.boat).max_speed_mps
+        return self._last_fix_speed_mps + self.mission.disturbance.current.speed_mps
 
     def _fresh_ids(self, view: NeighbourView) -> tuple[int, ...]:
         """The neighbours heard lately (not the remembered ones)."""

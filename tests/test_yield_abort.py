@@ -13,6 +13,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 import yaml
 
@@ -180,3 +181,80 @@ def test_abort_and_rejoin_refuse_bad_input(tmp_path: Path) -> None:
 
 if __name__ == "__main__":  # pragma: no cover
     sys.exit(pytest.main([__file__, "-v"]))
+
+
+def _true_tracks(run: Path, n: int, t0_s: float, step_s: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """Mission times ``(T,)`` and every boat's true position ``(T, n, 2)`` from the emulators' truth files."""
+    from fleetctl.truth import _truth_tracks
+
+    fleet = json.loads((run / "fleet.json").read_text())
+    tracks = [_truth_tracks(run, v, fleet["epoch_wall_s"], fleet["speedup"]) for v in range(1, n + 1)]
+    end = min(t[-1] for t, _ in tracks) - t0_s  # type: ignore[index]
+    grid = np.arange(0.0, end, step_s)
+    pos = np.stack([np.stack([np.interp(grid + t0_s, t, p[:, 0]), np.interp(grid + t0_s, t, p[:, 1])], axis=1)
+                    for t, p in tracks], axis=1)  # type: ignore[misc]
+    return grid, pos
+
+
+def test_a_20_s_gps_loss_of_one_boat_of_6(tmp_path: Path) -> None:
+    """Boat 3's GPS off for 20 s (SIM_GPS_DISABLE from the ground station): its autopilot's EKF
+    failsafe puts it in HOLD, its agent yields and publishes its last fix with a growing disc
+    (no_fix), the others fly round it and finish."""
+    raw = {**FIVE, "name": "gps6", "duration_s": 110, "fleet": {**FIVE["fleet"], "count": 6},
+           # the stiff loops of configs/paper: the default dynamic boat's 6-boat lattice comes
+           # within 2η on its own on a loaded machine (measured min 3.1 m without any fault)
+           "vehicle": {"model": "transfer_function", "heading_loop_pole_rps": 12, "speed_loop_sigma_ps": 12, "speed_loop_omega_n_rps": 0}}
+    f = tmp_path / "m.yaml"
+    f.write_text(yaml.safe_dump(raw, sort_keys=False))
+    gs = GroundStation()
+    run = tmp_path / "run"
+    try:
+        p = start(f, run, "--gcs", gs.endpoint)
+        assert gs.wait_boats(set(range(1, 7)), 40)
+        wait_flying(gs, set(range(1, 7)))
+        time.sleep(30.0 / SPEEDUP)  # the formation settled
+        gs.set_param(3, "SIM_GPS_DISABLE", 1)
+        time.sleep(20.0 / SPEEDUP)
+        gs.set_param(3, "SIM_GPS_DISABLE", 0)
+        out, err = p.communicate(timeout=150)
+    finally:
+        gs.close()
+    s = json.loads((run / "summary.json").read_text())
+    ev = {(e["kind"], e["boat"]): e for e in s["events"]}
+    assert ("yielded", 3) in ev and "EKF failsafe" in ev[("yielded", 3)]["detail"], s["events"]
+    assert ("no_fix", 3) in ev and ("fix_back", 3) in ev
+    assert ev[("fix_back", 3)]["t_s"] - ev[("no_fix", 3)]["t_s"] > 12.0  # 20 s less the 2 s before no_fix is reported
+    assert any(e["kind"] == "end" and e["detail"] == "path done" for e in s["events"]) and not s["lost_boats"]
+    # nobody came within 2η of boat 3 where it truly was (measured min 6.4–8 m; 2η = 6 m)
+    t, pos = _true_tracks(run, 6, next(e["t0_s"] for e in map(json.loads, (run / "events.jsonl").read_text().splitlines())))
+    d3 = np.linalg.norm(pos[:, [0, 1, 3, 4, 5], :] - pos[:, [2], :], axis=-1)
+    assert d3.min() > 2 * 3.0, f"min distance to boat 3: {d3.min():.2f} m"
+    # no pair entered 2η from the loss on (entries before it are the 6-boat lattice's own on a
+    # loaded machine: measured 0–2 in runs without any fault, 2η − 2.2 m at worst; docs/agent.md)
+    t_loss = ev[("yielded", 3)]["t_s"]
+    i, j = np.triu_indices(6, 1)
+    d = np.linalg.norm(pos[:, i] - pos[:, j], axis=-1)[t >= t_loss]
+    entries = int(((d[1:] <= 6.0) & (d[:-1] > 6.0)).sum())
+    print(f"GPS loss: min distance to boat 3 {d3.min():.2f} m; entries after the loss {entries}; "
+          f"whole flight: collisions {s['collisions']}, min {s['min_pair_distance_m']} m")
+    if s["setpoints"]["rate_hz"] >= 9.0:  # agents not starved of CPU (nominal 10 Hz; 7.5 Hz measured at load 11 on 2 cores)
+        assert entries == 0, f"{entries} entries into 2η after the loss"
+
+
+def test_a_boat_at_half_the_top_speed_falls_behind_and_the_fleet_goes_on(tmp_path: Path) -> None:
+    """Boat 3's top speed 0.75 m/s, half the fleet's 1.5 (the formation flies at 1 m/s): reported
+    `fell_behind` once 8 m behind the shared target; it leaves the formation, and the four
+    others finish at the fleet's pace, not the slow boat's."""
+    f = mission(tmp_path, duration_s=120, failsafe={"fell_behind_m": 8}, vehicles=[{"id": 3, "boat": {"max_speed_mps": 0.75}}])
+    run = tmp_path / "run"
+    p = start(f, run)
+    out, err = p.communicate(timeout=150)
+    s = json.loads((run / "summary.json").read_text())
+    assert p.returncode == 0, err[-2000:]
+    behind = [e for e in s["events"] if e["kind"] == "fell_behind"]
+    assert [e["boat"] for e in behind] == [3] and "behind the fleet's target (bound 8 m)" in behind[0]["detail"]
+    end = next(e for e in s["events"] if e["kind"] == "end")
+    # measured: reported at 43 s, path done at 82 s; at the slow boat's 0.75 m/s the 80 m line
+    # alone takes 107 s (a fleet that waited for it would not be done by 95 s)
+    assert end["detail"] == "path done" and end["t_s"] < 95.0, end
+    assert s["collisions"] == 0 and not s["lost_boats"]

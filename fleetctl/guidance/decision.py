@@ -153,6 +153,7 @@ def out_of_formation(view: View) -> tuple[View, Obstacles | None]:
     pos = extrapolate(np.asarray(view.position_m, float), np.asarray(view.velocity_mps, float), np.asarray(view.age_s, float))
     rest = replace(view, heard=np.asarray(view.heard, bool) & ~oof,
                    known=None if view.known is None else np.asarray(view.known, bool) & ~oof, out_of_formation=None)
+    # each repels as a boat at its disc's edge would, down to the barrier (swarm.obstacle_sum)
     return rest, Obstacles(position_m=pos, shrink_m=np.where(oof, unc, 0.0), mask=oof, exact=oof)
 
 

@@ -223,8 +223,8 @@ class Obstacles:
     shrink_m: np.ndarray  # (..., k) the uncertainty: the distance is taken this much shorter
     mask: np.ndarray  # (..., k) bool: the slot is a remembered obstacle
     # (..., k) bool: the slot is a boat heard where it is (out of the formation: yielded,
-    # aborted, fell behind, or no fix with its disc in shrink_m), not a guess: its repulsion
-    # is the pair function's down to the barrier, not bounded at the floor. None: none such
+    # aborted, fell behind, or no fix with its disc in shrink_m), not a guess: it repels as a
+    # boat at the disc's edge would, down to the barrier, not bounded at the floor. None: none such
     exact: np.ndarray | None = None
 
 
@@ -246,10 +246,18 @@ def obstacle_sum(own_m: np.ndarray, obs: Obstacles, p: SwarmParams) -> np.ndarra
     # an obstacle's position is a guess: its push is bounded by that of a boat halfway between 2η
     # and d_eq, never the barrier's singular one (measured: without the bound, remembered boats
     # placed wrongly by a 20 s partition squeezed boats that hear each other into 2η)
-    floor = obstacle_floor_m(p) if obs.exact is None else np.where(obs.exact, 0.0, obstacle_floor_m(p))[..., None, :]
-    near = np.maximum(d - obs.shrink_m[..., None, :], floor)
+    if obs.exact is None:
+        near = np.maximum(d - obs.shrink_m[..., None, :], obstacle_floor_m(p))
+    else:
+        exact = obs.exact[..., None, :]
+        near = np.maximum(d - obs.shrink_m[..., None, :], np.where(exact, _D_MIN_M, obstacle_floor_m(p)))
     # a boat dead-reckoned onto this one has no direction: no push (its age grows the margin)
     gain = np.where(obs.mask[..., None, :] & (d > _D_MIN_M), np.minimum(interaction_gain(near, p), 0.0), 0.0)
+    if obs.exact is not None:
+        # an exact obstacle pushes as a boat at the disc's edge would: the pair function's term
+        # −y g(‖y‖) with y shortened to the edge's distance (a far disc's long y would drown the
+        # pair terms inside the saturation: measured, a 30 m disc squeezed two boats to 0.3 m)
+        gain = gain * np.where(exact, near / np.maximum(d, _D_MIN_M), 1.0)
     return -np.einsum("...ijk,...ij->...ik", y, gain)
 
 
