@@ -254,7 +254,8 @@ def test_a_boat_at_half_the_top_speed_falls_behind_and_the_fleet_goes_on(tmp_pat
     behind = [e for e in s["events"] if e["kind"] == "fell_behind"]
     assert [e["boat"] for e in behind] == [3] and "behind the fleet's target (bound 8 m)" in behind[0]["detail"]
     end = next(e for e in s["events"] if e["kind"] == "end")
-    # measured: reported at 43 s, path done at 82 s; at the slow boat's 0.75 m/s the 80 m line
-    # alone takes 107 s (a fleet that waited for it would not be done by 95 s)
+    # measured: reported at 43 s, path done at 82 s (with no bound, fell_behind_m 1e5: no event,
+    # done at 86.5 s: ‖ug‖ = u* keeps the fleet going, the slow boat drags the centroid back); at
+    # the slow boat's 0.75 m/s the 80 m line alone takes 107 s
     assert end["detail"] == "path done" and end["t_s"] < 95.0, end
     assert s["collisions"] == 0 and not s["lost_boats"]
