@@ -621,7 +621,7 @@ def resample(rec: Recorder, n: int, t0_s: float, t_end_s: float) -> dict[str, np
         ok = (idx >= 0) & (grid - ts[np.maximum(idx, 0)] <= 2 * SAMPLE_S + 1e-9)
         for k in np.flatnonzero(ok):
             s = ss[idx[k]]
-            if not s.phase == "flying":
+            if not s.phase == "flying" or s.detail:  # out of the formation (fell behind): not the fleet's
                 continue
             phase_flying[k, vid - 1] = True
             for f in fields:

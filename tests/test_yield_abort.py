@@ -259,3 +259,40 @@ def test_a_boat_at_half_the_top_speed_falls_behind_and_the_fleet_goes_on(tmp_pat
     # the slow boat's 0.75 m/s the 80 m line alone takes 107 s
     assert end["detail"] == "path done" and end["t_s"] < 95.0, end
     assert s["collisions"] == 0 and not s["lost_boats"]
+
+
+def test_rejoin_is_refused_in_the_pilots_hold_and_taken_once_he_hands_back_guided(tmp_path: Path) -> None:
+    """The console's ``rejoin 2`` (the same request as `fleetctl rejoin RUN_DIR --boat 2`, which
+    takes seconds to start on a loaded machine: 25 s of flight at 5×)."""
+    gs = GroundStation()
+    run = tmp_path / "run"
+    try:
+        p = start(mission(tmp_path), run, "--gcs", gs.endpoint, stdin=subprocess.PIPE)
+        assert p.stdin is not None
+        assert gs.wait_boats({1, 2, 3, 4, 5}, 40)
+        wait_flying(gs, {1, 2, 3, 4, 5})
+        time.sleep(8.0 / SPEEDUP)
+        assert gs.set_mode(2, MODE_HOLD) == 0
+        time.sleep(3.0 / SPEEDUP)
+        p.stdin.write("rejoin 2\n")
+        p.stdin.flush()
+        time.sleep(2.0 / SPEEDUP)
+        assert gs.set_mode(2, MODE_GUIDED) == 0  # the pilot hands the boat back
+        time.sleep(1.0 / SPEEDUP)
+        p.stdin.write("rejoin 2\n")
+        p.stdin.flush()
+        out, err = p.communicate(timeout=120)
+    finally:
+        gs.close()
+    assert "console: boat 2: refused" in err and "console: boat 2: rejoined: GUIDED" in err, err[-3000:]
+    s = json.loads((run / "summary.json").read_text())
+    why = next(e["detail"] for e in s["events"] if e["kind"] == "rejoin_refused")
+    assert why.endswith("boat 2: in HOLD, a mode its pilot or autopilot chose; refused"), why
+    kinds = [(e["kind"], e["boat"]) for e in s["events"]]
+    assert kinds.index(("yielded", 2)) < kinds.index(("rejoin_refused", 2)) < kinds.index(("rejoin", 2)), kinds
+    assert p.returncode == 0, err[-2000:]
+    assert s["collisions"] == 0 and s["path_progress"] > 0.99
+    # flown again by its agent after the pilot's GUIDED, never re-armed by it
+    a = after_takeover(run / "vehicle_2.tlog", 2, lambda m: m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == 255
+                       and m.command == MAV_CMD_DO_SET_MODE and int(m.param2) == MODE_GUIDED)
+    assert len(a["setpoints"]) > 100 and a["agent_arms"] == []
