@@ -196,6 +196,7 @@ def _true_tracks(run: Path, n: int, t0_s: float, step_s: float = 0.05) -> tuple[
     return grid, pos
 
 
+@pytest.mark.slow  # ≈ 35–40 s wall on a loaded 2-core machine
 def test_a_20_s_gps_loss_of_one_boat_of_6(tmp_path: Path) -> None:
     """Boat 3's GPS off for 20 s (SIM_GPS_DISABLE from the ground station): its autopilot's EKF
     failsafe puts it in HOLD, its agent yields and publishes its last fix with a growing disc
@@ -261,6 +262,7 @@ def test_a_boat_at_half_the_top_speed_falls_behind_and_the_fleet_goes_on(tmp_pat
     assert s["collisions"] == 0 and not s["lost_boats"]
 
 
+@pytest.mark.slow  # ≈ 35–40 s wall on a loaded 2-core machine
 def test_rejoin_is_refused_in_the_pilots_hold_and_taken_once_he_hands_back_guided(tmp_path: Path) -> None:
     """The console's ``rejoin 2`` (the same request as `fleetctl rejoin RUN_DIR --boat 2`, which
     takes seconds to start on a loaded machine: 25 s of flight at 5×)."""
