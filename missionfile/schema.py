@@ -307,7 +307,7 @@ class Failsafe:
     end_action: str | None = None  # the mode at the end of a mission (None: ``action``)
     # a flying boat whose along-path position lags the fleet's shared target by more than this
     # [m] is reported (``fell_behind``) and leaves the formation: the fleet does not wait for it
-    fell_behind_m: float = 30.0
+    fell_behind_m: float = 30.0  # default: a few formation widths (d_eq 8 m by default); a chosen bound, not Rover's
 
     @property
     def end_mode(self) -> str:
