@@ -52,6 +52,15 @@ def wait_flying(gs: GroundStation, ids: set[int], timeout_s: float = 40.0) -> No
     assert all(gs.mode.get(i) == MODE_GUIDED and gs.armed.get(i) for i in ids), (gs.mode, gs.armed)
 
 
+def flying(f: Path, run: Path, gs: GroundStation, count: int = 5, stdin: int | None = subprocess.DEVNULL) -> subprocess.Popen:
+    """The mission started with the ground station on its --gcs port, once every boat flies."""
+    p = start(f, run, "--gcs", gs.endpoint, stdin=stdin)
+    ids = set(range(1, count + 1))
+    assert gs.wait_boats(ids, 40)
+    wait_flying(gs, ids)
+    return p
+
+
 def after_takeover(tlog: Path, sysid: int, taken: callable) -> dict[str, list]:
     """What boat ``sysid``'s tlog holds after the first message ``taken(msg)`` is true of: the
     autopilot's modes and armed flags (HEARTBEATs), and what its agent (component 191) sent."""
@@ -83,9 +92,7 @@ def test_a_ground_station_sets_boat_2_to_hold_and_its_agent_yields(tmp_path: Pat
     gs = GroundStation()
     run = tmp_path / "run"
     try:
-        p = start(mission(tmp_path), run, "--gcs", gs.endpoint)
-        assert gs.wait_boats({1, 2, 3, 4, 5}, 40)
-        wait_flying(gs, {1, 2, 3, 4, 5})
+        p = flying(mission(tmp_path), run, gs)
         time.sleep(12.0 / SPEEDUP)  # 12 s of the flight
         assert gs.set_mode(2, MODE_HOLD) == 0
         out, err = p.communicate(timeout=120)
@@ -114,9 +121,7 @@ def test_fleetctl_abort_rtl_from_another_terminal(tmp_path: Path) -> None:
     gs = GroundStation()
     run = tmp_path / "run"
     try:
-        p = start(mission(tmp_path), run, "--gcs", gs.endpoint)
-        assert gs.wait_boats({1, 2, 3, 4, 5}, 40)
-        wait_flying(gs, {1, 2, 3, 4, 5})
+        p = flying(mission(tmp_path), run, gs)
         time.sleep(10.0 / SPEEDUP)
         t_abort = time.time()
         r = subprocess.run([PYTHON, "-m", "fleetctl", "abort", str(run), "--action", "rtl"], capture_output=True, text=True,
@@ -153,9 +158,7 @@ def test_abort_hold_typed_on_the_supervisors_console(tmp_path: Path) -> None:
     gs = GroundStation()
     run = tmp_path / "run"
     try:
-        p = start(mission(tmp_path), run, "--gcs", gs.endpoint, stdin=subprocess.PIPE)
-        assert gs.wait_boats({1, 2, 3, 4, 5}, 40)
-        wait_flying(gs, {1, 2, 3, 4, 5})
+        p = flying(mission(tmp_path), run, gs, stdin=subprocess.PIPE)
         time.sleep(8.0 / SPEEDUP)
         assert p.stdin is not None
         p.stdin.write("abort hold 2-3\n")
@@ -210,9 +213,7 @@ def test_a_20_s_gps_loss_of_one_boat_of_6(tmp_path: Path) -> None:
     gs = GroundStation()
     run = tmp_path / "run"
     try:
-        p = start(f, run, "--gcs", gs.endpoint)
-        assert gs.wait_boats(set(range(1, 7)), 40)
-        wait_flying(gs, set(range(1, 7)))
+        p = flying(f, run, gs, count=6)
         time.sleep(30.0 / SPEEDUP)  # the formation settled
         gs.set_param(3, "SIM_GPS_DISABLE", 1)
         time.sleep(20.0 / SPEEDUP)
@@ -269,10 +270,8 @@ def test_rejoin_is_refused_in_the_pilots_hold_and_taken_once_he_hands_back_guide
     gs = GroundStation()
     run = tmp_path / "run"
     try:
-        p = start(mission(tmp_path), run, "--gcs", gs.endpoint, stdin=subprocess.PIPE)
+        p = flying(mission(tmp_path), run, gs, stdin=subprocess.PIPE)
         assert p.stdin is not None
-        assert gs.wait_boats({1, 2, 3, 4, 5}, 40)
-        wait_flying(gs, {1, 2, 3, 4, 5})
         time.sleep(8.0 / SPEEDUP)
         assert gs.set_mode(2, MODE_HOLD) == 0
         time.sleep(3.0 / SPEEDUP)
