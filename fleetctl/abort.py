@@ -300,6 +300,8 @@ class Operator:
         with self.sup.recorder.lock:
             latest = dict(self.sup.recorder.latest)
         for v, t in latest.items():
+            if t.phase == "aborted" and (self.abort is None or v not in self.abort.boats):
+                self._adopt(v, t)
             if t.detail != self._detail.get(v, ""):
                 self._detail[v] = t.detail
                 if t.phase == "yielded" and t.detail:
@@ -311,6 +313,19 @@ class Operator:
                 self._no_fix[v] = t.no_fix
                 self.sup.event("no_fix" if t.no_fix else "fix_back", v,
                                "publishing its last fix and a growing uncertainty" if t.no_fix else "")
+
+    def _adopt(self, vid: int, t: Any) -> None:
+        """A boat aborted by a command that did not come through this supervisor (`fleetctl abort
+        --direct`, another tool with the fleet key): recorded and waited for as its own abort."""
+        action = t.detail.rsplit(": ", 1)[-1] if t.detail.startswith("aborted") else "hold"
+        action = action if action in ABORT_ACTIONS else "hold"
+        now = self.sup.mission_time()
+        if self.abort is None:
+            self.abort = AbortState(action, [vid], "straight to the boats", now, time.time())
+        else:
+            self.abort.boats = sorted(set(self.abort.boats) | {vid})
+        self.abort.acks[vid] = Ack(seq=0, verb="abort", ok=True, detail=f"seen in its telemetry: {t.detail}")
+        self.sup.event("abort", vid, f"{action}, not through this supervisor: {t.detail}")
 
     def summary(self) -> dict[str, Any]:
         return {"abort": None if self.abort is None else self.abort.to_dict(), "yielded": {str(v): d for v, d in sorted(self.yielded.items())}}
@@ -368,10 +383,18 @@ def direct(run_dir: Path, verb: str, vids: list[int] | None, action: str | None,
     from missionfile import parse_mission
     from missionfile.reader import load_yaml
 
+    from fleetctl.keys import KeyFileError
+
     doc = _fleet_doc(run_dir)
-    source = str(run_dir / "mission.yaml")
-    mission = parse_mission(load_yaml((run_dir / "mission.yaml").read_text(encoding="utf-8"), source), source)
-    key = mission_fleet_key(mission)
+    # the mission as the supervisor read it (its key paths are relative to its own folder)
+    path = Path(str(doc.get("mission_file") or run_dir / "mission.yaml"))
+    if not path.exists():
+        path = run_dir / "mission.yaml"
+    mission = parse_mission(load_yaml(path.read_text(encoding="utf-8"), str(path)), str(path))
+    try:
+        key = mission_fleet_key(mission)
+    except KeyFileError as exc:
+        raise OperatorError(str(exc)) from None
     if key is None:
         raise OperatorError("no supervisor answers, and the run's command key lived only in its processes "
                             "(no security.fleet_key_file): nothing can command these boats from here")
@@ -418,12 +441,13 @@ def direct(run_dir: Path, verb: str, vids: list[int] | None, action: str | None,
     return {"ok": all(v in got and got[v].ok for v in vids), "summary": "; ".join(lines) + " (sent straight to the fleet)"}
 
 
-def abort_command(run_dir: Path, action: str | None, boats: str | None) -> int:
-    """`fleetctl abort`: 0 when every boat acknowledged the abort, 1 when some did not, 2 for bad input."""
+def abort_command(run_dir: Path, action: str | None, boats: str | None, straight: bool = False) -> int:
+    """`fleetctl abort`: 0 when every boat acknowledged the abort, 1 when some did not, 2 for bad
+    input. ``straight``: to the boats with the fleet key even if a supervisor answers (one that hangs)."""
     doc = _fleet_doc(run_dir)
     if action is not None and action not in ABORT_ACTIONS:
         raise OperatorError(f"--action: {action!r}, not one of {', '.join(ABORT_ACTIONS)}")
-    reply = ask_supervisor(run_dir, {"verb": "abort", "action": action, "boats": boats})
+    reply = None if straight else ask_supervisor(run_dir, {"verb": "abort", "action": action, "boats": boats})
     if reply is None:
         count = len(doc.get("mavlink") or {}) or 1
         reply = direct(run_dir, "abort", parse_boats(boats, count), action)

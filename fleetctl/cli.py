@@ -374,7 +374,7 @@ def cmd_abort(args: argparse.Namespace) -> int:
     from fleetctl.abort import OperatorError, abort_command
 
     try:
-        return abort_command(FsPath(args.run), args.action, args.boats)
+        return abort_command(FsPath(args.run), args.action, args.boats, straight=args.direct)
     except OperatorError as exc:
         raise BadInput(str(exc)) from None
 
@@ -585,6 +585,8 @@ def build_parser() -> argparse.ArgumentParser:
     ab.add_argument("run", metavar="RUN_DIR", help="the mission's run folder (fleet.json)")
     ab.add_argument("--action", choices=("rtl", "loiter", "hold", "disarm"), help="default: the mission's failsafe.action (loiter)")
     ab.add_argument("--boats", metavar="LIST", help="boat ids, e.g. 1,3-4 (default: every boat)")
+    ab.add_argument("--direct", action="store_true", help="straight to the boats with the mission's security.fleet_key_file, "
+                    "even if a supervisor answers (it is also the way when none does)")
     ab.set_defaults(func=cmd_abort)
 
     rj = sub.add_parser("rejoin", help="let a boat its agent yielded (pilot, autopilot failsafe) or an abort stopped fly the "

@@ -297,3 +297,28 @@ def test_rejoin_is_refused_in_the_pilots_hold_and_taken_once_he_hands_back_guide
     a = after_takeover(run / "vehicle_2.tlog", 2, lambda m: m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == 255
                        and m.command == MAV_CMD_DO_SET_MODE and int(m.param2) == MODE_GUIDED)
     assert len(a["setpoints"]) > 100 and a["agent_arms"] == []
+
+
+def test_abort_straight_to_the_boats_with_the_fleet_key(tmp_path: Path) -> None:
+    """`fleetctl abort --direct`: sealed with the mission's fleet key, over the Zenoh endpoints of
+    fleet.json, around the supervisor (the way when none answers); the supervisor sees the boats
+    aborted in their telemetry, records the abort as its own and exits 1."""
+    r = subprocess.run([PYTHON, "-m", "fleetctl", "keys", "fleet", "--out", str(tmp_path / "keys")], capture_output=True, text=True,
+                       timeout=30, cwd=REPO, env=cli_env())
+    assert r.returncode == 0, r.stderr
+    f = mission(tmp_path, fleet={**FIVE["fleet"], "count": 3}, security={"fleet_key_file": "keys/fleet.key"})
+    gs = GroundStation()
+    run = tmp_path / "run"
+    try:
+        p = flying(f, run, gs, count=3)
+        time.sleep(6.0 / SPEEDUP)
+        r = subprocess.run([PYTHON, "-m", "fleetctl", "abort", str(run), "--direct", "--action", "loiter"], capture_output=True,
+                           text=True, timeout=60, cwd=REPO, env=cli_env())
+        out, err = p.communicate(timeout=120)
+    finally:
+        gs.close()
+    assert r.returncode == 0 and "(sent straight to the fleet)" in r.stdout and r.stdout.count(": LOITER") == 3, r.stdout + r.stderr
+    assert p.returncode == 1 and "FAILED: aborted by the operator (straight to the boats): loiter" in err, err[-2000:]
+    s = json.loads((run / "summary.json").read_text())
+    assert s["abort"]["boats"] == [1, 2, 3] and len(s["abort"]["reported_after_s"]) == 3
+    assert s["security"]["commands_rejected"]["bad_mac"] == 0
