@@ -130,6 +130,7 @@ class Operator:
         self._detail: dict[int, str] = {}
         self._no_fix: dict[int, bool] = {}
         self.yielded: dict[int, str] = {}
+        self._closed_why = ""
 
     # ---- threads
     def start(self, console: bool = True) -> None:
@@ -193,6 +194,8 @@ class Operator:
 
     def submit(self, req: dict[str, Any], source: str, timeout_s: float = REQUEST_TIMEOUT_S) -> dict[str, Any]:
         """Queue a request for the flying loop and wait for its answer."""
+        if self._closed_why:
+            return {"ok": False, "error": f"the supervisor is not flying any more: {self._closed_why}"}
         box: queue.Queue = queue.Queue(maxsize=1)
         self.requests.put(({**req, "source": source}, box))
         try:
@@ -217,6 +220,10 @@ class Operator:
         return self._abort_verdict()
 
     def refuse_pending(self, why: str) -> None:
+        """The flight is over: no more requests (the socket closed: a late client is refused by
+        the kernel and goes straight to the boats, or says so), and those waiting told why."""
+        self._closed_why = why
+        self.close()
         while True:
             try:
                 _, box = self.requests.get_nowait()
@@ -366,6 +373,8 @@ def ask_supervisor(run_dir: Path, req: dict[str, Any], timeout_s: float = REQUES
         raise OperatorError(f"the supervisor did not answer: {exc}") from None
     finally:
         s.close()
+    if not line.strip():
+        return None  # it ended before answering: as good as none
     try:
         return json.loads(line)
     except ValueError:
