@@ -115,6 +115,10 @@ def test_a_ground_station_sets_boat_2_to_hold_and_its_agent_yields(tmp_path: Pat
     a = after_takeover(run / "vehicle_2.tlog", 2, lambda m: m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == 255)
     assert a["modes"] and set(a["modes"]) == {MODE_HOLD}, set(a["modes"])
     assert a["agent_modes"] == [] and a["agent_arms"] == [] and len(a["setpoints"]) <= 11, (a["agent_modes"], len(a["setpoints"]))
+    # the others ended in failsafe.end_action, LOITER by default (their agents' last DO_SET_MODE)
+    for vid in (1, 3, 4, 5):
+        b = after_takeover(run / f"vehicle_{vid}.tlog", vid, lambda m: m.get_type() == "SET_POSITION_TARGET_LOCAL_NED")
+        assert b["agent_modes"][-1:] == [MODE_LOITER], (vid, b["agent_modes"])
 
 
 def test_fleetctl_abort_rtl_from_another_terminal(tmp_path: Path) -> None:
@@ -322,3 +326,31 @@ def test_abort_straight_to_the_boats_with_the_fleet_key(tmp_path: Path) -> None:
     s = json.loads((run / "summary.json").read_text())
     assert s["abort"]["boats"] == [1, 2, 3] and len(s["abort"]["reported_after_s"]) == 3
     assert s["security"]["commands_rejected"]["bad_mac"] == 0
+
+
+@pytest.mark.slow  # ≈ 35 s wall
+def test_the_autopilots_gcs_failsafe_is_yielded_to(tmp_path: Path) -> None:
+    """Boat 2's GCS failsafe (FS_GCS_ENABLE 1, FS_ACTION 2: HOLD) fires when the ground station's
+    heartbeats stop: Rover's own failsafe outranks the agent, which yields and names it. (With
+    FS_ACTION 1, RTL, the autopilot's U-turn home drove boat 2 into boat 3: 3.5 m, 2η = 6 m;
+    nothing the agents do can stop an autopilot's RTL path: docs/agent.md.)"""
+    gs = GroundStation()
+    run = tmp_path / "run"
+    try:
+        p = flying(mission(tmp_path), run, gs)
+        gs.heartbeat_to.add(2)  # sysid 255 = SYSID_MYGCS: the failsafe counts these
+        gs.set_param(2, "FS_ACTION", 2)
+        gs.set_param(2, "FS_GCS_ENABLE", 1)
+        time.sleep(4.0 / SPEEDUP)
+        gs.heartbeat_to.clear()  # the link to the ground station lost: FS_GCS_TIMEOUT 5 s + FS_TIMEOUT 1.5 s
+        out, err = p.communicate(timeout=120)
+    finally:
+        gs.close()
+    s = json.loads((run / "summary.json").read_text())
+    ev = [e for e in s["events"] if e["kind"] == "yielded"]
+    assert [e["boat"] for e in ev] == [2] and ev[0]["detail"] == "HOLD, autopilot: GCS Failsafe", ev
+    a = after_takeover(run / "vehicle_2.tlog", 2, lambda m: m.get_type() == "STATUSTEXT" and m.text == "GCS Failsafe")
+    assert a["agent_modes"] == [] and a["agent_arms"] == [] and len(a["setpoints"]) <= 11
+    assert a["modes"] and set(a["modes"]) == {MODE_HOLD}
+    assert p.returncode == 0, err[-2000:]
+    assert s["collisions"] == 0 and s["path_progress"] > 0.99
