@@ -82,7 +82,10 @@ def read_fields(cls: type, s: Section, base: Any = None, skip: tuple[str, ...] =
         elif k.kind == "int":
             v = s.int(name, default, ge=bounds.get("ge"), le=bounds.get("le")) if (s.has(name) or not k.optional) else _absent(s, name, default)
         elif k.kind == "str":
-            v = s.choice(name, k.choices, default) if k.choices else (s.str(name, default) if (s.has(name) or not k.optional) else _absent(s, name, default))
+            if k.optional and not s.has(name):
+                v = _absent(s, name, default)
+            else:
+                v = s.choice(name, k.choices, default) if k.choices else s.str(name, default)
         elif k.optional and not s.has(name):
             v = _absent(s, name, default)
         else:

@@ -356,6 +356,9 @@ class Security:
         return self.mavlink_key_file
 
 
+FAILSAFE_ACTIONS = ("loiter", "rtl", "hold")
+
+
 @dataclass(frozen=True)
 class Failsafe:
     """What an agent does on its own when it loses its supervisor (docs/agent.md, "Dead-man").
@@ -365,9 +368,24 @@ class Failsafe:
     """
 
     supervisor_timeout_s: float = key(3.0, unit="s (emulated)", gt=0, le=3600, source="just above the Zenoh lease (2.5 s)",
-                                      doc="an agent that has not seen the supervisor this long puts its boat in HOLD; an agent launched by "
+                                      doc="an agent that has not seen the supervisor this long puts its boat in `action`; an agent launched by "
                                           "`fleetctl mission` (`--exit-without-supervisor`) then exits")
-    disarm: bool = key(False, doc="after HOLD, also disarm (a boat drifting disarmed vs holding position)")
+    disarm: bool = key(False, doc="after the failsafe's HOLD, also disarm (needs `action: hold`)")
+    # docs/agent.md, "Who commands a boat"
+    action: str = key("loiter", choices=FAILSAFE_ACTIONS, source="Rover boats station-keep in LOITER (docs/agent.md)",
+                      doc="the Rover mode an agent leaves its boat in on the dead-man, a lost link or when it stops, and an operator's "
+                          "`fleetctl abort` by default: `loiter` (station-keeping within LOIT_RADIUS), `rtl` (home at WP_SPEED, "
+                          "then loiter), `hold` (motors at zero: the boat drifts)")
+    end_action: str | None = key(None, choices=FAILSAFE_ACTIONS, kind="str",
+                                 doc="the mode every boat still commanded by its agent gets at the end of the mission (path done, "
+                                     "`duration_s`); null = `action`; `hold`: HOLD then disarm (the old landing)")
+    fell_behind_m: float = key(30.0, unit="m", gt=0, le=1e6, source="a few formation widths (d_eq 8 m); a chosen bound, not Rover's",
+                               doc="a flying boat whose along-path position lags the fleet's shared target by more than this is "
+                                   "reported (`fell_behind`) and leaves the formation: the fleet does not wait for it")
+
+    @property
+    def end_mode(self) -> str:
+        return self.end_action or self.action
 
 
 @dataclass(frozen=True)
@@ -749,6 +767,8 @@ def _security(s: Section, file: str) -> Security:
 
 def _failsafe(s: Section, network: NetworkParams) -> Failsafe:
     f = Failsafe(**read_fields(Failsafe, s))
+    if f.disarm and f.action != "hold":
+        raise s.error("disarm", f"disarm after the failsafe needs action: hold (a boat in {f.action.upper()} disarmed would drift)")
     s.done()
     return f
 
