@@ -64,11 +64,13 @@ def _out_dir(arg: str | None, mission: Mission) -> FsPath:
     return out
 
 
-def _feasibility(mission: Mission, allow_infeasible: bool = False):
+def _feasibility(mission: Mission, allow_infeasible: bool = False, area: bool = True):
     from fleetctl.guidance.feasibility import check
-    from fleetctl.validate import check_mission
+    from fleetctl.validate import check_area_before_sailing, check_mission
 
     path = check_mission(mission)
+    if area:  # the operating area (fleetctl/area_check.py): refused whatever --allow-infeasible says
+        check_area_before_sailing(mission, path)
     feas = check(mission, path)
     if not feas.feasible and not allow_infeasible:
         raise ConfigError(
@@ -96,8 +98,10 @@ def cmd_export(args: argparse.Namespace) -> int:
 
 def cmd_check_path(args: argparse.Namespace) -> int:
     mission = _load(args.mission)
-    path, feas = _feasibility(mission, allow_infeasible=True)
+    path, feas = _feasibility(mission, allow_infeasible=True, area=False)
     print(f"mission:              {mission.name} ({mission.source})")
+    for note in mission.path.notes:
+        print(f"path file:            {note}")
     if path.kind == "course":  # no path: its "length" would be the horizon the simulator draws the course to
         print(f"path:                 course {math.degrees(mission.path.course_rad) % 360:.1f}° (no path to follow: "
               f"measured against the line from the start centre)")
@@ -111,7 +115,24 @@ def cmd_check_path(args: argparse.Namespace) -> int:
     safe = True
     if not getattr(args, "path_only", False):
         safe = _print_formation(mission)
+        safe = _print_area(mission, path) and safe
     return EXIT_OK if feas.feasible and safe else EXIT_BAD_INPUT
+
+
+def _print_area(mission: Mission, path) -> bool:
+    """The operating area's check (fleetctl/area_check.py), printed; False when it fails."""
+    from fleetctl.area_check import check_area
+
+    c = check_area(mission, path)
+    if c is None:
+        return True
+    a = mission.area
+    print(f"operating area:       keep_in {'yes' if a.keep_in_m else 'none'}, {len(a.keep_out_m)} keep_out, margin {a.margin_m:g} m")
+    print(f"formation footprint:  {c.footprint_m:.2f} m ({c.footprint_source})")
+    print(f"area clearance:       path {c.path_clearance_m:+.2f} m, starts {c.start_clearance_m:+.2f} m")
+    if c.problem:
+        print(f"{mission.source}: area: {c.problem}")
+    return c.ok
 
 
 def _print_formation(mission: Mission) -> bool:
@@ -435,7 +456,7 @@ def agent_config(args: argparse.Namespace):
 
     mission = _load(args.mission)
     # a boat's computer refuses a path its fleet cannot follow, as `fleetctl mission` does (§VIII)
-    _feasibility(mission, getattr(args, "allow_infeasible", False))
+    _feasibility(mission, getattr(args, "allow_infeasible", False), area=False)  # the supervisor checks the area
     for why in [check_name(args.fleet, "--fleet")] + [check_endpoint(e, "--zenoh-listen") for e in args.zenoh_listen] + [
             check_endpoint(e, "--zenoh-connect") for e in args.zenoh_connect]:
         if why:

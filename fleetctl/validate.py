@@ -16,7 +16,7 @@ import re
 from missionfile import ConfigError, Mission
 from missionfile.schema import NAME_RE
 
-__all__ = ["check_mission", "check_name", "check_endpoint", "ZENOH_ENDPOINT_RE"]
+__all__ = ["check_mission", "check_area_before_sailing", "check_name", "check_endpoint", "ZENOH_ENDPOINT_RE"]
 
 # RFC 1123 host names: dot-separated labels of letters, digits and inner hyphens
 HOST_RE = re.compile(r"^(?=.{1,253}$)([A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)(\.[A-Za-z0-9]([A-Za-z0-9-]{0,61}[A-Za-z0-9])?)*$")
@@ -46,6 +46,16 @@ def check_mission(mission: Mission):
         raise ConfigError(mission.source, "path", f"length {path.length_m:g} m, max curvature {path.max_curvature_per_m:g} 1/m: "
                           "not a path the fleet can follow")
     return path
+
+
+def check_area_before_sailing(mission: Mission, path) -> None:
+    """ConfigError naming the first point of the path or the starts that leaves the operating
+    area (fleetctl/area_check.py); nothing without an area."""
+    from fleetctl.area_check import check_area
+
+    c = check_area(mission, path)
+    if c is not None and c.problem:
+        raise ConfigError(mission.source, "area", c.problem)
 
 
 def _is_ip(host: str) -> bool:

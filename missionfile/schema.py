@@ -27,6 +27,7 @@ __all__ = [
     "FleetStart",
     "GuidanceParams",
     "Home",
+    "Area",
     "LinkOverride",
     "Mission",
     "NetworkParams",
@@ -177,6 +178,9 @@ class GuidanceParams:
     # current no longer leaves the steady cross-track offset of eq. 27 (docs/formation-safety.md)
     course_control: bool = True
     end_tolerance_m: float = 3.0  # mission done: target at the path's end and centroid this close to it
+    # the mission's operating area (its `area:` section, not a guidance key): set by parse_mission
+    # so the one law (fleetctl.guidance.combined.command) sees it wherever it runs
+    area: "Area | None" = None
 
 
 @dataclass(frozen=True)
@@ -195,6 +199,7 @@ class PathSpec:
     points_m: tuple[tuple[float, float], ...] = ()  # waypoints
     turn_radius_m: float = 0.0
     course_rad: float = 0.0  # course: constant ug, no path following
+    notes: tuple[str, ...] = ()  # path.file: what the reader skipped (missionfile.planfiles), for check / import
 
 
 @dataclass(frozen=True)
@@ -215,6 +220,23 @@ class Home:
     lat: float = 44.4056
     lon: float = 8.9463
     alt_m: float = 0.0
+
+
+@dataclass(frozen=True)
+class Area:
+    """The operating area (docs/operating-area.md): one keep-in polygon (none: open water) and
+    keep-out polygons, as given in degrees and in the local plane about home (North, East m).
+
+    The check before sailing keeps the path, the formation's footprint and the starts
+    ``margin_m`` inside; in flight a barrier acts inside that margin, up to ``repulsion_mps``
+    (fleetctl.guidance.area); a boat outside the area is an ``area_breach``."""
+
+    keep_in_deg: tuple[tuple[float, float], ...] = ()  # [lat, lon] vertices, open ring
+    keep_out_deg: tuple[tuple[tuple[float, float], ...], ...] = ()
+    keep_in_m: tuple[tuple[float, float], ...] = ()  # the same about home [m North, m East]
+    keep_out_m: tuple[tuple[tuple[float, float], ...], ...] = ()
+    margin_m: float = 3.0  # = η (swarm.eta_m's default): the band kept clear along every edge
+    repulsion_mps: float = 1.0  # the barrier's saturation (= guidance.speed_mps's default u*)
 
 
 # --------------------------------------------------------------------------------------------
@@ -329,6 +351,7 @@ class Mission:
     security: Security = field(default_factory=Security)
     failsafe: Failsafe = field(default_factory=Failsafe)
     vehicles: tuple[VehicleOverride, ...] = ()
+    area: Area | None = None  # the operating area (`area:`, or a path file's fence / polygons)
     faults: tuple[Fault, ...] = ()
     source: str = "<memory>"  # the file it came from (for messages)
 
@@ -376,11 +399,16 @@ def parse_mission(raw: Any, file: str = "<memory>") -> Mission:
                                 "(it names the fleet's Zenoh keys)")
     duration = top.float("duration_s", 90.0, gt=0, le=86400)
     seed = top.int("seed", 0, ge=0, le=MAX_SEED)
+    home_given = top.has("home")
     home = _home(top.sub("home"))
+    plan = _plan_file(top, file)  # path.file first: its home is the mission's unless `home:` is given
+    if plan is not None and plan.home_deg is not None and not home_given:
+        home = Home(lat=plan.home_deg[0], lon=plan.home_deg[1], alt_m=plan.home_deg[2])
+    _require_home(top, home_given or (plan is not None and plan.home_deg is not None))
     fleet = top.sub("fleet")
     count = fleet.int("count", ge=1, le=1000)
     swarm = _swarm(top.sub("swarm"))
-    start = _start(fleet.sub("start"), count, swarm)
+    start = _start(fleet.sub("start"), count, swarm, home)
     fleet.done()
     guidance = _guidance(top.sub("guidance"))
     if swarm.k_mps >= guidance.speed_mps:
@@ -395,7 +423,10 @@ def parse_mission(raw: Any, file: str = "<memory>") -> Mission:
             f"k_mps + cohesion_mps ({swarm.k_mps:g} + {swarm.cohesion_mps:g}) must be < guidance.speed_mps "
             f"({guidance.speed_mps:g}) for forward motion (eq. 30)",
         )
-    path = _path(top.sub("path"))
+    path = _path(top.sub("path"), home, plan)
+    area = _area(top.sub("area"), home, plan, file) if top.has("area") or (plan and (plan.keep_in_deg or plan.keep_out_deg)) else None
+    top._seen.add("area")
+    guidance = replace(guidance, area=area)
     vehicle = _boat(top.sub("vehicle"), BoatParams())
     disturbance = _disturbance(top.sub("disturbance"))
     network = _network(top.sub("network"), count)
@@ -426,6 +457,7 @@ def parse_mission(raw: Any, file: str = "<memory>") -> Mission:
         failsafe=failsafe,
         vehicles=vehicles,
         faults=faults,
+        area=area,
         source=file,
     )
 
@@ -478,7 +510,86 @@ def _guidance(s: Section) -> GuidanceParams:
     return g
 
 
-def _path(s: Section) -> PathSpec:
+def _plan_file(top: Section, file: str) -> Any:
+    """``path: {file: F}``: the plan file read (missionfile.planfiles.PlanData), F relative to the
+    mission file; None without one."""
+    raw = top.raw.get("path")
+    if not isinstance(raw, dict) or raw.get("file") is None:
+        return None
+    from .planfiles import PlanFileError, read_plan_file
+
+    s = Section(raw, "path", file)
+    f = s.str("file")
+    base = Path(file).parent if file != "<memory>" else Path.cwd()
+    try:
+        plan = read_plan_file(base / Path(f).expanduser())
+    except PlanFileError as exc:
+        raise s.error("file", f"{f}: {exc}") from None
+    if len(plan.points_deg) < 2:
+        raise s.error("file", f"{f}: the path needs at least 2 waypoints, the file has {len(plan.points_deg)}")
+    return plan
+
+
+def _geographic_keys(top: Section) -> str | None:
+    """The first key of the mission given in degrees (a point that needs home), or None."""
+    path, fleet = top.raw.get("path"), top.raw.get("fleet")
+    for key, sec in (("path", path), ("fleet.start", fleet.get("start") if isinstance(fleet, dict) else None)):
+        if isinstance(sec, dict):
+            for k in ("file", "points_deg", "center_deg"):
+                if sec.get(k) is not None:
+                    return f"{key}.{k}"
+    if top.raw.get("area") is not None:
+        return "area"
+    for i, v in enumerate(top.raw.get("vehicles") or []):
+        if isinstance(v, dict) and v.get("mavlink") is not None:
+            return f"vehicles[{i}].mavlink"
+    return None
+
+
+def _require_home(top: Section, home_known: bool) -> None:
+    """A mission with points in degrees, or flown against real boats, needs a home of its own:
+    the default one (Genoa harbour) would put them somewhere else silently."""
+    key = _geographic_keys(top)
+    if key is not None and not home_known:
+        why = "drives a real autopilot" if key.startswith("vehicles") else "is in degrees"
+        raise top.error("home", f"is required: {key} {why} and no file gives a home (the default home is Genoa harbour)")
+
+
+def _deg_points(s: Section, name: str, home: Home, min_len: int) -> tuple[tuple[float, float], ...]:
+    """``name: [[lat, lon], ...]`` → points about home [m North, m East] (pymap3d, missionfile.geo)."""
+    from .geo import to_local_m
+
+    pts = s.points(name, min_len=min_len)
+    for i, (lat, lon) in enumerate(pts):
+        if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+            raise s.error(f"{name}[{i}]", f"[{lat:g}, {lon:g}] is not a latitude, longitude")
+    return tuple((float(n), float(e)) for n, e in to_local_m(pts, home.lat, home.lon, home.alt_m))
+
+
+def _deg_point(s: Section, name: str, home: Home) -> tuple[float, float]:
+    """``name: [lat, lon]`` → the point about home [m North, m East]."""
+    from .geo import to_local_m
+
+    lat, lon = s.floats(name, length=2)
+    if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+        raise s.error(name, f"[{lat:g}, {lon:g}] is not a latitude, longitude")
+    n, e = to_local_m([(lat, lon)], home.lat, home.lon, home.alt_m)[0]
+    return float(n), float(e)
+
+
+def _path(s: Section, home: Home = Home(), plan: Any = None) -> PathSpec:
+    if plan is not None:  # path: {file: F, turn_radius_m: R}
+        s._seen.add("file")
+        from .geo import to_local_m
+
+        if s.raw.get("kind", "waypoints") != "waypoints":
+            raise s.error("kind", "a path file gives waypoints: drop kind or write kind: waypoints")
+        s._seen.add("kind")
+        pts = tuple((float(n), float(e)) for n, e in to_local_m(plan.points_deg, home.lat, home.lon, home.alt_m))
+        _check_waypoints(s, "file", pts)
+        p = PathSpec(kind="waypoints", points_m=pts, turn_radius_m=s.float("turn_radius_m", 10.0, ge=0), notes=plan.notes)
+        s.done()
+        return p
     kind = s.choice("kind", PATH_KINDS)
     if kind == "polynomial":
         x = s.floats("x", min_len=1, max_len=7)
@@ -487,15 +598,21 @@ def _path(s: Section) -> PathSpec:
             raise s.error("x", "a polynomial path needs at least one non-constant coordinate")
         p = PathSpec(kind=kind, x=x, y=y)
     elif kind == "line":
-        start = s.floats("start_m", length=2)
-        end = s.floats("end_m", length=2)
+        if s.has("points_deg"):
+            ends = _deg_points(s, "points_deg", home, 2)
+            if len(ends) != 2:
+                raise s.error("points_deg", f"a line has 2 points (start, end), got {len(ends)}")
+            start, end = ends
+        else:
+            start = s.floats("start_m", length=2)
+            end = s.floats("end_m", length=2)
         if math.dist(start, end) <= 0:
             raise s.error("end_m", "must differ from start_m")
         p = PathSpec(kind=kind, start_m=start, end_m=end)  # type: ignore[arg-type]
     elif kind == "arc":
         p = PathSpec(
             kind=kind,
-            center_m=s.floats("center_m", length=2),  # type: ignore[arg-type]
+            center_m=_deg_point(s, "center_deg", home) if s.has("center_deg") else s.floats("center_m", length=2),  # type: ignore[arg-type]
             radius_m=s.float("radius_m", gt=0),
             start_rad=math.radians(s.float("start_deg", 0.0)),
             sweep_rad=math.radians(s.float("sweep_deg", ge=-3600, le=3600)),  # ten turns at most
@@ -503,12 +620,9 @@ def _path(s: Section) -> PathSpec:
         if p.sweep_rad == 0:
             raise s.error("sweep_deg", "must not be 0")
     elif kind == "waypoints":
-        pts = s.points("points_m", min_len=2)
-        if len(pts) > 1000:
-            raise s.error("points_m", f"at most 1000 waypoints, got {len(pts)}")
-        for i in range(1, len(pts)):
-            if math.dist(pts[i - 1], pts[i]) <= 0:
-                raise s.error(f"points_m[{i}]", "repeats the previous point")
+        key = "points_deg" if s.has("points_deg") else "points_m"
+        pts = _deg_points(s, key, home, 2) if key == "points_deg" else s.points("points_m", min_len=2)
+        _check_waypoints(s, key, pts)
         p = PathSpec(kind=kind, points_m=pts, turn_radius_m=s.float("turn_radius_m", 10.0, ge=0))
     else:
         p = PathSpec(kind=kind, course_rad=math.radians(s.float("course_deg")))
@@ -516,13 +630,78 @@ def _path(s: Section) -> PathSpec:
     return p
 
 
-def _start(s: Section, count: int, swarm: SwarmParams) -> FleetStart:
+def _check_waypoints(s: Section, key: str, pts: tuple[tuple[float, float], ...]) -> None:
+    if len(pts) > 1000:
+        raise s.error(key, f"at most 1000 waypoints, got {len(pts)}")
+    for i in range(1, len(pts)):
+        if math.dist(pts[i - 1], pts[i]) <= 0:
+            raise s.error(f"{key}[{i}]", "repeats the previous point")
+
+
+def _area(s: Section, home: Home, plan: Any, file: str) -> Area:
+    """``area: {keep_in: [[lat, lon], ...] | {file: F}, keep_out: [[[lat, lon], ...], ...], margin_m}``;
+    without ``area:`` (or without its polygons) those of the path file (a plan's geoFence)."""
+    from .geo import to_local_m
+    from .planfiles import PlanFileError, read_plan_file
+
+    def ring(key: str, raw: Any) -> tuple[tuple[float, float], ...]:
+        pts = Section({"v": raw}, s.key(key), file).points("v", min_len=3)
+        if len(pts) >= 4 and pts[0] == pts[-1]:
+            pts = pts[:-1]
+        if len(pts) < 3:
+            raise s.error(key, "a polygon needs at least 3 vertices")
+        for i, (lat, lon) in enumerate(pts):
+            if not (-90 <= lat <= 90 and -180 <= lon <= 180):
+                raise s.error(f"{key}[{i}]", f"[{lat:g}, {lon:g}] is not a latitude, longitude")
+        return tuple(pts)
+
+    keep_in: tuple[tuple[float, float], ...] = plan.keep_in_deg if plan is not None else ()
+    keep_out: tuple[tuple[tuple[float, float], ...], ...] = plan.keep_out_deg if plan is not None else ()
+    raw_in = s._get("keep_in", None)
+    if isinstance(raw_in, dict):
+        f = Section(raw_in, s.key("keep_in"), file)
+        name = f.str("file")
+        f.done()
+        base = Path(file).parent if file != "<memory>" else Path.cwd()
+        try:
+            other = read_plan_file(base / Path(name).expanduser())
+        except PlanFileError as exc:
+            raise s.error("keep_in.file", f"{name}: {exc}") from None
+        if not other.keep_in_deg:
+            raise s.error("keep_in.file", f"{name}: no keep-in polygon in it")
+        keep_in, keep_out = other.keep_in_deg, keep_out + other.keep_out_deg
+    elif raw_in is not None:
+        keep_in = ring("keep_in", raw_in)
+    raw_out = s.list("keep_out")
+    if raw_out:
+        keep_out = tuple(ring(f"keep_out[{i}]", r) for i, r in enumerate(raw_out))
+    if not keep_in and not keep_out:
+        raise s.error("keep_in", "an area needs a keep_in polygon or keep_out polygons")
+
+    def local(r: tuple[tuple[float, float], ...]) -> tuple[tuple[float, float], ...]:
+        return tuple((float(n), float(e)) for n, e in to_local_m(r, home.lat, home.lon, home.alt_m))
+
+    a = Area(
+        keep_in_deg=keep_in, keep_out_deg=keep_out, keep_in_m=local(keep_in) if keep_in else (),
+        keep_out_m=tuple(local(r) for r in keep_out),
+        margin_m=s.float("margin_m", Area.margin_m, gt=0, le=1000),
+        repulsion_mps=s.float("repulsion_mps", Area.repulsion_mps, gt=0, le=20),
+    )
+    for key, r in [("keep_in", a.keep_in_m)] + [(f"keep_out[{i}]", r) for i, r in enumerate(a.keep_out_m)]:
+        far = max((abs(v) for pt in r for v in pt), default=0.0)
+        if far > MAX_RANGE_M:
+            raise s.error(key, f"reaches {far / 1000:.4g} km from home: keep within {MAX_RANGE_M / 1000:g} km")
+    s.done()
+    return a
+
+
+def _start(s: Section, count: int, swarm: SwarmParams, home: Home = Home()) -> FleetStart:
     kind = s.choice("kind", START_KINDS, "random")
     d = FleetStart()
     line = s.optional_float("line_deg")
     st = FleetStart(
         kind=kind,
-        center_m=s.floats("center_m", d.center_m, length=2),  # type: ignore[arg-type]
+        center_m=_deg_point(s, "center_deg", home) if s.has("center_deg") else s.floats("center_m", d.center_m, length=2),  # type: ignore[arg-type]
         radius_m=s.float("radius_m", d.radius_m, gt=0),
         min_separation_m=s.optional_float("min_separation_m", gt=0),
         spacing_m=s.float("spacing_m", d.spacing_m, gt=0),

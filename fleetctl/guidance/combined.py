@@ -10,6 +10,7 @@ import numpy as np
 
 from missionfile import GuidanceParams, SwarmParams
 
+from .area import area_velocity
 from .path_following import TargetLaw, guidance_velocity, target_law
 from .paths import Path
 from .swarm import Obstacles, cohesion_velocity, swarm_velocity
@@ -114,6 +115,9 @@ def command(
         # eq. L2: boats outside the formation's radius are pulled towards the centroid they see
         own = positions_m if rows is None else positions_m[..., rows, :]
         us = us + cohesion_velocity(own, centroid, count[..., 0], swarm)
+    if guidance.area is not None:
+        # eq. A1: the operating area's barrier inside its margin (fleetctl/guidance/area.py)
+        us = us + area_velocity(positions_m if rows is None else positions_m[..., rows, :], guidance.area)
     ug = guidance_velocity(law.psi_star_rad, guidance.speed_mps)  # eq. 29
     v = us + ug[..., None, :]  # eq. 28
     speed, heading = to_setpoints(v)
