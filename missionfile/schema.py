@@ -14,7 +14,7 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
-from .reader import ConfigError, Section, load_yaml
+from .reader import ConfigError, Section, _check_number, load_yaml
 
 __all__ = [
     "BoatParams",
@@ -645,7 +645,13 @@ def _area(s: Section, home: Home, plan: Any, file: str) -> Area:
     from .planfiles import PlanFileError, read_plan_file
 
     def ring(key: str, raw: Any) -> tuple[tuple[float, float], ...]:
-        pts = Section({"v": raw}, s.key(key), file).points("v", min_len=3)
+        if not isinstance(raw, list) or len(raw) < 3:
+            raise s.error(key, "must be a polygon: a list of at least 3 [lat, lon] vertices")
+        pts = []
+        for i, v in enumerate(raw):
+            if not isinstance(v, list) or len(v) != 2:
+                raise s.error(f"{key}[{i}]", "must be a [lat, lon] pair")
+            pts.append((_check_number(s, f"{key}[{i}][0]", v[0]), _check_number(s, f"{key}[{i}][1]", v[1])))
         if len(pts) >= 4 and pts[0] == pts[-1]:
             pts = pts[:-1]
         if len(pts) < 3:

@@ -1,0 +1,188 @@
+"""The operating area (docs/operating-area.md): missions in degrees and from planning tools' files,
+the check before sailing, the barrier in flight (batch), real files and real processes."""
+
+from __future__ import annotations
+
+import json
+import shutil
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+import pymap3d
+import pytest
+import yaml
+
+from _support import PYTHON, REPO, cli_env
+from missionfile import ConfigError, load_mission
+from missionfile.geo import to_deg
+from missionfile.planfiles import read_plan_file
+
+DATA = REPO / "tests" / "data"
+PLAN = DATA / "qgc_boat.plan"
+HOME = (44.4, 8.93, 0.0)  # the plan's plannedHomePosition
+WAYPOINTS_DEG = [(44.4002, 8.9303), (44.4006, 8.9305), (44.4007, 8.9311)]  # its three NAV_WAYPOINTs
+
+
+def fleetctl(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
+    return subprocess.run([PYTHON, "-m", "fleetctl", *args], capture_output=True, text=True, timeout=timeout, cwd=REPO, env=cli_env())
+
+
+def pymap3d_local(points_deg, home=HOME) -> np.ndarray:
+    """The reference: pymap3d's geodetic → NED about home, point by point."""
+    out = []
+    for lat, lon in points_deg:
+        n, e, _ = pymap3d.geodetic2ned(lat, lon, home[2], home[0], home[1], home[2])
+        out.append((n, e))
+    return np.array(out)
+
+
+def plan_mission(tmp: Path, count: int = 3, duration_s: float = 160, **extra: object) -> Path:
+    """A mission next to a copy of the QGC plan, which it names relative to itself."""
+    shutil.copy(PLAN, tmp / PLAN.name)
+    raw = {"name": "qgc", "duration_s": duration_s, "fleet": {"count": count, "start": {"kind": "parallel", "spacing_m": 8}},
+           "path": {"file": PLAN.name}, **extra}
+    f = tmp / "mission.yaml"
+    f.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return f
+
+
+# ---------------------------------------------------------------------------------- target 1: files
+def test_qgc_plan_reads_waypoints_home_and_fence(tmp_path: Path) -> None:
+    m = load_mission(plan_mission(tmp_path))
+    assert (m.home.lat, m.home.lon, m.home.alt_m) == HOME  # plannedHomePosition: the mission gives none
+    assert m.path.kind == "waypoints"
+    # the takeoff and the mount command are not waypoints: skipped, each with a note
+    assert [n.split(":")[1].split()[0] for n in m.path.notes] == ["NAV_TAKEOFF", "DO_MOUNT_CONTROL"]
+    err = np.abs(np.array(m.path.points_m) - pymap3d_local(WAYPOINTS_DEG))
+    assert err.max() < 0.01  # within centimetres of pymap3d's conversion (measured: 0, the same call)
+    from fleetctl.guidance.paths import path_for
+
+    path = path_for(m)
+    # the path is the polyline of the waypoints: it starts and ends on them
+    assert np.abs(path.position(0.0) - pymap3d_local(WAYPOINTS_DEG)[0]).max() < 0.01
+    assert np.abs(path.position(path.length_m) - pymap3d_local(WAYPOINTS_DEG)[-1]).max() < 0.01
+    assert m.area is not None and len(m.area.keep_in_deg) == 4 and m.area.keep_out_deg == ()
+    # a mission's own home wins over the plan's: the same waypoints, other local metres
+    other = load_mission(plan_mission(tmp_path, home={"lat": 44.401, "lon": 8.931}))
+    assert other.home.lat == 44.401
+    np.testing.assert_allclose(other.path.points_m, pymap3d_local(WAYPOINTS_DEG, (44.401, 8.931, 0.0)), atol=0.01)
+
+
+def _write_formats(tmp: Path) -> dict[str, Path]:
+    lat0, lon0, _ = HOME
+    wpl = ["QGC WPL 110", f"0\t1\t0\t16\t0\t0\t0\t0\t{lat0}\t{lon0}\t0\t1", f"1\t0\t3\t22\t0\t0\t0\t0\t{lat0}\t{lon0}\t0\t1"]
+    wpl += [f"{k + 2}\t0\t3\t16\t0\t0\t0\t0\t{lat:.7f}\t{lon:.7f}\t0\t1" for k, (lat, lon) in enumerate(WAYPOINTS_DEG)]
+    wpl.append(f"5\t0\t3\t205\t-45\t0\t0\t0\t0\t0\t2\t1")
+    box = [(44.3994, 8.929), (44.4014, 8.929), (44.4014, 8.9325), (44.3994, 8.9325)]
+    pier = [(44.4010, 8.9290), (44.4012, 8.9290), (44.4012, 8.9295)]
+    ring = lambda r: [[lon, lat] for lat, lon in r] + [[r[0][1], r[0][0]]]  # noqa: E731
+    geo = {"type": "FeatureCollection", "features": [
+        {"type": "Feature", "properties": {"name": "route"}, "geometry": {"type": "LineString", "coordinates": [[lon, lat] for lat, lon in WAYPOINTS_DEG]}},
+        {"type": "Feature", "properties": {}, "geometry": {"type": "Polygon", "coordinates": [ring(box)]}},
+        {"type": "Feature", "properties": {"area": "keep_out"}, "geometry": {"type": "MultiPolygon", "coordinates": [[ring(pier)]]}},
+    ]}
+    co = lambda r: " ".join(f"{lon},{lat},0" for lat, lon in r)  # noqa: E731
+    kml = f"""<?xml version="1.0" encoding="UTF-8"?>
+<kml xmlns="http://www.opengis.net/kml/2.2"><Document>
+<Placemark><name>route</name><LineString><coordinates>{co(WAYPOINTS_DEG)}</coordinates></LineString></Placemark>
+<Placemark><name>harbour</name><Polygon><outerBoundaryIs><LinearRing><coordinates>{co(box + box[:1])}</coordinates></LinearRing></outerBoundaryIs>
+<innerBoundaryIs><LinearRing><coordinates>{co(pier + pier[:1])}</coordinates></LinearRing></innerBoundaryIs></Polygon></Placemark>
+</Document></kml>"""
+    files = {"waypoints": tmp / "route.waypoints", "geojson": tmp / "route.geojson", "kml": tmp / "route.kml"}
+    files["waypoints"].write_text("\n".join(wpl) + "\n")
+    files["geojson"].write_text(json.dumps(geo))
+    files["kml"].write_text(kml)
+    return files
+
+
+def test_waypoints_geojson_and_kml_read_the_same_path(tmp_path: Path) -> None:
+    files = _write_formats(tmp_path)
+    wpl = read_plan_file(files["waypoints"])
+    assert wpl.home_deg == HOME and np.allclose(wpl.points_deg, WAYPOINTS_DEG)
+    assert [n.split(":")[1].split()[0] for n in wpl.notes] == ["NAV_TAKEOFF", "DO_MOUNT_CONTROL"]
+    for kind in ("geojson", "kml"):
+        d = read_plan_file(files[kind])
+        assert np.allclose(d.points_deg, WAYPOINTS_DEG), kind
+        assert len(d.keep_in_deg) == 4 and len(d.keep_out_deg) == 1 and len(d.keep_out_deg[0]) == 3, kind
+    # a mission on the GeoJSON with a home of its own flies the same local points as the plan
+    f = tmp_path / "m.yaml"
+    f.write_text(yaml.safe_dump({"fleet": {"count": 2}, "home": {"lat": HOME[0], "lon": HOME[1]}, "path": {"file": "route.geojson"}}))
+    m = load_mission(f)
+    np.testing.assert_allclose(m.path.points_m, pymap3d_local(WAYPOINTS_DEG), atol=0.01)
+    assert len(m.area.keep_out_m) == 1
+
+
+@pytest.mark.parametrize("body, key", [
+    ({"path": {"kind": "waypoints", "points_deg": [[44.4, 8.9], [44.401, 8.9]]}}, "home"),  # degrees and no home
+    ({"path": {"file": "nowhere.plan"}}, "path.file"),
+    ({"home": {"lat": 44.4, "lon": 8.9}, "path": {"kind": "waypoints", "points_deg": [[95, 8.9], [44.401, 8.9]]}}, "path.points_deg[0]"),
+    ({"home": {"lat": 44.4, "lon": 8.9}, "path": {"kind": "course", "course_deg": 0}, "area": {"keep_in": [[44.4, 8.9], [44.41, 8.9]]}}, "area.keep_in"),
+])
+def test_bad_geographic_input_is_one_line_naming_the_key(tmp_path: Path, body: dict, key: str) -> None:
+    f = tmp_path / "m.yaml"
+    f.write_text(yaml.safe_dump({"fleet": {"count": 2}, **body}))
+    with pytest.raises(ConfigError) as exc:
+        load_mission(f)
+    assert exc.value.key == key, str(exc.value)
+    r = fleetctl("check", str(f))
+    assert r.returncode == 2 and "Traceback" not in r.stderr and key in r.stderr
+
+
+def test_simulate_flies_the_qgc_plan(tmp_path: Path) -> None:
+    r = fleetctl("simulate", str(plan_mission(tmp_path)), "--out", str(tmp_path / "run"))
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = json.loads((tmp_path / "run/summary.json").read_text())
+    assert s["collisions"] == 0 and s["path_progress"] >= 0.95
+    assert s["centroid_cross_track_rms_m"] < 2.0
+
+
+# ---------------------------------------------------------------------------------- target 2: check
+def _area_mission(tmp: Path, keep_in_m, keep_out_m=(), count: int = 5, path_m=((0.0, 0.0), (0.0, 200.0)), start_e_m: float = -20.0) -> Path:
+    """A line due East from home, an area given in degrees (drawn here in metres about home)."""
+    deg = lambda pts: [[float(a), float(b)] for a, b in to_deg(pts, HOME[0], HOME[1])]  # noqa: E731
+    raw = {"name": "area", "duration_s": 300, "home": {"lat": HOME[0], "lon": HOME[1]},
+           "fleet": {"count": count, "start": {"kind": "aligned", "spacing_m": 8, "center_m": [0.0, start_e_m], "heading_deg": 90}},
+           "path": {"kind": "line", "points_deg": deg(path_m)},
+           "area": {"keep_in": deg(keep_in_m), "keep_out": [deg(r) for r in keep_out_m], "margin_m": 3}}
+    f = tmp / "area.yaml"
+    f.write_text(yaml.safe_dump(raw, sort_keys=False))
+    return f
+
+
+HARBOUR = [(-60, -60), (60, -60), (60, 260), (-60, 260)]
+
+
+def test_check_refuses_a_keep_out_across_the_path(tmp_path: Path) -> None:
+    pier = [(-5, 100), (5, 100), (5, 110), (-5, 110)]  # across the line at 100–110 m East
+    r = fleetctl("check", str(_area_mission(tmp_path, HARBOUR, [pier])))
+    assert r.returncode == 2, r.stdout
+    line = [ln for ln in r.stdout.splitlines() if ": area: " in ln][0]
+    # the first point of the path within margin + footprint (3 + 13.39 m) of the pier: s ≈ 100 − 16.4 m
+    assert "keep_out[0]" in line and "path at s = 83.6 m" in line and "short of margin 3 m" in line, line
+    # the same area with the pier 40 m North of the line (off the path and its footprint): exit 0
+    off = [(40, 100), (50, 100), (50, 110), (40, 110)]
+    r = fleetctl("check", str(_area_mission(tmp_path, HARBOUR, [off])))
+    assert r.returncode == 0, r.stdout
+    # and simulate refuses the first one too (exit 2, one line naming area)
+    r = fleetctl("simulate", str(_area_mission(tmp_path, HARBOUR, [pier])), "--out", str(tmp_path / "run"))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and ": area: path at s = 83.6 m" in r.stderr, r.stderr
+
+
+def test_check_refuses_a_corridor_narrower_than_the_formation(tmp_path: Path) -> None:
+    # 5 boats: the lattice law's equilibrium radius 13.39 m, + margin 3 m: a corridor needs ±16.4 m
+    narrow = [(-14, -60), (14, -60), (14, 260), (-14, 260)]
+    r = fleetctl("check", str(_area_mission(tmp_path, narrow)))
+    assert r.returncode == 2
+    assert "formation footprint:  13.39 m (the lattice law's equilibrium radius for 5 boats" in r.stdout
+    assert "path at s = 0.0 m" in r.stdout and "2.39 m short" in r.stdout, r.stdout
+    wide = [(-17, -60), (17, -60), (17, 260), (-17, 260)]
+    r = fleetctl("check", str(_area_mission(tmp_path, wide, count=5)))
+    assert r.returncode == 0, r.stdout
+
+
+def test_check_refuses_a_start_outside(tmp_path: Path) -> None:
+    f = _area_mission(tmp_path, [(-60, -30), (60, -30), (60, 260), (-60, 260)], start_e_m=-40.0)  # a column 24–56 m West: its tail outside
+    r = fleetctl("check", str(f))
+    assert r.returncode == 2 and "fleet.start: boat 1 starts at" in r.stdout and "outside the area of keep_in" in r.stdout, r.stdout
