@@ -186,3 +186,16 @@ def test_check_refuses_a_start_outside(tmp_path: Path) -> None:
     f = _area_mission(tmp_path, [(-60, -30), (60, -30), (60, 260), (-60, 260)], start_e_m=-40.0)  # a column 24–56 m West: its tail outside
     r = fleetctl("check", str(f))
     assert r.returncode == 2 and "fleet.start: boat 1 starts at" in r.stdout and "outside the area of keep_in" in r.stdout, r.stdout
+
+
+def test_mission_flies_the_qgc_plan_over_mavlink_and_zenoh(tmp_path: Path) -> None:
+    """Real processes: three emulators and three agents fly the plan's waypoints, home from the
+    plan; the emulators' positions follow the path the plan's degrees make."""
+    t0 = time.time()
+    f = plan_mission(tmp_path, count=3, duration_s=220)  # done at ≈ 140 s emulated (the approach from home: 40 s)
+    r = fleetctl("mission", str(f), "--speedup", "10", "--out", str(tmp_path / "run"))
+    assert r.returncode == 0, r.stderr[-2000:]
+    s = json.loads((tmp_path / "run/summary.json").read_text())
+    assert s["collisions"] == 0 and s["path_progress"] >= 0.95, s
+    assert s["centroid_cross_track_rms_m"] < 2.0
+    print(f"wall {time.time() - t0:.1f} s")
