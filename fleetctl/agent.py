@@ -294,6 +294,8 @@ class Agent:
         ap = self.ap
         own = ap.own
         assert own is not None
+        if self.mission.area is not None and self._area_breach(own.x_m, own.y_m, now):
+            return
         if not (ap.armed and ap.mode == MODE_GUIDED):
             # the autopilot came back (restarted) or someone changed its mode: take it back,
             # at most every 2 s emulated so that a refusing autopilot is not flooded
@@ -326,6 +328,18 @@ class Agent:
         self.s_dot = float(d.s_dot_mps)
         self.s = float(d.s_next_m)
 
+    def _area_breach(self, x_m: float, y_m: float, now: float) -> bool:
+        """Off the operating area, or the autopilot's fence says so: the failsafe (HOLD), kept
+        (the agent does not take the boat back into GUIDED; docs/operating-area.md)."""
+        from fleetctl.guidance.area import breached
+
+        fence = self.ap.mode != MODE_GUIDED and any(t.startswith("Fence breached") for t in self.ap.statustext[-3:])
+        if not (fence or bool(breached(np.array([x_m, y_m]), self.mission.area))):
+            return False
+        self.log.append(f"{now:.2f} area_breach at ({x_m:.1f}, {y_m:.1f}) m{' (the autopilot fence)' if fence else ''}")
+        self.failsafe("area breach")
+        return True
+
     def _note_first_use(self, view: NeighbourView, wall_s: float) -> None:
         """Publish → use latency of every neighbour state used for the first time (emulated ms)."""
         last = self._used_seq
@@ -353,6 +367,13 @@ class Agent:
             self.ap.set_message_interval(MSG_EKF_STATUS_REPORT, 1.0)
         except CommandFailed as exc:
             self.log.append(str(exc))
+        if self.mission.area is not None:  # the autopilot holds the area too (fleetctl/fence_upload.py)
+            from fleetctl.fence_upload import upload_fence
+
+            try:
+                self.log.append(f"{self.clock.now_s():.2f} fence uploaded: {upload_fence(self.ap, self.mission.area)} items, FENCE_ACTION HOLD")
+            except CommandFailed as exc:
+                self.log.append(str(exc))
 
     def _handle(self, c: Command) -> None:
         if c.seq in self._done_seqs:  # a retry of a command already done: answer again

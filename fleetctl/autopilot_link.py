@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 import time
 from dataclasses import dataclass
+from typing import Any, Callable
 
 import pymap3d
 
@@ -89,6 +90,8 @@ class AutopilotLink:
         self._acks: dict[int, int] = {}  # command → last result
         self._last_hb_sent = 0.0
         self.setpoints_sent = 0
+        # every message of our autopilot is also given to this (fleetctl/fence_upload.py: the mission protocol)
+        self.listener: Callable[[Any], None] | None = None
 
     # ------------------------------------------------------------------ receiving
     def pump(self, max_datagrams: int = 1000) -> int:
@@ -115,6 +118,8 @@ class AutopilotLink:
         if msg.get_srcSystem() != self.sysid:  # type: ignore[attr-defined]
             return
         kind = msg.get_type()  # type: ignore[attr-defined]
+        if self.listener is not None:
+            self.listener(msg)
         if kind == "HEARTBEAT" and msg.get_srcComponent() == COMP_AUTOPILOT:  # type: ignore[attr-defined]
             self.heartbeat_wall_s = time.time()
             self.mode = int(msg.custom_mode)  # type: ignore[attr-defined]

@@ -53,6 +53,7 @@ from .autopilot import (
     decode_attitude_target,
     decode_position_target,
 )
+from .fence import Fence
 from .gcs_protocols import MissionProtocol, ParamProtocol, ftp_reply
 from .gps import Gps
 from .params import ParamTable
@@ -405,6 +406,7 @@ class MavlinkVehicle:
         self.gps = gps if gps is not None else Gps(self.params)
         self.params_proto = ParamProtocol(self)
         self.missions = MissionProtocol(self)
+        self.fence = Fence()  # the uploaded FENCE items, enforced (vehicle_sim/fence.py)
         self._geo_k = -1
         self._geo = (home.lat, home.lon, home.alt_m)
         # set by a process holding several boats: fills set_geodetic() of all of them at once
@@ -433,9 +435,21 @@ class MavlinkVehicle:
         ap.position_ok = self.gps.has_fix
         ap.observe(self.nav_position_ne, self.plant.heading_rad, (float(s.vn_mps), float(s.ve_mps)))
         ap.tick(t_s)
+        self._fence_check(t_s)
         self._last_ref = ap.references(t_s)
         self.c.setpoints_accepted, self.c.setpoints_ignored = ap.setpoints_accepted, ap.setpoints_ignored
         return self._last_ref
+
+    def _fence_check(self, t_s: float) -> None:
+        """The uploaded FENCE items enforced as Rover does (vehicle_sim/fence.py): a new breach → FENCE_ACTION's mode."""
+        from .gcs_protocols import FENCE
+
+        f, ap, p = self.fence, self.ap, self.params
+        f.load(self.missions.stored[FENCE], self.to_local)
+        mode = f.check(t_s, self.nav_ne, enabled=p["FENCE_ENABLE"] > 0, armed=ap.armed, action=int(p["FENCE_ACTION"]),
+                       margin_m=p["FENCE_MARGIN"], home_set=ap.home_set, say=lambda sev, text: ap._say(t_s, sev, text))
+        if mode is not None and ap.mode != mode and ap.set_mode(mode, t_s) != Result.ACCEPTED:
+            ap.set_mode(Mode.HOLD, t_s)
 
     def set_geodetic(self, k: int, lat_deg: float, lon_deg: float, alt_m: float) -> None:
         """The boat's (estimated) position at physics step ``k`` as latitude, longitude, altitude."""

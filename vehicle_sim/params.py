@@ -50,11 +50,14 @@ PARAM_SPECS: tuple[ParamSpec, ...] = (
     ParamSpec("FS_TIMEOUT", 1.5, low=0, high=100, doc="s a failsafe condition must last before FS_ACTION"),
     ParamSpec("FS_GCS_ENABLE", 0, MAV_PARAM_TYPE_INT8, 0, 2, "1: GCS failsafe on, 2: on but AUTO continues"),
     ParamSpec("FS_GCS_TIMEOUT", 5.0, low=2, high=120, doc="s without a SYSID_MYGCS heartbeat"),
-    ParamSpec("FENCE_ENABLE", 0, MAV_PARAM_TYPE_INT8, 0, 1, "reported in SYS_STATUS only (no fence action here)"),
+    ParamSpec("FENCE_ENABLE", 0, MAV_PARAM_TYPE_INT8, 0, 1, "1: the uploaded fence is enforced (vehicle_sim/fence.py)"),
     ParamSpec("GUID_OPTIONS", 0, MAV_PARAM_TYPE_INT32, 0, 2**31 - 1, "informational"),
     ParamSpec("SIM_GPS_DISABLE", 0, MAV_PARAM_TYPE_INT8, 0, 1, "1: the GPS loses its fix"),
     ParamSpec("SIM_GPS_NOISE", 0.0, low=0, high=100, doc="m; white position noise (1σ per axis) of the GPS"),
     ParamSpec("SIM_GPS_BIAS", 0.0, low=0, high=100, doc="m; 1σ of the slowly drifting position bias"),
+    # appended (indices above unchanged): AC_Fence's action and margin (vehicle_sim/fence.py)
+    ParamSpec("FENCE_ACTION", 1, MAV_PARAM_TYPE_INT8, 0, 4, "on a new breach: 0 report, 1 RTL (else HOLD), 2 HOLD, 3/4 SmartRTL → RTL/HOLD"),
+    ParamSpec("FENCE_MARGIN", 2.0, low=1, high=10, doc="m; nearer the edge than this (inside) is a margin breach: reported only"),
 )
 
 
