@@ -96,6 +96,65 @@ def cmd_export(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def cmd_import(args: argparse.Namespace) -> int:
+    """`fleetctl import FILE --out mission.yaml`: an editable mission from a QGC .plan, a
+    .waypoints, a GeoJSON or a KML file (missionfile/planfiles.py; docs/operating-area.md)."""
+    from missionfile.planfiles import PlanFileError, mission_yaml, read_plan_file
+    from missionfile.schema import NAME_RE
+
+    out = FsPath(args.out)
+    name = args.name or out.stem
+    if not NAME_RE.match(name):
+        raise BadInput(f"--name: {name[:40]!r}: use 1-64 letters, digits, '_', '.', '-' starting with a letter or digit")
+    if not 1 <= args.count <= 1000:
+        raise BadInput(f"--count: must be in 1..1000, got {args.count}")
+    try:
+        plan = read_plan_file(args.file)
+        text = mission_yaml(plan, name, args.count, FsPath(args.file).name)
+    except PlanFileError as exc:
+        raise BadInput(f"{args.file}: {exc}") from None
+    try:
+        out.write_text(text, encoding="utf-8")
+    except OSError as exc:
+        raise BadInput(f"--out {out}: {exc.strerror or exc}") from None
+    _load(str(out))  # what was written reads back as a mission
+    for note in plan.notes:
+        print(f"note: {note}")
+    print(f"import: {out}: {len(plan.points_deg)} waypoints, keep_in {'yes' if plan.keep_in_deg else 'no'}, "
+          f"{len(plan.keep_out_deg)} keep_out; check it with `fleetctl check {out}`")
+    return EXIT_OK
+
+
+def cmd_export_plan(args: argparse.Namespace) -> int:
+    """`fleetctl export-plan M.yaml --out M.plan`: the mission's path and area for QGroundControl."""
+    import json
+
+    from missionfile.geo import to_deg
+    from missionfile.planfiles import plan_json
+
+    mission = _load(args.mission)
+    path = _feasibility(mission, allow_infeasible=True, area=False)[0]
+    if mission.path.kind == "waypoints":
+        pts = mission.path.points_m
+    elif mission.path.kind == "course":
+        raise BadInput(f"{args.mission}: path: a course has no waypoints to export")
+    else:  # a line, arc or polynomial as waypoints every EXPORT_STEP_M along it
+        import numpy as np
+
+        s = np.linspace(0.0, path.length_m, max(2, int(np.ceil(path.length_m / 5.0)) + 1))
+        pts = np.asarray(path.position(s), float)
+    h = mission.home
+    a = mission.area
+    doc = plan_json([tuple(p) for p in to_deg(pts, h.lat, h.lon, h.alt_m)], (h.lat, h.lon, h.alt_m),
+                    a.keep_in_deg if a else (), a.keep_out_deg if a else (), mission.guidance.speed_mps)
+    try:
+        FsPath(args.out).write_text(json.dumps(doc, indent=4) + "\n", encoding="utf-8")
+    except OSError as exc:
+        raise BadInput(f"--out {args.out}: {exc.strerror or exc}") from None
+    print(f"export-plan: {args.out}: {len(doc['mission']['items'])} waypoints, {len(doc['geoFence']['polygons'])} fence polygons")
+    return EXIT_OK
+
+
 def cmd_check_path(args: argparse.Namespace) -> int:
     mission = _load(args.mission)
     path, feas = _feasibility(mission, allow_infeasible=True, area=False)
@@ -593,6 +652,18 @@ def build_parser() -> argparse.ArgumentParser:
         c.add_argument("mission", help="mission YAML file")
         c.add_argument("--path-only", action="store_true", help="only the curvature check of §VIII")
         c.set_defaults(func=cmd_check_path)
+
+    im = sub.add_parser("import", help="an editable mission from a QGC .plan, .waypoints (QGC WPL 110), GeoJSON or KML file")
+    im.add_argument("file", metavar="FILE", help="the plan file")
+    im.add_argument("--out", required=True, metavar="MISSION_YAML", help="the mission file to write")
+    im.add_argument("--count", type=int, default=5, help="fleet.count of the mission (default 5)")
+    im.add_argument("--name", help="the mission's name (default: the output file's stem)")
+    im.set_defaults(func=cmd_import)
+
+    ep = sub.add_parser("export-plan", help="the mission's path and operating area as a QGroundControl .plan")
+    ep.add_argument("mission", help="mission YAML file")
+    ep.add_argument("--out", required=True, metavar="PLAN", help="the .plan file to write")
+    ep.set_defaults(func=cmd_export_plan)
 
     mc = sub.add_parser("montecarlo", help="the paper's Table I: collisions per run against sigma_d, many runs at once")
     mc.add_argument("mission", help="mission YAML file (e.g. configs/paper/table1_montecarlo.yaml)")

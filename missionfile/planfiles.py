@@ -29,7 +29,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Sequence
 
-__all__ = ["PlanData", "PlanFileError", "read_plan_file", "plan_json", "FORMATS"]
+__all__ = ["PlanData", "PlanFileError", "read_plan_file", "plan_json", "mission_yaml", "FORMATS"]
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_NAV_TAKEOFF = 22
@@ -369,3 +369,29 @@ def read_plan_file(path: str | Path) -> PlanData:
     if suffix == ".kml":
         return read_kml(text)
     raise PlanFileError(f"unknown format {suffix or '(no suffix)'!r}: one of {', '.join(FORMATS)}")
+
+
+def mission_yaml(plan: PlanData, name: str, count: int, source: str) -> str:
+    """An editable mission (YAML text) from a plan file's contents: home, the path in degrees,
+    the area; the fleet and every other section at their defaults (docs/mission-file.md)."""
+    import yaml
+
+    if len(plan.points_deg) < 2:
+        raise PlanFileError(f"the path needs at least 2 waypoints, the file has {len(plan.points_deg)}")
+    raw: dict[str, Any] = {"name": name}
+    if plan.home_deg is not None:
+        raw["home"] = {"lat": plan.home_deg[0], "lon": plan.home_deg[1], "alt_m": plan.home_deg[2]}
+    else:  # a GIS file has no home: its first waypoint
+        raw["home"] = {"lat": plan.points_deg[0][0], "lon": plan.points_deg[0][1]}
+    raw["fleet"] = {"count": count}
+    raw["path"] = {"kind": "waypoints", "points_deg": [[lat, lon] for lat, lon in plan.points_deg]}
+    if plan.keep_in_deg or plan.keep_out_deg:
+        area: dict[str, Any] = {}
+        if plan.keep_in_deg:
+            area["keep_in"] = [[lat, lon] for lat, lon in plan.keep_in_deg]
+        if plan.keep_out_deg:
+            area["keep_out"] = [[[lat, lon] for lat, lon in r] for r in plan.keep_out_deg]
+        area["margin_m"] = 3.0
+        raw["area"] = area
+    head = f"# imported from {source} by `fleetctl import`\n" + "".join(f"# {n}\n" for n in plan.notes)
+    return head + yaml.safe_dump(raw, sort_keys=False, default_flow_style=None)

@@ -199,3 +199,26 @@ def test_mission_flies_the_qgc_plan_over_mavlink_and_zenoh(tmp_path: Path) -> No
     assert s["collisions"] == 0 and s["path_progress"] >= 0.95, s
     assert s["centroid_cross_track_rms_m"] < 2.0
     print(f"wall {time.time() - t0:.1f} s")
+
+
+def test_import_then_export_plan_round_trip(tmp_path: Path) -> None:
+    m = tmp_path / "harbour.yaml"
+    r = fleetctl("import", str(PLAN), "--out", str(m), "--count", "3")
+    assert r.returncode == 0, r.stderr
+    assert "note: mission.items[0]: NAV_TAKEOFF skipped" in r.stdout and "3 waypoints, keep_in yes" in r.stdout
+    mission = load_mission(m)
+    np.testing.assert_allclose(mission.path.points_m, pymap3d_local(WAYPOINTS_DEG), atol=0.01)
+    assert fleetctl("check", str(m)).returncode == 0
+    out = tmp_path / "harbour.plan"
+    r = fleetctl("export-plan", str(m), "--out", str(out))
+    assert r.returncode == 0, r.stderr
+    back = read_plan_file(out)  # QGC's format, read back as QGC would write it
+    assert back.home_deg == HOME and len(back.keep_in_deg) == 4
+    np.testing.assert_allclose(pymap3d_local(back.points_deg), pymap3d_local(WAYPOINTS_DEG), atol=0.01)
+    # the other formats import too; a file that is none of them is one line, exit 2
+    for f in _write_formats(tmp_path).values():
+        assert fleetctl("import", str(f), "--out", str(tmp_path / "x.yaml")).returncode == 0, f
+    bad = tmp_path / "route.kml"
+    bad.write_text("<kml><Placemark><LineString><coordinates>nonsense</coordinates></LineString></Placemark></kml>")
+    r = fleetctl("import", str(bad), "--out", str(tmp_path / "y.yaml"))
+    assert r.returncode == 2 and r.stderr.count("\n") == 1 and "route.kml: Placemark" in r.stderr, r.stderr
