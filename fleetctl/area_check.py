@@ -120,3 +120,37 @@ def check_area(mission: Mission, path: Path, positions_m: np.ndarray | None = No
             problem = (f"{what} {k + 1} starts at {_where(mission, starts[k])}, {where} of {_which(area, starts[k])}: "
                        f"{area.margin_m - h[k]:.2f} m short of the margin {area.margin_m:g} m")
     return AreaCheck(r, source, path_clear, start_clear, problem)
+
+
+def new_breaches(mission: Mission, positions: dict[int, tuple[float, float]], seen: set[int]) -> list[tuple[int, str]]:
+    """The supervisor's ``area_breach`` events: boats ``{id: (N, E) m}`` off the area now and not
+    already reported (``seen`` is updated; a boat back on the water may be reported again)."""
+    from .guidance.area import breached
+
+    if mission.area is None or not positions:
+        return []
+    ids = sorted(positions)
+    off = breached(np.array([positions[v] for v in ids], float), mission.area)
+    h, _ = signed_distance(np.array([positions[v] for v in ids], float), area_shape(mission.area))
+    out = []
+    for v, o, d in zip(ids, off, h):
+        if o and v not in seen:
+            seen.add(v)
+            out.append((v, f"{-d:.2f} m off the area at {_where(mission, np.array(positions[v]))}; the agent holds (failsafe)"))
+        elif not o:
+            seen.discard(v)
+    return out
+
+
+def check_positions_at_go(mission: Mission, path: Path, positions: dict[int, tuple[float, float]]) -> str | None:
+    """Why the fleet may not go: a boat's position (the real one, at `go`) not inside the area by the margin."""
+    if mission.area is None or not positions:
+        return None
+    ids = sorted(positions)
+    shape = area_shape(mission.area)
+    h, _ = signed_distance(np.array([positions[v] for v in ids], float), shape)
+    for v, d in zip(ids, h):
+        if d < mission.area.margin_m:
+            where = "outside the area" if d < 0 else f"{d:.2f} m from the edge"
+            return f"boat {v} at {_where(mission, np.array(positions[v]))} is {where}: {mission.area.margin_m - d:.2f} m short of the margin"
+    return None

@@ -206,6 +206,7 @@ class Supervisor:
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
         self.lost: set[int] = set()
+        self._area_breached: set[int] = set()  # boats whose area_breach is reported (fleetctl/area_check.py)
         self.t_end_s: float | None = None  # mission time the flight ended (end, interruption)
         self.runlog: RunLog | None = None  # telemetry and events on disk as they arrive (run_mission)
         self.processes: list[ProcessEntry] = []  # every process started, in fleet.json
@@ -441,6 +442,13 @@ class Supervisor:
 
     def arm_and_go(self) -> None:
         vids = sorted(self.boats)
+        from fleetctl.area_check import check_positions_at_go  # the real boats inside the area (issue 24)
+
+        with self.recorder.lock:
+            where = {v: (t.x_m, t.y_m) for v, t in self.recorder.latest.items() if math.isfinite(t.x_m)}
+        why = check_positions_at_go(self.mission, self.path, where)
+        if why:
+            raise MissionError(f"area: {why}")
         acks = self.send(vids, "arm")
         bad = {v: a for v, a in acks.items() if a is None or not a.ok}
         if bad:
@@ -500,6 +508,17 @@ class Supervisor:
                 self.lost.discard(vid)
                 self.event("rejoined", vid)
 
+    def watch_area(self) -> None:
+        """``area_breach`` events: a boat off the operating area (fleetctl/area_check.py; its agent holds it)."""
+        if self.mission.area is None:
+            return
+        from fleetctl.area_check import new_breaches
+
+        with self.recorder.lock:
+            where = {v: (t.x_m, t.y_m) for v, t in self.recorder.latest.items() if math.isfinite(t.x_m)}
+        for vid, detail in new_breaches(self.mission, where, self._area_breached):
+            self.event("area_breach", vid, detail)
+
     def fleet_view(self) -> tuple[list[Telemetry], np.ndarray, float]:
         """The boats in the fleet now: their latest telemetry, positions ``(m, 2)`` and the
         furthest target s any of them holds."""
@@ -535,6 +554,7 @@ class Supervisor:
             while faults and faults[0].at_s <= t:
                 self.apply_fault(faults.pop(0))
             self.watch_boats(time.time())
+            self.watch_area()
             blind = blind_in_flight(self, t)
             if blind is not None:
                 raise MissionError(blind)

@@ -75,8 +75,8 @@ def _write_formats(tmp: Path) -> dict[str, Path]:
     wpl = ["QGC WPL 110", f"0\t1\t0\t16\t0\t0\t0\t0\t{lat0}\t{lon0}\t0\t1", f"1\t0\t3\t22\t0\t0\t0\t0\t{lat0}\t{lon0}\t0\t1"]
     wpl += [f"{k + 2}\t0\t3\t16\t0\t0\t0\t0\t{lat:.7f}\t{lon:.7f}\t0\t1" for k, (lat, lon) in enumerate(WAYPOINTS_DEG)]
     wpl.append(f"5\t0\t3\t205\t-45\t0\t0\t0\t0\t0\t2\t1")
-    box = [(44.3994, 8.929), (44.4014, 8.929), (44.4014, 8.9325), (44.3994, 8.9325)]
-    pier = [(44.4010, 8.9290), (44.4012, 8.9290), (44.4012, 8.9295)]
+    box = [(44.39964, 8.92962), (44.4009, 8.92962), (44.4009, 8.93151), (44.39964, 8.93151)]  # the plan's geoFence
+    pier = [(44.39973, 8.92975), (44.39982, 8.92975), (44.39982, 8.92987)]
     ring = lambda r: [[lon, lat] for lat, lon in r] + [[r[0][1], r[0][0]]]  # noqa: E731
     geo = {"type": "FeatureCollection", "features": [
         {"type": "Feature", "properties": {"name": "route"}, "geometry": {"type": "LineString", "coordinates": [[lon, lat] for lat, lon in WAYPOINTS_DEG]}},
@@ -222,3 +222,86 @@ def test_import_then_export_plan_round_trip(tmp_path: Path) -> None:
     bad.write_text("<kml><Placemark><LineString><coordinates>nonsense</coordinates></LineString></Placemark></kml>")
     r = fleetctl("import", str(bad), "--out", str(tmp_path / "y.yaml"))
     assert r.returncode == 2 and r.stderr.count("\n") == 1 and "route.kml: Placemark" in r.stderr, r.stderr
+
+
+@pytest.mark.slow  # ≈ 35 s wall (54 s at load average 12)
+def test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it(tmp_path: Path) -> None:
+    """Real processes: boat 2's autopilot is started here with a second port for a ground
+    station. Its agent uploads the area as the fence (listed by the ground station); the agent
+    is killed; the ground station then sends the boat to a point 60 m beyond the fence (West): the
+    autopilot's fence puts it in HOLD at the edge. Boats 1 and 3 (the emulators' truth) stay
+    inside the area throughout."""
+    from comms.mavlink import free_udp_port, open_connection
+    from fleetctl.truth import truth_track
+    from fleetctl.guidance.area import area_shape, signed_distance
+
+    agent_port, gcs_port = free_udp_port(), free_udp_port()
+    f = plan_mission(tmp_path, count=3, duration_s=50,
+                     vehicles=[{"id": 2, "mavlink": f"udpout:127.0.0.1:{agent_port}"}], faults=[{"at_s": 15, "kill_agent": 2}])
+    m = load_mission(f)
+    west_edge = min(e for _, e in m.area.keep_in_m)  # 30 m West of home; boat 2 starts at home
+    ext = subprocess.Popen(
+        [PYTHON, "-m", "vehicle_sim", "--sysid", "2", "--mission", str(f), "--speedup", "5",
+         "--mavlink", f"udpin:127.0.0.1:{agent_port}", "--mavlink", f"udpin:127.0.0.1:{gcs_port}"],
+        cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+    )
+    g = open_connection(f"udpout:127.0.0.1:{gcs_port}", 255, 190)
+    run = tmp_path / "run"
+    p = None
+    try:
+        assert ext.stdout.readline().startswith("READY")
+        p = subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(f), "--speedup", "5", "--out", str(run)],
+                             cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+        def wait(kind: str, cond=lambda m: True, timeout: float = 5.0):
+            end = time.monotonic() + timeout
+            while time.monotonic() < end:
+                g.mav.heartbeat_send(6, 8, 0, 0, 0)
+                msg = g.recv_match(type=kind, blocking=True, timeout=0.2)
+                if msg is not None and msg.get_srcSystem() == 2 and cond(msg):
+                    return msg
+            return None
+
+        # the ground station lists boat 2's fence once its agent has uploaded it
+        listed: list = []
+        end = time.monotonic() + 30
+        while time.monotonic() < end and len(listed) != 4:
+            g.mav.mission_request_list_send(2, 1, 1)
+            cnt = wait("MISSION_COUNT", lambda c: c.mission_type == 1, 1.0)
+            if cnt is not None and cnt.count == 4:
+                for seq in range(4):
+                    g.mav.mission_request_int_send(2, 1, seq, 1)
+                    it = wait("MISSION_ITEM_INT", lambda i, s=seq: i.seq == s and i.mission_type == 1, 2.0)
+                    assert it is not None
+                    listed.append(it)
+        assert [(i.command, int(i.param1)) for i in listed] == [(5001, 4)] * 4
+        got = [(i.x, i.y) for i in listed]
+        assert got == [(int(round(a * 1e7)), int(round(b * 1e7))) for a, b in m.area.keep_in_deg]
+        # the agent is killed at 15 s (3 s wall after go); 3 s later the setpoint timeout stops the boat
+        assert wait("STATUSTEXT", lambda t: "target not received" in t.text, 25) is not None
+        lat, lon, _ = pymap3d.ned2geodetic(0.0, west_edge - 60.0, 0.0, m.home.lat, m.home.lon, m.home.alt_m)
+        g.mav.mission_item_int_send(2, 1, 0, 6, 16, 2, 0, 0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 0)  # guided go-to
+        assert wait("MISSION_ACK", timeout=2) is not None
+        assert wait("STATUSTEXT", lambda t: t.text.startswith("Fence breached"), 30) is not None
+        assert wait("HEARTBEAT", lambda h: h.custom_mode == 4, 3) is not None  # HOLD
+        time.sleep(2.0)  # 10 s emulated: the boat has coasted to rest
+        pos = wait("LOCAL_POSITION_NED", timeout=3)
+        # measured: 1.1 m beyond the edge at WP_SPEED 1.5 m/s (the target was 60 m beyond)
+        print(f"boat 2 stopped {west_edge - pos.y:.2f} m beyond the fence")
+        assert west_edge - 2.5 < pos.y < west_edge, (pos.y, west_edge)
+        out, err = p.communicate(timeout=90)
+        s = json.loads((run / "summary.json").read_text())
+        assert ("kill_agent", 2) in [(e["kind"], e["boat"]) for e in s["events"]]
+        for v in (1, 3):
+            log = json.loads((run / f"agent_{v}.stats.json").read_text())["log"]
+            assert any("fence uploaded: 4 items" in ln for ln in log), log
+            track = truth_track(run / f"vehicle_{v}.truth")
+            assert track is not None
+            h, _ = signed_distance(track[1][:, 1:], area_shape(m.area))
+            assert h.min() > m.area.margin_m, h.min()  # every true position inside keep_in, margin to spare
+    finally:
+        g.close()
+        for proc in (p, ext):
+            if proc is not None and proc.poll() is None:
+                proc.send_signal(subprocess.signal.SIGTERM)
+                proc.wait(timeout=15)
