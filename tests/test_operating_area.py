@@ -188,12 +188,15 @@ def test_check_refuses_a_start_outside(tmp_path: Path) -> None:
     assert r.returncode == 2 and "fleet.start: boat 1 starts at" in r.stdout and "outside the area of keep_in" in r.stdout, r.stdout
 
 
+@pytest.mark.slow  # ≈ 25 s wall on a quiet machine, 63 s at load average 12
 def test_mission_flies_the_qgc_plan_over_mavlink_and_zenoh(tmp_path: Path) -> None:
     """Real processes: three emulators and three agents fly the plan's waypoints, home from the
     plan; the emulators' positions follow the path the plan's degrees make."""
     t0 = time.time()
-    f = plan_mission(tmp_path, count=3, duration_s=220)  # done at ≈ 140 s emulated (the approach from home: 40 s)
-    r = fleetctl("mission", str(f), "--speedup", "10", "--out", str(tmp_path / "run"))
+    # the fleet starts abreast just short of the first waypoint, heading along the first leg
+    fleet = {"count": 3, "start": {"kind": "parallel", "spacing_m": 8, "center_m": [8.0, 18.0], "heading_deg": 20}}
+    f = plan_mission(tmp_path, count=3, duration_s=200, fleet=fleet)  # done at ≈ 100 s emulated
+    r = fleetctl("mission", str(f), "--speedup", "5", "--out", str(tmp_path / "run"))
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads((tmp_path / "run/summary.json").read_text())
     assert s["collisions"] == 0 and s["path_progress"] >= 0.95, s
@@ -305,3 +308,55 @@ def test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it(tmp_pa
             if proc is not None and proc.poll() is None:
                 proc.send_signal(subprocess.signal.SIGTERM)
                 proc.wait(timeout=15)
+
+
+# ---------------------------------------------------------------------------------- target 3: barrier
+def _edge_mission(edge_n_m: float):
+    """5 boats on a line due East with a 0.3 m/s current towards the keep-in's North edge."""
+    from missionfile import parse_mission
+
+    deg = lambda pts: [[float(a), float(b)] for a, b in to_deg(pts, HOME[0], HOME[1])]  # noqa: E731
+    return parse_mission({
+        "name": "edge", "home": {"lat": HOME[0], "lon": HOME[1]}, "duration_s": 200,
+        "fleet": {"count": 5, "start": {"kind": "random", "center_m": [-15, -25], "radius_m": 14, "heading_deg": 90}},
+        "path": {"kind": "line", "points_deg": deg([(0, 0), (0, 150)])},
+        "area": {"keep_in": deg([(-60, -60), (edge_n_m, -60), (edge_n_m, 200), (-60, 200)]), "margin_m": 3},
+        "disturbance": {"speed_sigma_mps": 0.05, "heading_sigma_rad": 0.03, "position_sigma_m": 0.05,
+                        "current": {"speed_mps": 0.3, "direction_deg": 0}},
+    })
+
+
+def test_the_barrier_keeps_the_boats_inside_in_the_batch() -> None:
+    """The path 12 m from the edge (the check would refuse it: the footprint is 13.4 m + 3 m):
+    the batch simulator, through the one law (combined.command), with and without eq. A1."""
+    import dataclasses
+
+    from fleetctl.guidance.area import area_shape, signed_distance
+    from fleetctl.sim.batch import simulate
+
+    m = _edge_mission(12.0)
+    seeds = np.array([0, 2000006, 1000003])  # of the mission's first 10 runs, the two that leave without the barrier, and one
+    bare = dataclasses.replace(m, guidance=dataclasses.replace(m.guidance, area=None))
+    h_on = signed_distance(simulate(m, run_seeds=seeds).positions_m, area_shape(m.area))[0].min(axis=(0, 2))
+    h_off = signed_distance(simulate(bare, run_seeds=seeds).positions_m, area_shape(m.area))[0].min(axis=(0, 2))
+    # measured: with the barrier 0.05, 0.29, 0.83 m inside; without it −0.21, −1.16 m (outside), 0.29
+    assert np.all(h_on > 0), h_on
+    assert h_off[0] < 0 and h_off[1] < -0.5, h_off
+
+
+def test_signed_distance_and_barrier_shape() -> None:
+    """eq. A1 on a square keep-in with a keep-out: h, the inward normal, 0 beyond the margin,
+    k_a/2 at m/2, full k_a outside; the breach is off the water."""
+    from missionfile import Area
+    from fleetctl.guidance.area import area_velocity, breached, area_shape, signed_distance
+
+    a = Area(keep_in_m=((0, 0), (100, 0), (100, 100), (0, 100)), keep_out_m=(((40, 40), (60, 40), (60, 60), (40, 60)),),
+             margin_m=4.0, repulsion_mps=1.0)
+    p = np.array([[50.0, 2.0], [50.0, 30.0], [50.0, 38.0], [50.0, 45.0], [50.0, -1.0], [98.0, 50.0]])
+    h, n = signed_distance(p, area_shape(a))
+    np.testing.assert_allclose(h, [2.0, 10.0, 2.0, -5.0, -1.0, 2.0])
+    np.testing.assert_allclose(n, [[0, 1], [0, -1], [0, -1], [0, -1], [0, 1], [-1, 0]], atol=1e-12)
+    u = area_velocity(p, a)
+    np.testing.assert_allclose(np.hypot(*u.T)[:3], [np.tanh(0.5), 0.0, np.tanh(0.5)])
+    assert np.hypot(*u[3]) > 0.99 and u[4, 1] > 0.99  # outside: back towards the water at ≈ k_a
+    assert breached(p, a).tolist() == [False, False, False, True, True, False]
