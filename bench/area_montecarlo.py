@@ -41,12 +41,10 @@ def main() -> None:
         matplotlib.use("Agg")
         import matplotlib.pyplot as plt
 
+        from fleetctl.report.plots import draw_area
+
         fig, (ax, hx) = plt.subplots(1, 2, figsize=(12, 4.5), gridspec_kw={"width_ratios": [2.2, 1]})
-        ring = np.array(m.area.keep_in_m + m.area.keep_in_m[:1])
-        ax.fill(ring[:, 1], ring[:, 0], color="#d8ecf7", zorder=0, label="keep_in")
-        for k, out in enumerate(m.area.keep_out_m):
-            o = np.array(out + out[:1])
-            ax.fill(o[:, 1], o[:, 0], color="#e8a0a0", zorder=1, label="keep_out" if k == 0 else None)
+        draw_area(ax, m.area)
         for b in range(min(a.runs, 40)):
             for i in range(m.count):
                 ax.plot(r.positions_m[:, b, i, 1], r.positions_m[:, b, i, 0], lw=0.3, color="#335", alpha=0.5)

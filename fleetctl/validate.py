@@ -37,6 +37,10 @@ def check_mission(mission: Mission):
                 raise ConfigError(mission.source, f"vehicles[{i}].mavlink", str(exc)) from None
             if not (HOST_RE.match(host) or _is_ip(host)):
                 raise ConfigError(mission.source, f"vehicles[{i}].mavlink", f"{host[:60]!r} is neither an IP address nor a host name")
+    if mission.home_source == "default" and any(v.mavlink is not None for v in mission.vehicles):
+        i = next(i for i, v in enumerate(mission.vehicles) if v.mavlink is not None)
+        raise ConfigError(mission.source, "home", f"is required: vehicles[{i}].mavlink drives a real autopilot "
+                          "(the default home is Genoa harbour)")
     try:
         path = path_for(mission)
     except (ValueError, ArithmeticError) as exc:

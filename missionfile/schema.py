@@ -352,6 +352,7 @@ class Mission:
     failsafe: Failsafe = field(default_factory=Failsafe)
     vehicles: tuple[VehicleOverride, ...] = ()
     area: Area | None = None  # the operating area (`area:`, or a path file's fence / polygons)
+    home_source: str = "default"  # where home came from: "mission" (`home:`), "file" (path.file) or "default"
     faults: tuple[Fault, ...] = ()
     source: str = "<memory>"  # the file it came from (for messages)
 
@@ -458,6 +459,7 @@ def parse_mission(raw: Any, file: str = "<memory>") -> Mission:
         vehicles=vehicles,
         faults=faults,
         area=area,
+        home_source="mission" if home_given else ("file" if plan is not None and plan.home_deg is not None else "default"),
         source=file,
     )
 
@@ -540,10 +542,7 @@ def _geographic_keys(top: Section) -> str | None:
                     return f"{key}.{k}"
     if top.raw.get("area") is not None:
         return "area"
-    for i, v in enumerate(top.raw.get("vehicles") or []):
-        if isinstance(v, dict) and v.get("mavlink") is not None:
-            return f"vehicles[{i}].mavlink"
-    return None
+    return None  # a real autopilot without home: fleetctl/validate.py, once its connection string is known good
 
 
 def _require_home(top: Section, home_known: bool) -> None:
@@ -551,8 +550,7 @@ def _require_home(top: Section, home_known: bool) -> None:
     the default one (Genoa harbour) would put them somewhere else silently."""
     key = _geographic_keys(top)
     if key is not None and not home_known:
-        why = "drives a real autopilot" if key.startswith("vehicles") else "is in degrees"
-        raise top.error("home", f"is required: {key} {why} and no file gives a home (the default home is Genoa harbour)")
+        raise top.error("home", f"is required: {key} is in degrees and no file gives a home (the default home is Genoa harbour)")
 
 
 def _deg_points(s: Section, name: str, home: Home, min_len: int) -> tuple[tuple[float, float], ...]:

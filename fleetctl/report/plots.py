@@ -15,6 +15,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from fleetctl.guidance.paths import Path  # noqa: E402
+from missionfile import Area  # noqa: E402
 
 LINES_MAX_BOATS = 8  # above this many boats a figure shows the fleet's spread, not a line per boat
 COLOURS = ["tab:blue", "tab:red", "tab:green", "tab:purple", "tab:orange", "tab:brown", "tab:pink", "tab:olive"]
@@ -24,12 +25,16 @@ def _colour(i: int) -> str:
     return COLOURS[i % len(COLOURS)]
 
 
-def plot_trajectory(out: FsPath, positions_m: np.ndarray, path: Path, title: str, vehicle_ids: list[int] | None = None) -> FsPath:
-    """Boats' tracks, the centroid (dotted), the path (dashed), start (o) and end (▲) markers.
+def plot_trajectory(out: FsPath, positions_m: np.ndarray, path: Path, title: str, vehicle_ids: list[int] | None = None,
+                    area: Area | None = None) -> FsPath:
+    """Boats' tracks, the centroid (dotted), the path (dashed), start (o) and end (▲) markers,
+    the operating area's keep_in (blue) and keep_out (red) polygons behind them.
     ``positions_m (T, n, 2)``, NaN where a boat was not in the fleet."""
     T, n = positions_m.shape[:2]
     ids = vehicle_ids or list(range(1, n + 1))
     fig, ax = plt.subplots(figsize=(8, 6.5))
+    if area is not None:
+        draw_area(ax, area)
     sp = path.position(np.linspace(0, path.length_m, 600))
     ax.plot(sp[:, 1], sp[:, 0], "k--", lw=1.2, label="path")
     for i in range(n):
@@ -52,6 +57,16 @@ def plot_trajectory(out: FsPath, positions_m: np.ndarray, path: Path, title: str
     ax.set_title(title)
     ax.legend(loc="best", fontsize=8)
     return _save(fig, out / "trajectory.png", dpi=110)
+
+
+def draw_area(ax: plt.Axes, area: Area) -> None:
+    """keep_in filled light blue, keep_outs red, East right and North up (the plots' axes)."""
+    if area.keep_in_m:
+        r = np.array(area.keep_in_m + area.keep_in_m[:1])
+        ax.fill(r[:, 1], r[:, 0], color="#d8ecf7", zorder=0, label="keep_in")
+    for k, ring in enumerate(area.keep_out_m):
+        r = np.array(ring + ring[:1])
+        ax.fill(r[:, 1], r[:, 0], color="#e8a0a0", zorder=0, label="keep_out" if k == 0 else "_nolegend_")
 
 
 def plot_profiles(

@@ -69,7 +69,7 @@ def run_simulation(
     fig = summarise(mission, r)
     title = f"{mission.name} (simulate, seed {mission.seed})"
     write_telemetry(out, r.t_s, r.positions_m[:, 0], r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0], r.heading_ref_rad[:, 0])
-    plot_trajectory(out, r.positions_m[:, 0], r.path, title)
+    plot_trajectory(out, r.positions_m[:, 0], r.path, title, area=mission.area)
     plot_profiles(out, r.t_s, r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0], r.heading_ref_rad[:, 0], title)
     fails = failures_of(fig, mission.path.kind)
     extra = {"mode": "simulate", "information": r.information, "partial": False, "failures": fails, "path_length_m": round(r.path.length_m, 3)}
