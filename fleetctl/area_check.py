@@ -92,19 +92,20 @@ def check_area(mission: Mission, path: Path, positions_m: np.ndarray | None = No
         path_clear = float(short.min())
         bad = np.flatnonzero(short < 0)
         if len(bad):
-            k = int(bad[0])
+            k, w = int(bad[0]), int(np.argmin(short))  # the first point short, and the worst
+            s_first = float(s[k])
             if k > 0:  # the first point short, to a centimetre: bisect between the last good sample and it
-                lo, hi = s[k - 1], s[k]
+                lo, hi = float(s[k - 1]), float(s[k])
                 for _ in range(12):
                     mid = 0.5 * (lo + hi)
                     hm, _ = signed_distance(np.asarray(path.position(mid), float).reshape(1, 2), shape)
                     lo, hi = (mid, hi) if hm[0] >= need else (lo, mid)
-                s, pts = np.array([hi]), np.asarray(path.position(hi), float).reshape(1, 2)
-                h, _ = signed_distance(pts, shape)
-                short, k = h - need, 0
-            inside = "outside the area" if h[k] < 0 else f"{h[k]:.2f} m from the edge"
-            problem = (f"path at s = {s[k]:.1f} m {_where(mission, pts[k])} is {inside} of {_which(area, pts[k])}: "
-                       f"{-short[k]:.2f} m short of margin {area.margin_m:g} m + formation footprint {r:.2f} m ({source})")
+                s_first = hi
+            first = np.asarray(path.position(s_first), float).reshape(2)
+            at = "outside the area" if h[w] < 0 else f"{h[w]:.2f} m from the edge"
+            problem = (f"path at s = {s_first:.1f} m {_where(mission, first)} comes within margin {area.margin_m:g} m + formation "
+                       f"footprint {r:.2f} m ({source}) of {_which(area, pts[w])}: {-short[w]:.2f} m short at worst "
+                       f"(s = {s[w]:.1f} m, {at})")
     if positions_m is None:
         starts, _ = initial_poses(mission, np.array([mission.seed]))
         starts, what = starts[0], "fleet.start: boat"

@@ -160,7 +160,7 @@ def test_check_refuses_a_keep_out_across_the_path(tmp_path: Path) -> None:
     assert r.returncode == 2, r.stdout
     line = [ln for ln in r.stdout.splitlines() if ": area: " in ln][0]
     # the first point of the path within margin + footprint (3 + 13.39 m) of the pier: s ≈ 100 − 16.4 m
-    assert "keep_out[0]" in line and "path at s = 83.6 m" in line and "short of margin 3 m" in line, line
+    assert "path at s = 83.6 m" in line and "of keep_out[0]: 21.39 m short at worst (s = 105.0 m, outside the area)" in line, line
     # the same area with the pier 40 m North of the line (off the path and its footprint): exit 0
     off = [(40, 100), (50, 100), (50, 110), (40, 110)]
     r = fleetctl("check", str(_area_mission(tmp_path, HARBOUR, [off])))
@@ -176,7 +176,7 @@ def test_check_refuses_a_corridor_narrower_than_the_formation(tmp_path: Path) ->
     r = fleetctl("check", str(_area_mission(tmp_path, narrow)))
     assert r.returncode == 2
     assert "formation footprint:  13.39 m (the lattice law's equilibrium radius for 5 boats" in r.stdout
-    assert "path at s = 0.0 m" in r.stdout and "2.39 m short" in r.stdout, r.stdout
+    assert "path at s = 0.0 m" in r.stdout and "of keep_in: 2.39 m short at worst" in r.stdout, r.stdout
     wide = [(-17, -60), (17, -60), (17, 260), (-17, 260)]
     r = fleetctl("check", str(_area_mission(tmp_path, wide, count=5)))
     assert r.returncode == 0, r.stdout
