@@ -136,6 +136,16 @@ def test_simulate_flies_the_qgc_plan(tmp_path: Path) -> None:
     s = json.loads((tmp_path / "run/summary.json").read_text())
     assert s["collisions"] == 0 and s["path_progress"] >= 0.95
     assert s["centroid_cross_track_rms_m"] < 2.0
+    # fleet.mcap carries the area on /area (GeoJSON for Foxglove's Map panel): it reads back as the plan's fence
+    from mcap.reader import make_reader
+    from mcap_protobuf.decoder import DecoderFactory
+
+    from missionfile.planfiles import read_geojson
+
+    with (tmp_path / "run/fleet.mcap").open("rb") as fh:
+        msgs = [m for *_, m in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/area"])]
+    assert len(msgs) >= 2  # logged with the path, so a viewer that joins late gets it
+    assert read_geojson(msgs[-1].geojson).keep_in_deg == load_mission(tmp_path / "mission.yaml").area.keep_in_deg
 
 
 # ---------------------------------------------------------------------------------- target 2: check

@@ -222,6 +222,14 @@ class FleetRecorder:
         self._fleet = foxglove.Channel(sc.FLEET_STATE, schema=sc.FLEET_STATE_SCHEMA, context=ctx)
         self._links = foxglove.Channel(sc.LINKS, schema=sc.LINKS_SCHEMA, context=ctx)
         self._events = LogChannel(sc.EVENTS, context=ctx)
+        self._area = None  # the operating area on /area (GeoJSON, Foxglove's Map panel), logged with the path
+        if mission.area is not None:
+            from foxglove.channels import GeoJsonChannel
+            from foxglove.messages import GeoJson
+
+            from .area_geojson import AREA_TOPIC, area_geojson
+
+            self._area = (GeoJsonChannel(AREA_TOPIC, context=ctx), GeoJson(geojson=area_geojson(mission.area)))
         self._path_xy = path_polyline(path)
         self._path_scene = sc.PathScene(self._path_xy, self.ids, mission.swarm.eta_m)
         self._tab_k = max(PATH_POINTS, min(PATH_TABLE_MAX, int(math.ceil(path.length_m / PATH_TABLE_STEP_M)) + 1))
@@ -465,6 +473,9 @@ class FleetRecorder:
                 ns = self._ns(now_s)
                 self._path_ch.log(self._path_scene(sc.stamp(ns)), log_time=ns)
                 self.messages += 1
+                if self._area is not None:
+                    self._area[0].log(self._area[1], log_time=ns)
+                    self.messages += 1
             self.cpu_parts["fleet"] += time.thread_time() - c0
         if self._wall() - self._last_flush_wall >= FLUSH_WALL_S:
             c0 = time.thread_time()
