@@ -149,7 +149,7 @@ def report_data(run_dir: FsPath) -> dict[str, Any]:
             "rate_hz": rate, "stale_after_s": float(meta.get("stale_after_s", "1.0")), "complete": rec.complete,
             "partial": bool(summary.get("partial", False)), "seed": summary.get("seed"), "speedup": summary.get("speedup"),
         },
-        "path": json.loads(meta["path_ne"]), "t": _series(grid, 3), "boats": out_boats, "fleet": fleet,
+        "path": json.loads(meta["path_ne"]), "area": json.loads(meta.get("area_ne", "null")), "t": _series(grid, 3), "boats": out_boats, "fleet": fleet,
         "links": {"every": every, "frames": frames}, "events": events, "figures": figures,
         "failures": [str(f) for f in summary.get("failures", [])],
     }

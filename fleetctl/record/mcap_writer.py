@@ -246,6 +246,7 @@ class FleetRecorder:
             "stale_after_s": repr(mission.network.stale_after_s), "epoch_wall_s": repr(epoch_wall_s),
             "home": json.dumps({"lat": home.lat, "lon": home.lon, "alt_m": home.alt_m}),
             "path_ne": json.dumps(np.round(self._path_xy, 3).tolist()), "path_length_m": repr(path.length_m),
+            **({"area_ne": json.dumps({"keep_in": mission.area.keep_in_m, "keep_out": mission.area.keep_out_m})} if mission.area else {}),
         })
         self._inbox: list[Any] = []  # the supervisor's items as they arrive, for the next tick
         self._feed_sample = 0.0  # [s] CPU of the latest timed feed (the first item of a tick)

@@ -41,6 +41,17 @@
     ctx.fillText("y East [m] →", W - 90, H - 16); ctx.fillText("↑ x North [m]", 4, 14);
   }
 
+  function drawArea() { // the operating area: keep_in light blue, keep_outs red (docs/operating-area.md)
+    if (!D.area) return;
+    const fill = (ring, colour) => {
+      ctx.fillStyle = colour; ctx.beginPath();
+      ring.forEach((p, i) => (i ? ctx.lineTo(sx(p[1]), sy(p[0])) : ctx.moveTo(sx(p[1]), sy(p[0]))));
+      ctx.closePath(); ctx.fill();
+    };
+    if (D.area.keep_in.length) fill(D.area.keep_in, "#d8ecf7"); else { ctx.fillStyle = "#d8ecf7"; ctx.fillRect(0, 0, W, H); }
+    D.area.keep_out.forEach((r) => fill(r, "#e8a0a0"));
+  }
+
   function drawPath() {
     ctx.setLineDash([8, 5]); ctx.strokeStyle = "#000"; ctx.lineWidth = 1.5; ctx.beginPath();
     D.path.forEach((p, i) => (i ? ctx.lineTo(sx(p[1]), sy(p[0])) : ctx.moveTo(sx(p[1]), sy(p[0]))));
@@ -111,7 +122,7 @@
 
   function drawScene(f) {
     ctx.clearRect(0, 0, W, H); ctx.fillStyle = "#fff"; ctx.fillRect(0, 0, W, H);
-    drawGrid(); drawPath();
+    drawArea(); drawGrid(); drawPath();
     if (state.trails) drawTrails(f);
     if (state.links) drawLinks(f);
     drawBoats(f); drawMarks(f);
