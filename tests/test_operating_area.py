@@ -249,8 +249,8 @@ def test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it(tmp_pa
     from fleetctl.guidance.area import area_shape, signed_distance
 
     agent_port, gcs_port = free_udp_port(), free_udp_port()
-    f = plan_mission(tmp_path, count=3, duration_s=50,
-                     vehicles=[{"id": 2, "mavlink": f"udpout:127.0.0.1:{agent_port}"}], faults=[{"at_s": 15, "kill_agent": 2}])
+    f = plan_mission(tmp_path, count=3, duration_s=75,
+                     vehicles=[{"id": 2, "mavlink": f"udpout:127.0.0.1:{agent_port}"}], faults=[{"at_s": 30, "kill_agent": 2}])
     m = load_mission(f)
     west_edge = min(e for _, e in m.area.keep_in_m)  # 30 m West of home; boat 2 starts at home
     ext = subprocess.Popen(
@@ -266,7 +266,7 @@ def test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it(tmp_pa
         p = subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(f), "--speedup", "5", "--out", str(run)],
                              cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
-        def wait(kind: str, cond=lambda m: True, timeout: float = 5.0):
+        def wait(kind: str | list[str], cond=lambda m: True, timeout: float = 5.0):
             end = time.monotonic() + timeout
             while time.monotonic() < end:
                 g.mav.heartbeat_send(6, 8, 0, 0, 0)
@@ -290,8 +290,33 @@ def test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it(tmp_pa
         assert [(i.command, int(i.param1)) for i in listed] == [(5001, 4)] * 4
         got = [(i.x, i.y) for i in listed]
         assert got == [(int(round(a * 1e7)), int(round(b * 1e7))) for a, b in m.area.keep_in_deg]
-        # the agent is killed at 15 s (3 s wall after go); 3 s later the setpoint timeout stops the boat
-        assert wait("STATUSTEXT", lambda t: "target not received" in t.text, 25) is not None
+
+        def upload(items: list[tuple[int, int, int, int]]) -> None:  # (command, count, lat, lon) as a ground station
+            g.mav.mission_count_send(2, 1, len(items), 1)
+            while (r := wait(["MISSION_REQUEST_INT", "MISSION_ACK"], lambda r: r.mission_type == 1, 3.0)) is not None:
+                if r.get_type() == "MISSION_ACK":
+                    assert r.type == 0, r
+                    return
+                cmd, count, lat, lon = items[r.seq]
+                g.mav.mission_item_int_send(2, 1, r.seq, 0, cmd, 0, 1, count, 0, 0, 0, lat, lon, 0, 1)
+            raise AssertionError("fence upload: no MISSION_ACK")
+
+        # while its agent flies it, a ground station narrows boat 2's fence to 12 m about its start:
+        # the boat leaves it, the autopilot holds, and the agent respects that (no GUIDED again)
+        square = [(-12.0, -12.0), (12.0, -12.0), (12.0, 12.0), (-12.0, 12.0)]
+        upload([(5001, 4, *(int(round(v * 1e7)) for v in pymap3d.ned2geodetic(n_, e_, 0.0, m.home.lat, m.home.lon, m.home.alt_m)[:2]))
+                for n_, e_ in square])
+        assert wait("STATUSTEXT", lambda t: t.text.startswith("Fence breached"), 20) is not None
+        assert wait("HEARTBEAT", lambda h: h.custom_mode == 4, 3) is not None  # HOLD
+        time.sleep(1.5)  # 7.5 s emulated: an agent that took the boat back would have re-armed it in GUIDED (every 2 s)
+        assert wait("HEARTBEAT", timeout=2).custom_mode == 4
+        upload([(i.command, int(i.param1), i.x, i.y) for i in listed])  # the area's fence again
+        # the agent is killed at 30 s (the supervisor's events.jsonl says when); the ground station then takes the boat
+        end = time.monotonic() + 20
+        while time.monotonic() < end and '"kill_agent"' not in ((run / "events.jsonl").read_text() if (run / "events.jsonl").exists() else ""):
+            time.sleep(0.1)
+        assert g.mav.command_long_send(2, 1, 176, 0, 1, 15, 0, 0, 0, 0, 0) is None  # MAV_CMD_DO_SET_MODE GUIDED
+        assert wait("HEARTBEAT", lambda h: h.custom_mode == 15, 3) is not None
         lat, lon, _ = pymap3d.ned2geodetic(0.0, west_edge - 60.0, 0.0, m.home.lat, m.home.lon, m.home.alt_m)
         g.mav.mission_item_int_send(2, 1, 0, 6, 16, 2, 0, 0, 0, 0, 0, int(lat * 1e7), int(lon * 1e7), 0)  # guided go-to
         assert wait("MISSION_ACK", timeout=2) is not None
@@ -305,6 +330,9 @@ def test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it(tmp_pa
         out, err = p.communicate(timeout=90)
         s = json.loads((run / "summary.json").read_text())
         assert ("kill_agent", 2) in [(e["kind"], e["boat"]) for e in s["events"]]
+        log2 = json.loads((run / "agent_2.stats.json").read_text())["log"] if (run / "agent_2.stats.json").exists() else []
+        if log2:  # written at exit: a SIGKILLed agent may leave none
+            assert any("area_breach" in ln and "the autopilot fence" in ln for ln in log2), log2
         for v in (1, 3):
             log = json.loads((run / f"agent_{v}.stats.json").read_text())["log"]
             assert any("fence uploaded: 4 items" in ln for ln in log), log
@@ -370,3 +398,21 @@ def test_signed_distance_and_barrier_shape() -> None:
     np.testing.assert_allclose(np.hypot(*u.T)[:3], [np.tanh(0.5), 0.0, np.tanh(0.5)])
     assert np.hypot(*u[3]) > 0.99 and u[4, 1] > 0.99  # outside: back towards the water at ≈ k_a
     assert breached(p, a).tolist() == [False, False, False, True, True, False]
+
+
+def test_supervisor_area_breach_events_once_per_excursion(tmp_path: Path) -> None:
+    """fleetctl/area_check.py's new_breaches, as the supervisor's watch_area calls it on the boats' latest positions."""
+    from fleetctl.area_check import check_positions_at_go, new_breaches
+    from fleetctl.guidance.paths import path_for
+
+    m = load_mission(_area_mission(tmp_path, HARBOUR))  # keep-in ±60 m North, −60..260 m East
+    seen: set[int] = set()
+    assert new_breaches(m, {1: (0.0, 0.0), 2: (59.0, 0.0)}, seen) == []  # 1 m inside is not a breach
+    ev = new_breaches(m, {1: (0.0, 0.0), 2: (61.5, 0.0)}, seen)
+    assert [v for v, _ in ev] == [2] and ev[0][1].startswith("1.50 m off the area at (61.5 m N")
+    assert new_breaches(m, {2: (62.0, 0.0)}, seen) == []  # still out: reported once
+    assert new_breaches(m, {2: (50.0, 0.0)}, seen) == [] and seen == set()  # back on the water
+    assert [v for v, _ in new_breaches(m, {2: (61.0, 0.0)}, seen)] == [2]  # a second excursion
+    # at go: a boat 1 m inside the edge is short of the 3 m margin
+    why = check_positions_at_go(m, path_for(m), {1: (0.0, 0.0), 3: (59.0, 0.0)})
+    assert why is not None and why.startswith("boat 3 at (59.0 m N") and "2.00 m short of the margin" in why
