@@ -146,6 +146,12 @@ def test_simulate_flies_the_qgc_plan(tmp_path: Path) -> None:
         msgs = [m for *_, m in make_reader(fh, decoder_factories=[DecoderFactory()]).iter_decoded_messages(topics=["/area"])]
     assert len(msgs) >= 2  # logged with the path, so a viewer that joins late gets it
     assert read_geojson(msgs[-1].geojson).keep_in_deg == load_mission(tmp_path / "mission.yaml").area.keep_in_deg
+    # report.html draws the same area (its data, from fleet.mcap's metadata)
+    from fleetctl.record.html_report import report_data
+
+    area = report_data(tmp_path / "run")["area"]
+    np.testing.assert_allclose(area["keep_in"], load_mission(tmp_path / "mission.yaml").area.keep_in_m)
+    assert area["keep_out"] == [] and "drawArea" in (tmp_path / "run/report.html").read_text()
 
 
 # ---------------------------------------------------------------------------------- target 2: check
