@@ -204,19 +204,30 @@ def test_check_refuses_a_start_outside(tmp_path: Path) -> None:
     assert r.returncode == 2 and "fleet.start: boat 1 starts at" in r.stdout and "outside the area of keep_in" in r.stdout, r.stdout
 
 
-@pytest.mark.slow  # ≈ 25 s wall on a quiet machine, 63 s at load average 12
+@pytest.mark.slow  # 64 s wall at load average 15 (113 s emulated at --speedup 3)
 def test_mission_flies_the_qgc_plan_over_mavlink_and_zenoh(tmp_path: Path) -> None:
     """Real processes: three emulators and three agents fly the plan's waypoints, home from the
     plan; the emulators' positions follow the path the plan's degrees make."""
     t0 = time.time()
-    # the fleet starts abreast just short of the first waypoint, heading along the first leg
-    fleet = {"count": 3, "start": {"kind": "parallel", "spacing_m": 8, "center_m": [8.0, 18.0], "heading_deg": 20}}
-    f = plan_mission(tmp_path, count=3, duration_s=200, fleet=fleet)  # done at ≈ 100 s emulated
-    r = fleetctl("mission", str(f), "--speedup", "5", "--out", str(tmp_path / "run"))
+    from fleetctl.guidance.area import area_shape, signed_distance
+    from fleetctl.truth import truth_track
+
+    # five default boats abreast just short of the first waypoint, heading along the first leg
+    fleet = {"count": 5, "start": {"kind": "parallel", "spacing_m": 8, "center_m": [8.0, 18.0], "heading_deg": 20}}
+    f = plan_mission(tmp_path, duration_s=200, fleet=fleet)  # done at ≈ 113 s emulated
+    # --speedup 3: ten processes on a shared 2-core machine keep their 10 Hz (at 5, with a load average of 12, agents fell
+    # behind and two pairs came to 4.75 m; the batch simulator flies the same mission at 7.01 m)
+    r = fleetctl("mission", str(f), "--speedup", "3", "--out", str(tmp_path / "run"))
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads((tmp_path / "run/summary.json").read_text())
     assert s["collisions"] == 0 and s["path_progress"] >= 0.95, s
     assert s["centroid_cross_track_rms_m"] < 2.0
+    assert not [e for e in s["events"] if e["kind"] == "area_breach"]
+    # every position of every boat (the emulators' truth, at the physics rate) inside the plan's fence, by the margin
+    m = load_mission(f)
+    for v in range(1, 6):
+        h, _ = signed_distance(truth_track(tmp_path / f"run/vehicle_{v}.truth")[1][:, 1:], area_shape(m.area))
+        assert h.min() > m.area.margin_m, (v, h.min())
     print(f"wall {time.time() - t0:.1f} s")
 
 
