@@ -445,6 +445,8 @@ class MavlinkVehicle:
         from .gcs_protocols import FENCE
 
         f, ap, p = self.fence, self.ap, self.params
+        if t_s < f.next_check_s:  # 10 Hz, as Rover: the physics steps in between cost one comparison
+            return
         f.load(self.missions.stored[FENCE], self.to_local)
         mode = f.check(t_s, self.nav_ne, enabled=p["FENCE_ENABLE"] > 0, armed=ap.armed, action=int(p["FENCE_ACTION"]),
                        margin_m=p["FENCE_MARGIN"], home_set=ap.home_set, say=lambda sev, text: ap._say(t_s, sev, text))

@@ -96,7 +96,7 @@ class Fence:
         self.breached = False
         self.margin_breached = False
         self.breaches = 0  # SYS_STATUS / FENCE_STATUS breach_count
-        self._next_check_s = 0.0
+        self.next_check_s = 0.0
 
     def load(self, items: list[MissionItem], to_local: ToLocal) -> None:
         if items is self._items:
@@ -122,9 +122,9 @@ class Fence:
     def check(self, t_s: float, pos_ne: tuple[float, float], *, enabled: bool, armed: bool, action: int, margin_m: float,
               home_set: bool, say: Callable[[int, str], None]) -> Mode | None:
         """Rover::fence_check at 10 Hz: the mode a new breach of an armed boat asks for."""
-        if t_s < self._next_check_s:
+        if t_s < self.next_check_s:
             return None
-        self._next_check_s = t_s + CHECK_PERIOD_S
+        self.next_check_s = t_s + CHECK_PERIOD_S
         if not enabled or self.zones is None:
             self.breached = self.margin_breached = False
             return None
