@@ -18,7 +18,7 @@ from missionfile import Area
 
 from .autopilot_link import AutopilotLink, CommandFailed
 
-__all__ = ["fence_items", "upload_fence", "FENCE_ACTION_HOLD"]
+__all__ = ["FENCE_ACTION_HOLD", "fence_items", "upload_fence"]
 
 MAV_MISSION_TYPE_FENCE = 1
 MAV_FRAME_GLOBAL = 0
@@ -84,7 +84,7 @@ def upload_fence(ap: AutopilotLink, area: Area, *, timeout_wall_s: float = 3.0, 
             for _ in range(retries):
                 got.clear()
                 mav.param_set_send(ap.sysid, COMP_AUTOPILOT, name.encode(), float(value), 9 if name == "FENCE_MARGIN" else 2)
-                pv = _wait(ap, got, lambda m: m.get_type() == "PARAM_VALUE" and str(m.param_id).rstrip("\x00") == name, timeout_wall_s)
+                pv = _wait(ap, got, lambda m, n=name: m.get_type() == "PARAM_VALUE" and str(m.param_id).rstrip("\x00") == n, timeout_wall_s)
                 if pv is not None and abs(pv.param_value - float(value)) < 1e-3:
                     break
             else:

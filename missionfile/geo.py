@@ -8,12 +8,12 @@ it. Pure functions over numpy arrays (docs/operating-area.md).
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 import numpy as np
 import pymap3d
 
-__all__ = ["to_local_m", "to_deg"]
+__all__ = ["to_deg", "to_local_m"]
 
 
 def to_local_m(points_deg: Sequence[Sequence[float]] | np.ndarray, lat0: float, lon0: float, alt0_m: float = 0.0) -> np.ndarray:

@@ -25,11 +25,12 @@ from __future__ import annotations
 import json
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
-__all__ = ["PlanData", "PlanFileError", "read_plan_file", "plan_json", "mission_yaml", "FORMATS"]
+__all__ = ["FORMATS", "PlanData", "PlanFileError", "mission_yaml", "plan_json", "read_plan_file"]
 
 MAV_CMD_NAV_WAYPOINT = 16
 MAV_CMD_NAV_TAKEOFF = 22

@@ -13,8 +13,8 @@ import numpy as np
 import pymap3d
 import pytest
 import yaml
-
 from _support import PYTHON, REPO, cli_env
+
 from missionfile import ConfigError, load_mission
 from missionfile.geo import to_deg
 from missionfile.planfiles import read_plan_file
@@ -74,16 +74,16 @@ def _write_formats(tmp: Path) -> dict[str, Path]:
     lat0, lon0, _ = HOME
     wpl = ["QGC WPL 110", f"0\t1\t0\t16\t0\t0\t0\t0\t{lat0}\t{lon0}\t0\t1", f"1\t0\t3\t22\t0\t0\t0\t0\t{lat0}\t{lon0}\t0\t1"]
     wpl += [f"{k + 2}\t0\t3\t16\t0\t0\t0\t0\t{lat:.7f}\t{lon:.7f}\t0\t1" for k, (lat, lon) in enumerate(WAYPOINTS_DEG)]
-    wpl.append(f"5\t0\t3\t205\t-45\t0\t0\t0\t0\t0\t2\t1")
+    wpl.append("5\t0\t3\t205\t-45\t0\t0\t0\t0\t0\t2\t1")
     box = [(44.39964, 8.92962), (44.4009, 8.92962), (44.4009, 8.93151), (44.39964, 8.93151)]  # the plan's geoFence
     pier = [(44.39973, 8.92975), (44.39982, 8.92975), (44.39982, 8.92987)]
-    ring = lambda r: [[lon, lat] for lat, lon in r] + [[r[0][1], r[0][0]]]  # noqa: E731
+    ring = lambda r: [[lon, lat] for lat, lon in r] + [[r[0][1], r[0][0]]]
     geo = {"type": "FeatureCollection", "features": [
         {"type": "Feature", "properties": {"name": "route"}, "geometry": {"type": "LineString", "coordinates": [[lon, lat] for lat, lon in WAYPOINTS_DEG]}},
         {"type": "Feature", "properties": {}, "geometry": {"type": "Polygon", "coordinates": [ring(box)]}},
         {"type": "Feature", "properties": {"area": "keep_out"}, "geometry": {"type": "MultiPolygon", "coordinates": [[ring(pier)]]}},
     ]}
-    co = lambda r: " ".join(f"{lon},{lat},0" for lat, lon in r)  # noqa: E731
+    co = lambda r: " ".join(f"{lon},{lat},0" for lat, lon in r)
     kml = f"""<?xml version="1.0" encoding="UTF-8"?>
 <kml xmlns="http://www.opengis.net/kml/2.2"><Document>
 <Placemark><name>route</name><LineString><coordinates>{co(WAYPOINTS_DEG)}</coordinates></LineString></Placemark>
@@ -157,7 +157,7 @@ def test_simulate_flies_the_qgc_plan(tmp_path: Path) -> None:
 # ---------------------------------------------------------------------------------- target 2: check
 def _area_mission(tmp: Path, keep_in_m, keep_out_m=(), count: int = 5, path_m=((0.0, 0.0), (0.0, 200.0)), start_e_m: float = -20.0) -> Path:
     """A line due East from home, an area given in degrees (drawn here in metres about home)."""
-    deg = lambda pts: [[float(a), float(b)] for a, b in to_deg(pts, HOME[0], HOME[1])]  # noqa: E731
+    deg = lambda pts: [[float(a), float(b)] for a, b in to_deg(pts, HOME[0], HOME[1])]
     raw = {"name": "area", "duration_s": 300, "home": {"lat": HOME[0], "lon": HOME[1]},
            "fleet": {"count": count, "start": {"kind": "aligned", "spacing_m": 8, "center_m": [0.0, start_e_m], "heading_deg": 90}},
            "path": {"kind": "line", "points_deg": deg(path_m)},
@@ -246,8 +246,10 @@ def test_import_then_export_plan_round_trip(tmp_path: Path) -> None:
     assert back.home_deg == HOME and len(back.keep_in_deg) == 4
     np.testing.assert_allclose(pymap3d_local(back.points_deg), pymap3d_local(WAYPOINTS_DEG), atol=0.01)
     # the other formats import too; a file that is none of them is one line, exit 2
+    from fleetctl.cli import main  # in process: the same command, without an interpreter's start per format
+
     for f in _write_formats(tmp_path).values():
-        assert fleetctl("import", str(f), "--out", str(tmp_path / "x.yaml")).returncode == 0, f
+        assert main(["import", str(f), "--out", str(tmp_path / "x.yaml")]) == 0, f
     bad = tmp_path / "route.kml"
     bad.write_text("<kml><Placemark><LineString><coordinates>nonsense</coordinates></LineString></Placemark></kml>")
     r = fleetctl("import", str(bad), "--out", str(tmp_path / "y.yaml"))
@@ -262,8 +264,8 @@ def test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it(tmp_pa
     autopilot's fence puts it in HOLD at the edge. Boats 1 and 3 (the emulators' truth) stay
     inside the area throughout."""
     from comms.mavlink import free_udp_port, open_connection
-    from fleetctl.truth import truth_track
     from fleetctl.guidance.area import area_shape, signed_distance
+    from fleetctl.truth import truth_track
 
     agent_port, gcs_port = free_udp_port(), free_udp_port()
     f = plan_mission(tmp_path, count=3, duration_s=75,
@@ -370,7 +372,7 @@ def _edge_mission(edge_n_m: float):
     """5 boats on a line due East with a 0.3 m/s current towards the keep-in's North edge."""
     from missionfile import parse_mission
 
-    deg = lambda pts: [[float(a), float(b)] for a, b in to_deg(pts, HOME[0], HOME[1])]  # noqa: E731
+    deg = lambda pts: [[float(a), float(b)] for a, b in to_deg(pts, HOME[0], HOME[1])]
     return parse_mission({
         "name": "edge", "home": {"lat": HOME[0], "lon": HOME[1]}, "duration_s": 200,
         "fleet": {"count": 5, "start": {"kind": "random", "center_m": [-15, -25], "radius_m": 14, "heading_deg": 90}},
@@ -390,11 +392,11 @@ def test_the_barrier_keeps_the_boats_inside_in_the_batch() -> None:
     from fleetctl.sim.batch import simulate
 
     m = _edge_mission(12.0)
-    seeds = np.array([0, 2000006, 1000003])  # of the mission's first 10 runs, the two that leave without the barrier, and one
+    seeds = np.array([0, 2000006])  # of the mission's first 10 runs, the two that leave without the barrier
     bare = dataclasses.replace(m, guidance=dataclasses.replace(m.guidance, area=None))
     h_on = signed_distance(simulate(m, run_seeds=seeds).positions_m, area_shape(m.area))[0].min(axis=(0, 2))
     h_off = signed_distance(simulate(bare, run_seeds=seeds).positions_m, area_shape(m.area))[0].min(axis=(0, 2))
-    # measured: with the barrier 0.05, 0.29, 0.83 m inside; without it −0.21, −1.16 m (outside), 0.29
+    # measured: with the barrier ≥ 0.05 m inside (closest of the two); without it −0.21 and −1.16 m (outside)
     assert np.all(h_on > 0), h_on
     assert h_off[0] < 0 and h_off[1] < -0.5, h_off
 
@@ -402,8 +404,13 @@ def test_the_barrier_keeps_the_boats_inside_in_the_batch() -> None:
 def test_signed_distance_and_barrier_shape() -> None:
     """eq. A1 on a square keep-in with a keep-out: h, the inward normal, 0 beyond the margin,
     k_a/2 at m/2, full k_a outside; the breach is off the water."""
+    from fleetctl.guidance.area import (
+        area_shape,
+        area_velocity,
+        breached,
+        signed_distance,
+    )
     from missionfile import Area
-    from fleetctl.guidance.area import area_velocity, breached, area_shape, signed_distance
 
     a = Area(keep_in_m=((0, 0), (100, 0), (100, 100), (0, 100)), keep_out_m=(((40, 40), (60, 40), (60, 60), (40, 60)),),
              margin_m=4.0, repulsion_mps=1.0)

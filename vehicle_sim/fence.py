@@ -18,15 +18,15 @@ is a margin breach: reported, no action (AC_Fence::record_margin_breach).
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Callable, Sequence
 
 import shapely
 from shapely.geometry import Point, Polygon
 
 from .autopilot import MissionItem, Mode
 
-__all__ = ["Fence", "FENCE_ACTION_NONE", "FENCE_ACTION_RTL", "FENCE_ACTION_HOLD"]
+__all__ = ["FENCE_ACTION_HOLD", "FENCE_ACTION_NONE", "FENCE_ACTION_RTL", "Fence"]
 
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_INCLUSION = 5001
 MAV_CMD_NAV_FENCE_POLYGON_VERTEX_EXCLUSION = 5002

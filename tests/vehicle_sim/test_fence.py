@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import pymap3d
 import pytest
+from test_rover_protocols import download, local_pos, upload
 
 from missionfile import Home
-from test_rover_protocols import download, local_pos, upload
 
 HOLD, GUIDED = 4, 15
 FENCE = 1  # MAV_MISSION_TYPE_FENCE
