@@ -112,6 +112,11 @@ def test_waypoints_geojson_and_kml_read_the_same_path(tmp_path: Path) -> None:
     m = load_mission(f)
     np.testing.assert_allclose(m.path.points_m, pymap3d_local(WAYPOINTS_DEG), atol=0.01)
     assert len(m.area.keep_out_m) == 1
+    # area.keep_in: {file: F}: the KML's harbour (and its hole as a keep-out) for the plan's path
+    f.write_text(yaml.safe_dump({"fleet": {"count": 2}, "path": {"file": PLAN.name}, "area": {"keep_in": {"file": "route.kml"}, "margin_m": 2}}))
+    shutil.copy(PLAN, tmp_path / PLAN.name)
+    m = load_mission(f)
+    assert m.home.lat == HOME[0] and m.area.margin_m == 2 and len(m.area.keep_in_deg) == 4 and len(m.area.keep_out_deg) == 1
 
 
 @pytest.mark.parametrize("body, key", [
