@@ -348,7 +348,7 @@ def test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it(tmp_pa
         assert wait("HEARTBEAT", lambda h: h.custom_mode == 4, 3) is not None  # HOLD
         time.sleep(2.0)  # 10 s emulated: the boat has coasted to rest
         pos = wait("LOCAL_POSITION_NED", timeout=3)
-        # measured: 1.1 m beyond the edge at WP_SPEED 1.5 m/s (the target was 60 m beyond)
+        # measured: 0.58 and 0.84 m beyond the edge at WP_SPEED 1.5 m/s (the target was 60 m beyond)
         print(f"boat 2 stopped {west_edge - pos.y:.2f} m beyond the fence")
         assert west_edge - 2.5 < pos.y < west_edge, (pos.y, west_edge)
         out, err = p.communicate(timeout=90)
