@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from fleetctl.guidance.paths import Path
 
 __all__ = [
-    "check_mission", "check_name", "check_endpoint", "check_speed_band", "feasibility", "load_checked", "read_fleet_key",
+    "check_mission", "check_area_before_sailing", "check_name", "check_endpoint", "check_speed_band", "feasibility", "load_checked", "read_fleet_key",
     "swarm_speed_bound_mps", "ZENOH_ENDPOINT_RE",
 ]
 
@@ -47,12 +47,16 @@ def load_checked(path: str, seed: int | None = None) -> Mission:
     return mission
 
 
-def feasibility(mission: Mission, allow_infeasible: bool = False) -> tuple[Path, Feasibility]:
+def feasibility(mission: Mission, allow_infeasible: bool = False, area: bool = True) -> tuple[Path, Feasibility]:
     """The path and the curvature check of §VIII; ConfigError when the fleet cannot follow the path
-    (unless ``allow_infeasible``). A boat's computer refuses such a path as the ground does."""
+    (unless ``allow_infeasible``). A boat's computer refuses such a path as the ground does.
+    ``area``: also the operating area before sailing (docs/operating-area.md), whatever
+    ``allow_infeasible`` says; the agents leave it to the supervisor."""
     from fleetctl.guidance.feasibility import check
 
     path = check_mission(mission)
+    if area:
+        check_area_before_sailing(mission, path)
     feas = check(mission, path)
     if not feas.feasible and not allow_infeasible:
         raise ConfigError(
@@ -90,6 +94,10 @@ def check_mission(mission: Mission) -> Path:
                 raise ConfigError(mission.source, f"vehicles[{i}].mavlink", str(exc)) from None
             if not (HOST_RE.match(host) or _is_ip(host)):
                 raise ConfigError(mission.source, f"vehicles[{i}].mavlink", f"{host[:60]!r} is neither an IP address nor a host name")
+    if mission.home_source == "default" and any(v.mavlink is not None for v in mission.vehicles):
+        i = next(i for i, v in enumerate(mission.vehicles) if v.mavlink is not None)
+        raise ConfigError(mission.source, "home", f"is required: vehicles[{i}].mavlink drives a real autopilot "
+                          "(the default home is Genoa harbour)")
     check_speed_band(mission)
     try:
         path = path_for(mission)
@@ -129,6 +137,16 @@ def check_speed_band(mission: Mission) -> None:
             raise ConfigError(mission.source, f"{key}.min_speed_mps", f"boat {vid}: guidance.speed_mps - swarm.{terms} = "
                               f"{u:g} - {b:g} = {u - b:g} m/s is below its min_speed_mps {boat.min_speed_mps:g} (eq. 30's band): "
                               f"lower the swarm gains or raise u*")
+
+
+def check_area_before_sailing(mission: Mission, path) -> None:
+    """ConfigError naming the first point of the path or the starts that leaves the operating
+    area (fleetctl/guidance/area_check.py); nothing without an area."""
+    from fleetctl.guidance.area_check import check_area
+
+    c = check_area(mission, path)
+    if c is not None and c.problem:
+        raise ConfigError(mission.source, "area", c.problem)
 
 
 def _is_ip(host: str) -> bool:

@@ -129,6 +129,7 @@ class Supervisor:
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
         self.lost: set[int] = set()
+        self._area_breached: set[int] = set()  # boats whose area_breach is reported (fleetctl/guidance/area_check.py)
         self.t_end_s: float | None = None  # mission time the flight ended (end, interruption)
         self.runlog: RunLog | None = None  # telemetry and events on disk as they arrive (run_mission)
         self.processes: list[ProcessEntry] = []  # every process started, in fleet.json
@@ -371,6 +372,13 @@ class Supervisor:
 
     def arm_and_go(self) -> None:
         vids = sorted(self.boats)
+        from fleetctl.guidance.area_check import check_positions_at_go  # the real boats inside the area (issue 24)
+
+        with self.recorder.lock:
+            where = {v: (t.x_m, t.y_m) for v, t in self.recorder.latest.items() if math.isfinite(t.x_m)}
+        why = check_positions_at_go(self.mission, self.path, where)
+        if why:
+            raise MissionError(f"area: {why}")
         acks = self.send(vids, "arm")
         bad = {v: a for v, a in acks.items() if a is None or not a.ok}
         if bad:
@@ -432,6 +440,17 @@ class Supervisor:
             elif in_fleet and vid in self.lost and t.phase in ("yielded", "aborted"):
                 self.lost.discard(vid)  # back, and taken by its pilot / autopilot / the abort: reported as such (fleetctl/ground/abort.py)
 
+    def watch_area(self) -> None:
+        """``area_breach`` events: a boat off the operating area (fleetctl/guidance/area_check.py; its agent holds it)."""
+        if self.mission.area is None:
+            return
+        from fleetctl.guidance.area_check import new_breaches
+
+        with self.recorder.lock:
+            where = {v: (t.x_m, t.y_m) for v, t in self.recorder.latest.items() if math.isfinite(t.x_m)}
+        for vid, detail in new_breaches(self.mission, where, self._area_breached):
+            self.event("area_breach", vid, detail)
+
     def fleet_view(self) -> tuple[list[Telemetry], np.ndarray, float]:
         """The boats in the fleet now: their latest telemetry, positions ``(m, 2)`` and the
         furthest target s any of them holds."""
@@ -470,6 +489,7 @@ class Supervisor:
             while faults and faults[0].at_s <= t:
                 self.apply_fault(faults.pop(0))
             self.watch_boats(time.time())
+            self.watch_area()
             blind = blind_in_flight(self.inbox, self.mission, t, self.t0_s or 0.0, self.fleet_view()[0])
             if blind is not None:
                 raise MissionError(blind)
@@ -639,7 +659,7 @@ def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields:
     try:
         write_telemetry(out, r["t_s"], pos, speed, r["heading_rad"], r["speed_ref_mps"], r["heading_ref_rad"], ids)
         if ok_rows.any():
-            plot_trajectory(out, pos[ok_rows], sup.path, title, ids)
+            plot_trajectory(out, pos[ok_rows], sup.path, title, ids, area=m.area)
             plot_profiles(out, r["t_s"][ok_rows], speed[ok_rows], r["heading_rad"][ok_rows], r["speed_ref_mps"][ok_rows], r["heading_ref_rad"][ok_rows], title, ids)
             heard_frac = r["heard"].sum(axis=2) / max(m.count - 1, 1)
             plot_network(out, r["t_s"][ok_rows], np.where(flying, heard_frac, np.nan)[ok_rows], lambda2[ok_rows], title, ids)

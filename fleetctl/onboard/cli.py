@@ -99,7 +99,7 @@ def agent_config(args: argparse.Namespace) -> AgentConfig:
 
     mission = load_checked(args.mission)
     # a boat's computer refuses a path its fleet cannot follow, as `fleetctl mission` does (§VIII)
-    feasibility(mission, getattr(args, "allow_infeasible", False))
+    feasibility(mission, getattr(args, "allow_infeasible", False), area=False)  # the supervisor checks the area
     for why in [check_name(args.fleet, "--fleet")] + [check_endpoint(e, "--zenoh-listen") for e in args.zenoh_listen] + [
             check_endpoint(e, "--zenoh-connect") for e in args.zenoh_connect]:
         if why:

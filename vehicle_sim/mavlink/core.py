@@ -20,13 +20,14 @@ from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from missionfile import Home
 
-from ..autopilot import MAV_CMD_NAV_WAYPOINT, Autopilot, MissionItem
+from ..autopilot import MAV_CMD_NAV_WAYPOINT, Autopilot, MissionItem, Mode, Result
+from ..fence import Fence
 from ..gps import Gps
 from ..params import ParamTable
 from ..recordings import TruthTrack
 from ..sim_loop import Plant
 from .link import Counters, Endpoint
-from .missions import MissionProtocol
+from .missions import FENCE, MissionProtocol
 from .parameters import ParamProtocol
 
 SWELL_AMPLITUDE_M, SWELL_PERIOD_S = 0.05, 6.0  # the reported altitude heaves a little, as a GPS/EKF altitude does
@@ -61,6 +62,7 @@ class VehicleCore:
         # the protocol services, made by MavlinkVehicle once every service of the chain is there
         self.params_proto: ParamProtocol
         self.missions: MissionProtocol
+        self.fence = Fence()  # the uploaded FENCE items, enforced (vehicle_sim/fence.py)
         self._geo_k = -1
         self._geo = (home.lat, home.lon, home.alt_m)
         # set by a process holding several boats: fills set_geodetic() of all of them at once
@@ -90,10 +92,22 @@ class VehicleCore:
         ap.observe(self.nav_position_ne, self.plant.heading_rad, (float(s.vn_mps), float(s.ve_mps)))
         ap.battery.update(self.plant.dt_s, float(s.u_mps), self.plant.p.max_speed_mps, ap.armed)
         ap.tick(t_s)
+        self._fence_check(t_s)
         self._last_ref = ap.references(t_s)
         self.plant.speed_over_ground = None if ap.speed_loop_closed else False  # HOLD/MANUAL/disarmed: no speed loop
         self.c.setpoints_accepted, self.c.setpoints_ignored = ap.setpoints_accepted, ap.setpoints_ignored
         return self._last_ref
+
+    def _fence_check(self, t_s: float) -> None:
+        """The uploaded FENCE items enforced as Rover does (vehicle_sim/fence.py): a new breach → FENCE_ACTION's mode."""
+        f, ap, p = self.fence, self.ap, self.params
+        if t_s < f.next_check_s:  # 10 Hz, as Rover: the physics steps in between cost one comparison
+            return
+        f.load(self.missions.stored[FENCE], self.to_local)
+        mode = f.check(t_s, self.nav_ne, enabled=p["FENCE_ENABLE"] > 0, armed=ap.armed, action=int(p["FENCE_ACTION"]),
+                       margin_m=p["FENCE_MARGIN"], home_set=ap.home_set, say=lambda sev, text: ap._say(t_s, sev, text))
+        if mode is not None and ap.mode != mode and ap.set_mode(mode, t_s, reason="fence") != Result.ACCEPTED:
+            ap.set_mode(Mode.HOLD, t_s, reason="fence")
 
     def set_geodetic(self, k: int, lat_deg: float, lon_deg: float, alt_m: float) -> None:
         """The boat's (estimated) position at physics step ``k`` as latitude, longitude, altitude."""
