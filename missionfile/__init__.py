@@ -5,7 +5,8 @@ rule (vehicle_sim never imports fleetctl; comms imports neither).
 """
 
 from .reader import ConfigError, Section
+from .parse import load_mission, parse_mission
 from .schema import *  # noqa: F401,F403
 from .schema import __all__ as _schema_all
 
-__all__ = ["ConfigError", "Section", *_schema_all]
+__all__ = ["ConfigError", "Section", "load_mission", "parse_mission", *_schema_all]

@@ -28,7 +28,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))  # the repository, 
 from comms.link import EmulatedClock, FleetLink, state_key  # noqa: E402
 from comms.payload import StateMsg, encode  # noqa: E402
 from comms.zenoh_config import fleet_config  # noqa: E402
-from missionfile.schema import NetworkParams, parse_mission  # noqa: E402
+from missionfile import NetworkParams, parse_mission  # noqa: E402
 
 
 class _Stop(Exception):
