@@ -2,6 +2,9 @@
 
 Exit codes (docs/conventions.md): 0 done, 1 the mission ran but failed (each reason named), 2 bad input.
 Every error is one line on stderr, never a traceback (``USVFLEET_TRACEBACK=1`` prints it too).
+
+Why this module is long: it is the one parser of every ground subcommand (each a few lines of
+arguments and a call into the package); the commands' work lives in their modules.
 """
 
 from __future__ import annotations
@@ -77,7 +80,7 @@ def cmd_import(args: argparse.Namespace) -> int:
         out.write_text(text, encoding="utf-8")
     except OSError as exc:
         raise BadInput(f"--out {out}: {exc.strerror or exc}") from None
-    _load(str(out))  # what was written reads back as a mission
+    load_checked(str(out))  # what was written reads back as a mission
     for note in plan.notes:
         print(f"note: {note}")
     print(f"import: {out}: {len(plan.points_deg)} waypoints, keep_in {'yes' if plan.keep_in_deg else 'no'}, "
@@ -92,8 +95,8 @@ def cmd_export_plan(args: argparse.Namespace) -> int:
     from missionfile.geo import to_deg
     from missionfile.planfiles import plan_json
 
-    mission = _load(args.mission)
-    path = _feasibility(mission, allow_infeasible=True, area=False)[0]
+    mission = load_checked(args.mission)
+    path = feasibility(mission, allow_infeasible=True, area=False)[0]
     if mission.path.kind == "waypoints":
         pts = mission.path.points_m
     elif mission.path.kind == "course":
@@ -447,7 +450,7 @@ def cmd_rejoin(args: argparse.Namespace) -> int:
 
 def cmd_report(args: argparse.Namespace) -> int:
     """`fleetctl report RUN_DIR`: summary.json and friends rebuilt from telemetry.jsonl / events.jsonl."""
-    from fleetctl.ground.supervisor import rebuild_run_folder
+    from fleetctl.ground.flight import rebuild_run_folder
 
     run = FsPath(args.run)
     if not (run / "telemetry.jsonl").exists():

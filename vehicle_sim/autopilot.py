@@ -21,6 +21,10 @@ zero: the boat drifts), Rover/failsafe.cpp (handle_battery_failsafe), RC_Channel
 Who changed the mode last is kept in ``mode_reason`` (Rover's ModeReason, by name: "gcs",
 "rc", "gcs_failsafe", "battery_failsafe", "ekf_failsafe", "mission_end", "startup", "exit");
 Rover does not send it, the stats file shows it.
+
+Why this module is long: :class:`Autopilot` is Rover's one mode state machine (modes, arming,
+failsafes, GUIDED targets, RTL and LOITER navigation), which every input — MAVLink, RC, the
+battery, the fence — drives; its pure pieces live beside it (rc.py, battery.py, fence.py).
 """
 
 from __future__ import annotations

@@ -5,11 +5,14 @@ its own, or ``--no-launch``) one ``vehicle-sim`` process — the autopilot — a
 ``fleetctl agent`` process — the onboard computer. It talks to the agents only, over Zenoh
 (fleetctl.fleet_protocol), as a ground station would talk to its companion computers; it records
 what they report into the run folder of docs/conventions.md. Timing is the fleet clock (emulated time).
+
+Why this module is long: :class:`Supervisor` is one state machine of a flight (launch, ready,
+go, watch, land) around one inbox and one set of processes; its parts that are not the flight
+itself live beside it (inbox.py, readiness.py, launch.py, flight.py, abort.py).
 """
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import os
@@ -24,7 +27,6 @@ from typing import Any, Callable
 import numpy as np
 import zenoh
 
-from comms.degradation import LinkStats, network_summary
 from comms.link import EmulatedClock
 from comms.zenoh_config import fleet_config, free_tcp_port
 from fleetctl.fleet_protocol import (
@@ -32,27 +34,22 @@ from fleetctl.fleet_protocol import (
 )
 from fleetctl.ground.processes import ProcessEntry, start_ticks
 from fleetctl.ground.abort import Operator, out_of_formation
+from fleetctl.ground.flight import Flight, MissionOutcome, os_error, write_run_folder
 from fleetctl.ground.inbox import Inbox
 from fleetctl.ground.readiness import blind_in_flight, fit_to_fly
 from fleetctl.recording.run_log import RunLog
-from fleetctl.guidance.swarm import algebraic_connectivity, pair_distances
+from fleetctl.guidance.swarm import pair_distances
 from fleetctl.ground.launch import (
     ANY_PORT, FleetArgs, Layout, ProcessPlan, agent_plan, agent_plans, emulator_plan, emulator_plans, group_listen, ready_endpoints,
     resolve_topology,
 )
-from fleetctl.recording.plots import plot_network, plot_profiles, plot_trajectory
-from fleetctl.recording.run_folder import write_summary, write_telemetry
-from fleetctl.ground.security import RunKeys, provision, security_summary
+from fleetctl.ground.security import RunKeys, provision
 from fleetctl.guidance.paths import path_for
-from fleetctl.evaluation.metrics import fleet_metrics
-from fleetctl.sim.run import failures_of
 from fleetctl.sim.start import initial_poses
-from fleetctl.evaluation.truth import true_pair_figures
 from missionfile import Mission
 from missionfile.errors import RunFailed
 from missionfile.files import write_json_atomic
 
-SAMPLE_S = 0.1  # emulated: the recording grid of telemetry.csv and the metrics
 LOST_AFTER_S = 3.0  # emulated: a boat whose agent or autopilot is silent this long is lost
 READY_TIMEOUT_WALL_S = 30.0
 ACK_TIMEOUT_WALL_S = 5.0
@@ -460,6 +457,19 @@ class Supervisor:
         s = max((t.s_m for t in latest if math.isfinite(t.s_m)), default=0.0)
         return latest, pts, s
 
+    def flight(self) -> Flight:
+        """What the run folder is written from (fleetctl.ground.flight)."""
+        t_end = self.t_end_s if self.t_end_s is not None else (self.mission_time() if self.t0_s is not None else 0.0)
+        return Flight(
+            mission=self.mission, out=self.out, inbox=self.inbox, path=self.path, t0_s=self.t0_s, t_end_s=t_end,
+            boats=tuple(sorted(self.boats)), speedup=self.speedup, fleet=self.fleet, zenoh_listen=self.zenoh_listen,
+            partial=self.partial, events=self.events, lost=frozenset(self.lost),
+            processes=tuple((name, pid) for b in self.boats.values() for name, pid in b.history),
+            command_key_source=self.keys.command_source,
+            operator_summary=self.operator.summary() if self.operator is not None else {},
+            error=self.error,
+        )
+
     def fleet_done(self) -> bool:
         _, pts, s = self.fleet_view()
         if s < self.path.length_m - 1e-6 or len(pts) == 0:
@@ -481,7 +491,7 @@ class Supervisor:
         faults = sorted(self.mission.faults, key=lambda f: f.at_s)
         while not self._stop.is_set():
             if self.runlog is not None and self.runlog.error is not None:
-                raise MissionError(f"recording failed, every boat put in HOLD: {_os_error(self.runlog.error)}")
+                raise MissionError(f"recording failed, every boat put in HOLD: {os_error(self.runlog.error)}")
             t = self.mission_time()
             verdict = self.operator.poll() if self.operator is not None else None
             if verdict is not None:
@@ -544,174 +554,6 @@ class Supervisor:
 # ------------------------------------------------------------------------------------------
 # Recordings → run folder
 # ------------------------------------------------------------------------------------------
-def resample(rec: Inbox, n: int, t0_s: float, t_end_s: float) -> dict[str, np.ndarray]:
-    """Agents' telemetry on a common grid of SAMPLE_S (mission time), NaN where a boat had no
-    sample in the last 2 grid steps."""
-    grid = np.arange(0.0, max(t_end_s, SAMPLE_S) + 1e-9, SAMPLE_S)
-    T = len(grid)
-    fields = ("x_m", "y_m", "vn_mps", "ve_mps", "heading_rad", "speed_ref_mps", "heading_ref_rad", "s_m")
-    out = {f: np.full((T, n), np.nan) for f in fields}
-    heard = np.zeros((T, n, n), bool)
-    phase_flying = np.zeros((T, n), bool)
-    with rec.lock:
-        samples = {v: list(s) for v, s in rec.samples.items()}
-    for vid, ss in samples.items():
-        ts = np.array([s.t_s - t0_s for s in ss])
-        if len(ts) == 0:
-            continue
-        idx = np.searchsorted(ts, grid, side="right") - 1
-        ok = (idx >= 0) & (grid - ts[np.maximum(idx, 0)] <= 2 * SAMPLE_S + 1e-9)
-        for k in np.flatnonzero(ok):
-            s = ss[idx[k]]
-            if not s.phase == "flying" or s.detail:  # out of the formation (fell behind): not the fleet's
-                continue
-            phase_flying[k, vid - 1] = True
-            for f in fields:
-                out[f][k, vid - 1] = getattr(s, f)
-            for j in s.heard:
-                if 1 <= j <= n:
-                    heard[k, vid - 1, j - 1] = True
-    out["t_s"] = grid
-    out["heard"] = heard
-    out["flying"] = phase_flying & np.isfinite(out["x_m"])
-    return out
-
-
-def summarise_network(rec: Inbox, agent_stats: dict[int, dict]) -> dict[str, Any]:
-    links: list[LinkStats] = []
-    invalid = 0
-    with rec.lock:
-        merged = {**rec.link_stats, **agent_stats}
-    for doc in merged.values():
-        links.extend(LinkStats.from_dict(d) for d in doc.get("links", []))
-        invalid += sum(doc.get("invalid", {}).values())
-    s = network_summary(links)
-    s["invalid_payloads"] = invalid
-    return s
-
-
-def _os_error(exc: OSError) -> str:
-    """One line for a failed write: the file, the reason, and 'disk full' when it is that."""
-    import errno
-
-    where = f"{FsPath(exc.filename).name}: " if getattr(exc, "filename", None) else ""
-    full = " (disk full)" if exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT) else ""
-    return f"{where}{exc.strerror or exc}{full}"
-
-
-@dataclass(frozen=True)
-class MissionOutcome:
-    summary: dict[str, Any]
-    failures: list[str]
-    out: FsPath
-
-
-def write_run_folder(sup: Supervisor, wall_s: float, command: str, extra_fields: dict[str, Any] | None = None) -> MissionOutcome:
-    m, out = sup.mission, sup.out
-    t_end = sup.t_end_s if sup.t_end_s is not None else (sup.mission_time() if sup.t0_s is not None else 0.0)
-    r = resample(sup.inbox, m.count, sup.t0_s if sup.t0_s is not None else 0.0, t_end)
-    flying = r["flying"]
-    speed = np.hypot(r["vn_mps"], r["ve_mps"])  # ground speed, what GLOBAL_POSITION_INT reports
-    pos = np.stack([r["x_m"], r["y_m"]], axis=-1)
-    pos = np.where(flying[..., None], pos, np.nan)
-    ok_rows = flying.any(axis=1)
-    agent_stats = {}
-    for b in sup.boats.values():
-        f = out / f"agent_{b.vid}.stats.json"
-        if f.exists():
-            try:
-                agent_stats[b.vid] = json.loads(f.read_text())
-            except ValueError:
-                pass
-    network = summarise_network(sup.inbox, agent_stats)
-    sent = {}
-    with sup.inbox.lock:
-        for vid, t in sup.inbox.latest.items():
-            sent[vid] = t.setpoints_sent
-    for vid, doc in agent_stats.items():
-        sent[vid] = max(sent.get(vid, 0), int(doc.get("setpoints_sent", 0)))
-    fly_time = max(t_end, 1e-9)
-    setpoints = {
-        "sent": int(sum(sent.values())),
-        "rate_hz": round(float(np.mean([v / fly_time for v in sent.values()])) if sent else 0.0, 3),
-        "nominal_rate_hz": m.guidance.rate_hz,
-        "per_boat": {str(k): v for k, v in sorted(sent.items())},
-    }
-    # the fleet's target: the furthest any flying agent has it (they agree within a few cm)
-    s_fly = np.where(flying & np.isfinite(r["s_m"]), r["s_m"], -np.inf).max(axis=1)
-    s_fleet = np.maximum.accumulate(np.where(np.isfinite(s_fly), s_fly, 0.0)) if len(s_fly) else np.zeros(0)
-    if ok_rows.any():
-        figures = fleet_metrics(r["t_s"][ok_rows], np.nan_to_num(pos[ok_rows]), s_fleet[ok_rows], sup.path, m.swarm.eta_m, alive=flying[ok_rows])
-    else:
-        figures = {k: None for k in ("centroid_cross_track_rms_m", "centroid_cross_track_max_m", "convergence_time_s",
-                                     "min_pair_distance_m", "final_mean_neighbour_distance_m")}
-        figures.update(collisions=0, path_progress=0.0, duration_s=0.0)
-    # collisions from the emulators' own position records (every fix, no telemetry gaps:
-    # fleetctl/evaluation/truth.py) where every boat's emulator is ours; the telemetry's figures kept beside
-    truth = true_pair_figures(out, m, sup.t0_s, t_end) if sup.t0_s is not None and ok_rows.any() else None
-    if truth is not None:
-        truth.update(telemetry_collisions=figures["collisions"], telemetry_min_pair_distance_m=figures["min_pair_distance_m"])
-        figures.update(collisions=truth["collisions"], min_pair_distance_m=truth["min_pair_distance_m"])
-    lambda2 = algebraic_connectivity(r["heard"]) if m.count > 1 else np.zeros(len(r["t_s"]))
-    title = f"{m.name} (mission, ×{sup.speedup:g})"
-    ids = list(range(1, m.count + 1))
-    write_errors: list[str] = []
-    try:
-        write_telemetry(out, r["t_s"], pos, speed, r["heading_rad"], r["speed_ref_mps"], r["heading_ref_rad"], ids)
-        if ok_rows.any():
-            plot_trajectory(out, pos[ok_rows], sup.path, title, ids, area=m.area)
-            plot_profiles(out, r["t_s"][ok_rows], speed[ok_rows], r["heading_rad"][ok_rows], r["speed_ref_mps"][ok_rows], r["heading_ref_rad"][ok_rows], title, ids)
-            heard_frac = r["heard"].sum(axis=2) / max(m.count - 1, 1)
-            plot_network(out, r["t_s"][ok_rows], np.where(flying, heard_frac, np.nan)[ok_rows], lambda2[ok_rows], title, ids)
-    except OSError as exc:
-        # disk full or folder gone: no half-written figure is left behind (telemetry.csv is atomic)
-        if getattr(exc, "filename", None) and str(exc.filename).endswith(".png"):
-            FsPath(exc.filename).unlink(missing_ok=True)
-        for png in ("trajectory.png", "profiles.png", "network.png"):
-            p = out / png
-            if p.exists() and p.stat().st_size == 0:
-                p.unlink()
-        write_errors.append(f"cannot write the run folder: {_os_error(exc)}")
-    lost_at_end = sorted(sup.lost)
-    # the reason the flight stopped first (a boat never ready, the recording failed...), then the figures'
-    error = getattr(sup, "error", None)
-    fails = ([str(error)] if error is not None else []) + ([] if sup.partial else failures_of(figures, m.path.kind))
-    for vid in lost_at_end:
-        fails.append(f"boat {vid} lost: not in the fleet at the end")
-    if m.count > 1 and error is None and not sup.partial and sup.t0_s is not None and m.network.dropout < 1.0 and not network.get("delivered"):
-        # a fleet that flew on without hearing itself did not fly as a swarm (fleetctl/ground/readiness.py)
-        fails.append(f"network: no state delivered between boats (sent {network.get('sent', 0)}, "
-                     f"invalid payloads {network.get('invalid_payloads', 0)})")
-    tlogs = sorted(p.name for p in out.glob("*.tlog"))
-    extra = {
-        "mode": "mission",
-        "partial": sup.partial,
-        "speedup": sup.speedup,
-        "failures": fails,
-        "events": sup.events,
-        "network": network,
-        "setpoints": setpoints,
-        "lost_boats": lost_at_end,
-        "algebraic_connectivity_min": round(float(np.min(lambda2[ok_rows])), 4) if ok_rows.any() else None,
-        "tlogs": tlogs,
-        "collisions_from": f"emulators' {truth['source']}" if truth is not None else "agent telemetry",
-        "truth": truth,
-        "path_length_m": round(sup.path.length_m, 3),
-        "fleet": sup.fleet,
-        "zenoh_endpoint": sup.zenoh_listen,
-        "processes": [{"name": name, "pid": pid} for b in sup.boats.values() for name, pid in b.history],
-        **(sup.operator.summary() if getattr(sup, "operator", None) is not None else {}),
-        "security": security_summary(
-            out, m, sup.boats, command_source=sup.keys.command_source,
-            acks_rejected=sup.inbox.protocol.rejected if sup.inbox.protocol is not None else None,
-        ),
-        **(extra_fields or {}),
-    }
-    fails.extend(write_errors)
-    write_summary(out, figures, m, command=command, wall_time_s=wall_s, extra=extra)
-    return MissionOutcome(summary={**figures, **extra}, failures=fails, out=out)
-
-
 def supervisor_log(out: FsPath) -> logging.Logger:
     """``usvfleet.supervisor``, written to ``out/logs/supervisor.log`` line by line (flushed)."""
     (out / "logs").mkdir(parents=True, exist_ok=True)
@@ -795,10 +637,10 @@ def run_mission(
                 sup.inbox.run_log = None
                 sup.runlog.close()
                 if sup.runlog.error is not None and error is None:
-                    error = MissionError(f"recording failed: {_os_error(sup.runlog.error)}")
+                    error = MissionError(f"recording failed: {os_error(sup.runlog.error)}")
                 sup.error = error
                 sup.views.close()
-                outcome = write_run_folder(sup, time.perf_counter() - t_wall, command)
+                outcome = write_run_folder(sup.flight(), time.perf_counter() - t_wall, command)
                 from fleetctl.recording.html_report import write_report_html
 
                 write_report_html(out)
@@ -814,47 +656,3 @@ def run_mission(
                     signal.signal(sig, h)
                 signal.signal(signal.SIGXFSZ, previous_xfsz)
     return outcome
-
-
-# ------------------------------------------------------------------------------------------
-# `fleetctl report RUN_DIR`: the run folder again, from what is on disk
-# ------------------------------------------------------------------------------------------
-def rebuild_run_folder(out: FsPath, command: str = "report") -> MissionOutcome:
-    """summary.json, telemetry.csv and the plots of a mission rebuilt from its run log
-    (telemetry.jsonl, events.jsonl: fleetctl/recording/run_log.py), fleet.json and its mission.yaml: what a
-    supervisor killed mid-flight never wrote. Without an ``end`` event the summary is partial."""
-    from types import SimpleNamespace
-
-    from fleetctl.ground.processes import read_fleet_file
-    from fleetctl.recording.run_log import read_events, read_telemetry
-    from missionfile import parse_mission
-    from missionfile.reader import load_yaml
-
-    fleet = read_fleet_file(out)
-    source = str(fleet.get("mission_file", out / "mission.yaml"))
-    mission = parse_mission(load_yaml((out / "mission.yaml").read_text(encoding="utf-8"), source), source)
-    events, samples = read_events(out), read_telemetry(out)
-    t0 = next((e["t0_s"] for e in events if isinstance(e.get("t0_s"), (int, float))), None)
-    if t0 is None:
-        t0 = min((t.t_s for t in samples), default=0.0)
-    rec = Inbox(mission.count)
-    for t in samples:
-        if 1 <= t.vehicle_id <= mission.count:
-            rec._record(t, 0.0)
-    ends = [e for e in events if e.get("kind") in ("end", "interrupted") and isinstance(e.get("t_s"), (int, float))]
-    t_end = ends[-1]["t_s"] if ends else max((t.t_s - t0 for t in samples), default=0.0)
-    lost: set[int] = set()
-    for e in events:  # the supervisor's own verdicts, replayed
-        if e.get("kind") == "lost":
-            lost.add(e.get("boat"))
-        elif e.get("kind") == "rejoined":
-            lost.discard(e.get("boat"))
-    history = [(f"{p.get('role')} {'-'.join(map(str, p.get('boats', [])))}".strip(), p.get("pid")) for p in fleet.get("processes", [])]
-    boats = {vid: SimpleNamespace(vid=vid, history=history if vid == 1 else []) for vid in range(1, mission.count + 1)}
-    replay = SimpleNamespace(
-        mission=mission, out=out, t_end_s=t_end, t0_s=t0, inbox=rec, boats=boats, path=path_for(mission), lost=lost,
-        partial=not any(e.get("kind") == "end" for e in events), events=[{k: v for k, v in e.items() if k != "t0_s"} for e in events],
-        speedup=fleet.get("speedup", 1.0), fleet=fleet.get("fleet"), zenoh_listen=(fleet.get("zenoh_endpoints") or [None])[0],
-        mission_time=lambda: t_end, keys=SimpleNamespace(command_source=fleet.get("command_key")),
-    )
-    return write_run_folder(replay, 0.0, command, {"rebuilt_from_disk": True, "samples_on_disk": len(samples)})  # type: ignore[arg-type]

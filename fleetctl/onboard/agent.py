@@ -15,6 +15,10 @@ the mean of its own value and its flying neighbours' values, each advanced by th
 ṡ over the message's age. With every boat heard this keeps all agents on one s; a boat that
 hears nobody follows the path on its own; groups split by a partition drift apart and average
 back when it heals; an agent that (re)joins adopts the median of its neighbours' values at once.
+
+Why this module is long: :class:`Agent` is one boat's tick — its autopilot, its link, its
+target and who commands it share one state that every step of the tick reads; the pieces that
+are pure live beside it (authority.py, loop.py, autopilot_link.py, guidance.decision).
 """
 
 from __future__ import annotations

@@ -15,6 +15,10 @@ the guidance rate; /tf at ``TF_PERIOD_S``, the fixes at ``FIX_PERIOD_S``, the fl
 channels at ``SCENE_PERIOD_S`` of fleet time, each on its own grid. What it costs the
 supervisor is measured (``cpu_s``, its parts in ``cpu_parts``; bench/bench_record.py,
 docs/benchmarks.md).
+
+Why this module is long: :class:`FleetRecorder` is one object, its channels sharing one clock,
+one writer and the caches that keep its cost measured above; the schemas and the live server
+live beside it (schemas.py, live.py).
 """
 
 from __future__ import annotations
