@@ -57,6 +57,7 @@ M_PER_DEG = 111_320.0  # metres per degree of latitude (and of longitude at the 
 # recomputes it). Missions must stay stable at twice their step (margin 2): p·dt ≤ 0.26.
 HEADING_POLE_DT_STABLE = 0.5199
 STABILITY_MARGIN = 2.0
+PAPER_K_MPS = 0.5  # swarm.k_mps's default with law: paper (paper §IX: k = 0.5 gives the band 0.5..1.5 m/s)
 
 
 # --------------------------------------------------------------------------------------------
@@ -136,7 +137,8 @@ class SwarmParams:
     eta_m: float = 3.0  # η: safety radius; collision when d ≤ 2η
     # saturation gain k of eq. 14. With the lattice law's cohesion c the swarm term is below k + c
     # = 0.5 m/s, so u* ± 0.5 stays in the default boat's band [0.5, 1.5] m/s (eq. 30, paper §IX;
-    # fleetctl.validate.check_speed_band). The paper's law sets k = 0.5 itself (configs/paper)
+    # fleetctl.validate.check_speed_band). The mission file's default for law: paper is the
+    # paper's own k = 0.5 (PAPER_K_MPS)
     k_mps: float = 0.35
     inner: str = "barrier"  # "paper" | "barrier"
     epsilon_r_m: float = 0.05  # barrier model: gr = β / max(d − 2η, ε_r)
@@ -450,15 +452,16 @@ def _home(s: Section) -> Home:
 
 def _swarm(s: Section) -> SwarmParams:
     d = SwarmParams()
+    law = s.choice("law", ("lattice", "paper"), d.law)
     p = SwarmParams(
         alpha=s.float("alpha", d.alpha, gt=0),
         beta=s.float("beta", d.beta, ge=0),
         eta_m=s.float("eta_m", d.eta_m, gt=0),
-        k_mps=s.float("k_mps", d.k_mps, gt=0),
+        k_mps=s.float("k_mps", PAPER_K_MPS if law == "paper" else d.k_mps, gt=0),
         inner=s.choice("inner", ("paper", "barrier"), d.inner),
         epsilon_r_m=s.float("epsilon_r_m", d.epsilon_r_m, gt=0),
         range_m=s.optional_float("range_m", gt=0),
-        law=s.choice("law", ("lattice", "paper"), d.law),
+        law=law,
         lattice_gain=s.float("lattice_gain", d.lattice_gain, gt=0, le=10),
         lattice_range_factor=s.float("lattice_range_factor", d.lattice_range_factor, gt=1, le=10),
         cohesion_mps=s.float("cohesion_mps", d.cohesion_mps, ge=0),

@@ -31,6 +31,8 @@ def _mission(count: int, law: str, **network) -> object:
     raw["fleet"]["count"] = count
     raw["fleet"]["start"]["radius_m"] = 7.5 * np.sqrt(count)
     raw["swarm"]["law"] = law
+    if law == "lattice":
+        del raw["swarm"]["k_mps"]  # the lattice law's own default, inside eq. 30's band (issue 25)
     if network:
         raw["network"] = network
     return parse_mission(raw, "test")
@@ -75,6 +77,7 @@ def test_check_exits_2_for_the_paper_law_on_the_default_boat(tmp_path: Path) -> 
     f = tmp_path / "m.yaml"
     for law, rc in (("paper", 2), ("lattice", 0)):
         raw["swarm"]["law"] = law
+        raw["swarm"].pop("k_mps", None)  # each law's default k (the lattice's inside eq. 30's band, issue 25)
         f.write_text(yaml.safe_dump(raw))
         r = subprocess.run([sys.executable, "-m", "fleetctl", "check", str(f)], capture_output=True, text=True, timeout=120)
         assert r.returncode == rc, r.stdout + r.stderr
@@ -98,6 +101,7 @@ def test_steady_heading_and_speed_settle_on_a_line() -> None:
     raw["swarm"]["law"] = "lattice"
     raw["path"] = {"kind": "line", "start_m": [0, 0], "end_m": [0, 150]}
     raw["duration_s"] = 140
+    del raw["swarm"]["k_mps"]  # the lattice law's own default, inside eq. 30's band (issue 25)
     r = simulate(parse_mission(raw, "line"), 6, stop_when_done=False)
     last = r.t_s >= r.t_s[-1] - 20
     psi = r.heading_rad[last]
