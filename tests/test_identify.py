@@ -14,9 +14,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
 from _identify_drive import fly_manoeuvre
 from _support import PYTHON, REPO, cli_env
+from pymavlink.dialects.v20 import ardupilotmega as mavlink2
+
 from comms import mavlink as _mav  # noqa: F401  (MAVLink 2 before pymavlink)
 from fleetctl.guidance.boat_loops import first_order
 from fleetctl.guidance.formation import check_formation
@@ -25,7 +26,6 @@ from fleetctl.identify.logs import read_log
 from fleetctl.identify.plan import Manoeuvre, schedule, schedule_duration_s, write_plan
 from fleetctl.validate import check_mission
 from missionfile import load_mission, parse_mission
-from pymavlink.dialects.v20 import ardupilotmega as mavlink2
 
 MIXED = REPO / "configs" / "fleet" / "mixed_5.yaml"
 

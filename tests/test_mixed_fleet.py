@@ -12,10 +12,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
 from _support import PYTHON, REPO, cli_env
+
 from fleetctl.guidance.boat_loops import boat_loops, fleet_poles
-from fleetctl.guidance.formation import check_formation, closed_loop_poles, equilibrium, jacobian, random_starts
+from fleetctl.guidance.formation import (
+    check_formation,
+    closed_loop_poles,
+    equilibrium,
+    jacobian,
+    random_starts,
+)
 from fleetctl.sim.batch import simulate
 from fleetctl.sim.montecarlo import run_table
 from fleetctl.validate import check_mission
@@ -75,7 +81,7 @@ def test_mixed_fleet_differs_from_one_boat_model() -> None:
     mixed = load_mission(MIXED)
     same = dataclasses.replace(mixed, vehicles=())
     a, b = simulate(mixed, 1, information="full"), simulate(same, 1, information="full")
-    err = lambda r: np.abs(np.angle(np.exp(1j * (r.heading_rad - r.heading_ref_rad))))[:40, 0]  # noqa: E731  first 4 s
+    err = lambda r: np.abs(np.angle(np.exp(1j * (r.heading_rad - r.heading_ref_rad))))[:40, 0]
     assert err(a)[:, 3:].mean() > 1.2 * err(b)[:, 3:].mean()
     assert np.allclose(a.positions_m[:2, 0, :3], b.positions_m[:2, 0, :3])  # boats 1-3 start as they would
 

@@ -14,7 +14,7 @@ from pathlib import Path
 
 import yaml
 
-__all__ = ["add_arguments", "run", "IdentifyInput"]
+__all__ = ["IdentifyInput", "add_arguments", "run"]
 
 
 class IdentifyInput(ValueError):

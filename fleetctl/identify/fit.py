@@ -16,10 +16,10 @@ limits, each fit judged on segments it did not see (docs/identification.md).
 
 from __future__ import annotations
 
-import math
 import dataclasses
+import math
+from collections.abc import Sequence
 from dataclasses import dataclass, field
-from typing import Sequence
 
 import numpy as np
 from scipy import optimize, signal

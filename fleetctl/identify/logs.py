@@ -18,16 +18,16 @@ stamps (our emulator writes wall start + emulated time, so ``--speedup`` logs re
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Iterable
 
 import numpy as np
 
-from comms import mavlink as _mavlink_setup  # noqa: F401  (MAVLink 2 before pymavlink loads)
-from pymavlink import mavutil  # noqa: E402
+from comms import mavlink as _mavlink_setup  # noqa: F401, I001  (MAVLink 2 before pymavlink loads)
+from pymavlink import mavutil  # after comms.mavlink: it sets MAVLINK20 first
 
-__all__ = ["FlightLog", "Series", "LogError", "read_log", "read_logs"]
+__all__ = ["FlightLog", "LogError", "Series", "read_log", "read_logs"]
 
 # SET_POSITION_TARGET_* type_mask bits (MAVLink POSITION_TARGET_TYPEMASK)
 _VEL_IGNORE = 0b011 << 3  # vx, vy (vz is always ignored on a boat)
@@ -50,14 +50,11 @@ class Series:
         return len(self.t_s)
 
     @classmethod
-    def of(cls, pairs: Iterable[tuple[float, float]]) -> "Series":
+    def of(cls, pairs: Iterable[tuple[float, float]]) -> Series:
         a = np.array(list(pairs), float).reshape(-1, 2)
         a = a[np.isfinite(a).all(axis=1)]
         order = np.argsort(a[:, 0], kind="stable")
         return cls(a[order, 0], a[order, 1])
-
-    def shifted(self, dt_s: float) -> "Series":
-        return Series(self.t_s + dt_s, self.value)
 
 
 @dataclass(frozen=True)
