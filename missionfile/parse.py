@@ -15,7 +15,7 @@ from .fields import read_fields
 from .geography import area_section, deg_point, deg_points, plan_file, require_home
 from .reader import ConfigError, Section, load_yaml
 from .schema import (
-    MAX_SEED, NAME_RE, STABILITY_MARGIN, BoatParams, BurstLoss, Current, Disturbance, Failsafe, Fault,
+    MAX_SEED, NAME_RE, PAPER_K_MPS, STABILITY_MARGIN, BoatParams, BurstLoss, Current, Disturbance, Failsafe, Fault,
     FleetStart, GuidanceParams, Home, LinkOverride, Mission, NetworkParams, Partition, PathSpec, Security, SwarmParams, VehicleOverride,
 )
 
@@ -126,7 +126,9 @@ def _home(s: Section) -> Home:
 
 
 def _swarm(s: Section) -> SwarmParams:
-    p = SwarmParams(**read_fields(SwarmParams, s))
+    law = s.choice("law", ("lattice", "paper"), SwarmParams.law)
+    base = replace(SwarmParams(), law=law, k_mps=PAPER_K_MPS if law == "paper" else SwarmParams.k_mps)  # the paper's k with its law
+    p = SwarmParams(**read_fields(SwarmParams, s, base))
     s.done()
     return p
 

@@ -57,6 +57,7 @@ M_PER_DEG = 111_320.0  # metres per degree of latitude (and of longitude at the 
 # recomputes it). Missions must stay stable at twice their step (margin 2): p·dt ≤ 0.26.
 HEADING_POLE_DT_STABLE = 0.5199
 STABILITY_MARGIN = 2.0
+PAPER_K_MPS = 0.5  # swarm.k_mps's default with law: paper (paper §IX: k = 0.5 gives the band 0.5..1.5 m/s)
 
 
 # --------------------------------------------------------------------------------------------
@@ -167,7 +168,8 @@ class SwarmParams:
     eta_m: float = key(3.0, unit="m", gt=0, doc="safety radius η; a collision is d ≤ 2η", source="paper §IX")
     # with the lattice law's cohesion c the swarm term is below k + c = 0.5 m/s, so u* ± 0.5 stays
     # in the default boat's band [0.5, 1.5] m/s (eq. 30; fleetctl.validate.check_speed_band)
-    k_mps: float = key(0.35, unit="m/s", gt=0, doc="saturation gain k of eq. 14; u* ± (k + c) must stay in every boat's band (eq. 30)",
+    k_mps: float = key(0.35, unit="m/s", gt=0, doc="saturation gain k of eq. 14 (with `law: paper` the default is the paper's 0.5); u* ± (k + c) must stay in "
+                           "every boat's band (eq. 30)",
                        source="eq. 30 in the default boat's band (configs/paper: the paper's 0.5)")
     inner: str = key("barrier", choices=("paper", "barrier"), source="docs/conventions.md",
                      doc="model inside 2η: `paper` (eq. 33 only outside 2η) or `barrier` (β / max(d − 2η, ε_r))")
