@@ -34,7 +34,7 @@ def test_an_empty_section_parses_to_the_declared_defaults() -> None:
     """What the parser gives for a key left out is the dataclass's own default: no second copy."""
     m = parse_mission(MINIMAL)
     for name, cls in KEY_SECTIONS:
-        if name == "network.burst":
+        if name in ("network.burst", "area"):
             continue  # null unless given
         assert _section(m, name) == cls(), name
     assert PathSpec(kind="waypoints").turn_radius_m == 10.0  # once 0.0 in the dataclass and 10.0 in the parser
@@ -60,6 +60,9 @@ def test_every_declared_bound_is_enforced(name: str, cls: type) -> None:
                 node = node.setdefault(part, {})
             if name == "network.burst":
                 node.update({"p_good_to_bad": 0.1, "p_bad_to_good": 0.5})
+            if name == "area":  # an area needs a polygon (and a home: it is in degrees)
+                node.setdefault("keep_out", [[[44.40, 8.94], [44.40, 8.95], [44.41, 8.95]]])
+                raw["home"] = {"lat": 44.4, "lon": 8.9}
             node[yaml_name] = bad
             with pytest.raises(ConfigError) as e:
                 parse_mission(raw)
