@@ -142,6 +142,8 @@ class Operator:
         threading.Thread(target=self._serve, name="operator-socket", daemon=True).start()
         if console and sys.stdin is not None and not sys.stdin.closed:
             threading.Thread(target=self._console, name="operator-console", daemon=True).start()
+            if sys.stdin.isatty():
+                self.sup.log("console: type 'abort [rtl|loiter|hold|disarm] [BOATS]' (or 'a') to stop the fleet, 'rejoin N'")
 
     def close(self) -> None:
         self._stop.set()
