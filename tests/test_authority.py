@@ -1,4 +1,4 @@
-"""Who commands a boat (fleetctl/authority.py), the abort / rejoin protocol, and neighbours out of
+"""Who commands a boat (fleetctl/onboard/authority.py), the abort / rejoin protocol, and neighbours out of
 the formation in the one per-tick decision (fleetctl/guidance/decision.py). Pure: no processes."""
 
 from __future__ import annotations

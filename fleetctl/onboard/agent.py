@@ -164,7 +164,7 @@ class Agent:
         self._supervisor_seen_wall: float | None = None
         self._started_wall = time.time()
         self.failsafe_done = False
-        # who commands the boat (fleetctl/authority.py): the mode the agent itself set last
+        # who commands the boat (fleetctl/onboard/authority.py): the mode the agent itself set last
         # (None: none yet), why it is out of the formation ("" : it is not), the restarts seen
         self._own_mode: int | None = None
         self.detail = ""
@@ -417,7 +417,7 @@ class Agent:
         self._own_mode = mode
 
     def _check_authority(self, now: float) -> None:
-        """Yield (fleetctl/authority.py): a boat the agent steers or armed that is no longer armed
+        """Yield (fleetctl/onboard/authority.py): a boat the agent steers or armed that is no longer armed
         in GUIDED, or whose autopilot restarted, was taken by somebody above the agent: stop
         steering it at once and never take it back. Only on a fresh heartbeat of a live autopilot."""
         ap = self.ap
@@ -548,7 +548,7 @@ class Agent:
 
     def _rejoin(self) -> str:
         """The operator's rejoin of a yielded or aborted boat: refused while it is disarmed or
-        in a mode its pilot or autopilot chose (fleetctl/authority.py); else GUIDED, and it flies
+        in a mode its pilot or autopilot chose (fleetctl/onboard/authority.py); else GUIDED, and it flies
         with the fleet's t0, adopting the fleet's target (the median of its neighbours')."""
         if self.phase not in ("yielded", "aborted"):
             return f"already {self.phase}"
