@@ -280,7 +280,13 @@ class Autopilot:
         self.position_ok = False  # the EKF has a position (set by the vehicle from the GPS state)
         self.ekf_origin_set = False  # set at the first good position, never cleared (Rover)
         self.home_set = False
-        self.home_ne = (0.0, 0.0)  # where RTL goes, local NED (home starts at the EKF origin)
+        # where RTL goes, local NED: the boat's position at the first fix, then wherever it is
+        # while disarmed (Rover::update_home), until DO_SET_HOME locks it; ``home_version``
+        # counts the changes (the vehicle re-sends HOME_POSITION)
+        self.home_ne = (0.0, 0.0)
+        self.home_locked = False
+        self.home_version = 0
+        self._home_check_s = -math.inf
         self.ekf_failsafe = False  # position lost in a mode that needs it → HOLD (FS_EKF_ACTION 1)
         self._boot_s = t_s
         self._events: list[Event] = []
@@ -514,12 +520,14 @@ class Autopilot:
         if self.mode == Mode.INITIALISING:
             if t_s - self._boot_s >= self.lim.init_time_s and self.position_ok:
                 self.ekf_origin_set = self.home_set = True  # home and origin at the first fix
+                self.set_home(self._pos)
                 self._say(t_s, SEV_INFO, "EKF3 IMU0 origin set")
                 initial = int(self.params["INITIAL_MODE"])
                 self._enter(Mode(initial) if initial in (Mode.MANUAL, Mode.HOLD) else Mode.HOLD, t_s, "startup")
                 self._say(t_s, SEV_INFO, "Ready to drive")
             return
         self._rc_mode_switch(t_s)
+        self._update_home(t_s)
         if self.position_ok:
             self.ekf_origin_set = True
             self.ekf_failsafe = False
@@ -535,6 +543,21 @@ class Autopilot:
             self._loiter = self.stopping_point()
         self._gcs_failsafe(t_s)
         self._battery_failsafe(t_s)
+
+    def set_home(self, home_ne: tuple[float, float], lock: bool = False) -> None:
+        """Home (local NED m); ``lock`` as DO_SET_HOME does (no more automatic updates)."""
+        self.home_ne, self.home_version = (float(home_ne[0]), float(home_ne[1])), self.home_version + 1
+        self.home_locked = self.home_locked or lock
+
+    def _update_home(self, t_s: float) -> None:
+        """Rover::update_home, once a second while disarmed with a position: home follows the
+        boat once it has moved DISTANCE_HOME_MINCHANGE (0.5 m), unless locked; so a boat's RTL
+        brings it back to where it was armed, not to a shared point."""
+        if self.armed or not self.position_ok or self.home_locked or t_s - self._home_check_s < 1.0:
+            return
+        self._home_check_s = t_s
+        if math.hypot(self._pos[0] - self.home_ne[0], self._pos[1] - self.home_ne[1]) >= 0.5:
+            self.set_home(self._pos)
 
     def rc_override(self, chans: list[int] | tuple[int, ...], t_s: float) -> None:
         """RC_CHANNELS_OVERRIDE's 18 channels from SYSID_MYGCS (the caller checks the sender)."""

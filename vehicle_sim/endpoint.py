@@ -415,6 +415,7 @@ class MavlinkVehicle:
         self.nav_ne = plant.position_ne  # the position the autopilot believes (GPS/EKF estimate)
         self.truth: TruthTrack | None = None  # set by the command line (--truth): the physics-rate true track
         self._home_announced = False
+        self._home_version = 0
 
     # ---- state --------------------------------------------------------------------------------
     @property
@@ -574,6 +575,11 @@ class MavlinkVehicle:
             if "not received" in ev.text:
                 self.c.setpoint_timeouts += 1
             self.statustext(ev.severity, ev.text, t_s)
+        if ap.home_version != self._home_version:  # the autopilot moved home (first fix, disarmed, DO_SET_HOME)
+            self._home_version = ap.home_version
+            o = self.origin
+            lat, lon, _ = pymap3d.ned2geodetic(ap.home_ne[0], ap.home_ne[1], 0.0, o.lat, o.lon, o.alt_m)
+            self.home, self._home_announced = Home(lat=float(lat), lon=float(lon), alt_m=self.home.alt_m), False
         if ap.home_set and not self._home_announced:
             self._home_announced = True  # ArduPilot sends HOME_POSITION when home is set
             for ep in self.endpoints:
@@ -854,7 +860,8 @@ class MavlinkVehicle:
         self.home = Home(lat=float(lat), lon=float(lon), alt_m=self.home.alt_m)
         local = self.to_local(int(round(lat * 1e7)), int(round(lon * 1e7)))
         assert local is not None
-        self.ap.home_ne = local
+        self.ap.set_home(local, lock=True)  # Rover's set_home(loc, lock=true)
+        self._home_version = self.ap.home_version
         self._home_announced = False  # HOME_POSITION goes out again
         return Result.ACCEPTED
 

@@ -107,11 +107,12 @@ def step(
     # laws only ever ask for speeds ≥ 0, so the batch simulator is unaffected
     u_ref = np.clip(speed_ref_mps, -p.max_speed_mps, p.max_speed_mps)
     sog = getattr(p, "speed_over_ground", False) if speed_over_ground is None else speed_over_ground
-    if np.any(sog):
+    if sog is not False and (sog is True or np.any(sog)):  # (bools first: the emulator's one boat steps this 50×/s)
         # ground speed along the heading minus the speed through the water: what the current
         # (and the noise) add along the bow; the loop asks the water for u* minus that
         along = s.vn_mps * np.cos(s.psi_rad) + s.ve_mps * np.sin(s.psi_rad) - s.u_mps
-        u_ref = np.where(sog, np.clip(u_ref - along, -p.max_speed_mps, p.max_speed_mps), u_ref)
+        held = np.minimum(np.maximum(u_ref - along, -p.max_speed_mps), p.max_speed_mps)
+        u_ref = held if sog is True else np.where(sog, held, u_ref)
     if p.model == "dynamic":
         tau, i_u = surge_thrust(s.u_mps, u_ref, s.i_u, p, dt_s)  # eq. 4
         moment, i_psi = yaw_moment(s.psi_rad, s.r_rps, heading_ref_rad, s.i_psi, p, dt_s)  # eq. 6

@@ -103,3 +103,26 @@ def test_a_battery_failsafe_overrules_the_pilot_and_terminate_disarms() -> None:
     ap2.battery.consumed_mah = 1500
     ap2.tick(1.5)
     assert not ap2.armed  # Terminate
+
+
+def test_home_follows_the_disarmed_boat_and_rtl_goes_where_it_was_armed() -> None:
+    ap = Autopilot(AutopilotParams(), ParamTable())
+    ap.position_ok = True
+    ap.observe((12.0, -5.0), 0.0)  # a fleet's boat starts away from the shared EKF origin
+    ap.tick(1.0)
+    assert ap.home_ne == (12.0, -5.0)  # home at the first fix, not the origin
+    ap.observe((12.3, -5.0), 0.0)
+    ap.tick(2.5)
+    assert ap.home_ne == (12.0, -5.0)  # moved less than 0.5 m: kept
+    ap.observe((14.0, -5.0), 0.0)
+    ap.tick(4.0)
+    assert ap.home_ne == (14.0, -5.0)  # Rover::update_home while disarmed
+    ap.arm(True, 4.0)
+    ap.observe((40.0, 0.0), 0.0)
+    ap.tick(6.0)
+    assert ap.home_ne == (14.0, -5.0)  # armed: home stays
+    assert ap.set_mode(Mode.RTL, 6.0) == Result.ACCEPTED and ap.desired_location() == (14.0, -5.0)
+    ap.arm(False, 7.0)
+    ap.set_home((0.0, 0.0), lock=True)  # DO_SET_HOME locks it
+    ap.tick(9.0)
+    assert ap.home_ne == (0.0, 0.0)
