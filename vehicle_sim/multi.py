@@ -62,7 +62,7 @@ class PlantGroup:
             raise UsageError(f"every boat of a process needs the same physics step, got {sorted(dts)}")
         self.boats = list(boats)
         self.dt_s = dts.pop()
-        homes = {b.vehicle.home for b in self.boats}
+        homes = {b.vehicle.origin for b in self.boats}  # the EKF origin the positions are about (not home: it moves)
         self._home = homes.pop() if len(homes) == 1 else None
         self._geo_k = -1
         if self._home is not None:

@@ -30,7 +30,7 @@ def test_group_geodetic_equals_each_boats_own(group: PlantGroup) -> None:
     assert all(b.vehicle._geo_k == group.k for b in group.boats)
     for b in group.boats:
         x, y = b.plant.position_ne
-        lat, lon, alt = pymap3d.ned2geodetic(x, y, 0.0, b.vehicle.home.lat, b.vehicle.home.lon, b.vehicle.home.alt_m)
+        lat, lon, alt = pymap3d.ned2geodetic(x, y, 0.0, b.vehicle.origin.lat, b.vehicle.origin.lon, b.vehicle.origin.alt_m)
         got = b.vehicle._lat_lon_alt()
         assert got[0] == pytest.approx(float(lat), abs=1e-12) and got[1] == pytest.approx(float(lon), abs=1e-12)
         assert abs(got[2] - float(alt)) < 1e-6
