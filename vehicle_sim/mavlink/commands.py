@@ -124,6 +124,7 @@ class Commands(Streams):
         self.home = Home(lat=float(lat), lon=float(lon), alt_m=self.home.alt_m)
         local = self.to_local(int(round(lat * 1e7)), int(round(lon * 1e7)))
         assert local is not None
-        self.ap.home_ne = local
+        self.ap.set_home(local, lock=True)  # Rover's set_home(loc, lock=true)
+        self._home_version = self.ap.home_version
         self._home_announced = False  # HOME_POSITION goes out again
         return Result.ACCEPTED

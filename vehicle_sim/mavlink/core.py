@@ -71,6 +71,7 @@ class VehicleCore:
         self.nav_ne = plant.position_ne  # the position the autopilot believes (GPS/EKF estimate)
         self.truth: TruthTrack | None = None  # set by the command line (--truth): the physics-rate true track
         self._home_announced = False
+        self._home_version = 0
 
     # ---- state --------------------------------------------------------------------------------
     @property

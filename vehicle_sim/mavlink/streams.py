@@ -10,7 +10,10 @@ os.environ["MAVLINK20"] = "1"  # MAVLink 2 framing: before pymavlink is imported
 import math
 
 import numpy as np
+import pymap3d
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
+
+from missionfile import Home
 
 from ..autopilot import Result
 from .core import VehicleCore
@@ -156,6 +159,11 @@ class Streams(VehicleCore):
             if "not received" in ev.text:
                 self.c.setpoint_timeouts += 1
             self.statustext(ev.severity, ev.text, t_s)
+        if ap.home_version != self._home_version:  # the autopilot moved home (first fix, disarmed, DO_SET_HOME)
+            self._home_version = ap.home_version
+            o = self.origin
+            lat, lon, _ = pymap3d.ned2geodetic(ap.home_ne[0], ap.home_ne[1], 0.0, o.lat, o.lon, o.alt_m)
+            self.home, self._home_announced = Home(lat=float(lat), lon=float(lon), alt_m=self.home.alt_m), False
         if ap.home_set and not self._home_announced:
             self._home_announced = True  # ArduPilot sends HOME_POSITION when home is set
             for ep in self.endpoints:
