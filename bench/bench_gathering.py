@@ -247,7 +247,7 @@ def main() -> int:
     ap.add_argument("--candidates", action="store_true", help="compare the candidate cohesions by gradient flow instead")
     args = ap.parse_args()
     if args.candidates:
-        rows = candidates([int(c) for c in args.counts.split(",")], per_kind=3)
+        rows = candidates([int(c) for c in args.counts.split(",")], per_kind=2)
         if args.json:
             args.json.parent.mkdir(parents=True, exist_ok=True)
             args.json.write_text(json.dumps(rows, indent=1))

@@ -146,6 +146,10 @@ class SwarmParams:
     # rest exists; "packing" the earlier bound R_f = d_eq (0.525 √n + 0.5), which left sparse
     # fleets at rest in pieces (issue 28)
     cohesion_band: str = "compact"
+    # the pull yields to the nearest boat (heard or remembered): its part towards that boat fades
+    # (smoothstep) to 0 as the boat comes from d_eq to cohesion_gate_factor · d_eq, so the
+    # cohesion cannot squeeze a pair below that; the part across stays (fleets fold, not squeeze)
+    cohesion_gate_factor: float = 0.9
     cohesion_margin_m: float = 0.0  # m beyond the compact lattice's radius where the pull starts (> 0 lets sparse rests exist)
     # remembered obstacles (docs/formation-safety.md, eq. L3): a boat not heard for longer than
     # network.stale_after_s stays a repulsive-only obstacle, dead-reckoned, its distance reduced
@@ -462,6 +466,7 @@ def _swarm(s: Section) -> SwarmParams:
         cohesion_mps=s.float("cohesion_mps", d.cohesion_mps, ge=0),
         cohesion_ramp_m=s.float("cohesion_ramp_m", d.cohesion_ramp_m, gt=0, le=1000),
         cohesion_band=s.choice("cohesion_band", ("compact", "packing"), d.cohesion_band),
+        cohesion_gate_factor=s.float("cohesion_gate_factor", d.cohesion_gate_factor, ge=0, lt=1),
         cohesion_margin_m=s.float("cohesion_margin_m", d.cohesion_margin_m, ge=0, le=1000),
         memory_s=s.float("memory_s", d.memory_s, ge=0, le=3600),
         memory_growth_mps=s.float("memory_growth_mps", d.memory_growth_mps, ge=0, le=20),

@@ -12,7 +12,7 @@ from missionfile import GuidanceParams, SwarmParams
 
 from .path_following import TargetLaw, guidance_velocity, target_law
 from .paths import Path
-from .swarm import Obstacles, cohesion_velocity, swarm_velocity
+from .swarm import Obstacles, cohesion_velocity, nearest_offset_m, swarm_velocity
 
 
 @dataclass(frozen=True)
@@ -113,7 +113,8 @@ def command(
     if swarm.law == "lattice":
         # eq. L2: boats outside the formation's radius are pulled towards the centroid they see
         own = positions_m if rows is None else positions_m[..., rows, :]
-        us = us + cohesion_velocity(own, centroid, count[..., 0], swarm)
+        nearest = nearest_offset_m(positions_m, swarm, mask, rows, obstacles)  # eq. L2': yield to the nearest boat
+        us = us + cohesion_velocity(own, centroid, count[..., 0], swarm, nearest)
     ug = guidance_velocity(law.psi_star_rad, guidance.speed_mps)  # eq. 29
     v = us + ug[..., None, :]  # eq. 28
     speed, heading = to_setpoints(v)

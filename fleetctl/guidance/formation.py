@@ -28,7 +28,7 @@ import numpy as np
 from missionfile import BoatParams, Mission, SwarmParams
 from missionfile.start import random_disc
 
-from .swarm import cohesion_velocity, pairwise, swarm_velocity
+from .swarm import cohesion_velocity, nearest_offset_m, pairwise, swarm_velocity
 
 LIGHT_DAMPING = 0.1  # ζ below which a mode rings for many periods (≈ 70 % overshoot)
 UNSTABLE_PS = 1e-3  # a pole this far right grows (slower ones are the free modes' rounding)
@@ -58,7 +58,8 @@ def formation_velocity(positions_m: np.ndarray, p: SwarmParams) -> np.ndarray:
     u = swarm_velocity(positions_m, p)
     if p.law == "lattice":
         n = positions_m.shape[-2]
-        u = u + cohesion_velocity(positions_m, positions_m.mean(-2), np.full(positions_m.shape[:-2], n), p)
+        count = np.full(positions_m.shape[:-2], n)
+        u = u + cohesion_velocity(positions_m, positions_m.mean(-2), count, p, nearest_offset_m(positions_m, p))
     return u
 
 

@@ -78,13 +78,16 @@ def gathered(positions_m: np.ndarray, p: SwarmParams) -> Gathered:
     return Gathered(nearest.min(-1), nearest.max(-1), link, radius, ok)
 
 
-def line_start(rng: np.random.Generator, count: int, gap_lo_m: float, gap_hi_m: float) -> np.ndarray:
-    """``(n, 2)``: boats on a line of random direction through 0, each gap uniform in [lo, hi] m."""
+def line_start(rng: np.random.Generator, count: int, gap_lo_m: float, gap_hi_m: float, across_m: float = 0.0) -> np.ndarray:
+    """``(n, 2)``: boats on a line of random direction through 0, each gap uniform in [lo, hi] m,
+    each boat off the line by up to ``across_m`` (uniform)."""
     gaps = rng.uniform(gap_lo_m, gap_hi_m, count - 1)
     along = np.concatenate([[0.0], np.cumsum(gaps)])
     along -= along.mean()
+    off = rng.uniform(-across_m, across_m, count)
     th = rng.uniform(0.0, math.pi)
-    return along[:, None] * np.array([math.cos(th), math.sin(th)])
+    c, s = math.cos(th), math.sin(th)
+    return along[:, None] * np.array([c, s]) + off[:, None] * np.array([-s, c])
 
 
 def sparse_starts(count: int, p: SwarmParams, seed: int, per_kind: int = 4) -> tuple[list[str], np.ndarray]:
@@ -100,7 +103,9 @@ def sparse_starts(count: int, p: SwarmParams, seed: int, per_kind: int = 4) -> t
             continue  # the disc does not hold the fleet
         labels.append(f"disc {radius:g} m")
     for gap in LINE_GAPS_M:
-        starts += [line_start(rng, count, gap, gap) for _ in range(per_kind)]
+        # a metre off the line: an exact line is a rest of any central pull (every force along
+        # it), unstable; no fleet at sea starts on one (the batch runs' boat loops break it too)
+        starts += [line_start(rng, count, gap, gap, across_m=1.0) for _ in range(per_kind)]
         labels.append(f"line {gap:g} m apart")
     return labels, np.stack(starts)
 

@@ -121,8 +121,46 @@ def cohesion_radius_m(count: np.ndarray, p: SwarmParams) -> np.ndarray:
     return (p.d_eq_m * radii + p.cohesion_margin_m)[where].reshape(c.shape)
 
 
+def nearest_offset_m(
+    positions_m: np.ndarray,
+    p: SwarmParams,
+    mask: np.ndarray | None = None,
+    rows: np.ndarray | None = None,
+    obstacles: Obstacles | None = None,
+) -> np.ndarray:
+    """x_j − x_i to the nearest boat j that boat i (of ``rows``, default all) hears (N_i of §III:
+    within R, and-ed with ``mask (..., n, n)``) or remembers (``obstacles``, eq. L3), ``(..., m, 2)``
+    m; inf when there is none. From positions ``(..., n, 2)``. Dense: the gate of eq. L2' needs
+    it only for the boats nearer than d_eq."""
+    own = positions_m if rows is None else positions_m[..., rows, :]
+    y = positions_m[..., None, :, :] - own[..., :, None, :]  # (..., m, n, 2) x_j − x_i
+    d = np.sqrt(np.einsum("...k,...k->...", y, y))
+    d = np.where(neighbour_mask(d, p.range_m, mask, rows), d, np.inf)
+    if obstacles is not None:
+        yo = obstacles.position_m[..., None, :, :] - own[..., :, None, :]  # (..., m, k, 2)
+        do = np.where(obstacles.mask[..., None, :], np.sqrt(np.einsum("...k,...k->...", yo, yo)), np.inf)
+        y, d = np.concatenate([y, np.broadcast_to(yo, d.shape[:-1] + yo.shape[-2:])], axis=-2), np.concatenate(
+            [d, np.broadcast_to(do, d.shape[:-1] + do.shape[-1:])], axis=-1
+        )
+    j = np.argmin(d, axis=-1)[..., None]  # (..., m, 1)
+    near = np.take_along_axis(y, j[..., None], axis=-2)[..., 0, :]
+    return np.where(np.isfinite(np.take_along_axis(d, j, axis=-1)), near, np.inf)
+
+
+def cohesion_gate(nearest_m: np.ndarray, p: SwarmParams) -> np.ndarray:
+    """The yield of eq. L2' for the nearest boat at ``nearest_m`` m, same shape: 1 at d_eq or
+    farther, 0 at ``cohesion_gate_factor`` · d_eq or nearer, a smoothstep between."""
+    lo = p.cohesion_gate_factor * p.d_eq_m
+    z = np.clip((np.asarray(nearest_m, float) - lo) / (p.d_eq_m - lo), 0.0, 1.0)
+    return z * z * (3.0 - 2.0 * z)
+
+
 def cohesion_velocity(
-    positions_m: np.ndarray, centroid_m: np.ndarray, count: np.ndarray, p: SwarmParams
+    positions_m: np.ndarray,
+    centroid_m: np.ndarray,
+    count: np.ndarray,
+    p: SwarmParams,
+    nearest_m: np.ndarray | None = None,
 ) -> np.ndarray:
     """uc_i of the lattice law (eq. L2), ``(..., m, 2)`` m/s, for boats ``(..., m, 2)`` around the
     centroid ``(..., 2)`` of ``count (...)`` boats:
@@ -136,7 +174,15 @@ def cohesion_velocity(
     dist = np.sqrt(np.einsum("...k,...k->...", e, e))
     excess = np.maximum(dist - cohesion_radius_m(count, p)[..., None], 0.0)
     mag = p.cohesion_mps * np.tanh(excess / p.cohesion_ramp_m)
-    return -(mag / np.maximum(dist, _D_MIN_M))[..., None] * e
+    uc = -(mag / np.maximum(dist, _D_MIN_M))[..., None] * e
+    if nearest_m is None or p.cohesion_band != "compact":
+        return uc
+    # eq. L2': the part of the pull towards the nearest boat yields to it; the part across stays
+    dn = np.sqrt(np.einsum("...k,...k->...", nearest_m, nearest_m))  # inf: nobody near
+    close = np.isfinite(dn) & (dn > _D_MIN_M)
+    u_n = np.where(close[..., None], nearest_m, 0.0) / np.where(close, dn, 1.0)[..., None]
+    toward = np.maximum(np.einsum("...k,...k->...", uc, u_n), 0.0)
+    return uc - ((1.0 - cohesion_gate(np.where(close, dn, np.inf), p)) * toward)[..., None] * u_n
 
 
 def neighbour_mask(
