@@ -70,7 +70,7 @@ def test_three_boats_about_20_m_apart_gather_on_a_course() -> None:
     assert g.ok.all(), (g.nearest_min_m.min(), g.nearest_max_m.max(), g.radius_m.max())  # nearest 8.00 m, radius 4.62 m
     assert r.collisions.sum() == 0 and r.min_pair_distance_m.min() > 7.3  # measured 7.61 m; gathered from 26 s
     former = simulate(_course(3, start, 200, "packing"), 1, record=False, stop_when_done=False)
-    assert _nearest(former.final_positions_m[0]).max() > 15.0  # measured 19.4 m: at rest at R_f
+    assert _nearest(former.final_positions_m[0]).max() > 15.0  # measured 19.2-19.3 m: at rest at R_f
 
 
 def test_eight_boats_from_a_60_m_disc_gather() -> None:
@@ -80,8 +80,8 @@ def test_eight_boats_from_a_60_m_disc_gather() -> None:
     starts = np.stack([random_disc(rng, 8, 60.0, 7.0) for _ in range(4)])
     g = gathered(equilibrium(starts, DEFAULT, max_steps=2500), DEFAULT)
     assert g.ok.all(), (g.nearest_min_m, g.nearest_max_m, g.radius_m)
-    assert g.nearest_min_m.min() > 7.3  # measured 7.50 m (nearest neighbours 7.50-8.67 m)
-    assert g.radius_m.max() < 1.1 * compact_radius_m(8, DEFAULT)  # measured 11.29 m, compact 10.58 m
+    assert g.nearest_min_m.min() > 7.3  # measured 7.52 m (nearest neighbours 7.52-8.67 m)
+    assert g.radius_m.max() < 1.1 * compact_radius_m(8, DEFAULT)  # measured 10.99 m, compact 10.58 m
     former = gathered(equilibrium(starts[:2], FORMER, max_steps=2500), FORMER)
     assert not former.ok.any()
 

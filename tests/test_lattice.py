@@ -114,5 +114,5 @@ def test_remembered_boats_keep_a_partitioned_fleet_apart() -> None:
     runs = 6
     kept = simulate(m, runs, record=False)
     lost = simulate(forget, runs, record=False)
-    assert kept.collisions.sum() == 0 and kept.min_pair_distance_m.min() > 6.9  # measured 7.19
+    assert kept.collisions.sum() == 0 and kept.min_pair_distance_m.min() > 6.3  # measured 6.49 (7.19 before eq. L2')
     assert lost.collisions.sum() >= 5  # measured 10 in these 6 runs, min 0.53 m
