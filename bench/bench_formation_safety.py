@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import copy
-import json
 import math
 import sys
 import time
@@ -32,6 +31,8 @@ import yaml
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+
+from _rows import save_rows  # noqa: E402
 
 from fleetctl.sim.batch import simulate  # noqa: E402
 from fleetctl.sim.metrics import convergence_time  # noqa: E402
@@ -160,12 +161,7 @@ def main() -> int:
               f"hdg {row['heading_std_deg_max']:5.1f}/{row['heading_std_deg_median']:4.1f} spd {row['speed_std_mps_max']:.3f} "
               f"xt {row['cross_track_rms_m_mean']:.2f}/{row['cross_track_rms_m_max']:.2f} done {row['done_share']:.2f} ({row['wall_s']} s)",
               flush=True)
-        if args.json:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(rows, indent=1))
-        if args.md:
-            args.md.parent.mkdir(parents=True, exist_ok=True)
-            args.md.write_text(markdown(rows))
+        save_rows(rows, args.json, args.md, markdown)
     return 0
 
 

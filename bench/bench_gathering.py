@@ -44,8 +44,10 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-import fleetctl.sim.batch as batch  # noqa: E402
+from _rows import save_rows  # noqa: E402
+
 from fleetctl.guidance.gathering import compact_radius_m, gathered, line_start  # noqa: E402
+from fleetctl.sim import batch  # noqa: E402
 from missionfile import SwarmParams, parse_mission  # noqa: E402
 
 EXP2 = yaml.safe_load((ROOT / "configs" / "otter" / "exp2_path_following.yaml").read_text())["path"]
@@ -197,7 +199,7 @@ def candidates(counts: list[int], per_kind: int) -> list[dict]:
     rows = []
     for name, (p, extra) in laws.items():
         for n in counts:
-            labels, starts = sparse_starts(n, p, 5, per_kind)
+            _, starts = sparse_starts(n, p, 5, per_kind)
             if extra is None:
                 x = equilibrium(starts, p, max_steps=20000)
             else:
@@ -247,10 +249,7 @@ def main() -> int:
     ap.add_argument("--candidates", action="store_true", help="compare the candidate cohesions by gradient flow instead")
     args = ap.parse_args()
     if args.candidates:
-        rows = candidates([int(c) for c in args.counts.split(",")], per_kind=2)
-        if args.json:
-            args.json.parent.mkdir(parents=True, exist_ok=True)
-            args.json.write_text(json.dumps(rows, indent=1))
+        save_rows(candidates([int(c) for c in args.counts.split(",")], per_kind=2), args.json, None, markdown)
         return 0
     rows = json.loads(args.json.read_text()) if args.json and args.json.exists() else []
     have = {(r["n"], r["start"], r["path"], r["band"]) for r in rows}
@@ -270,12 +269,7 @@ def main() -> int:
                       f"conn {row['connected_share']:.2f} nn {row['nearest_min_m']:.2f}-{row['nearest_max_m']:.2f} "
                       f"R/Rc {row['radius_ratio_min']:.2f}-{row['radius_ratio_max']:.2f} entries {row['entries']} "
                       f"min {row['min_distance_m']:.2f} t {row['gather_s_mean']} / {row['gather_s_max']} ({row['wall_s']} s)", flush=True)
-                if args.json:
-                    args.json.parent.mkdir(parents=True, exist_ok=True)
-                    args.json.write_text(json.dumps(rows, indent=1))
-                if args.md:
-                    args.md.parent.mkdir(parents=True, exist_ok=True)
-                    args.md.write_text(markdown(rows))
+                save_rows(rows, args.json, args.md, markdown)
     return 0
 
 

@@ -11,7 +11,12 @@ import numpy as np
 import pytest
 
 from fleetctl.guidance.formation import equilibrium
-from fleetctl.guidance.gathering import check_gathering, compact_radius_m, connected, gathered
+from fleetctl.guidance.gathering import (
+    check_gathering,
+    compact_radius_m,
+    connected,
+    gathered,
+)
 from fleetctl.guidance.swarm import cohesion_radius_m, compact_lattice_radius
 from fleetctl.sim.batch import simulate
 from missionfile import SwarmParams, parse_mission

@@ -93,7 +93,7 @@ def compact_lattice_radius(n: int) -> float:
     beyond the lattice law's cut-off r, so the patch is at rest under L1 (docs/formation-safety.md)."""
     if n < 2:
         return 0.0
-    k = int(math.ceil(math.sqrt(n))) + 2
+    k = math.ceil(math.sqrt(n)) + 2
     i, j = np.meshgrid(np.arange(-k, k + 1), np.arange(-k, k + 1))
     sites = np.stack([i + 0.5 * j, j * (math.sqrt(3.0) / 2.0)], axis=-1).reshape(-1, 2)
     best = math.inf

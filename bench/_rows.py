@@ -1,0 +1,15 @@
+"""Writing a bench's rows as they come: JSON (all fields) and a Markdown table (the bench's own)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from collections.abc import Callable
+
+
+def save_rows(rows: list[dict], json_path: Path | None, md_path: Path | None, markdown: Callable[[list[dict]], str]) -> None:
+    """``rows`` to ``json_path`` and ``markdown(rows)`` to ``md_path`` (either None: not written)."""
+    for path, text in ((json_path, lambda: json.dumps(rows, indent=1)), (md_path, lambda: markdown(rows))):
+        if path is not None:
+            path.parent.mkdir(parents=True, exist_ok=True)
+            path.write_text(text())
