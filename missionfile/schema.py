@@ -191,6 +191,11 @@ class SwarmParams:
                              doc="where eq. L2's dead band ends: `compact` the radius of the compact lattice of n boats plus "
                                  "`cohesion_margin_m` (no sparse rest exists); `packing` the earlier bound R_f = d_eq (0.525 √n + 0.5), "
                                  "which left sparse fleets at rest in pieces")
+    # the pull yields to the nearest boat (heard or remembered): its part towards that boat fades
+    # (smoothstep) to 0 as the boat comes from d_eq to cohesion_gate_factor · d_eq (eq. L2')
+    cohesion_gate_factor: float = key(0.9, ge=0, lt=1, source="docs/formation-safety.md, \"Gathering\" (without it: 251 entries in 122 runs of 4 boats in a line)",
+                                      doc="eq. L2': the part of the pull towards the nearest boat (heard or remembered) fades (smoothstep) to 0 "
+                                          "as that boat comes from d_eq to this × d_eq, so the cohesion cannot squeeze a pair below it")
     cohesion_margin_m: float = key(0.0, unit="m", ge=0, le=1000, source="docs/formation-safety.md",
                                    doc="beyond the compact lattice's radius, where the pull starts (> 0 lets sparse rests exist)")
     # remembered obstacles (docs/formation-safety.md, eq. L3)
