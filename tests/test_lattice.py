@@ -79,6 +79,8 @@ def test_check_exits_2_for_the_paper_law_on_the_default_boat(tmp_path: Path) -> 
         r = subprocess.run([sys.executable, "-m", "fleetctl", "check", str(f)], capture_output=True, text=True, timeout=120)
         assert r.returncode == rc, r.stdout + r.stderr
         assert ("ENTERS 2η" in r.stdout) == (law == "paper")
+        # issue 28: the compact equilibrium's radius (4 boats: 6.93 m) and whether every start gathers
+        assert "compact equilibrium:  radius 6.93 m" in r.stdout and "gathering:" in r.stdout
 
 
 @pytest.mark.parametrize("count, paper_entries", [(6, 100), (12, 550)])  # half the paper's measured 194 and 1133
