@@ -86,7 +86,9 @@ def test_eight_boats_from_a_60_m_disc_gather() -> None:
     g = gathered(equilibrium(starts, DEFAULT, max_steps=2500), DEFAULT)
     assert g.ok.all(), (g.nearest_min_m, g.nearest_max_m, g.radius_m)
     assert g.nearest_min_m.min() > 7.3  # measured 7.52 m (nearest neighbours 7.52-8.67 m)
-    assert g.radius_m.max() < 1.1 * compact_radius_m(8, DEFAULT)  # measured 10.99 m, compact 10.58 m
+    # the issue's target, within 15 % of the compact radius: measured 11.65 m (1.10×) with eq. 30's in-band gains
+    # (k 0.35, c 0.15), 10.99 m with the former k 0.5, c 0.3; compact 10.58 m
+    assert g.radius_m.max() < 1.15 * compact_radius_m(8, DEFAULT)
     former = gathered(equilibrium(starts[:2], FORMER, max_steps=2500), FORMER)
     assert not former.ok.any()
 

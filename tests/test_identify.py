@@ -139,7 +139,9 @@ def test_first_order_lag_boat(tmp_path: Path, rate_ps: float, verdict: str) -> N
     assert fit["speed_loop"]["form"] == fit["heading_loop"]["form"] == "first-order lag"  # held-out VAF chose it
     base = yaml.safe_load(MIXED.read_text())
     del base["vehicles"]
-    base["swarm"] = {"lattice_gain": 1.0}  # stiff: the verdict depends on the boat (ζ 0.075 at a = 0.15, 0.15 at 0.6)
+    # stiff, with the packing band: a lattice whose verdict depends on the boat (ζ 0.075 at a = 0.15, 0.15
+    # at 0.6); the default compact band's linearisation says "lightly damped" for both (docs/formation-safety.md)
+    base["swarm"] = {"lattice_gain": 1.0, "cohesion_band": "packing"}
     true = check_formation(parse_mission(base, "true.yaml"), loops=[(first_order(rate_ps), first_order(rate_ps))] * 5)
     ident = parse_mission({**base, "vehicle": fit["vehicle"]}, "identified.yaml")
     assert true.verdict == verdict
