@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 import json
-from pathlib import Path
 from collections.abc import Callable
+from pathlib import Path
 
 
 def save_rows(rows: list[dict], json_path: Path | None, md_path: Path | None, markdown: Callable[[list[dict]], str]) -> None:

@@ -34,8 +34,8 @@ sys.path.insert(0, str(ROOT))
 
 from _rows import save_rows  # noqa: E402
 
-from fleetctl.sim.batch import simulate  # noqa: E402
 from fleetctl.evaluation.metrics import convergence_time  # noqa: E402
+from fleetctl.sim.batch import simulate  # noqa: E402
 from missionfile import parse_mission  # noqa: E402
 
 BASE = ROOT / "configs" / "otter" / "exp2_path_following.yaml"

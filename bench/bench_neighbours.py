@@ -32,8 +32,8 @@ import sys
 import time
 import timeit
 import tracemalloc
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 import yaml

@@ -106,7 +106,7 @@ class Viewer(threading.Thread):
                 ws = await websockets.connect(f"ws://127.0.0.1:{self.port}", subprotocols=["foxglove.websocket.v1", "foxglove.sdk.v1"],
                                               max_size=None, open_timeout=2)
                 break
-            except (OSError, asyncio.TimeoutError, websockets.InvalidHandshake):
+            except (TimeoutError, OSError, websockets.InvalidHandshake):
                 await asyncio.sleep(0.2)
         else:
             return
@@ -127,8 +127,8 @@ class Viewer(threading.Thread):
 
 
 def mission_run(n: int = 16, duration_s: float = 60.0, speedup: float = 1.0, live: bool = False, viewer: bool = False) -> dict:
-    from _fleetrun import fly, loadavg
     import yaml
+    from _fleetrun import fly, loadavg
 
     with tempfile.TemporaryDirectory() as d:
         doc = yaml.safe_load((REPO / "configs/scale_64.yaml").read_text())  # the scale runs' mission, n boats

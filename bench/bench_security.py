@@ -14,13 +14,13 @@ import json
 import os
 import time
 
+import zenoh
+
 from comms.auth import StateAuthenticator
 from comms.link import EmulatedClock, FleetLink, state_key
 from comms.mavlink import open_connection, setup_signing
 from comms.payload import StateMsg, decode, encode
 from comms.zenoh_config import fleet_config, free_tcp_port, loopback_endpoint
-
-import zenoh
 
 
 def per_call_us(fn, n: int) -> float:

@@ -21,7 +21,6 @@ this 2-core machine, so the load average and the CPU seconds are recorded beside
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import json
 import math
 import os
@@ -36,7 +35,7 @@ import yaml
 REPO = FsPath(__file__).resolve().parent.parent
 sys.path.insert(0, str(REPO))
 
-from fleetctl.sim.batch import run_seeds_for, simulate  # noqa: E402
+from fleetctl.sim.batch import simulate  # noqa: E402
 from fleetctl.sim.montecarlo import DEFAULT_SIGMAS, run_table  # noqa: E402
 from fleetctl.sim.sweep import default_workers, grid, parse_set, run_sweep  # noqa: E402
 from missionfile import load_mission, parse_mission  # noqa: E402

@@ -33,9 +33,9 @@ from __future__ import annotations
 
 import math
 from collections import Counter
+from collections.abc import Iterable, Sequence
 from dataclasses import dataclass, field, replace
 from enum import IntEnum
-from typing import Iterable, Sequence
 
 import numpy as np
 
@@ -149,7 +149,7 @@ class _LinkArrays:
     loss_bad: np.ndarray
 
     @classmethod
-    def build(cls, params: Sequence[LinkParams], shape: tuple[int, ...]) -> "_LinkArrays":
+    def build(cls, params: Sequence[LinkParams], shape: tuple[int, ...]) -> _LinkArrays:
         def col(get) -> np.ndarray:  # noqa: ANN001 - a small accessor
             return np.array([get(p) for p in params], dtype=float).reshape(shape)
 
@@ -376,7 +376,7 @@ class LatencyHistogram:
         self._pending = []
         self._counts = value
 
-    def merge(self, other: "LatencyHistogram") -> None:
+    def merge(self, other: LatencyHistogram) -> None:
         self.counts += other.counts
 
     @property
@@ -399,7 +399,7 @@ class LatencyHistogram:
         return dict(zip(map(str, nz.tolist()), self.counts[nz].tolist()))
 
     @classmethod
-    def from_dict(cls, d: dict[str, int]) -> "LatencyHistogram":
+    def from_dict(cls, d: dict[str, int]) -> LatencyHistogram:
         h = cls()
         for k, c in d.items():
             h.counts[int(k)] = c
@@ -446,7 +446,7 @@ class LinkStats:
         }
 
     @classmethod
-    def from_dict(cls, d: dict) -> "LinkStats":
+    def from_dict(cls, d: dict) -> LinkStats:
         dropped = Counter({k: v for k, v in d["dropped"].items() if k != "network"})
         return cls(d["src"], d["dst"], d["sent"], d["arrived"], d["delivered"], dropped, LatencyHistogram.from_dict(d["latency_hist"]))
 

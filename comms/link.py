@@ -45,9 +45,10 @@ import math
 import threading
 import time
 from collections import Counter
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Any, Mapping, NamedTuple, Sequence
+from typing import Any, NamedTuple
 
 import numpy as np
 import zenoh
@@ -264,7 +265,7 @@ class FleetLink:
             raise
 
     # ------------------------------------------------------------------ context manager
-    def __enter__(self) -> "FleetLink":
+    def __enter__(self) -> FleetLink:
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -481,7 +482,7 @@ class FleetLink:
                     out[vid] = Neighbour(p.last, age, fresh, self._alive.get(vid, False), p.delivered_wall_s)
         return out
 
-    def neighbour_view(self, max_age_s: float | None = None) -> "NeighbourView":
+    def neighbour_view(self, max_age_s: float | None = None) -> NeighbourView:
         """The fresh neighbours' latest states as arrays, ids ascending: what a guidance tick
         reads, in one pass and without an object per neighbour (:meth:`neighbours` has them).
 

@@ -28,10 +28,11 @@ import re
 import socket
 import time
 import types
+from collections.abc import Callable
 from pathlib import Path
-from typing import Callable
 
 from pymavlink import mavutil
+
 from missionfile.errors import BadInput
 
 __all__ = [

@@ -38,6 +38,7 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass
+
 from missionfile.errors import BadInput
 
 __all__ = [

@@ -19,10 +19,12 @@ from __future__ import annotations
 
 import json
 import socket
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Sequence
+from typing import Any
 
 import zenoh
+
 from missionfile.errors import BadInput
 
 __all__ = ["ConfigRefused", "fleet_config", "free_tcp_port", "loopback_endpoint", "make_config", "safe_defaults"]

@@ -14,13 +14,12 @@ import dataclasses
 import math
 import os
 import sys
+from collections.abc import Sequence
 from pathlib import Path as FsPath
-from typing import Sequence
 
-from missionfile import ConfigError, Mission
-
-from fleetctl.validate import feasibility, load_checked
 from fleetctl.exits import run_guarded
+from fleetctl.validate import feasibility, load_checked
+from missionfile import ConfigError, Mission
 from missionfile.errors import EXIT_BAD_INPUT, EXIT_FAILED, EXIT_OK, BadInput, RunFailed
 
 
@@ -343,8 +342,8 @@ def cmd_mission(args: argparse.Namespace) -> int:
     layout = _layout(args, mission)
     out = _out_dir(args.out, mission)
     # imported once the input is known good: a bad file is refused before anything heavy loads
-    from fleetctl.ground.supervisor import run_mission
     from fleetctl.ground.progress import MissionProgress
+    from fleetctl.ground.supervisor import run_mission
 
     with MissionProgress(mission) as live:
         outcome = run_mission(
@@ -392,8 +391,8 @@ def _fmt(v: float | None) -> str:
 
 def _check_keys(mission: Mission) -> None:
     """Every key file the mission names exists, holds a key and is owner-only (exit 2 if not)."""
-    from fleetctl.keys import KeyFileError
     from fleetctl.ground.security import check_keys
+    from fleetctl.keys import KeyFileError
 
     try:
         check_keys(mission)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import errno
 import os
 import sys
-from typing import Callable
+from collections.abc import Callable
 
 from missionfile.errors import EXIT_BAD_INPUT, EXIT_FAILED, UsvfleetError
 

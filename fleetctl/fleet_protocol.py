@@ -102,7 +102,7 @@ class Command:
         return json.dumps(asdict(self)).encode()
 
     @staticmethod
-    def decode(buf: bytes) -> "Command | None":
+    def decode(buf: bytes) -> Command | None:
         d = _json(buf)
         if d is None or d.get("verb") not in VERBS or not _int(d.get("seq")):
             return None
@@ -130,7 +130,7 @@ class Ack:
         return json.dumps(asdict(self)).encode()
 
     @staticmethod
-    def decode(buf: bytes) -> "Ack | None":
+    def decode(buf: bytes) -> Ack | None:
         d = _json(buf)
         if d is None or not _int(d.get("seq")) or not isinstance(d.get("ok"), bool):
             return None
@@ -213,15 +213,15 @@ class Telemetry:
         return json.dumps(self.to_dict()).encode()
 
     @staticmethod
-    def decode(buf: bytes) -> "Telemetry | None":
+    def decode(buf: bytes) -> Telemetry | None:
         return Telemetry.from_dict(_json(buf))
 
     @staticmethod
-    def encode_group(items: "list[Telemetry]") -> bytes:
+    def encode_group(items: list[Telemetry]) -> bytes:
         return json.dumps([t.to_dict() for t in items]).encode()
 
     @staticmethod
-    def decode_group(buf: bytes) -> "list[Telemetry | None] | None":
+    def decode_group(buf: bytes) -> list[Telemetry | None] | None:
         """Each item decoded (None where malformed); None when the payload is not a JSON list."""
         try:
             items = json.loads(bytes(buf).decode())
@@ -230,7 +230,7 @@ class Telemetry:
         return [Telemetry.from_dict(d) for d in items] if isinstance(items, list) else None
 
     @staticmethod
-    def from_dict(d: Any) -> "Telemetry | None":
+    def from_dict(d: Any) -> Telemetry | None:
         if not isinstance(d, dict):
             return None
         try:

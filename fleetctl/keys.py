@@ -21,7 +21,10 @@ from comms.mavlink import KEY_BYTES, SigningError, load_key_file
 from missionfile import Mission
 from missionfile.errors import BadInput
 
-__all__ = ["FLEET_KEY_NAME", "KeyFileError", "boat_key_name", "generate_key", "mission_fleet_key", "read_key_file", "write_boat_keys", "write_fleet_key", "write_key_file"]
+__all__ = [
+    "FLEET_KEY_NAME", "KeyFileError", "boat_key_name", "generate_key", "mission_fleet_key", "read_key_file", "write_boat_keys",
+    "write_fleet_key", "write_key_file",
+]
 
 FLEET_KEY_NAME = "fleet.key"
 

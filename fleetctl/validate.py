@@ -10,10 +10,9 @@ turn that fits), and connection strings parsed by the one MAVLink grammar (comms
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
-
-import dataclasses
 from typing import TYPE_CHECKING
 
 from missionfile import ConfigError, Mission, load_mission

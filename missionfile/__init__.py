@@ -4,8 +4,8 @@ It imports nothing of ours, so every package may depend on it without breaking t
 rule (vehicle_sim never imports fleetctl; comms imports neither).
 """
 
-from .reader import ConfigError, Section
 from .parse import load_mission, parse_mission
+from .reader import ConfigError, Section
 from .schema import *  # noqa: F401,F403
 from .schema import __all__ as _schema_all
 

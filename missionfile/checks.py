@@ -8,8 +8,19 @@ import math
 
 from .reader import ConfigError, Section
 from .schema import (
-    HEADING_POLE_DT_STABLE, M_PER_DEG, MAX_RANGE_M, STABILITY_MARGIN, BoatParams, Disturbance, FleetStart, GuidanceParams, Home,
-    NetworkParams, PathSpec, Security, VehicleOverride,
+    HEADING_POLE_DT_STABLE,
+    M_PER_DEG,
+    MAX_RANGE_M,
+    STABILITY_MARGIN,
+    BoatParams,
+    Disturbance,
+    FleetStart,
+    GuidanceParams,
+    Home,
+    NetworkParams,
+    PathSpec,
+    Security,
+    VehicleOverride,
 )
 
 __all__ = ["check_extent", "check_step", "check_timing"]

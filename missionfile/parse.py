@@ -15,8 +15,27 @@ from .fields import read_fields
 from .geography import area_section, deg_point, deg_points, plan_file, require_home
 from .reader import ConfigError, Section, load_yaml
 from .schema import (
-    MAX_SEED, NAME_RE, PAPER_K_MPS, STABILITY_MARGIN, BoatParams, BurstLoss, Current, Disturbance, Failsafe, Fault,
-    FleetStart, GuidanceParams, Home, LinkOverride, Mission, NetworkParams, Partition, PathSpec, Security, SwarmParams, VehicleOverride,
+    MAX_SEED,
+    NAME_RE,
+    PAPER_K_MPS,
+    STABILITY_MARGIN,
+    BoatParams,
+    BurstLoss,
+    Current,
+    Disturbance,
+    Failsafe,
+    Fault,
+    FleetStart,
+    GuidanceParams,
+    Home,
+    LinkOverride,
+    Mission,
+    NetworkParams,
+    Partition,
+    PathSpec,
+    Security,
+    SwarmParams,
+    VehicleOverride,
 )
 
 __all__ = ["load_mission", "parse_mission"]

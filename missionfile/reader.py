@@ -9,11 +9,12 @@ pass silently). This is the only validation machinery in the project; the missio
 from __future__ import annotations
 
 import builtins
-
 import math
-from typing import Any, Iterable, Sequence
+from collections.abc import Iterable, Sequence
+from typing import Any
 
 import yaml
+
 from .errors import BadInput
 
 # Bounds of what a mission file may be at all, before its keys are read. A mission is a few
@@ -278,7 +279,7 @@ class Section:
             out.append((_check_number(self, f"{name}[{i}][0]", p[0]), _check_number(self, f"{name}[{i}][1]", p[1])))
         return tuple(out)
 
-    def sub(self, name: builtins.str) -> "Section":
+    def sub(self, name: builtins.str) -> Section:
         self._seen.add(name)
         return Section(self.raw.get(name), self.key(name), self.file)
 
@@ -288,7 +289,7 @@ class Section:
             raise self.error(name, f"must be a list, got {_kind(value)}")
         return value
 
-    def item(self, name: builtins.str, index: builtins.int, raw: Any) -> "Section":
+    def item(self, name: builtins.str, index: builtins.int, raw: Any) -> Section:
         return Section(raw, f"{self.key(name)}[{index}]", self.file)
 
 
@@ -308,7 +309,8 @@ def _check_number(
             try:
                 float(value)
                 bare = value.strip().lower()
-                hint = " (YAML 1.1 reads 1.0e12 as text: write 1.0e+12)" if "e" in bare and bare.rsplit("e", 1)[1][:1].isdigit() else " (a quoted number is text: drop the quotes)"
+                exponent = "e" in bare and bare.rsplit("e", 1)[1][:1].isdigit()
+                hint = " (YAML 1.1 reads 1.0e12 as text: write 1.0e+12)" if exponent else " (a quoted number is text: drop the quotes)"
             except ValueError:
                 pass
         raise sec.error(name, f"must be a number, got {_show(value)}{hint}")

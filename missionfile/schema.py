@@ -193,7 +193,8 @@ class SwarmParams:
                                  "which left sparse fleets at rest in pieces")
     # the pull yields to the nearest boat (heard or remembered): its part towards that boat fades
     # (smoothstep) to 0 as the boat comes from d_eq to cohesion_gate_factor · d_eq (eq. L2')
-    cohesion_gate_factor: float = key(0.9, ge=0, lt=1, source="docs/formation-safety.md, \"Gathering\" (without it: 251 entries in 122 runs of 4 boats in a line)",
+    cohesion_gate_factor: float = key(0.9, ge=0, lt=1,
+                                      source="docs/formation-safety.md, \"Gathering\" (without it: 251 entries in 122 runs of 4 boats in a line)",
                                       doc="eq. L2': the part of the pull towards the nearest boat (heard or remembered) fades (smoothstep) to 0 "
                                           "as that boat comes from d_eq to this × d_eq, so the cohesion cannot squeeze a pair below it")
     cohesion_margin_m: float = key(0.0, unit="m", ge=0, le=1000, source="docs/formation-safety.md",
@@ -240,7 +241,7 @@ class GuidanceParams:
                                  doc="the path is done when the target is at its end and the centroid this close to it")
     # the mission's operating area (its `area:` section, not a guidance key): set by parse_mission
     # so the one law (fleetctl.guidance.combined.command) sees it wherever it runs
-    area: "Area | None" = None
+    area: Area | None = None
 
 
 @dataclass(frozen=True)
@@ -459,7 +460,7 @@ class Mission:
                 return v.boat
         return self.vehicle
 
-    def with_seed(self, seed: int) -> "Mission":
+    def with_seed(self, seed: int) -> Mission:
         return replace(self, seed=seed)
 
 

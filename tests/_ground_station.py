@@ -46,7 +46,7 @@ class GroundStation:
         while not self._stop.is_set():
             try:
                 data, addr = self.sock.recvfrom(65536)
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 data = b""
             except OSError:
                 return

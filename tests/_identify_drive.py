@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fleetctl.onboard.autopilot_link import MODE_GUIDED, AutopilotLink
 from fleetctl.identify.plan import Manoeuvre, schedule, schedule_duration_s
+from fleetctl.onboard.autopilot_link import MODE_GUIDED, AutopilotLink
 from missionfile import load_mission
 
 REPO = Path(__file__).resolve().parent.parent

@@ -7,7 +7,6 @@ import subprocess
 from pathlib import Path
 
 import yaml
-
 from _support import CONFIGS, PYTHON, REPO, cli_env
 
 

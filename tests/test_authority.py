@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 
 from comms.payload import MAX_UNCERTAINTY_M, uncertainty_m
-from fleetctl.onboard.authority import rejoin_refusal, taken_over, yield_detail
 from fleetctl.fleet_protocol import Command
 from fleetctl.guidance.decision import View, decide
 from fleetctl.guidance.paths import path_for
+from fleetctl.onboard.authority import rejoin_refusal, taken_over, yield_detail
 from missionfile import parse_mission
 from missionfile.reader import ConfigError
 

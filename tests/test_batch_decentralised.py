@@ -18,14 +18,14 @@ import numpy as np
 import pymap3d
 import pytest
 import yaml
-
 from _support import CONFIGS
+
 from comms.link import NeighbourView
 from comms.payload import FLAG_GUIDED
-from fleetctl.onboard.agent import own_view
 from fleetctl.guidance.combined import command
 from fleetctl.guidance.decision import View, decide
 from fleetctl.guidance.path_following import advance_target
+from fleetctl.onboard.agent import own_view
 from fleetctl.sim.batch import path_for, resolve_information, simulate
 from fleetctl.sim.decentralised import GlobalPositionInt, tick_phases
 from missionfile import Home, parse_mission

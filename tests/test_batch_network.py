@@ -2,8 +2,8 @@
 
 import numpy as np
 import yaml
-
 from _support import CONFIGS
+
 from fleetctl.sim.batch import degrades, simulate
 from fleetctl.sim.run import summarise
 from missionfile import parse_mission

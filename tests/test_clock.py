@@ -17,7 +17,6 @@ import subprocess
 import time
 from pathlib import Path
 
-
 from _support import CONFIGS, PYTHON, REPO, cli_env
 
 MISSION = CONFIGS / "deployment.yaml"

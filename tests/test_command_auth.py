@@ -16,8 +16,8 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from _support import PYTHON, REPO, cli_env
+
 from comms.auth import TAG_BYTES
 from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth
 

@@ -19,7 +19,6 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from _support import CONFIGS, PYTHON, REPO, cli_env
 
 SUBNET = "192.168.78"

@@ -22,7 +22,6 @@ import time
 from pathlib import Path
 
 import pytest
-
 from _support import REPO, cli_env
 from test_deploy_netns import hosts  # noqa: F401  (the namespace hosts fixture)
 

@@ -13,9 +13,8 @@ import time
 from pathlib import Path
 
 import yaml
-from pymavlink import mavutil
-
 from _support import CONFIGS, PYTHON, REPO, cli_env
+from pymavlink import mavutil
 
 MODE_HOLD = 4
 EXP2 = CONFIGS / "paper/exp2_path_following.yaml"

@@ -9,7 +9,6 @@ import subprocess
 from pathlib import Path
 
 import pytest
-
 from _support import CONFIGS, PYTHON, REPO, cli_env
 
 EXP2 = CONFIGS / "paper" / "exp2_path_following.yaml"

@@ -11,7 +11,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from _support import CONFIGS, PYTHON, REPO, cli_env
 
 HOSTILE = REPO / "tests" / "hostile"

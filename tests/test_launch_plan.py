@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from _support import REPO, cli_env
+
 from fleetctl.ground.launch import ANY_PORT, FleetArgs, agent_plans, emulator_plans, group_listen, ready_endpoints
 from fleetctl.ground.security import RunKeys
 

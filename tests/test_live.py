@@ -18,10 +18,10 @@ import numpy as np
 import pymap3d
 import websockets
 import yaml
+from _support import CONFIGS, PYTHON, REPO, cli_env
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from _support import CONFIGS, PYTHON, REPO, cli_env
 from fleetctl.recording.mcap_read import Recording, iter_records
 
 EXP2 = CONFIGS / "paper/exp2_path_following.yaml"
@@ -46,7 +46,7 @@ async def watch(port: int, run: Path, deadline: float) -> dict:
         try:
             ws = await websockets.connect(f"ws://127.0.0.1:{port}", subprotocols=SUBPROTOCOLS, max_size=None, open_timeout=2)
             break
-        except (OSError, asyncio.TimeoutError, websockets.InvalidHandshake):
+        except (TimeoutError, OSError, websockets.InvalidHandshake):
             if time.time() > deadline:
                 raise
             await asyncio.sleep(0.2)
@@ -198,7 +198,7 @@ def test_the_recorder_logs_every_guidance_period_only_while_a_viewer_watches(tmp
             while time.time() < end:
                 try:
                     msg = await asyncio.wait_for(ws.recv(), timeout=1.0)
-                except asyncio.TimeoutError:
+                except TimeoutError:
                     break
                 got += isinstance(msg, bytes) and msg[0] == 0x01
         while rec._viewers.open and time.time() < end + 5:

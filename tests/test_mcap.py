@@ -16,10 +16,10 @@ from pathlib import Path
 import numpy as np
 import pymap3d
 import pytest
+from _support import CONFIGS, PYTHON, REPO, cli_env
 from mcap.reader import make_reader
 from mcap_protobuf.decoder import DecoderFactory
 
-from _support import CONFIGS, PYTHON, REPO, cli_env
 from fleetctl.fleet_protocol import Telemetry
 from fleetctl.guidance.swarm import algebraic_connectivity
 from fleetctl.recording import schemas as sc

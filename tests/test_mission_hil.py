@@ -17,7 +17,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
 from _support import CONFIGS, PYTHON, REPO, cli_env
 
 os.environ.setdefault("MAVLINK20", "1")

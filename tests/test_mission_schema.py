@@ -10,8 +10,8 @@ import subprocess
 import sys
 
 import pytest
-
 from _support import REPO, cli_env
+
 from missionfile import ConfigError, parse_mission
 from missionfile.fields import Key, sync_doc
 from missionfile.schema import KEY_SECTIONS, PathSpec

@@ -16,8 +16,8 @@ import subprocess
 
 import numpy as np
 import pytest
-
 from _support import CONFIGS, PYTHON, cli_env
+
 from fleetctl.cli import main
 from fleetctl.sim.batch import simulate
 from fleetctl.sim.montecarlo import DEFAULT_SIGMAS, plan, protocol_mission, run_table

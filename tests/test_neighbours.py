@@ -7,11 +7,11 @@ import dataclasses
 
 import numpy as np
 import pytest
+from _support import CONFIGS
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
 
-from _support import CONFIGS
 from fleetctl.guidance import swarm
 from fleetctl.guidance.neighbours import pairs_within
 from fleetctl.guidance.swarm import interaction_sum, interaction_sum_pairs, pairwise

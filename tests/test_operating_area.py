@@ -214,8 +214,8 @@ def test_mission_flies_the_qgc_plan_over_mavlink_and_zenoh(tmp_path: Path) -> No
     """Real processes: three emulators and three agents fly the plan's waypoints, home from the
     plan; the emulators' positions follow the path the plan's degrees make."""
     t0 = time.time()
-    from fleetctl.guidance.area import area_shape, signed_distance
     from fleetctl.evaluation.truth import truth_track
+    from fleetctl.guidance.area import area_shape, signed_distance
 
     # five default boats abreast just short of the first waypoint, heading along the first leg
     fleet = {"count": 5, "start": {"kind": "parallel", "spacing_m": 8, "center_m": [8.0, 18.0], "heading_deg": 20}}
@@ -269,8 +269,8 @@ def test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it(tmp_pa
     autopilot's fence puts it in HOLD at the edge. Boats 1 and 3 (the emulators' truth) stay
     inside the area throughout."""
     from comms.mavlink import free_udp_port, open_connection
-    from fleetctl.guidance.area import area_shape, signed_distance
     from fleetctl.evaluation.truth import truth_track
+    from fleetctl.guidance.area import area_shape, signed_distance
 
     agent_port, gcs_port = free_udp_port(), free_udp_port()
     f = plan_mission(tmp_path, count=3, duration_s=75,

@@ -15,9 +15,9 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
-
 from _chromium import Chromium, chromium_path
 from _support import CONFIGS, REPO
+
 from fleetctl.recording import schemas as sc
 from fleetctl.sim.run import run_simulation
 from missionfile import load_mission

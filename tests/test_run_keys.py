@@ -19,10 +19,10 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from _support import PYTHON, REPO, cli_env
-from fleetctl.keys import read_key_file
+
 from fleetctl.ground.security import fd_path, memory_key_file, provision
+from fleetctl.keys import read_key_file
 from missionfile import parse_mission
 
 KEY = bytes(range(32))

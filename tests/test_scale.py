@@ -11,7 +11,6 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from _support import CONFIGS
 from test_mission_hil import assert_all_reaped, centroid_track, fleetctl
 

@@ -19,7 +19,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
 from _support import PYTHON, REPO, cli_env
 
 ROGUE = Path(__file__).with_name("_security_rogue.py")

@@ -11,8 +11,9 @@ from pathlib import Path
 
 import pytest
 import yaml
-
 from _support import PYTHON, REPO, cli_env
+from pymavlink import mavutil  # noqa: E402  (comms.mavlink chose MAVLink 2)
+
 from comms.auth import TAG_BYTES, ReplayGuard, StateAuthenticator, state_tag
 from comms.link import EmulatedClock, FleetLink
 from comms.mavlink import open_connection, setup_signing
@@ -20,8 +21,6 @@ from comms.payload import BASE_SIZE, StateMsg, encode
 from comms.zenoh_config import free_tcp_port, loopback_endpoint
 from fleetctl.keys import KeyFileError, read_key_file, write_boat_keys, write_fleet_key, write_key_file
 from missionfile import ConfigError, parse_mission
-
-from pymavlink import mavutil  # noqa: E402  (comms.mavlink chose MAVLink 2)
 
 KEY = bytes(range(32))
 

@@ -7,7 +7,6 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-
 from _support import CONFIGS, PYTHON, REPO, cli_env
 
 SUMMARY_KEYS = {

@@ -10,8 +10,8 @@ import subprocess
 import numpy as np
 import pytest
 import yaml
-
 from _support import CONFIGS, PYTHON, cli_env
+
 from fleetctl.cli import main
 from fleetctl.sim.batch import simulate
 from fleetctl.sim.run import summarise

@@ -16,7 +16,6 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-
 from _ground_station import GroundStation
 from _support import PYTHON, REPO, cli_env
 

@@ -7,7 +7,7 @@ fleetctl; fleetctl's command line, launcher and agent host read it from here (fl
 
 from __future__ import annotations
 
-from typing import Sequence
+from collections.abc import Sequence
 
 SEPARATOR = ":::"
 

@@ -45,12 +45,12 @@ class BoatState:
     ve_mps: np.ndarray
 
     @classmethod
-    def at_rest(cls, x_m: np.ndarray, y_m: np.ndarray, psi_rad: np.ndarray) -> "BoatState":
+    def at_rest(cls, x_m: np.ndarray, y_m: np.ndarray, psi_rad: np.ndarray) -> BoatState:
         x, y, psi = np.broadcast_arrays(*(np.asarray(v, float) for v in (x_m, y_m, psi_rad)))
         z = np.zeros_like(x)
         return cls(x.copy(), y.copy(), psi.copy(), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(), z.copy())
 
-    def copy(self) -> "BoatState":
+    def copy(self) -> BoatState:
         return BoatState(*(np.array(getattr(self, f.name), copy=True) for f in fields(self)))
 
     @property

@@ -28,8 +28,8 @@ from pathlib import Path
 import numpy as np
 import pymap3d
 
-from fleetctl.guidance.swarm import pairs_entered
 from fleetctl.evaluation.metrics import count_collisions
+from fleetctl.guidance.swarm import pairs_entered
 from missionfile import Mission
 from vehicle_sim.recordings import read_truth
 

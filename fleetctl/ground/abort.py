@@ -39,9 +39,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
 
-from fleetctl.onboard.autopilot_link import MODE_OF, mode_name
 from fleetctl.fleet_protocol import ABORT_ACTIONS, Ack
 from fleetctl.ground.inbox import Inbox
+from fleetctl.onboard.autopilot_link import MODE_OF, mode_name
+
 
 class SupervisorView(Protocol):
     """What the operator's channel needs of the running supervisor (fleetctl.ground.supervisor)."""
@@ -166,7 +167,7 @@ class Operator:
         while not self._stop.is_set() and self._sock is not None:
             try:
                 conn, _ = self._sock.accept()
-            except (TimeoutError, socket.timeout):
+            except TimeoutError:
                 continue
             except OSError:
                 return
@@ -401,11 +402,9 @@ def direct(run_dir: Path, verb: str, vids: list[int] | None, action: str | None,
     from comms.link import EmulatedClock
     from comms.zenoh_config import fleet_config
     from fleetctl.fleet_protocol import Command, ProtocolAuth, ack_key, cmd_key, key_id
-    from fleetctl.keys import mission_fleet_key
+    from fleetctl.keys import KeyFileError, mission_fleet_key
     from missionfile import parse_mission
     from missionfile.reader import load_yaml
-
-    from fleetctl.keys import KeyFileError
 
     doc = _fleet_doc(run_dir)
     # the mission as the supervisor read it (its key paths are relative to its own folder)

@@ -169,7 +169,8 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         write_telemetry(out, r["t_s"], pos, speed, r["heading_rad"], r["speed_ref_mps"], r["heading_ref_rad"], ids)
         if ok_rows.any():
             plot_trajectory(out, pos[ok_rows], sup.path, title, ids, area=m.area)
-            plot_profiles(out, r["t_s"][ok_rows], speed[ok_rows], r["heading_rad"][ok_rows], r["speed_ref_mps"][ok_rows], r["heading_ref_rad"][ok_rows], title, ids)
+            plot_profiles(out, r["t_s"][ok_rows], speed[ok_rows], r["heading_rad"][ok_rows], r["speed_ref_mps"][ok_rows],
+                          r["heading_ref_rad"][ok_rows], title, ids)
             heard_frac = r["heard"].sum(axis=2) / max(m.count - 1, 1)
             plot_network(out, r["t_s"][ok_rows], np.where(flying, heard_frac, np.nan)[ok_rows], lambda2[ok_rows], title, ids)
     except OSError as exc:

@@ -26,12 +26,13 @@ from __future__ import annotations
 import re
 import sys
 import time
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path as FsPath
-from typing import Mapping, Protocol, Sequence
+from typing import Protocol
 
-from fleetctl.grouping import group_command  # the A ::: B grammar
 from fleetctl.ground.security import RunKeys
+from fleetctl.grouping import group_command  # the A ::: B grammar
 
 ANY_PORT = "udpin:127.0.0.1:0"  # an emulator's MAVLink endpoint before it is bound: the system picks the port
 

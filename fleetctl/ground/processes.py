@@ -32,7 +32,7 @@ class ProcessEntry:
         return {**asdict(self), "boats": list(self.boats)}
 
     @staticmethod
-    def from_dict(d: dict) -> "ProcessEntry":
+    def from_dict(d: dict) -> ProcessEntry:
         return ProcessEntry(int(d["pid"]), int(d["start_ticks"]), str(d["role"]), tuple(int(b) for b in d.get("boats", ())))
 
 

@@ -23,7 +23,7 @@ class MissionProgress:
         self._live: Live | None = None
         self._last: dict[str, Any] | None = None
 
-    def __enter__(self) -> "MissionProgress":
+    def __enter__(self) -> MissionProgress:
         if self.tty:
             self._live = Live(self._table(None), console=self.console, refresh_per_second=4, transient=False)
             self._live.__enter__()

@@ -19,9 +19,10 @@ from __future__ import annotations
 import fcntl
 import json
 import os
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Iterable
+from typing import Any
 
 from comms.auth import REJECT_REASONS
 from fleetctl.fleet_protocol import PROTOCOL_REJECT_REASONS

@@ -20,9 +20,10 @@ import signal
 import subprocess
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -30,21 +31,38 @@ import zenoh
 from comms.link import EmulatedClock
 from comms.zenoh_config import fleet_config, free_tcp_port
 from fleetctl.fleet_protocol import (
-    Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_group_key, telemetry_key,
+    Ack,
+    Command,
+    ProtocolAuth,
+    Telemetry,
+    ack_key,
+    cmd_key,
+    supervisor_key,
+    telemetry_group_key,
+    telemetry_key,
 )
-from fleetctl.ground.processes import ProcessEntry, start_ticks
 from fleetctl.ground.abort import Operator, out_of_formation
 from fleetctl.ground.flight import Flight, MissionOutcome, os_error, write_run_folder
 from fleetctl.ground.inbox import Inbox
-from fleetctl.ground.readiness import blind_in_flight, fit_to_fly
-from fleetctl.recording.run_log import RunLog
-from fleetctl.guidance.swarm import pair_distances
 from fleetctl.ground.launch import (
-    ANY_PORT, FleetArgs, Layout, ProcessPlan, agent_plan, agent_plans, emulator_plan, emulator_plans, group_listen, ready_endpoints,
+    ANY_PORT,
+    FleetArgs,
+    Layout,
+    ProcessPlan,
+    agent_plan,
+    agent_plans,
+    emulator_plan,
+    emulator_plans,
+    group_listen,
+    ready_endpoints,
     resolve_topology,
 )
+from fleetctl.ground.processes import ProcessEntry, start_ticks
+from fleetctl.ground.readiness import blind_in_flight, fit_to_fly
 from fleetctl.ground.security import RunKeys, provision
 from fleetctl.guidance.paths import path_for
+from fleetctl.guidance.swarm import pair_distances
+from fleetctl.recording.run_log import RunLog
 from fleetctl.sim.start import initial_poses
 from missionfile import Mission
 from missionfile.errors import RunFailed

@@ -17,11 +17,10 @@ import numpy as np
 import shapely
 from shapely.geometry import Polygon
 
-from missionfile import Area, Mission
-from missionfile.geo import to_deg
-
 from fleetctl.guidance.area import area_shape, signed_distance
 from fleetctl.guidance.paths import Path
+from missionfile import Area, Mission
+from missionfile.geo import to_deg
 
 SAMPLE_STEP_M = 0.5  # the path is checked every this many metres of arc length
 

@@ -28,9 +28,9 @@ import numpy as np
 from missionfile import GuidanceParams, SwarmParams
 
 from .combined import command
-from .swarm import Obstacles
 from .path_following import advance_target
 from .paths import Path
+from .swarm import Obstacles
 
 MAX_EXTRAPOLATION_S = 2.0  # emulated: a state is never dead-reckoned further than this
 OWN_ROW = np.array([0])  # the boat's own index in its view (itself first, then the neighbours)

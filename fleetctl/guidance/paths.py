@@ -14,8 +14,8 @@ Vectorised: ``s`` of any shape ``(...)``; points ``(..., 2)``.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Callable
 
 import numpy as np
 
@@ -221,7 +221,7 @@ def waypoints(points: tuple[tuple[float, float], ...], turn_radius_m: float) -> 
     def evaluate(t: np.ndarray, order: int) -> np.ndarray:
         k, t = locate(t)
         out = np.zeros(t.shape + (2,))
-        for idx, (kind, data, seg_len) in enumerate(segs):
+        for idx, (kind, data, _seg_len) in enumerate(segs):
             sel = k == idx
             if not np.any(sel):
                 continue

@@ -87,7 +87,8 @@ _PACKING = math.sqrt(math.sqrt(3.0) / (2.0 * math.pi))  # 0.525
 def compact_lattice_radius(n: int) -> float:
     """The radius, in units of d_eq, of the compact formation of ``n`` boats: the ``n`` sites of
     a triangular lattice of unit spacing nearest to some point (45 points over a fundamental
-    triangle tried, the smallest kept), measured as the farthest site from their centroid. 0.5 for n = 2, 1/√3 for 3, √3/2 for 4, 1 for 7 (a hexagon and its centre).
+    triangle tried, the smallest kept), measured as the farthest site from their centroid.
+    0.5 for n = 2, 1/√3 for 3, √3/2 for 4, 1 for 7 (a hexagon and its centre).
 
     Every interior pair of such a patch sits at d_eq and every second neighbour at ≥ √3 d_eq,
     beyond the lattice law's cut-off r, so the patch is at rest under L1 (docs/formation-safety.md)."""

@@ -23,9 +23,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+from pymavlink import mavutil  # after comms.mavlink: it sets MAVLINK20 first
 
 from comms import mavlink as _mavlink_setup  # noqa: F401, I001  (MAVLink 2 before pymavlink loads)
-from pymavlink import mavutil  # after comms.mavlink: it sets MAVLINK20 first
 
 __all__ = ["FlightLog", "LogError", "Series", "read_log", "read_logs"]
 

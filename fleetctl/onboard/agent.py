@@ -29,9 +29,10 @@ import queue
 import signal
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from pathlib import Path as FsPath
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 import zenoh
@@ -39,11 +40,11 @@ import zenoh
 from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_NO_FIX, FLAG_OUT_OF_FORMATION, FLAG_PATH_DONE, uncertainty_m
-from fleetctl.onboard import authority
 from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_key
 from fleetctl.guidance.decision import View, decide
 from fleetctl.guidance.paths import path_for
 from fleetctl.keys import mission_fleet_key
+from fleetctl.onboard import authority
 from fleetctl.onboard.autopilot_link import (
     MODE_GUIDED,
     MODE_HOLD,

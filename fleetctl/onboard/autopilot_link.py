@@ -23,8 +23,9 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, Callable
+from typing import Any
 
 import pymap3d
 from pymavlink import mavutil  # noqa: E402  (comms.mavlink set MAVLink 2 before this import)

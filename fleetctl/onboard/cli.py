@@ -13,8 +13,9 @@ the agents it launches (docs/deployment.md).
 from __future__ import annotations
 
 import argparse
+from collections.abc import Sequence
 from pathlib import Path as FsPath
-from typing import Any, Sequence
+from typing import Any
 
 from comms.mavlink import SigningError, load_key_file, parse_connection
 from fleetctl.exits import run_guarded

@@ -14,9 +14,8 @@ from __future__ import annotations
 import time
 from typing import Any
 
-from missionfile import Area
-
 from fleetctl.onboard.autopilot_link import AutopilotLink, CommandFailed
+from missionfile import Area
 
 __all__ = ["FENCE_ACTION_HOLD", "fence_items", "upload_fence"]
 

@@ -24,8 +24,8 @@ from __future__ import annotations
 
 import signal
 import threading
+from collections.abc import Sequence
 from pathlib import Path as FsPath
-from typing import Sequence
 
 import zenoh
 

@@ -14,8 +14,9 @@ import gc
 import select
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import Any, Callable, Protocol, Sequence
+from typing import Any, Protocol
 
 __all__ = ["FALLBACK_PERIODS", "MIN_PERIODS", "Tickable", "tick_loop"]
 

@@ -15,16 +15,17 @@ import html
 import json
 import math
 import warnings
-from pathlib import Path as FsPath
 from collections.abc import Sequence
+from pathlib import Path as FsPath
 from typing import Any
 
 import numpy as np
 
+from missionfile.files import write_atomic
+
 from . import schemas as sc
 from .mcap_read import read_json_topics
 from .mcap_writer import MCAP_NAME, METADATA_NAME
-from missionfile.files import write_atomic
 
 REPORT_NAME = "report.html"
 LINK_FRAMES_HZ = 1.0  # the page's links are the fleet state's (1 Hz; 64 boats: 4032 directed pairs a frame)
@@ -193,7 +194,8 @@ def write_index_html(out: FsPath, title: str, columns: list[str], rows: list[lis
         f"<figcaption>{html.escape(f.name)}</figcaption></figure>" for f in figures if f.exists()
     )
     ps = "".join(f"<p>{html.escape(t)}</p>" for t in notes)
-    body = f'<header><h1>{html.escape(title)}</h1></header><main class="index">{ps}<table class="figs"><thead><tr>{head}</tr></thead><tbody>{trs}</tbody></table>{imgs}</main>'
+    table = f'<table class="figs"><thead><tr>{head}</tr></thead><tbody>{trs}</tbody></table>'
+    body = f'<header><h1>{html.escape(title)}</h1></header><main class="index">{ps}{table}{imgs}</main>'
     dest = out / "index.html"
     dest.write_text(_page(title, body), encoding="utf-8")
     return dest

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import json
 import sys
-from typing import Any, Literal
 from pathlib import Path as FsPath
+from typing import Any, Literal
 
 import foxglove.layouts as fl
 

@@ -8,7 +8,7 @@ operator's explicit choice (docs/visualisation.md).
 from __future__ import annotations
 
 import threading
-from typing import Callable
+from collections.abc import Callable
 
 import foxglove
 from foxglove.websocket import ChannelView, Client, ServerListener

@@ -27,9 +27,10 @@ import json
 import math
 import threading
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path as FsPath
-from typing import Any, Callable, Sequence
+from typing import Any
 
 import foxglove
 import numpy as np
@@ -127,7 +128,7 @@ def _centis_json(a: np.ndarray) -> str:
     if not ok.all():
         for k in np.flatnonzero(~ok).tolist():
             v = float(a.flat[k])
-            strs[k] = "%.2f" % v if math.isfinite(v) else "null"
+            strs[k] = f"{v:.2f}" if math.isfinite(v) else "null"
     return "[[" + "],[".join([",".join(strs[i * n:(i + 1) * n]) for i in range(n)]) + "]]"
 
 
@@ -685,14 +686,15 @@ class FleetRecorder:
             self.cpu_s += time.thread_time() - c0 + parts["feed"]
             self._writer.write_metadata("recording", {"messages": str(self.messages), "cpu_s": f"{self.cpu_s:.4f}",
                                                       "process_cpu_s": f"{time.process_time() - self._process_cpu0:.4f}",
-                                                      "errors": str(self.errors), "first_error": self.error or "", "items": str(self.items), "bursts": str(self.bursts),
+                                                      "errors": str(self.errors), "first_error": self.error or "",
+                                                      "items": str(self.items), "bursts": str(self.bursts),
                                                       "cpu_parts": json.dumps({k: round(v, 4) for k, v in self.cpu_parts.items()})})
             self._writer.close()
             if self.server is not None:
                 self.server.stop()
                 self.server = None
 
-    def __enter__(self) -> "FleetRecorder":
+    def __enter__(self) -> FleetRecorder:
         return self
 
     def __exit__(self, *exc: object) -> None:

@@ -68,7 +68,7 @@ def write_summary(out: FsPath, figures: dict[str, Any], mission: Mission, *, com
         "command": command,
         "seed": mission.seed,
         "wall_time_s": round(wall_time_s, 3),
-        "created": dt.datetime.now(dt.timezone.utc).isoformat(timespec="seconds"),
+        "created": dt.datetime.now(dt.UTC).isoformat(timespec="seconds"),
         "versions": versions(),
         "argv": sys.argv,
         "mission": resolved_mission(mission),

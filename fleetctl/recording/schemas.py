@@ -18,9 +18,27 @@ from typing import Any
 
 import numpy as np
 from foxglove.messages import (
-    ArrowPrimitive, Color, CylinderPrimitive, Duration, FrameTransform, FrameTransforms, LinePrimitive,
-    LinePrimitiveLineType, LocationFix, Log, LogLevel, Odometry, Point3, Pose, Quaternion, SceneEntity, SceneUpdate,
-    SpherePrimitive, TextPrimitive, Timestamp, Vector3,
+    ArrowPrimitive,
+    Color,
+    CylinderPrimitive,
+    Duration,
+    FrameTransform,
+    FrameTransforms,
+    LinePrimitive,
+    LinePrimitiveLineType,
+    LocationFix,
+    Log,
+    LogLevel,
+    Odometry,
+    Point3,
+    Pose,
+    Quaternion,
+    SceneEntity,
+    SceneUpdate,
+    SpherePrimitive,
+    TextPrimitive,
+    Timestamp,
+    Vector3,
 )
 
 NED, MAP, CENTROID, TARGET = "ned", "map", "centroid", "target"

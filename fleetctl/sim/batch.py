@@ -23,16 +23,16 @@ from __future__ import annotations
 
 import ctypes
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, fields
-from typing import Callable
 
 import numpy as np
 
+from comms.degradation import BatchLinkModel, degrades, passes_all
 from fleetctl.guidance.combined import boat_sum, command
 from fleetctl.guidance.path_following import advance_target
 from fleetctl.guidance.paths import Path, path_for  # noqa: F401  (path_for lives with the paths; re-exported)
 from fleetctl.guidance.swarm import pair_distances, pairs_entered
-from comms.degradation import BatchLinkModel, degrades, passes_all
 from missionfile import Mission
 from vehicle_sim.disturbance import boat_keys, draw_disturbance
 from vehicle_sim.fleet_boats import fleet_params, mission_boats

@@ -32,7 +32,7 @@ Arrays: runs B, boats n, in-flight slots D per link; link arrays are ``(B, recei
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 import pymap3d

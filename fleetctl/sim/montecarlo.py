@@ -10,7 +10,8 @@ standard deviation σc and maximum of the collisions per run, and the share of r
 All the runs of all the sets are one batch dimension B = sets × runs (in chunks of a few
 thousand boats, the fastest size) of :func:`fleetctl.sim.batch.simulate`: the same laws and boat as every other run,
 no second simulator. It is a sweep over σd with its own protocol: the chunks are the units of
-:mod:`fleetctl.sim.sweep`, spread over a process pool (``fleetctl montecarlo``: every core). Each run's seed depends only on (mission seed, σd, run index), so a row
+:mod:`fleetctl.sim.sweep`, spread over a process pool (``fleetctl montecarlo``: every core).
+Each run's seed depends only on (mission seed, σd, run index), so a row
 is the same whichever other sets are computed beside it and however the batch is chunked.
 """
 
@@ -18,8 +19,8 @@ from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, replace
-from typing import Callable, Sequence
 
 import numpy as np
 

@@ -3,18 +3,19 @@
 from __future__ import annotations
 
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path as FsPath
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
+from fleetctl.evaluation.metrics import fleet_metrics
 from fleetctl.recording.plots import plot_profiles, plot_trajectory
 from fleetctl.recording.run_folder import write_summary, write_telemetry
 from missionfile import Mission
 
 from .batch import BatchResult, simulate
-from fleetctl.evaluation.metrics import fleet_metrics
 
 
 @dataclass(frozen=True)
@@ -76,5 +77,6 @@ def run_simulation(
     write_summary(out, fig, mission, command=command, wall_time_s=time.perf_counter() - t0, extra=extra)
     from fleetctl.recording.views import write_views  # fleet.mcap and report.html (docs/visualisation.md)
 
-    write_views(out, mission, r.path, r.t_s, r.positions_m[:, 0], r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0], r.heading_ref_rad[:, 0], r.s_m[:, 0])
+    write_views(out, mission, r.path, r.t_s, r.positions_m[:, 0], r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0],
+                r.heading_ref_rad[:, 0], r.s_m[:, 0])
     return Outcome(summary={**fig, **extra}, failures=fails, out=out)

@@ -31,24 +31,25 @@ from __future__ import annotations
 import copy
 import itertools
 import math
+import multiprocessing
 import os
 import re
 import threading
 import time
+from collections.abc import Callable, Sequence
 from concurrent.futures import Future, ProcessPoolExecutor
 from dataclasses import dataclass, field
-from typing import Any, Callable, Sequence
+from typing import Any
 
-import multiprocessing
 import numpy as np
 import yaml
 
 from comms.degradation import passes_all
+from fleetctl.evaluation.metrics import CONVERGED_M
 from fleetctl.validate import check_mission
 from missionfile import ConfigError, Mission, parse_mission
 
 from .batch import resolve_information, run_seeds_for, simulate
-from fleetctl.evaluation.metrics import CONVERGED_M
 
 CHUNK_BOATS = 4096  # boats per unit of work (runs × n), as the Monte Carlo's chunks
 Z95 = 1.959963984540054  # two-sided 95 % quantile of N(0, 1)

@@ -8,8 +8,9 @@ import sys
 import time
 from pathlib import Path as FsPath
 
-from .sweep import grid, load_raw, parse_set, run_sweep
 from missionfile.errors import BadInput
+
+from .sweep import grid, load_raw, parse_set, run_sweep
 
 
 class SweepInput(BadInput):

@@ -10,8 +10,8 @@ import subprocess
 import sys
 import threading
 import time
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
-from typing import Callable, Iterator, Sequence
 
 import pytest
 
@@ -26,7 +26,7 @@ class Node:
 
     def __init__(self, spec: dict, prefix: Sequence[str] = ()) -> None:
         self.spec = spec
-        self.lines: "queue.Queue[dict]" = queue.Queue()
+        self.lines: queue.Queue[dict] = queue.Queue()
         self.seen: list[dict] = []
         self.proc = subprocess.Popen(
             [*prefix, sys.executable, str(NODE), json.dumps(spec)],

@@ -1,6 +1,7 @@
 """Writes tests/hostile/*.yaml: one hostile mission per file, first line '# expect: KEY' (the
 key path the one-line error must name; '-' for file-level errors)."""
 from pathlib import Path
+
 OUT = Path("tests/hostile")
 BASE = """name: hostile
 duration_s: 20

@@ -9,11 +9,11 @@ import socket
 import time
 
 import pytest
+from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 from comms.mavlink import open_connection, setup_signing  # noqa: F401  (MAVLINK20 before pymavlink)
 from fleetctl.onboard.autopilot_link import AutopilotLink
 from missionfile import Home
-from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
 KEY = bytes(range(32))
 

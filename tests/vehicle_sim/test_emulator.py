@@ -7,13 +7,12 @@ import math
 import os
 import signal
 import time
+from pathlib import Path
 
 import pymap3d
 import pytest
 
 from missionfile import Home
-
-from pathlib import Path
 
 REPO = Path(__file__).resolve().parents[2]
 GUIDED, HOLD = 15, 4

@@ -12,8 +12,8 @@ import os
 os.environ["MAVLINK20"] = "1"  # MAVLink 2 framing: before pymavlink is imported
 
 import math
+from collections.abc import Callable
 from dataclasses import asdict
-from typing import Callable
 
 import pymap3d
 from pymavlink.dialects.v20 import ardupilotmega as mavlink

@@ -8,7 +8,8 @@ import os
 
 os.environ["MAVLINK20"] = "1"  # MAVLink 2 framing: before pymavlink is imported
 
-from typing import Protocol, Sequence
+from collections.abc import Sequence
+from typing import Protocol
 
 from pymavlink.dialects.v20 import ardupilotmega as mavlink
 
