@@ -16,6 +16,7 @@ import os
 import sys
 from collections.abc import Sequence
 from pathlib import Path as FsPath
+from typing import Any
 
 from fleetctl.exits import run_guarded
 from fleetctl.validate import feasibility, load_checked
@@ -97,7 +98,7 @@ def cmd_export_plan(args: argparse.Namespace) -> int:
     mission = load_checked(args.mission)
     path = feasibility(mission, allow_infeasible=True, area=False)[0]
     if mission.path.kind == "waypoints":
-        pts = mission.path.points_m
+        pts: Any = mission.path.points_m
     elif mission.path.kind == "course":
         raise BadInput(f"{args.mission}: path: a course has no waypoints to export")
     else:  # a line, arc or polynomial as waypoints every EXPORT_STEP_M along it
@@ -148,6 +149,7 @@ def _print_area(mission: Mission, path) -> bool:
     if c is None:
         return True
     a = mission.area
+    assert a is not None
     print(f"operating area:       keep_in {'yes' if a.keep_in_m else 'none'}, {len(a.keep_out_m)} keep_out, margin {a.margin_m:g} m")
     print(f"formation footprint:  {c.footprint_m:.2f} m ({c.footprint_source})")
     print(f"area clearance:       path {c.path_clearance_m:+.2f} m, starts {c.start_clearance_m:+.2f} m")

@@ -171,6 +171,7 @@ class ProtocolAuth:
             why = "malformed"
         with self._lock:
             if why is None:
+                assert msg is not None  # opened: a message, or a reason why not
                 why = auth.fresh(vehicle_id, msg.seq, msg.t_s, now_s)
             if why is not None:
                 self.rejected[why] += 1
@@ -246,7 +247,7 @@ class Telemetry:
                 mode=int(d.get("mode", -1)),
                 setpoints_sent=int(d.get("setpoints_sent", 0)),
                 autopilot_age_s=math.inf if d.get("autopilot_age_s") is None else float(d["autopilot_age_s"]),
-                link=d.get("link") if isinstance(d.get("link"), dict) else {},
+                link=d["link"] if isinstance(d.get("link"), dict) else {},
                 detail=str(d.get("detail") or "")[:200],
                 no_fix=bool(d.get("no_fix", False)),
                 **num,

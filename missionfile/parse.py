@@ -189,11 +189,11 @@ def _path(s: Section, home: Home = Home(), plan: Any = None) -> PathSpec:
             end = s.floats("end_m", length=2)
         if math.dist(start, end) <= 0:
             raise s.error("end_m", "must differ from start_m")
-        p = PathSpec(kind=kind, start_m=start, end_m=end)  # type: ignore[arg-type]
+        p = PathSpec(kind=kind, start_m=start, end_m=end)
     elif kind == "arc":
         p = PathSpec(
             kind=kind,
-            center_m=deg_point(s, "center_deg", home) if s.has("center_deg") else s.floats("center_m", length=2),  # type: ignore[arg-type]
+            center_m=deg_point(s, "center_deg", home) if s.has("center_deg") else s.floats("center_m", length=2),
             radius_m=s.float("radius_m", gt=0),
             start_rad=math.radians(s.float("start_deg", 0.0)),
             sweep_rad=math.radians(s.float("sweep_deg", ge=-3600, le=3600)),  # ten turns at most
@@ -225,7 +225,7 @@ def _start(s: Section, count: int, swarm: SwarmParams, home: Home = Home()) -> F
     line = s.optional_float("line_deg")
     st = FleetStart(
         kind=kind,
-        center_m=deg_point(s, "center_deg", home) if s.has("center_deg") else s.floats("center_m", d.center_m, length=2),  # type: ignore[arg-type]
+        center_m=deg_point(s, "center_deg", home) if s.has("center_deg") else s.floats("center_m", d.center_m, length=2),
         radius_m=s.float("radius_m", d.radius_m, gt=0),
         min_separation_m=s.optional_float("min_separation_m", gt=0),
         spacing_m=s.float("spacing_m", d.spacing_m, gt=0),

@@ -121,7 +121,7 @@ def read_qgc_plan(text: str) -> PlanData:
             continue
         cmd = it.get("command")
         if cmd != MAV_CMD_NAV_WAYPOINT:
-            notes.append(f"{where}: {_CMD_NAMES.get(cmd, f'command {cmd}')} skipped (not a waypoint)")
+            notes.append(f"{where}: {_CMD_NAMES.get(int(cmd or 0), f'command {cmd}')} skipped (not a waypoint)")
             continue
         if it.get("frame") not in GLOBAL_FRAMES:
             raise PlanFileError(f"{where}: frame {it.get('frame')!r} is not a global (lat/lon) frame")

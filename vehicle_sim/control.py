@@ -9,17 +9,21 @@ designed poles away from saturation.
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from missionfile import BoatParams
 
+from .fleet_boats import BoatArrays
 
-def surge_drag_slope(u_mps: np.ndarray, p: BoatParams) -> np.ndarray:
+
+def surge_drag_slope(u_mps: np.ndarray, p: BoatParams | BoatArrays) -> np.ndarray:
     """∂f/∂u of f(u) = k_u u + k_u|u| u|u| (eq. 3)."""
     return p.surge_linear_drag_nspm + 2.0 * p.surge_quadratic_drag_ns2pm2 * np.abs(u_mps)
 
 
-def speed_gains(u_ref_mps: np.ndarray, p: BoatParams) -> tuple[np.ndarray, float]:
+def speed_gains(u_ref_mps: np.ndarray, p: BoatParams | BoatArrays) -> tuple[np.ndarray, Any]:
     """K_P(u0) = 2σm + ∂f/∂u(u0), K_I = m(σ² + ωn²): the linearised closed loop is
     s² + 2σs + σ² + ωn² at every operating point u0 (eq. 5). Scheduled on the reference."""
     m, sig, wn = p.surge_mass_kg, p.speed_loop_sigma_ps, p.speed_loop_omega_n_rps
@@ -27,7 +31,7 @@ def speed_gains(u_ref_mps: np.ndarray, p: BoatParams) -> tuple[np.ndarray, float
     return kp, m * (sig * sig + wn * wn)
 
 
-def heading_gains(p: BoatParams) -> tuple[float, float, float]:
+def heading_gains(p: BoatParams | BoatArrays) -> tuple[Any, Any, Any]:
     """K_I, K_P, K_D of the I-PD (eq. 6) giving ψ/ψ* = 1/(a3 s³ + a2 s² + a1 s + 1) (eq. 7) with a
     triple pole at p: a3 = 1/p³, a2 = 3/p², a1 = 3/p, on the plant I ṙ = k_r r + N linearised at r = 0."""
     pole, inertia = p.heading_loop_pole_rps, p.yaw_inertia_kgm2
@@ -58,7 +62,7 @@ def wrap_angle(a: np.ndarray) -> np.ndarray:
 
 
 def surge_thrust(
-    u_mps: np.ndarray, u_ref_mps: np.ndarray, i_u: np.ndarray, p: BoatParams, dt_s: float
+    u_mps: np.ndarray, u_ref_mps: np.ndarray, i_u: np.ndarray, p: BoatParams | BoatArrays, dt_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """PI on speed (eq. 4): τ = K_P(u*) e + K_I ∫e, e = u* − u. Returns thrust [N] and the new integral."""
     kp, ki = speed_gains(u_ref_mps, p)
@@ -70,7 +74,7 @@ def surge_thrust(
 
 
 def yaw_moment(
-    psi_rad: np.ndarray, r_rps: np.ndarray, psi_ref_rad: np.ndarray, w: np.ndarray, p: BoatParams, dt_s: float
+    psi_rad: np.ndarray, r_rps: np.ndarray, psi_ref_rad: np.ndarray | float, w: np.ndarray, p: BoatParams | BoatArrays, dt_s: float
 ) -> tuple[np.ndarray, np.ndarray]:
     """I-PD on heading (eq. 6): N = K_I ∫(ψ* − ψ) − K_P ψ − K_D r.
 

@@ -72,10 +72,17 @@ def fleet_params(boats: Sequence[BoatParams]) -> BoatParams | BoatArrays:
         physics_dt_s=float(cols.pop("physics_dt_s").min()),
         max_yaw_rate_rps=np.array([b.max_yaw_rate_rps for b in boats], float),
         speed_over_ground=np.array([b.speed_over_ground for b in boats], bool),
-        **{k: (None if all(getattr(b, k) is None for b in boats)
-               else np.array([np.nan if getattr(b, k) is None else getattr(b, k) for b in boats], float)) for k in _OPTIONAL},
+        speed_loop_lag_ps=_optional(boats, "speed_loop_lag_ps"),
+        heading_loop_lag_ps=_optional(boats, "heading_loop_lag_ps"),
         **cols,
     )
+
+
+def _optional(boats: Sequence[BoatParams], name: str) -> np.ndarray | None:
+    """An optional field over the boats: None when no boat has it, else ``(n,)`` with NaN where one has none."""
+    if all(getattr(b, name) is None for b in boats):
+        return None
+    return np.array([np.nan if getattr(b, name) is None else getattr(b, name) for b in boats], float)
 
 
 def mission_boats(mission) -> list[BoatParams]:

@@ -22,6 +22,7 @@ import numpy as np
 from missionfile import BoatParams
 
 from .control import surge_thrust, wrap_angle, yaw_moment
+from .fleet_boats import BoatArrays
 
 
 @dataclass
@@ -45,7 +46,7 @@ class BoatState:
     ve_mps: np.ndarray
 
     @classmethod
-    def at_rest(cls, x_m: np.ndarray, y_m: np.ndarray, psi_rad: np.ndarray) -> BoatState:
+    def at_rest(cls, x_m: np.ndarray | float, y_m: np.ndarray | float, psi_rad: np.ndarray | float) -> BoatState:
         x, y, psi = np.broadcast_arrays(*(np.asarray(v, float) for v in (x_m, y_m, psi_rad)))
         z = np.zeros_like(x)
         return cls(x.copy(), y.copy(), psi.copy(), z.copy(), z.copy(), z.copy(), z.copy(), z.copy(), z.copy())
@@ -69,17 +70,17 @@ def heading(state: BoatState) -> np.ndarray:
     return wrap_angle(state.psi_rad)
 
 
-def surge_accel(u: np.ndarray, tau: np.ndarray, p: BoatParams) -> np.ndarray:
+def surge_accel(u: np.ndarray, tau: np.ndarray, p: BoatParams | BoatArrays) -> np.ndarray:
     """u̇ from m u̇ = k_u u + k_u|u| u|u| + τ (eq. 3, surge)."""
     return (p.surge_linear_drag_nspm * u + p.surge_quadratic_drag_ns2pm2 * u * np.abs(u) + tau) / p.surge_mass_kg
 
 
-def yaw_accel(r: np.ndarray, moment: np.ndarray, p: BoatParams) -> np.ndarray:
+def yaw_accel(r: np.ndarray, moment: np.ndarray, p: BoatParams | BoatArrays) -> np.ndarray:
     """ṙ from I ṙ = k_r r + k_r|r| r|r| + N (eq. 3, yaw)."""
     return (p.yaw_linear_drag_nmsprad * r + p.yaw_quadratic_drag_nms2prad2 * r * np.abs(r) + moment) / p.yaw_inertia_kgm2
 
 
-def _dynamic_loops(s: BoatState, u_ref: np.ndarray, heading_ref_rad: np.ndarray, p: BoatParams, dt_s: float):
+def _dynamic_loops(s: BoatState, u_ref: np.ndarray, heading_ref_rad: np.ndarray | float, p: BoatParams | BoatArrays, dt_s: float):
     """u, r and the loops' states after one step of eq. 3 under the loops of eqs 4 and 6."""
     tau, i_u = surge_thrust(s.u_mps, u_ref, s.i_u, p, dt_s)  # eq. 4
     moment, i_psi = yaw_moment(s.psi_rad, s.r_rps, heading_ref_rad, s.i_psi, p, dt_s)  # eq. 6
@@ -88,7 +89,7 @@ def _dynamic_loops(s: BoatState, u_ref: np.ndarray, heading_ref_rad: np.ndarray,
     return u, r, i_u, i_psi
 
 
-def _transfer_function_loops(s: BoatState, u_ref: np.ndarray, heading_ref_rad: np.ndarray, p: BoatParams, dt_s: float):
+def _transfer_function_loops(s: BoatState, u_ref: np.ndarray, heading_ref_rad: np.ndarray | float, p: BoatParams | BoatArrays, dt_s: float):
     """u, r and the filters' states after one step of the closed loops as transfer functions
     (the paper's simulation, §IX): u/u* = ω0²/(s² + 2σs + ω0²), ω0² = σ² + ωn² (eq. 5); ψ/ψ* of
     eq. 7 with a triple pole."""
@@ -114,9 +115,9 @@ def _transfer_function_loops(s: BoatState, u_ref: np.ndarray, heading_ref_rad: n
 
 def step(
     s: BoatState,
-    speed_ref_mps: np.ndarray,
-    heading_ref_rad: np.ndarray,
-    p: BoatParams,
+    speed_ref_mps: np.ndarray | float,
+    heading_ref_rad: np.ndarray | float,
+    p: BoatParams | BoatArrays,
     dt_s: float,
     current_ne_mps: np.ndarray | tuple[float, float] = (0.0, 0.0),
     speed_noise_mps: np.ndarray | float = 0.0,

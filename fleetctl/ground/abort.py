@@ -42,14 +42,20 @@ from typing import Any, Protocol
 from fleetctl.fleet_protocol import ABORT_ACTIONS, Ack
 from fleetctl.ground.inbox import Inbox
 from fleetctl.onboard.autopilot_link import MODE_OF, mode_name
+from missionfile import Mission
 
 
 class SupervisorView(Protocol):
     """What the operator's channel needs of the running supervisor (fleetctl.ground.supervisor)."""
 
     inbox: Inbox
+    mission: Mission
+    fleet: str
     speedup: float
     t0_s: float | None
+
+    def send(self, vids: list[int], verb: str, *, t0_s: float | None = None, timeout_wall_s: float = ...,
+             action: str | None = None, on_ack: Any = None) -> dict[int, Ack | None]: ...
 
     def event(self, kind: str, boat: int | None = None, detail: str = "") -> None: ...
 
@@ -302,7 +308,7 @@ class Operator:
                 continue  # it said why (or nothing): not waited for
             t = latest.get(v)
             in_mode = t is not None and (not t.armed if want is None else t.mode == want)
-            if in_mode and t.t_s >= (self.sup.t0_s or 0.0) + st.t_s:
+            if in_mode and t is not None and t.t_s >= (self.sup.t0_s or 0.0) + st.t_s:
                 st.reported_t_s.setdefault(v, t.t_s - (self.sup.t0_s or 0.0))
             if v not in st.reported_t_s:
                 pending.append(v)
@@ -310,7 +316,7 @@ class Operator:
         if pending and not late:
             return None
         what = "disarmed" if want is None else mode_name(want)
-        refused = [v for v in st.boats if st.acks.get(v) is None or not st.acks[v].ok]
+        refused = [v for v in st.boats if (a := st.acks.get(v)) is None or not a.ok]
         tail = (f"; boat(s) {pending} not reported {what} within {ABORT_RECORD_S:g} s" if pending else "") + (
             f"; boat(s) {refused} did not take it" if refused else "")
         self.sup.event("abort_done", detail=f"{len(st.reported_t_s)} boat(s) {what}{tail}")

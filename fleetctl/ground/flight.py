@@ -58,7 +58,7 @@ def resample(rec: Inbox, n: int, t0_s: float, t_end_s: float) -> dict[str, np.nd
     grid = np.arange(0.0, max(t_end_s, SAMPLE_S) + 1e-9, SAMPLE_S)
     T = len(grid)
     fields = ("x_m", "y_m", "vn_mps", "ve_mps", "heading_rad", "speed_ref_mps", "heading_ref_rad", "s_m")
-    out = {f: np.full((T, n), np.nan) for f in fields}
+    out: dict[str, np.ndarray] = {f: np.full((T, n), np.nan) for f in fields}
     heard = np.zeros((T, n, n), bool)
     phase_flying = np.zeros((T, n), bool)
     with rec.lock:
@@ -250,9 +250,9 @@ def rebuild_run_folder(out: FsPath, command: str = "report") -> MissionOutcome:
     lost: set[int] = set()
     for e in events:  # the supervisor's own verdicts, replayed
         if e.get("kind") == "lost":
-            lost.add(e.get("boat"))
+            lost.add(int(e["boat"]))
         elif e.get("kind") == "rejoined":
-            lost.discard(e.get("boat"))
+            lost.discard(int(e["boat"]))
     processes = tuple((f"{p.get('role')} {'-'.join(map(str, p.get('boats', [])))}".strip(), p.get("pid")) for p in fleet.get("processes", []))
     replay = Flight(
         mission=mission, out=out, inbox=rec, path=path_for(mission), t0_s=t0, t_end_s=t_end, boats=tuple(range(1, mission.count + 1)),

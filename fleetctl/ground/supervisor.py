@@ -219,7 +219,7 @@ class Supervisor:
         self.write_fleet_file()
         if not self.launch:
             return
-        for vid, listen in group_listen(self.boats, self.boats_per_process, {v: b.zenoh_listen for v, b in self.boats.items()}).items():
+        for vid, listen in group_listen(sorted(self.boats), self.boats_per_process, {v: b.zenoh_listen for v, b in self.boats.items()}).items():
             self.boats[vid].zenoh_listen = listen  # the boats of one agent process share its session
         self.start_emulators_listening()
         if self._stop.is_set():
@@ -337,7 +337,7 @@ class Supervisor:
         self._seq += 1
         seq = self._seq
         auth = self.inbox.protocol or ProtocolAuth(None, self.fleet)
-        pending, got = set(vids), {}
+        pending, got = set(vids), dict[int, Ack | None]()
         end = time.time() + timeout_wall_s
         last_sent = 0.0
         while pending and time.time() < end:
@@ -389,8 +389,8 @@ class Supervisor:
         vids = sorted(self.boats)
         from fleetctl.guidance.area_check import check_positions_at_go  # the real boats inside the area (issue 24)
 
-        with self.recorder.lock:
-            where = {v: (t.x_m, t.y_m) for v, t in self.recorder.latest.items() if math.isfinite(t.x_m)}
+        with self.inbox.lock:
+            where = {v: (t.x_m, t.y_m) for v, t in self.inbox.latest.items() if math.isfinite(t.x_m)}
         why = check_positions_at_go(self.mission, self.path, where)
         if why:
             raise MissionError(f"area: {why}")
@@ -444,6 +444,8 @@ class Supervisor:
                 self.lost.add(vid)
                 why = "agent silent" if silent_s >= LOST_AFTER_S else "autopilot silent"
                 self.event("lost", vid, why)
+            elif t is None:
+                continue
             elif in_fleet and t.phase in ("ready", "armed") and self.t0_s is not None:
                 # a restarted agent: arm it and send it the mission start again
                 a = self.send([vid], "arm", timeout_wall_s=2.0).get(vid)
@@ -461,8 +463,8 @@ class Supervisor:
             return
         from fleetctl.guidance.area_check import new_breaches
 
-        with self.recorder.lock:
-            where = {v: (t.x_m, t.y_m) for v, t in self.recorder.latest.items() if math.isfinite(t.x_m)}
+        with self.inbox.lock:
+            where = {v: (t.x_m, t.y_m) for v, t in self.inbox.latest.items() if math.isfinite(t.x_m)}
         for vid, detail in new_breaches(self.mission, where, self._area_breached):
             self.event("area_breach", vid, detail)
 
@@ -607,12 +609,13 @@ def run_mission(
     out.mkdir(parents=True, exist_ok=True)
     console, file_log = log, supervisor_log(out)
 
-    def log(line: str) -> None:  # every console line also in RUN_DIR/logs/supervisor.log, as it is said
+    def log_line(line: str) -> None:  # every console line also in RUN_DIR/logs/supervisor.log, as it is said
         console(line)
         file_log.info(line)
 
-    sup = Supervisor(mission, out, speedup=speedup, gcs=gcs, launch=launch, zenoh_connect=zenoh_connect, log=log, layout=layout, fleet=layout.fleet, live=live)
-    previous = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
+    sup = Supervisor(mission, out, speedup=speedup, gcs=gcs, launch=launch, zenoh_connect=zenoh_connect, log=log_line,
+                     layout=layout, fleet=layout.fleet, live=live)
+    previous: dict[int, Any] = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         # the mission as flown, for `fleetctl report RUN_DIR` (key paths only: keys stay in their files)
         (out / "mission.yaml").write_text(FsPath(mission.source).read_text(encoding="utf-8"), encoding="utf-8")

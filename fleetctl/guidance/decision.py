@@ -56,7 +56,7 @@ class View:
     # (..., k) bool: a state is there though perhaps no longer fresh (None: only the heard ones);
     # a known slot not heard is a remembered obstacle (eq. L3) while its age ≤ swarm.memory_s
     known: np.ndarray | None = None
-    own_heading_rad: np.ndarray | None = None  # (...) its compass heading (course control; None: off)
+    own_heading_rad: np.ndarray | float | None = None  # (...) its compass heading (course control; None: off)
     # (..., k) bool: a heard neighbour out of the formation (yielded to its pilot or autopilot,
     # aborted, fell behind, or without a fix): a repulsive obstacle where it is, out of the
     # centroid and the shared target (docs/agent.md, "Who commands a boat"). None: none

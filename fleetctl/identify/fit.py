@@ -18,8 +18,9 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 from scipy import optimize, signal
@@ -178,7 +179,9 @@ def _lag(x: np.ndarray) -> float:
 
 
 # each loop's candidate structures: (make parameters, the Loop of them)
-_LOOPS = {"speed": (_speed_boat, speed_loop), "heading": (_heading_boat, heading_loop), "lag": (_lag, first_order)}
+_LOOPS: dict[str, tuple[Callable[..., Any], Callable[..., Any]]] = {
+    "speed": (_speed_boat, speed_loop), "heading": (_heading_boat, heading_loop), "lag": (_lag, first_order),
+}
 
 
 def _residuals(x: np.ndarray, which: str, segs: list[_Segment], chunks: set[int], u_cap: float,

@@ -108,8 +108,13 @@ def _read_tlog(p: Path, sysid: int | None) -> FlightLog:
     if not sources:
         raise LogError(f"{p}: no GLOBAL_POSITION_INT: not the log of a boat")
     boat = sysid if sysid is not None else max(set(sources), key=sources.count)
-    speed, heading, yaw, rate, hud = [], [], [], [], []
-    sp_speed, sp_heading = [], []
+    speed: list[tuple[float, float]] = []
+    heading: list[tuple[float, float]] = []
+    yaw: list[tuple[float, float]] = []
+    rate: list[tuple[float, float]] = []
+    hud: list[tuple[float, float]] = []
+    sp_speed: list[tuple[float, float]] = []
+    sp_heading: list[tuple[float, float]] = []
     for m in msgs:
         kind, t = m.get_type(), float(m._timestamp)
         if kind == "SET_POSITION_TARGET_LOCAL_NED":

@@ -447,7 +447,8 @@ class Agent:
         from fleetctl.guidance.area import breached
 
         fence = self.ap.mode != MODE_GUIDED and any(t.startswith("Fence breached") for t in self.ap.statustext[-3:])
-        if not (fence or bool(breached(np.array([x_m, y_m]), self.mission.area))):
+        area = self.mission.area
+        if area is None or not (fence or bool(breached(np.array([x_m, y_m]), area))):
             return False
         self.log.append(f"{now:.2f} area_breach at ({x_m:.1f}, {y_m:.1f}) m{' (the autopilot fence)' if fence else ''}")
         self.failsafe("area breach")

@@ -25,6 +25,7 @@ import ctypes
 import math
 from collections.abc import Callable
 from dataclasses import dataclass, fields
+from typing import Any
 
 import numpy as np
 
@@ -155,7 +156,7 @@ def simulate(
     current = np.broadcast_to(
         np.asarray(dist.current.velocity_ne if current_ne_mps is None else current_ne_mps, float), (B, 2)
     )[:, None, :]
-    sigma_pos = dist.position_sigma_m if position_sigma_m is None else np.asarray(position_sigma_m, float)[:, None]
+    sigma_pos: Any = dist.position_sigma_m if position_sigma_m is None else np.asarray(position_sigma_m, float)[:, None]
 
     s = np.zeros(B)
     speed_ref = np.zeros((B, n))
@@ -168,7 +169,7 @@ def simulate(
     min_pairs = d_prev.copy()  # (B, P) each pair's closest approach (reduced over pairs at the end)
     done_s = np.full(B, np.nan)
     end_point = path.position(path.length_m)
-    rec: dict[str, list[np.ndarray]] = {k: [] for k in ("t", "pos", "u", "psi", "uref", "psiref", "s", "centroid")}
+    rec: dict[str, list[Any]] = {k: [] for k in ("t", "pos", "u", "psi", "uref", "psiref", "s", "centroid")}
     views = OwnViews(mission, seeds, path, follow, dt, probe) if information == "own" else None
     if views is not None:
         views.start(state.position_m, state.velocity_mps)

@@ -85,9 +85,10 @@ class GlobalPositionInt:
         """The monomials u^i v^j, i + j ≤ 4, ``(15, ...)`` (stacked first: contiguous copies,
         and the fit is then one ``coef @ terms``)."""
         u2, v2 = u * u, v * v
-        pu = [None, u, u2, u2 * u, u2 * u2]
-        pv = [None, v, v2, v2 * v, v2 * v2]
-        terms = [np.ones_like(u)] + pv[1:]  # i = 0
+        one = np.ones_like(u)
+        pu = [one, u, u2, u2 * u, u2 * u2]  # [0] unused: the i = 0 terms are pv's
+        pv = [one, v, v2, v2 * v, v2 * v2]
+        terms = [one] + pv[1:]  # i = 0
         for i in range(1, 5):
             terms += [pu[i]] + [pu[i] * pv[j] for j in range(1, 5 - i)]
         return np.stack(terms)

@@ -41,6 +41,7 @@ def failures_of(figures: dict[str, Any], path_kind: str, progress_needed: float 
 
 def summarise(mission: Mission, r: BatchResult, run: int = 0) -> dict[str, Any]:
     """summary figures of run ``run`` of a batch, with the simulator's physics-step collision count."""
+    assert r.positions_m is not None and r.s_m is not None, "a batch recorded with record=True"
     fig = fleet_metrics(
         r.t_s,
         r.positions_m[:, run],
@@ -51,8 +52,9 @@ def summarise(mission: Mission, r: BatchResult, run: int = 0) -> dict[str, Any]:
         min_pair_distance_m=float(r.min_pair_distance_m[run]) if mission.count > 1 else None,
     )
     fig["path_done"] = bool(np.isfinite(r.done_s[run]))
-    if r.sent is not None:
+    if r.sent is not None and r.delivered is not None:
         fig["delivered_share"] = round(float(r.delivered[run] / max(r.sent[run], 1)), 4)
+    assert r.speed_mps is not None and r.heading_rad is not None
     last = r.t_s >= r.t_s[-1] - 10.0
     fig["final_speed_mean_mps"] = [round(float(v), 4) for v in r.speed_mps[last, run].mean(axis=0)]
     fig["final_heading_swing_deg"] = [
@@ -67,6 +69,8 @@ def run_simulation(
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     r = simulate(mission, 1, progress=progress, information=information)
+    assert r.positions_m is not None and r.speed_mps is not None and r.heading_rad is not None and r.s_m is not None
+    assert r.speed_ref_mps is not None and r.heading_ref_rad is not None
     fig = summarise(mission, r)
     title = f"{mission.name} (simulate, seed {mission.seed})"
     write_telemetry(out, r.t_s, r.positions_m[:, 0], r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0], r.heading_ref_rad[:, 0])

@@ -325,7 +325,7 @@ def gather(results, cells: int, runs: int) -> list[dict[str, np.ndarray]]:
 # --------------------------------------------------------------------------------------------
 # Statistics
 # --------------------------------------------------------------------------------------------
-def mean_ci(x: np.ndarray, ge: float | None = None) -> dict[str, float | int | None]:
+def mean_ci(x: np.ndarray, ge: float | None = None) -> dict[str, Any]:
     """Mean of the finite values with a 95 % interval (mean ± 1.96 s/√N), and N; ``ge``: a bound
     the values cannot pass (0 for counts), which the interval does not pass either."""
     v = np.asarray(x, float)
@@ -340,7 +340,7 @@ def mean_ci(x: np.ndarray, ge: float | None = None) -> dict[str, float | int | N
     return {"mean": m, "ci95": [lo, m + half], "n": int(v.size)}
 
 
-def share_ci(hits: np.ndarray) -> dict[str, float | int | None]:
+def share_ci(hits: np.ndarray) -> dict[str, Any]:
     """A share with Wilson's 95 % interval (sound at 0 and 1, unlike the normal one)."""
     h = np.asarray(hits, bool)
     n = h.size

@@ -69,9 +69,13 @@ def run(args: argparse.Namespace) -> int:
     ) as bar:
         task = bar.add_task(f"{len(cells)} cells x {args.runs} runs", total=total)
         bar.refresh()
+        def advance(runs: int) -> None:
+            bar.advance(task, runs)
+            bar.refresh()
+
         try:
             sw = run_sweep(cells, args.runs, information=args.information, workers=args.workers,
-                           progress=lambda runs: (bar.advance(task, runs), bar.refresh()), scheduler=args.scheduler)
+                           progress=advance, scheduler=args.scheduler)
         except RuntimeError as exc:  # the Dask extra missing
             raise SweepInput(f"--scheduler: {exc}") from None
         except OSError as exc:  # no scheduler there

@@ -106,7 +106,7 @@ def plot_key(out: FsPath, sw: Sweep, key: str) -> FsPath:
             mean = np.array([np.nan if v is None or v["mean"] is None else v["mean"] for v in s])
             lo = np.array([np.nan if v is None or v["ci95"][0] is None else v["ci95"][0] for v in s])
             hi = np.array([np.nan if v is None or v["ci95"][1] is None else v["ci95"][1] for v in s])
-            order = np.argsort(xs)
+            order = np.argsort(np.asarray(xs, float))
             xs_a = np.asarray(xs, float)[order]
             label = ", ".join(f"{k}={v}" for k, v in zip(others, g)) or None
             # (an interval's end can sit a rounding below its mean: matplotlib wants no negative bar)
