@@ -7,6 +7,7 @@ import sys
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
+TESTS = REPO / "tests"  # the shared helpers and the strangers' scripts (tests/_*.py), the data
 CONFIGS = REPO / "configs"
 
 

@@ -9,7 +9,7 @@ import subprocess
 from pathlib import Path
 
 import pytest
-from _support import CONFIGS, PYTHON, REPO, cli_env
+from _support import CONFIGS, PYTHON, REPO, TESTS, cli_env
 
 EXP2 = CONFIGS / "paper" / "exp2_path_following.yaml"
 
@@ -23,7 +23,7 @@ def test_garbage_at_the_agents_and_at_zenoh_during_exp2(tmp_path: Path) -> None:
     )
     spec = {"run": str(run), "datagrams": 10000, "puts": 10000, "max_wall_s": 90}
     attacker = subprocess.run(
-        [PYTHON, str(Path(__file__).with_name("_garbage_attacker.py")), json.dumps(spec)],
+        [PYTHON, str(TESTS / "_garbage_attacker.py"), json.dumps(spec)],
         cwd=REPO, env=cli_env(), capture_output=True, text=True, timeout=120,
     )
     out, err = mission.communicate(timeout=240)

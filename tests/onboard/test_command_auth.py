@@ -12,17 +12,16 @@ from __future__ import annotations
 import json
 import os
 import subprocess
-from pathlib import Path
 
 import pytest
 import yaml
-from _support import PYTHON, REPO, cli_env
+from _support import PYTHON, REPO, TESTS, cli_env
 
 from comms.auth import TAG_BYTES
 from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth
 
 KEY = bytes(range(32))
-STRANGER = Path(__file__).with_name("_command_stranger.py")
+STRANGER = TESTS / "_command_stranger.py"
 
 
 def test_sealed_command_opens_once_and_only_where_it_was_sent() -> None:

@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from _support import PYTHON, REPO, cli_env
+from _support import PYTHON, REPO, TESTS, cli_env
 
-ROGUE = Path(__file__).with_name("_security_rogue.py")
+ROGUE = TESTS / "_security_rogue.py"
 SPEEDUP = 5
 ATTACK_FROM_S = 5.0  # the rogue's FAKE_FROM_S; the fleet settles onto the path before
 

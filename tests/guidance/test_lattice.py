@@ -13,13 +13,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+from _support import REPO as ROOT  # noqa: E402
 
 from fleetctl.guidance.formation import check_formation, equilibrium, random_starts
 from fleetctl.guidance.swarm import cohesion_velocity, formation_radius_m, lattice_cutoff
 from fleetctl.sim.batch import simulate
 from missionfile import SwarmParams, load_mission, parse_mission
 
-ROOT = Path(__file__).resolve().parents[1]
 OTTER = ROOT / "configs" / "otter" / "exp2_path_following.yaml"
 LATTICE = SwarmParams()
 PAPER = SwarmParams(law="paper")
