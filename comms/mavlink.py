@@ -62,6 +62,12 @@ BASE_PORT = 14550
 PORT_STRIDE = 10
 COMP_AUTOPILOT = 1  # MAV_COMP_ID_AUTOPILOT1
 COMP_ONBOARD = 191  # MAV_COMP_ID_ONBOARD_COMPUTER: the guidance agent
+# SET_POSITION_TARGET_LOCAL_NED type_mask values, for both sides (ArduPilot Rover/defines.h bit
+# groups; docs/emulator.md, "Setpoints"): the one definition the agents send and the emulator decodes
+MASK_VELOCITY = 3559  # vx, vy only: Rover drives forward at ‖v‖, heading atan2(vy, vx) (what the agents send)
+MASK_VELOCITY_YAW = 2535  # vx, vy + yaw: a negative vx drives ASTERN (Rover's speed_dir = −1)
+MASK_POSITION = 3580  # x, y only
+MASK_YAW = 2559  # yaw only: heading, speed 0
 GCS_SYSID = 255
 KEY_BYTES = 32  # MAVLink 2 signing secret: 32 bytes (SHA-256 key)
 

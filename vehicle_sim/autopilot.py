@@ -33,6 +33,8 @@ import math
 from dataclasses import dataclass
 from enum import IntEnum
 
+from comms.mavlink import MASK_POSITION, MASK_VELOCITY, MASK_VELOCITY_YAW, MASK_YAW
+
 from .battery import Battery, BatteryPack
 from .params import ParamTable
 from .rc import RcInput, stick
@@ -63,10 +65,6 @@ BIT_YAW, BIT_YAW_RATE = 1024, 2048
 # Rover/defines.h: a group is ignored if ANY of its bits is set (Z bits are not part of them)
 POS_IGNORE, VEL_IGNORE, ACC_IGNORE = BIT_X | BIT_Y, BIT_VX | BIT_VY, BIT_AX | BIT_AY
 
-MASK_VELOCITY = 3559  # vx, vy only: speed ‖v‖ ≥ 0, heading atan2(vy, vx) — what our agents send
-MASK_VELOCITY_YAW = 2535  # vx, vy + yaw: a negative vx drives ASTERN (speed_dir = −1)
-MASK_POSITION = 3580  # x, y only
-MASK_YAW = 2559  # yaw only, speed 0
 
 # SET_ATTITUDE_TARGET type_mask bits (Rover/defines.h)
 ATT_YAW_RATE_IGNORE, ATT_THROTTLE_IGNORE = 4, 64

@@ -33,6 +33,8 @@ from pymavlink import mavutil  # noqa: E402  (comms.mavlink set MAVLink 2 before
 from comms.mavlink import (
     COMP_AUTOPILOT,
     COMP_ONBOARD,
+    MASK_VELOCITY,
+    MASK_YAW,
     open_connection,
     parse_connection,
     parse_datagram,
@@ -57,8 +59,6 @@ MAV_CMD_COMPONENT_ARM_DISARM = 400
 MAV_CMD_SET_MESSAGE_INTERVAL = 511
 MSG_GLOBAL_POSITION_INT = 33
 MSG_EKF_STATUS_REPORT = 193
-MASK_VELOCITY = 3559  # vx, vy only: Rover drives forward at ‖v‖, heading atan2(vy, vx)
-MASK_YAW = 2559  # yaw only: heading, speed 0
 MAV_FRAME_LOCAL_NED = 1
 SAFETY_ARMED = 128
 EKF_POS_HORIZ_ABS, EKF_CONST_POS_MODE = 16, 128
