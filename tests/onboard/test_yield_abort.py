@@ -271,10 +271,12 @@ def test_a_20_s_gps_loss_of_one_boat_of_6(tmp_path: Path) -> None:
 
 
 def test_a_boat_at_half_the_top_speed_falls_behind_and_the_fleet_goes_on(tmp_path: Path) -> None:
-    """Boat 3's top speed 0.75 m/s, half the fleet's 1.5 (the formation flies at 1 m/s): reported
-    `fell_behind` once 8 m behind the shared target; it leaves the formation, and the four
+    """Boat 3 makes 0.75 m/s at most, half the fleet's 1.5 (the formation flies at 1 m/s): its
+    thrust is cut to the drag at 0.75 m/s (77.6·0.75 + 20·0.75² ≈ 70 N: a fouled propeller), so its
+    autopilot still believes 1.5 (a lower max_speed_mps is refused before sailing by eq. 30's band).
+    Reported `fell_behind` once 8 m behind the shared target; it leaves the formation, and the four
     others finish at the fleet's pace, not the slow boat's."""
-    f = mission(tmp_path, duration_s=120, failsafe={"fell_behind_m": 8}, vehicles=[{"id": 3, "boat": {"max_speed_mps": 0.75}}])
+    f = mission(tmp_path, duration_s=120, failsafe={"fell_behind_m": 8}, vehicles=[{"id": 3, "boat": {"max_thrust_n": 70.0}}])
     run = tmp_path / "run"
     p = start(f, run)
     out, err = p.communicate(timeout=150)
