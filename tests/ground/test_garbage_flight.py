@@ -18,7 +18,7 @@ EXP2 = CONFIGS / "paper" / "exp2_path_following.yaml"
 def test_garbage_at_the_agents_and_at_zenoh_during_exp2(tmp_path: Path) -> None:
     run = tmp_path / "run"
     mission = subprocess.Popen(
-        [PYTHON, "-m", "fleetctl", "mission", str(EXP2), "--speedup", "5", "--out", str(run)],
+        [PYTHON, "-m", "fleetctl", "mission", str(EXP2), "--speedup", "3", "--out", str(run)],
         cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     spec = {"run": str(run), "datagrams": 10000, "puts": 10000, "max_wall_s": 90}

@@ -25,6 +25,12 @@ from pymavlink import mavutil  # noqa: E402
 EXP2 = CONFIGS / "paper/exp2_path_following.yaml"
 
 
+# the flights whose figures are the fleet's, not the rig's: at 3× (not 5×) a 2-core machine whose host
+# is busy still keeps up (a fresh clone failed exp2 and the faults at 5× on a noisy host; issue 27's
+# lockstep is the real cure)
+FLIGHT_SPEEDUP = 3
+
+
 def fleetctl(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
     return subprocess.run([PYTHON, "-m", "fleetctl", *args], capture_output=True, text=True, timeout=timeout, cwd=REPO, env=cli_env())
 
@@ -82,7 +88,7 @@ def mission_file(tmp: Path, **overrides: object) -> Path:
 
 def test_exp2_flown_over_mavlink_and_zenoh_matches_simulate(tmp_path: Path) -> None:
     hil, sim = tmp_path / "hil", tmp_path / "sim"
-    r = fleetctl("mission", str(EXP2), "--speedup", "5", "--out", str(hil))
+    r = fleetctl("mission", str(EXP2), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(hil))
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads((hil / "summary.json").read_text())
     assert s["collisions"] == 0
@@ -118,7 +124,7 @@ def test_exp2_flown_over_mavlink_and_zenoh_matches_simulate(tmp_path: Path) -> N
 @pytest.mark.parametrize("network", [{"dropout": 0.3}, {"latency_ms": 200, "jitter_ms": 50}], ids=["dropout30", "latency200"])
 def test_safe_link_degradation_has_no_collision(tmp_path: Path, network: dict) -> None:
     f = mission_file(tmp_path, network=network)
-    r = fleetctl("mission", str(f), "--speedup", "5", "--out", str(tmp_path / "run"))
+    r = fleetctl("mission", str(f), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(tmp_path / "run"))
     s = json.loads((tmp_path / "run/summary.json").read_text())
     assert s["collisions"] == 0, s["failures"]
     assert s["path_progress"] >= 0.95
@@ -159,7 +165,7 @@ def _fault_mission(tmp: Path) -> Path:
 
 def test_faults_boats_lost_and_rejoined(tmp_path: Path) -> None:
     run = tmp_path / "run"
-    r = fleetctl("mission", str(_fault_mission(tmp_path)), "--speedup", "5", "--out", str(run))
+    r = fleetctl("mission", str(_fault_mission(tmp_path)), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(run))
     s = json.loads((run / "summary.json").read_text())
     assert r.returncode == 1  # boat 4 is lost at the end
     assert s["lost_boats"] == [4]
