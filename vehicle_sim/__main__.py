@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import errno
-import logging
 import math
 import os
 import signal
@@ -34,6 +33,7 @@ from comms.mavlink import (
 from missionfile import BoatParams, ConfigError, Disturbance, Home, load_mission
 from missionfile.errors import BadInput
 from missionfile.files import write_json_atomic
+from missionfile.logs import configure_logging
 from missionfile.start import start_pose
 
 from .autopilot import Autopilot, AutopilotParams
@@ -230,7 +230,7 @@ def parent_gone_check(enabled: bool) -> Callable[[], bool]:
 
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
-    logging.basicConfig(stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s", level=logging.INFO)
+    configure_logging()
     try:
         vehicle, plant, endpoints, tlog, wall0 = build(args)
     except (UsageError, ConfigError) as exc:

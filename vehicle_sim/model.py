@@ -140,7 +140,7 @@ def step(
     # signed: an autopilot told to drive astern (Rover's speed_dir = −1) does; the guidance
     # laws only ever ask for speeds ≥ 0, so the batch simulator is unaffected
     u_ref = np.clip(speed_ref_mps, -p.max_speed_mps, p.max_speed_mps)
-    sog = getattr(p, "speed_over_ground", False) if speed_over_ground is None else speed_over_ground
+    sog = p.speed_over_ground if speed_over_ground is None else speed_over_ground
     if sog is not False and (sog is True or np.any(sog)):  # (bools first: the emulator's one boat steps this 50×/s)
         # ground speed along the heading minus the speed through the water: what the current
         # (and the noise) add along the bow; the loop asks the water for u* minus that

@@ -17,7 +17,6 @@ taken from the first boat. Prints one line, flushed, once every endpoint listens
 
 from __future__ import annotations
 
-import logging
 import sys
 import time
 from collections.abc import Sequence
@@ -28,6 +27,7 @@ import pymap3d
 
 from missionfile import ConfigError
 from missionfile.files import write_json_atomic
+from missionfile.logs import configure_logging
 
 from .__main__ import (
     UsageError,
@@ -116,7 +116,7 @@ class PlantGroup:
 
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    logging.basicConfig(stream=sys.stderr, format="%(asctime)s %(name)s %(levelname)s %(message)s", level=logging.INFO)
+    configure_logging()
     boats: list[Boat] = []
     try:
         arg_sets = [parser().parse_args(g) for g in split_groups(argv)]

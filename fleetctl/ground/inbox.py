@@ -101,13 +101,14 @@ class Inbox:
                 self.acks[(vid, a.seq)] = a
 
 
-    def snapshot(self) -> InboxSnapshot:
-        """A consistent copy of what readiness judges from (taken under the lock once)."""
+    def snapshot(self, offsets: bool = True) -> InboxSnapshot:
+        """A consistent copy of what readiness judges from (taken under the lock once);
+        ``offsets=False``: without the clock offsets (the in-flight check, every loop, needs none)."""
         with self.lock:
             return InboxSnapshot(
                 counts={v: len(s) for v, s in self.samples.items()},
                 latest=dict(self.latest),
-                offsets={v: tuple(d) for v, d in self.offsets.items()},
+                offsets={v: tuple(d) for v, d in self.offsets.items()} if offsets else {},
                 link_stats={v: dict(s) for v, s in self.link_stats.items()},
                 last_heard_t_s=dict(self.last_heard_t_s),
             )

@@ -213,7 +213,7 @@ def blind_in_flight(inbox: Inbox, mission: Mission, t_s: float, t0_s: float, lat
     listeners = [v for v, e in expected.items() if e]
     if not listeners:
         return None  # the network model says nobody can hear anybody now
-    snap = inbox.snapshot()
+    snap = inbox.snapshot(offsets=False)  # every loop of the flight: no clock offsets
     last = {v: snap.last_heard_t_s.get(v, t0_s) - t0_s for v in listeners}
     delivered = sum(lk.get("delivered", 0) for s in snap.link_stats.values() for lk in s.get("links", []))
     invalid: dict[str, int] = {}

@@ -67,6 +67,7 @@ from fleetctl.sim.start import initial_poses
 from missionfile import Mission
 from missionfile.errors import RunFailed
 from missionfile.files import write_json_atomic
+from missionfile.logs import LOG_FORMAT
 
 LOST_AFTER_S = 3.0  # emulated: a boat whose agent or autopilot is silent this long is lost
 READY_TIMEOUT_WALL_S = 30.0
@@ -582,7 +583,7 @@ def supervisor_log(out: FsPath) -> logging.Logger:
         logger.removeHandler(h)
         h.close()
     h = logging.FileHandler(out / "logs" / "supervisor.log", encoding="utf-8")
-    h.setFormatter(logging.Formatter("%(asctime)s %(name)s %(levelname)s %(message)s"))
+    h.setFormatter(logging.Formatter(LOG_FORMAT))
     logger.addHandler(h)
     logger.setLevel(logging.INFO)
     logger.propagate = False

@@ -41,6 +41,7 @@ from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_NO_FIX, FLAG_OUT_OF_FORMATION, FLAG_PATH_DONE, uncertainty_m
 from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_key
+from fleetctl.guidance.area import breached
 from fleetctl.guidance.decision import View, decide
 from fleetctl.guidance.paths import path_for
 from fleetctl.keys import mission_fleet_key
@@ -444,8 +445,6 @@ class Agent:
     def _area_breach(self, x_m: float, y_m: float, now: float) -> bool:
         """Off the operating area, or the autopilot's fence says so: the failsafe (HOLD), kept
         (the agent does not take the boat back into GUIDED; docs/operating-area.md)."""
-        from fleetctl.guidance.area import breached
-
         fence = self.ap.mode != MODE_GUIDED and any(t.startswith("Fence breached") for t in self.ap.statustext[-3:])
         area = self.mission.area
         if area is None or not (fence or bool(breached(np.array([x_m, y_m]), area))):

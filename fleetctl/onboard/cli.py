@@ -22,7 +22,6 @@ from fleetctl.exits import run_guarded
 from fleetctl.grouping import SEPARATOR, split_groups
 from fleetctl.onboard.agent import AgentConfig, run_agent
 from fleetctl.onboard.host import run_agents
-from fleetctl.onboard.log import configure
 from fleetctl.validate import (
     check_endpoint,
     check_name,
@@ -31,6 +30,7 @@ from fleetctl.validate import (
     read_fleet_key,
 )
 from missionfile.errors import BadInput
+from missionfile.logs import configure_logging
 
 __all__ = ["add_agent_parser", "agent_config", "cmd_agent", "cmd_agents", "main"]
 
@@ -137,7 +137,7 @@ def agent_config(args: argparse.Namespace) -> AgentConfig:
 
 def main(argv: Sequence[str]) -> int:
     """``fleetctl agent ARGS [::: ARGS ...]`` (``argv``: what follows ``agent``)."""
-    configure()  # the agent's log lines on stderr as they happen (RUN_DIR/logs/ under fleetctl mission)
+    configure_logging()  # the agent's log lines on stderr as they happen (RUN_DIR/logs/ under fleetctl mission)
     parser = _agent_parser()
     if SEPARATOR in argv:  # several boats in one process
         try:

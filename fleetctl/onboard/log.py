@@ -5,24 +5,11 @@ lines kept for the stats file the agent writes at exit."""
 from __future__ import annotations
 
 import logging
-import sys
 from collections import deque
 
-__all__ = ["LOG_FORMAT", "RecentLog", "configure"]
+__all__ = ["KEPT_LINES", "RecentLog"]
 
-LOG_FORMAT = "%(asctime)s %(name)s %(levelname)s %(message)s"
-KEPT_LINES = 200
-
-
-def configure(level: int = logging.INFO) -> None:
-    """Log records to stderr, one line each, flushed as written (a process's entry point calls it once)."""
-    root = logging.getLogger()
-    if not any(getattr(h, "_usvfleet", False) for h in root.handlers):
-        h = logging.StreamHandler(sys.stderr)
-        h.setFormatter(logging.Formatter(LOG_FORMAT))
-        h._usvfleet = True  # type: ignore[attr-defined]  # configured once per process
-        root.addHandler(h)
-    root.setLevel(level)
+KEPT_LINES = 200  # the agent's last log lines in its stats file
 
 
 class RecentLog:
