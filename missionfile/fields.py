@@ -4,7 +4,7 @@ default, unit, bounds, meaning and the source of its default. From that one decl
 - the dataclass's default (the field's own),
 - the parser (:func:`read_fields`: type, bounds, degrees → radians, unknown keys refused),
 - ``fleetctl schema`` and the key tables of docs/mission-file.md (:func:`rows`, :func:`markdown`;
-  tests/test_mission_schema.py fails when the doc is not what the table says).
+  tests/missionfile/test_mission_schema.py fails when the doc is not what the table says).
 
 Keys whose parsing depends on other keys (the path's kind, the start's kind, lists of links,
 partitions, vehicles, faults) keep their own readers in schema.py; their scalar keys are still

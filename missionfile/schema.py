@@ -53,7 +53,7 @@ MAX_SEED = 2**32 - 1  # run seeds add up to ~1e9 (fleetctl.sim.batch.run_seeds_f
 MAX_RANGE_M = 200_000.0
 M_PER_DEG = 111_320.0  # metres per degree of latitude (and of longitude at the equator)
 # Semi-implicit Euler on the triple-pole heading loop of eq. 7 (vehicle_sim.model.step) is stable
-# only for p·dt < 0.5199 (spectral radius of the 3×3 step map reaches 1; tests/test_failsafe.py
+# only for p·dt < 0.5199 (spectral radius of the 3×3 step map reaches 1; tests/onboard/test_failsafe.py
 # recomputes it). Missions must stay stable at twice their step (margin 2): p·dt ≤ 0.26.
 HEADING_POLE_DT_STABLE = 0.5199
 STABILITY_MARGIN = 2.0

@@ -1,5 +1,5 @@
 """A stranger on the fleet's Zenoh network who talks the supervisor protocol, as a real process
-(tests/test_command_auth.py). It holds no key.
+(tests/onboard/test_command_auth.py). It holds no key.
 
     python tests/_command_stranger.py '{"run": RUN_DIR, "max_wall_s": 60}'
 

@@ -1,4 +1,4 @@
-"""Garbage at a flying fleet, as a real process (tests/test_garbage_flight.py).
+"""Garbage at a flying fleet, as a real process (tests/ground/test_garbage_flight.py).
 
     python tests/_garbage_attacker.py '{"run": RUN_DIR, "datagrams": 10000, "puts": 10000, "max_wall_s": 60}'
 

@@ -1,4 +1,4 @@
-"""Runs `fleetctl COMMAND FILE` for many hostile mission files in one interpreter (tests/test_hostile_missions.py).
+"""Runs `fleetctl COMMAND FILE` for many hostile mission files in one interpreter (tests/missionfile/test_hostile_missions.py).
 
     python tests/_hostile_runner.py simulate|check-path|mission OUT_ROOT FILE...
 

@@ -1,4 +1,4 @@
-"""A stranger on the fleet's network, as a real process (tests/test_security_rogue.py).
+"""A stranger on the fleet's network, as a real process (tests/ground/test_security_rogue.py).
 
     python tests/_security_rogue.py '{"run": RUN_DIR, "attacks": ["fake", "replay", "setpoints", "flood"], ...}'
 

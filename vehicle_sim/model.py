@@ -9,7 +9,7 @@ Integrator: fixed-step semi-implicit (symplectic) Euler at ``physics_dt_s`` (def
 velocities first, then heading and position with the new velocities. The loops are discrete
 at the same step, as on an autopilot. With the fastest designed pole at 1.5 rad/s, p·dt = 0.03,
 so the discretisation moves the closed-loop poles by about 1.5 % (measured in
-tests/test_boat.py); RK4 would cost four plant evaluations a step for accuracy the noise and
+tests/vehicle_sim/test_boat.py); RK4 would cost four plant evaluations a step for accuracy the noise and
 the controller's own sampling do not need.
 """
 

@@ -236,7 +236,7 @@ def interaction_sum(
     # along the B runs instead of along 2 coordinates or n boats (a (B, n, n, 2) offset array
     # costs ≈ 5× more per element); the arithmetic per pair and the sequential sum over j are
     # those of the (..., n, n, 2) form's einsum: the same bits below 8 boats (Table I), 1e-16
-    # relative from 8, where einsum sums j in blocks of 8 (tests/test_swarm.py)
+    # relative from 8, where einsum sums j in blocks of 8 (tests/guidance/test_swarm.py)
     runs = int(np.prod(batch, dtype=np.int64))
     flat = np.broadcast_to(positions, batch + (n, 2)).reshape(runs, n, 2)
     x, y = flat[..., 0].T, flat[..., 1].T  # (n, B)

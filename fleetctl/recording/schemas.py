@@ -149,7 +149,7 @@ MAP_FROM_NED = Quaternion(x=math.sqrt(0.5), y=math.sqrt(0.5), z=0.0, w=0.0)
 class LocalGeodetic:
     """ned (x North, y East, 0) → latitude, longitude [deg] near ``home``: pymap3d's conversion
     fitted by a cubic in (x, y) over ±``radius_m`` (within 5e-6 m of pymap3d over 500 m, 3e-4 m
-    at 2 km: tests/test_mcap.py), so a fix costs a few multiplications instead of pymap3d's
+    at 2 km: tests/recording/test_mcap.py), so a fix costs a few multiplications instead of pymap3d's
     iterative conversion per call; points further out go through pymap3d itself."""
 
     def __init__(self, lat: float, lon: float, alt_m: float, radius_m: float = 2000.0) -> None:

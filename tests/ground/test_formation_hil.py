@@ -2,7 +2,7 @@
 processes over MAVLink and Zenoh, finish a waypoint path without any pair entering 2η.
 
 The same mission with the paper's law is not flown here: in the batch simulator it enters 2η
-in every run (tests/test_lattice.py), and docs/formation-safety.md has its HIL figures."""
+in every run (tests/guidance/test_lattice.py), and docs/formation-safety.md has its HIL figures."""
 
 from __future__ import annotations
 

@@ -36,7 +36,7 @@ def test_total_loss_leaves_every_boat_alone() -> None:
     # full information with the model's masks: nobody hears anybody, no swarm term, every boat
     # steers by the fleet's ug alone, so their relative positions keep the start's offsets (up
     # to the boats' own turning transients). With own views each boat instead follows the path
-    # on its own centroid (itself): tests/test_batch_decentralised.py
+    # on its own centroid (itself): tests/sim/test_batch_decentralised.py
     d0 = np.linalg.norm(r.positions_m[0, 0, 0] - r.positions_m[0, 0, 1])
     d1 = np.linalg.norm(r.positions_m[-1, 0, 0] - r.positions_m[-1, 0, 1])
     assert abs(d1 - d0) < 2.0
