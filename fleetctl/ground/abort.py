@@ -28,6 +28,7 @@ boat its pilot or autopilot has taken, which the operator's abort does not overr
 from __future__ import annotations
 
 import json
+import math
 import os
 import queue
 import socket
@@ -148,6 +149,9 @@ class Operator:
         self._detail: dict[int, str] = {}
         self._no_fix: dict[int, bool] = {}
         self.yielded: dict[int, str] = {}
+        # the agent's clock at its rejoin ack: telemetry stamped before it still says "yielded"
+        # (it was in flight, or the inbox's latest), and must not yield the boat again
+        self._rejoined_t_s: dict[int, float] = {}
         self._closed_why = ""
 
     # ---- threads
@@ -194,6 +198,12 @@ class Operator:
 
     def _console(self) -> None:
         """Lines typed on the supervisor's console: ``abort [ACTION] [BOATS]`` (``a``), ``rejoin N`` (``r N``)."""
+        try:
+            self._read_console()
+        except (OSError, ValueError) as exc:  # a closed or captured stdin: the console is off, the socket stays
+            self.sup.log(f"console: stdin unreadable ({exc.__class__.__name__}); use `fleetctl abort` / `fleetctl rejoin`")
+
+    def _read_console(self) -> None:
         for line in sys.stdin:
             words = line.split()
             if not words:
@@ -272,8 +282,10 @@ class Operator:
             detail = "no answer" if a is None else a.detail
             sup.event("rejoin" if ok else "rejoin_refused", vid, f"by the operator ({req.get('source')}): {detail}")
             if ok:
+                assert a is not None
                 self.yielded.pop(vid, None)
                 self._detail[vid] = ""
+                self._rejoined_t_s[vid] = a.t_s if a.t_s is not None else sup.mission_time()
             return {"ok": ok, "summary": f"boat {vid}: {'rejoined' if ok else 'refused'}: {detail}"}
         raise OperatorError(f"unknown request {verb!r}")
 
@@ -327,6 +339,8 @@ class Operator:
         with self.sup.inbox.lock:
             latest = dict(self.sup.inbox.latest)
         for v, t in latest.items():
+            if t.t_s <= self._rejoined_t_s.get(v, -math.inf):
+                continue  # from before the boat's rejoin
             if t.phase == "aborted" and (self.abort is None or v not in self.abort.boats):
                 self._adopt(v, t)
             if t.detail != self._detail.get(v, ""):

@@ -29,6 +29,11 @@ def test_six_default_boats_lossy_radio_waypoints(tmp_path: Path) -> None:
     assert s["collisions"] == 0
     assert s["path_progress"] > 0.99
     assert s["min_pair_distance_m"] > 6.3  # measured 6.82 (6 boats) and 6.73 (8 boats, 2×) on the full path
-    lost = 1 - s["network"]["delivered"] / s["network"]["sent"]
-    assert 0.25 < lost < 0.35  # the radio really lost ≈ 30 %
+    net = s["network"]
+    # the radio's model really dropped 30 % (binomial over ≈ 10⁴ states: σ ≈ 0.5 %) ...
+    assert 0.28 < net["dropped_by_cause"].get("dropout", 0) / net["sent"] < 0.32, net
+    # ... and the 50 ms jitter reorders a few more (older than the last delivered: dropped as
+    # stale); measured 0.34 quiet, 0.367 on a loaded CI host
+    lost = 1 - net["delivered"] / net["sent"]
+    assert 0.28 < lost < 0.40, net
     assert_all_reaped(s)
