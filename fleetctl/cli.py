@@ -431,7 +431,8 @@ def cmd_stop(args: argparse.Namespace) -> int:
 
 def cmd_abort(args: argparse.Namespace) -> int:
     """`fleetctl abort RUN_DIR`: every boat (or --boats) to RTL / LOITER / HOLD / disarmed (fleetctl/ground/abort.py)."""
-    from fleetctl.ground.abort import OperatorError, abort_command
+    from fleetctl.ground.abort import OperatorError
+    from fleetctl.ground.abort_client import abort_command
 
     try:
         return abort_command(FsPath(args.run), args.action, args.boats, straight=args.direct)
@@ -441,7 +442,8 @@ def cmd_abort(args: argparse.Namespace) -> int:
 
 def cmd_rejoin(args: argparse.Namespace) -> int:
     """`fleetctl rejoin RUN_DIR --boat N`: a yielded or aborted boat flies the formation again (fleetctl/ground/abort.py)."""
-    from fleetctl.ground.abort import OperatorError, rejoin_command
+    from fleetctl.ground.abort import OperatorError
+    from fleetctl.ground.abort_client import rejoin_command
 
     try:
         return rejoin_command(FsPath(args.run), args.boat)

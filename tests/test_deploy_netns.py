@@ -93,8 +93,8 @@ def _end(procs: list[subprocess.Popen]) -> None:
 
 
 def test_fleet_over_three_hosts_and_a_router(tmp_path: Path, hosts: dict[str, str]) -> None:
-    from fleetctl.sim.start import initial_poses
     from missionfile import load_mission
+    from missionfile.start import initial_poses
 
     raw = yaml.safe_load((CONFIGS / "scale_32.yaml").read_text())
     raw.update(name="netns", duration_s=45)

@@ -28,6 +28,7 @@ import pymap3d
 from missionfile import ConfigError
 from missionfile.files import write_json_atomic
 from missionfile.logs import configure_logging
+from missionfile.process_groups import split_groups  # the A ::: B grammar
 
 from .__main__ import (
     UsageError,
@@ -37,7 +38,6 @@ from .__main__ import (
     stats_extra,
     stop_on_signals,
 )
-from .grouping import split_groups  # the A ::: B grammar
 from .mavlink.link import Endpoint
 from .mavlink.vehicle import MavlinkVehicle
 from .recordings import Tlog

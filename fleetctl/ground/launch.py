@@ -32,7 +32,7 @@ from pathlib import Path as FsPath
 from typing import Protocol
 
 from fleetctl.ground.security import RunKeys
-from fleetctl.grouping import group_command  # the A ::: B grammar
+from missionfile.process_groups import group_command  # the A ::: B grammar
 
 ANY_PORT = "udpin:127.0.0.1:0"  # an emulator's MAVLink endpoint before it is bound: the system picks the port
 

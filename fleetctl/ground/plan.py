@@ -15,8 +15,8 @@ import shlex
 from dataclasses import dataclass
 
 from comms.mavlink import boat_port
-from fleetctl.grouping import group_command
 from missionfile import Mission
+from missionfile.process_groups import group_command
 from missionfile.start import start_pose
 
 ROUTER_PORT = 7447

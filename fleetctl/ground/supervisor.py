@@ -63,11 +63,11 @@ from fleetctl.ground.security import RunKeys, provision
 from fleetctl.guidance.paths import path_for
 from fleetctl.guidance.swarm import pair_distances
 from fleetctl.recording.run_log import RunLog
-from fleetctl.sim.start import initial_poses
 from missionfile import Mission
 from missionfile.errors import RunFailed
 from missionfile.files import write_json_atomic
 from missionfile.logs import LOG_FORMAT
+from missionfile.start import initial_poses
 
 LOST_AFTER_S = 3.0  # emulated: a boat whose agent or autopilot is silent this long is lost
 READY_TIMEOUT_WALL_S = 30.0

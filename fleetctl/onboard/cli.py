@@ -1,7 +1,7 @@
 """The onboard entry point: ``fleetctl agent`` (one boat, or several joined by ``:::``).
 
 What runs on a boat's computer needs only this room and the shared modules it imports
-(guidance, comms, missionfile, fleetctl.fleet_protocol / keys / validate / grouping): no
+(guidance, comms, missionfile, fleetctl.fleet_protocol / keys / validate): no
 matplotlib, rich, foxglove or mcap (the ``[ground]`` extra). ``fleetctl.cli`` hands the ``agent``
 subcommand here before it imports anything of the ground's.
 
@@ -19,7 +19,6 @@ from typing import Any
 
 from comms.mavlink import SigningError, load_key_file, parse_connection
 from fleetctl.exits import run_guarded
-from fleetctl.grouping import SEPARATOR, split_groups
 from fleetctl.onboard.agent import AgentConfig, run_agent
 from fleetctl.onboard.host import run_agents
 from fleetctl.validate import (
@@ -31,6 +30,7 @@ from fleetctl.validate import (
 )
 from missionfile.errors import BadInput
 from missionfile.logs import configure_logging
+from missionfile.process_groups import SEPARATOR, split_groups
 
 __all__ = ["add_agent_parser", "agent_config", "cmd_agent", "cmd_agents", "main"]
 

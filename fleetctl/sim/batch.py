@@ -35,12 +35,12 @@ from fleetctl.guidance.path_following import advance_target
 from fleetctl.guidance.paths import Path, path_for  # noqa: F401  (path_for lives with the paths; re-exported)
 from fleetctl.guidance.swarm import pair_distances, pairs_entered
 from missionfile import Mission
+from missionfile.start import initial_poses
 from vehicle_sim.disturbance import boat_keys, draw_disturbance
 from vehicle_sim.fleet_boats import fleet_params, mission_boats
 from vehicle_sim.model import BoatState, heading, step
 
 from .decentralised import OwnViews, Probe
-from .start import initial_poses
 
 LinkMask = Callable[[float, np.ndarray], np.ndarray]  # (t_s, positions (B, n, 2)) → (B, n, n) bool
 Progress = Callable[[int, int], None]

@@ -85,10 +85,8 @@ def test_ready_line_gives_the_bound_ports() -> None:
 
 
 def test_agent_and_launch_plan_import_no_simulator_and_no_supervisor() -> None:
-    # vehicle_sim.grouping (the A ::: B grammar, no imports) is all of vehicle_sim either may load
     code = ("import sys, fleetctl.onboard.agent, fleetctl.ground.launch; "
-            "print(sorted(m for m in sys.modules if m.startswith(('fleetctl.sim', 'vehicle_sim', 'fleetctl.ground.supervisor')) "
-            "and m not in ('vehicle_sim', 'vehicle_sim.grouping')))")
+            "print(sorted(m for m in sys.modules if m.startswith(('fleetctl.sim', 'vehicle_sim', 'fleetctl.ground.supervisor'))))")
     r = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=60, cwd=REPO, env=cli_env())
     assert r.returncode == 0 and r.stdout.strip() == "[]", (r.stdout, r.stderr[-1000:])
     from fleetctl.guidance.paths import path_for

@@ -1,8 +1,9 @@
 """The ``A ::: B`` grammar of a process holding several boats (``python -m vehicle_sim.multi A
 ::: B``, ``fleetctl agent A ::: B``): each group the argument list of one boat.
 
-It lives here, a module of its own with no imports of ours, because vehicle_sim never imports
-fleetctl; fleetctl's command line, launcher and agent host read it from here (fleetctl.grouping).
+It lives in missionfile, the package every other one imports, because both sides use it and
+vehicle_sim never imports fleetctl: the emulator's command line, and fleetctl's launcher, plan
+and agent host.
 """
 
 from __future__ import annotations
