@@ -59,16 +59,17 @@ STALE_BOAT_S = 3.0  # emulated: a boat silent this long leaves the scene (missio
 PATH_POINTS = 400
 PATH_TABLE_STEP_M, PATH_TABLE_MAX = 0.05, 50_000  # the table of the path the target is placed on (_path_at; coarser beyond 2.5 km)
 METADATA_NAME = "usvfleet"
-# a boat's state (usvfleet.BoatState, schemas.py): one %-format of a flat object of numbers, ~5x cheaper than json.dumps
 _DEG = 180.0 / math.pi
-# (bytes: ≈ 25 % cheaper than str.format then encode)
-_STATE_JSON_B = (b'{"t_s":%.3f,"vehicle":%d,"phase":"%s","x_m":%.3f,"y_m":%.3f,"speed_mps":%.4f,"speed_ref_mps":%.4f,'
-                 b'"heading_deg":%.2f,"heading_ref_deg":%.2f,"s_m":%.3f,"heard":%d}')
+# a boat's state (usvfleet.BoatState, its fields declared once in schemas.BOAT_STATE_FIELDS): one
+# %-format of bytes of a flat object of numbers, ~5x cheaper than json.dumps (bytes: ≈ 25 %
+# cheaper than str.format then encode)
+_STATE_JSON_B = ("{" + ",".join(
+    f'"{f.name}":' + ('"%s"' if f.kind == "string" else "%d" if f.kind == "integer" else f"%.{f.decimals}f")
+    for f in sc.BOAT_STATE_FIELDS) + "}").encode()
 _PHASE_BYTES = {p: p.encode() for p in PHASES}
 # the same object with every value already a string ("null" where NaN or inf)
-_STATE_JSON_STR = ('{{"t_s":{},"vehicle":{},"phase":{},"x_m":{},"y_m":{},"speed_mps":{},"speed_ref_mps":{},'
-                   '"heading_deg":{},"heading_ref_deg":{},"s_m":{},"heard":{}}}')
-_STATE_FORMATS = ("{:.3f}", "{:.3f}", "{:.3f}", "{:.4f}", "{:.4f}", "{:.2f}", "{:.2f}", "{:.3f}")  # t, x, y, u, u_ref, ψ, ψ_ref, s
+_STATE_JSON_STR = "{{" + ",".join(f'"{f.name}":{{}}' for f in sc.BOAT_STATE_FIELDS) + "}}"
+_STATE_FORMATS = tuple(f"{{:.{f.decimals}f}}" for f in sc.BOAT_STATE_FIELDS if f.kind == "number")  # t, x, y, u, u_ref, ψ, ψ_ref, s
 _LINKS_JSON = '{{"t_s":{},"ids":{},"silent_s":{},"delivery_share":{}}}'
 # the fleet's state (usvfleet.FleetState) as json.dumps wrote it, by one %-format (json's encoder
 # starts cold in each burst and costs several times more: docs/benchmarks.md, "Recording and views")

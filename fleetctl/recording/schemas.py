@@ -14,6 +14,7 @@ Frames: ``ned`` is the mission's local plane (x North, y East, z down, metres, f
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -66,22 +67,42 @@ def _rgb(hex_: str, a: float = 1.0) -> Color:
     return Color(r=int(hex_[1:3], 16) / 255, g=int(hex_[3:5], 16) / 255, b=int(hex_[5:7], 16) / 255, a=a)
 
 
+@dataclass(frozen=True)
+class StateField:
+    """One field of ``usvfleet.BoatState``: its JSON type, the decimals it is written with (None:
+    an integer or the phase string) and its meaning. The schema and mcap_writer's formats of the
+    record both come from :data:`BOAT_STATE_FIELDS`, in this order."""
+
+    name: str
+    kind: str  # "number", "integer" or "string"
+    decimals: int | None = None
+    description: str = ""
+
+
+BOAT_STATE_FIELDS: tuple[StateField, ...] = (
+    StateField("t_s", "number", 3, "mission time [emulated s]"),
+    StateField("vehicle", "integer"),
+    StateField("phase", "string"),
+    StateField("x_m", "number", 3, "North [m]"),
+    StateField("y_m", "number", 3, "East [m]"),
+    StateField("speed_mps", "number", 4),
+    StateField("speed_ref_mps", "number", 4),
+    StateField("heading_deg", "number", 2, "from North towards East"),
+    StateField("heading_ref_deg", "number", 2),
+    StateField("s_m", "number", 3, "the virtual target's arc length this boat holds"),
+    StateField("heard", "integer", None, "how many fresh neighbours it used this tick (who: /fleet/state.heard)"),
+)
+
+
+def _json_type(f: StateField) -> dict[str, Any]:
+    t: dict[str, Any] = {"type": ["number", "null"] if f.kind == "number" else f.kind}
+    return t | ({"description": f.description} if f.description else {})
+
+
 BOAT_STATE_SCHEMA: dict[str, Any] = {
     "title": "usvfleet.BoatState",
     "type": "object",
-    "properties": {
-        "t_s": {"type": ["number", "null"], "description": "mission time [emulated s]"},
-        "vehicle": {"type": "integer"},
-        "phase": {"type": "string"},
-        "x_m": {"type": ["number", "null"], "description": "North [m]"},
-        "y_m": {"type": ["number", "null"], "description": "East [m]"},
-        "speed_mps": {"type": ["number", "null"]},
-        "speed_ref_mps": {"type": ["number", "null"]},
-        "heading_deg": {"type": ["number", "null"], "description": "from North towards East"},
-        "heading_ref_deg": {"type": ["number", "null"]},
-        "s_m": {"type": ["number", "null"], "description": "the virtual target's arc length this boat holds"},
-        "heard": {"type": "integer", "description": "how many fresh neighbours it used this tick (who: /fleet/state.heard)"},
-    },
+    "properties": {f.name: _json_type(f) for f in BOAT_STATE_FIELDS},
 }
 
 FLEET_STATE_SCHEMA: dict[str, Any] = {

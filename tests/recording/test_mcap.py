@@ -391,3 +391,19 @@ def test_the_fleet_channels_follow_the_graph_as_it_changes(tmp_path: Path) -> No
         seen.add((len(view), round(doc["lambda2"], 2)))
     # the ring (λ2 = 1 at 6 boats), the complete graph (6), the islands (0), the complete graph of 5 (5)
     assert {(6, 1.0), (6, 6.0), (6, 0.0), (5, 5.0)} <= seen
+
+
+def test_the_boat_state_record_and_its_schema_come_from_one_declaration() -> None:
+    """Both encodings of usvfleet.BoatState (the fast bytes format, and the one with nulls) carry
+    exactly the schema's fields in its order, with the declared decimals."""
+    import json
+
+    from fleetctl.recording import mcap_writer as mw
+    from fleetctl.recording import schemas as sc
+
+    names = [f.name for f in sc.BOAT_STATE_FIELDS]
+    assert list(sc.BOAT_STATE_SCHEMA["properties"]) == names
+    fast = json.loads(mw._STATE_JSON_B % (12.3456, 3, b"flying", 1.23456, -2.5, 1.23456, 1.5, 90.123, 91.0, 33.33333, 4))
+    assert list(fast) == names and fast["x_m"] == 1.235 and fast["speed_mps"] == 1.2346 and fast["heading_deg"] == 90.12
+    nulls = json.loads(mw._state_with_nulls(1.0, 2, "odd phase", (float("nan"), 0.0, 1.0, 1.0, 0.0, 0.0, 5.0), 0))
+    assert list(nulls) == names and nulls["x_m"] is None and nulls["phase"] == "odd phase"
