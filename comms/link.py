@@ -55,6 +55,7 @@ import zenoh
 
 from missionfile.schema import NetworkParams
 
+from . import timebase
 from .auth import DEFAULT_WINDOW_S, StateAuthenticator
 from .degradation import LatencyHistogram, LinkModel, LinkStats, network_summary, passes_all
 from .payload import PayloadError, StateMsg, decode, encode
@@ -104,13 +105,14 @@ class EmulatedClock:
 
     Every process of a fleet gets the same epoch and speedup, so their ``t_s`` agree (on one
     machine exactly; across boats as well as their clocks are synchronised, e.g. by GPS/NTP).
+    In lockstep it is the supervisor's step (comms.timebase).
     """
 
     epoch_wall_s: float = field(default_factory=time.time)
     speedup: float = 1.0
 
     def now_s(self) -> float:
-        return (time.time() - self.epoch_wall_s) * self.speedup
+        return timebase.fleet_s(self.epoch_wall_s, self.speedup)
 
 
 class Neighbour(NamedTuple):
@@ -208,6 +210,7 @@ class FleetLink:
         session: zenoh.Session | None = None,
         subscribe_states: bool = True,
         lock: threading.Lock | None = None,
+        lockstep: bool = False,
     ) -> None:
         if not 1 <= vehicle_id <= 0xFFFF:
             raise ValueError(f"vehicle_id must be in 1..65535, got {vehicle_id}")
@@ -230,6 +233,11 @@ class FleetLink:
         self._alive: dict[int, bool] = {}  # per boat: its liveliness token is present
         self._events: list[LinkEvent] = []
         self._pending: list[tuple[float, int, StateMsg]] = []  # (release wall s, tiebreak, msg)
+        # lockstep (fleetctl mission --lockstep): arrivals wait for the tick, the model decides in
+        # fleet time there (:meth:`settle`); (release fleet s, sender, seq, msg) once decided
+        self.lockstep = lockstep
+        self._inbound: list[StateMsg] = []
+        self._held: list[tuple[float, int, int, StateMsg]] = []
         self._tiebreak = itertools.count()
         self._own_xy: tuple[float, float] | None = None
         self._seq = 0
@@ -294,7 +302,7 @@ class FleetLink:
             vehicle_id=self.vehicle_id,
             seq=self._seq,
             t_s=self.clock.now_s() if t_s is None else t_s,
-            wall_s=time.time(),
+            wall_s=timebase.wall_s(),
             x_m=x_m,
             y_m=y_m,
             vn_mps=vn_mps,
@@ -336,7 +344,7 @@ class FleetLink:
         return p
 
     def _on_state(self, sample: zenoh.Sample) -> None:
-        self.receive(sample.payload.to_bytes(), str(sample.key_expr), time.time())
+        self.receive(sample.payload.to_bytes(), str(sample.key_expr), timebase.wall_s())
 
     def receive(self, buf: bytes, key_expr: str, arrival: float) -> None:
         """One state message ``buf`` as it came off the network on ``key_expr`` at wall time
@@ -379,6 +387,10 @@ class FleetLink:
             return
         peer = self._peer(msg.vehicle_id)
         self._arrived(peer, msg.seq)
+        if self.lockstep:
+            self._inbound.append(msg)
+            self._wake.notify_all()
+            return
         if self.model is None:
             self._deliver(peer, msg, arrival)
             return
@@ -435,6 +447,67 @@ class FleetLink:
                 timeout = self._pending[0][0] - now if self._pending else None
                 self._wake.wait(timeout)
 
+    # ------------------------------------------------------------------ lockstep
+    @property
+    def last_seq(self) -> int:
+        """The sequence number of the last state this link published (−1: none yet)."""
+        return self._seq - 1
+
+    def missing(self, seqs: Mapping[int, int]) -> list[int]:
+        """The senders of ``seqs`` (boat → the last sequence number it published) whose last
+        state has not arrived yet (a boat's own id is never missing)."""
+        with self._lock:
+            return self._missing_locked(seqs)
+
+    def _missing_locked(self, seqs: Mapping[int, int]) -> list[int]:
+        out = []
+        for vid, seq in seqs.items():
+            if vid == self.vehicle_id or seq < 0:
+                continue
+            p = self._peers.get(vid)
+            if p is None or p.seg_last < seq:
+                out.append(vid)
+        return out
+
+    def wait_arrived(self, seqs: Mapping[int, int], timeout_wall_s: float) -> list[int]:
+        """Wait (bounded, wall clock) until every state ``seqs`` names has arrived; the senders
+        still missing (empty: all there)."""
+        end = time.monotonic() + timeout_wall_s
+        with self._lock:
+            while True:
+                missing = self._missing_locked(seqs)
+                left = end - time.monotonic()
+                if not missing or left <= 0:
+                    return missing
+                self._wake.wait(min(left, 0.05))
+
+    def settle(self) -> None:
+        """Lockstep, at the tick: every state that arrived and was sent before now goes through
+        the model in fleet time, in each sender's order — the fate of a message is the k-th
+        draw of its link's stream (comms.degradation.LinkModel), its range from this boat's
+        last published position, its release the send time plus the drawn delay — and every
+        state whose release has come is delivered. Nothing depends on when it arrived."""
+        now = self.clock.now_s()
+        with self._lock:
+            ready = [m for m in self._inbound if m.t_s < now - 1e-9]  # sent in this step: on the wire still
+            self._inbound = [m for m in self._inbound if m.t_s >= now - 1e-9]
+            ready.sort(key=lambda m: m.vehicle_id)  # stable: each sender's arrival (= publication) order kept
+            own = self._own_xy
+            for msg in ready:
+                if self.model is None:
+                    heapq.heappush(self._held, (msg.t_s, msg.vehicle_id, msg.seq, msg))
+                    continue
+                distance = 0.0 if own is None else math.hypot(msg.x_m - own[0], msg.y_m - own[1])
+                verdict = self.model.decide(msg.vehicle_id, self.vehicle_id, msg.t_s - self.t0_s, distance)
+                if not verdict.delivered:
+                    self._peer(msg.vehicle_id).stats.dropped[verdict.cause.label] += 1
+                else:
+                    heapq.heappush(self._held, (msg.t_s + verdict.delay_ms / 1000.0, msg.vehicle_id, msg.seq, msg))
+            wall = timebase.wall_s()
+            while self._held and self._held[0][0] <= now + 1e-9:
+                _, vid, _, msg = heapq.heappop(self._held)
+                self._deliver(self._peer(vid), msg, wall)
+
     def _on_alive(self, sample: zenoh.Sample) -> None:
         try:
             vid = int(str(sample.key_expr).rsplit("/", 1)[-1])
@@ -448,7 +521,7 @@ class FleetLink:
                 return
             if self._alive.get(vid, False) != joined:
                 self._alive[vid] = joined
-                self._events.append(LinkEvent("joined" if joined else "left", vid, self.clock.now_s(), time.time()))
+                self._events.append(LinkEvent("joined" if joined else "left", vid, self.clock.now_s(), timebase.wall_s()))
 
     # ------------------------------------------------------------------ the caller's view
     def poll(self) -> list[LinkEvent]:
@@ -464,7 +537,7 @@ class FleetLink:
                 fresh = now - peer.last.t_s <= self.network.stale_after_s
                 if fresh != self._fresh.get(vid, False):
                     self._fresh[vid] = fresh
-                    self._events.append(LinkEvent("fresh" if fresh else "stale", vid, now, time.time()))
+                    self._events.append(LinkEvent("fresh" if fresh else "stale", vid, now, timebase.wall_s()))
             events, self._events = self._events, []
         return events
 
@@ -576,7 +649,8 @@ class SharedReceiver:
         self._auth = StateAuthenticator(fleet_key, fleet, window_s) if fleet_key is not None else None
         self._auth_lock = threading.Lock()
         lock = self.links[0]._lock if self.links else None
-        self.shared = bool(self.links) and all(l.model is None and l._lock is lock for l in self.links)
+        # in lockstep each link holds its arrivals until its tick (FleetLink.settle): none shared
+        self.shared = bool(self.links) and all(l.model is None and l._lock is lock and not l.lockstep for l in self.links)
         self._peers: dict[int, _Peer] = {}
         self._closed = False
         self._sub = session.declare_subscriber(state_key(fleet, "*"), self._on_state)
@@ -586,7 +660,7 @@ class SharedReceiver:
             link.count_invalid(reason)
 
     def _on_state(self, sample: zenoh.Sample) -> None:
-        arrival = time.time()
+        arrival = timebase.wall_s()
         buf = sample.payload.to_bytes()
         try:
             msg = decode_state(buf, str(sample.key_expr))

@@ -341,6 +341,10 @@ def cmd_mission(args: argparse.Namespace) -> int:
     mission = load_checked(args.mission, args.seed)
     feasibility(mission, args.allow_infeasible)
     _check_keys(mission)
+    if args.lockstep:
+        from fleetctl.ground.lockstep import check_lockstep
+
+        check_lockstep(mission, args.speedup, launch=not args.no_launch)
     layout = _layout(args, mission)
     out = _out_dir(args.out, mission)
     # imported once the input is known good: a bad file is refused before anything heavy loads
@@ -350,7 +354,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
     with MissionProgress(mission) as live:
         outcome = run_mission(
             mission, out, speedup=args.speedup, gcs=args.gcs, launch=not args.no_launch, live=args.live,
-            zenoh_connect=tuple(args.zenoh_connect), progress=live.update, log=live.log, layout=layout,
+            zenoh_connect=tuple(args.zenoh_connect), progress=live.update, log=live.log, layout=layout, lockstep=args.lockstep,
         )
     s = outcome.summary
     net = s["network"]
@@ -545,6 +549,9 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--epoch", type=float, help="fleet clock zero, Unix s (default: now; 0 with --no-launch, as `fleetctl agent`)")
     m.add_argument("--seed", type=int, help="override the mission's seed")
     m.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
+    m.add_argument("--lockstep", action="store_true",
+                   help="fleet time driven by the supervisor, one guidance period a step, as fast as the machine allows: "
+                        "the same mission and seed fly the same flight whatever the load (docs/architecture.md, \"The clock\")")
     m.set_defaults(func=cmd_mission)
 
     from fleetctl.onboard.cli import add_agent_parser

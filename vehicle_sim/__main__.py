@@ -103,6 +103,13 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a Rover parameter at start (repeatable)")
     ap.add_argument("--gps", choices=sorted(GPS_PRESETS), default="ideal", help="position sensor: ideal (truth), plain (≈1.5 m), rtk (≈2 cm)")
     ap.add_argument("--die-with-parent", action="store_true", help="exit (cleanly) when the process that started this one ends")
+    ap.add_argument("--lockstep-connect", metavar="ENDPOINT",
+                    help="lockstep: emulated time advances only on the steps of the supervisor at this Zenoh endpoint "
+                         "(fleetctl mission --lockstep; docs/emulator.md, \"Lockstep\"); --speedup is then ignored")
+    ap.add_argument("--lockstep-fleet", default="default", metavar="NAME", help="lockstep: the fleet name in the step key expressions")
+    ap.add_argument("--lockstep-mode", choices=("peer", "client"), default="peer", help="lockstep: the Zenoh mode towards the supervisor")
+    ap.add_argument("--lockstep-epoch", type=float, metavar="S",
+                    help="lockstep: the fleet clock's zero (Unix s): emulated time is fleet time, the tlog and truth stamps are S + t")
     return ap
 
 
@@ -153,7 +160,8 @@ def build(args: argparse.Namespace) -> tuple[MavlinkVehicle, Plant, list[Endpoin
         except ValueError as exc:
             raise UsageError(str(exc)) from None
 
-    wall0 = time.time()
+    # the recordings' stamps are wall0 + emulated time: in lockstep emulated time is fleet time
+    wall0 = args.lockstep_epoch if args.lockstep_connect and args.lockstep_epoch is not None else time.time()
     tlog = Tlog(args.tlog, wall0) if args.tlog else None
     counters = Counters()
     endpoints: list[Endpoint] = []
@@ -228,6 +236,14 @@ def parent_gone_check(enabled: bool) -> Callable[[], bool]:
     return lambda: os.getppid() != ppid
 
 
+def close_follower(follower: object | None, session: object | None) -> None:
+    """The lockstep's step follower and Zenoh session, closed (either may be None)."""
+    if follower is not None:
+        follower.close()  # type: ignore[attr-defined]
+    if session is not None:
+        session.close()  # type: ignore[attr-defined]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     args = parser().parse_args(argv)
     configure_logging()
@@ -259,21 +275,33 @@ def main(argv: Sequence[str] | None = None) -> int:
             write_json_atomic(args.stats_file, vehicle.stats(plant.t_s, extra()), sort_keys=True)
             last_stats[0] = time.monotonic()
 
+    session = follower = None
     try:
-        run(
-            plant,
-            args.speedup,
-            control=vehicle.control,
-            after_step=vehicle.service_streams,
-            on_readable=lambda fds: vehicle.handle_readable(plant.t_s, set(fds)),
-            fds=lambda: list(by_fd),
-            should_stop=lambda: stop["flag"] or parent_gone(),
-            on_idle=on_idle,
-            next_due=vehicle.next_due,
-            until_t_s=args.duration,
-            stats=loop_stats,
-        )
+        if args.lockstep_connect:  # the supervisor's steps are the clock (vehicle_sim/lockstep.py)
+            from .lockstep import connect_follower, run_lockstep
+
+            session, follower = connect_follower(args.lockstep_connect, args.lockstep_fleet, args.lockstep_mode, args.sysid)
+            run_lockstep(
+                plant, follower, control=vehicle.control, after_step=vehicle.service_streams,
+                on_readable=lambda fds: vehicle.handle_readable(plant.t_s, set(fds)), fds=lambda: list(by_fd),
+                should_stop=lambda: stop["flag"] or parent_gone(), on_idle=on_idle, until_t_s=args.duration, stats=loop_stats,
+            )
+        else:
+            run(
+                plant,
+                args.speedup,
+                control=vehicle.control,
+                after_step=vehicle.service_streams,
+                on_readable=lambda fds: vehicle.handle_readable(plant.t_s, set(fds)),
+                fds=lambda: list(by_fd),
+                should_stop=lambda: stop["flag"] or parent_gone(),
+                on_idle=on_idle,
+                next_due=vehicle.next_due,
+                until_t_s=args.duration,
+                stats=loop_stats,
+            )
     finally:
+        close_follower(follower, session)
         if parent_gone():  # ending with the launcher: the boat stops in HOLD, recorded in the tlog
             vehicle.hold_before_exit(plant.t_s)
         if args.stats_file:

@@ -32,6 +32,7 @@ from missionfile.logs import configure_logging
 from .__main__ import (
     UsageError,
     build,
+    close_follower,
     parent_gone_check,
     parser,
     stats_extra,
@@ -168,21 +169,34 @@ def main(argv: Sequence[str] | None = None) -> int:
             if mine:
                 b.vehicle.handle_readable(b.plant.t_s, mine)
 
+    session = follower = None
+    first = arg_sets[0]
     try:
-        run(
-            group,  # type: ignore[arg-type]  # duck-typed: dt_s, k, t_s, step
-            speedup,
-            control=lambda t: (0.0, 0.0),
-            after_step=lambda t: None,
-            on_readable=on_readable,
-            fds=lambda: fds,
-            should_stop=lambda: stop["flag"] or parent_gone(),
-            on_idle=on_idle,
-            next_due=group.next_due,
-            until_t_s=arg_sets[0].duration,
-            stats=loop_stats,
-        )
+        if first.lockstep_connect:  # the supervisor's steps are the clock (vehicle_sim/lockstep.py)
+            from .lockstep import connect_follower, run_lockstep
+
+            session, follower = connect_follower(first.lockstep_connect, first.lockstep_fleet, first.lockstep_mode, first.sysid)
+            run_lockstep(
+                group, follower, control=lambda t: (0.0, 0.0), after_step=lambda t: None,  # type: ignore[arg-type]
+                on_readable=on_readable, fds=lambda: fds, should_stop=lambda: stop["flag"] or parent_gone(), on_idle=on_idle,
+                until_t_s=first.duration, stats=loop_stats,
+            )
+        else:
+            run(
+                group,  # type: ignore[arg-type]  # duck-typed: dt_s, k, t_s, step
+                speedup,
+                control=lambda t: (0.0, 0.0),
+                after_step=lambda t: None,
+                on_readable=on_readable,
+                fds=lambda: fds,
+                should_stop=lambda: stop["flag"] or parent_gone(),
+                on_idle=on_idle,
+                next_due=group.next_due,
+                until_t_s=first.duration,
+                stats=loop_stats,
+            )
     finally:
+        close_follower(follower, session)
         if parent_gone():  # ending with the launcher: every boat stops in HOLD, recorded in its tlog
             for b in boats:
                 b.vehicle.hold_before_exit(b.plant.t_s)

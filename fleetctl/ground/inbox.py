@@ -5,13 +5,13 @@ fed as items arrive. Readiness (fleetctl.ground.readiness) judges from its snaps
 from __future__ import annotations
 
 import threading
-import time
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import zenoh
 
+from comms import timebase
 from comms.link import EmulatedClock
 from fleetctl.fleet_protocol import Ack, ProtocolAuth, Telemetry, group_range, key_id
 from fleetctl.recording.run_log import RunLog
@@ -49,7 +49,7 @@ class Inbox:
             with self.lock:
                 self.invalid += 1
             return
-        self._record(t, time.time())
+        self._record(t, timebase.wall_s())
 
     def on_telemetry_group(self, sample: zenoh.Sample) -> None:
         """A process's telemetry of boats first..last in one message: each item must be one of them."""
@@ -59,7 +59,7 @@ class Inbox:
             with self.lock:
                 self.invalid += 1
             return
-        wall = time.time()
+        wall = timebase.wall_s()
         for t in items:
             if t is None or not span[0] <= t.vehicle_id <= span[1] or not 1 <= t.vehicle_id <= self.n:
                 with self.lock:
@@ -92,7 +92,7 @@ class Inbox:
                 self.invalid += 1
             return
         if self.protocol is not None:  # a forged, replayed or stale ack never answers a command
-            now = time.time() if self.clock is None else self.clock.now_s()
+            now = timebase.wall_s() if self.clock is None else self.clock.now_s()
             a, _ = self.protocol.open_ack(vid, sample.payload.to_bytes(), now)
         else:
             a = Ack.decode(sample.payload.to_bytes())

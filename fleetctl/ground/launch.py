@@ -124,6 +124,7 @@ class FleetArgs:
     supervisor_endpoint: str
     gcs: str | None = None
     python: str = sys.executable
+    lockstep: bool = False  # fleet time is the supervisor's step (fleetctl/ground/lockstep.py)
 
 
 @dataclass(frozen=True)
@@ -150,6 +151,9 @@ def emulator_argv(f: FleetArgs, b: BoatEndpoints, start: tuple[float, float, flo
     ] + keys.signing_args(b.vid)
     if f.gcs:
         cmd += ["--mavlink", f.gcs]
+    if f.lockstep:  # stepped by the supervisor over Zenoh (vehicle_sim/lockstep.py)
+        cmd += ["--lockstep-connect", f.supervisor_endpoint, "--lockstep-fleet", f.fleet, "--lockstep-epoch", repr(f.epoch_wall_s),
+                "--lockstep-mode", "client" if f.topology == "router" else "peer"]
     return cmd
 
 
@@ -171,6 +175,8 @@ def agent_argv(f: FleetArgs, b: BoatEndpoints, peers: Sequence[str], keys: RunKe
     if f.topology != "router":
         for o in peers:
             cmd += ["--zenoh-connect", o]
+    if f.lockstep:
+        cmd += ["--lockstep"]
     return cmd + keys.signing_args(b.vid) + keys.command_args()
 
 

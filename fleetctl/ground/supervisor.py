@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from comms import timebase
 from comms.link import EmulatedClock
 from comms.zenoh_config import fleet_config, free_tcp_port
 from fleetctl.fleet_protocol import (
@@ -401,12 +402,24 @@ class Supervisor:
             raise MissionError("arming failed: " + "; ".join(f"boat {v}: {'no answer' if a is None else a.detail}" for v, a in bad.items()))
         # start a moment ahead (0.3 s of wall time) so the go reaches every agent first and all
         # boats start on the same tick of the fleet clock, as the batch simulator's do
-        self.t0_s = self.clock.now_s() + GO_LEAD_WALL_S * self.speedup
+        self.t0_s = self.go_time()
         acks = self.send(vids, "go", t0_s=self.t0_s)
         missing = [v for v, a in acks.items() if a is None or not a.ok]
         if missing:
             raise MissionError(f"go not acknowledged by boat(s) {missing}")
         self.event("go", detail=f"{len(vids)} boats armed in GUIDED")
+
+    def go_time(self) -> float:
+        """The fleet time the mission starts at, once every boat is armed (a moment ahead)."""
+        return self.clock.now_s() + GO_LEAD_WALL_S * self.speedup
+
+    def pace(self) -> None:
+        """Between two looks at the flight: a wall-clock pause in real time (lockstep: a step)."""
+        self._stop.wait(max(0.02, 0.25 / self.speedup))
+
+    def clock_summary(self) -> dict[str, Any]:
+        """The summary's word on the clock (fleetctl/ground/lockstep.py adds its rates)."""
+        return {"clock": "real time"}
 
     def apply_fault(self, f: Any) -> None:
         b = self.boats[f.target]
@@ -519,7 +532,7 @@ class Supervisor:
                 raise MissionError(verdict)  # an operator's abort: every boat in its mode, exit 1
             while faults and faults[0].at_s <= t:
                 self.apply_fault(faults.pop(0))
-            self.watch_boats(time.time())
+            self.watch_boats(timebase.wall_s())
             self.watch_area()
             blind = blind_in_flight(self.inbox, self.mission, t, self.t0_s or 0.0, self.fleet_view()[0])
             if blind is not None:
@@ -536,7 +549,7 @@ class Supervisor:
                 return
             if progress is not None:
                 progress(self.status())
-            self._stop.wait(max(0.02, 0.25 / self.speedup))
+            self.pace()
         self.partial = True
         self.event("interrupted", detail="stopped before the end; every boat put in HOLD")
 
@@ -603,9 +616,11 @@ def run_mission(
     command: str = "mission",
     layout: Layout = Layout(),
     live: str | None = None,
+    lockstep: bool = False,
 ) -> MissionOutcome:
     """Fly a mission end to end. Ctrl-C (SIGINT) or SIGTERM: every boat to HOLD, recordings
-    flushed, a summary marked partial, every process reaped."""
+    flushed, a summary marked partial, every process reaped. ``lockstep``: fleet time is
+    driven by the supervisor's steps (fleetctl/ground/lockstep.py), not the wall clock."""
     t_wall = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     console, file_log = log, supervisor_log(out)
@@ -614,8 +629,13 @@ def run_mission(
         console(line)
         file_log.info(line)
 
-    sup = Supervisor(mission, out, speedup=speedup, gcs=gcs, launch=launch, zenoh_connect=zenoh_connect, log=log_line,
-                     layout=layout, fleet=layout.fleet, live=live)
+    kind: type[Supervisor] = Supervisor
+    if lockstep:
+        from fleetctl.ground.lockstep import LockstepSupervisor
+
+        kind = LockstepSupervisor
+    sup = kind(mission, out, speedup=speedup, gcs=gcs, launch=launch, zenoh_connect=zenoh_connect, log=log_line,
+               layout=layout, fleet=layout.fleet, live=live)
     previous: dict[int, Any] = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}
     try:
         # the mission as flown, for `fleetctl report RUN_DIR` (key paths only: keys stay in their files)
@@ -662,7 +682,7 @@ def run_mission(
                     error = MissionError(f"recording failed: {os_error(sup.runlog.error)}")
                 sup.error = error
                 sup.views.close()
-                outcome = write_run_folder(sup.flight(), time.perf_counter() - t_wall, command)
+                outcome = write_run_folder(sup.flight(), time.perf_counter() - t_wall, command, sup.clock_summary())
                 from fleetctl.recording.html_report import write_report_html
 
                 write_report_html(out)

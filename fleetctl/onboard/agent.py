@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from comms import timebase
 from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_NO_FIX, FLAG_OUT_OF_FORMATION, FLAG_PATH_DONE, uncertainty_m
@@ -93,6 +94,7 @@ class AgentConfig:
     degrade: bool = True  # apply the mission's network model on receipt (off on real radios)
     exit_without_supervisor: bool = False  # launched by a supervisor: after the dead-man's HOLD, exit too
     clock_offset_s: float = 0.0  # testing only: this computer's clock runs this far ahead [wall s] (--clock-offset-s)
+    lockstep: bool = False  # fleet time is the supervisor's step (fleetctl/onboard/lockstep.py), not the wall clock
 
 
 # wall: a supervisor never heard at all (an agent started before it, or it died while the agent
@@ -164,7 +166,7 @@ class Agent:
         self._sup_sub: Any = None
         self._supervisor_present = False
         self._supervisor_seen_wall: float | None = None
-        self._started_wall = time.time()
+        self._started_wall = timebase.wall_s()
         self.failsafe_done = False
         # who commands the boat (fleetctl/onboard/authority.py): the mode the agent itself set last
         # (None: none yet), why it is out of the formation ("" : it is not), the restarts seen
@@ -187,6 +189,7 @@ class Agent:
             listen=cfg.listen, connect=cfg.connect, mode=cfg.zenoh_mode, zenoh_overrides=cfg.zenoh_overrides, degrade=cfg.degrade,
             fleet_key=self.fleet_key, auth_window_s=self.mission.security.fleet_time_window_s,
             session=self._shared_session, subscribe_states=self._shared_session is None, lock=self._link_lock,
+            lockstep=cfg.lockstep,
         )
         session = self.link._session  # one Zenoh session per boat carries both protocols
         self._cmd_sub = session.declare_subscriber(cmd_key(cfg.fleet, cfg.boat), self._on_command)
@@ -200,7 +203,7 @@ class Agent:
     def _on_supervisor(self, sample: zenoh.Sample) -> None:
         self._supervisor_present = sample.kind == zenoh.SampleKind.PUT
         if self._supervisor_present:
-            self._supervisor_seen_wall = time.time()
+            self._supervisor_seen_wall = timebase.wall_s()
 
     def dead_man(self, wall_s: float) -> None:
         """No supervisor for ``failsafe.supervisor_timeout_s`` (emulated): HOLD, and disarm if the
@@ -270,6 +273,11 @@ class Agent:
 
     # ------------------------------------------------------------------ the loop
     def run(self) -> None:
+        if self.cfg.lockstep:  # the supervisor's steps are the clock
+            from fleetctl.onboard.lockstep import lockstep_loop
+
+            lockstep_loop([self], self._stop, self.link._session if self.link is not None else None)
+            return
         tick_loop([self], self._stop)  # one loop serves one agent or a process of them
 
     @property
@@ -284,7 +292,7 @@ class Agent:
         own = self.ap.own
         if own is None:
             return False
-        age = (time.time() - own.received_wall_s) * self.cfg.speedup
+        age = (timebase.wall_s() - own.received_wall_s) * self.cfg.speedup
         # a position the autopilot's EKF does not trust (fix lost) is neither published nor steered on
         return age < AUTOPILOT_STALE_S and self.ap.autopilot_age_wall_s() * self.cfg.speedup < 3.0 and self.ap.position_healthy
 
@@ -297,7 +305,7 @@ class Agent:
             self.log.append(f"{ev.t_s:.2f} {ev.kind} {ev.vehicle_id}")
         while not self._commands.empty() and not self._stop.is_set():
             self._handle(self._commands.get_nowait())
-        self.dead_man(time.time())
+        self.dead_man(timebase.wall_s())
         now = self.clock.now_s()
         ok = self.autopilot_ok()
         if self.phase == "connecting" and ok:
@@ -375,7 +383,7 @@ class Agent:
             return
         if authority.taken_over(ap.armed, ap.mode):
             return  # never taken back: _check_authority has yielded (docs/agent.md)
-        wall = time.time()
+        wall = timebase.wall_s()
         own_age = (wall - own.received_wall_s) * self.cfg.speedup
         self._note_first_use(view, wall)
         self.heard = self._fresh_ids(view)
@@ -391,7 +399,7 @@ class Agent:
         self.speed_ref = float(d.speed_mps)
         self.heading_ref = float(d.heading_rad)
         ap.send_speed_heading(self.speed_ref, self.heading_ref, own.time_boot_ms)
-        self.setpoint_latency.add((time.time() - own.received_wall_s) * 1000.0)
+        self.setpoint_latency.add((timebase.wall_s() - own.received_wall_s) * 1000.0)  # 0 in lockstep: the clock stands still
         self.s_dot = float(d.s_dot_mps)
         self.s = float(d.s_next_m)
         self._check_behind(now, own.x_m, own.y_m)
@@ -435,7 +443,7 @@ class Agent:
             self._restarts_seen, self._autopilot_silent = ap.restarts, False
             return
         self._restarts_seen, self._autopilot_silent = ap.restarts, False
-        texts = ap.recent_text(time.time() - 3.0 / self.cfg.speedup)
+        texts = ap.recent_text(timebase.wall_s() - 3.0 / self.cfg.speedup)
         self.detail = authority.yield_detail(ap.armed, ap.mode, texts, restarted)
         self.phase = self._resume_phase = "yielded"
         self.speed_ref = math.nan
@@ -578,7 +586,7 @@ class Agent:
         if slot != self._last_stats_slot and self.link is not None:
             self._last_stats_slot = slot
             link_stats = self.link.stats_dict()
-        age = math.inf if own is None else (time.time() - own.received_wall_s) * self.cfg.speedup
+        age = math.inf if own is None else (timebase.wall_s() - own.received_wall_s) * self.cfg.speedup
         t = Telemetry(
             vehicle_id=self.cfg.boat, t_s=now, phase=self.phase,
             x_m=own.x_m if own else math.nan, y_m=own.y_m if own else math.nan,

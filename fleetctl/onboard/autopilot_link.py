@@ -16,7 +16,10 @@ The socket is connected to the autopilot's address (datagrams from anyone else a
 the kernel) and each datagram is parsed on its own (comms.mavlink.parse_datagram).
 
 Nothing here blocks for long: :meth:`AutopilotLink.pump` reads whatever has arrived; the command
-helpers wait for their ACK for a bounded time, pumping meanwhile.
+helpers wait for their ACK for a bounded time, pumping meanwhile. Times that decide anything
+(a position's receipt, the heartbeats') are comms.timebase's, so in lockstep they are the
+supervisor's step; the ACK wait's bound is real wall time (the emulator answers while the
+fleet's clock stands still).
 """
 
 from __future__ import annotations
@@ -30,6 +33,7 @@ from typing import Any
 import pymap3d
 from pymavlink import mavutil  # noqa: E402  (comms.mavlink set MAVLink 2 before this import)
 
+from comms import timebase
 from comms.mavlink import (
     COMP_AUTOPILOT,
     COMP_ONBOARD,
@@ -75,7 +79,7 @@ class OwnState:
     ve_mps: float
     heading_rad: float
     time_boot_ms: int
-    received_wall_s: float  # time.time() at receipt
+    received_wall_s: float  # comms.timebase.wall_s() at receipt (time.time() in real time)
 
 
 class CommandFailed(RunFailed):
@@ -145,7 +149,7 @@ class AutopilotLink:
         if self.listener is not None:
             self.listener(msg)
         if kind == "HEARTBEAT" and msg.get_srcComponent() == COMP_AUTOPILOT:  # type: ignore[attr-defined]
-            self.heartbeat_wall_s = time.time()
+            self.heartbeat_wall_s = timebase.wall_s()
             self.mode = self.reported_mode = int(msg.custom_mode)  # type: ignore[attr-defined]
             self.armed = self.reported_armed = bool(msg.base_mode & SAFETY_ARMED)  # type: ignore[attr-defined]
             self.system_status = int(msg.system_status)  # type: ignore[attr-defined]
@@ -161,7 +165,7 @@ class AutopilotLink:
             self.own = OwnState(
                 x_m=float(n), y_m=float(e), vn_mps=m.vx / 100.0, ve_mps=m.vy / 100.0,  # type: ignore[attr-defined]
                 heading_rad=math.atan2(math.sin(hdg), math.cos(hdg)), time_boot_ms=int(m.time_boot_ms),  # type: ignore[attr-defined]
-                received_wall_s=time.time(),
+                received_wall_s=timebase.wall_s(),
             )
         elif kind == "EKF_STATUS_REPORT":
             self.ekf_flags = int(msg.flags)  # type: ignore[attr-defined]
@@ -169,7 +173,7 @@ class AutopilotLink:
             self._acks[int(msg.command)] = int(msg.result)  # type: ignore[attr-defined]
         elif kind == "STATUSTEXT":
             self.statustext.append(str(msg.text))  # type: ignore[attr-defined]
-            self.statustext_wall.append(time.time())
+            self.statustext_wall.append(timebase.wall_s())
             del self.statustext[:-50], self.statustext_wall[:-50]
 
     @property
@@ -181,12 +185,12 @@ class AutopilotLink:
 
     def autopilot_age_wall_s(self) -> float:
         """Wall seconds since the last autopilot heartbeat (inf before the first)."""
-        return math.inf if self.heartbeat_wall_s == 0 else time.time() - self.heartbeat_wall_s
+        return math.inf if self.heartbeat_wall_s == 0 else timebase.wall_s() - self.heartbeat_wall_s
 
     # ------------------------------------------------------------------ sending
     def heartbeat(self, period_wall_s: float = 1.0) -> None:
         """The onboard computer's HEARTBEAT, at most every ``period_wall_s`` (feeds FS_GCS-like failsafes)."""
-        now = time.time()
+        now = timebase.wall_s()
         if now - self._last_hb_sent >= period_wall_s:
             self.mav.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             self._last_hb_sent = now

@@ -68,6 +68,9 @@ def add_agent_parser(sub: Any) -> argparse.ArgumentParser:
                    help="after the dead-man's HOLD (failsafe.supervisor_timeout_s without the supervisor), exit (as launched by `fleetctl mission`)")
     a.add_argument("--clock-offset-s", type=float, default=0.0, metavar="S",
                    help="testing only: behave as if this computer's clock were S s ahead (the supervisor's clock check refuses go)")
+    a.add_argument("--lockstep", action="store_true",
+                   help="fleet time is the supervisor's step, not the wall clock (as launched by `fleetctl mission --lockstep`; "
+                        "needs --speedup 1; docs/architecture.md, \"The clock\")")
     a.set_defaults(func=cmd_agent)
     return a
 
@@ -111,6 +114,8 @@ def agent_config(args: argparse.Namespace) -> AgentConfig:
         raise BadInput(f"--epoch: must be a Unix time in [0, 1e10) s, got {args.epoch:g}")
     if not (abs(args.clock_offset_s) <= 3600):  # also NaN
         raise BadInput(f"--clock-offset-s: must be within ±3600 s, got {args.clock_offset_s:g}")
+    if args.lockstep and args.speedup != 1.0:
+        raise BadInput(f"--lockstep: fleet time is the supervisor's step, --speedup must be 1, got {args.speedup:g}")
     if not 1 <= args.boat <= mission.count:
         raise BadInput(f"--boat: must be in 1..{mission.count} (fleet.count of {mission.source}), got {args.boat}")
     try:
@@ -130,7 +135,7 @@ def agent_config(args: argparse.Namespace) -> AgentConfig:
         listen=tuple(args.zenoh_listen), connect=tuple(args.zenoh_connect), zenoh_mode=args.zenoh_mode,
         zenoh_overrides=args.zenoh_config, epoch_wall_s=args.epoch if args.epoch is not None else 0.0,
         speedup=args.speedup, signing_key=key, fleet_key=fleet_key, command_key=command_key, degrade=args.degrade and not args.no_degrade,
-        exit_without_supervisor=args.exit_without_supervisor, clock_offset_s=args.clock_offset_s,
+        exit_without_supervisor=args.exit_without_supervisor, clock_offset_s=args.clock_offset_s, lockstep=args.lockstep,
     )
     return cfg
 

@@ -80,6 +80,8 @@ def run_agents(cfgs: Sequence[AgentConfig], stats_files: Sequence[FsPath | None]
         raise ValueError(f"the boats of one process must be in one fleet, got {sorted(fleets)}")
     if len({c.boat for c in cfgs}) != len(cfgs):
         raise ValueError("two agents for the same boat")
+    if len({c.lockstep for c in cfgs}) != 1:
+        raise ValueError("the boats of one process must all be in lockstep or none (--lockstep)")
     stop = threading.Event()
 
     def _signal(*_: object) -> None:
@@ -105,7 +107,12 @@ def run_agents(cfgs: Sequence[AgentConfig], stats_files: Sequence[FsPath | None]
             fleet_key=first.fleet_key, window_s=first.mission.security.fleet_time_window_s,
         )
         print(f"AGENT {','.join(str(c.boat) for c in cfgs)} READY", flush=True)
-        tick_loop(agents, stop, group.flush if group is not None else None)
+        if cfgs[0].lockstep:  # the supervisor's steps are the clock (fleetctl/onboard/lockstep.py)
+            from fleetctl.onboard.lockstep import lockstep_loop
+
+            lockstep_loop(agents, stop, session, group.flush if group is not None else None)
+        else:
+            tick_loop(agents, stop, group.flush if group is not None else None)
     finally:
         if group is not None:
             group.close()

@@ -1,0 +1,226 @@
+"""`fleetctl mission --lockstep`: the supervisor drives fleet time, one step at a time.
+
+The same processes as in real time — emulators speaking MAVLink over UDP, agents on Zenoh —
+with only the clock shared (docs/architecture.md, "The clock"; the protocol: comms.stepclock).
+Each step of one guidance period the supervisor
+
+1. tells the emulators to advance their physics to t_k and send the telemetry due, and waits
+   until every emulator process reports it done;
+2. tells the agents to tick at t_k, with every boat's last published state number, and waits
+   for every agent process;
+3. waits (bounded) for every agent's telemetry of the step, then looks at the flight as it
+   does in real time (fleetctl.ground.supervisor.Supervisor._fly: events, end, blind check).
+
+Commands (arm, go, hold, ...) go out between steps, while the clock stands still: the agents
+handle them as they wait for a step and the emulators answer their MAVLink meanwhile. So
+everything the flight depends on happens at a step's fleet time, never at a wall instant: the
+same mission and seed fly the same flight whatever the load. A process that does not finish a
+step (it died, it hangs) stops the flight with one line naming it (exit 1, the recordings
+kept, every process reaped).
+
+Faults (``faults:``) kill and restart processes mid-flight; in lockstep they are refused for
+now (a restarted process would have to join the step protocol mid-flight).
+"""
+
+from __future__ import annotations
+
+import subprocess
+import time
+from collections.abc import Callable
+from dataclasses import replace
+from typing import Any
+
+from comms import timebase
+from comms.stepclock import Step, StepDriver, StepTimeout, proc_name
+from fleetctl.ground.launch import FleetArgs
+from fleetctl.ground.readiness import (
+    CLOCK_SAMPLES,
+    clock_offset_s,
+    clock_problem,
+    expected_neighbours,
+    neighbour_problem,
+    start_problem,
+)
+from fleetctl.ground.supervisor import READY_TIMEOUT_WALL_S, MissionError, Supervisor
+from missionfile import Mission
+from missionfile.errors import BadInput
+
+__all__ = ["LockstepSupervisor", "check_lockstep"]
+
+STEP_TIMEOUT_WALL_S = 10.0  # a process silent this long on one step stops the flight
+TELEMETRY_WAIT_WALL_S = 1.0  # after the agents' dones: their telemetry of the step (same session, so already there)
+READY_LIMIT_S = 60.0  # fleet time for every agent to be ready, hear its neighbours and report its clock
+PROGRESS_EVERY_WALL_S = 0.25
+
+
+def check_lockstep(mission: Mission, speedup: float, launch: bool) -> None:
+    """BadInput when a mission cannot be flown in lockstep (one line naming why)."""
+    if not launch:
+        raise BadInput("--lockstep: needs the fleet's processes launched here (not --no-launch): real boats fly in real time")
+    if speedup != 1.0:
+        raise BadInput(f"--lockstep: fleet time runs as fast as the machine allows, --speedup means nothing; got {speedup:g}")
+    if mission.faults:
+        raise BadInput(f"{mission.source}: faults: not flown in lockstep yet (they restart processes mid-flight); fly them in real time")
+    if any(v.mavlink for v in mission.vehicles):
+        raise BadInput(f"{mission.source}: vehicles: a boat's own MAVLink connection is a real autopilot; lockstep steps emulators only")
+
+
+class LockstepSupervisor(Supervisor):
+    """A :class:`Supervisor` whose clock is its own steps (module doc)."""
+
+    def __init__(self, mission: Mission, out: Any, **kw: Any) -> None:
+        super().__init__(mission, out, **kw)
+        self.step_s = 1.0 / mission.guidance.rate_hz  # one guidance period
+        self.k = -1  # the last step done
+        self.seqs: dict[int, int] = {}  # every boat's last published state number, from the agents' dones
+        self._driver: StepDriver | None = None
+        self.step_wall_s = 0.0  # wall time spent in steps
+        self.phase_wall_s = {"vehicle-sim": 0.0, "agent": 0.0, "telemetry": 0.0}  # ... by half-step
+        self.late_telemetry = 0
+        timebase.enter_lockstep(self.clock.epoch_wall_s)  # this process's clock: the step
+
+    # ------------------------------------------------------------------ the launch
+    def fleet_args(self) -> FleetArgs:
+        return replace(super().fleet_args(), lockstep=True)
+
+    def open_session(self) -> None:
+        super().open_session()
+        assert self._session is not None
+        self._driver = StepDriver(self._session, self.fleet)
+
+    def close_session(self) -> None:
+        if self._driver is not None:
+            self._driver.close()
+            self._driver = None
+        super().close_session()
+        timebase.leave_lockstep()
+
+    # ------------------------------------------------------------------ the step
+    def _procs(self, role: str) -> dict[str, tuple[subprocess.Popen, list[int]]]:
+        """The processes of ``role`` that are to answer steps: name → (process, its boats)."""
+        out: dict[int, tuple[subprocess.Popen, list[int]]] = {}
+        for vid in sorted(self.boats):
+            b = self.boats[vid]
+            p = b.emulator if role == "vehicle-sim" else b.agent
+            if p is not None:
+                out.setdefault(id(p), (p, []))[1].append(vid)
+        return {proc_name(role, vids[0]): (p, vids) for p, vids in out.values()}
+
+    def _dead(self, procs: dict[str, tuple[subprocess.Popen, list[int]]]) -> Callable[[], str | None]:
+        def dead() -> str | None:
+            gone = [(name, p.returncode) for name, (p, _) in procs.items() if p.poll() is not None]
+            if not gone:
+                return None
+            return "; ".join(f"{name.replace('-', ' ', 1).replace('vehicle sim', 'vehicle-sim')} exited with code {rc}" for name, rc in gone)
+        return dead
+
+    def step(self, timeout_wall_s: float = STEP_TIMEOUT_WALL_S) -> None:
+        """One step of the fleet (module doc); MissionError naming the process that did not finish it."""
+        assert self._driver is not None
+        k = self.k + 1
+        t = k * self.step_s
+        start = time.perf_counter()
+        timebase.set_step(t)
+        try:
+            for role in ("vehicle-sim", "agent"):
+                t_phase = time.perf_counter()
+                procs = self._procs(role)
+                st = Step(k, t, role, dict(self.seqs) if role == "agent" else {})
+                dones = self._driver.step(st, procs, timeout_wall_s, self._dead(procs))
+                self.phase_wall_s[role] += time.perf_counter() - t_phase
+                if role == "agent":
+                    for d in dones.values():
+                        self.seqs.update(d.seqs)
+        except StepTimeout as exc:
+            raise MissionError(f"lockstep: {exc} (see {self.out}/logs/)") from None
+        t_phase = time.perf_counter()
+        self._await_telemetry(t)
+        self.phase_wall_s["telemetry"] += time.perf_counter() - t_phase
+        self.k = k
+        self.step_wall_s += time.perf_counter() - start
+
+    def _await_telemetry(self, t: float) -> None:
+        """Every agent's telemetry of step t is in (it left before the agent's done, on the same session)."""
+        end = time.monotonic() + TELEMETRY_WAIT_WALL_S
+        while True:
+            with self.inbox.lock:
+                behind = [v for v in self.boats if (x := self.inbox.latest.get(v)) is None or x.t_s < t - 1e-9]
+            if not behind:
+                return
+            if time.monotonic() >= end:
+                self.late_telemetry += 1
+                return
+            time.sleep(0.0002)
+
+    # ------------------------------------------------------------------ the phases, stepped
+    def wait_ready(self, timeout_wall_s: float = READY_TIMEOUT_WALL_S) -> None:
+        """Step until every agent is ready, has reported its clock and heard its neighbours
+        (fleetctl/ground/readiness.py: the same checks as in real time, judged at a step)."""
+        self.step(timeout_wall_s)  # step 0: every process up and subscribed (re-published until then)
+        vids = sorted(self.boats)
+        since: dict[int, int] | None = None
+        while not self._stop.is_set():
+            snap = self.inbox.snapshot()
+            ready = all(snap.latest.get(v) is not None and snap.latest[v].phase != "connecting" for v in vids)
+            if ready and since is None:
+                since = snap.counts
+            if since is not None and all(snap.counts.get(v, 0) - since.get(v, 0) >= CLOCK_SAMPLES for v in vids):
+                why = self._fit(snap, since, vids)
+                if why is None or not why.startswith("flying blind"):
+                    if why is not None:
+                        raise MissionError(why)
+                    return
+            if self.clock.now_s() >= READY_LIMIT_S:
+                if since is None:
+                    silent = [v for v in vids if snap.latest.get(v) is None]
+                    raise MissionError(f"fleet not ready after {READY_LIMIT_S:g} s of fleet time: no autopilot heard or no agent "
+                                       f"reported for boat(s) {', '.join(map(str, silent or [v for v in vids if snap.latest[v].phase == 'connecting']))}")
+                why = self._fit(self.inbox.snapshot(), since, vids)
+                raise MissionError(why or "fleet not ready")
+            self.step()
+
+    def _fit(self, snap: Any, since: dict[int, int], vids: list[int]) -> str | None:
+        offsets = {v: clock_offset_s(snap.offsets[v]) for v in vids if snap.offsets.get(v)}
+        why = clock_problem(offsets, self.mission)
+        if why is not None:
+            return why
+        positions = {v: (t.x_m, t.y_m) for v, t in snap.latest.items() if v in vids}
+        why = start_problem(positions, self.mission.swarm.eta_m)
+        if why is not None:
+            return why
+        heard = self.inbox.heard_since(since, vids)
+        invalid = {v: dict(snap.link_stats.get(v, {}).get("invalid", {})) for v in vids}
+        return neighbour_problem(heard, expected_neighbours(self.mission, positions, 0.0), invalid)
+
+    def go_time(self) -> float:
+        return self.clock.now_s() + self.step_s  # the next step is the mission's first
+
+    def fly(self, progress: Callable[[dict[str, Any]], None] | None = None) -> None:
+        last = [0.0]
+
+        def throttled(status: dict[str, Any]) -> None:  # the console at its own pace, not every step
+            now = time.monotonic()
+            if progress is not None and now - last[0] >= PROGRESS_EVERY_WALL_S:
+                last[0] = now
+                progress(status)
+
+        super().fly(throttled if progress is not None else None)
+
+    def pace(self) -> None:
+        self.step()
+
+    def clock_summary(self) -> dict[str, Any]:
+        steps = self.k + 1
+        fleet_s = steps * self.step_s
+        wall = self.step_wall_s
+        return {
+            "clock": "lockstep",
+            "lockstep": {
+                "step_s": self.step_s, "steps": steps,
+                "steps_per_wall_s": round(steps / wall, 1) if wall > 0 else None,
+                "speedup": round(fleet_s / wall, 2) if wall > 0 else None,  # fleet time over the wall time of the steps
+                "late_telemetry_steps": self.late_telemetry,
+                "wall_ms_per_step": {role: round(1000 * w / max(steps, 1), 2) for role, w in self.phase_wall_s.items()},
+            },
+        }
+

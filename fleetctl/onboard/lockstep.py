@@ -1,0 +1,106 @@
+"""The agents' loop in lockstep: each tick is one of the supervisor's steps (comms.stepclock).
+
+In real time an agent ticks when its autopilot's position arrives (fleetctl.onboard.loop). In
+lockstep the supervisor's step is the tick: the process's time base becomes the step's fleet
+time (comms.timebase), and for each of its agents the loop
+
+1. waits (bounded) until every neighbour state the step names has arrived — the step carries
+   each boat's last published sequence number, so Zenoh's delivery order across sessions
+   cannot change what a tick sees;
+2. settles the link: the mission's network model decides those states in fleet time
+   (comms.link.FleetLink.settle);
+3. ticks (Agent.tick): the position its emulator sent in this step's first half is in the
+   socket already (the emulators report done only after sending);
+
+then sends the process's telemetry and reports the step done with its boats' last state
+numbers. Between steps it handles the supervisor's commands at once, at the step's time: the
+supervisor sends them only between steps and waits for the acks, the emulators answer their
+MAVLink while the clock stands still. A supervisor gone (its liveliness token, and no step for
+:data:`SUPERVISOR_GONE_WALL_S`) triggers the dead-man's failsafe, as in real time.
+"""
+
+from __future__ import annotations
+
+import queue
+import select
+import threading
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+from comms import timebase
+from comms.stepclock import StepFollower, proc_name
+
+__all__ = ["NEIGHBOUR_WAIT_WALL_S", "lockstep_loop"]
+
+NEIGHBOUR_WAIT_WALL_S = 2.0  # how long a tick waits for the neighbour states its step names
+SUPERVISOR_GONE_WALL_S = 2.0  # no step this long and the supervisor's token gone: the dead-man acts
+SELECT_WALL_S = 0.2
+
+
+class _WakingQueue(queue.Queue):
+    """The agent's command queue, whose every put wakes the loop (commands are handled between steps)."""
+
+    def __init__(self, wake: Callable[[], None]) -> None:
+        super().__init__()
+        self._wake_loop = wake
+
+    def put(self, item: Any, block: bool = True, timeout: float | None = None) -> None:
+        super().put(item, block, timeout)
+        self._wake_loop()
+
+
+def _handle_commands(agent: Any) -> None:
+    while not agent._commands.empty() and not agent.stopped():
+        agent._handle(agent._commands.get_nowait())
+
+
+def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
+                  after_round: Callable[[], None] | None = None) -> None:
+    """Tick ``agents`` (fleetctl.onboard.agent.Agent, opened) on the supervisor's steps until
+    ``stop`` or every agent is stopped (module doc). ``session``: their Zenoh session."""
+    first = agents[0].cfg
+    timebase.enter_lockstep(first.epoch_wall_s)
+    follower = StepFollower(session, first.fleet, "agent", proc_name("agent", first.boat))
+    poke = follower.poke
+    for a in agents:  # commands from now on wake the loop; any already queued move over
+        old, a._commands = a._commands, _WakingQueue(poke)
+        while not old.empty():
+            a._commands.put(old.get_nowait())
+    late = {a.cfg.boat: 0 for a in agents}
+    last_step_wall = time.monotonic()
+    try:
+        while not stop.is_set():
+            live = [a for a in agents if not a.stopped()]
+            if not live:
+                return
+            select.select([follower.fileno()], [], [], SELECT_WALL_S)
+            for a in live:
+                _handle_commands(a)
+            step = follower.next_step()
+            if step is None:
+                if time.monotonic() - last_step_wall > SUPERVISOR_GONE_WALL_S:
+                    for a in live:
+                        if not a._supervisor_present and a._supervisor_seen_wall is not None and not a.failsafe_done:
+                            a.failsafe_done = True
+                            a.log.append(f"{a.clock.now_s():.2f} supervisor lost (lockstep: no step): failsafe")
+                            a.failsafe("supervisor lost")
+                            if a.cfg.exit_without_supervisor:
+                                a.stop()
+                continue
+            last_step_wall = time.monotonic()
+            timebase.set_step(step.t_s)
+            for a in live:
+                link = a.link
+                missing = link.wait_arrived(step.seqs, NEIGHBOUR_WAIT_WALL_S)
+                if missing:
+                    late[a.cfg.boat] += len(missing)
+                    if late[a.cfg.boat] <= 5:
+                        a.log.append(f"{step.t_s:.2f} lockstep: states of boat(s) {missing} not arrived after {NEIGHBOUR_WAIT_WALL_S:g} s")
+                link.settle()
+                a.tick()
+            if after_round is not None:
+                after_round()
+            follower.done(step.k, {a.cfg.boat: a.link.last_seq for a in agents})
+    finally:
+        follower.close()

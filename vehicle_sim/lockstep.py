@@ -1,0 +1,86 @@
+"""The emulator's loop in lockstep: emulated time advances only when the supervisor says so.
+
+The wall-paced loop (vehicle_sim.sim_loop.run) derives emulated time from the wall clock; here
+it comes from the supervisor's steps (comms.stepclock, docs/emulator.md "Lockstep"). Between
+steps the loop waits in ``select()`` on the MAVLink sockets and the step pipe: a message that
+arrives (a command, a heartbeat, a setpoint) is handled at once at the current emulated time,
+so an agent's command round trip is answered while the clock stands still. On a step it first
+drains the sockets (the setpoints the agents sent in the last step are in them: an agent
+reports done only after sending), then runs the physics steps up to the step's time, each
+followed by the telemetry that fell due (the same ``control`` / ``step`` / ``after_step``
+sequence as the wall-paced loop), and reports the step done. Nothing here reads a clock.
+"""
+
+from __future__ import annotations
+
+import gc
+import select
+from collections.abc import Callable, Sequence
+
+from comms.stepclock import StepFollower
+
+from .sim_loop import LoopStats, Plant
+
+__all__ = ["SELECT_WALL_S", "connect_follower", "run_lockstep"]
+
+SELECT_WALL_S = 0.2  # wake at least this often to see a stop request or a parent gone
+
+
+def connect_follower(endpoint: str, fleet: str, mode: str, first_sysid: int) -> tuple[object, StepFollower]:
+    """A Zenoh session to the supervisor's endpoint and this process's step follower."""
+    import zenoh
+
+    from comms.stepclock import proc_name
+    from comms.zenoh_config import fleet_config
+
+    session = zenoh.open(fleet_config(listen=[], connect=[endpoint], mode=mode))
+    return session, StepFollower(session, fleet, "vehicle-sim", proc_name("vehicle-sim", first_sysid))
+
+
+def run_lockstep(
+    plant: Plant,
+    follower: StepFollower,
+    control: Callable[[float], tuple[float, float]],
+    after_step: Callable[[float], None],
+    on_readable: Callable[[Sequence[int]], None],
+    fds: Callable[[], Sequence[int]],
+    should_stop: Callable[[], bool],
+    on_idle: Callable[[], None] = lambda: None,
+    until_t_s: float | None = None,
+    stats: LoopStats | None = None,
+) -> LoopStats:
+    """Step ``plant`` on the supervisor's steps until ``should_stop()`` (or emulated ``until_t_s``).
+
+    ``plant``: anything with ``dt_s``, ``k``, ``t_s`` and ``step`` (a :class:`Plant` or the boats
+    of a process, vehicle_sim.multi.PlantGroup); the callbacks are the wall-paced loop's."""
+    st = stats or LoopStats()
+    gc.freeze()  # what start-up allocated lives as long as the process (sim_loop.run says why)
+    dt = plant.dt_s
+    wake = follower.fileno()
+    while not should_stop():
+        mav = list(fds())
+        readable, _, _ = select.select(mav + [wake], [], [], SELECT_WALL_S)
+        st.wakeups += 1
+        sockets = [fd for fd in readable if fd != wake]
+        if sockets:
+            on_readable(sockets)
+        if wake not in readable:
+            continue
+        step = follower.next_step()
+        if step is None:
+            continue
+        # the setpoints of the last step first (in the sockets already: module doc)
+        ready, _, _ = select.select(mav, [], [], 0.0)
+        if ready:
+            on_readable(ready)
+        target_k = round(step.t_s / dt)
+        while plant.k < target_k and not (until_t_s is not None and plant.t_s >= until_t_s - 1e-9):
+            speed_ref, heading_ref = control(plant.t_s)
+            plant.step(speed_ref, heading_ref)
+            after_step(plant.t_s)
+            st.steps += 1
+        on_idle()
+        follower.done(step.k)
+        if until_t_s is not None and plant.t_s >= until_t_s - 1e-9:
+            break
+    return st
