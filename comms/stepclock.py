@@ -3,17 +3,18 @@
 Key expressions (``<fleet>`` as in comms.link):
 
 - ``usvfleet/<fleet>/clock/step`` — the supervisor's :class:`Step`: step number ``k``, fleet
-  time ``t_s``, the role that acts on it (``vehicle-sim`` or ``agent``) and, for agents, the
-  sequence number of every boat's last published state (``seqs``);
+  time ``t_s`` and the sequence number of every boat's last published state (``seqs``);
 - ``usvfleet/<fleet>/clock/done/<proc>`` — a process's :class:`Done` of step ``k`` (with, from
   an agent process, the last state sequence number of each of its boats).
 
-One step is two half-steps (docs/architecture.md, "The clock"): the emulators advance their
-physics to ``t_s`` and send the telemetry that fell due; once every one has reported, the agents
-tick on the positions already in their sockets and on every neighbour state the step's
-``seqs`` name, publish, send their setpoints and report. A done is sent only after everything
-the step produced has left the process (UDP on loopback and Zenoh's per-session order), so the
-next half-step finds it in place: the flight does not depend on which process ran first.
+One step, one round trip (docs/architecture.md, "The clock"): every process gets the step at
+once. The emulators drain their sockets (the setpoints of the last step are in them), advance
+their physics to ``t_s``, send the telemetry that fell due and then a SYSTEM_TIME stamped
+``t_s``, the step's mark, and report done. Each agent waits for its autopilot's mark (so every
+message of the step is in its socket: one UDP socket keeps its order) and for every neighbour
+state the step's ``seqs`` name, then ticks, publishes, sends its setpoint and reports done. A
+done is sent only after everything the step produced has left the process, so the next step
+finds it in place: the flight does not depend on which process ran first.
 
 A step is re-published until every expected process has answered (a step sent before a
 process's subscription was up is not lost), and a process that sees a step again answers it
@@ -58,17 +59,16 @@ def proc_name(role: str, first_boat: int) -> str:
 class Step:
     k: int
     t_s: float  # fleet time to advance to [emulated s]
-    role: str
     seqs: Mapping[int, int] = field(default_factory=dict)  # boat → its last published state's seq (agents)
 
     def encode(self) -> bytes:
-        return json.dumps({"k": self.k, "t": self.t_s, "r": self.role, "q": {str(v): s for v, s in self.seqs.items()}}).encode()
+        return json.dumps({"k": self.k, "t": self.t_s, "q": {str(v): s for v, s in self.seqs.items()}}).encode()
 
     @classmethod
     def decode(cls, buf: bytes) -> Step | None:
         try:
             d = json.loads(buf)
-            return cls(int(d["k"]), float(d["t"]), str(d["r"]), {int(v): int(s) for v, s in d.get("q", {}).items()})
+            return cls(int(d["k"]), float(d["t"]), {int(v): int(s) for v, s in d.get("q", {}).items()})
         except (ValueError, KeyError, TypeError, AttributeError):
             return None
 
@@ -110,7 +110,7 @@ class StepFollower:
 
     def _on_step(self, sample: zenoh.Sample) -> None:
         st = Step.decode(sample.payload.to_bytes())
-        if st is None or st.role != self.role:
+        if st is None:
             return
         with self._lock:
             self._pending.append(st)
@@ -172,9 +172,9 @@ class StepFollower:
 class StepTimeout(Exception):
     """Some processes did not finish a step in time: ``missing`` names them."""
 
-    def __init__(self, k: int, role: str, missing: list[str], why: str = "") -> None:
-        self.k, self.role, self.missing = k, role, missing
-        super().__init__(f"step {k} ({role}): no done from {', '.join(missing)}{': ' + why if why else ''}")
+    def __init__(self, k: int, missing: list[str], why: str = "") -> None:
+        self.k, self.missing = k, missing
+        super().__init__(f"step {k}: no done from {', '.join(missing)}{': ' + why if why else ''}")
 
 
 class StepDriver:
@@ -215,7 +215,7 @@ class StepDriver:
                 why = dead() if now - start > 0.1 else None  # a slow step only: a poll of every process costs
                 if why is not None or now - start >= timeout_wall_s:
                     missing = sorted(want - set(got))
-                    raise StepTimeout(st.k, st.role, missing, why or f"silent for {timeout_wall_s:g} s")
+                    raise StepTimeout(st.k, missing, why or f"silent for {timeout_wall_s:g} s")
                 if now - last_sent >= RESEND_WALL_S:
                     self._pub.put(payload)
                     last_sent = now

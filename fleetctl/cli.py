@@ -341,10 +341,12 @@ def cmd_mission(args: argparse.Namespace) -> int:
     mission = load_checked(args.mission, args.seed)
     feasibility(mission, args.allow_infeasible)
     _check_keys(mission)
+    kind = None
     if args.lockstep:
-        from fleetctl.ground.lockstep import check_lockstep
+        from fleetctl.ground.lockstep import LockstepSupervisor, check_lockstep
 
         check_lockstep(mission, args.speedup, launch=not args.no_launch)
+        kind = LockstepSupervisor
     layout = _layout(args, mission)
     out = _out_dir(args.out, mission)
     # imported once the input is known good: a bad file is refused before anything heavy loads
@@ -354,7 +356,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
     with MissionProgress(mission) as live:
         outcome = run_mission(
             mission, out, speedup=args.speedup, gcs=args.gcs, launch=not args.no_launch, live=args.live,
-            zenoh_connect=tuple(args.zenoh_connect), progress=live.update, log=live.log, layout=layout, lockstep=args.lockstep,
+            zenoh_connect=tuple(args.zenoh_connect), progress=live.update, log=live.log, layout=layout, supervisor=kind,
         )
     s = outcome.summary
     net = s["network"]

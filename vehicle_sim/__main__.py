@@ -285,6 +285,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 plant, follower, control=vehicle.control, after_step=vehicle.service_streams,
                 on_readable=lambda fds: vehicle.handle_readable(plant.t_s, set(fds)), fds=lambda: list(by_fd),
                 should_stop=lambda: stop["flag"] or parent_gone(), on_idle=on_idle, until_t_s=args.duration, stats=loop_stats,
+                mark=lambda t: vehicle.step_mark(t, wall0),
             )
         else:
             run(

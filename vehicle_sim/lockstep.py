@@ -8,7 +8,9 @@ so an agent's command round trip is answered while the clock stands still. On a 
 drains the sockets (the setpoints the agents sent in the last step are in them: an agent
 reports done only after sending), then runs the physics steps up to the step's time, each
 followed by the telemetry that fell due (the same ``control`` / ``step`` / ``after_step``
-sequence as the wall-paced loop), and reports the step done. Nothing here reads a clock.
+sequence as the wall-paced loop), sends the step's mark (``mark``: a SYSTEM_TIME at the step's
+time on every link, after which the agent knows the step's telemetry is all in its socket) and
+reports the step done. Nothing here reads a clock.
 """
 
 from __future__ import annotations
@@ -48,6 +50,7 @@ def run_lockstep(
     on_idle: Callable[[], None] = lambda: None,
     until_t_s: float | None = None,
     stats: LoopStats | None = None,
+    mark: Callable[[float], None] = lambda t: None,
 ) -> LoopStats:
     """Step ``plant`` on the supervisor's steps until ``should_stop()`` (or emulated ``until_t_s``).
 
@@ -79,6 +82,7 @@ def run_lockstep(
             plant.step(speed_ref, heading_ref)
             after_step(plant.t_s)
             st.steps += 1
+        mark(plant.t_s)  # the step's last message on every link: SYSTEM_TIME at t_k (comms.stepclock)
         on_idle()
         follower.done(step.k)
         if until_t_s is not None and plant.t_s >= until_t_s - 1e-9:

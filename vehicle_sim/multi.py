@@ -169,6 +169,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             if mine:
                 b.vehicle.handle_readable(b.plant.t_s, mine)
 
+    def mark(t_s: float) -> None:
+        for b in boats:
+            b.vehicle.step_mark(t_s, b.wall0)
+
     session = follower = None
     first = arg_sets[0]
     try:
@@ -179,7 +183,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             run_lockstep(
                 group, follower, control=lambda t: (0.0, 0.0), after_step=lambda t: None,  # type: ignore[arg-type]
                 on_readable=on_readable, fds=lambda: fds, should_stop=lambda: stop["flag"] or parent_gone(), on_idle=on_idle,
-                until_t_s=first.duration, stats=loop_stats,
+                until_t_s=first.duration, stats=loop_stats, mark=mark,
             )
         else:
             run(

@@ -4,10 +4,10 @@ The same processes as in real time — emulators speaking MAVLink over UDP, agen
 with only the clock shared (docs/architecture.md, "The clock"; the protocol: comms.stepclock).
 Each step of one guidance period the supervisor
 
-1. tells the emulators to advance their physics to t_k and send the telemetry due, and waits
-   until every emulator process reports it done;
-2. tells the agents to tick at t_k, with every boat's last published state number, and waits
-   for every agent process;
+1. publishes step k (fleet time t_k and every boat's last published state number): the
+   emulators advance their physics to t_k, send the telemetry due and the step's mark; each
+   agent, once its autopilot's mark and its neighbours' states are in, ticks (comms.stepclock);
+2. waits until every process, emulator and agent, has reported the step done;
 3. waits (bounded) for every agent's telemetry of the step, then looks at the flight as it
    does in real time (fleetctl.ground.supervisor.Supervisor._fly: events, end, blind check).
 
@@ -75,7 +75,7 @@ class LockstepSupervisor(Supervisor):
         self.seqs: dict[int, int] = {}  # every boat's last published state number, from the agents' dones
         self._driver: StepDriver | None = None
         self.step_wall_s = 0.0  # wall time spent in steps
-        self.phase_wall_s = {"vehicle-sim": 0.0, "agent": 0.0, "telemetry": 0.0}  # ... by half-step
+        self.phase_wall_s = {"step": 0.0, "telemetry": 0.0}  # ... the round trip, the telemetry's wait
         self.late_telemetry = 0
         timebase.enter_lockstep(self.clock.epoch_wall_s)  # this process's clock: the step
 
@@ -122,15 +122,11 @@ class LockstepSupervisor(Supervisor):
         start = time.perf_counter()
         timebase.set_step(t)
         try:
-            for role in ("vehicle-sim", "agent"):
-                t_phase = time.perf_counter()
-                procs = self._procs(role)
-                st = Step(k, t, role, dict(self.seqs) if role == "agent" else {})
-                dones = self._driver.step(st, procs, timeout_wall_s, self._dead(procs))
-                self.phase_wall_s[role] += time.perf_counter() - t_phase
-                if role == "agent":
-                    for d in dones.values():
-                        self.seqs.update(d.seqs)
+            procs = {**self._procs("vehicle-sim"), **self._procs("agent")}
+            dones = self._driver.step(Step(k, t, dict(self.seqs)), procs, timeout_wall_s, self._dead(procs))
+            for d in dones.values():
+                self.seqs.update(d.seqs)
+            self.phase_wall_s["step"] += time.perf_counter() - start
         except StepTimeout as exc:
             raise MissionError(f"lockstep: {exc} (see {self.out}/logs/)") from None
         t_phase = time.perf_counter()
@@ -208,6 +204,15 @@ class LockstepSupervisor(Supervisor):
 
     def pace(self) -> None:
         self.step()
+
+    def status(self) -> dict[str, Any]:
+        """The console's figures, computed at most every PROGRESS_EVERY_WALL_S (they only feed
+        the display; the flight's checks run at every step)."""
+        now = time.monotonic()
+        cached = getattr(self, "_status", None)
+        if cached is None or now - cached[0] >= PROGRESS_EVERY_WALL_S:
+            self._status = cached = (now, super().status())
+        return cached[1]
 
     def clock_summary(self) -> dict[str, Any]:
         steps = self.k + 1

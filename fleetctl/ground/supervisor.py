@@ -616,11 +616,11 @@ def run_mission(
     command: str = "mission",
     layout: Layout = Layout(),
     live: str | None = None,
-    lockstep: bool = False,
+    supervisor: type[Supervisor] | None = None,
 ) -> MissionOutcome:
     """Fly a mission end to end. Ctrl-C (SIGINT) or SIGTERM: every boat to HOLD, recordings
-    flushed, a summary marked partial, every process reaped. ``lockstep``: fleet time is
-    driven by the supervisor's steps (fleetctl/ground/lockstep.py), not the wall clock."""
+    flushed, a summary marked partial, every process reaped. ``supervisor``: the flight's
+    class (fleetctl/ground/lockstep.py's for ``--lockstep``; default :class:`Supervisor`)."""
     t_wall = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     console, file_log = log, supervisor_log(out)
@@ -629,11 +629,7 @@ def run_mission(
         console(line)
         file_log.info(line)
 
-    kind: type[Supervisor] = Supervisor
-    if lockstep:
-        from fleetctl.ground.lockstep import LockstepSupervisor
-
-        kind = LockstepSupervisor
+    kind = supervisor or Supervisor
     sup = kind(mission, out, speedup=speedup, gcs=gcs, launch=launch, zenoh_connect=zenoh_connect, log=log_line,
                layout=layout, fleet=layout.fleet, live=live)
     previous: dict[int, Any] = {sig: signal.getsignal(sig) for sig in (signal.SIGINT, signal.SIGTERM)}

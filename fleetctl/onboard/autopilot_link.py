@@ -117,6 +117,10 @@ class AutopilotLink:
         self.positions_received = 0  # GLOBAL_POSITION_INT decoded
         self._acks: dict[int, int] = {}  # command → last result
         self._last_hb_sent = 0.0
+        self.heartbeats_sent = 0
+        # the autopilot's last SYSTEM_TIME (time_boot_ms): in lockstep the emulator's mark of a
+        # step's end (comms/stepclock.py, fleetctl/onboard/lockstep.py); None: none heard
+        self.system_time_ms: int | None = None
         self.setpoints_sent = 0
         # every message of our autopilot is also given to this (fleetctl/onboard/fence_upload.py: the mission protocol)
         self.listener: Callable[[Any], None] | None = None
@@ -167,6 +171,8 @@ class AutopilotLink:
                 heading_rad=math.atan2(math.sin(hdg), math.cos(hdg)), time_boot_ms=int(m.time_boot_ms),  # type: ignore[attr-defined]
                 received_wall_s=timebase.wall_s(),
             )
+        elif kind == "SYSTEM_TIME":
+            self.system_time_ms = int(msg.time_boot_ms)  # type: ignore[attr-defined]
         elif kind == "EKF_STATUS_REPORT":
             self.ekf_flags = int(msg.flags)  # type: ignore[attr-defined]
         elif kind == "COMMAND_ACK":
@@ -194,6 +200,7 @@ class AutopilotLink:
         if now - self._last_hb_sent >= period_wall_s:
             self.mav.mav.heartbeat_send(mavutil.mavlink.MAV_TYPE_ONBOARD_CONTROLLER, mavutil.mavlink.MAV_AUTOPILOT_INVALID, 0, 0, 0)
             self._last_hb_sent = now
+            self.heartbeats_sent += 1
 
     def _command(self, command: int, params: tuple[float, ...], timeout_wall_s: float) -> int | None:
         self._acks.pop(command, None)

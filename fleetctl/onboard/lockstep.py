@@ -4,13 +4,16 @@ In real time an agent ticks when its autopilot's position arrives (fleetctl.onbo
 lockstep the supervisor's step is the tick: the process's time base becomes the step's fleet
 time (comms.timebase), and for each of its agents the loop
 
-1. waits (bounded) until every neighbour state the step names has arrived — the step carries
+1. waits (bounded) for its autopilot's mark of the step, a SYSTEM_TIME stamped t_k that the
+   emulator sends after the step's telemetry (vehicle_sim/lockstep.py): then the position of
+   t_k is in the socket. Only once the agent has sent a heartbeat: the emulator's link talks
+   to it from the step after that one (the heartbeat is in its socket before the next step);
+2. waits (bounded) until every neighbour state the step names has arrived — the step carries
    each boat's last published sequence number, so Zenoh's delivery order across sessions
    cannot change what a tick sees;
-2. settles the link: the mission's network model decides those states in fleet time
+3. settles the link: the mission's network model decides those states in fleet time
    (comms.link.FleetLink.settle);
-3. ticks (Agent.tick): the position its emulator sent in this step's first half is in the
-   socket already (the emulators report done only after sending);
+4. ticks (Agent.tick);
 
 then sends the process's telemetry and reports the step done with its boats' last state
 numbers. Between steps it handles the supervisor's commands at once, at the step's time: the
@@ -34,6 +37,7 @@ from comms.stepclock import StepFollower, proc_name
 __all__ = ["NEIGHBOUR_WAIT_WALL_S", "lockstep_loop"]
 
 NEIGHBOUR_WAIT_WALL_S = 2.0  # how long a tick waits for the neighbour states its step names
+MARK_WAIT_WALL_S = 2.0  # ... and for its autopilot's mark of the step
 SUPERVISOR_GONE_WALL_S = 2.0  # no step this long and the supervisor's token gone: the dead-man acts
 SELECT_WALL_S = 0.2
 
@@ -55,6 +59,19 @@ def _handle_commands(agent: Any) -> None:
         agent._handle(agent._commands.get_nowait())
 
 
+def _await_mark(ap: Any, t_ms: int, timeout_wall_s: float) -> bool:
+    """Pump the autopilot link until its SYSTEM_TIME says ``t_ms`` (the step's mark); False on timeout."""
+    end = time.monotonic() + timeout_wall_s
+    while True:
+        if ap.system_time_ms is not None and ap.system_time_ms >= t_ms:
+            return True
+        left = end - time.monotonic()
+        if left <= 0:
+            return False
+        select.select([ap.mav.fd], [], [], min(left, 0.05))
+        ap.pump()
+
+
 def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
                   after_round: Callable[[], None] | None = None) -> None:
     """Tick ``agents`` (fleetctl.onboard.agent.Agent, opened) on the supervisor's steps until
@@ -68,6 +85,7 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
         while not old.empty():
             a._commands.put(old.get_nowait())
     late = {a.cfg.boat: 0 for a in agents}
+    talking = {a.cfg.boat: False for a in agents}  # the agent had sent a heartbeat before this step
     last_step_wall = time.monotonic()
     try:
         while not stop.is_set():
@@ -91,6 +109,11 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
             last_step_wall = time.monotonic()
             timebase.set_step(step.t_s)
             for a in live:
+                if talking[a.cfg.boat] and not _await_mark(a.ap, round(step.t_s * 1000), MARK_WAIT_WALL_S):
+                    late[a.cfg.boat] += 1
+                    if late[a.cfg.boat] <= 5:
+                        a.log.append(f"{step.t_s:.2f} lockstep: no step mark from the autopilot after {MARK_WAIT_WALL_S:g} s")
+                talking[a.cfg.boat] = a.ap.heartbeats_sent > 0
                 link = a.link
                 missing = link.wait_arrived(step.seqs, NEIGHBOUR_WAIT_WALL_S)
                 if missing:

@@ -200,6 +200,12 @@ class Streams(VehicleCore):
                 return t_s  # a new peer: align its streams at the next step
         return due
 
+    def step_mark(self, t_s: float, epoch_wall_s: float) -> None:
+        """Lockstep: a SYSTEM_TIME at ``t_s`` on every link, the last message of the step
+        (vehicle_sim/lockstep.py): whoever reads it has every message the step sent before it."""
+        for ep in self.endpoints:
+            ep.send(ep.mav.system_time_encode(int(round((epoch_wall_s + t_s) * 1e6)), int(round(t_s * 1000))), t_s)
+
     def statustext(self, severity: int, text: str, t_s: float) -> None:
         for ep in self.endpoints:
             ep.send(ep.mav.statustext_encode(severity, text.encode()[:50]), t_s)
