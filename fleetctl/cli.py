@@ -378,7 +378,11 @@ def _layout(args: argparse.Namespace, mission: Mission):
     """`fleetctl mission`'s process and network layout (fleetctl/ground/launch.py), checked."""
     from fleetctl.ground.launch import Layout, auto_boats_per_process
 
-    if args.boats_per_process == "auto":
+    if args.boats_per_process == "auto" and getattr(args, "lockstep", False):
+        from fleetctl.ground.lockstep import lockstep_boats_per_process
+
+        k = lockstep_boats_per_process(mission.count)
+    elif args.boats_per_process == "auto":
         k = auto_boats_per_process(mission.count, bool(mission.faults))
     else:
         try:

@@ -24,6 +24,7 @@ now (a restarted process would have to join the step protocol mid-flight).
 
 from __future__ import annotations
 
+import os
 import subprocess
 import time
 from collections.abc import Callable
@@ -51,6 +52,15 @@ STEP_TIMEOUT_WALL_S = 10.0  # a process silent this long on one step stops the f
 TELEMETRY_WAIT_WALL_S = 1.0  # after the agents' dones: their telemetry of the step (same session, so already there)
 READY_LIMIT_S = 60.0  # fleet time for every agent to be ready, hear its neighbours and report its clock
 PROGRESS_EVERY_WALL_S = 0.25
+
+
+def lockstep_boats_per_process(n: int, cores: int | None = None) -> int:
+    """K for ``--boats-per-process auto`` in lockstep: the fleet in one group per core. Nothing
+    waits on the wall clock, so the fewer processes the less each step costs (wake-ups, Zenoh
+    messages: exp2 on 2 cores, 62.7 steps/s one boat per process, 92.3 in two groups, 83.6 in
+    one: docs/benchmarks.md); one group per core keeps both cores busy."""
+    groups = max(1, min(n, cores if cores is not None else (os.cpu_count() or 2)))
+    return -(-n // groups)
 
 
 def check_lockstep(mission: Mission, speedup: float, launch: bool) -> None:
