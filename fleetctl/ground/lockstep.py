@@ -59,7 +59,7 @@ def lockstep_boats_per_process(n: int, cores: int | None = None) -> int:
     waits on the wall clock, so the fewer processes the less each step costs (wake-ups, Zenoh
     messages: exp2 on 2 cores, 62.7 steps/s one boat per process, 92.3 in two groups, 83.6 in
     one: docs/benchmarks.md); one group per core keeps both cores busy."""
-    groups = max(1, min(n, cores if cores is not None else (os.cpu_count() or 2)))
+    groups = max(1, min(n, cores if cores is not None else len(os.sched_getaffinity(0))))  # the cores this process may use
     return -(-n // groups)
 
 

@@ -13,6 +13,7 @@ Vectorised: ``s`` of any shape ``(...)``; points ``(..., 2)``.
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -95,11 +96,17 @@ class Path:
         c, sn = np.cos(psi), np.sin(psi)
         return Frenet(rho_m=e[..., 0] * c + e[..., 1] * sn, nu_m=-e[..., 0] * sn + e[..., 1] * c)
 
+    @functools.cached_property
+    def _closest_table(self) -> tuple[np.ndarray, np.ndarray]:
+        """The coarse table of :meth:`closest_s`: arc lengths every ≈ 0.5 m and their points
+        (made once: an agent looks for its closest point every tick)."""
+        grid = np.linspace(0.0, self.length_m, max(int(self.length_m / 0.5), 64) + 1)
+        return grid, self.position(grid)  # (K,), (K, 2)
+
     def closest_s(self, points: np.ndarray) -> np.ndarray:
         """Arc length of the closest path point to each of ``points (..., 2)`` (coarse table, then
         two Newton steps on the along-track error)."""
-        grid = np.linspace(0.0, self.length_m, max(int(self.length_m / 0.5), 64) + 1)
-        gp = self.position(grid)  # (K, 2)
+        grid, gp = self._closest_table
         flat = points.reshape(-1, 2)
         best = np.empty(len(flat))
         for start in range(0, len(flat), 4096):  # bounded memory: (4096, K)
