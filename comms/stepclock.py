@@ -19,7 +19,7 @@ finds it in place: the flight does not depend on which process ran first.
 A step is re-published until every expected process has answered (a step sent before a
 process's subscription was up is not lost), and a process that sees a step again answers it
 again without acting twice. JSON payloads: a step is a few hundred bytes for 64 boats.
-Unauthenticated: the lockstep is for emulated fleets on one machine (docs/security.md).
+Unauthenticated: the lockstep is for emulated fleets on one machine (docs/architecture.md, "The clock").
 """
 
 from __future__ import annotations

@@ -189,6 +189,12 @@ class AutopilotLink:
         f = self.ekf_flags
         return f is None or (bool(f & EKF_POS_HORIZ_ABS) and not f & EKF_CONST_POS_MODE)
 
+    def forget(self) -> None:
+        """The autopilot is gone (in lockstep: it missed a step's mark, fleetctl/onboard/lockstep.py):
+        no position, no heartbeat, until it speaks again."""
+        self.own = None
+        self.heartbeat_wall_s = 0.0
+
     def autopilot_age_wall_s(self) -> float:
         """Wall seconds since the last autopilot heartbeat (inf before the first)."""
         return math.inf if self.heartbeat_wall_s == 0 else timebase.wall_s() - self.heartbeat_wall_s

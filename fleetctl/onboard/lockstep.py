@@ -59,14 +59,15 @@ def _handle_commands(agent: Any) -> None:
         agent._handle(agent._commands.get_nowait())
 
 
-def _await_mark(ap: Any, t_ms: int, timeout_wall_s: float) -> bool:
-    """Pump the autopilot link until its SYSTEM_TIME says ``t_ms`` (the step's mark); False on timeout."""
+def _await_mark(ap: Any, t_ms: int, timeout_wall_s: float, stop: threading.Event) -> bool:
+    """Pump the autopilot link until its SYSTEM_TIME says ``t_ms`` (the step's mark); False on
+    timeout or stop."""
     end = time.monotonic() + timeout_wall_s
     while True:
         if ap.system_time_ms is not None and ap.system_time_ms >= t_ms:
             return True
         left = end - time.monotonic()
-        if left <= 0:
+        if left <= 0 or stop.is_set():
             return False
         select.select([ap.mav.fd], [], [], min(left, 0.05))
         ap.pump()
@@ -86,6 +87,9 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
             a._commands.put(old.get_nowait())
     late = {a.cfg.boat: 0 for a in agents}
     talking = {a.cfg.boat: False for a in agents}  # the agent had sent a heartbeat before this step
+    # the autopilot's mark missed once: not waited for again until the autopilot speaks (a dead
+    # emulator costs one wait, not one a step; the supervisor names it and stops the flight)
+    silent_since: dict[int, int | None] = {a.cfg.boat: None for a in agents}
     last_step_wall = time.monotonic()
     try:
         while not stop.is_set():
@@ -109,13 +113,23 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
             last_step_wall = time.monotonic()
             timebase.set_step(step.t_s)
             for a in live:
-                if talking[a.cfg.boat] and not _await_mark(a.ap, round(step.t_s * 1000), MARK_WAIT_WALL_S):
-                    late[a.cfg.boat] += 1
-                    if late[a.cfg.boat] <= 5:
+                b = a.cfg.boat
+                if silent_since[b] is not None and a.ap.datagrams > silent_since[b]:
+                    silent_since[b] = None  # it speaks again
+                if talking[b] and silent_since[b] is None and not _await_mark(a.ap, round(step.t_s * 1000), MARK_WAIT_WALL_S, stop):
+                    silent_since[b] = a.ap.datagrams
+                    a.ap.forget()  # a step without its mark: the autopilot is gone
+                    if a.phase not in ("connecting", "yielded", "aborted", "lost_autopilot"):
+                        # as the tick would say it, but before the tick's commands: a hold for a
+                        # dead autopilot is refused at once, not retried for seconds
+                        a._resume_phase, a.phase = a.phase, "lost_autopilot"
+                        a.log.append(f"{step.t_s:.2f} autopilot lost")
+                    late[b] += 1
+                    if late[b] <= 5:
                         a.log.append(f"{step.t_s:.2f} lockstep: no step mark from the autopilot after {MARK_WAIT_WALL_S:g} s")
-                talking[a.cfg.boat] = a.ap.heartbeats_sent > 0
+                talking[b] = a.ap.heartbeats_sent > 0
                 link = a.link
-                missing = link.wait_arrived(step.seqs, NEIGHBOUR_WAIT_WALL_S)
+                missing = link.wait_arrived(step.seqs, 0.0 if stop.is_set() else NEIGHBOUR_WAIT_WALL_S)
                 if missing:
                     late[a.cfg.boat] += len(missing)
                     if late[a.cfg.boat] <= 5:

@@ -127,9 +127,9 @@ def test_exp2_in_lockstep_is_the_same_flight_beside_two_cpu_hogs(exp2_run: tuple
 
 
 def degraded_mission(tmp: Path) -> Path:
-    """exp2's law and boats, six of them on a 20 m line, over a lossy, late and jittery radio."""
+    """exp2's law and boats, six of them on a 12 m line, over a lossy, late and jittery radio."""
     raw = yaml.safe_load(EXP2.read_text())
-    raw.update(name="lockstep-degraded-6", path={"kind": "line", "start_m": [0, 0], "end_m": [0, 20]},
+    raw.update(name="lockstep-degraded-6", path={"kind": "line", "start_m": [0, 0], "end_m": [0, 12]},
                network={"dropout": 0.2, "latency_ms": 150, "jitter_ms": 40})
     raw["fleet"]["count"] = 6
     f = tmp / "degraded6.yaml"
