@@ -22,6 +22,10 @@ import pytest
 import yaml
 from _support import CONFIGS, PYTHON, REPO, cli_env
 
+from fleetctl.ground.lockstep import check_lockstep
+from missionfile import load_mission
+from missionfile.errors import BadInput
+
 EXP2 = CONFIGS / "paper/exp2_path_following.yaml"
 # what differs between two flights of one mission by construction: where and when they ran
 NOT_THE_FLIGHT = {"wall_time_s", "created", "argv", "fleet", "zenoh_endpoint", "processes", "lockstep"}
@@ -29,6 +33,19 @@ NOT_THE_FLIGHT = {"wall_time_s", "created", "argv", "fleet", "zenoh_endpoint", "
 
 def fleetctl(*args: str, timeout: float = 180) -> subprocess.CompletedProcess:
     return subprocess.run([PYTHON, "-m", "fleetctl", *args], capture_output=True, text=True, timeout=timeout, cwd=REPO, env=cli_env())
+
+
+def fleetctl_together(*commands: list[str], timeout: float = 180) -> list[int]:
+    """Several ``fleetctl`` commands at once (each the others' load); their exit codes."""
+    procs = [subprocess.Popen([PYTHON, "-m", "fleetctl", *c], stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True,
+                              cwd=REPO, env=cli_env()) for c in commands]
+    try:
+        return [p.wait(timeout=timeout) for p in procs]
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+                p.wait()
 
 
 def flight(summary: dict) -> dict:
@@ -102,8 +119,8 @@ def test_exp2_in_lockstep_passes_and_flies_as_simulate_does(exp2_run: tuple[Path
     assert 95 < net["latency_p50_ms"] < 105  # a state of one step is used at the next: one period
     assert_all_reaped(s)
     full, own = tmp_path / "full", tmp_path / "own"
-    assert fleetctl("simulate", str(EXP2), "--out", str(full)).returncode == 0
-    assert fleetctl("simulate", str(EXP2), "--information", "own", "--out", str(own)).returncode == 0
+    assert fleetctl_together(["simulate", str(EXP2), "--out", str(full)],
+                             ["simulate", str(EXP2), "--information", "own", "--out", str(own)]) == [0, 0]
     sf = json.loads((full / "summary.json").read_text())
     # measured: the centroid tracks 0.031 m RMS apart (the own-view batch: 0.061 from full information);
     # cross-track RMS 0.0443 against 0.0409 m, min distance 6.7814 against 6.7817 m (real time at 3x: 1.5 m, 1.0 m asserted)
@@ -138,12 +155,10 @@ def degraded_mission(tmp: Path) -> Path:
 
 
 def test_a_degraded_six_boat_mission_in_lockstep_flies_the_same_flight_twice(tmp_path: Path) -> None:
+    """Two fleets of the same mission at once, on one machine: each is the other's load."""
     f = degraded_mission(tmp_path)
-    runs = []
-    for name in ("one", "two"):
-        r = fleetctl("mission", str(f), "--lockstep", "--out", str(tmp_path / name))
-        assert r.returncode == 0, r.stderr[-2000:]
-        runs.append(json.loads((tmp_path / name / "summary.json").read_text()))
+    assert fleetctl_together(*(["mission", str(f), "--lockstep", "--out", str(tmp_path / name)] for name in ("one", "two"))) == [0, 0]
+    runs = [json.loads((tmp_path / name / "summary.json").read_text()) for name in ("one", "two")]
     s = runs[0]
     assert flight(runs[1]) == flight(s)
     assert (tmp_path / "two/telemetry.csv").read_bytes() == (tmp_path / "one/telemetry.csv").read_bytes()
@@ -185,10 +200,15 @@ def test_a_killed_agent_stops_the_lockstep_flight_naming_it(tmp_path: Path) -> N
     assert_all_reaped(s)
 
 
-@pytest.mark.parametrize("args, why", [
-    (["--no-launch"], "--lockstep: needs the fleet's processes launched here"),
-    (["--speedup", "5"], "--lockstep: fleet time runs as fast as the machine allows"),
-])
-def test_lockstep_refuses_what_it_cannot_fly(args: list[str], why: str) -> None:
-    r = fleetctl("mission", str(EXP2), "--lockstep", *args)
-    assert r.returncode == 2 and why in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+def test_lockstep_refuses_what_it_cannot_fly(tmp_path: Path) -> None:
+    r = fleetctl("mission", str(EXP2), "--lockstep", "--no-launch")
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert "--lockstep: needs the fleet's processes launched here" in r.stderr
+    mission = load_mission(EXP2)
+    with pytest.raises(BadInput, match="--speedup means nothing; got 5"):
+        check_lockstep(mission, 5.0, launch=True)
+    raw = yaml.safe_load(EXP2.read_text())
+    raw["faults"] = [{"at_s": 5, "kill_agent": 2}]
+    (tmp_path / "faults.yaml").write_text(yaml.safe_dump(raw))
+    with pytest.raises(BadInput, match="faults: not flown in lockstep yet"):
+        check_lockstep(load_mission(tmp_path / "faults.yaml"), 1.0, launch=True)
