@@ -49,7 +49,7 @@ from missionfile.errors import BadInput
 __all__ = ["LockstepSupervisor", "check_lockstep"]
 
 STEP_TIMEOUT_WALL_S = 10.0  # a process silent this long on one step stops the flight
-TELEMETRY_WAIT_WALL_S = 1.0  # after the agents' dones: their telemetry of the step (same session, so already there)
+TELEMETRY_WAIT_WALL_S = 5.0  # after the agents' dones: their telemetry of the step (same session, so there already)
 READY_LIMIT_S = 60.0  # fleet time for every agent to be ready, hear its neighbours and report its clock
 PROGRESS_EVERY_WALL_S = 0.25
 

@@ -28,7 +28,7 @@ import queue
 import select
 import threading
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from typing import Any
 
 from comms import timebase
@@ -36,8 +36,11 @@ from comms.stepclock import StepFollower, proc_name
 
 __all__ = ["NEIGHBOUR_WAIT_WALL_S", "lockstep_loop"]
 
-NEIGHBOUR_WAIT_WALL_S = 2.0  # how long a tick waits for the neighbour states its step names
-MARK_WAIT_WALL_S = 2.0  # ... and for its autopilot's mark of the step
+# how long a tick waits for the neighbour states its step names, and for its autopilot's mark:
+# as long as the supervisor waits for a step (a live process always delivers; a wait that runs
+# out would let the load into the flight, and says so in the agent's log)
+NEIGHBOUR_WAIT_WALL_S = 10.0
+MARK_WAIT_WALL_S = 10.0
 SUPERVISOR_GONE_WALL_S = 2.0  # no step this long and the supervisor's token gone: the dead-man acts
 SELECT_WALL_S = 0.2
 
@@ -71,6 +74,15 @@ def _await_mark(ap: Any, t_ms: int, timeout_wall_s: float, stop: threading.Event
             return False
         select.select([ap.mav.fd], [], [], min(left, 0.05))
         ap.pump()
+
+
+def _await_states(link: Any, seqs: Mapping[int, int], timeout_wall_s: float, stop: threading.Event) -> list[int]:
+    """The senders whose states of ``seqs`` are still missing after waiting (bounded; at once on stop)."""
+    end = time.monotonic() + timeout_wall_s
+    missing = link.wait_arrived(seqs, 0.0)
+    while missing and not stop.is_set() and time.monotonic() < end:
+        missing = link.wait_arrived(seqs, min(0.2, max(0.0, end - time.monotonic())))
+    return missing
 
 
 def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
@@ -129,7 +141,7 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
                         a.log.append(f"{step.t_s:.2f} lockstep: no step mark from the autopilot after {MARK_WAIT_WALL_S:g} s")
                 talking[b] = a.ap.heartbeats_sent > 0
                 link = a.link
-                missing = link.wait_arrived(step.seqs, 0.0 if stop.is_set() else NEIGHBOUR_WAIT_WALL_S)
+                missing = _await_states(link, step.seqs, NEIGHBOUR_WAIT_WALL_S, stop)
                 if missing:
                     late[a.cfg.boat] += len(missing)
                     if late[a.cfg.boat] <= 5:
