@@ -1,5 +1,5 @@
 """The suite's one rule for the fast subset (`make test-fast`): a test is ``slow`` when it flies
-real processes in real time — emulators, agents, supervisors, routers, ground-station clients —
+real processes (in real time, or in lockstep) — emulators, agents, supervisors, routers, ground-station clients —
 whatever its own module says. Those modules are listed here (docs/architecture.md, "Tests"), so a
 new real-time test lands in the right subset by where it lives, not by remembering a marker."""
 
@@ -20,6 +20,8 @@ REAL_TIME_MODULES = {
     "tests/vehicle_sim/test_emulator.py", "tests/vehicle_sim/test_gcs_clients.py", "tests/vehicle_sim/test_rover_protocols.py",
     "tests/vehicle_sim/test_pilot_and_failsafes.py", "tests/vehicle_sim/test_fence.py", "tests/comms/test_link_processes.py",
     "tests/comms/test_netns_kernel.py",
+    # flights in lockstep: real processes, fleet time as fast as the CPU allows (a minute or two)
+    "tests/ground/test_lockstep.py",
     # before sailing, through the command line (a process a check): seconds each
     "tests/ground/test_operating_area.py",
 }
