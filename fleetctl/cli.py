@@ -351,6 +351,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
         outcome = run_mission(
             mission, out, speedup=args.speedup, gcs=args.gcs, launch=not args.no_launch, live=args.live,
             zenoh_connect=tuple(args.zenoh_connect), progress=live.update, log=live.log, layout=layout,
+            plots=not args.no_plots,
         )
     s = outcome.summary
     net = s["network"]
@@ -360,7 +361,8 @@ def cmd_mission(args: argparse.Namespace) -> int:
         f"network delivered {net.get('delivered', 0)}/{net.get('sent', 0)}, setpoints {s['setpoints']['rate_hz']:.1f} Hz per boat"
         + (" (partial)" if s["partial"] else "")
     )
-    print(f"report: {out}/summary.json, {out}/trajectory.png, {out}/profiles.png, {out}/network.png, tlogs: {', '.join(s['tlogs'])}")
+    pngs = "" if args.no_plots else f", {out}/trajectory.png, {out}/profiles.png, {out}/network.png"
+    print(f"report: {out}/summary.json{pngs}, tlogs: {', '.join(s['tlogs'])}")
     for why in outcome.failures:
         print(f"FAILED: {why}", file=sys.stderr)
     if s["partial"]:
@@ -545,6 +547,8 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--epoch", type=float, help="fleet clock zero, Unix s (default: now; 0 with --no-launch, as `fleetctl agent`)")
     m.add_argument("--seed", type=int, help="override the mission's seed")
     m.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
+    m.add_argument("--no-plots", action="store_true",
+                   help="no trajectory/profiles/network PNGs at the end (seconds sooner); `fleetctl report RUN_DIR` draws them later")
     m.set_defaults(func=cmd_mission)
 
     from fleetctl.onboard.cli import add_agent_parser

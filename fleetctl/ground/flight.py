@@ -18,7 +18,6 @@ from fleetctl.ground.inbox import Inbox
 from fleetctl.ground.security import security_summary
 from fleetctl.guidance.paths import Path, path_for
 from fleetctl.guidance.swarm import algebraic_connectivity
-from fleetctl.recording.plots import plot_network, plot_profiles, plot_trajectory
 from fleetctl.recording.run_folder import write_summary, write_telemetry
 from fleetctl.sim.run import failures_of
 from missionfile import Mission
@@ -114,8 +113,11 @@ class MissionOutcome:
     out: FsPath
 
 
-def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dict[str, Any] | None = None) -> MissionOutcome:
-    """summary.json, telemetry.csv and the plots of one flight (as flown, or replayed from disk)."""
+def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dict[str, Any] | None = None,
+                     plots: bool = True) -> MissionOutcome:
+    """summary.json, telemetry.csv and the plots of one flight (as flown, or replayed from disk).
+    ``plots=False`` (`fleetctl mission --no-plots`) leaves the three PNGs out: drawing them is most
+    of the seconds between landing and the exit, and `fleetctl report RUN_DIR` draws them later."""
     m, out = sup.mission, sup.out
     t_end = sup.t_end_s
     r = resample(sup.inbox, m.count, sup.t0_s if sup.t0_s is not None else 0.0, t_end)
@@ -167,7 +169,10 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
     write_errors: list[str] = []
     try:
         write_telemetry(out, r["t_s"], pos, speed, r["heading_rad"], r["speed_ref_mps"], r["heading_ref_rad"], ids)
-        if ok_rows.any():
+        if plots and ok_rows.any():
+            # matplotlib loads here, not at start-up: a flight without plots never pays its import
+            from fleetctl.recording.plots import plot_network, plot_profiles, plot_trajectory
+
             plot_trajectory(out, pos[ok_rows], sup.path, title, ids, area=m.area)
             plot_profiles(out, r["t_s"][ok_rows], speed[ok_rows], r["heading_rad"][ok_rows], r["speed_ref_mps"][ok_rows],
                           r["heading_ref_rad"][ok_rows], title, ids)

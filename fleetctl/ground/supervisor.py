@@ -603,8 +603,10 @@ def run_mission(
     command: str = "mission",
     layout: Layout = Layout(),
     live: str | None = None,
+    plots: bool = True,
 ) -> MissionOutcome:
-    """Fly a mission end to end. Ctrl-C (SIGINT) or SIGTERM: every boat to HOLD, recordings
+    """Fly a mission end to end (``plots=False``: no PNGs in the run folder, `--no-plots`).
+    Ctrl-C (SIGINT) or SIGTERM: every boat to HOLD, recordings
     flushed, a summary marked partial, every process reaped."""
     t_wall = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
@@ -662,7 +664,7 @@ def run_mission(
                     error = MissionError(f"recording failed: {os_error(sup.runlog.error)}")
                 sup.error = error
                 sup.views.close()
-                outcome = write_run_folder(sup.flight(), time.perf_counter() - t_wall, command)
+                outcome = write_run_folder(sup.flight(), time.perf_counter() - t_wall, command, plots=plots)
                 from fleetctl.recording.html_report import write_report_html
 
                 write_report_html(out)

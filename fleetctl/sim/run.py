@@ -11,7 +11,6 @@ from typing import Any
 import numpy as np
 
 from fleetctl.evaluation.metrics import fleet_metrics
-from fleetctl.recording.plots import plot_profiles, plot_trajectory
 from fleetctl.recording.run_folder import write_summary, write_telemetry
 from missionfile import Mission
 
@@ -66,6 +65,8 @@ def summarise(mission: Mission, r: BatchResult, run: int = 0) -> dict[str, Any]:
 def run_simulation(
     mission: Mission, out: FsPath, *, command: str, progress: Callable[[int, int], None] | None = None, information: str = "auto"
 ) -> Outcome:
+    from fleetctl.recording.plots import plot_profiles, plot_trajectory  # matplotlib: only where a run draws
+
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     r = simulate(mission, 1, progress=progress, information=information)

@@ -8,9 +8,11 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -36,8 +38,17 @@ def starved(summary: dict) -> bool:
     """The agents were starved of CPU (setpoints under 9 Hz of the nominal 10: measured 7.3–7.5 Hz
     at load 10–17 on this 2-core machine, 9.3 Hz at load 6). Then the lattice's 2 m margin over
     2η is eaten by late setpoints whatever the fault (entries between boats that never met the
-    faulty one, before and after it), and the figures below are checked against looser bounds."""
-    return summary["setpoints"]["rate_hz"] < 9.0
+    faulty one, before and after it), and the figures below are checked against looser bounds.
+    The rate is the boats' that flew to the end: a yielded boat's agent stops its setpoints, and
+    summary.json's mean over every boat (one yielded of 5 at 12 s: 8.0 Hz on an idle machine; three
+    of 5: 4.5 Hz) would call every flight with a takeover starved."""
+    sp = summary["setpoints"]
+    per = {int(k): v for k, v in sp["per_boat"].items()}
+    if not per or not sum(per.values()):
+        return True
+    fly_time_s = sum(per.values()) / (sp["rate_hz"] * len(per))  # summary.json's rate_hz = mean(sent / fly time)
+    flew = [v for k, v in per.items() if str(k) not in summary.get("yielded", {})] or list(per.values())
+    return sum(flew) / len(flew) / fly_time_s < 9.0
 
 
 def mission(tmp: Path, **over: object) -> Path:
@@ -48,7 +59,8 @@ def mission(tmp: Path, **over: object) -> Path:
 
 
 def start(f: Path, run: Path, *extra: str, stdin: int | None = subprocess.DEVNULL) -> subprocess.Popen:
-    return subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(f), "--speedup", str(SPEEDUP), "--out", str(run), *extra],
+    # --no-plots: no test here looks at the PNGs (test_no_plots_leaves_the_pngs_to_fleetctl_report checks the option)
+    return subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(f), "--speedup", str(SPEEDUP), "--out", str(run), "--no-plots", *extra],
                             cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=stdin)
 
 
@@ -109,39 +121,115 @@ def after_takeover(tlog: Path, sysid: int, taken: callable) -> dict[str, list]:
     return out
 
 
-def test_a_ground_station_sets_boat_2_to_hold_and_its_agent_yields(tmp_path: Path) -> None:
-    run = tmp_path / "run"
+@dataclass(frozen=True)
+class Takeovers:
+    """The one flight of the three takeovers (fixture ``takeovers``)."""
+
+    run: Path
+    returncode: int
+    console: str  # stdout + stderr
+    summary: dict
+
+
+def _emulator_has(*names: str) -> bool:
+    from vehicle_sim.params import PARAM_SPECS
+
+    have = {p.name for p in PARAM_SPECS}
+    return all(n in have for n in names)
+
+
+@pytest.fixture(scope="module")
+def takeovers(tmp_path_factory: pytest.TempPathFactory) -> Takeovers:
+    """One flight of the 5-boat line, three boats taken from their agents by three different
+    authorities, each test below asserting its own boat (they were three flights of the same
+    mission): boat 5's GCS failsafe (FS_GCS_ENABLE 1, FS_ACTION 2: HOLD) fires when the ground
+    station's heartbeats stop at 4 s (FS_GCS_TIMEOUT 5 s + FS_TIMEOUT 1.5 s: ≈ 10.5 s); the pilot's
+    RC switch takes boat 1 to MANUAL at 6 s; a ground station sets boat 2 to HOLD at 12 s. The
+    taken boats are 1 and 2 on the west edge and 5 on the east (the parallel start puts boat k at
+    East (k − 3)·8 m): boats 3 and 4 fly the path between them. (An RTL would drive its boat back
+    through the fleet: the battery's RTL flies alone, below.)"""
+    tmp = tmp_path_factory.mktemp("takeovers")
+    run = tmp / "run"
+    rc_switch = _emulator_has("MODE_CH", "MODE1")
 
     def act(gs: GroundStation, p: subprocess.Popen) -> None:
-        time.sleep(12.0 / SPEEDUP)  # 12 s of the flight
+        t_fly = time.time()
+
+        def at(t_s: float) -> None:  # t_s of the flight (emulated) after every boat flies
+            time.sleep(max(0.0, t_fly + t_s / SPEEDUP - time.time()))
+
+        gs.heartbeat_to.add(5)  # sysid 255 = SYSID_MYGCS: the failsafe counts these
+        gs.set_param(5, "FS_ACTION", 2)
+        gs.set_param(5, "FS_GCS_ENABLE", 1)
+        if rc_switch:
+            gs.set_param(1, "MODE1", 0)
+        at(4.0)
+        gs.heartbeat_to.clear()  # the link to the ground station lost
+        at(6.0)
+        if rc_switch:
+            for _ in range(20):  # the pilot holds the switch (overrides time out on Rover: RC_OVERRIDE_TIME 3 s)
+                gs._send(1, gs.mav.rc_channels_override_encode(1, 1, *([65535] * 7 + [1000]), *([0] * 10)))
+                time.sleep(0.05)
+        at(12.0)
         assert gs.set_mode(2, MODE_HOLD) == 0
 
-    p, out, err, gs = fly_with_ground_station(mission(tmp_path), run, act)
-    s = json.loads((run / "summary.json").read_text())
-    ev = [e for e in s["events"] if e["kind"] == "yielded"]
-    assert [e["boat"] for e in ev] == [2] and ev[0]["detail"].startswith("HOLD, "), ev
-    assert "yielded boat 2: HOLD" in out + err  # the console line
-    assert list(s["yielded"]) == ["2"]
-    # the other 4 finished the path; nobody entered 2η (the emulators' truth, boat 2 included:
-    # measured min 6.84, 6.9, 6.26 m against 2η = 6 m; starved runs: 5.5 and 4.4 m, between two
-    # boats flying the formation, never boat 2)
+    p, out, err, gs = fly_with_ground_station(mission(tmp), run, act)
+    return Takeovers(run, p.returncode, out + err, json.loads((run / "summary.json").read_text()))
+
+
+def _yielded(s: dict, boat: int) -> list[dict]:
+    return [e for e in s["events"] if e["kind"] == "yielded" and e["boat"] == boat]
+
+
+def test_only_the_three_boats_taken_over_yielded_and_the_others_finished(takeovers: Takeovers) -> None:
+    s = takeovers.summary
+    boats = sorted(e["boat"] for e in s["events"] if e["kind"] == "yielded")
+    assert boats == ([1, 2, 5] if _emulator_has("MODE_CH", "MODE1") else [2, 5]), s["events"]
+    assert list(s["yielded"]) == [str(b) for b in boats]
     assert any(e["kind"] == "end" and e["detail"] == "path done" for e in s["events"])
     assert s["path_progress"] > 0.99 and not s["lost_boats"] and s["collisions_from"].startswith("emulators'")
+    if not starved(s):
+        assert takeovers.returncode == 0 and not s["failures"] and s["collisions"] == 0, s["failures"]
+    # the two boats still flying ended in failsafe.end_action, LOITER by default (their agents' last DO_SET_MODE)
+    for vid in (3, 4):
+        b = after_takeover(takeovers.run / f"vehicle_{vid}.tlog", vid, lambda m: m.get_type() == "SET_POSITION_TARGET_LOCAL_NED")
+        assert b["agent_modes"][-1:] == [MODE_LOITER], (vid, b["agent_modes"])
+
+
+def test_no_plots_leaves_the_pngs_to_fleetctl_report(takeovers: Takeovers, tmp_path: Path) -> None:
+    """`fleetctl mission --no-plots`: the run folder without its three PNGs (and the console's
+    report line without them); `fleetctl report RUN_DIR` draws them from the run log."""
+    run = takeovers.run
+    assert not list(run.glob("*.png")), sorted(p.name for p in run.glob("*.png"))
+    line = next(ln for ln in takeovers.console.splitlines() if ln.startswith("report: "))
+    assert ".png" not in line and "summary.json" in line, line
+    assert (run / "report.html").stat().st_size > 1000 and (run / "telemetry.csv").stat().st_size > 1000
+    copy = tmp_path / "run"
+    shutil.copytree(run, copy)
+    r = subprocess.run([PYTHON, "-m", "fleetctl", "report", str(copy)], capture_output=True, text=True, timeout=60, cwd=REPO, env=cli_env())
+    assert r.returncode in (0, 1), r.stderr  # 1: the flight's own failures, if a loaded machine gave it any
+    for png in ("trajectory.png", "profiles.png", "network.png"):
+        assert (copy / png).stat().st_size > 1000, png
+
+
+def test_a_ground_station_sets_boat_2_to_hold_and_its_agent_yields(takeovers: Takeovers) -> None:
+    run, s = takeovers.run, takeovers.summary
+    ev = _yielded(s, 2)
+    assert len(ev) == 1 and ev[0]["detail"].startswith("HOLD, "), ev
+    assert "yielded boat 2: HOLD" in takeovers.console  # the console line
+    assert "2" in s["yielded"]
+    # nobody entered 2η of boat 2 (the emulators' truth; measured as the one boat taken: min 6.84,
+    # 6.9, 6.26 m against 2η = 6 m; starved runs: 5.5 and 4.4 m, between two boats flying the
+    # formation, never boat 2)
     t, pos = _true_tracks(run, 5, _t0(run))
     d2 = np.linalg.norm(pos[:, [0, 2, 3, 4], :] - pos[:, [1], :], axis=-1)
     assert d2.min() > (2 * 3.0 if not starved(s) else 2 * 3.0 - 1.0), f"min distance to boat 2: {d2.min():.2f} m"
-    if not starved(s):
-        assert p.returncode == 0 and not s["failures"] and s["collisions"] == 0, s["failures"]
     # boat 2 stayed in HOLD to the end: its agent sent no mode, no arming after the ground
     # station's DO_SET_MODE (the old agent set GUIDED and re-armed within 2 s), and its setpoints
     # stopped at the autopilot's next HEARTBEAT (1 Hz: at most 10 at 10 Hz; measured 4)
     a = after_takeover(run / "vehicle_2.tlog", 2, lambda m: m.get_type() == "COMMAND_LONG" and m.get_srcSystem() == 255)
     assert a["modes"] and set(a["modes"]) == {MODE_HOLD}, set(a["modes"])
     assert a["agent_modes"] == [] and a["agent_arms"] == [] and len(a["setpoints"]) <= 11, (a["agent_modes"], len(a["setpoints"]))
-    # the others ended in failsafe.end_action, LOITER by default (their agents' last DO_SET_MODE)
-    for vid in (1, 3, 4, 5):
-        b = after_takeover(run / f"vehicle_{vid}.tlog", vid, lambda m: m.get_type() == "SET_POSITION_TARGET_LOCAL_NED")
-        assert b["agent_modes"][-1:] == [MODE_LOITER], (vid, b["agent_modes"])
 
 
 def test_fleetctl_abort_rtl_from_another_terminal(tmp_path: Path) -> None:
@@ -352,58 +440,29 @@ def test_abort_straight_to_the_boats_with_the_fleet_key(tmp_path: Path) -> None:
     assert s["security"]["commands_rejected"]["bad_mac"] == 0
 
 
-@pytest.mark.slow  # ≈ 35 s wall
-def test_the_autopilots_gcs_failsafe_is_yielded_to(tmp_path: Path) -> None:
-    """Boat 2's GCS failsafe (FS_GCS_ENABLE 1, FS_ACTION 2: HOLD) fires when the ground station's
+def test_the_autopilots_gcs_failsafe_is_yielded_to(takeovers: Takeovers) -> None:
+    """Boat 5's GCS failsafe (FS_GCS_ENABLE 1, FS_ACTION 2: HOLD) fires when the ground station's
     heartbeats stop: Rover's own failsafe outranks the agent, which yields and names it. (With
-    FS_ACTION 1, RTL, the autopilot's U-turn home drove boat 2 into boat 3: 3.5 m, 2η = 6 m;
+    FS_ACTION 1, RTL, the autopilot's U-turn home drove a boat into its neighbour: 3.5 m, 2η = 6 m;
     nothing the agents do can stop an autopilot's RTL path: docs/agent.md.)"""
-    run = tmp_path / "run"
-
-    def act(gs: GroundStation, p: subprocess.Popen) -> None:
-        gs.heartbeat_to.add(2)  # sysid 255 = SYSID_MYGCS: the failsafe counts these
-        gs.set_param(2, "FS_ACTION", 2)
-        gs.set_param(2, "FS_GCS_ENABLE", 1)
-        time.sleep(4.0 / SPEEDUP)
-        gs.heartbeat_to.clear()  # the link to the ground station lost: FS_GCS_TIMEOUT 5 s + FS_TIMEOUT 1.5 s
-
-    p, out, err, gs = fly_with_ground_station(mission(tmp_path), run, act)
-    s = json.loads((run / "summary.json").read_text())
-    ev = [e for e in s["events"] if e["kind"] == "yielded"]
-    assert [e["boat"] for e in ev] == [2] and ev[0]["detail"] == "HOLD, autopilot: GCS Failsafe", ev
-    a = after_takeover(run / "vehicle_2.tlog", 2, lambda m: m.get_type() == "STATUSTEXT" and m.text == "GCS Failsafe")
-    assert a["agent_modes"] == [] and a["agent_arms"] == [] and len(a["setpoints"]) <= 11
-    assert a["modes"] and set(a["modes"]) == {MODE_HOLD}
-    assert p.returncode == 0, err[-2000:]
-    assert s["collisions"] == 0 and s["path_progress"] > 0.99
+    run, s = takeovers.run, takeovers.summary
+    ev = _yielded(s, 5)
+    assert len(ev) == 1 and ev[0]["detail"] == "HOLD, autopilot: GCS Failsafe", ev
+    a = after_takeover(run / "vehicle_5.tlog", 5, lambda m: m.get_type() == "STATUSTEXT" and m.text == "GCS Failsafe")
+    assert a["agent_modes"] == [] and a["agent_arms"] == [] and len(a["setpoints"]) <= 11, (a["agent_modes"], len(a["setpoints"]))
+    assert a["modes"] and set(a["modes"]) == {MODE_HOLD}, set(a["modes"])
+    assert takeovers.returncode == 0, takeovers.console[-2000:]
+    assert takeovers.summary["collisions"] == 0 and s["path_progress"] > 0.99
 
 
-def _emulator_has(*names: str) -> bool:
-    from vehicle_sim.params import PARAM_SPECS
-
-    have = {p.name for p in PARAM_SPECS}
-    return all(n in have for n in names)
-
-
-@pytest.mark.slow
 @pytest.mark.skipif(not _emulator_has("MODE_CH", "MODE1"), reason="the emulator has no RC_CHANNELS_OVERRIDE / MODE_CH yet (issue 22, item 2)")
-def test_the_pilots_rc_switch_to_manual_is_yielded_to(tmp_path: Path) -> None:
+def test_the_pilots_rc_switch_to_manual_is_yielded_to(takeovers: Takeovers) -> None:
     """Rover's mode switch: RC_CHANNELS_OVERRIDE on MODE_CH (8) at 1000 µs selects MODE1 (set
-    to MANUAL 0 here); the agent yields to the pilot and never takes the boat back."""
-    run = tmp_path / "run"
-
-    def act(gs: GroundStation, p: subprocess.Popen) -> None:
-        gs.set_param(2, "MODE1", 0)
-        time.sleep(8.0 / SPEEDUP)
-        for _ in range(20):  # the pilot holds the switch (overrides time out on Rover: RC_OVERRIDE_TIME 3 s)
-            gs._send(2, gs.mav.rc_channels_override_encode(2, 1, *([65535] * 7 + [1000]), *([0] * 10)))
-            time.sleep(0.05)
-
-    p, out, err, gs = fly_with_ground_station(mission(tmp_path), run, act)
-    s = json.loads((run / "summary.json").read_text())
-    ev = [e for e in s["events"] if e["kind"] == "yielded"]
-    assert [e["boat"] for e in ev] == [2] and ev[0]["detail"].startswith("MANUAL, "), ev
-    a = after_takeover(run / "vehicle_2.tlog", 2, lambda m: m.get_type() == "RC_CHANNELS_OVERRIDE")
+    to MANUAL 0 here) on boat 1; the agent yields to the pilot and never takes the boat back."""
+    run, s = takeovers.run, takeovers.summary
+    ev = _yielded(s, 1)
+    assert len(ev) == 1 and ev[0]["detail"].startswith("MANUAL, "), ev
+    a = after_takeover(run / "vehicle_1.tlog", 1, lambda m: m.get_type() == "RC_CHANNELS_OVERRIDE")
     # the switch takes 0.2 s to debounce (Rover's RC mode switch) and the agent sees the new mode in
     # the next HEARTBEAT (1 Hz): up to 1.2 s of setpoints at 10 Hz, measured 14 under load
     assert a["agent_modes"] == [] and a["agent_arms"] == [] and len(a["setpoints"]) <= 15, len(a["setpoints"])
@@ -422,7 +481,9 @@ def test_the_battery_failsafes_rtl_is_yielded_to(tmp_path: Path) -> None:
         time.sleep(8.0 / SPEEDUP)
         gs.set_param(2, "BATT_LOW_VOLT", 60.0)
 
-    p, out, err, gs = fly_with_ground_station(mission(tmp_path), run, act)
+    # 45 s, not the path's 81: the failsafe fires at ≈ 19 s (8 s + BATT_LOW_TIMER 10 s) and nothing
+    # below needs the path's end; the 26 s after it are RTL's drive home (then LOITER there)
+    p, out, err, gs = fly_with_ground_station(mission(tmp_path, duration_s=45), run, act)
     s = json.loads((run / "summary.json").read_text())
     ev = [e for e in s["events"] if e["kind"] == "yielded"]
     assert [e["boat"] for e in ev] == [2] and ev[0]["detail"].startswith("RTL, autopilot: "), ev
