@@ -15,13 +15,10 @@ from __future__ import annotations
 import argparse
 from collections.abc import Sequence
 from pathlib import Path as FsPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from comms.mavlink import SigningError, load_key_file, parse_connection
 from fleetctl.exits import run_guarded
 from fleetctl.grouping import SEPARATOR, split_groups
-from fleetctl.onboard.agent import AgentConfig, run_agent
-from fleetctl.onboard.host import run_agents
 from fleetctl.validate import (
     check_endpoint,
     check_name,
@@ -31,6 +28,11 @@ from fleetctl.validate import (
 )
 from missionfile.errors import BadInput
 from missionfile.logs import configure_logging
+
+# the agent (pymavlink, numpy, zenoh) loads when an agent runs, not when a parser is built: every
+# ground command builds the `agent` subparser too (fleetctl.cli), and paid its import at start-up
+if TYPE_CHECKING:
+    from fleetctl.onboard.agent import AgentConfig
 
 __all__ = ["add_agent_parser", "agent_config", "cmd_agent", "cmd_agents", "main"]
 
@@ -81,12 +83,16 @@ def _agent_parser() -> argparse.ArgumentParser:
 
 
 def cmd_agent(args: argparse.Namespace) -> int:
+    from fleetctl.onboard.agent import run_agent
+
     return run_agent(agent_config(args), FsPath(args.stats_file) if args.stats_file else None)
 
 
 def cmd_agents(groups: list[list[str]]) -> int:
     """`fleetctl agent A ::: B ...`: several boats' agents in one process, each group the
     arguments of one `fleetctl agent` (fleetctl.onboard.host)."""
+    from fleetctl.onboard.host import run_agents
+
     parser = _agent_parser()
     parsed = [parser.parse_args(["agent", *g]) for g in groups]
     try:
@@ -97,6 +103,8 @@ def cmd_agents(groups: list[list[str]]) -> int:
 
 def agent_config(args: argparse.Namespace) -> AgentConfig:
     """The parsed arguments of one `fleetctl agent` → its AgentConfig (BadInput if bad)."""
+    from comms.mavlink import SigningError, load_key_file, parse_connection
+    from fleetctl.onboard.agent import AgentConfig
 
     mission = load_checked(args.mission)
     # a boat's computer refuses a path its fleet cannot follow, as `fleetctl mission` does (§VIII)

@@ -10,8 +10,6 @@ from pathlib import Path as FsPath
 
 from missionfile.errors import BadInput
 
-from .sweep import grid, load_raw, parse_set, run_sweep
-
 
 class SweepInput(BadInput):
     """A one-line message naming the option; the CLI exits 2."""
@@ -37,6 +35,8 @@ def run(args: argparse.Namespace) -> int:
 
     from missionfile import ConfigError
 
+    # the sweep (numpy, the batch simulator) loads when one runs: every fleetctl command builds this parser
+    from .sweep import grid, load_raw, parse_set, run_sweep
     from .sweep_report import write_sweep
 
     if args.runs < 1:

@@ -23,7 +23,7 @@ def test_six_default_boats_lossy_radio_waypoints(tmp_path: Path) -> None:
     f = tmp_path / "m.yaml"
     f.write_text(yaml.safe_dump(raw, sort_keys=False))
     run = tmp_path / "run"
-    r = fleetctl("mission", str(f), "--speedup", "3", "--out", str(run), timeout=240)
+    r = fleetctl("mission", str(f), "--speedup", "3", "--out", str(run), "--no-plots", timeout=240)
     s = json.loads((run / "summary.json").read_text())
     assert r.returncode == 0, (s.get("failures"), r.stdout[-2000:], r.stderr[-2000:])
     assert s["collisions"] == 0

@@ -124,7 +124,7 @@ def test_exp2_flown_over_mavlink_and_zenoh_matches_simulate(tmp_path: Path) -> N
 @pytest.mark.parametrize("network", [{"dropout": 0.3}, {"latency_ms": 200, "jitter_ms": 50}], ids=["dropout30", "latency200"])
 def test_safe_link_degradation_has_no_collision(tmp_path: Path, network: dict) -> None:
     f = mission_file(tmp_path, network=network)
-    r = fleetctl("mission", str(f), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(tmp_path / "run"))
+    r = fleetctl("mission", str(f), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(tmp_path / "run"), "--no-plots")
     s = json.loads((tmp_path / "run/summary.json").read_text())
     assert s["collisions"] == 0, s["failures"]
     assert s["path_progress"] >= 0.95
@@ -165,7 +165,7 @@ def _fault_mission(tmp: Path) -> Path:
 
 def test_faults_boats_lost_and_rejoined(tmp_path: Path) -> None:
     run = tmp_path / "run"
-    r = fleetctl("mission", str(_fault_mission(tmp_path)), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(run))
+    r = fleetctl("mission", str(_fault_mission(tmp_path)), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(run), "--no-plots")
     s = json.loads((run / "summary.json").read_text())
     assert r.returncode == 1  # boat 4 is lost at the end
     assert s["lost_boats"] == [4]

@@ -223,7 +223,7 @@ def test_mission_flies_the_qgc_plan_over_mavlink_and_zenoh(tmp_path: Path) -> No
     f = plan_mission(tmp_path, duration_s=200, fleet=fleet)  # done at ≈ 113 s emulated
     # --speedup 3: ten processes on a shared 2-core machine keep their 10 Hz (at 5, with a load average of 12, agents fell
     # behind and two pairs came to 4.75 m; the batch simulator flies the same mission at 7.01 m)
-    r = fleetctl("mission", str(f), "--speedup", "3", "--out", str(tmp_path / "run"))
+    r = fleetctl("mission", str(f), "--speedup", "3", "--out", str(tmp_path / "run"), "--no-plots")
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads((tmp_path / "run/summary.json").read_text())
     assert s["collisions"] == 0 and s["path_progress"] >= 0.95, s
@@ -288,7 +288,7 @@ def test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it(tmp_pa
     p = None
     try:
         assert ext.stdout.readline().startswith("READY")
-        p = subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(f), "--speedup", "5", "--out", str(run)],
+        p = subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(f), "--speedup", "5", "--out", str(run), "--no-plots"],
                              cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
         def wait(kind: str | list[str], cond=lambda m: True, timeout: float = 5.0):

@@ -35,7 +35,7 @@ def test_six_boats_in_two_processes(tmp_path: Path, topology: str) -> None:
     f = tmp_path / "six.yaml"
     f.write_text(yaml.safe_dump(raw, sort_keys=False))
     run = tmp_path / "run"
-    r = fleetctl("mission", str(f), "--speedup", "3", "--boats-per-process", "3", "--zenoh-topology", topology, "--out", str(run))
+    r = fleetctl("mission", str(f), "--speedup", "3", "--boats-per-process", "3", "--zenoh-topology", topology, "--out", str(run), "--no-plots")
     s = json.loads((run / "summary.json").read_text())
     assert r.returncode in (0, 1), r.stderr[-2000:]
     assert s["collisions"] == 0 and not s["lost_boats"], s["failures"]

@@ -105,7 +105,7 @@ def test_live_foxglove_client_sees_the_boats_at_the_guidance_rate_and_the_run_fo
     log = tmp_path / "mission.log"
     with log.open("w") as fh:
         p = subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(mission), "--speedup", f"{SPEEDUP:g}", "--out", str(run),
-                              "--live", f"127.0.0.1:{port}"], cwd=REPO, env=cli_env(), stdout=fh, stderr=subprocess.STDOUT)
+                              "--live", f"127.0.0.1:{port}", "--no-plots"], cwd=REPO, env=cli_env(), stdout=fh, stderr=subprocess.STDOUT)
         try:
             got = asyncio.run(watch(port, run, deadline=time.time() + 60))
             p.wait(timeout=120)
