@@ -221,7 +221,7 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         task = bar.add_task(mission.name, total=1.0)
         outcome = run_simulation(
             mission, out, command="simulate", progress=lambda k, total: bar.update(task, completed=k / max(total, 1)),
-            information=args.information,
+            information=args.information, plots=not args.no_plots,
         )
     s = outcome.summary
     print(
@@ -231,7 +231,8 @@ def cmd_simulate(args: argparse.Namespace) -> int:
         if s["min_pair_distance_m"] is not None
         else f"{mission.name}: progress {s['path_progress']:.3f}, duration {s['duration_s']:.1f} s"
     )
-    print(f"report: {out}/report.html, {out}/summary.json, {out}/trajectory.png, {out}/profiles.png, {out}/telemetry.csv, {out}/fleet.mcap")
+    pngs = "" if args.no_plots else f" {out}/trajectory.png, {out}/profiles.png,"
+    print(f"report: {out}/report.html, {out}/summary.json,{pngs} {out}/telemetry.csv, {out}/fleet.mcap")
     for why in outcome.failures:
         print(f"FAILED: {why}", file=sys.stderr)
     return EXIT_FAILED if outcome.failures else EXIT_OK
@@ -524,6 +525,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--out", help="run folder (default runs/<name>-<timestamp>/)")
     s.add_argument("--seed", type=int, help="override the mission's seed")
     s.add_argument("--allow-infeasible", action="store_true", help="fly a path above the fleet's curvature limit")
+    s.add_argument("--no-plots", action="store_true",
+                   help="no trajectory/profiles PNGs (seconds sooner); the same seed draws them when run again without it")
     s.add_argument("--information", choices=("auto", "full", "own"), default="auto",
                    help="full information, each boat's own view (as its agent), or auto: own views when network: loses or delays anything")
     s.set_defaults(func=cmd_simulate)

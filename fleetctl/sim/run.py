@@ -63,10 +63,11 @@ def summarise(mission: Mission, r: BatchResult, run: int = 0) -> dict[str, Any]:
 
 
 def run_simulation(
-    mission: Mission, out: FsPath, *, command: str, progress: Callable[[int, int], None] | None = None, information: str = "auto"
+    mission: Mission, out: FsPath, *, command: str, progress: Callable[[int, int], None] | None = None, information: str = "auto",
+    plots: bool = True,
 ) -> Outcome:
-    from fleetctl.recording.plots import plot_profiles, plot_trajectory  # matplotlib: only where a run draws
-
+    """One seeded run in process and its run folder (``plots=False``, `fleetctl simulate --no-plots`:
+    without trajectory.png and profiles.png, the most of a short run's seconds after the physics)."""
     t0 = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     r = simulate(mission, 1, progress=progress, information=information)
@@ -75,8 +76,11 @@ def run_simulation(
     fig = summarise(mission, r)
     title = f"{mission.name} (simulate, seed {mission.seed})"
     write_telemetry(out, r.t_s, r.positions_m[:, 0], r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0], r.heading_ref_rad[:, 0])
-    plot_trajectory(out, r.positions_m[:, 0], r.path, title, area=mission.area)
-    plot_profiles(out, r.t_s, r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0], r.heading_ref_rad[:, 0], title)
+    if plots:
+        from fleetctl.recording.plots import plot_profiles, plot_trajectory  # matplotlib: only where a run draws
+
+        plot_trajectory(out, r.positions_m[:, 0], r.path, title, area=mission.area)
+        plot_profiles(out, r.t_s, r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0], r.heading_ref_rad[:, 0], title)
     fails = failures_of(fig, mission.path.kind)
     extra = {"mode": "simulate", "information": r.information, "partial": False, "failures": fails, "path_length_m": round(r.path.length_m, 3)}
     write_summary(out, fig, mission, command=command, wall_time_s=time.perf_counter() - t0, extra=extra)

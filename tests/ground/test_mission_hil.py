@@ -111,7 +111,7 @@ def test_exp2_flown_over_mavlink_and_zenoh_matches_simulate(tmp_path: Path) -> N
         assert f"usvfleet.agent.{i} INFO" in agent_log and "simulated network model on (--degrade)" in agent_log, agent_log[-500:]
     assert_all_reaped(s)
     # the same file in process: the centroid tracks agree
-    assert fleetctl("simulate", str(EXP2), "--out", str(sim)).returncode == 0
+    assert fleetctl("simulate", str(EXP2), "--out", str(sim), "--no-plots").returncode == 0
     th, ch = centroid_track(hil)
     ts, cs = centroid_track(sim)
     t = th[(th >= ts[0]) & (th <= min(th[-1], ts[-1]))]

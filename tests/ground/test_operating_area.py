@@ -136,7 +136,7 @@ def test_bad_geographic_input_is_one_line_naming_the_key(tmp_path: Path, body: d
 
 
 def test_simulate_flies_the_qgc_plan(tmp_path: Path) -> None:
-    r = fleetctl("simulate", str(plan_mission(tmp_path)), "--out", str(tmp_path / "run"))
+    r = fleetctl("simulate", str(plan_mission(tmp_path)), "--out", str(tmp_path / "run"), "--no-plots")
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads((tmp_path / "run/summary.json").read_text())
     assert s["collisions"] == 0 and s["path_progress"] >= 0.95

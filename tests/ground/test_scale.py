@@ -47,7 +47,7 @@ def test_six_boats_in_two_processes(tmp_path: Path, topology: str) -> None:
         st = json.loads((run / f"vehicle_{i}.stats.json").read_text())
         assert st["boats_in_process"] == 3 and st["setpoints_accepted"] > 100
     assert_all_reaped(s)
-    assert fleetctl("simulate", str(f), "--out", str(tmp_path / "sim")).returncode in (0, 1)
+    assert fleetctl("simulate", str(f), "--out", str(tmp_path / "sim"), "--no-plots").returncode in (0, 1)
     th, ch = centroid_track(run)
     ts, cs = centroid_track(tmp_path / "sim")
     import numpy as np

@@ -62,7 +62,7 @@ def test_mixed_fleet_simulate_montecarlo_sweep(tmp_path: Path) -> None:
     """The five-boat, two-model fleet flies in `simulate` (exit 0), in 200 Monte Carlo runs at
     Table I's σd = 0.025 without an entry into 2η (measured: 0 of 200; 1 of 200 when the boats
     started 7 m apart instead of d_eq), and in a sweep."""
-    r = _fleetctl("simulate", str(MIXED), "--out", str(tmp_path / "sim"))
+    r = _fleetctl("simulate", str(MIXED), "--out", str(tmp_path / "sim"), "--no-plots")
     assert r.returncode == 0, r.stderr
     summary = json.loads((tmp_path / "sim" / "summary.json").read_text())
     assert summary["collisions"] == 0 and summary["path_progress"] > 0.99

@@ -54,7 +54,7 @@ def test_exp2_path_following_acceptance(tmp_path: Path) -> None:
 
 
 def test_exp1_speeds_settle_at_the_cruise_speed(tmp_path: Path) -> None:
-    simulate(CONFIGS / "paper/exp1_aggregation.yaml", tmp_path)
+    simulate(CONFIGS / "paper/exp1_aggregation.yaml", tmp_path, "--no-plots")
     with (tmp_path / "telemetry.csv").open() as fh:
         rows = list(csv.DictReader(fh))
     t = np.array([float(r["t_s"]) for r in rows])
@@ -65,7 +65,7 @@ def test_exp1_speeds_settle_at_the_cruise_speed(tmp_path: Path) -> None:
 
 
 def test_exp4_current_no_collision_and_bounded_offset(tmp_path: Path) -> None:
-    s = simulate(CONFIGS / "paper/exp4_current.yaml", tmp_path)
+    s = simulate(CONFIGS / "paper/exp4_current.yaml", tmp_path, "--no-plots")
     assert s["collisions"] == 0
     # the paper's Fig. 11: a steady cross-track offset under a cross current, reported and bounded
     assert 0.1 < s["centroid_cross_track_rms_m"] < 1.5
@@ -73,9 +73,10 @@ def test_exp4_current_no_collision_and_bounded_offset(tmp_path: Path) -> None:
 
 
 def test_seed_makes_runs_reproducible(tmp_path: Path) -> None:
-    a = simulate(CONFIGS / "paper/exp3_noise.yaml", tmp_path / "a", "--seed", "11")
-    b = simulate(CONFIGS / "paper/exp3_noise.yaml", tmp_path / "b", "--seed", "11")
-    c = simulate(CONFIGS / "paper/exp3_noise.yaml", tmp_path / "c", "--seed", "12")
+    a = simulate(CONFIGS / "paper/exp3_noise.yaml", tmp_path / "a", "--seed", "11", "--no-plots")
+    b = simulate(CONFIGS / "paper/exp3_noise.yaml", tmp_path / "b", "--seed", "11", "--no-plots")
+    c = simulate(CONFIGS / "paper/exp3_noise.yaml", tmp_path / "c", "--seed", "12", "--no-plots")
+    assert not list((tmp_path / "a").glob("*.png")) and (tmp_path / "a/report.html").exists()  # --no-plots: the PNGs only left out
     assert (tmp_path / "a/telemetry.csv").read_bytes() == (tmp_path / "b/telemetry.csv").read_bytes()
     assert a["centroid_cross_track_rms_m"] == b["centroid_cross_track_rms_m"]
     assert (tmp_path / "a/telemetry.csv").read_bytes() != (tmp_path / "c/telemetry.csv").read_bytes()
