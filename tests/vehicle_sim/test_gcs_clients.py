@@ -9,6 +9,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import threading
 import time
 from pathlib import Path
 
@@ -89,6 +90,8 @@ def test_mavproxy_fetches_parameters_lists_waypoints_and_guided_moves_the_boat(e
     exe = Path(sys.executable).with_name("mavproxy.py")
     if not exe.exists():
         pytest.skip("MAVProxy not installed (pip install MAVProxy)")
+    from vehicle_sim.params import PARAM_SPECS
+
     e, obs, port = boat(emulator)
     lat, lon = target_lat_lon(TARGET_NORTH_M)
     mp = subprocess.Popen(
@@ -96,31 +99,54 @@ def test_mavproxy_fetches_parameters_lists_waypoints_and_guided_moves_the_boat(e
         stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, cwd=tmp_path,
         env={**os.environ, "TERM": "dumb"},
     )
-    out = b""
-    try:
-        def say(cmd: str, wait_s: float) -> None:
-            assert mp.stdin is not None
-            mp.stdin.write((cmd + "\n").encode())
-            mp.stdin.flush()
-            time.sleep(wait_s)
+    # MAVProxy's console read as it prints (a thread): each command waits for the line that says
+    # it is done, not a fixed sleep (those were 14.5 s of every run)
+    chunks: list[bytes] = []
 
-        time.sleep(5)  # connect, first parameter download
-        say("param fetch", 3)
-        say("param show WP_SPEED", 1)
-        say("wp list", 2)
-        say("mode GUIDED", 1.5)
-        say("arm throttle", 1.5)
-        say(f"guided {lat:.7f} {lon:.7f} 0", 0.5)
+    def reader() -> None:
+        assert mp.stdout is not None
+        for line in iter(mp.stdout.readline, b""):
+            chunks.append(line)
+
+    def console() -> str:
+        return b"".join(chunks).decode(errors="replace")
+
+    def say(cmd: str, until: str, count: int = 1, timeout_s: float = 20.0) -> None:
+        """``cmd`` on MAVProxy's stdin, then wait until ``until`` is printed ``count`` times in all."""
+        assert mp.stdin is not None
+        mp.stdin.write((cmd + "\n").encode())
+        mp.stdin.flush()
+        end = time.monotonic() + timeout_s
+        while time.monotonic() < end and console().count(until) < count:
+            time.sleep(0.05)
+
+    t_read = threading.Thread(target=reader, daemon=True)
+    t_read.start()
+    received = f"Received {len(PARAM_SPECS)} parameters"
+    try:
+        end = time.monotonic() + 20
+        while time.monotonic() < end and received not in console():  # connect, first parameter download
+            time.sleep(0.05)
+        say("param fetch", received, count=2)
+        say("param show WP_SPEED", "WP_SPEED         1.5")
+        say("wp list", "Saved 1 waypoints")
+        say("mode GUIDED", "DO_SET_MODE: ACCEPTED")
+        say("arm throttle", "COMPONENT_ARM_DISARM: ACCEPTED")
+        say(f"guided {lat:.7f} {lon:.7f} 0", "", timeout_s=0)  # the observer below sees it move
         x = wait_north(obs, TARGET_NORTH_M - 2.5, timeout=25)
     finally:
-        mp.terminate()
+        # the end of its console's input (a Ctrl-D): MAVProxy does not end on SIGTERM (that waited
+        # 10 s, then SIGKILL); on EOF it unloads its modules and exits in a fraction of a second
         try:
-            out = mp.communicate(timeout=10)[0]
-        except subprocess.TimeoutExpired:
+            assert mp.stdin is not None
+            mp.stdin.close()
+            mp.wait(timeout=5)
+        except (OSError, subprocess.TimeoutExpired):
             mp.kill()
-            out = mp.communicate(timeout=5)[0]
+            mp.wait(timeout=5)
+        t_read.join(timeout=5)
+    out = b"".join(chunks)
     text = out.decode(errors="replace")
-    from vehicle_sim.params import PARAM_SPECS
 
     assert f"Received {len(PARAM_SPECS)} parameters" in text, text[-3000:]
     assert "WP_SPEED         1.5" in text
