@@ -158,7 +158,12 @@ def takeovers(tmp_path_factory: pytest.TempPathFactory) -> Takeovers:
         def at(t_s: float) -> None:  # t_s of the flight (emulated) after every boat flies
             time.sleep(max(0.0, t_fly + t_s / SPEEDUP - time.time()))
 
-        gs.heartbeat_to.add(5)  # sysid 255 = SYSID_MYGCS: the failsafe counts these
+        # sysid 255 = SYSID_MYGCS: the failsafe counts these. 1 Hz of the boats' clock (a GCS's
+        # rate), not of the wall's: 1 Hz wall is one every 5 s emulated, and the 4 s (0.8 s wall)
+        # below could pass without one, the failsafe then never armed (boat 5 flew on, and the
+        # three flying boats closed on the stopped boat 2 to 5.1–6.0 m)
+        gs.heartbeat_period_s = 1.0 / SPEEDUP
+        gs.heartbeat_to.add(5)
         gs.set_param(5, "FS_ACTION", 2)
         gs.set_param(5, "FS_GCS_ENABLE", 1)
         if rc_switch:
@@ -173,7 +178,11 @@ def takeovers(tmp_path_factory: pytest.TempPathFactory) -> Takeovers:
         at(12.0)
         assert gs.set_mode(2, MODE_HOLD) == 0
 
-    p, out, err, gs = fly_with_ground_station(mission(tmp), run, act)
+    # a 50 m line, not 80: the last takeover is at 12–14 s, the closest any boat comes to a taken
+    # one is by 13 s (measured 7.1–7.5 m, always between the stopped boats 1 and 2), and 35 s
+    # of flight after it still show every taken boat kept in its mode and the others finishing
+    line = {"kind": "line", "start_m": [0, 0], "end_m": [50, 0]}
+    p, out, err, gs = fly_with_ground_station(mission(tmp, path=line), run, act)
     return Takeovers(run, p.returncode, out + err, json.loads((run / "summary.json").read_text()))
 
 
