@@ -330,7 +330,10 @@ def test_a_20_s_gps_loss_of_one_boat_of_6(tmp_path: Path) -> None:
     """Boat 3's GPS off for 20 s (SIM_GPS_DISABLE from the ground station): its autopilot's EKF
     failsafe puts it in HOLD, its agent yields and publishes its last fix with a growing disc
     (no_fix), the others fly round it and finish."""
+    # a 60 m line, not 80: the loss is over at 50 s and the fleet has passed boat 3 by then; the
+    # 10 m after it show the others finishing
     raw = {**FIVE, "name": "gps6", "duration_s": 110, "fleet": {**FIVE["fleet"], "count": 6},
+           "path": {"kind": "line", "start_m": [0, 0], "end_m": [60, 0]},
            # the stiff loops of configs/paper: the default dynamic boat's 6-boat lattice comes
            # within 2η on its own on a loaded machine (measured min 3.1 m without any fault)
            "vehicle": {"model": "transfer_function", "heading_loop_pole_rps": 12, "speed_loop_sigma_ps": 12, "speed_loop_omega_n_rps": 0}}
@@ -351,7 +354,7 @@ def test_a_20_s_gps_loss_of_one_boat_of_6(tmp_path: Path) -> None:
     assert ("no_fix", 3) in ev and ("fix_back", 3) in ev
     assert ev[("fix_back", 3)]["t_s"] - ev[("no_fix", 3)]["t_s"] > 12.0  # 20 s less the 2 s before no_fix is reported
     assert any(e["kind"] == "end" and e["detail"] == "path done" for e in s["events"]) and not s["lost_boats"]
-    # nobody came within 2η of boat 3 where it truly was (measured min 6.4–8 m; 2η = 6 m)
+    # nobody came within 2η of boat 3 where it truly was (measured min 6.4–8 m; on the 60 m line 7.08, 7.36, 7.39 m; 2η = 6 m)
     t, pos = _true_tracks(run, 6, _t0(run))
     d3 = np.linalg.norm(pos[:, [0, 1, 3, 4, 5], :] - pos[:, [2], :], axis=-1)
     assert d3.min() > (2 * 3.0 if not starved(s) else 2 * 3.0 - 1.0), f"min distance to boat 3: {d3.min():.2f} m"
