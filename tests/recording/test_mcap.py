@@ -46,7 +46,7 @@ def fleetctl(*args: str, timeout: float = 120) -> subprocess.CompletedProcess:
 @pytest.fixture(scope="module")
 def exp2_run(tmp_path_factory: pytest.TempPathFactory) -> Path:
     out = tmp_path_factory.mktemp("sim") / "exp2"
-    r = fleetctl("simulate", str(EXP2), "--out", str(out))
+    r = fleetctl("simulate", str(EXP2), "--out", str(out), "--no-plots")  # the recording's tests: no PNG looked at
     assert r.returncode == 0, r.stderr
     assert "report.html" in r.stdout and "fleet.mcap" in r.stdout
     return out
