@@ -2,7 +2,8 @@
 
 Real processes: `fleetctl mission --speedup 5` (emulators, agents, supervisor), a ground station
 outside the fleet on the `--gcs` port (tests/_ground_station.py, sysid 255), `fleetctl abort`
-from a second process. Each mission is short (an 80 m line, ≈ 30 s wall)."""
+from a second process. Each mission is short (an 80 m line or less, ≈ 10–25 s wall); the HOLD,
+RC-switch and GCS-failsafe takeovers share one flight (fixture ``takeovers``)."""
 
 from __future__ import annotations
 
