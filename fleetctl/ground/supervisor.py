@@ -617,10 +617,12 @@ def run_mission(
     layout: Layout = Layout(),
     live: str | None = None,
     supervisor: type[Supervisor] | None = None,
+    plots: bool = True,
 ) -> MissionOutcome:
     """Fly a mission end to end. Ctrl-C (SIGINT) or SIGTERM: every boat to HOLD, recordings
     flushed, a summary marked partial, every process reaped. ``supervisor``: the flight's
-    class (fleetctl/ground/lockstep.py's for ``--lockstep``; default :class:`Supervisor`)."""
+    class (fleetctl/ground/lockstep.py's for ``--lockstep``; default :class:`Supervisor`);
+    ``plots=False``: no PNGs in the run folder (`--no-plots`)."""
     t_wall = time.perf_counter()
     out.mkdir(parents=True, exist_ok=True)
     console, file_log = log, supervisor_log(out)
@@ -678,7 +680,7 @@ def run_mission(
                     error = MissionError(f"recording failed: {os_error(sup.runlog.error)}")
                 sup.error = error
                 sup.views.close()
-                outcome = write_run_folder(sup.flight(), time.perf_counter() - t_wall, command, sup.clock_summary())
+                outcome = write_run_folder(sup.flight(), time.perf_counter() - t_wall, command, sup.clock_summary(), plots=plots)
                 from fleetctl.recording.html_report import write_report_html
 
                 write_report_html(out)
