@@ -29,7 +29,8 @@ which never holds a raw NUL byte) followed by ``0x00`` and the 16-byte tag
 
     tag = HMAC-SHA256(key, domain ‖ fleet ‖ 0x00 ‖ str(vehicle_id) ‖ 0x00 ‖ body)[:16]
 
-with one domain per direction (:data:`COMMAND_DOMAIN`, :data:`ACK_DOMAIN`): an ack cannot be
+with one domain per kind of message (:data:`COMMAND_DOMAIN`, :data:`ACK_DOMAIN`, the supervisor's
+heartbeat :data:`HEARTBEAT_DOMAIN`, an agent's :data:`TELEMETRY_DOMAIN`): an ack cannot be
 passed off as a command, a command to boat 1 cannot be replayed to boat 2 (the boat id is the
 one of the key expression, bound in), nor one fleet's into another's. The body carries the
 sender's ``seq`` and its clock ``t_s`` at that send, checked by the same :class:`ReplayGuard`.
@@ -46,6 +47,7 @@ __all__ = [
     "ACK_DOMAIN",
     "COMMAND_DOMAIN",
     "DOMAIN",
+    "HEARTBEAT_DOMAIN",
     "KEY_BYTES",
     "MessageAuthenticator",
     "REJECT_REASONS",
@@ -53,6 +55,7 @@ __all__ = [
     "DEFAULT_WINDOW_S",
     "ReplayGuard",
     "StateAuthenticator",
+    "TELEMETRY_DOMAIN",
     "message_tag",
     "split_sealed",
     "state_tag",
@@ -65,6 +68,8 @@ DEFAULT_WINDOW_S = 5.0  # emulated seconds; several times stale_after_s, far bel
 REJECT_REASONS = ("unauthenticated", "bad_mac", "time_window", "replayed")
 COMMAND_DOMAIN = b"usvfleet-command-v1\x00"
 ACK_DOMAIN = b"usvfleet-ack-v1\x00"
+HEARTBEAT_DOMAIN = b"usvfleet-heartbeat-v1\x00"  # supervisor → agent: the dead-man's "I am here"
+TELEMETRY_DOMAIN = b"usvfleet-telemetry-v1\x00"  # agent → supervisor: what it sees and commands
 _SEAL = b"\x00"  # between a sealed message's body and its tag
 
 

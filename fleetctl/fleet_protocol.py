@@ -9,8 +9,14 @@ agent (docs/agent.md). The supervisor commands agents and listens to them on the
   ``rtl``, ``loiter``, ``hold`` or ``disarm``: the operator's stop, never taken back by the
   agent), ``rejoin`` (an operator's word that a boat its agent yielded may fly the formation
   again: refused while the boat is disarmed or in a mode its pilot chose; docs/agent.md);
+- ``usvfleet/<fleet>/supervisor/heartbeat/<id>`` — supervisor → agent, at least 4× per
+  ``failsafe.supervisor_timeout_s``: ``{"seq", "t_s"}`` sealed with boat id's command key
+  (:class:`Heartbeat`). The dead-man (fleetctl/onboard/deadman.py): an agent counts its supervisor
+  present only while its last *verified* heartbeat is fresh, and puts its boat in
+  ``failsafe.action`` after ``supervisor_timeout_s`` without one;
 - ``usvfleet/<fleet>/supervisor/alive`` — the supervisor's liveliness token, held while it
-  runs: an agent that has not seen it for ``failsafe.supervisor_timeout_s`` puts its boat in HOLD;
+  runs: its loss ends the supervisor's presence at once, its presence never stands for one (any
+  session may declare the same key);
 - ``usvfleet/<fleet>/ack/<id>`` — agent → supervisor: ``{"seq", "verb", "ok", "detail", "t_s"}``;
 - ``usvfleet/<fleet>/telemetry/<id>`` — agent → supervisor, at the guidance rate: what the agent
   sees and commands (:class:`Telemetry`), the source of the run folder's recordings;
@@ -24,7 +30,7 @@ so readability beats bytes here (the 10 Hz boat-to-boat state stays binary, comm
 Every decoder validates and returns None for anything malformed: a stranger's garbage is
 counted by the caller, never a crash.
 
-Commands and acks are authenticated (:class:`ProtocolAuth`, docs/security.md "Supervisor
+Commands, acks, heartbeats and telemetry are authenticated (:class:`ProtocolAuth`, docs/security.md "Supervisor
 commands"): each one sealed with a MAC (comms.auth.MessageAuthenticator) bound to the fleet,
 the boat and the direction, over a body holding ``seq`` and the sender's fleet clock ``t_s`` at
 that very send (a re-send is sealed afresh). An agent refuses, and counts, a command without a
@@ -40,7 +46,7 @@ import threading
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
-from comms.auth import ACK_DOMAIN, COMMAND_DOMAIN, DEFAULT_WINDOW_S, REJECT_REASONS, MessageAuthenticator
+from comms.auth import ACK_DOMAIN, COMMAND_DOMAIN, DEFAULT_WINDOW_S, HEARTBEAT_DOMAIN, REJECT_REASONS, TELEMETRY_DOMAIN, MessageAuthenticator
 from comms.link import KEY_ROOT
 
 VERBS = ("arm", "go", "hold", "disarm", "quit", "abort", "rejoin")
@@ -58,6 +64,11 @@ def cmd_key(fleet: str, vehicle_id: int | str) -> str:
 def supervisor_key(fleet: str) -> str:
     """The supervisor's liveliness token: agents that lose it go to HOLD (docs/agent.md, "Dead-man")."""
     return f"{KEY_ROOT}/{fleet}/supervisor/alive"
+
+
+def heartbeat_key(fleet: str, vehicle_id: int | str) -> str:
+    """The supervisor's sealed heartbeat to boat ``vehicle_id`` (the dead-man's evidence)."""
+    return f"{KEY_ROOT}/{fleet}/supervisor/heartbeat/{vehicle_id}"
 
 
 def ack_key(fleet: str, vehicle_id: int | str) -> str:
@@ -140,15 +151,38 @@ class Ack:
         return Ack(seq=d["seq"], verb=str(d.get("verb", "")), ok=d["ok"], detail=str(d.get("detail", ""))[:500], t_s=t)
 
 
+@dataclass(frozen=True)
+class Heartbeat:
+    """The supervisor's "I am here" to one boat: its own sequence and its fleet clock at the send."""
+
+    seq: int
+    t_s: float
+
+    def encode(self) -> bytes:
+        return json.dumps(asdict(self)).encode()
+
+    @staticmethod
+    def decode(buf: bytes) -> Heartbeat | None:
+        d = _json(buf)
+        if d is None or not _int(d.get("seq")) or not _finite(d.get("t_s")):
+            return None
+        return Heartbeat(seq=d["seq"], t_s=float(d["t_s"]))
+
+
 class ProtocolAuth:
     """One side's MAC of the supervisor protocol: seals what it sends, opens (checks, decodes,
     counts) what it receives. ``key`` None: an unauthenticated fleet, everything taken as it
-    comes. ``rejected``: per reason (:data:`PROTOCOL_REJECT_REASONS`), what this side refused."""
+    comes. ``rejected``: per reason (:data:`PROTOCOL_REJECT_REASONS`), the commands or acks this
+    side refused; ``heartbeats_rejected`` and ``telemetry_rejected`` the same for those."""
 
     def __init__(self, key: bytes | None, fleet: str, window_s: float = DEFAULT_WINDOW_S) -> None:
         self.commands = MessageAuthenticator(key, fleet, COMMAND_DOMAIN, window_s)
         self.acks = MessageAuthenticator(key, fleet, ACK_DOMAIN, window_s)
+        self.heartbeats = MessageAuthenticator(key, fleet, HEARTBEAT_DOMAIN, window_s)
+        self.telemetry = MessageAuthenticator(key, fleet, TELEMETRY_DOMAIN, window_s)
         self.rejected = dict.fromkeys(PROTOCOL_REJECT_REASONS, 0)
+        self.heartbeats_rejected = dict.fromkeys(PROTOCOL_REJECT_REASONS, 0)
+        self.telemetry_rejected = dict.fromkeys(PROTOCOL_REJECT_REASONS, 0)
         self._lock = threading.Lock()  # Zenoh callbacks may run on several threads
 
     def seal_command(self, vehicle_id: int, c: Command) -> bytes:
@@ -164,7 +198,15 @@ class ProtocolAuth:
     def open_ack(self, vehicle_id: int, buf: bytes, now_s: float) -> tuple[Ack | None, str | None]:
         return self._open(self.acks, Ack.decode, vehicle_id, buf, now_s)
 
-    def _open(self, auth: MessageAuthenticator, decode: Any, vehicle_id: int, buf: bytes, now_s: float) -> tuple[Any, str | None]:
+    def seal_heartbeat(self, vehicle_id: int, h: Heartbeat) -> bytes:
+        return self.heartbeats.seal(vehicle_id, h.encode())
+
+    def open_heartbeat(self, vehicle_id: int, buf: bytes, now_s: float) -> tuple[Heartbeat | None, str | None]:
+        """As :meth:`open_command`, counted in :attr:`heartbeats_rejected`."""
+        return self._open(self.heartbeats, Heartbeat.decode, vehicle_id, buf, now_s, self.heartbeats_rejected)
+
+    def _open(self, auth: MessageAuthenticator, decode: Any, vehicle_id: int, buf: bytes, now_s: float,
+              counts: dict[str, int] | None = None) -> tuple[Any, str | None]:
         body, why = auth.verify(vehicle_id, buf)  # the MAC before parsing a stranger's JSON
         msg = decode(body) if why is None else None
         if why is None and msg is None:
@@ -174,7 +216,7 @@ class ProtocolAuth:
                 assert msg is not None  # opened: a message, or a reason why not
                 why = auth.fresh(vehicle_id, msg.seq, msg.t_s, now_s)
             if why is not None:
-                self.rejected[why] += 1
+                (self.rejected if counts is None else counts)[why] += 1
                 return None, why
         return msg, None
 

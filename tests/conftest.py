@@ -12,7 +12,7 @@ REAL_TIME_MODULES = {
     "tests/ground/test_mission_hil.py", "tests/ground/test_formation_hil.py", "tests/ground/test_scale.py",
     "tests/ground/test_security_rogue.py", "tests/ground/test_garbage_flight.py", "tests/ground/test_run_keys.py",
     "tests/onboard/test_clock.py", "tests/onboard/test_failsafe.py", "tests/onboard/test_command_auth.py",
-    "tests/onboard/test_yield_abort.py", "tests/recording/test_live.py", "tests/recording/test_mcap.py",
+    "tests/onboard/test_yield_abort.py", "tests/onboard/test_deadman_auth.py", "tests/recording/test_live.py", "tests/recording/test_mcap.py",
     "tests/recording/test_report_html.py", "tests/test_docs_run.py", "tests/test_deploy_netns.py",
     "tests/identify/test_identify.py", "tests/missionfile/test_hostile_missions.py", "tests/sim/test_simulate_cli.py",
     "tests/sim/test_sweep.py", "tests/sim/test_mixed_fleet.py",

@@ -214,6 +214,7 @@ class Supervisor:
             )
         self.keys = provision(self.mission, self.boats, launch=self.launch)
         self.inbox.protocol = ProtocolAuth(self.keys.command, self.fleet, self.mission.security.fleet_time_window_s)
+        self._start_heartbeat()
         if self.keys.command is None:
             self.log("warning: commands unauthenticated (no security.fleet_key_file and --no-launch): "
                      "anyone on the fleet's Zenoh network can command the boats (docs/security.md)")
@@ -319,6 +320,14 @@ class Supervisor:
         self._entities.append(s.declare_subscriber(ack_key(self.fleet, "*"), self.inbox.on_ack))
         self._pubs = {vid: s.declare_publisher(cmd_key(self.fleet, vid)) for vid in range(1, self.mission.count + 1)}
         self._entities.extend(self._pubs.values())
+
+    def _start_heartbeat(self) -> None:
+        """The dead-man's sealed heartbeats to every boat (fleetctl/ground/heartbeat.py)."""
+        from fleetctl.ground.heartbeat import HeartbeatSender, heartbeat_period_wall_s
+
+        if self._session is not None and self.inbox.protocol is not None:
+            period = heartbeat_period_wall_s(self.mission.failsafe.supervisor_timeout_s, self.speedup)
+            self._entities.append(HeartbeatSender(self._session, self.fleet, sorted(self.boats), self.inbox.protocol, self.clock, period))
 
     def close_session(self) -> None:
         for e in reversed(self._entities):

@@ -40,7 +40,7 @@ import zenoh
 from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_NO_FIX, FLAG_OUT_OF_FORMATION, FLAG_PATH_DONE, uncertainty_m
-from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_key
+from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, heartbeat_key, supervisor_key, telemetry_key
 from fleetctl.guidance.area import breached
 from fleetctl.guidance.decision import View, decide
 from fleetctl.guidance.paths import path_for
@@ -57,6 +57,7 @@ from fleetctl.onboard.autopilot_link import (
     CommandFailed,
     mode_name,
 )
+from fleetctl.onboard.deadman import SupervisorWatch
 from fleetctl.onboard.log import RecentLog
 from fleetctl.onboard.loop import tick_loop
 from missionfile import Mission
@@ -93,11 +94,6 @@ class AgentConfig:
     degrade: bool = True  # apply the mission's network model on receipt (off on real radios)
     exit_without_supervisor: bool = False  # launched by a supervisor: after the dead-man's HOLD, exit too
     clock_offset_s: float = 0.0  # testing only: this computer's clock runs this far ahead [wall s] (--clock-offset-s)
-
-
-# wall: a supervisor never heard at all (an agent started before it, or it died while the agent
-# was starting) is waited for this long before the dead-man acts, as long as the fleet's start
-NEVER_SEEN_GRACE_WALL_S = 30.0
 
 
 def own_view(
@@ -160,11 +156,10 @@ class Agent:
         self._cmd_sub: Any = None
         self._ack_pub: Any = None
         self._tel_pub: Any = None
-        # the dead-man (docs/agent.md): the supervisor's liveliness token, seen or not
+        # the dead-man (docs/agent.md; fleetctl/onboard/deadman.py): the supervisor's verified heartbeats and its token
         self._sup_sub: Any = None
-        self._supervisor_present = False
-        self._supervisor_seen_wall: float | None = None
-        self._started_wall = time.time()
+        self._hb_sub: Any = None
+        self.watch: SupervisorWatch | None = None  # set by open()
         self.failsafe_done = False
         # who commands the boat (fleetctl/onboard/authority.py): the mode the agent itself set last
         # (None: none yet), why it is out of the formation ("" : it is not), the restarts seen
@@ -193,33 +188,30 @@ class Agent:
         self._ack_pub = session.declare_publisher(ack_key(cfg.fleet, cfg.boat))
         if self.report_sink is None:  # else the process sends its boats' telemetry together
             self._tel_pub = session.declare_publisher(telemetry_key(cfg.fleet, cfg.boat))
-        self._sup_sub = session.liveliness().declare_subscriber(supervisor_key(cfg.fleet), self._on_supervisor, history=True)
+        self.watch = SupervisorWatch(cfg.boat, self.protocol, self.clock, self.mission.failsafe.supervisor_timeout_s)
+        self._hb_sub = session.declare_subscriber(heartbeat_key(cfg.fleet, cfg.boat), self.watch.on_heartbeat)
+        self._sup_sub = session.liveliness().declare_subscriber(supervisor_key(cfg.fleet), self.watch.on_token, history=True)
         self.log.append(f"{self.clock.now_s():.2f} boat {cfg.boat} up: autopilot {cfg.mavlink}, fleet {cfg.fleet!r}, "
                         f"simulated network model {'on (--degrade)' if cfg.degrade else 'off'}")
 
-    def _on_supervisor(self, sample: zenoh.Sample) -> None:
-        self._supervisor_present = sample.kind == zenoh.SampleKind.PUT
-        if self._supervisor_present:
-            self._supervisor_seen_wall = time.time()
-
     def dead_man(self, wall_s: float) -> None:
-        """No supervisor for ``failsafe.supervisor_timeout_s`` (emulated): HOLD, and disarm if the
-        mission says so; then, for an agent its supervisor launched, stop. A supervisor that comes
-        back finds the boat holding: only its own arm and go fly it again."""
-        if self._supervisor_present:
-            self._supervisor_seen_wall = wall_s
+        """No verified heartbeat of the supervisor for ``failsafe.supervisor_timeout_s`` (emulated):
+        ``failsafe.action``, and disarm if the mission says so; then, for an agent its supervisor
+        launched, stop. A supervisor that comes back finds the boat holding: only its own arm and
+        go fly it again."""
+        if self.watch is None:
+            return
+        now = self.clock.now_s()
+        if self.watch.present(now):
             self.failsafe_done = False
             return
         if self.failsafe_done:
             return
-        seen = self._supervisor_seen_wall
-        wait_s = self.mission.failsafe.supervisor_timeout_s / self.cfg.speedup
-        if seen is None:
-            seen, wait_s = self._started_wall, max(wait_s, NEVER_SEEN_GRACE_WALL_S)
-        if wall_s - seen < wait_s:
+        silent_s = self.watch.overdue(now, wall_s, self.cfg.speedup)
+        if silent_s is None:
             return
         self.failsafe_done = True
-        self.log.append(f"{self.clock.now_s():.2f} supervisor lost for {(wall_s - seen) * self.cfg.speedup:.1f} s: failsafe")
+        self.log.append(f"{now:.2f} supervisor lost for {silent_s:.1f} s: failsafe")
         self.failsafe("supervisor lost")
         if self.cfg.exit_without_supervisor:
             self._stop.set()
@@ -246,7 +238,7 @@ class Agent:
             self.log.append(f"{self.clock.now_s():.2f} {why}: {exc}")
 
     def close(self) -> None:
-        for ent in (self._sup_sub, self._cmd_sub, self._ack_pub, self._tel_pub):
+        for ent in (self._sup_sub, self._hb_sub, self._cmd_sub, self._ack_pub, self._tel_pub):
             if ent is not None:
                 try:
                     ent.undeclare()
@@ -625,6 +617,7 @@ def write_agent_stats(agent: Agent, stats_file: FsPath) -> None:
         "vehicle_id": agent.cfg.boat, "setpoints_sent": agent.ap.setpoints_sent, "log": agent.log.lines(), **agent.link.stats_dict(),
         "use_latency": agent.use_latency.to_dict(), "setpoint_latency": agent.setpoint_latency.to_dict(),
         "commands_rejected": dict(agent.protocol.rejected) if agent.protocol is not None else {},
+        "heartbeats_rejected": dict(agent.protocol.heartbeats_rejected) if agent.protocol is not None else {},
     }
     write_json_atomic(stats_file, doc)
 

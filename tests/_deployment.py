@@ -1,0 +1,109 @@
+"""A fleet laid out as docs/deployment.md says, on loopback, for the security tests: a router,
+the boats' emulators and agents started by hand, `fleetctl mission --no-launch`; every process
+real, in its own session, its output in a log file, ended by its pid."""
+
+from __future__ import annotations
+
+import os
+import re
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+from _support import PYTHON, REPO, cli_env
+
+
+class Procs:
+    """Processes started by a test, ended (SIGTERM, then SIGKILL) by pid."""
+
+    def __init__(self, tmp: Path) -> None:
+        self.tmp = tmp
+        self.procs: dict[str, subprocess.Popen] = {}
+
+    def start(self, name: str, *args: str, ready: str | None = None, timeout_s: float = 40.0) -> subprocess.Popen:
+        """``python ARGS``, its output in ``tmp/name.log``; with ``ready``, wait until the log says it."""
+        log = (self.tmp / f"{name}.log").open("wb")
+        p = subprocess.Popen([PYTHON, *args], cwd=REPO, env=cli_env(), stdout=log, stderr=subprocess.STDOUT,
+                             stdin=subprocess.DEVNULL, start_new_session=True)
+        self.procs[name] = p
+        if ready is not None:
+            self.wait_log(name, ready, timeout_s)
+        return p
+
+    def log(self, name: str) -> str:
+        return (self.tmp / f"{name}.log").read_text(errors="replace")
+
+    def wait_log(self, name: str, pattern: str, timeout_s: float) -> re.Match:
+        end = time.time() + timeout_s
+        while True:
+            m = re.search(pattern, self.log(name), re.M)
+            if m is not None:
+                return m
+            p = self.procs[name]
+            assert p.poll() is None, f"{name} exited {p.returncode}: {self.log(name)[-2000:]}"
+            assert time.time() < end, f"{name}: no {pattern!r} after {timeout_s:g} s: {self.log(name)[-2000:]}"
+            time.sleep(0.05)
+
+    def stop(self, name: str, sig: int = signal.SIGTERM, timeout_s: float = 5.0) -> int:
+        p = self.procs[name]
+        if p.poll() is None:
+            os.kill(p.pid, sig)
+        try:
+            return p.wait(timeout=timeout_s)
+        except subprocess.TimeoutExpired:
+            os.kill(p.pid, signal.SIGKILL)
+            return p.wait(timeout=5)
+
+    def end(self) -> None:
+        for p in self.procs.values():
+            if p.poll() is None:
+                os.kill(p.pid, signal.SIGTERM)
+        deadline = time.time() + 5
+        for p in self.procs.values():
+            try:
+                p.wait(timeout=max(0.1, deadline - time.time()))
+            except subprocess.TimeoutExpired:
+                os.kill(p.pid, signal.SIGKILL)
+                p.wait(timeout=5)
+
+
+def start_boats(procs: Procs, mission: Path, boats: list[int], zenoh: list[str], *, agent_args: dict[int, list[str]] | None = None,
+                zenoh_config: dict[int, Path] | None = None) -> dict[int, int]:
+    """Each boat's emulator (one process, starts from the mission, a tlog each) and its own agent
+    process (a Zenoh client of ``zenoh``); returns the MAVLink ports. Waits for every READY."""
+    from comms.mavlink import free_udp_port
+
+    ports = {b: free_udp_port() for b in boats}
+    emu: list[str] = ["-m", "vehicle_sim.multi"]
+    for k, b in enumerate(boats):
+        emu += [":::"] * (k > 0) + ["--sysid", str(b), "--mission", str(mission), "--mavlink", f"udpin:127.0.0.1:{ports[b]}",
+                                    "--tlog", str(procs.tmp / f"vehicle_{b}.tlog")]
+    procs.start("emulators", *emu, ready="READY")
+    for b in boats:
+        cmd = ["-m", "fleetctl", "agent", "--mission", str(mission), "--boat", str(b), "--mavlink", f"udpout:127.0.0.1:{ports[b]}",
+               "--zenoh-mode", "client", "--stats-file", str(procs.tmp / f"agent_{b}.stats.json")]
+        for ep in zenoh:
+            cmd += ["--zenoh-connect", ep]
+        if zenoh_config and b in zenoh_config:
+            cmd += ["--zenoh-config", str(zenoh_config[b])]
+        procs.start(f"agent{b}", *cmd, *(agent_args or {}).get(b, []))
+    for b in boats:
+        procs.wait_log(f"agent{b}", rf"AGENT {b} READY", 40.0)
+    return ports
+
+
+def events(run: Path) -> list[dict]:
+    import json
+
+    p = run / "events.jsonl"
+    return [json.loads(line) for line in p.read_text().splitlines() if line.strip()] if p.exists() else []
+
+
+def wait_for(pred, timeout_s: float, step_s: float = 0.05) -> bool:
+    end = time.time() + timeout_s
+    while time.time() < end:
+        if pred():
+            return True
+        time.sleep(step_s)
+    return bool(pred())
