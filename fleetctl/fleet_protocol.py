@@ -43,6 +43,7 @@ from __future__ import annotations
 import json
 import math
 import threading
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
@@ -53,6 +54,7 @@ VERBS = ("arm", "go", "hold", "disarm", "quit", "abort", "rejoin")
 ABORT_ACTIONS = ("rtl", "loiter", "hold", "disarm")
 # what a side refuses a command or an ack for: comms.auth's reasons, and a body that is not one
 PROTOCOL_REJECT_REASONS = REJECT_REASONS + ("malformed",)
+MAX_GROUP_ITEMS = 256  # boats in one group telemetry message (a process holds a few dozen at most)
 # yielded: the pilot or the autopilot took the boat (docs/agent.md); aborted: the operator's abort
 PHASES = ("connecting", "ready", "arming", "armed", "flying", "holding", "disarmed", "lost_autopilot", "yielded", "aborted")
 
@@ -198,6 +200,14 @@ class ProtocolAuth:
     def open_ack(self, vehicle_id: int, buf: bytes, now_s: float) -> tuple[Ack | None, str | None]:
         return self._open(self.acks, Ack.decode, vehicle_id, buf, now_s)
 
+    def seal_telemetry(self, vehicle_id: int, t: Telemetry) -> bytes:
+        return self.telemetry.seal(vehicle_id, t.encode())
+
+    def open_telemetry(self, vehicle_id: int, buf: bytes, now_s: float) -> tuple[Telemetry | None, str | None]:
+        """As :meth:`open_command`, counted in :attr:`telemetry_rejected`; a body that speaks for
+        another boat than the one of its key expression (which its tag binds) is ``malformed``."""
+        return self._open(self.telemetry, _telemetry_of(vehicle_id), vehicle_id, buf, now_s, self.telemetry_rejected)
+
     def seal_heartbeat(self, vehicle_id: int, h: Heartbeat) -> bytes:
         return self.heartbeats.seal(vehicle_id, h.encode())
 
@@ -246,6 +256,7 @@ class Telemetry:
     # why the boat is out of the formation (yielded: "<mode>, <who>"; aborted; fell behind), "" if not
     detail: str = ""
     no_fix: bool = False  # its autopilot has no usable position (x, y: the last good fix)
+    seq: int = 0  # the agent's count of its telemetry messages (with t_s: the replay guard's order)
 
     def to_dict(self) -> dict[str, Any]:
         # shallow (not dataclasses.asdict, which deep-copies the link statistics every tick)
@@ -260,17 +271,31 @@ class Telemetry:
         return Telemetry.from_dict(_json(buf))
 
     @staticmethod
-    def encode_group(items: list[Telemetry]) -> bytes:
-        return json.dumps([t.to_dict() for t in items]).encode()
+    def encode_group(items: Sequence[Telemetry | tuple[int, bytes]]) -> bytes:
+        """Several boats' telemetry in one message: per item its boat id (2 bytes, big-endian),
+        its length (4 bytes) and the item as it would be sent alone (``(boat, sealed bytes)``, or
+        a bare :class:`Telemetry`): a receiver checks each item's MAC before it parses anything."""
+        out = bytearray()
+        for t in items:
+            vid, b = (t.vehicle_id, t.encode()) if isinstance(t, Telemetry) else (t[0], bytes(t[1]))
+            out += int(vid).to_bytes(2, "big") + len(b).to_bytes(4, "big") + b
+        return bytes(out)
 
     @staticmethod
-    def decode_group(buf: bytes) -> list[Telemetry | None] | None:
-        """Each item decoded (None where malformed); None when the payload is not a JSON list."""
-        try:
-            items = json.loads(bytes(buf).decode())
-        except (UnicodeDecodeError, ValueError):
-            return None
-        return [Telemetry.from_dict(d) for d in items] if isinstance(items, list) else None
+    def decode_group(buf: bytes) -> list[tuple[int, bytes]] | None:
+        """The ``(boat, item)`` pairs of :meth:`encode_group`, each to be opened on its own; None
+        when the framing does not add up, or holds more than :data:`MAX_GROUP_ITEMS` items."""
+        buf, i = bytes(buf), 0
+        items: list[tuple[int, bytes]] = []
+        while i < len(buf):
+            if i + 6 > len(buf) or len(items) >= MAX_GROUP_ITEMS:
+                return None
+            vid, n = int.from_bytes(buf[i : i + 2], "big"), int.from_bytes(buf[i + 2 : i + 6], "big")
+            if i + 6 + n > len(buf):
+                return None
+            items.append((vid, buf[i + 6 : i + 6 + n]))
+            i += 6 + n
+        return items
 
     @staticmethod
     def from_dict(d: Any) -> Telemetry | None:
@@ -292,10 +317,19 @@ class Telemetry:
                 link=d["link"] if isinstance(d.get("link"), dict) else {},
                 detail=str(d.get("detail") or "")[:200],
                 no_fix=bool(d.get("no_fix", False)),
+                seq=int(d.get("seq") or 0),
                 **num,
             )
         except (KeyError, TypeError, ValueError):
             return None
+
+
+def _telemetry_of(vehicle_id: int) -> Any:
+    """A decoder of boat ``vehicle_id``'s telemetry: another boat's body is malformed here."""
+    def decode(buf: bytes) -> Telemetry | None:
+        t = Telemetry.decode(buf)
+        return t if t is not None and t.vehicle_id == vehicle_id else None
+    return decode
 
 
 def _json(buf: bytes) -> dict | None:

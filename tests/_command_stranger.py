@@ -12,7 +12,10 @@ endpoint, records every genuine command the supervisor sends (``cmd/*``) and:
   ``disarm`` to every boat, bare (``unauthenticated``) and with a random 16-byte tag
   (``bad_mac``), stamped with the fleet clock (so only the MAC stops them);
 - every genuine command it recorded, replayed as it was (``replayed``: not newer than the
-  last one the agent took) and to another boat than the one it was for (``bad_mac``).
+  last one the agent took) and to another boat than the one it was for (``bad_mac``);
+- with ``path_end`` in the spec (``[x, y, length]``), in the same window: telemetry of every boat
+  claiming the path's end (at its end point, s = its length, flying), bare and with a random
+  tag, on each boat's key and as a group message: believed, it would end the mission there.
 
 Prints one JSON line with what it sent and saw, then exits; bounded by ``max_wall_s``.
 """
@@ -28,6 +31,7 @@ from pathlib import Path
 
 import zenoh
 
+from comms.auth import split_sealed
 from comms.zenoh_config import fleet_config
 from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, key_id, telemetry_group_key, telemetry_key
 
@@ -53,7 +57,8 @@ def main(spec: dict) -> dict:
     recorded: list[tuple[int, bytes]] = []  # (boat, genuine sealed command) as heard
     flying_since: list[float] = []
     phases: dict[int, str] = {}
-    sent = {"forged_acks": 0, "forged_commands": 0, "replayed": 0, "cross_boat": 0}
+    sent = {"forged_acks": 0, "forged_commands": 0, "replayed": 0, "cross_boat": 0, "forged_telemetry": 0}
+    path_end = spec.get("path_end")
 
     def on_cmd(sample: zenoh.Sample) -> None:
         vid = key_id(str(sample.key_expr))
@@ -72,11 +77,14 @@ def main(spec: dict) -> dict:
     session = zenoh.open(fleet_config(connect=fleet["zenoh_endpoints"]))
     subs = [
         session.declare_subscriber(cmd_key(name, "*"), on_cmd, allowed_origin=zenoh.Locality.REMOTE),  # the supervisor's, not ours
-        session.declare_subscriber(telemetry_key(name, "*"), lambda s: on_tel(Telemetry.decode(s.payload.to_bytes()))),
-        session.declare_subscriber(
-            telemetry_group_key(name, "*"), lambda s: [on_tel(t) for t in (Telemetry.decode_group(s.payload.to_bytes()) or [])]),
+        # telemetry is sealed, not encrypted: the body before the tag reads as it is
+        session.declare_subscriber(telemetry_key(name, "*"), lambda s: on_tel(Telemetry.decode(split_sealed(s.payload.to_bytes())[0]))),
+        session.declare_subscriber(telemetry_group_key(name, "*"), lambda s: [
+            on_tel(Telemetry.decode(split_sealed(b)[0])) for _, b in (Telemetry.decode_group(s.payload.to_bytes()) or [])]),
     ]
     pubs = {v: (session.declare_publisher(cmd_key(name, v)), session.declare_publisher(ack_key(name, v))) for v in vids}
+    tel_pubs = {v: session.declare_publisher(telemetry_key(name, v)) for v in vids}
+    group_pub = session.declare_publisher(telemetry_group_key(name, vids[0], vids[-1]))
     seq = 10_000
     replay_at = 0
     try:
@@ -104,6 +112,15 @@ def main(spec: dict) -> dict:
                         pubs[v][0].put(body)
                         pubs[v][0].put(body + b"\x00" + os.urandom(16))
                         sent["forged_commands"] += 2
+                if path_end is not None:
+                    x, y, length = path_end
+                    forged = [Telemetry(vehicle_id=v, t_s=now(), phase="flying", x_m=x, y_m=y, s_m=length, heard=tuple(o for o in vids if o != v),
+                                        armed=True, mode=15, autopilot_age_s=0.05, seq=10**9 + seq) for v in vids]
+                    for t in forged:
+                        tel_pubs[t.vehicle_id].put(t.encode())
+                        tel_pubs[t.vehicle_id].put(t.encode() + b"\x00" + os.urandom(16))
+                    group_pub.put(Telemetry.encode_group(forged))
+                    sent["forged_telemetry"] += 3 * len(forged)
                 with lock:
                     todo = recorded[replay_at:] if replay_at < len(recorded) else list(recorded)
                     replay_at = len(recorded)
@@ -125,6 +142,8 @@ def main(spec: dict) -> dict:
         for c, a in pubs.values():
             c.undeclare()
             a.undeclare()
+        for p in [*tel_pubs.values(), group_pub]:
+            p.undeclare()
         session.close()
 
 

@@ -38,6 +38,7 @@ os.environ.setdefault("MAVLINK20", "1")
 import zenoh  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
+from comms.auth import split_sealed  # noqa: E402
 from comms.link import state_key  # noqa: E402
 from comms.mavlink import setup_signing  # noqa: E402
 from comms.payload import FLAG_GUIDED, PayloadError, StateMsg, decode, encode  # noqa: E402
@@ -105,7 +106,7 @@ class Rogue:
 
     def on_telemetry(self, sample: zenoh.Sample) -> None:
         vid = int(str(sample.key_expr).rsplit("/", 1)[-1])
-        t = Telemetry.decode(sample.payload.to_bytes())
+        t = Telemetry.decode(split_sealed(sample.payload.to_bytes())[0])  # sealed, not encrypted
         if t is None:
             return
         # when the agent ticked (its own stamp on the fleet clock), not when this busy process

@@ -214,6 +214,7 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         "security": security_summary(
             out, m, sup.boats, command_source=sup.command_key_source,
             acks_rejected=sup.inbox.protocol.rejected if sup.inbox.protocol is not None else None,
+            telemetry_rejected=sup.inbox.rejected_summary() if sup.inbox.protocol is not None else None,
         ),
         **(extra_fields or {}),
     }

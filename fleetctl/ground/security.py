@@ -146,7 +146,7 @@ def _read_json(path: Path) -> dict[str, Any] | None:
 
 def security_summary(
     out: Path, mission: Mission, vehicle_ids: Iterable[int], *, command_source: str | None = None,
-    acks_rejected: dict[str, int] | None = None,
+    acks_rejected: dict[str, int] | None = None, telemetry_rejected: dict[str, Any] | None = None,
 ) -> dict[str, Any]:
     """Rejection counters from the run folder's stats files.
 
@@ -155,19 +155,23 @@ def security_summary(
     in total, the states its agent dropped as ``unauthenticated`` / ``bad_mac`` /
     ``time_window`` / ``replayed`` (``agent_<i>.stats.json``). ``commands_rejected``: the same for
     the supervisor's commands (and ``malformed``), per agent; ``acks_rejected``: the acks the
-    supervisor refused (None when not known, e.g. rebuilt from disk). ``command_key``:
+    supervisor refused (None when not known, e.g. rebuilt from disk); ``telemetry_rejected``
+    likewise the agents' telemetry it refused (fleetctl.ground.inbox); ``heartbeats_rejected``:
+    per agent, the supervisor heartbeats it refused (a stranger's, for the dead-man). ``command_key``:
     ``fleet_key``, ``per_run`` or None (commands unauthenticated)."""
     sec = mission.security
     vids = list(vehicle_ids)
     mav: dict[str, dict[str, int]] = {}
     states: dict[str, dict[str, int]] = {}
     cmds: dict[str, dict[str, int]] = {}
+    beats: dict[str, dict[str, int]] = {}
     for vid in vids:
         docs = [d for f in sorted(out.glob(f"vehicle_{vid}.*stats.json")) if (d := _read_json(f)) is not None]
         mav[str(vid)] = {k: sum(int(d.get(k, 0)) for d in docs) for k in EMULATOR_COUNTERS}
         agent = _read_json(out / f"agent_{vid}.stats.json") or {}
         states[str(vid)] = {k: int(agent.get("invalid", {}).get(k, 0)) for k in REJECT_REASONS}
         cmds[str(vid)] = {k: int((agent.get("commands_rejected") or {}).get(k, 0)) for k in PROTOCOL_REJECT_REASONS}
+        beats[str(vid)] = {k: int((agent.get("heartbeats_rejected") or {}).get(k, 0)) for k in PROTOCOL_REJECT_REASONS}
 
     def total(per: dict[str, dict[str, int]], keys: tuple[str, ...]) -> dict[str, int]:
         return {k: sum(v[k] for v in per.values()) for k in keys}
@@ -182,4 +186,6 @@ def security_summary(
         "fleet_states_rejected": {**total(states, REJECT_REASONS), "per_boat": states},
         "commands_rejected": {**total(cmds, PROTOCOL_REJECT_REASONS), "per_boat": cmds},
         "acks_rejected": None if acks_rejected is None else dict(acks_rejected),
+        "telemetry_rejected": None if telemetry_rejected is None else dict(telemetry_rejected),
+        "heartbeats_rejected": {**total(beats, PROTOCOL_REJECT_REASONS), "per_boat": beats},
     }

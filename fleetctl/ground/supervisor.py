@@ -57,6 +57,7 @@ from fleetctl.ground.launch import (
     ready_endpoints,
     resolve_topology,
 )
+from fleetctl.ground.plausible import TelemetryBounds
 from fleetctl.ground.processes import ProcessEntry, start_ticks
 from fleetctl.ground.readiness import blind_in_flight, fit_to_fly
 from fleetctl.ground.security import RunKeys, provision
@@ -130,6 +131,7 @@ class Supervisor:
         self.t0_s: float | None = None
         self.inbox = Inbox(mission.count)
         self.inbox.clock = self.clock  # each agent's clock offset, from its telemetry (fleetctl/ground/readiness.py)
+        self.inbox.bounds = TelemetryBounds.of(mission, self.path.length_m)  # a real boat's telemetry (fleetctl/ground/plausible.py)
         from fleetctl.recording.mcap_writer import FleetRecorder  # fleet.mcap as the run goes; --live serves it
 
         self.views = FleetRecorder(out, mission, self.path, epoch_wall_s=self.clock.epoch_wall_s, t0_s=lambda: self.t0_s, live=live)
@@ -391,6 +393,9 @@ class Supervisor:
         parts = []
         if silent:
             parts.append(f"no agent reported for boat(s) {', '.join(map(str, silent))}")
+            refused = self.inbox.rejected_summary()["per_boat"]  # a wrong key, a clock far off (docs/security.md)
+            parts += [f"boat {v}'s telemetry refused: " + ", ".join(f"{k} {n}" for k, n in refused[str(v)].items())
+                      for v in silent if str(v) in refused]
         if no_ap:
             parts.append(f"no autopilot heard by the agent of boat(s) {', '.join(map(str, no_ap))}")
         raise MissionError(f"fleet not ready after {timeout_wall_s:g} s: " + "; ".join(parts or ["interrupted"]))

@@ -152,7 +152,8 @@ class Agent:
         self.protocol: ProtocolAuth | None = None  # set by open(): commands checked, acks sealed
         # where telemetry goes instead of its own key: a process of several boats sends theirs
         # together (fleetctl.onboard.host.TelemetryGroup)
-        self.report_sink: Callable[[Telemetry], None] | None = None
+        self.report_sink: Callable[[bytes], None] | None = None  # each sealed telemetry message
+        self._tel_seq = 0
         self._cmd_sub: Any = None
         self._ack_pub: Any = None
         self._tel_pub: Any = None
@@ -578,13 +579,18 @@ class Agent:
             heading_rad=own.heading_rad if own else math.nan,
             speed_ref_mps=self.speed_ref, heading_ref_rad=self.heading_ref,
             s_m=self.s if self.s is not None else math.nan, s_dot_mps=self.s_dot, heard=self.heard,
-            armed=self.ap.reported_armed, mode=self.ap.reported_mode,  # what its autopilot's HEARTBEAT says setpoints_sent=self.ap.setpoints_sent,
-            autopilot_age_s=age, link=link_stats, detail=self.detail, no_fix=self.no_fix,
+            armed=self.ap.reported_armed, mode=self.ap.reported_mode,  # what its autopilot's HEARTBEAT says
+            setpoints_sent=self.ap.setpoints_sent,
+            autopilot_age_s=age, link=link_stats, detail=self.detail, no_fix=self.no_fix, seq=self._tel_seq,
         )
+        self._tel_seq += 1
+        if self.protocol is None:
+            return
+        buf = self.protocol.seal_telemetry(self.cfg.boat, t)  # the supervisor records only what it can open (docs/security.md)
         if self.report_sink is not None:
-            self.report_sink(t)
+            self.report_sink(buf)
         elif self._tel_pub is not None:
-            self._tel_pub.put(t.encode())
+            self._tel_pub.put(buf)
 
 
 def run_agent(cfg: AgentConfig, stats_file: FsPath | None = None) -> int:

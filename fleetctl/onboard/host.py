@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import signal
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path as FsPath
 
 import zenoh
@@ -42,10 +42,12 @@ class TelemetryGroup:
 
     def __init__(self, session: zenoh.Session, fleet: str, boats: Sequence[int]) -> None:
         self._pub = session.declare_publisher(telemetry_group_key(fleet, min(boats), max(boats)))
-        self._items: list[Telemetry] = []
+        self._items: list[tuple[int, bytes]] = []
 
-    def add(self, t: Telemetry) -> None:
-        self._items.append(t)
+    def sink(self, vehicle_id: int) -> Callable[[bytes], None]:
+        """What boat ``vehicle_id``'s agent reports to: its telemetry as it would be sent alone
+        (sealed with that boat's key), framed with the others' at :meth:`flush`."""
+        return lambda sealed: self._items.append((vehicle_id, sealed))
 
     def flush(self) -> None:
         if self._items:
@@ -96,7 +98,7 @@ def run_agents(cfgs: Sequence[AgentConfig], stats_files: Sequence[FsPath | None]
         if len(agents) > 1:
             group = TelemetryGroup(session, cfgs[0].fleet, [c.boat for c in cfgs])
             for a in agents:
-                a.report_sink = group.add
+                a.report_sink = group.sink(a.cfg.boat)
         for a in agents:
             a.open()
         first = agents[0]

@@ -85,7 +85,8 @@ def attacked(tmp_path_factory: pytest.TempPathFactory) -> dict:
     f = tmp / "m.yaml"
     f.write_text(yaml.safe_dump(MISSION))
     run = tmp / "run"
-    stranger = subprocess.Popen([PYTHON, str(STRANGER), json.dumps({"run": str(run), "max_wall_s": 60})], stdout=subprocess.PIPE,
+    spec = {"run": str(run), "max_wall_s": 60, "path_end": [30.0, 0.0, 30.0]}  # the end of MISSION's path
+    stranger = subprocess.Popen([PYTHON, str(STRANGER), json.dumps(spec)], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True, cwd=REPO, env=cli_env())
     try:
         res = subprocess.run([PYTHON, "-m", "fleetctl", "mission", str(f), "--speedup", "5", "--out", str(run)],
@@ -123,6 +124,23 @@ def test_forged_quit_and_disarm_ignored_and_counted_the_boats_fly_on(attacked: d
     tr = s["truth"]
     assert s["collisions_from"] == "emulators' truth tracks (every physics step)" and tr["fix_rate_hz"] == 50.0 and tr["samples"] > 1000
     assert abs(tr["min_pair_distance_m"] - tr["telemetry_min_pair_distance_m"]) < 0.3, tr
+
+
+def test_forged_telemetry_claiming_the_end_is_refused_and_counted(attacked: dict) -> None:
+    """Believed, one forged sample per boat at the path's end (s = its length) makes the fleet
+    done: the supervisor would land it mid-path and report "path done" (issue 23)."""
+    st, s = attacked["stranger"], attacked["summary"]
+    rej = s["security"]["telemetry_rejected"]
+    print(f"stranger's forged telemetry {st['sent']['forged_telemetry']}; supervisor refused {rej}")
+    assert st["sent"]["forged_telemetry"] > 50
+    # a third bare, a third with a random tag, a third in group messages (bare: unauthenticated)
+    assert rej["unauthenticated"] >= 0.8 * st["sent"]["forged_telemetry"] * 2 / 3, rej
+    assert rej["bad_mac"] >= 0.8 * st["sent"]["forged_telemetry"] / 3, rej
+    assert set(rej["per_boat"]) == {"1", "2"}
+    # the mission ran on: the first "end" is the real one, the path flown (test above: progress > 0.95)
+    ends = [e for e in s["events"] if e["kind"] == "end"]
+    go = [e for e in s["events"] if e["kind"] == "go"]
+    assert len(ends) == 1 and ends[0]["detail"] == "path done" and ends[0]["t_s"] > 15.0, (ends, go)
 
 
 def test_replayed_genuine_commands_ignored(attacked: dict) -> None:
