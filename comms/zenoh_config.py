@@ -27,7 +27,7 @@ import zenoh
 
 from missionfile.errors import BadInput
 
-__all__ = ["ConfigRefused", "fleet_config", "free_tcp_port", "loopback_endpoint", "make_config", "safe_defaults"]
+__all__ = ["ConfigRefused", "fleet_config", "free_tcp_port", "insecure_endpoints", "loopback_endpoint", "make_config", "safe_defaults"]
 
 _SCOUTING_OFF: dict[str, Any] = {
     "multicast": {"enabled": False},
@@ -99,7 +99,20 @@ def _read_overrides(overrides: Mapping[str, Any] | str | Path | None) -> dict[st
     user = _leaves(json.loads(str(zenoh.Config.from_file(str(overrides)))))
     zenoh_default = _leaves(json.loads(str(zenoh.Config())))
     missing = object()
-    return {k: v for k, v in user.items() if zenoh_default.get(k, missing) != v}
+    here = Path(overrides).resolve().parent
+    return {k: _beside(here, k, v) for k, v in user.items() if zenoh_default.get(k, missing) != v}
+
+
+def _beside(folder: Path, key: str, value: Any) -> Any:
+    """A relative file path in a configuration file (a certificate, a key: ``..._certificate``,
+    ``..._private_key``, ``..._file``) read from the file's own folder, so that a bundle of
+    `fleetctl pki` works wherever it is copied; anything else as it is."""
+    if isinstance(value, str) and value and key.rsplit("/", 1)[-1].endswith(_FILE_KEYS) and not Path(value).is_absolute():
+        return str(folder / value)
+    return value
+
+
+_FILE_KEYS = ("_certificate", "_private_key", "_file")
 
 
 def _check_scouting(cfg: zenoh.Config) -> None:
@@ -135,3 +148,34 @@ def fleet_config(
 ) -> zenoh.Config:
     """:func:`safe_defaults` with ``overrides`` on top, as a :class:`zenoh.Config`."""
     return make_config(safe_defaults(mode=mode, listen=listen, connect=connect, lease_s=lease_s), overrides)
+
+
+_PLAIN = ("tcp/", "udp/")  # tls/ and quic/ are encrypted; unixsock/ never leaves the machine
+
+
+def _loopback(host: str) -> bool:
+    import ipaddress
+
+    if host in ("localhost", "localhost.localdomain"):
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def insecure_endpoints(cfg: zenoh.Config) -> list[str]:
+    """The listen and connect endpoints of ``cfg`` that carry the fleet's traffic in plain text
+    beyond this machine: ``tcp/`` or ``udp/`` to an address that is not loopback (``0.0.0.0``
+    included: it listens on every interface). Processes refuse them unless told ``--insecure``
+    (docs/security.md)."""
+    out = []
+    for what in ("listen", "connect"):
+        eps = json.loads(cfg.get_json(f"{what}/endpoints"))
+        if isinstance(eps, dict):  # per mode: {router: [...], peer: [...]}
+            eps = [e for v in eps.values() for e in (v or [])]
+        for ep in eps or []:
+            ep = str(ep).split("#", 1)[0]
+            if ep.startswith(_PLAIN) and not _loopback(ep.split("/", 1)[1].rsplit(":", 1)[0]):
+                out.append(ep)
+    return out

@@ -324,6 +324,10 @@ def cmd_mission(args: argparse.Namespace) -> int:
     for why in problems:
         if why:
             raise BadInput(why)
+    from fleetctl.validate import check_transport
+
+    check_transport(listen=[args.zenoh_listen] if args.zenoh_listen else [], connect=args.zenoh_connect,
+                    mode="router" if args.zenoh_topology == "router" else "peer", zenoh_config=args.zenoh_config, insecure=args.insecure)
     if args.gcs:
         from comms.mavlink import parse_connection
 
@@ -384,7 +388,7 @@ def _layout(args: argparse.Namespace, mission: Mission):
         if k > 1 and mission.faults:
             raise BadInput("--boats-per-process > 1: faults kill and restart one boat's processes; fly faults with one boat per process")
     fleet = args.fleet or ("default" if args.no_launch else None)  # `fleetctl agent`'s default fleet
-    return Layout(k, args.zenoh_topology, args.epoch, fleet, args.zenoh_listen)
+    return Layout(k, args.zenoh_topology, args.epoch, fleet, args.zenoh_listen, args.zenoh_config)
 
 
 def _fmt(v: float | None) -> str:
@@ -412,6 +416,30 @@ def cmd_keys(args: argparse.Namespace) -> int:
         raise BadInput(str(exc)) from None
     for p in paths:
         print(p)
+    return EXIT_OK
+
+
+def cmd_pki(args: argparse.Namespace) -> int:
+    """`fleetctl pki DIR --boats N --router tls/HOST:PORT`: the fleet's CA, certificates and Zenoh configurations (fleetctl/ground/pki.py)."""
+    from fleetctl.ground.pki import write_pki
+    from fleetctl.keys import KeyFileError
+
+    rates: dict[str, float] = {}
+    if args.mission:
+        m = load_checked(args.mission)
+        if args.boats != m.count:
+            raise BadInput(f"--boats {args.boats}: {args.mission} has fleet.count {m.count}")
+        rates = {"state_rate_hz": m.network.state_rate_hz, "guidance_rate_hz": m.guidance.rate_hz,
+                 "supervisor_timeout_s": m.failsafe.supervisor_timeout_s}
+    if not 0 < args.speedup <= 100:
+        raise BadInput(f"--speedup: must be in (0, 100], got {args.speedup:g}")
+    try:
+        pki = write_pki(args.dir, args.boats, args.router, fleet=args.fleet, days=args.days, overwrite=args.force, speedup=args.speedup, **rates)
+    except (ValueError, KeyFileError) as exc:
+        raise BadInput(str(exc)) from None
+    print(f"pki: CA {pki.root}/ca.pem (its key {pki.root}/ca.key stays on this host); router {pki.endpoint}")
+    for role, path in pki.configs.items():
+        print(f"{role}: copy {path.parent}/ to its computer; --zenoh-config {path}")
     return EXIT_OK
 
 
@@ -536,6 +564,10 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--no-launch", action="store_true", help="launch nothing: supervise agents and autopilots running elsewhere")
     m.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to (repeatable)")
     m.add_argument("--zenoh-listen", metavar="ENDPOINT", help="the supervisor's Zenoh endpoint (default: a free loopback port)")
+    m.add_argument("--zenoh-config", metavar="JSON5", help="the supervisor's Zenoh configuration (file): `fleetctl pki`'s "
+                   "supervisor/supervisor.json5, mutual TLS to the fleet's router (docs/security.md)")
+    m.add_argument("--insecure", action="store_true", help="allow plain tcp/ or udp/ beyond this machine, and --no-launch "
+                   "without command keys (anyone on the network can then command the boats)")
     m.add_argument("--boats-per-process", default="auto", metavar="K",
                    help="K boats' emulators in one process and their agents in another (default auto: 1 up to 16 boats "
                         "or with faults, else the fleet in 4 groups; docs/benchmarks.md)")
@@ -566,6 +598,18 @@ def build_parser() -> argparse.ArgumentParser:
     k.add_argument("--count", type=int, default=1, help="boats: how many (ids 1..N)")
     k.add_argument("--force", action="store_true", help="replace existing key files")
     k.set_defaults(func=cmd_keys)
+
+    pk = sub.add_parser("pki", help="the fleet's certificate authority, a certificate and a Zenoh configuration per role "
+                        "(router, supervisor, boat-<i>): mutual TLS and the router's access control (docs/security.md)")
+    pk.add_argument("dir", metavar="DIR", help="folder for the CA (its key stays here) and one bundle folder per role")
+    pk.add_argument("--boats", type=int, required=True, metavar="N", help="boats 1..N")
+    pk.add_argument("--router", required=True, metavar="ENDPOINT", help="the router as the boats dial it: tls/HOST:PORT (HOST in its certificate)")
+    pk.add_argument("--fleet", default="default", help="fleet name in the key expressions the router allows (default: default, as --no-launch)")
+    pk.add_argument("--mission", metavar="FILE", help="size the router's rate limits from this mission (state and guidance rates, dead-man)")
+    pk.add_argument("--days", type=int, default=365, help="certificates valid this many days (default 365)")
+    pk.add_argument("--speedup", type=float, default=1.0, help="a bench flying F times real time: the router's rate limits × F")
+    pk.add_argument("--force", action="store_true", help="replace existing files")
+    pk.set_defaults(func=cmd_pki)
 
     x = sub.add_parser("export", help="rebuild a run folder's fleet.mcap and report.html from its telemetry.csv")
     x.add_argument("run_dir", metavar="RUN_DIR", help="a run folder (summary.json, telemetry.csv)")

@@ -24,7 +24,8 @@ if TYPE_CHECKING:
     from fleetctl.guidance.paths import Path
 
 __all__ = [
-    "check_mission", "check_area_before_sailing", "check_name", "check_endpoint", "check_speed_band", "feasibility", "load_checked", "read_fleet_key",
+    "check_mission", "check_area_before_sailing", "check_name", "check_endpoint",
+    "check_transport", "check_speed_band", "feasibility", "load_checked", "read_fleet_key",
     "swarm_speed_bound_mps", "ZENOH_ENDPOINT_RE",
 ]
 
@@ -163,6 +164,29 @@ def check_name(name: str, what: str) -> str | None:
     if not NAME_RE.match(name):
         return f"{what}: {name[:40]!r}: use 1-64 letters, digits, '_', '.', '-' starting with a letter or digit"
     return None
+
+
+def check_transport(*, listen: list[str] | tuple[str, ...] = (), connect: list[str] | tuple[str, ...] = (), mode: str = "peer",
+                    zenoh_config: str | None = None, insecure: bool = False, what: str = "") -> None:
+    """The process's Zenoh configuration (its endpoints and ``--zenoh-config`` file) opens and
+    carries nothing in plain text beyond this machine unless ``insecure`` (BadInput, one line)."""
+    import os
+
+    from comms.zenoh_config import fleet_config, insecure_endpoints
+
+    if zenoh_config is not None and not os.path.isfile(zenoh_config):
+        raise BadInput(f"--zenoh-config: {zenoh_config}: no such file")
+    try:
+        cfg = fleet_config(listen=listen, connect=connect, mode=mode, overrides=zenoh_config)
+    except BadInput:  # ConfigRefused: multicast scouting or gossip on
+        raise
+    except Exception as exc:  # noqa: BLE001 - zenoh's parse errors: one line
+        raise BadInput(f"--zenoh-config {zenoh_config}: {str(exc).splitlines()[0][:200]}") from None
+    plain = insecure_endpoints(cfg)
+    if plain and not insecure:
+        raise BadInput(f"{what}{plain[0]}: plain {plain[0].split('/')[0]}/ beyond this machine: anyone on that network reads and "
+                       f"writes the fleet's traffic; use the tls/ configurations of `fleetctl pki` (--zenoh-config) or --insecure "
+                       f"(docs/security.md)")
 
 
 def check_endpoint(ep: str, what: str) -> str | None:

@@ -110,7 +110,7 @@ def test_fleet_over_three_hosts_and_a_router(tmp_path: Path, hosts: dict[str, st
     router = f"tcp/{ROUTER_IP}:{PORT}"
     procs: list[subprocess.Popen] = []
     try:
-        procs.append(_start(hosts["g"], [PYTHON, "-m", "comms.router", "--listen", router], tmp_path / "router.log"))
+        procs.append(_start(hosts["g"], [PYTHON, "-m", "comms.router", "--listen", router, "--insecure"], tmp_path / "router.log"))
         for h, boats in BOATS.items():
             emu, agents = [PYTHON, "-m", "vehicle_sim.multi"], [PYTHON, "-m", "fleetctl", "agent"]
             for k, i in enumerate(boats):
@@ -119,13 +119,14 @@ def test_fleet_over_three_hosts_and_a_router(tmp_path: Path, hosts: dict[str, st
                                             "--mavlink", f"udpin:127.0.0.1:{14560 + i}", "--speedup", speedup]
                 agents += [":::"] * (k > 0) + ["--mission", str(mission), "--boat", str(i), "--mavlink", f"udpout:127.0.0.1:{14560 + i}",
                                                "--fleet", fleet, "--epoch", epoch, "--speedup", speedup,
-                                               "--zenoh-mode", "client", "--zenoh-connect", router]
+                                               "--zenoh-mode", "client", "--zenoh-connect", router, "--insecure"]
             procs.append(_start(hosts[h], emu, tmp_path / f"emu_{h}.log"))
             procs.append(_start(hosts[h], agents, tmp_path / f"agents_{h}.log"))
         run = tmp_path / "run"
         sup = subprocess.run(
             ["ip", "netns", "exec", hosts["g"], PYTHON, "-m", "fleetctl", "mission", str(mission), "--no-launch", "--out", str(run),
-             "--speedup", speedup, "--fleet", fleet, "--epoch", epoch, "--zenoh-connect", router],
+             "--speedup", speedup, "--fleet", fleet, "--epoch", epoch, "--zenoh-connect", router,
+             "--insecure"],  # plain tcp/ between hosts and no keys: the bench's choice (docs/security.md)
             cwd=REPO, env=cli_env(), capture_output=True, text=True, timeout=60,
         )
         assert (run / "summary.json").exists(), sup.stderr[-2000:] + sup.stdout[-2000:]

@@ -55,7 +55,8 @@ class Layout:
     ``fleetctl agent`` uses by default, so agents started by hand on other computers agree with
     the supervisor as long as their clocks are synchronised, e.g. by NTP or GPS). fleet: the
     name in the key expressions (None: the supervisor's default). zenoh_listen: the
-    supervisor's endpoint (None: a free loopback port).
+    supervisor's endpoint (None: a free loopback port). zenoh_config: a Zenoh configuration
+    file for the supervisor's own session (`fleetctl pki`'s supervisor.json5: TLS to the router).
     """
 
     boats_per_process: int = 1
@@ -63,6 +64,7 @@ class Layout:
     epoch: float | None = None
     fleet: str | None = None
     zenoh_listen: str | None = None
+    zenoh_config: str | None = None
 
     def fleet_epoch(self, launch: bool) -> float:
         """The fleet clock's epoch [Unix s] (see the class docstring)."""

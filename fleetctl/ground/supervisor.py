@@ -144,6 +144,7 @@ class Supervisor:
         self.keys = RunKeys()  # MAVLink key files per boat (docs/security.md), set by launch_fleet
         self.zenoh_listen = layout.zenoh_listen or f"tcp/127.0.0.1:{free_tcp_port()}"
         self.zenoh_connect = zenoh_connect
+        self.zenoh_config = layout.zenoh_config  # its own session's configuration file (fleetctl pki), or None
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
         self.lost: set[int] = set()
@@ -311,7 +312,8 @@ class Supervisor:
     # ------------------------------------------------------------------ Zenoh
     def open_session(self) -> None:
         mode = "router" if self.topology == "router" else "peer"
-        cfg = fleet_config(listen=[self.zenoh_listen], connect=list(self.zenoh_connect), mode=mode, lease_s=self.mission.network.lease_s)
+        cfg = fleet_config(listen=[self.zenoh_listen], connect=list(self.zenoh_connect), mode=mode, lease_s=self.mission.network.lease_s,
+                           overrides=self.zenoh_config)
         self._session = zenoh.open(cfg)
         s = self._session
         # the agents' dead-man watches this token (docs/agent.md): it goes when this process does,

@@ -25,6 +25,7 @@ from fleetctl.onboard.host import run_agents
 from fleetctl.validate import (
     check_endpoint,
     check_name,
+    check_transport,
     feasibility,
     load_checked,
     read_fleet_key,
@@ -52,7 +53,10 @@ def add_agent_parser(sub: Any) -> argparse.ArgumentParser:
     a.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
     a.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT")
     a.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer")
-    a.add_argument("--zenoh-config", metavar="JSON5", help="Zenoh configuration overrides (file)")
+    a.add_argument("--zenoh-config", metavar="JSON5", help="Zenoh configuration overrides (file): e.g. the boat's bundle of `fleetctl pki`, "
+                   "boat-<i>/boat-<i>.json5 (mutual TLS to the router; docs/security.md)")
+    a.add_argument("--insecure", action="store_true",
+                   help="allow plain tcp/ or udp/ to an address beyond this machine (anyone on that network reads and writes the fleet's traffic)")
     a.add_argument("--epoch", type=float, help="wall time (Unix s) of the fleet clock's zero (default 0: the clock is Unix time)")
     a.add_argument("--speedup", type=float, default=1.0)
     a.add_argument("--signing-key-file", metavar="PATH", help="MAVLink 2 signing key (sign setpoints and commands)")
@@ -105,6 +109,8 @@ def agent_config(args: argparse.Namespace) -> AgentConfig:
             check_endpoint(e, "--zenoh-connect") for e in args.zenoh_connect]:
         if why:
             raise BadInput(why)
+    check_transport(listen=args.zenoh_listen, connect=args.zenoh_connect, mode=args.zenoh_mode, zenoh_config=args.zenoh_config,
+                    insecure=args.insecure)
     if not 0 < args.speedup <= 100:
         raise BadInput(f"--speedup: must be in (0, 100], got {args.speedup:g}")
     if args.epoch is not None and not 0 <= args.epoch < 1e10:
