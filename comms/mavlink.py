@@ -192,6 +192,25 @@ def parse_key_hex(text: str) -> bytes:
     return key
 
 
+def check_private(path: str | Path) -> None:
+    """Refuse (SigningError) a key file that group or others may read or write, as ssh does
+    with private keys: every process that reads a key checks it (docs/security.md)."""
+    import stat
+
+    try:
+        mode = Path(path).stat().st_mode
+    except OSError as exc:
+        raise SigningError(f"cannot read key file {path}: {exc.strerror or exc}") from None
+    if mode & (stat.S_IRWXG | stat.S_IRWXO):
+        raise SigningError(f"key file {path} is accessible by others (mode {stat.S_IMODE(mode):04o}); chmod 600 it")
+
+
+def load_private_key_file(path: str | Path) -> bytes:
+    """:func:`load_key_file` of a file only its owner may read (:func:`check_private`)."""
+    check_private(path)
+    return load_key_file(path)
+
+
 def load_key_file(path: str | Path) -> bytes:
     """A signing key from a file: 64 hex digits (text), or exactly 32 raw bytes."""
     try:

@@ -345,6 +345,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
     mission = load_checked(args.mission, args.seed)
     feasibility(mission, args.allow_infeasible)
     _check_keys(mission)
+    _check_command_keys(args, mission)
     layout = _layout(args, mission)
     out = _out_dir(args.out, mission)
     # imported once the input is known good: a bad file is refused before anything heavy loads
@@ -388,7 +389,7 @@ def _layout(args: argparse.Namespace, mission: Mission):
         if k > 1 and mission.faults:
             raise BadInput("--boats-per-process > 1: faults kill and restart one boat's processes; fly faults with one boat per process")
     fleet = args.fleet or ("default" if args.no_launch else None)  # `fleetctl agent`'s default fleet
-    return Layout(k, args.zenoh_topology, args.epoch, fleet, args.zenoh_listen, args.zenoh_config)
+    return Layout(k, args.zenoh_topology, args.epoch, fleet, args.zenoh_listen, args.zenoh_config, args.command_keys)
 
 
 def _fmt(v: float | None) -> str:
@@ -406,12 +407,39 @@ def _check_keys(mission: Mission) -> None:
         raise BadInput(f"{mission.source}: security: {exc}") from None
 
 
+def _check_command_keys(args: argparse.Namespace, mission: Mission) -> None:
+    """Agents started by hand (``--no-launch``) take commands only if the supervisor seals them:
+    without `fleetctl pki`'s keyrings or the mission's fleet key, refuse to fly unless ``--insecure``."""
+    from fleetctl.ground.security import command_keyrings
+    from fleetctl.keys import KeyFileError
+
+    if args.command_keys:
+        try:
+            command_keyrings(args.command_keys, range(1, mission.count + 1))
+        except KeyFileError as exc:
+            raise BadInput(f"--command-keys: {exc}") from None
+    elif args.no_launch and mission.security.fleet_key_file is None and not args.insecure:
+        raise BadInput("--no-launch without command keys: anyone on the fleet's network could command the boats; give "
+                       "--command-keys DIR (fleetctl pki) or the mission's security.fleet_key_file, or --insecure (docs/security.md)")
+
+
 def cmd_keys(args: argparse.Namespace) -> int:
     """`fleetctl keys fleet|boats`: new key files, mode 0600; prints their paths, never the keys."""
-    from fleetctl.keys import KeyFileError, write_boat_keys, write_fleet_key
+    from fleetctl.keys import KeyFileError, rotate_keyrings, write_boat_keys, write_fleet_key
 
     try:
-        paths = [write_fleet_key(args.out, overwrite=args.force)] if args.which == "fleet" else write_boat_keys(args.count, args.out, overwrite=args.force)
+        if args.which == "rotate":  # every boat's keyring in `fleetctl pki`'s folder (the supervisor's and the boat's copy)
+            from fleetctl.ground.pki import keyring_copies
+
+            copies = keyring_copies(args.out)
+            if not copies:
+                raise KeyFileError(f"{args.out}: no supervisor/keys/boat-<i>.keys (a folder of `fleetctl pki`)")
+            if not (0 <= args.lead <= 86400 and 0 < args.window <= 86400):
+                raise KeyFileError(f"--lead {args.lead:g} / --window {args.window:g}: must be in [0, 86400] / (0, 86400] s")
+            rotate_keyrings(copies, lead_s=args.lead, window_s=args.window)
+            paths = [p for c in copies for p in c]
+        else:
+            paths = [write_fleet_key(args.out, overwrite=args.force)] if args.which == "fleet" else write_boat_keys(args.count, args.out, overwrite=args.force)
     except KeyFileError as exc:
         raise BadInput(str(exc)) from None
     for p in paths:
@@ -568,6 +596,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "supervisor/supervisor.json5, mutual TLS to the fleet's router (docs/security.md)")
     m.add_argument("--insecure", action="store_true", help="allow plain tcp/ or udp/ beyond this machine, and --no-launch "
                    "without command keys (anyone on the network can then command the boats)")
+    m.add_argument("--command-keys", metavar="DIR", help="every boat's keyring of the supervisor protocol, DIR/boat-<i>.keys "
+                   "(`fleetctl pki`'s supervisor/keys/; each boat holds its own only; re-read when rotated)")
     m.add_argument("--boats-per-process", default="auto", metavar="K",
                    help="K boats' emulators in one process and their agents in another (default auto: 1 up to 16 boats "
                         "or with faults, else the fleet in 4 groups; docs/benchmarks.md)")
@@ -592,8 +622,14 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--allow-infeasible", action="store_true", help="plan a path above the fleet's curvature limit")
     pl.set_defaults(func=cmd_plan)
 
-    k = sub.add_parser("keys", help="generate key files (mode 0600): the fleet state key, or per-boat MAVLink signing keys")
-    k.add_argument("which", choices=("fleet", "boats"), help="fleet: DIR/fleet.key; boats: DIR/boat_1.key .. boat_N.key")
+    k = sub.add_parser("keys", help="generate key files (mode 0600): the fleet state key, or per-boat MAVLink signing keys; "
+                       "or rotate every boat's command keys in a folder of `fleetctl pki`")
+    k.add_argument("which", choices=("fleet", "boats", "rotate"),
+                   help="fleet: DIR/fleet.key; boats: DIR/boat_1.key .. boat_N.key; rotate: a new key id for every boat in DIR (fleetctl pki)")
+    k.add_argument("--lead", type=float, default=60.0, metavar="S",
+                   help="rotate: the new keys seal from S s from now (time to copy boat-<i>/command.keys to each boat; default 60)")
+    k.add_argument("--window", type=float, default=30.0, metavar="S",
+                   help="rotate: the old keys are accepted S s after the switch, then refused (default 30)")
     k.add_argument("--out", required=True, metavar="DIR", help="folder for the key files (created with mode 0700)")
     k.add_argument("--count", type=int, default=1, help="boats: how many (ids 1..N)")
     k.add_argument("--force", action="store_true", help="replace existing key files")

@@ -47,13 +47,24 @@ from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
-from comms.auth import ACK_DOMAIN, COMMAND_DOMAIN, DEFAULT_WINDOW_S, HEARTBEAT_DOMAIN, REJECT_REASONS, TELEMETRY_DOMAIN, MessageAuthenticator
+from comms.auth import (
+    ACK_DOMAIN,
+    COMMAND_DOMAIN,
+    DEFAULT_WINDOW_S,
+    HEARTBEAT_DOMAIN,
+    KEY_BYTES,
+    REJECT_REASONS,
+    TELEMETRY_DOMAIN,
+    Keyring,
+    KeySource,
+    MessageAuthenticator,
+)
 from comms.link import KEY_ROOT
 
 VERBS = ("arm", "go", "hold", "disarm", "quit", "abort", "rejoin")
 ABORT_ACTIONS = ("rtl", "loiter", "hold", "disarm")
 # what a side refuses a command or an ack for: comms.auth's reasons, and a body that is not one
-PROTOCOL_REJECT_REASONS = REJECT_REASONS + ("malformed",)
+PROTOCOL_REJECT_REASONS = REJECT_REASONS + ("malformed", "unknown_key")
 MAX_GROUP_ITEMS = 256  # boats in one group telemetry message (a process holds a few dozen at most)
 # yielded: the pilot or the autopilot took the boat (docs/agent.md); aborted: the operator's abort
 PHASES = ("connecting", "ready", "arming", "armed", "flying", "holding", "disarmed", "lost_autopilot", "yielded", "aborted")
@@ -174,10 +185,16 @@ class Heartbeat:
 class ProtocolAuth:
     """One side's MAC of the supervisor protocol: seals what it sends, opens (checks, decodes,
     counts) what it receives. ``key`` None: an unauthenticated fleet, everything taken as it
-    comes. ``rejected``: per reason (:data:`PROTOCOL_REJECT_REASONS`), the commands or acks this
+    comes; a key (bytes) or a :class:`comms.auth.Keyring` seals and opens every boat's messages
+    (an agent: its own; a fleet key); a mapping boat → keyring is the supervisor's, which holds
+    every boat's. ``rejected``: per reason (:data:`PROTOCOL_REJECT_REASONS`), the commands or acks this
     side refused; ``heartbeats_rejected`` and ``telemetry_rejected`` the same for those."""
 
-    def __init__(self, key: bytes | None, fleet: str, window_s: float = DEFAULT_WINDOW_S) -> None:
+    def __init__(self, key: bytes | KeySource | None, fleet: str, window_s: float = DEFAULT_WINDOW_S) -> None:
+        if isinstance(key, (bytes, bytearray)):
+            if len(key) != KEY_BYTES:
+                raise ValueError(f"fleet key must be {KEY_BYTES} bytes, got {len(key)}")
+            key = Keyring.of(bytes(key))
         self.commands = MessageAuthenticator(key, fleet, COMMAND_DOMAIN, window_s)
         self.acks = MessageAuthenticator(key, fleet, ACK_DOMAIN, window_s)
         self.heartbeats = MessageAuthenticator(key, fleet, HEARTBEAT_DOMAIN, window_s)

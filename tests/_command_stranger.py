@@ -7,10 +7,11 @@ It learns the fleet from the run folder's ``fleet.json``, opens its own Zenoh se
 endpoint, records every genuine command the supervisor sends (``cmd/*``) and:
 
 - from the moment it connects: forged acks (``ok: false`` for command numbers 1..20, bare and
-  with a random tag) to the supervisor, as every agent: accepted, they would fail the arming;
+  with a forged tag) to the supervisor, as every agent: accepted, they would fail the arming. A
+  forged tag carries the boat's key id once it has seen one on the wire (``bad_mac``), a random
+  one before (``unknown_key``);
 - once a boat flies (telemetry phase ``flying``) for ATTACK_FROM_S (emulated): ``quit`` and
-  ``disarm`` to every boat, bare (``unauthenticated``) and with a random 16-byte tag
-  (``bad_mac``), stamped with the fleet clock (so only the MAC stops them);
+  ``disarm`` to every boat, bare (``unauthenticated``) and with a forged tag (``bad_mac``), stamped with the fleet clock (so only the MAC stops them);
 - every genuine command it recorded, replayed as it was (``replayed``: not newer than the
   last one the agent took) and to another boat than the one it was for (``bad_mac``);
 - with ``path_end`` in the spec (``[x, y, length]``), in the same window: telemetry of every boat
@@ -31,7 +32,7 @@ from pathlib import Path
 
 import zenoh
 
-from comms.auth import split_sealed
+from comms.auth import KID_BYTES, split_sealed
 from comms.zenoh_config import fleet_config
 from fleetctl.fleet_protocol import Ack, Command, Telemetry, ack_key, cmd_key, key_id, telemetry_group_key, telemetry_key
 
@@ -60,11 +61,23 @@ def main(spec: dict) -> dict:
     sent = {"forged_acks": 0, "forged_commands": 0, "replayed": 0, "cross_boat": 0, "forged_telemetry": 0}
     path_end = spec.get("path_end")
 
+    kids: dict[int, bytes] = {}  # each boat's key id, as the supervisor's sealed commands show it
+
     def on_cmd(sample: zenoh.Sample) -> None:
         vid = key_id(str(sample.key_expr))
         if vid is not None:
+            buf = sample.payload.to_bytes()
             with lock:
-                recorded.append((vid, sample.payload.to_bytes()))
+                recorded.append((vid, buf))
+                tag = split_sealed(buf)[1]
+                if tag is not None and len(tag) == KID_BYTES + 16:
+                    kids[vid] = tag[:KID_BYTES]
+
+    def guessed_tag(v: int) -> bytes:
+        """A forged tag: the boat's key id copied from the wire when seen (then ``bad_mac``), else random (``unknown_key``)."""
+        with lock:
+            kid = kids.get(v)
+        return (kid or os.urandom(KID_BYTES)) + os.urandom(16)
 
     def on_tel(t: Telemetry | None) -> None:
         if t is None:
@@ -98,7 +111,7 @@ def main(spec: dict) -> dict:
                         for verb in ("arm", "go"):
                             body = Ack(seq=s, verb=verb, ok=False, detail="forged refusal", t_s=t).encode()
                             pubs[v][1].put(body)
-                            pubs[v][1].put(body + b"\x00" + os.urandom(16))
+                            pubs[v][1].put(body + b"\x00" + guessed_tag(v))
                             sent["forged_acks"] += 2
                 time.sleep(0.05)
                 continue
@@ -110,7 +123,7 @@ def main(spec: dict) -> dict:
                         seq += 1
                         body = Command(seq=seq, verb=verb, t_s=now()).encode()
                         pubs[v][0].put(body)
-                        pubs[v][0].put(body + b"\x00" + os.urandom(16))
+                        pubs[v][0].put(body + b"\x00" + guessed_tag(v))
                         sent["forged_commands"] += 2
                 if path_end is not None:
                     x, y, length = path_end
@@ -118,7 +131,7 @@ def main(spec: dict) -> dict:
                                         armed=True, mode=15, autopilot_age_s=0.05, seq=10**9 + seq) for v in vids]
                     for t in forged:
                         tel_pubs[t.vehicle_id].put(t.encode())
-                        tel_pubs[t.vehicle_id].put(t.encode() + b"\x00" + os.urandom(16))
+                        tel_pubs[t.vehicle_id].put(t.encode() + b"\x00" + guessed_tag(t.vehicle_id))
                     group_pub.put(Telemetry.encode_group(forged))
                     sent["forged_telemetry"] += 3 * len(forged)
                 with lock:

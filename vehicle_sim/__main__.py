@@ -1,7 +1,7 @@
 """``vehicle-sim``: one boat that speaks MAVLink like an ArduPilot Rover boat.
 
     vehicle-sim --sysid N [--home LAT,LON] [--start X,Y,HEADING_DEG] [--mavlink CONN ...]
-                [--speedup F] [--signing-key HEX | --signing-key-file PATH] [--tlog PATH]
+                [--speedup F] [--signing-key-file PATH] [--tlog PATH]
                 [--mission MISSION.yaml] [--gcs-failsafe S] [--ready-file PATH]
                 [--stats-file PATH] [--duration S]
 
@@ -25,9 +25,8 @@ import numpy as np
 from comms.mavlink import (
     SigningError,
     default_connection,
-    load_key_file,
+    load_private_key_file,
     parse_connection,
-    parse_key_hex,
     setup_signing,
 )
 from missionfile import BoatParams, ConfigError, Disturbance, Home, load_mission
@@ -90,8 +89,9 @@ def parser() -> argparse.ArgumentParser:
                     "this boat's place in the mission's fleet.start (the draw of `fleetctl mission` and `simulate`), else 0,0,0")
     ap.add_argument("--mavlink", action="append", default=[], metavar="CONN", help="udpin:HOST:PORT or udpout:HOST:PORT (repeatable)")
     ap.add_argument("--speedup", type=float, default=1.0, help="emulated time runs F times faster than the wall clock")
-    ap.add_argument("--signing-key", metavar="HEX", help="MAVLink 2 signing key, 64 hex digits")
-    ap.add_argument("--signing-key-file", metavar="PATH", help="file holding the signing key (hex text or 32 raw bytes)")
+    ap.add_argument("--signing-key", help=argparse.SUPPRESS)  # refused: a key on a command line is visible to every user (ps)
+    ap.add_argument("--signing-key-file", metavar="PATH",
+                    help="file holding the MAVLink 2 signing key (hex text or 32 raw bytes), mode 0600 (`fleetctl keys boats`)")
     ap.add_argument("--tlog", metavar="PATH", help="record every message in and out to this .tlog")
     ap.add_argument("--truth", action="store_true",
                     help="with --tlog: the true position at every physics step beside it (PATH with .truth for .tlog; fleetctl counts collisions from it)")
@@ -136,13 +136,12 @@ def build(args: argparse.Namespace) -> tuple[MavlinkVehicle, Plant, list[Endpoin
             raise UsageError(f"--home: latitude must be in [-90, 90] and longitude in [-180, 180], got {args.home!r}")
         home = Home(lat=lat, lon=lon, alt_m=home.alt_m)
     signing = None
-    if args.signing_key and args.signing_key_file:
-        raise UsageError("give --signing-key or --signing-key-file, not both")
+    if args.signing_key is not None:
+        raise UsageError("--signing-key: a signing key on the command line is visible to every user (ps) and lands in logs; "
+                         "put it in a file of mode 0600 and give --signing-key-file")
     try:
-        if args.signing_key:
-            signing = parse_key_hex(args.signing_key)
-        elif args.signing_key_file:
-            signing = load_key_file(args.signing_key_file)
+        if args.signing_key_file:
+            signing = load_private_key_file(args.signing_key_file)  # owner-only, as every key file (docs/security.md)
     except SigningError as exc:
         raise UsageError(str(exc)) from None
     params = [_param(text) for text in args.param]

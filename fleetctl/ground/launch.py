@@ -57,6 +57,7 @@ class Layout:
     name in the key expressions (None: the supervisor's default). zenoh_listen: the
     supervisor's endpoint (None: a free loopback port). zenoh_config: a Zenoh configuration
     file for the supervisor's own session (`fleetctl pki`'s supervisor.json5: TLS to the router).
+    command_keys: the folder of every boat's command keyring (`fleetctl pki`'s supervisor/keys/).
     """
 
     boats_per_process: int = 1
@@ -65,6 +66,7 @@ class Layout:
     fleet: str | None = None
     zenoh_listen: str | None = None
     zenoh_config: str | None = None
+    command_keys: str | None = None
 
     def fleet_epoch(self, launch: bool) -> float:
         """The fleet clock's epoch [Unix s] (see the class docstring)."""
@@ -173,7 +175,7 @@ def agent_argv(f: FleetArgs, b: BoatEndpoints, peers: Sequence[str], keys: RunKe
     if f.topology != "router":
         for o in peers:
             cmd += ["--zenoh-connect", o]
-    return cmd + keys.signing_args(b.vid) + keys.command_args()
+    return cmd + keys.signing_args(b.vid) + keys.command_args(b.vid)
 
 
 def _name(kind: str, vids: Sequence[int]) -> str:

@@ -197,4 +197,35 @@ def write_pki(out: str | Path, boats: int, router: str, *, fleet: str = "default
         configs[role] = folder / f"{role}.json5"
         _private_write(configs[role], (f"// {role} of fleet {fleet!r}: `fleetctl pki` (docs/security.md)\n" + json.dumps(doc, indent=2) + "\n").encode(),
                        overwrite)
+    write_fleet_keys(root, boats, overwrite)
     return Pki(root, endpoint, configs)
+
+
+def write_fleet_keys(root: Path, boats: int, overwrite: bool) -> None:
+    """The fleet's keys, each where it is needed (fleetctl.keys formats, mode 0600):
+
+    - ``boat-<i>/command.keys`` and ``supervisor/keys/boat-<i>.keys``: boat i's keyring of the
+      supervisor protocol (commands, acks, heartbeats, telemetry): boat i holds its own only,
+      the supervisor every boat's; ``fleetctl keys rotate --out DIR`` rotates both copies;
+    - ``fleet.key`` and ``boat-<i>/fleet.key``: the fleet's state key (boat-to-boat states,
+      which every boat checks from every boat);
+    - ``boat-<i>/mavlink.key``: boat i's MAVLink 2 signing key, for its agent and its autopilot.
+    """
+    from fleetctl.keys import generate_key, new_entry, write_key_file, write_keyring
+
+    fleet_key = generate_key()
+    write_key_file(root / "fleet.key", fleet_key, overwrite=overwrite)
+    for i in range(1, boats + 1):
+        ring = [new_entry()]
+        write_keyring(root / boat_role(i) / "command.keys", ring, overwrite=overwrite)
+        write_keyring(root / "supervisor" / "keys" / f"{boat_role(i)}.keys", ring, overwrite=overwrite)
+        write_key_file(root / boat_role(i) / "fleet.key", fleet_key, overwrite=overwrite)
+        write_key_file(root / boat_role(i) / "mavlink.key", generate_key(), overwrite=overwrite)
+
+
+def keyring_copies(root: str | Path) -> list[list[Path]]:
+    """Per boat, every keyring file of `fleetctl pki`'s folder that holds its keys (the
+    supervisor's copy first): what ``fleetctl keys rotate`` rewrites together."""
+    r = Path(root)
+    sup = sorted((r / "supervisor" / "keys").glob("boat-*.keys"), key=lambda p: int(p.stem.split("-")[1]))
+    return [[p] + [q for q in [r / p.stem / "command.keys"] if q.exists()] for p in sup]

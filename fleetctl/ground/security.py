@@ -24,12 +24,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from comms.auth import REJECT_REASONS
+from comms.auth import REJECT_REASONS, Keyring
 from fleetctl.fleet_protocol import PROTOCOL_REJECT_REASONS
-from fleetctl.keys import generate_key, mission_fleet_key, read_key_file
+from fleetctl.keys import KeyringFile, generate_key, mission_fleet_key, read_key_file
 from missionfile import Mission
 
-__all__ = ["EMULATOR_COUNTERS", "RunKeys", "check_keys", "memory_key_file", "provision", "security_summary"]
+__all__ = ["EMULATOR_COUNTERS", "RunKeys", "check_keys", "command_keyrings", "memory_key_file", "provision", "security_summary"]
 
 EMULATOR_COUNTERS = ("unsigned_rejected", "bad_signature", "replayed")
 _SEALS = fcntl.F_SEAL_SHRINK | fcntl.F_SEAL_GROW | fcntl.F_SEAL_WRITE | fcntl.F_SEAL_SEAL
@@ -60,13 +60,15 @@ class RunKeys:
 
     ``mavlink``: per boat, the key file its emulator and agent read (a mission's file, or an
     in-memory one's ``/dev/fd/<n>``; empty: signing off). ``command``: the key of the supervisor
-    protocol (commands and acks; None: unauthenticated). ``command_file``: what agents get as
-    ``--command-key-file`` (None: they use the fleet key they read themselves). ``command_source``:
-    ``fleet_key``, ``per_run`` or None. ``fds``: path → descriptor of the in-memory files."""
+    protocol (commands, acks, heartbeats, telemetry): the fleet key (bytes), or per boat its
+    keyring (a run's own keys, `fleetctl pki`'s), or None (unauthenticated). ``command_files``:
+    per boat, what its agent gets as ``--command-key-file`` (empty: agents use the fleet key they
+    read themselves). ``command_source``: ``fleet_key``, ``per_run``, ``per_boat`` (keyrings from
+    ``--command-keys``) or None. ``fds``: path → descriptor of the in-memory files."""
 
     mavlink: dict[int, str] = field(default_factory=dict)
-    command: bytes | None = None
-    command_file: str | None = None
+    command: bytes | dict[int, Keyring] | None = None
+    command_files: dict[int, str] = field(default_factory=dict)
     command_source: str | None = None
     fds: dict[str, int] = field(default_factory=dict)
 
@@ -75,13 +77,16 @@ class RunKeys:
         p = self.mavlink.get(vehicle_id)
         return [] if p is None else ["--signing-key-file", p]
 
-    def command_args(self) -> list[str]:
-        """``["--command-key-file", PATH]`` for an agent, or ``[]`` (it reads the fleet key)."""
-        return [] if self.command_file is None else ["--command-key-file", self.command_file]
+    def command_args(self, vehicle_id: int) -> list[str]:
+        """``["--command-key-file", PATH]`` for boat ``vehicle_id``'s agent (its own key only), or
+        ``[]`` (it reads the fleet key)."""
+        p = self.command_files.get(vehicle_id)
+        return [] if p is None else ["--command-key-file", p]
 
     def pass_fds(self, role: str, vehicle_ids: Iterable[int]) -> tuple[int, ...]:
         """The descriptors a ``role`` process (``vehicle-sim`` or ``agent``) of these boats reads."""
-        paths = [self.mavlink.get(v) for v in vehicle_ids] + ([self.command_file] if role == "agent" else [])
+        vids = list(vehicle_ids)
+        paths = [self.mavlink.get(v) for v in vids] + ([self.command_files.get(v) for v in vids] if role == "agent" else [])
         return tuple(sorted({self.fds[p] for p in paths if p in self.fds}))
 
     def close(self) -> None:
@@ -104,25 +109,38 @@ def check_keys(mission: Mission) -> None:
         read_key_file(p)
 
 
-def provision(mission: Mission, vehicle_ids: Iterable[int], launch: bool = True) -> RunKeys:
+def command_keyrings(folder: str | Path, vehicle_ids: Iterable[int]) -> dict[int, Keyring]:
+    """The supervisor's keyrings of every boat, ``folder/boat-<i>.keys`` (`fleetctl pki`'s
+    ``supervisor/keys/``), each following its file (a rotation in flight); KeyFileError if one is
+    missing or readable by others."""
+    return {v: KeyringFile(Path(folder) / f"boat-{v}.keys") for v in vehicle_ids}
+
+
+def provision(mission: Mission, vehicle_ids: Iterable[int], launch: bool = True, command_keys: str | Path | None = None) -> RunKeys:
     """The keys of a run (module docstring); raises like :func:`check_keys`.
 
-    The command key is the fleet key when the mission names one, else (``launch``: the
-    supervisor starts every agent, so it can hand each the key) a fresh one for this run;
-    without either (``--no-launch`` and no fleet key) commands go unauthenticated."""
+    The command keys: every boat's keyring in ``command_keys`` (`fleetctl pki`), else the fleet
+    key when the mission names one, else (``launch``: the supervisor starts every agent, so it
+    can hand each its own) a fresh key per boat for this run; without any (``--no-launch`` and
+    no key: the CLI refuses that unless ``--insecure``) commands go unauthenticated."""
     sec = mission.security
     ids = list(vehicle_ids)
     check_keys(mission)
     keys = RunKeys()
     try:
         fleet_key = mission_fleet_key(mission)
-        if fleet_key is not None:
+        if command_keys is not None:
+            keys.command, keys.command_source = command_keyrings(command_keys, ids), "per_boat"
+        elif fleet_key is not None:
             keys.command, keys.command_source = fleet_key, "fleet_key"
         elif launch:
-            keys.command, keys.command_source = generate_key(), "per_run"
-            fd = memory_key_file(keys.command, "usvfleet-command-key")
-            keys.command_file = fd_path(fd)
-            keys.fds[keys.command_file] = fd
+            keys.command, keys.command_source = {}, "per_run"
+            for i in ids:  # boat i's agent holds boat i's key only; the supervisor every one
+                k = generate_key()
+                keys.command[i] = Keyring.of(k)
+                fd = memory_key_file(k, f"usvfleet-boat-{i}-command-key")
+                keys.command_files[i] = fd_path(fd)
+                keys.fds[keys.command_files[i]] = fd
         if sec.mavlink_signing:
             if sec.mavlink_key_file is None and sec.mavlink_key_dir is None:
                 for i in ids:  # independent keys: a stolen boat's opens that boat only

@@ -145,6 +145,7 @@ class Supervisor:
         self.zenoh_listen = layout.zenoh_listen or f"tcp/127.0.0.1:{free_tcp_port()}"
         self.zenoh_connect = zenoh_connect
         self.zenoh_config = layout.zenoh_config  # its own session's configuration file (fleetctl pki), or None
+        self.command_keys = layout.command_keys  # every boat's command keyring (fleetctl pki), or None
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
         self.lost: set[int] = set()
@@ -215,11 +216,11 @@ class Supervisor:
                 zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}",
                 launch_emulator=own_conn is None,
             )
-        self.keys = provision(self.mission, self.boats, launch=self.launch)
+        self.keys = provision(self.mission, self.boats, launch=self.launch, command_keys=self.command_keys)
         self.inbox.protocol = ProtocolAuth(self.keys.command, self.fleet, self.mission.security.fleet_time_window_s)
         self._start_heartbeat()
         if self.keys.command is None:
-            self.log("warning: commands unauthenticated (no security.fleet_key_file and --no-launch): "
+            self.log("warning: commands unauthenticated (--no-launch --insecure, no command keys): "
                      "anyone on the fleet's Zenoh network can command the boats (docs/security.md)")
         self.write_fleet_file()
         if not self.launch:

@@ -37,6 +37,7 @@ from typing import Any
 import numpy as np
 import zenoh
 
+from comms.auth import Keyring
 from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_NO_FIX, FLAG_OUT_OF_FORMATION, FLAG_PATH_DONE, uncertainty_m
@@ -90,7 +91,7 @@ class AgentConfig:
     fleet_key: bytes | None = None  # MAC on fleet states (comms.auth); None: unauthenticated
     # MAC on the supervisor's commands and this agent's acks (fleetctl.fleet_protocol.ProtocolAuth);
     # None: the fleet key; neither: commands unauthenticated (docs/security.md)
-    command_key: bytes | None = None
+    command_key: bytes | Keyring | None = None
     degrade: bool = True  # apply the mission's network model on receipt (off on real radios)
     exit_without_supervisor: bool = False  # launched by a supervisor: after the dead-man's HOLD, exit too
     clock_offset_s: float = 0.0  # testing only: this computer's clock runs this far ahead [wall s] (--clock-offset-s)

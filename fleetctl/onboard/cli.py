@@ -17,9 +17,10 @@ from collections.abc import Sequence
 from pathlib import Path as FsPath
 from typing import Any
 
-from comms.mavlink import SigningError, load_key_file, parse_connection
+from comms.mavlink import parse_connection
 from fleetctl.exits import run_guarded
 from fleetctl.grouping import SEPARATOR, split_groups
+from fleetctl.keys import KeyFileError, KeyringFile
 from fleetctl.onboard.agent import AgentConfig, run_agent
 from fleetctl.onboard.host import run_agents
 from fleetctl.validate import (
@@ -62,7 +63,8 @@ def add_agent_parser(sub: Any) -> argparse.ArgumentParser:
     a.add_argument("--signing-key-file", metavar="PATH", help="MAVLink 2 signing key (sign setpoints and commands)")
     a.add_argument("--fleet-key-file", metavar="PATH", help="fleet state key (default: the mission's security.fleet_key_file)")
     a.add_argument("--command-key-file", metavar="PATH",
-                   help="key of the supervisor's commands and this agent's acks (default: the fleet key; docs/security.md)")
+                   help="this boat's keys of the supervisor protocol: a keyring (`fleetctl pki`: boat-<i>/command.keys, re-read when "
+                        "it changes) or a key file (default: the fleet key; docs/security.md)")
     a.add_argument("--stats-file", metavar="PATH", help="write link statistics here at exit")
     a.add_argument("--degrade", action="store_true",
                    help="apply the mission's simulated network model (network:) on top of the real link; "
@@ -123,14 +125,15 @@ def agent_config(args: argparse.Namespace) -> AgentConfig:
         parse_connection(args.mavlink)
     except ValueError as exc:
         raise BadInput(f"--mavlink: {exc}") from None
-    key = None
-    if args.signing_key_file:
-        try:
-            key = load_key_file(args.signing_key_file)
-        except SigningError as exc:
-            raise BadInput(f"--signing-key-file: {exc}") from None
+    # every key file owner-only (0600), as ssh wants its private keys (fleetctl.keys)
+    key = read_fleet_key(args.signing_key_file, "--signing-key-file")
     fleet_key = read_fleet_key(args.fleet_key_file or mission.security.fleet_key_file)
-    command_key = read_fleet_key(args.command_key_file, "--command-key-file")
+    command_key = None
+    if args.command_key_file:  # a keyring (`fleetctl pki`: this boat's own keys, followed through a rotation) or a plain key
+        try:
+            command_key = KeyringFile(args.command_key_file)
+        except KeyFileError as exc:
+            raise BadInput(f"--command-key-file: {exc}") from None
     cfg = AgentConfig(
         mission=mission, boat=args.boat, mavlink=args.mavlink, fleet=args.fleet,
         listen=tuple(args.zenoh_listen), connect=tuple(args.zenoh_connect), zenoh_mode=args.zenoh_mode,

@@ -45,13 +45,14 @@ def test_one_process_per_boat_plan() -> None:
     a = emus[1].argv
     assert a[:3] == ("py", "-m", "vehicle_sim") and a[a.index("--mavlink") + 1] == "udpin:127.0.0.1:14002"
     assert "--start=0.000,8.000,90.00" in a and "--die-with-parent" in a and a[a.index("--tlog") + 1] == "/run/vehicle_2.tlog"
-    agents = agent_plans(FLEET, boats, 1, RunKeys(command_file="/dev/fd/9"))
+    agents = agent_plans(FLEET, boats, 1, RunKeys(command_files={1: "/dev/fd/9", 2: "/dev/fd/10"}))
     assert [p.boats for p in agents] == [(1,), (2,), (3,)]
     a = agents[0].argv
     assert a[a.index("--mavlink") + 1] == "udpout:127.0.0.1:14001" and a[a.index("--zenoh-listen") + 1] == "tcp/127.0.0.1:7001"
     connects = [a[i + 1] for i, x in enumerate(a) if x == "--zenoh-connect"]
     assert connects == ["tcp/127.0.0.1:7000", "tcp/127.0.0.1:7002", "tcp/127.0.0.1:7003"]  # the supervisor, then every peer
     assert a[-2:] == ("--command-key-file", "/dev/fd/9") and "--exit-without-supervisor" in a
+    assert agents[1].argv[-2:] == ("--command-key-file", "/dev/fd/10") and "--command-key-file" not in agents[2].argv  # each its own
 
 
 def test_grouped_plan_shares_one_session_and_joins_commands() -> None:

@@ -51,12 +51,14 @@ def test_provision_hands_each_process_only_its_keys(tmp_path: Path) -> None:
                                  "security": {"mavlink_signing": True}}))
     keys = provision(parse_mission(yaml.safe_load(f.read_text()), str(f)), [1, 2, 3])
     try:
-        assert keys.command_source == "per_run" and keys.command is not None
-        assert all(p.startswith("/dev/fd/") for p in keys.mavlink.values())
-        assert len({read_key_file(p) for p in keys.mavlink.values()} | {keys.command}) == 4  # independent keys
+        assert keys.command_source == "per_run" and isinstance(keys.command, dict) and sorted(keys.command) == [1, 2, 3]
+        assert all(p.startswith("/dev/fd/") for p in [*keys.mavlink.values(), *keys.command_files.values()])
+        # independent keys: per boat its MAVLink key and its own command key (the supervisor holds every boat's)
+        assert len({read_key_file(p) for p in [*keys.mavlink.values(), *keys.command_files.values()]}) == 6
+        assert all(keys.command[v].lookup(keys.command[v].entries()[0].kid, 0.0) == read_key_file(keys.command_files[v]) for v in (1, 2, 3))
         emu2, agent2 = keys.pass_fds("vehicle-sim", [2]), keys.pass_fds("agent", [2])
         assert len(emu2) == 1 and len(agent2) == 2 and set(emu2) < set(agent2)
-        assert keys.command_args() == ["--command-key-file", keys.command_file]
+        assert keys.command_args(2) == ["--command-key-file", keys.command_files[2]]
         assert not list(tmp_path.glob("**/*.key"))
     finally:
         keys.close()
@@ -104,7 +106,7 @@ def test_kill_9_of_the_supervisor_leaves_no_key_anywhere(tmp_path: Path) -> None
                     fd = path.rsplit("/", 1)[1]
                     assert "memfd:" in os.readlink(f"/proc/{e['pid']}/fd/{fd}")
                     keys.add(Path(f"/proc/{e['pid']}/fd/{fd}").read_text().strip())
-        assert len(keys) == 3, keys  # two boats' MAVLink keys, one command key
+        assert len(keys) == 4, keys  # two boats' MAVLink keys, each boat's own command key
         os.kill(p.pid, signal.SIGKILL)
         p.wait(timeout=5)
         agents = [e["pid"] for e in procs if e["role"] == "agent"]
@@ -142,11 +144,11 @@ def test_which_command_key(tmp_path: Path) -> None:
     f.write_text(yaml.safe_dump(base))
     m = parse_mission(yaml.safe_load(f.read_text()), str(f))
     no_launch = provision(m, [1, 2], launch=False)
-    assert (no_launch.command, no_launch.command_source, no_launch.command_args(), no_launch.fds) == (None, None, [], {})
+    assert (no_launch.command, no_launch.command_source, no_launch.command_args(1), no_launch.fds) == (None, None, [], {})
     f.write_text(yaml.safe_dump({**base, "security": {"fleet_key_file": str(key_file)}}))
     m = parse_mission(yaml.safe_load(f.read_text()), str(f))
     for launch in (True, False):
         keys = provision(m, [1, 2], launch=launch)
         # agents read the fleet key themselves: no descriptor, no --command-key-file
-        assert keys.command == read_key_file(key_file) and keys.command_source == "fleet_key" and keys.command_args() == []
+        assert keys.command == read_key_file(key_file) and keys.command_source == "fleet_key" and keys.command_args(1) == []
         assert keys.pass_fds("agent", [1, 2]) == ()

@@ -40,13 +40,14 @@ def test_only_sealed_fresh_telemetry_is_recorded(inbox: Inbox) -> None:
     now = time.time()
     t = tel(2, now, 1, s_m=100.0)
     inbox.on_telemetry(sample(telemetry_key("f", 2), t.encode()))  # bare: a stranger's
-    inbox.on_telemetry(sample(telemetry_key("f", 2), t.encode() + b"\x00" + os.urandom(16)))
+    inbox.on_telemetry(sample(telemetry_key("f", 2), t.encode() + b"\x00" + os.urandom(20)))  # a random key id and tag
     inbox.on_telemetry(sample(telemetry_key("f", 2), ProtocolAuth(os.urandom(32), "f").seal_telemetry(2, t)))
     inbox.on_telemetry(sample(telemetry_key("f", 1), agent.seal_telemetry(2, t)))  # boat 2's, on boat 1's key
     inbox.on_telemetry(sample(telemetry_key("f", 3), agent.seal_telemetry(1, tel(1, now, 1))))  # sealed for boat 1, says boat 1, on 3's key
     assert inbox.latest == {}
     r = inbox.rejected_summary()
-    assert (r["unauthenticated"], r["bad_mac"]) == (1, 4) and r["per_boat"]["2"] == {"unauthenticated": 1, "bad_mac": 2}
+    assert (r["unauthenticated"], r["unknown_key"], r["bad_mac"]) == (1, 2, 2), r
+    assert r["per_boat"]["2"] == {"unauthenticated": 1, "unknown_key": 2}
     genuine = agent.seal_telemetry(2, t)
     inbox.on_telemetry(sample(telemetry_key("f", 2), genuine))
     assert inbox.latest[2].s_m == 100.0

@@ -108,7 +108,7 @@ def _fly(tmp: Path, agents: list[list[str]], router: bool = True, emulator_args:
                 cmd += [":::"] * (j > 0) + ["--mission", str(MISSION), "--boat", str(boat), "--mavlink", f"udpout:127.0.0.1:{ports[boat]}",
                                             *(["--zenoh-mode", "client"] if router else []), "--zenoh-connect", zenoh, *extra]
             fleet.start(f"agents{k}", *cmd)
-        sup = ["-m", "fleetctl", "mission", str(MISSION), "--no-launch", "--out", str(tmp / "run")]
+        sup = ["-m", "fleetctl", "mission", str(MISSION), "--no-launch", "--insecure", "--out", str(tmp / "run")]  # no keys: the clock is the subject
         sup += ["--zenoh-connect", zenoh] if router else ["--zenoh-listen", zenoh]
         r = subprocess.run([PYTHON, *sup], cwd=REPO, env=cli_env(), capture_output=True, text=True, timeout=100)
     finally:

@@ -17,7 +17,7 @@ import pytest
 import yaml
 from _support import PYTHON, REPO, TESTS, cli_env
 
-from comms.auth import TAG_BYTES
+from comms.auth import KID_BYTES, TAG_BYTES, Keyring
 from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth
 
 KEY = bytes(range(32))
@@ -27,7 +27,7 @@ STRANGER = TESTS / "_command_stranger.py"
 def test_sealed_command_opens_once_and_only_where_it_was_sent() -> None:
     sup, agent = ProtocolAuth(KEY, "f"), ProtocolAuth(KEY, "f")
     buf = sup.seal_command(2, Command(seq=1, verb="quit", t_s=100.0))
-    assert len(buf) == len(Command(seq=1, verb="quit", t_s=100.0).encode()) + 1 + TAG_BYTES
+    assert len(buf) == len(Command(seq=1, verb="quit", t_s=100.0).encode()) + 1 + KID_BYTES + TAG_BYTES
     assert agent.open_command(1, buf, 100.0) == (None, "bad_mac")  # boat 2's command, at boat 1
     assert ProtocolAuth(KEY, "g").open_command(2, buf, 100.0) == (None, "bad_mac")  # another fleet
     assert agent.open_ack(2, buf, 100.0) == (None, "bad_mac")  # a command is no ack
@@ -40,20 +40,24 @@ def test_sealed_command_opens_once_and_only_where_it_was_sent() -> None:
     assert agent.open_command(2, later, 101.0)[1] is None
     old = sup.seal_command(2, Command(seq=5, verb="hold", t_s=90.0))
     assert agent.open_command(2, old, 101.0) == (None, "time_window")
-    assert agent.rejected == {"unauthenticated": 0, "bad_mac": 2, "time_window": 1, "replayed": 2, "malformed": 0}
+    assert ProtocolAuth(bytes(32), "f").open_command(2, buf, 100.0) == (None, "unknown_key")  # another key: its id
+    assert agent.rejected == {"unauthenticated": 0, "bad_mac": 2, "time_window": 1, "replayed": 2, "malformed": 0, "unknown_key": 0}
 
 
 def test_strangers_messages_refused_and_counted() -> None:
     agent = ProtocolAuth(KEY, "f")
     bare = Command(seq=7, verb="disarm", t_s=10.0).encode()
     assert agent.open_command(1, bare, 10.0) == (None, "unauthenticated")
-    assert agent.open_command(1, bare + b"\x00" + os.urandom(TAG_BYTES), 10.0) == (None, "bad_mac")
+    kid = Keyring.of(KEY).entries()[0].kid  # on the wire in every sealed message: a stranger may copy it
+    assert agent.open_command(1, bare + b"\x00" + os.urandom(KID_BYTES + TAG_BYTES), 10.0) == (None, "unknown_key")
+    assert agent.open_command(1, bare + b"\x00" + kid + os.urandom(TAG_BYTES), 10.0) == (None, "bad_mac")
     assert agent.open_command(1, bare + b"\x00" + b"short", 10.0) == (None, "unauthenticated")
     assert agent.open_command(1, b"\xff\x00" * 40, 10.0)[1] == "unauthenticated"  # garbage: its "tag" is 79 bytes
-    assert agent.open_command(1, b"\xff" * 30 + b"\x00" + os.urandom(TAG_BYTES), 10.0)[1] == "bad_mac"
+    assert agent.open_command(1, b"\xff" * 30 + b"\x00" + kid + os.urandom(TAG_BYTES), 10.0)[1] == "bad_mac"
     genuine_garbage = ProtocolAuth(KEY, "f").commands.seal(1, b'{"verb": "fly"}')  # sealed, but no command
     assert agent.open_command(1, genuine_garbage, 10.0) == (None, "malformed")
     assert agent.rejected["unauthenticated"] == 3 and agent.rejected["bad_mac"] == 2 and agent.rejected["malformed"] == 1
+    assert agent.rejected["unknown_key"] == 1
 
 
 def test_without_a_key_everything_is_taken_as_it_comes() -> None:
@@ -115,10 +119,11 @@ def test_forged_quit_and_disarm_ignored_and_counted_the_boats_fly_on(attacked: d
     # boat); Zenoh may drop a few puts of a stranger's burst on a loaded machine (congestion control: drop)
     for vid, counts in sec["commands_rejected"]["per_boat"].items():
         assert counts["unauthenticated"] >= 0.8 * st["sent"]["forged_commands"] / 4, (vid, counts, st["sent"])
-        assert counts["bad_mac"] >= 0.8 * st["sent"]["forged_commands"] / 4, (vid, counts, st["sent"])
+        assert counts["bad_mac"] >= 0.8 * st["sent"]["forged_commands"] / 4, (vid, counts, st["sent"])  # the boat's key id, copied
         stats = json.loads((attacked["run"] / f"agent_{vid}.stats.json").read_text())
         assert any("command refused: unauthenticated" in line for line in stats["log"])
-    assert sec["acks_rejected"]["unauthenticated"] > 0 and sec["acks_rejected"]["bad_mac"] > 0
+    acks = sec["acks_rejected"]
+    assert acks["unauthenticated"] > 0 and acks["unknown_key"] + acks["bad_mac"] > 0  # a random key id, or one copied once seen
     # collisions counted from the emulators' physics-rate truth tracks (fleetctl/evaluation/truth.py); the
     # telemetry (each agent's report, resampled) agrees to its resampling
     tr = s["truth"]

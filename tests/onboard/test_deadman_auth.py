@@ -54,9 +54,11 @@ def test_only_a_verified_fresh_heartbeat_makes_the_supervisor_present() -> None:
     w.on_token(_sample(b"", "PUT"))  # anyone's token: no evidence
     assert not w.present(clock.t)
     w.on_heartbeat(_sample(Heartbeat(seq=1, t_s=clock.t).encode()))  # bare: a stranger's
-    w.on_heartbeat(_sample(Heartbeat(seq=2, t_s=clock.t).encode() + b"\x00" + os.urandom(16)))
+    w.on_heartbeat(_sample(Heartbeat(seq=2, t_s=clock.t).encode() + b"\x00" + os.urandom(20)))  # a random key id and tag
     w.on_heartbeat(_sample(sup.seal_heartbeat(1, Heartbeat(seq=3, t_s=clock.t))))  # boat 1's, at boat 2
-    assert not w.present(clock.t) and agent.heartbeats_rejected["unauthenticated"] == 1 and agent.heartbeats_rejected["bad_mac"] == 2
+    w.on_heartbeat(_sample(ProtocolAuth(os.urandom(32), "f").seal_heartbeat(2, Heartbeat(seq=3, t_s=clock.t))))  # another key
+    rej = agent.heartbeats_rejected
+    assert not w.present(clock.t) and (rej["unauthenticated"], rej["unknown_key"], rej["bad_mac"]) == (1, 2, 1), rej
     genuine = sup.seal_heartbeat(2, Heartbeat(seq=4, t_s=clock.t))
     w.on_heartbeat(_sample(genuine))
     assert w.present(clock.t) and w.overdue(clock.t, time.time(), 1.0) is None
@@ -141,8 +143,10 @@ def test_a_strangers_token_cannot_hold_off_the_dead_man(tmp_path: Path) -> None:
     for b in (1, 2, 3):
         stats = json.loads((tmp_path / f"agent_{b}.stats.json").read_text())
         rej = stats["heartbeats_rejected"]
-        # a third of the stranger's forgeries went to each boat: half bare, half with a random tag
-        assert rej["unauthenticated"] >= 0.8 * forged / 6 and rej["bad_mac"] >= 0.8 * forged / 6, (rej, forged)
+        # a third of the stranger's forgeries went to each boat: half bare, half with a forged tag (a random key id
+        # until it heard the supervisor's heartbeats, then theirs: unknown_key, then bad_mac)
+        assert rej["unauthenticated"] >= 0.8 * forged / 6 and rej["bad_mac"] + rej["unknown_key"] >= 0.8 * forged / 6, (rej, forged)
+        assert rej["bad_mac"] > 0
         m = mavutil.mavlink_connection(str(tmp_path / f"vehicle_{b}.tlog"), robust_parsing=True)
         modes = []
         while (msg := m.recv_match(type="HEARTBEAT")) is not None:

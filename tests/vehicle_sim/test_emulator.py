@@ -208,8 +208,10 @@ def test_commands_for_another_system_get_no_answer(emulator) -> None:
 KEY = bytes(range(32))
 
 
-def test_signing_accepts_signed_and_rejects_unsigned_and_wrong_key(emulator) -> None:
-    e = emulator("--signing-key", KEY.hex())
+def test_signing_accepts_signed_and_rejects_unsigned_and_wrong_key(emulator, tmp_path) -> None:
+    from fleetctl.keys import write_key_file
+
+    e = emulator("--signing-key-file", str(write_key_file(tmp_path / "keys" / "boat.key", KEY)))  # never on its command line
     good, unsigned, wrong = e.gcs(key=KEY), e.gcs(), e.gcs(key=bytes(32 * [7]))
     hb = good.wait("HEARTBEAT", lambda m: m.custom_mode == HOLD, 10)
     assert hb is not None and hb.get_signed()  # telemetry is signed
