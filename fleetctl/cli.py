@@ -536,7 +536,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     mission = load_checked(args.mission)
     feasibility(mission, args.allow_infeasible)
     try:
-        hosts = plan(mission, args.mission, args.ground, args.hosts, args.out)
+        hosts = plan(mission, args.mission, args.ground, args.hosts, args.out, insecure=args.insecure)
     except ValueError as exc:
         raise BadInput(str(exc)) from None
     print(render(hosts), end="")
@@ -620,6 +620,8 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--hosts", nargs="+", metavar="NAME=ID,ID", help="boats sharing a computer (default: one computer per boat)")
     pl.add_argument("--out", help="the supervisor's run folder (default runs/<mission name>)")
     pl.add_argument("--allow-infeasible", action="store_true", help="plan a path above the fleet's curvature limit")
+    pl.add_argument("--insecure", action="store_true", help="the plain tcp/, key-less plan of a bench nobody else can reach "
+                    "(default: mutual TLS, access control and keys from `fleetctl pki`; docs/security.md)")
     pl.set_defaults(func=cmd_plan)
 
     k = sub.add_parser("keys", help="generate key files (mode 0600): the fleet state key, or per-boat MAVLink signing keys; "

@@ -71,24 +71,33 @@ class Procs:
 
 
 def start_boats(procs: Procs, mission: Path, boats: list[int], zenoh: list[str], *, agent_args: dict[int, list[str]] | None = None,
-                zenoh_config: dict[int, Path] | None = None) -> dict[int, int]:
+                pki: Path | None = None, speedup: float = 1.0, epoch: float | None = None) -> dict[int, int]:
     """Each boat's emulator (one process, starts from the mission, a tlog each) and its own agent
-    process (a Zenoh client of ``zenoh``); returns the MAVLink ports. Waits for every READY."""
+    process, a Zenoh client of ``zenoh`` or, with ``pki`` (a folder of `fleetctl pki`), with its
+    bundle as docs/deployment.md says (TLS, its command keys, the fleet key, MAVLink signing with
+    its autopilot); ``speedup`` and ``epoch``: the fleet clock of every process (default: Unix
+    time, 1×). Returns the MAVLink ports; waits for every READY."""
     from comms.mavlink import free_udp_port
 
     ports = {b: free_udp_port() for b in boats}
+    fast = ["--speedup", f"{speedup:g}"]
+    clock = fast + ([] if epoch is None else ["--epoch", repr(epoch)])
     emu: list[str] = ["-m", "vehicle_sim.multi"]
     for k, b in enumerate(boats):
         emu += [":::"] * (k > 0) + ["--sysid", str(b), "--mission", str(mission), "--mavlink", f"udpin:127.0.0.1:{ports[b]}",
-                                    "--tlog", str(procs.tmp / f"vehicle_{b}.tlog")]
+                                    "--tlog", str(procs.tmp / f"vehicle_{b}.tlog"), *fast]
+        if pki is not None:
+            emu += ["--signing-key-file", str(pki / f"boat-{b}" / "mavlink.key")]
     procs.start("emulators", *emu, ready="READY")
     for b in boats:
         cmd = ["-m", "fleetctl", "agent", "--mission", str(mission), "--boat", str(b), "--mavlink", f"udpout:127.0.0.1:{ports[b]}",
-               "--zenoh-mode", "client", "--stats-file", str(procs.tmp / f"agent_{b}.stats.json")]
-        for ep in zenoh:
-            cmd += ["--zenoh-connect", ep]
-        if zenoh_config and b in zenoh_config:
-            cmd += ["--zenoh-config", str(zenoh_config[b])]
+               "--stats-file", str(procs.tmp / f"agent_{b}.stats.json"), *clock]
+        if pki is not None:
+            bundle = pki / f"boat-{b}"
+            cmd += ["--zenoh-config", str(bundle / f"boat-{b}.json5"), "--command-key-file", str(bundle / "command.keys"),
+                    "--fleet-key-file", str(bundle / "fleet.key"), "--signing-key-file", str(bundle / "mavlink.key")]
+        else:
+            cmd += ["--zenoh-mode", "client"] + [a for ep in zenoh for a in ("--zenoh-connect", ep)]
         procs.start(f"agent{b}", *cmd, *(agent_args or {}).get(b, []))
     for b in boats:
         procs.wait_log(f"agent{b}", rf"AGENT {b} READY", 40.0)

@@ -11,6 +11,7 @@ REAL_TIME_MODULES = {
     # flights: fleetctl mission, emulators and agents as processes over MAVLink and Zenoh
     "tests/ground/test_mission_hil.py", "tests/ground/test_formation_hil.py", "tests/ground/test_scale.py",
     "tests/ground/test_security_rogue.py", "tests/ground/test_garbage_flight.py", "tests/ground/test_run_keys.py",
+    "tests/ground/test_key_rotation.py",
     "tests/onboard/test_clock.py", "tests/onboard/test_failsafe.py", "tests/onboard/test_command_auth.py",
     "tests/onboard/test_yield_abort.py", "tests/onboard/test_deadman_auth.py", "tests/recording/test_live.py", "tests/recording/test_mcap.py",
     "tests/recording/test_report_html.py", "tests/test_docs_run.py", "tests/test_deploy_netns.py",

@@ -172,8 +172,8 @@ def test_deployment_plan_flies_in_namespaces(tmp_path: Path, hosts: dict[str, st
         host = "g" if head.startswith("# ground") else head.split()[2]
         cmds = commands(part)
         ns = ["ip", "netns", "exec", hosts[host]]
-        if host == "g":  # the router its own terminal, the supervisor its own
-            blocks += [(f"{host}0", shlex.join(ns) + " " + cmds[0]), (f"{host}1", shlex.join(ns) + " " + cmds[1])]
+        if host == "g":  # the fleet's certificates then the router in one terminal, the supervisor in its own
+            blocks += [(f"{host}0", " && ".join(shlex.join(ns) + " " + c for c in cmds[:-1])), (f"{host}1", shlex.join(ns) + " " + cmds[-1])]
         else:
             blocks.append((host, " & ".join(shlex.join(ns) + " " + c for c in cmds)))
     assert len(blocks) == 5, r.stdout
