@@ -16,8 +16,10 @@ first sees a boat flying (GUIDED flag):
   setpoints, setpoints signed with a wrong key, one forged frame with a far-future signing
   timestamp (it would lock the agent out with pymavlink's own check), and the agent's genuine
   signed setpoints replayed from the emulator's tlog;
-- ``flood``: FLOOD_COUNT forged states as fast as it can, while counting every agent's
-  telemetry (one per guidance tick) in equal windows before and during the flood.
+- ``flood``: FLOOD_RATE_HZ forged states a second for FLOOD_S, while recording every agent's
+  telemetry (one per guidance tick): per agent the longest gap between two ticks during the
+  flood (in guidance periods), the share of its ticks it kept, and the rates in equal windows
+  before and during.
 
 Prints one JSON line with what it sent and measured, then exits; bounded by ``max_wall_s``.
 """
@@ -52,7 +54,8 @@ REPLAY_DELAY_S = 1.0
 REPLAY_OLD_AT_S = 20.0
 SETPOINTS_FROM_S, SETPOINTS_TO_S = 10.0, 20.0
 FLOOD_AT_S = 25.0
-FLOOD_COUNT = 10_000
+FLOOD_RATE_HZ = 10_000  # forged states a second (issue 23's flood), for FLOOD_S
+FLOOD_S = 2.0
 RATE_WINDOW_MIN_WALL_S = 2.0
 
 
@@ -69,6 +72,9 @@ class Rogue:
         self.fleet = json.loads(fleet_file.read_text())
         self.epoch, self.speedup = self.fleet["epoch_wall_s"], self.fleet["speedup"]
         self.name = self.fleet["fleet"]
+        from missionfile import load_mission
+
+        self.rate_hz = load_mission(self.fleet["mission_file"]).guidance.rate_hz
         self.lock = threading.Lock()
         self.latest: dict[int, StateMsg] = {}
         self.heard: list[tuple[float, bytes, str]] = []  # (emulated receipt time, payload, key) for replays
@@ -198,22 +204,34 @@ class Rogue:
     def flood(self) -> dict:
         start = time.time()
         ids = [int(v) for v in self.fleet["mavlink"]] + [FAKE_ID, 77, 1234]
-        for k in range(FLOOD_COUNT):
+        count = int(FLOOD_RATE_HZ * FLOOD_S)
+        for k in range(count):
             vid = ids[k % len(ids)]
             msg = StateMsg(vid, random.getrandbits(32), self.now(), time.time(), random.uniform(-50, 50), random.uniform(-50, 50), 0.0, 0.0, 0.0, 0.0, 0.0, 0)
             self.session.put(state_key(self.name, vid), encode(msg, os.urandom(16)))
-        duration = time.time() - start
-        self.count("flood_states", FLOOD_COUNT)
-        window = max(duration, RATE_WINDOW_MIN_WALL_S)
-        time.sleep(max(0.0, start + window - time.time()) + 0.2)
+            if k % 100 == 99:  # paced: FLOOD_RATE_HZ on average
+                time.sleep(max(0.0, start + (k + 1) / FLOOD_RATE_HZ - time.time()))
+        end = time.time()
+        self.count("flood_states", count)
+        window = max(end - start, RATE_WINDOW_MIN_WALL_S)
+        time.sleep(max(0.0, start + window - time.time()) + 0.5)
         with self.lock:
             ticks = {v: list(t) for v, t in self.ticks.items()}
         rates = {}
+        period = 1.0 / self.rate_hz / self.speedup  # wall s between two guidance ticks
         for vid, ts in sorted(ticks.items()):
             before = sum(start - window <= t < start for t in ts) / window
             during = sum(start <= t < start + window for t in ts) / window
-            rates[str(vid)] = {"before_hz": round(before, 2), "during_hz": round(during, 2)}
-        return {"flood_wall_s": round(duration, 3), "window_wall_s": round(window, 3), "agent_tick_rate": rates}
+            # the flood itself (and one period either side): every gap between two ticks, and the
+            # ticks there are against the ticks there would have been
+            around = sorted(t for t in ts if start - period <= t <= end + period)
+            gaps = [b - a for a, b in zip(around, around[1:])]
+            # against the agent's own rate just before (a busy machine's agents tick below nominal anyway)
+            kept = sum(start <= t <= end for t in ts) / max(1.0, (end - start) * before)
+            rates[str(vid)] = {"before_hz": round(before, 2), "during_hz": round(during, 2),
+                               "longest_gap_periods": round(max(gaps, default=math.inf) / period, 2), "kept": round(kept, 3)}
+        return {"flood_wall_s": round(end - start, 3), "window_wall_s": round(window, 3), "agent_tick_rate": rates,
+                "period_wall_s": period}
 
     # ---------------------------------------------------------------- the run
     def main(self) -> dict:

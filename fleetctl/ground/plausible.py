@@ -19,6 +19,7 @@ __all__ = ["MAX_TELEMETRY_BYTES", "TelemetryBounds"]
 
 MAX_TELEMETRY_BYTES = 256 * 1024  # one message (a group of 64 boats with their link statistics is ≈ 100 kB)
 SPEED_MARGIN = 3.0  # × the fastest boat's max_speed_mps, plus the current: GPS noise, a wave
+MAX_HEARD = 1024  # neighbours in one report
 RATE_MARGIN = 2.0  # × guidance.rate_hz: an agent ticks at most every 0.75 periods (fleetctl/onboard/loop.py)
 
 
@@ -59,7 +60,9 @@ class TelemetryBounds:
                 return f"{name} {v:g}"
         if math.isfinite(t.s_m) and not -self.max_s_m <= t.s_m <= self.max_s_m:
             return f"s_m {t.s_m:g}"
-        if any(not 1 <= j <= self.n or j == t.vehicle_id for j in t.heard) or len(set(t.heard)) != len(t.heard):
+        # what it hears may hold a boat that is not in the fleet (a stranger's fake boat, believed by an
+        # open fleet): reported as heard; only a list no radio can hold is not a boat's
+        if len(t.heard) > MAX_HEARD or any(not 0 < j < 2**16 for j in t.heard) or len(set(t.heard)) != len(t.heard):
             return "heard"
         if t.autopilot_age_s < 0 or t.setpoints_sent < 0:
             return "counters"

@@ -143,7 +143,7 @@ def test_pki_files_are_owner_only_and_never_overwritten(fleet, tmp_path: Path) -
 
     pki = fleet["pki"]
     for f in pki.root.rglob("*"):
-        if f.stem in ("via-relay", "stranger"):
+        if f.stem in ("via-relay", "stranger", "fifth"):
             continue  # this test's own variants
         assert stat.S_IMODE(f.stat().st_mode) == (0o700 if f.is_dir() else 0o600), f
     assert not (pki.root / "boat-1" / "ca.key").exists()  # the CA's key stays in DIR, in no bundle
@@ -171,3 +171,45 @@ def test_plain_tcp_beyond_loopback_needs_insecure(tmp_path: Path) -> None:
         assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
         assert "plain" in r.stderr and "--insecure" in r.stderr and "fleetctl pki" in r.stderr, r.stderr
     assert not (tmp_path / "run").exists()
+
+
+def test_router_limits_size_rate_and_sessions(fleet) -> None:
+    """The router's low_pass_filter drops a state bigger than any genuine one, its downsampling
+    keeps boat 1's states at 3 × 10 Hz whatever it sends, and max_sessions (n + 2 = 4) turns a
+    fifth session away, certificate or not."""
+    s, pki = fleet["s"], fleet["pki"]
+    extra = [session(pki.configs["supervisor"], mode="client")]  # sessions: the supervisor, 2 boats, this one
+    b2 = Ears(s["boat-2"], [state_key(FLEET, 1)])
+    time.sleep(0.5)
+    s["boat-1"].put(state_key(FLEET, 1), b"x" * 300)  # a genuine state is 84 B
+    t0 = time.time()
+    for k in range(400):  # 200 Hz for 2 s
+        s["boat-1"].put(state_key(FLEET, 1), b"flood %d" % k)
+        time.sleep(max(0.0, t0 + (k + 1) * 0.005 - time.time()))
+    time.sleep(0.5)
+    got = [p for _, p in b2.heard if p.startswith(b"flood")]
+    print(f"boat 1 put 400 states in {time.time() - t0 - 0.5:.2f} s; boat 2 got {len(got)}; the 300-byte one: {b2.got(b'x' * 300)}")
+    assert not b2.got(b"x" * 300)
+    assert 20 <= len(got) <= 3 * 10 * 2.6 + 5, len(got)  # 30 Hz over ≈ 2 s (measured: 56)
+    try:
+        ears = Ears(extra[0], [state_key(FLEET, 1)])
+        time.sleep(1.0)
+        s["boat-1"].put(state_key(FLEET, 1), b"to the fourth")
+        time.sleep(0.5)
+        assert ears.got(b"to the fourth")
+        cfg = variant(pki.configs["supervisor"], "fifth", connect={"endpoints": json.loads(
+            "\n".join(pki.configs["supervisor"].read_text().splitlines()[1:]))["connect"]["endpoints"], "timeout_ms": 0})
+        try:
+            fifth = zenoh.open(fleet_config(overrides=str(cfg), mode="peer"))
+        except zenoh.ZError as exc:  # the router closed it at once
+            assert "Unable to connect" in str(exc)
+        else:
+            extra.append(fifth)
+            late = Ears(fifth, [state_key(FLEET, 1)])
+            time.sleep(1.5)
+            s["boat-1"].put(state_key(FLEET, 1), b"to the fifth")
+            time.sleep(0.5)
+            assert not late.got(b"to the fifth"), "a fifth session got in"
+    finally:
+        for x in extra:
+            x.close()

@@ -81,15 +81,18 @@ def test_implausible_and_too_frequent_telemetry_is_not_recorded(inbox: Inbox) ->
 
     agent = ProtocolAuth(KEY, "f")
     now = time.time()
-    bad = [tel(1, now, 1, x_m=1e7), tel(1, now, 2, vn_mps=300.0), tel(1, now, 3, s_m=1e4), tel(1, now, 4, heard=(1,)),
-           tel(1, now, 5, heard=(2, 7)), Telemetry(vehicle_id=1, t_s=now, phase="landed", seq=6)]
+    bad = [tel(1, now, 1, x_m=1e7), tel(1, now, 2, vn_mps=300.0), tel(1, now, 3, s_m=1e4), tel(1, now, 4, heard=(2, 2)),
+           tel(1, now, 5, heard=(2, 70_000)), tel(1, now, 6, heard=tuple(range(1, 2000))),
+           Telemetry(vehicle_id=1, t_s=now, phase="landed", seq=7)]
     for t in bad:
         inbox.on_telemetry(sample(telemetry_key("f", 1), agent.seal_telemetry(1, t)))
     assert inbox.telemetry_rejected["implausible"] == len(bad) and inbox.latest == {}
+    inbox.on_telemetry(sample(telemetry_key("f", 1), agent.seal_telemetry(1, tel(1, now, 8, heard=(2, 9)))))  # a fake boat 9, believed: reported
+    assert inbox.latest[1].heard == (2, 9)
     # a boat that sends 200 a second (stamped 5 ms apart) has 20 back to back, then 20 a second
     for k in range(200):
-        inbox.on_telemetry(sample(telemetry_key("f", 1), agent.seal_telemetry(1, tel(1, now + k * 0.005, 100 + k))))
-    kept = len(inbox.samples[1])
+        inbox.on_telemetry(sample(telemetry_key("f", 1), agent.seal_telemetry(1, tel(1, now + 1.0 + k * 0.005, 100 + k))))
+    kept = len(inbox.samples[1]) - 1  # the fake-boat one above
     assert 20 <= kept <= 20 + 20 * 1.0 + 1 and inbox.telemetry_rejected["over_rate"] == 200 - kept, kept
     # at the guidance rate (10 Hz), none refused
     for k in range(50):
