@@ -393,8 +393,9 @@ FAILSAFE_ACTIONS = ("loiter", "rtl", "hold")
 class Failsafe:
     """What an agent does on its own when it loses its supervisor (docs/agent.md, "Dead-man").
 
-    The supervisor holds a Zenoh liveliness token; an agent that has not seen it for
-    ``supervisor_timeout_s`` (emulated) puts its boat in HOLD, and disarms it if ``disarm``.
+    The supervisor sends each boat a heartbeat sealed with its command key; an agent that has
+    verified none for ``supervisor_timeout_s`` (emulated) puts its boat in ``action``, and
+    disarms it if ``disarm`` (docs/security.md, "The dead-man").
     """
 
     supervisor_timeout_s: float = key(3.0, unit="s (emulated)", gt=0, le=3600, source="just above the Zenoh lease (2.5 s)",
