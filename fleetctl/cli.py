@@ -325,6 +325,10 @@ def cmd_mission(args: argparse.Namespace) -> int:
     for why in problems:
         if why:
             raise BadInput(why)
+    from fleetctl.validate import check_transport
+
+    check_transport(listen=[args.zenoh_listen] if args.zenoh_listen else [], connect=args.zenoh_connect,
+                    mode="router" if args.zenoh_topology == "router" else "peer", zenoh_config=args.zenoh_config, insecure=args.insecure)
     if args.gcs:
         from comms.mavlink import parse_connection
 
@@ -342,6 +346,7 @@ def cmd_mission(args: argparse.Namespace) -> int:
     mission = load_checked(args.mission, args.seed)
     feasibility(mission, args.allow_infeasible)
     _check_keys(mission)
+    _check_command_keys(args, mission)
     kind = None
     if args.lockstep:
         from fleetctl.ground.lockstep import LockstepSupervisor, check_lockstep
@@ -397,7 +402,7 @@ def _layout(args: argparse.Namespace, mission: Mission):
         if k > 1 and mission.faults:
             raise BadInput("--boats-per-process > 1: faults kill and restart one boat's processes; fly faults with one boat per process")
     fleet = args.fleet or ("default" if args.no_launch else None)  # `fleetctl agent`'s default fleet
-    return Layout(k, args.zenoh_topology, args.epoch, fleet, args.zenoh_listen)
+    return Layout(k, args.zenoh_topology, args.epoch, fleet, args.zenoh_listen, args.zenoh_config, args.command_keys)
 
 
 def _fmt(v: float | None) -> str:
@@ -415,16 +420,67 @@ def _check_keys(mission: Mission) -> None:
         raise BadInput(f"{mission.source}: security: {exc}") from None
 
 
+def _check_command_keys(args: argparse.Namespace, mission: Mission) -> None:
+    """Agents started by hand (``--no-launch``) take commands only if the supervisor seals them:
+    without `fleetctl pki`'s keyrings or the mission's fleet key, refuse to fly unless ``--insecure``."""
+    from fleetctl.ground.security import command_keyrings
+    from fleetctl.keys import KeyFileError
+
+    if args.command_keys:
+        try:
+            command_keyrings(args.command_keys, range(1, mission.count + 1))
+        except KeyFileError as exc:
+            raise BadInput(f"--command-keys: {exc}") from None
+    elif args.no_launch and mission.security.fleet_key_file is None and not args.insecure:
+        raise BadInput("--no-launch without command keys: anyone on the fleet's network could command the boats; give "
+                       "--command-keys DIR (fleetctl pki) or the mission's security.fleet_key_file, or --insecure (docs/security.md)")
+
+
 def cmd_keys(args: argparse.Namespace) -> int:
     """`fleetctl keys fleet|boats`: new key files, mode 0600; prints their paths, never the keys."""
-    from fleetctl.keys import KeyFileError, write_boat_keys, write_fleet_key
+    from fleetctl.keys import KeyFileError, rotate_keyrings, write_boat_keys, write_fleet_key
 
     try:
-        paths = [write_fleet_key(args.out, overwrite=args.force)] if args.which == "fleet" else write_boat_keys(args.count, args.out, overwrite=args.force)
+        if args.which == "rotate":  # every boat's keyring in `fleetctl pki`'s folder (the supervisor's and the boat's copy)
+            from fleetctl.ground.pki import keyring_copies
+
+            copies = keyring_copies(args.out)
+            if not copies:
+                raise KeyFileError(f"{args.out}: no supervisor/keys/boat-<i>.keys (a folder of `fleetctl pki`)")
+            if not (0 <= args.lead <= 86400 and 0 < args.window <= 86400):
+                raise KeyFileError(f"--lead {args.lead:g} / --window {args.window:g}: must be in [0, 86400] / (0, 86400] s")
+            rotate_keyrings(copies, lead_s=args.lead, window_s=args.window)
+            paths = [p for c in copies for p in c]
+        else:
+            paths = [write_fleet_key(args.out, overwrite=args.force)] if args.which == "fleet" else write_boat_keys(args.count, args.out, overwrite=args.force)
     except KeyFileError as exc:
         raise BadInput(str(exc)) from None
     for p in paths:
         print(p)
+    return EXIT_OK
+
+
+def cmd_pki(args: argparse.Namespace) -> int:
+    """`fleetctl pki DIR --boats N --router tls/HOST:PORT`: the fleet's CA, certificates and Zenoh configurations (fleetctl/ground/pki.py)."""
+    from fleetctl.ground.pki import write_pki
+    from fleetctl.keys import KeyFileError
+
+    rates: dict[str, float] = {}
+    if args.mission:
+        m = load_checked(args.mission)
+        if args.boats != m.count:
+            raise BadInput(f"--boats {args.boats}: {args.mission} has fleet.count {m.count}")
+        rates = {"state_rate_hz": m.network.state_rate_hz, "guidance_rate_hz": m.guidance.rate_hz,
+                 "supervisor_timeout_s": m.failsafe.supervisor_timeout_s}
+    if not 0 < args.speedup <= 100:
+        raise BadInput(f"--speedup: must be in (0, 100], got {args.speedup:g}")
+    try:
+        pki = write_pki(args.dir, args.boats, args.router, fleet=args.fleet, days=args.days, overwrite=args.force, speedup=args.speedup, **rates)
+    except (ValueError, KeyFileError) as exc:
+        raise BadInput(str(exc)) from None
+    print(f"pki: CA {pki.root}/ca.pem (its key {pki.root}/ca.key stays on this host); router {pki.endpoint}")
+    for role, path in pki.configs.items():
+        print(f"{role}: copy {path.parent}/ to its computer; --zenoh-config {path}")
     return EXIT_OK
 
 
@@ -495,7 +551,7 @@ def cmd_plan(args: argparse.Namespace) -> int:
     mission = load_checked(args.mission)
     feasibility(mission, args.allow_infeasible)
     try:
-        hosts = plan(mission, args.mission, args.ground, args.hosts, args.out)
+        hosts = plan(mission, args.mission, args.ground, args.hosts, args.out, insecure=args.insecure)
     except ValueError as exc:
         raise BadInput(str(exc)) from None
     print(render(hosts), end="")
@@ -553,6 +609,12 @@ def build_parser() -> argparse.ArgumentParser:
     m.add_argument("--no-launch", action="store_true", help="launch nothing: supervise agents and autopilots running elsewhere")
     m.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT", help="Zenoh endpoint to connect to (repeatable)")
     m.add_argument("--zenoh-listen", metavar="ENDPOINT", help="the supervisor's Zenoh endpoint (default: a free loopback port)")
+    m.add_argument("--zenoh-config", metavar="JSON5", help="the supervisor's Zenoh configuration (file): `fleetctl pki`'s "
+                   "supervisor/supervisor.json5, mutual TLS to the fleet's router (docs/security.md)")
+    m.add_argument("--insecure", action="store_true", help="allow plain tcp/ or udp/ beyond this machine, and --no-launch "
+                   "without command keys (anyone on the network can then command the boats)")
+    m.add_argument("--command-keys", metavar="DIR", help="every boat's keyring of the supervisor protocol, DIR/boat-<i>.keys "
+                   "(`fleetctl pki`'s supervisor/keys/; each boat holds its own only; re-read when rotated)")
     m.add_argument("--boats-per-process", default="auto", metavar="K",
                    help="K boats' emulators in one process and their agents in another (default auto: 1 up to 16 boats "
                         "or with faults, else the fleet in 4 groups; docs/benchmarks.md)")
@@ -580,14 +642,34 @@ def build_parser() -> argparse.ArgumentParser:
     pl.add_argument("--hosts", nargs="+", metavar="NAME=ID,ID", help="boats sharing a computer (default: one computer per boat)")
     pl.add_argument("--out", help="the supervisor's run folder (default runs/<mission name>)")
     pl.add_argument("--allow-infeasible", action="store_true", help="plan a path above the fleet's curvature limit")
+    pl.add_argument("--insecure", action="store_true", help="the plain tcp/, key-less plan of a bench nobody else can reach "
+                    "(default: mutual TLS, access control and keys from `fleetctl pki`; docs/security.md)")
     pl.set_defaults(func=cmd_plan)
 
-    k = sub.add_parser("keys", help="generate key files (mode 0600): the fleet state key, or per-boat MAVLink signing keys")
-    k.add_argument("which", choices=("fleet", "boats"), help="fleet: DIR/fleet.key; boats: DIR/boat_1.key .. boat_N.key")
+    k = sub.add_parser("keys", help="generate key files (mode 0600): the fleet state key, or per-boat MAVLink signing keys; "
+                       "or rotate every boat's command keys in a folder of `fleetctl pki`")
+    k.add_argument("which", choices=("fleet", "boats", "rotate"),
+                   help="fleet: DIR/fleet.key; boats: DIR/boat_1.key .. boat_N.key; rotate: a new key id for every boat in DIR (fleetctl pki)")
+    k.add_argument("--lead", type=float, default=60.0, metavar="S",
+                   help="rotate: the new keys seal from S s from now (time to copy boat-<i>/command.keys to each boat; default 60)")
+    k.add_argument("--window", type=float, default=30.0, metavar="S",
+                   help="rotate: the old keys are accepted S s after the switch, then refused (default 30)")
     k.add_argument("--out", required=True, metavar="DIR", help="folder for the key files (created with mode 0700)")
     k.add_argument("--count", type=int, default=1, help="boats: how many (ids 1..N)")
     k.add_argument("--force", action="store_true", help="replace existing key files")
     k.set_defaults(func=cmd_keys)
+
+    pk = sub.add_parser("pki", help="the fleet's certificate authority, a certificate and a Zenoh configuration per role "
+                        "(router, supervisor, boat-<i>): mutual TLS and the router's access control (docs/security.md)")
+    pk.add_argument("dir", metavar="DIR", help="folder for the CA (its key stays here) and one bundle folder per role")
+    pk.add_argument("--boats", type=int, required=True, metavar="N", help="boats 1..N")
+    pk.add_argument("--router", required=True, metavar="ENDPOINT", help="the router as the boats dial it: tls/HOST:PORT (HOST in its certificate)")
+    pk.add_argument("--fleet", default="default", help="fleet name in the key expressions the router allows (default: default, as --no-launch)")
+    pk.add_argument("--mission", metavar="FILE", help="size the router's rate limits from this mission (state and guidance rates, dead-man)")
+    pk.add_argument("--days", type=int, default=365, help="certificates valid this many days (default 365)")
+    pk.add_argument("--speedup", type=float, default=1.0, help="a bench flying F times real time: the router's rate limits × F")
+    pk.add_argument("--force", action="store_true", help="replace existing files")
+    pk.set_defaults(func=cmd_pki)
 
     x = sub.add_parser("export", help="rebuild a run folder's fleet.mcap and report.html from its telemetry.csv")
     x.add_argument("run_dir", metavar="RUN_DIR", help="a run folder (summary.json, telemetry.csv)")

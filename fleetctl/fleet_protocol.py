@@ -9,8 +9,14 @@ agent (docs/agent.md). The supervisor commands agents and listens to them on the
   ``rtl``, ``loiter``, ``hold`` or ``disarm``: the operator's stop, never taken back by the
   agent), ``rejoin`` (an operator's word that a boat its agent yielded may fly the formation
   again: refused while the boat is disarmed or in a mode its pilot chose; docs/agent.md);
+- ``usvfleet/<fleet>/supervisor/heartbeat/<id>`` — supervisor → agent, at least 4× per
+  ``failsafe.supervisor_timeout_s``: ``{"seq", "t_s"}`` sealed with boat id's command key
+  (:class:`Heartbeat`). The dead-man (fleetctl/onboard/deadman.py): an agent counts its supervisor
+  present only while its last *verified* heartbeat is fresh, and puts its boat in
+  ``failsafe.action`` after ``supervisor_timeout_s`` without one;
 - ``usvfleet/<fleet>/supervisor/alive`` — the supervisor's liveliness token, held while it
-  runs: an agent that has not seen it for ``failsafe.supervisor_timeout_s`` puts its boat in HOLD;
+  runs: its loss ends the supervisor's presence at once, its presence never stands for one (any
+  session may declare the same key);
 - ``usvfleet/<fleet>/ack/<id>`` — agent → supervisor: ``{"seq", "verb", "ok", "detail", "t_s"}``;
 - ``usvfleet/<fleet>/telemetry/<id>`` — agent → supervisor, at the guidance rate: what the agent
   sees and commands (:class:`Telemetry`), the source of the run folder's recordings;
@@ -24,7 +30,7 @@ so readability beats bytes here (the 10 Hz boat-to-boat state stays binary, comm
 Every decoder validates and returns None for anything malformed: a stranger's garbage is
 counted by the caller, never a crash.
 
-Commands and acks are authenticated (:class:`ProtocolAuth`, docs/security.md "Supervisor
+Commands, acks, heartbeats and telemetry are authenticated (:class:`ProtocolAuth`, docs/security.md "Supervisor
 commands"): each one sealed with a MAC (comms.auth.MessageAuthenticator) bound to the fleet,
 the boat and the direction, over a body holding ``seq`` and the sender's fleet clock ``t_s`` at
 that very send (a re-send is sealed afresh). An agent refuses, and counts, a command without a
@@ -37,16 +43,29 @@ from __future__ import annotations
 import json
 import math
 import threading
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, fields
 from typing import Any
 
-from comms.auth import ACK_DOMAIN, COMMAND_DOMAIN, DEFAULT_WINDOW_S, REJECT_REASONS, MessageAuthenticator
+from comms.auth import (
+    ACK_DOMAIN,
+    COMMAND_DOMAIN,
+    DEFAULT_WINDOW_S,
+    HEARTBEAT_DOMAIN,
+    KEY_BYTES,
+    REJECT_REASONS,
+    TELEMETRY_DOMAIN,
+    Keyring,
+    KeySource,
+    MessageAuthenticator,
+)
 from comms.link import KEY_ROOT
 
 VERBS = ("arm", "go", "hold", "disarm", "quit", "abort", "rejoin")
 ABORT_ACTIONS = ("rtl", "loiter", "hold", "disarm")
 # what a side refuses a command or an ack for: comms.auth's reasons, and a body that is not one
-PROTOCOL_REJECT_REASONS = REJECT_REASONS + ("malformed",)
+PROTOCOL_REJECT_REASONS = REJECT_REASONS + ("malformed", "unknown_key")
+MAX_GROUP_ITEMS = 256  # boats in one group telemetry message (a process holds a few dozen at most)
 # yielded: the pilot or the autopilot took the boat (docs/agent.md); aborted: the operator's abort
 PHASES = ("connecting", "ready", "arming", "armed", "flying", "holding", "disarmed", "lost_autopilot", "yielded", "aborted")
 
@@ -58,6 +77,11 @@ def cmd_key(fleet: str, vehicle_id: int | str) -> str:
 def supervisor_key(fleet: str) -> str:
     """The supervisor's liveliness token: agents that lose it go to HOLD (docs/agent.md, "Dead-man")."""
     return f"{KEY_ROOT}/{fleet}/supervisor/alive"
+
+
+def heartbeat_key(fleet: str, vehicle_id: int | str) -> str:
+    """The supervisor's sealed heartbeat to boat ``vehicle_id`` (the dead-man's evidence)."""
+    return f"{KEY_ROOT}/{fleet}/supervisor/heartbeat/{vehicle_id}"
 
 
 def ack_key(fleet: str, vehicle_id: int | str) -> str:
@@ -140,15 +164,44 @@ class Ack:
         return Ack(seq=d["seq"], verb=str(d.get("verb", "")), ok=d["ok"], detail=str(d.get("detail", ""))[:500], t_s=t)
 
 
+@dataclass(frozen=True)
+class Heartbeat:
+    """The supervisor's "I am here" to one boat: its own sequence and its fleet clock at the send."""
+
+    seq: int
+    t_s: float
+
+    def encode(self) -> bytes:
+        return json.dumps(asdict(self)).encode()
+
+    @staticmethod
+    def decode(buf: bytes) -> Heartbeat | None:
+        d = _json(buf)
+        if d is None or not _int(d.get("seq")) or not _finite(d.get("t_s")):
+            return None
+        return Heartbeat(seq=d["seq"], t_s=float(d["t_s"]))
+
+
 class ProtocolAuth:
     """One side's MAC of the supervisor protocol: seals what it sends, opens (checks, decodes,
     counts) what it receives. ``key`` None: an unauthenticated fleet, everything taken as it
-    comes. ``rejected``: per reason (:data:`PROTOCOL_REJECT_REASONS`), what this side refused."""
+    comes; a key (bytes) or a :class:`comms.auth.Keyring` seals and opens every boat's messages
+    (an agent: its own; a fleet key); a mapping boat → keyring is the supervisor's, which holds
+    every boat's. ``rejected``: per reason (:data:`PROTOCOL_REJECT_REASONS`), the commands or acks this
+    side refused; ``heartbeats_rejected`` and ``telemetry_rejected`` the same for those."""
 
-    def __init__(self, key: bytes | None, fleet: str, window_s: float = DEFAULT_WINDOW_S) -> None:
+    def __init__(self, key: bytes | KeySource | None, fleet: str, window_s: float = DEFAULT_WINDOW_S) -> None:
+        if isinstance(key, (bytes, bytearray)):
+            if len(key) != KEY_BYTES:
+                raise ValueError(f"fleet key must be {KEY_BYTES} bytes, got {len(key)}")
+            key = Keyring.of(bytes(key))
         self.commands = MessageAuthenticator(key, fleet, COMMAND_DOMAIN, window_s)
         self.acks = MessageAuthenticator(key, fleet, ACK_DOMAIN, window_s)
+        self.heartbeats = MessageAuthenticator(key, fleet, HEARTBEAT_DOMAIN, window_s)
+        self.telemetry = MessageAuthenticator(key, fleet, TELEMETRY_DOMAIN, window_s)
         self.rejected = dict.fromkeys(PROTOCOL_REJECT_REASONS, 0)
+        self.heartbeats_rejected = dict.fromkeys(PROTOCOL_REJECT_REASONS, 0)
+        self.telemetry_rejected = dict.fromkeys(PROTOCOL_REJECT_REASONS, 0)
         self._lock = threading.Lock()  # Zenoh callbacks may run on several threads
 
     def seal_command(self, vehicle_id: int, c: Command) -> bytes:
@@ -164,7 +217,23 @@ class ProtocolAuth:
     def open_ack(self, vehicle_id: int, buf: bytes, now_s: float) -> tuple[Ack | None, str | None]:
         return self._open(self.acks, Ack.decode, vehicle_id, buf, now_s)
 
-    def _open(self, auth: MessageAuthenticator, decode: Any, vehicle_id: int, buf: bytes, now_s: float) -> tuple[Any, str | None]:
+    def seal_telemetry(self, vehicle_id: int, t: Telemetry) -> bytes:
+        return self.telemetry.seal(vehicle_id, t.encode())
+
+    def open_telemetry(self, vehicle_id: int, buf: bytes, now_s: float) -> tuple[Telemetry | None, str | None]:
+        """As :meth:`open_command`, counted in :attr:`telemetry_rejected`; a body that speaks for
+        another boat than the one of its key expression (which its tag binds) is ``malformed``."""
+        return self._open(self.telemetry, _telemetry_of(vehicle_id), vehicle_id, buf, now_s, self.telemetry_rejected)
+
+    def seal_heartbeat(self, vehicle_id: int, h: Heartbeat) -> bytes:
+        return self.heartbeats.seal(vehicle_id, h.encode())
+
+    def open_heartbeat(self, vehicle_id: int, buf: bytes, now_s: float) -> tuple[Heartbeat | None, str | None]:
+        """As :meth:`open_command`, counted in :attr:`heartbeats_rejected`."""
+        return self._open(self.heartbeats, Heartbeat.decode, vehicle_id, buf, now_s, self.heartbeats_rejected)
+
+    def _open(self, auth: MessageAuthenticator, decode: Any, vehicle_id: int, buf: bytes, now_s: float,
+              counts: dict[str, int] | None = None) -> tuple[Any, str | None]:
         body, why = auth.verify(vehicle_id, buf)  # the MAC before parsing a stranger's JSON
         msg = decode(body) if why is None else None
         if why is None and msg is None:
@@ -174,7 +243,7 @@ class ProtocolAuth:
                 assert msg is not None  # opened: a message, or a reason why not
                 why = auth.fresh(vehicle_id, msg.seq, msg.t_s, now_s)
             if why is not None:
-                self.rejected[why] += 1
+                (self.rejected if counts is None else counts)[why] += 1
                 return None, why
         return msg, None
 
@@ -204,6 +273,7 @@ class Telemetry:
     # why the boat is out of the formation (yielded: "<mode>, <who>"; aborted; fell behind), "" if not
     detail: str = ""
     no_fix: bool = False  # its autopilot has no usable position (x, y: the last good fix)
+    seq: int = 0  # the agent's count of its telemetry messages (with t_s: the replay guard's order)
 
     def to_dict(self) -> dict[str, Any]:
         # shallow (not dataclasses.asdict, which deep-copies the link statistics every tick)
@@ -218,17 +288,31 @@ class Telemetry:
         return Telemetry.from_dict(_json(buf))
 
     @staticmethod
-    def encode_group(items: list[Telemetry]) -> bytes:
-        return json.dumps([t.to_dict() for t in items]).encode()
+    def encode_group(items: Sequence[Telemetry | tuple[int, bytes]]) -> bytes:
+        """Several boats' telemetry in one message: per item its boat id (2 bytes, big-endian),
+        its length (4 bytes) and the item as it would be sent alone (``(boat, sealed bytes)``, or
+        a bare :class:`Telemetry`): a receiver checks each item's MAC before it parses anything."""
+        out = bytearray()
+        for t in items:
+            vid, b = (t.vehicle_id, t.encode()) if isinstance(t, Telemetry) else (t[0], bytes(t[1]))
+            out += int(vid).to_bytes(2, "big") + len(b).to_bytes(4, "big") + b
+        return bytes(out)
 
     @staticmethod
-    def decode_group(buf: bytes) -> list[Telemetry | None] | None:
-        """Each item decoded (None where malformed); None when the payload is not a JSON list."""
-        try:
-            items = json.loads(bytes(buf).decode())
-        except (UnicodeDecodeError, ValueError):
-            return None
-        return [Telemetry.from_dict(d) for d in items] if isinstance(items, list) else None
+    def decode_group(buf: bytes) -> list[tuple[int, bytes]] | None:
+        """The ``(boat, item)`` pairs of :meth:`encode_group`, each to be opened on its own; None
+        when the framing does not add up, or holds more than :data:`MAX_GROUP_ITEMS` items."""
+        buf, i = bytes(buf), 0
+        items: list[tuple[int, bytes]] = []
+        while i < len(buf):
+            if i + 6 > len(buf) or len(items) >= MAX_GROUP_ITEMS:
+                return None
+            vid, n = int.from_bytes(buf[i : i + 2], "big"), int.from_bytes(buf[i + 2 : i + 6], "big")
+            if i + 6 + n > len(buf):
+                return None
+            items.append((vid, buf[i + 6 : i + 6 + n]))
+            i += 6 + n
+        return items
 
     @staticmethod
     def from_dict(d: Any) -> Telemetry | None:
@@ -250,10 +334,19 @@ class Telemetry:
                 link=d["link"] if isinstance(d.get("link"), dict) else {},
                 detail=str(d.get("detail") or "")[:200],
                 no_fix=bool(d.get("no_fix", False)),
+                seq=int(d.get("seq") or 0),
                 **num,
             )
         except (KeyError, TypeError, ValueError):
             return None
+
+
+def _telemetry_of(vehicle_id: int) -> Any:
+    """A decoder of boat ``vehicle_id``'s telemetry: another boat's body is malformed here."""
+    def decode(buf: bytes) -> Telemetry | None:
+        t = Telemetry.decode(buf)
+        return t if t is not None and t.vehicle_id == vehicle_id else None
+    return decode
 
 
 def _json(buf: bytes) -> dict | None:

@@ -33,6 +33,7 @@ from typing import Any
 
 from comms import timebase
 from comms.stepclock import Step, StepDriver, StepTimeout, proc_name
+from fleetctl.ground.heartbeat import PER_TIMEOUT
 from fleetctl.ground.launch import FleetArgs
 from fleetctl.ground.readiness import (
     CLOCK_SAMPLES,
@@ -131,6 +132,8 @@ class LockstepSupervisor(Supervisor):
         t = k * self.step_s
         start = time.perf_counter()
         timebase.set_step(t)
+        if self.heartbeat is not None:  # the dead-man's heartbeats on fleet time (fleetctl/ground/heartbeat.py)
+            self.heartbeat.beat_if_due(t, self.mission.failsafe.supervisor_timeout_s / PER_TIMEOUT)
         try:
             procs = {**self._procs("vehicle-sim"), **self._procs("agent")}
             dones = self._driver.step(Step(k, t, dict(self.seqs)), procs, timeout_wall_s, self._dead(procs))

@@ -23,7 +23,7 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path as FsPath
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import zenoh
@@ -58,6 +58,7 @@ from fleetctl.ground.launch import (
     ready_endpoints,
     resolve_topology,
 )
+from fleetctl.ground.plausible import TelemetryBounds
 from fleetctl.ground.processes import ProcessEntry, start_ticks
 from fleetctl.ground.readiness import blind_in_flight, fit_to_fly
 from fleetctl.ground.security import RunKeys, provision
@@ -69,6 +70,9 @@ from missionfile.errors import RunFailed
 from missionfile.files import write_json_atomic
 from missionfile.logs import LOG_FORMAT
 from missionfile.start import initial_poses
+
+if TYPE_CHECKING:
+    from fleetctl.ground.heartbeat import HeartbeatSender
 
 LOST_AFTER_S = 3.0  # emulated: a boat whose agent or autopilot is silent this long is lost
 READY_TIMEOUT_WALL_S = 30.0
@@ -131,6 +135,7 @@ class Supervisor:
         self.t0_s: float | None = None
         self.inbox = Inbox(mission.count)
         self.inbox.clock = self.clock  # each agent's clock offset, from its telemetry (fleetctl/ground/readiness.py)
+        self.inbox.bounds = TelemetryBounds.of(mission, self.path.length_m)  # a real boat's telemetry (fleetctl/ground/plausible.py)
         from fleetctl.recording.mcap_writer import FleetRecorder  # fleet.mcap as the run goes; --live serves it
 
         self.views = FleetRecorder(out, mission, self.path, epoch_wall_s=self.clock.epoch_wall_s, t0_s=lambda: self.t0_s, live=live)
@@ -143,6 +148,8 @@ class Supervisor:
         self.keys = RunKeys()  # MAVLink key files per boat (docs/security.md), set by launch_fleet
         self.zenoh_listen = layout.zenoh_listen or f"tcp/127.0.0.1:{free_tcp_port()}"
         self.zenoh_connect = zenoh_connect
+        self.zenoh_config = layout.zenoh_config  # its own session's configuration file (fleetctl pki), or None
+        self.command_keys = layout.command_keys  # every boat's command keyring (fleetctl pki), or None
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
         self.lost: set[int] = set()
@@ -151,6 +158,7 @@ class Supervisor:
         self.runlog: RunLog | None = None  # telemetry and events on disk as they arrive (run_mission)
         self.processes: list[ProcessEntry] = []  # every process started, in fleet.json
         self.error: MissionError | None = None  # why the flight stopped early, first of the failures
+        self.heartbeat: HeartbeatSender | None = None  # the dead-man's sealed heartbeats (set once the session is open)
         self.operator: Operator | None = None  # `fleetctl abort` / `rejoin` and the console (fleetctl/ground/abort.py)
         self.ended = False  # the flight reached its end (path done, duration): failsafe.end_action at landing
         pos, head = initial_poses(mission, np.array([mission.seed]))
@@ -213,10 +221,11 @@ class Supervisor:
                 zenoh_listen=f"tcp/127.0.0.1:{free_tcp_port()}",
                 launch_emulator=own_conn is None,
             )
-        self.keys = provision(self.mission, self.boats, launch=self.launch)
+        self.keys = provision(self.mission, self.boats, launch=self.launch, command_keys=self.command_keys)
         self.inbox.protocol = ProtocolAuth(self.keys.command, self.fleet, self.mission.security.fleet_time_window_s)
+        self._start_heartbeat()
         if self.keys.command is None:
-            self.log("warning: commands unauthenticated (no security.fleet_key_file and --no-launch): "
+            self.log("warning: commands unauthenticated (--no-launch --insecure, no command keys): "
                      "anyone on the fleet's Zenoh network can command the boats (docs/security.md)")
         self.write_fleet_file()
         if not self.launch:
@@ -309,7 +318,8 @@ class Supervisor:
     # ------------------------------------------------------------------ Zenoh
     def open_session(self) -> None:
         mode = "router" if self.topology == "router" else "peer"
-        cfg = fleet_config(listen=[self.zenoh_listen], connect=list(self.zenoh_connect), mode=mode, lease_s=self.mission.network.lease_s)
+        cfg = fleet_config(listen=[self.zenoh_listen], connect=list(self.zenoh_connect), mode=mode, lease_s=self.mission.network.lease_s,
+                           overrides=self.zenoh_config)
         self._session = zenoh.open(cfg)
         s = self._session
         # the agents' dead-man watches this token (docs/agent.md): it goes when this process does,
@@ -320,6 +330,16 @@ class Supervisor:
         self._entities.append(s.declare_subscriber(ack_key(self.fleet, "*"), self.inbox.on_ack))
         self._pubs = {vid: s.declare_publisher(cmd_key(self.fleet, vid)) for vid in range(1, self.mission.count + 1)}
         self._entities.extend(self._pubs.values())
+
+    def _start_heartbeat(self) -> None:
+        """The dead-man's sealed heartbeats to every boat (fleetctl/ground/heartbeat.py)."""
+        from fleetctl.ground.heartbeat import HeartbeatSender, heartbeat_period_wall_s
+
+        if self._session is not None and self.inbox.protocol is not None:
+            period = heartbeat_period_wall_s(self.mission.failsafe.supervisor_timeout_s, self.speedup)
+            self.heartbeat = HeartbeatSender(self._session, self.fleet, sorted(self.boats), self.inbox.protocol, self.clock, period,
+                                             driven=timebase.in_lockstep())
+            self._entities.append(self.heartbeat)
 
     def close_session(self) -> None:
         for e in reversed(self._entities):
@@ -383,6 +403,9 @@ class Supervisor:
         parts = []
         if silent:
             parts.append(f"no agent reported for boat(s) {', '.join(map(str, silent))}")
+            refused = self.inbox.rejected_summary()["per_boat"]  # a wrong key, a clock far off (docs/security.md)
+            parts += [f"boat {v}'s telemetry refused: " + ", ".join(f"{k} {n}" for k, n in refused[str(v)].items())
+                      for v in silent if str(v) in refused]
         if no_ap:
             parts.append(f"no autopilot heard by the agent of boat(s) {', '.join(map(str, no_ap))}")
         raise MissionError(f"fleet not ready after {timeout_wall_s:g} s: " + "; ".join(parts or ["interrupted"]))

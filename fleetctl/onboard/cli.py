@@ -18,9 +18,11 @@ from pathlib import Path as FsPath
 from typing import TYPE_CHECKING, Any
 
 from fleetctl.exits import run_guarded
+from fleetctl.keys import KeyFileError, KeyringFile
 from fleetctl.validate import (
     check_endpoint,
     check_name,
+    check_transport,
     feasibility,
     load_checked,
     read_fleet_key,
@@ -54,13 +56,17 @@ def add_agent_parser(sub: Any) -> argparse.ArgumentParser:
     a.add_argument("--zenoh-listen", action="append", default=[], metavar="ENDPOINT")
     a.add_argument("--zenoh-connect", action="append", default=[], metavar="ENDPOINT")
     a.add_argument("--zenoh-mode", choices=("peer", "client"), default="peer")
-    a.add_argument("--zenoh-config", metavar="JSON5", help="Zenoh configuration overrides (file)")
+    a.add_argument("--zenoh-config", metavar="JSON5", help="Zenoh configuration overrides (file): e.g. the boat's bundle of `fleetctl pki`, "
+                   "boat-<i>/boat-<i>.json5 (mutual TLS to the router; docs/security.md)")
+    a.add_argument("--insecure", action="store_true",
+                   help="allow plain tcp/ or udp/ to an address beyond this machine (anyone on that network reads and writes the fleet's traffic)")
     a.add_argument("--epoch", type=float, help="wall time (Unix s) of the fleet clock's zero (default 0: the clock is Unix time)")
     a.add_argument("--speedup", type=float, default=1.0)
     a.add_argument("--signing-key-file", metavar="PATH", help="MAVLink 2 signing key (sign setpoints and commands)")
     a.add_argument("--fleet-key-file", metavar="PATH", help="fleet state key (default: the mission's security.fleet_key_file)")
     a.add_argument("--command-key-file", metavar="PATH",
-                   help="key of the supervisor's commands and this agent's acks (default: the fleet key; docs/security.md)")
+                   help="this boat's keys of the supervisor protocol: a keyring (`fleetctl pki`: boat-<i>/command.keys, re-read when "
+                        "it changes) or a key file (default: the fleet key; docs/security.md)")
     a.add_argument("--stats-file", metavar="PATH", help="write link statistics here at exit")
     a.add_argument("--degrade", action="store_true",
                    help="apply the mission's simulated network model (network:) on top of the real link; "
@@ -106,7 +112,7 @@ def cmd_agents(groups: list[list[str]]) -> int:
 
 def agent_config(args: argparse.Namespace) -> AgentConfig:
     """The parsed arguments of one `fleetctl agent` → its AgentConfig (BadInput if bad)."""
-    from comms.mavlink import SigningError, load_key_file, parse_connection
+    from comms.mavlink import parse_connection
     from fleetctl.onboard.agent import AgentConfig
 
     mission = load_checked(args.mission)
@@ -116,6 +122,8 @@ def agent_config(args: argparse.Namespace) -> AgentConfig:
             check_endpoint(e, "--zenoh-connect") for e in args.zenoh_connect]:
         if why:
             raise BadInput(why)
+    check_transport(listen=args.zenoh_listen, connect=args.zenoh_connect, mode=args.zenoh_mode, zenoh_config=args.zenoh_config,
+                    insecure=args.insecure)
     if not 0 < args.speedup <= 100:
         raise BadInput(f"--speedup: must be in (0, 100], got {args.speedup:g}")
     if args.epoch is not None and not 0 <= args.epoch < 1e10:
@@ -130,14 +138,15 @@ def agent_config(args: argparse.Namespace) -> AgentConfig:
         parse_connection(args.mavlink)
     except ValueError as exc:
         raise BadInput(f"--mavlink: {exc}") from None
-    key = None
-    if args.signing_key_file:
-        try:
-            key = load_key_file(args.signing_key_file)
-        except SigningError as exc:
-            raise BadInput(f"--signing-key-file: {exc}") from None
+    # every key file owner-only (0600), as ssh wants its private keys (fleetctl.keys)
+    key = read_fleet_key(args.signing_key_file, "--signing-key-file")
     fleet_key = read_fleet_key(args.fleet_key_file or mission.security.fleet_key_file)
-    command_key = read_fleet_key(args.command_key_file, "--command-key-file")
+    command_key = None
+    if args.command_key_file:  # a keyring (`fleetctl pki`: this boat's own keys, followed through a rotation) or a plain key
+        try:
+            command_key = KeyringFile(args.command_key_file)
+        except KeyFileError as exc:
+            raise BadInput(f"--command-key-file: {exc}") from None
     cfg = AgentConfig(
         mission=mission, boat=args.boat, mavlink=args.mavlink, fleet=args.fleet,
         listen=tuple(args.zenoh_listen), connect=tuple(args.zenoh_connect), zenoh_mode=args.zenoh_mode,
