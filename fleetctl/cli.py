@@ -346,13 +346,13 @@ def cmd_mission(args: argparse.Namespace) -> int:
     mission = load_checked(args.mission, args.seed)
     feasibility(mission, args.allow_infeasible)
     _check_keys(mission)
-    _check_command_keys(args, mission)
     kind = None
-    if args.lockstep:
+    if args.lockstep:  # first: what lockstep cannot fly at all (--no-launch...) before what a deployment needs
         from fleetctl.ground.lockstep import LockstepSupervisor, check_lockstep
 
         check_lockstep(mission, args.speedup, launch=not args.no_launch)
         kind = LockstepSupervisor
+    _check_command_keys(args, mission)
     layout = _layout(args, mission)
     out = _out_dir(args.out, mission)
     # imported once the input is known good: a bad file is refused before anything heavy loads
