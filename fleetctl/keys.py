@@ -69,9 +69,15 @@ def write_key_file(path: str | Path, key: bytes, *, overwrite: bool = False) -> 
 
     Refuses an existing file unless ``overwrite`` (a key silently replaced locks the boats out
     of each other)."""
-    p = Path(path)
     if len(key) != KEY_BYTES:
         raise KeyFileError(f"a key is {KEY_BYTES} bytes, got {len(key)}")
+    return write_private(path, (key.hex() + "\n").encode(), overwrite=overwrite)
+
+
+def write_private(path: str | Path, data: bytes, *, overwrite: bool = False) -> Path:
+    """``data`` in a new file only its owner may read (0600, in a folder of 0700); an existing
+    file is refused unless ``overwrite`` (KeyFileError). Key files, certificates' keys."""
+    p = Path(path)
     _private_dir(p.parent)
     if overwrite and p.exists():
         p.unlink()
@@ -80,8 +86,8 @@ def write_key_file(path: str | Path, key: bytes, *, overwrite: bool = False) -> 
         fd = os.open(p, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
     except FileExistsError:
         raise KeyFileError(f"{p} exists (use --force to replace it)") from None
-    with os.fdopen(fd, "w") as fh:
-        fh.write(key.hex() + "\n")
+    with os.fdopen(fd, "wb") as fh:
+        fh.write(data)
     return p
 
 

@@ -26,12 +26,11 @@ from __future__ import annotations
 import datetime
 import ipaddress
 import json
-import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
-from fleetctl.keys import KeyFileError
+from fleetctl.keys import write_private
 
 __all__ = ["Pki", "boat_role", "parse_router", "write_pki"]
 
@@ -59,18 +58,6 @@ class Pki:
     root: Path
     endpoint: str
     configs: dict[str, Path]
-
-
-def _private_write(path: Path, data: bytes, overwrite: bool) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True, mode=0o700)
-    if overwrite and path.exists():
-        path.unlink()
-    try:
-        fd = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    except FileExistsError:
-        raise KeyFileError(f"{path} exists (use --force to replace the fleet's certificates)") from None
-    with os.fdopen(fd, "wb") as fh:
-        fh.write(data)
 
 
 def _name(cn: str):
@@ -182,21 +169,21 @@ def write_pki(out: str | Path, boats: int, router: str, *, fleet: str = "default
     root = Path(out)
     root.mkdir(parents=True, exist_ok=True, mode=0o700)
     ca_key, ca_cert = _ca(days)
-    _private_write(root / "ca.key", _pem(ca_key), overwrite)
-    _private_write(root / "ca.pem", _pem(ca_cert), overwrite)
+    write_private(root / "ca.key", _pem(ca_key), overwrite=overwrite)
+    write_private(root / "ca.pem", _pem(ca_cert), overwrite=overwrite)
     roles = {"router": (host,), "supervisor": ()} | {boat_role(i): () for i in range(1, boats + 1)}
     configs = {}
     for role, hosts in roles.items():
         folder = root / role
         key, cert = _issue(ca_key, ca_cert, role, hosts, days)
-        _private_write(folder / "ca.pem", _pem(ca_cert), overwrite)
-        _private_write(folder / f"{role}.pem", _pem(cert), overwrite)
-        _private_write(folder / f"{role}.key", _pem(key), overwrite)
+        write_private(folder / "ca.pem", _pem(ca_cert), overwrite=overwrite)
+        write_private(folder / f"{role}.pem", _pem(cert), overwrite=overwrite)
+        write_private(folder / f"{role}.key", _pem(key), overwrite=overwrite)
         extra = router_extras(fleet, boats, state_rate_hz, guidance_rate_hz, supervisor_timeout_s, speedup) if role == "router" else None
         doc = role_config(role, endpoint, listen=role == "router", extra=extra)
         configs[role] = folder / f"{role}.json5"
-        _private_write(configs[role], (f"// {role} of fleet {fleet!r}: `fleetctl pki` (docs/security.md)\n" + json.dumps(doc, indent=2) + "\n").encode(),
-                       overwrite)
+        text = f"// {role} of fleet {fleet!r}: `fleetctl pki` (docs/security.md)\n" + json.dumps(doc, indent=2) + "\n"
+        write_private(configs[role], text.encode(), overwrite=overwrite)
     write_fleet_keys(root, boats, overwrite)
     return Pki(root, endpoint, configs)
 
