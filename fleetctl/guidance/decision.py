@@ -17,6 +17,11 @@ The tick (docs/agent.md "One agent", steps 3–5):
 3. the one law, ``fleetctl.guidance.combined.command``, on the view: the swarm term of this boat
    over the neighbours it hears (eq. 14), the centroid of itself and them, eqs 24, 27, 28–29;
 4. the target advanced by ṡ over one guidance period (explicit Euler, clamped to the path).
+
+Between ticks a boat's own s moves on with its last ṡ: at its next tick it is that tick's s
+advanced over the *measured* time since (:func:`own_target`), not over the nominal period, so a
+late or skipped tick does not lose ṡ·T (docs/agent.md, "Time on real boats"). The batch
+simulator ticks exactly on its period, where the two are the same number (``s_next_m``).
 """
 
 from __future__ import annotations
@@ -74,13 +79,22 @@ class Decision:
     heading_rad: np.ndarray  # the heading setpoint
     s_m: np.ndarray  # the reconciled target s the law ran on
     s_dot_mps: np.ndarray  # ṡ of eq. 24 at this tick (published with the next state)
-    s_next_m: np.ndarray  # s advanced by ṡ over one period: the boat's s until its next tick
+    s_next_m: np.ndarray  # s advanced by ṡ over one period: the boat's s at a next tick on time
 
 
 def extrapolate(positions_m: np.ndarray, velocities_mps: np.ndarray, age_s: np.ndarray) -> np.ndarray:
     """Dead-reckon positions ``(..., k, 2)`` by their velocities ``(..., k, 2)`` over their ages
     ``(..., k)`` [emulated s], each age bounded to [0, :data:`MAX_EXTRAPOLATION_S`]."""
     return positions_m + velocities_mps * np.clip(age_s, 0.0, MAX_EXTRAPOLATION_S)[..., None]
+
+
+def own_target(s_m: np.ndarray, s_dot_mps: np.ndarray, since_s: np.ndarray | float, length_m: float) -> np.ndarray:
+    """A boat's own s now: the s of its last tick advanced by that tick's ṡ over ``since_s``, the
+    measured fleet time since that tick [emulated s] (bounded to [0, :data:`MAX_EXTRAPOLATION_S`]
+    as dead reckoning is: a boat that stopped ticking for longer does not run its target away),
+    clamped to the path. NaN (no value yet) stays NaN. The batch's tick on its period and the
+    agent's tick whenever it comes both take their s from here."""
+    return advance_target(s_m, s_dot_mps, np.clip(since_s, 0.0, MAX_EXTRAPOLATION_S), length_m)
 
 
 def reconcile_target(own_s_m: np.ndarray, neighbour_s_m: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -227,5 +241,5 @@ def decide(
         heading_rad=cmd.heading_rad[..., 0],
         s_m=s,
         s_dot_mps=s_dot,
-        s_next_m=advance_target(s, s_dot, period_s, path.length_m),
+        s_next_m=own_target(s, s_dot, period_s, path.length_m),
     )

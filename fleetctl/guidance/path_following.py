@@ -66,7 +66,7 @@ def target_law(
     return TargetLaw(s_dot_mps=s_dot, psi_star_rad=psi_f + phi, psi_f_rad=psi_f, rho_m=rho, nu_m=nu)
 
 
-def advance_target(s_m: np.ndarray, s_dot_mps: np.ndarray, dt_s: float, length_m: float) -> np.ndarray:
-    """Integrate ṡ over one guidance period (explicit Euler at the agents' setpoint rate),
-    clamped to [0, length]."""
+def advance_target(s_m: np.ndarray, s_dot_mps: np.ndarray, dt_s: np.ndarray | float, length_m: float) -> np.ndarray:
+    """Integrate ṡ over ``dt_s`` (explicit Euler: the time since the target's last value, one
+    guidance period on time; fleetctl.guidance.decision.own_target), clamped to [0, length]."""
     return np.clip(s_m + s_dot_mps * dt_s, 0.0, length_m)

@@ -43,7 +43,7 @@ from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_NO_FIX, FLAG_OUT_OF_FORMATION, FLAG_PATH_DONE, uncertainty_m
 from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, supervisor_key, telemetry_key
 from fleetctl.guidance.area import breached
-from fleetctl.guidance.decision import View, decide
+from fleetctl.guidance.decision import View, decide, own_target
 from fleetctl.guidance.paths import path_for
 from fleetctl.keys import mission_fleet_key
 from fleetctl.onboard import authority
@@ -141,7 +141,8 @@ class Agent:
         self.clock = EmulatedClock(cfg.epoch_wall_s - cfg.clock_offset_s, cfg.speedup)
         self.phase = "connecting"
         self.t0_s: float | None = None
-        self.s: float | None = None
+        self.s: float | None = None  # the own virtual target decided at the fleet time _s_t
+        self._s_t: float | None = None
         self.s_dot = 0.0
         self.speed_ref = math.nan
         self.heading_ref = math.nan
@@ -328,6 +329,7 @@ class Agent:
         # the supervisor's go carries a mission start a little ahead, so that every boat
         # starts at the same instant of the fleet clock rather than when the command arrives
         flying = self.phase == "flying" and (self.t0_s is None or now >= self.t0_s)
+        s_now = self._s_now(now)
         if ok:
             own = ap.own
             assert own is not None
@@ -335,13 +337,13 @@ class Agent:
             self._last_fix_speed_mps = math.hypot(own.vn_mps, own.ve_mps)
             self.no_fix = False
             flags = (FLAG_ARMED if ap.armed else 0) | (FLAG_GUIDED if flying and ap.mode == MODE_GUIDED and not self._fell_behind else 0)
-            if self.s is not None and self.s >= self.path.length_m:
+            if s_now is not None and s_now >= self.path.length_m:
                 flags |= FLAG_PATH_DONE
             if self.phase in ("yielded", "aborted") or self._fell_behind:
                 flags |= FLAG_OUT_OF_FORMATION  # its real state: the neighbours avoid it where it is
             link.publish_if_due(
                 x_m=own.x_m, y_m=own.y_m, vn_mps=own.vn_mps, ve_mps=own.ve_mps, heading_rad=own.heading_rad,
-                s_m=self.s if self.s is not None else 0.0, s_dot_mps=self.s_dot, flags=flags, t_s=now,
+                s_m=s_now if s_now is not None else 0.0, s_dot_mps=self.s_dot, flags=flags, t_s=now,
             )
         elif self._last_fix is not None and self.phase != "connecting" and ap.autopilot_age_wall_s() * self.cfg.speedup < 3.0:
             # degraded, not silent: no usable fix, the autopilot alive: the last fix, and the disc
@@ -352,14 +354,22 @@ class Agent:
             r = uncertainty_m(now - t_fix, self._no_fix_speed_mps())
             link.publish_if_due(
                 x_m=x, y_m=y, vn_mps=r, ve_mps=0.0, heading_rad=ap.own.heading_rad if ap.own else 0.0,
-                s_m=self.s if self.s is not None else 0.0, s_dot_mps=0.0,
+                s_m=s_now if s_now is not None else 0.0, s_dot_mps=0.0,
                 flags=FLAG_NO_FIX | FLAG_OUT_OF_FORMATION | (FLAG_ARMED if ap.armed else 0), t_s=now,
             )
         if flying and ok:
-            self._guide(now, view)
+            self._guide(now, view, s_now)
         else:
             self.heard = self._fresh_ids(view)
         self._report(now)
+
+    def _s_now(self, now: float) -> float | None:
+        """The own target at fleet time ``now``: while flying, the last tick's s advanced by its ṡ
+        over the measured time since (fleetctl.guidance.decision.own_target: a late or skipped
+        tick loses nothing); otherwise it stays where the last tick left it. None before any."""
+        if self.s is None or self._s_t is None or self.phase != "flying":
+            return self.s
+        return float(own_target(np.asarray(self.s), np.asarray(self.s_dot), now - self._s_t, self.path.length_m))
 
     def _no_fix_speed_mps(self) -> float:
         """How fast a boat without a fix may be moving away from its last one: its top speed while
@@ -375,7 +385,7 @@ class Agent:
         """The neighbours heard lately (not the remembered ones)."""
         return tuple(view.ids[view.age_s <= self.mission.network.stale_after_s].tolist())
 
-    def _guide(self, now: float, view: NeighbourView) -> None:
+    def _guide(self, now: float, view: NeighbourView, s_now: float | None) -> None:
         ap = self.ap
         own = ap.own
         assert own is not None
@@ -393,7 +403,7 @@ class Agent:
                 (own.x_m, own.y_m), (own.vn_mps, own.ve_mps), own_age, view, self.mission.network.stale_after_s,
                 own.heading_rad,
             ),
-            np.asarray(math.nan if self.s is None else self.s), self.path, self.mission.swarm, self.mission.guidance,
+            np.asarray(math.nan if s_now is None else s_now), self.path, self.mission.swarm, self.mission.guidance,
             period_s=self.period_s, follow=self.follow,
         )
         self.speed_ref = float(d.speed_mps)
@@ -401,7 +411,7 @@ class Agent:
         ap.send_speed_heading(self.speed_ref, self.heading_ref, own.time_boot_ms)
         self.setpoint_latency.add((timebase.wall_s() - own.received_wall_s) * 1000.0)  # 0 in lockstep: the clock stands still
         self.s_dot = float(d.s_dot_mps)
-        self.s = float(d.s_next_m)
+        self.s, self._s_t = float(d.s_m), now  # advanced from here by the time to the next tick
         self._check_behind(now, own.x_m, own.y_m)
 
     def _check_behind(self, now: float, x_m: float, y_m: float) -> None:
@@ -593,7 +603,7 @@ class Agent:
             vn_mps=own.vn_mps if own else math.nan, ve_mps=own.ve_mps if own else math.nan,
             heading_rad=own.heading_rad if own else math.nan,
             speed_ref_mps=self.speed_ref, heading_ref_rad=self.heading_ref,
-            s_m=self.s if self.s is not None else math.nan, s_dot_mps=self.s_dot, heard=self.heard,
+            s_m=s if (s := self._s_now(now)) is not None else math.nan, s_dot_mps=self.s_dot, heard=self.heard,
             armed=self.ap.reported_armed, mode=self.ap.reported_mode,  # what its autopilot's HEARTBEAT says setpoints_sent=self.ap.setpoints_sent,
             autopilot_age_s=age, link=link_stats, detail=self.detail, no_fix=self.no_fix,
         )
