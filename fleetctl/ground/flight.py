@@ -15,6 +15,7 @@ from comms.degradation import LinkStats, network_summary
 from fleetctl.evaluation.metrics import fleet_metrics
 from fleetctl.evaluation.truth import true_pair_figures
 from fleetctl.ground.inbox import Inbox
+from fleetctl.ground.readiness import clocks_summary
 from fleetctl.ground.security import security_summary
 from fleetctl.guidance.paths import Path, path_for
 from fleetctl.guidance.swarm import algebraic_connectivity
@@ -193,6 +194,9 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         fails.append(f"network: no state delivered between boats (sent {network.get('sent', 0)}, "
                      f"invalid payloads {network.get('invalid_payloads', 0)})")
     tlogs = sorted(p.name for p in out.glob("*.tlog"))
+    # each boat's clock: as the supervisor measured it, and what its agent's exchange corrected (comms/clocksync.py)
+    snap = sup.inbox.snapshot()
+    clock_reports = {v: d["clock"] for v, d in {**snap.link_stats, **agent_stats}.items() if isinstance(d.get("clock"), dict)}
     extra = {
         "mode": "mission",
         "partial": sup.partial,
@@ -200,6 +204,7 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         "failures": fails,
         "events": sup.events,
         "network": network,
+        "clocks": clocks_summary(snap.offsets, clock_reports),
         "setpoints": setpoints,
         "lost_boats": lost_at_end,
         "algebraic_connectivity_min": round(float(np.min(lambda2[ok_rows])), 4) if ok_rows.any() else None,

@@ -11,7 +11,11 @@ and why; the supervisor refuses ``go`` on the first that fails (docs/deployment.
   nobody uses them. The supervisor measures each agent's offset from its telemetry (stamp minus
   the supervisor's clock at receipt: the true offset minus the one-way delay; the largest of the
   recent samples has the least delay) and refuses a computer more than
-  :data:`CLOCK_SHARE` × ``stale_after_s`` from the fleet's median clock.
+  :data:`CLOCK_SHARE` × ``stale_after_s`` from the fleet's median clock. In real time each agent
+  steps its own clock onto the fleet's from the state exchange (comms/clocksync.py), so only the
+  newest samples are judged, after the agents have had the wait to correct: what is left off is
+  what the exchange could not estimate (a boat hearing no peer) or would not correct (beyond
+  half the fleet's time window).
 - **Start.** Boats closer than 2η at the start count as a collision before anything happened.
 - **Neighbours.** Each agent must have heard every boat the mission's network model lets it
   hear at the start (:func:`expected_neighbours`: range, partitions, links that lose everything,
@@ -37,6 +41,29 @@ from missionfile import Mission
 # computers on opposite sides then differ by half of it, leaving the other half for latency
 CLOCK_SHARE = 0.25
 CLOCK_SAMPLES = 5  # telemetry messages per agent before its offset is judged
+CLOCK_RECENT = 10  # ... and the newest this many are judged (the agents' own correction before them)
+
+
+def recent_offsets(offsets: Mapping[int, Sequence[float]], vids: Iterable[int]) -> dict[int, float]:
+    """Per boat with samples, its clock offset from its newest :data:`CLOCK_RECENT` samples."""
+    return {v: clock_offset_s(list(offsets[v])[-CLOCK_RECENT:]) for v in vids if offsets.get(v)}
+
+
+def clocks_summary(offsets: Mapping[int, Sequence[float]], reports: Mapping[int, Mapping]) -> dict[str, dict]:
+    """The summary's ``clocks``: per boat, its clock minus the supervisor's as the supervisor last
+    measured it (emulated s), and what its agent's exchange said (comms.clocksync.ClockSync.report:
+    the correction it stepped its clock by, its peers' offsets)."""
+    out: dict[str, dict] = {}
+    measured = recent_offsets(offsets, sorted(set(offsets) | set(reports)))
+    for v in sorted(set(measured) | set(reports)):
+        r = reports.get(v) or {}
+        out[str(v)] = {
+            "offset_s": round(measured[v], 4) if v in measured else None,
+            "correction_s": r.get("correction_s"), "steps": r.get("steps"),
+            "peers_offset_s": r.get("peers_offset_s"), "round_trip_ms": r.get("round_trip_ms"),
+            "beyond_limit_s": r.get("beyond_limit_s"),
+        }
+    return out
 
 
 def clock_offset_s(offsets: Iterable[float]) -> float:
@@ -176,11 +203,13 @@ def fit_to_fly(inbox: Inbox, mission: Mission, vids: Sequence[int], stopped: Cal
     end = time.time() + wait_wall_s
     while time.time() < end and not stopped():
         snap = inbox.snapshot()
-        if all(len(snap.offsets.get(v, ())) >= CLOCK_SAMPLES for v in vids):
+        # enough samples, and agreeing clocks (or the wait over: the agents' exchange had its time)
+        if all(len(snap.offsets.get(v, ())) >= CLOCK_SAMPLES for v in vids) and clock_problem(
+                recent_offsets(snap.offsets, vids), mission) is None:
             break
         time.sleep(0.05)
     snap = inbox.snapshot()
-    offsets = {v: clock_offset_s(snap.offsets[v]) for v in vids if snap.offsets.get(v)}
+    offsets = recent_offsets(snap.offsets, vids)
     latest = {v: snap.latest[v] for v in vids if v in snap.latest}
     why = clock_problem(offsets, mission)
     if why is not None:

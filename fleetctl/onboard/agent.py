@@ -38,6 +38,7 @@ import numpy as np
 import zenoh
 
 from comms import timebase
+from comms.clocksync import ClockSync, SyncedClock
 from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_NO_FIX, FLAG_OUT_OF_FORMATION, FLAG_PATH_DONE, uncertainty_m
@@ -137,8 +138,10 @@ class Agent:
         self.follow = m.path.kind != "course"
         self.period_s = 1.0 / m.guidance.rate_hz
         # a computer whose clock is δ ahead stamps its states as if its fleet clock's zero were δ
-        # earlier (--clock-offset-s simulates it for tests; fleetctl/ground/readiness.py catches it)
-        self.clock = EmulatedClock(cfg.epoch_wall_s - cfg.clock_offset_s, cfg.speedup)
+        # earlier (--clock-offset-s simulates it for tests); in real time the clock exchange
+        # (comms/clocksync.py) steps it onto the fleet's, fleetctl/ground/readiness.py refuses what it cannot
+        self.clock: EmulatedClock = (EmulatedClock if cfg.lockstep else SyncedClock)(cfg.epoch_wall_s - cfg.clock_offset_s, cfg.speedup)
+        self.clocksync: ClockSync | None = None
         self.phase = "connecting"
         self.t0_s: float | None = None
         self.s: float | None = None  # the own virtual target decided at the fleet time _s_t
@@ -193,6 +196,9 @@ class Agent:
             lockstep=cfg.lockstep,
         )
         session = self.link._session  # one Zenoh session per boat carries both protocols
+        if isinstance(self.clock, SyncedClock):  # in lockstep every process has the step's clock
+            self.clocksync = ClockSync(session, cfg.fleet, cfg.boat, self.clock, self.fleet_key,
+                                       0.5 * self.mission.security.fleet_time_window_s)
         self._cmd_sub = session.declare_subscriber(cmd_key(cfg.fleet, cfg.boat), self._on_command)
         self._ack_pub = session.declare_publisher(ack_key(cfg.fleet, cfg.boat))
         if self.report_sink is None:  # else the process sends its boats' telemetry together
@@ -250,6 +256,8 @@ class Agent:
             self.log.append(f"{self.clock.now_s():.2f} {why}: {exc}")
 
     def close(self) -> None:
+        if self.clocksync is not None:
+            self.clocksync.close()
         for ent in (self._sup_sub, self._cmd_sub, self._ack_pub, self._tel_pub):
             if ent is not None:
                 try:
@@ -307,6 +315,8 @@ class Agent:
         while not self._commands.empty() and not self._stop.is_set():
             self._handle(self._commands.get_nowait())
         self.dead_man(timebase.wall_s())
+        if self.clocksync is not None:
+            self.clocksync.tick()  # may step the clock onto the fleet's: before now is read
         now = self.clock.now_s()
         ok = self.autopilot_ok()
         if self.phase == "connecting" and ok:
@@ -596,6 +606,8 @@ class Agent:
         if slot != self._last_stats_slot and self.link is not None:
             self._last_stats_slot = slot
             link_stats = self.link.stats_dict()
+            if self.clocksync is not None:
+                link_stats["clock"] = self.clocksync.report()
         age = math.inf if own is None else (timebase.wall_s() - own.received_wall_s) * self.cfg.speedup
         t = Telemetry(
             vehicle_id=self.cfg.boat, t_s=now, phase=self.phase,
@@ -643,6 +655,7 @@ def write_agent_stats(agent: Agent, stats_file: FsPath) -> None:
         "vehicle_id": agent.cfg.boat, "setpoints_sent": agent.ap.setpoints_sent, "log": agent.log.lines(), **agent.link.stats_dict(),
         "use_latency": agent.use_latency.to_dict(), "setpoint_latency": agent.setpoint_latency.to_dict(),
         "commands_rejected": dict(agent.protocol.rejected) if agent.protocol is not None else {},
+        **({"clock": agent.clocksync.report()} if agent.clocksync is not None else {}),
     }
     write_json_atomic(stats_file, doc)
 

@@ -1,0 +1,42 @@
+"""A boat whose computer's clock is 2 s ahead flies as if the clocks agreed (issue 27).
+
+Each agent estimates its clock against its peers' from the clock exchange (comms/clocksync.py,
+NTP's four times per peer) and steps its own fleet clock onto the fleet's median; the
+supervisor then measures every clock within its limit, lets the fleet go, and reports the
+offsets in the summary's ``clocks``. The same fleet of docs/deployment.md flown twice (real
+processes on loopback: a router, the emulators, the agents' processes, `fleetctl mission
+--no-launch`, as tests/onboard/test_clock.py lays them out): once with every clock right, once
+with boat 4's agent on a computer 2 s ahead (the testing-only ``--clock-offset-s 2``).
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+from test_clock import _fly
+
+pytestmark = pytest.mark.slow
+
+
+def test_a_computer_2_s_ahead_flies_as_if_synchronised(tmp_path: Path) -> None:
+    (tmp_path / "synced").mkdir()
+    (tmp_path / "ahead").mkdir()
+    r0, synced = _fly(tmp_path / "synced", [[(1,), (2,), (3,)], [(4,)]])
+    r1, ahead = _fly(tmp_path / "ahead", [[(1,), (2,), (3,)], [(4, "--clock-offset-s", "2")]])
+    assert r0.returncode == 0, (r0.stderr[-2000:], synced["failures"])
+    assert r1.returncode == 0, (r1.stderr[-2000:], ahead["failures"])
+    c = ahead["clocks"]
+    print("synced:", synced["centroid_cross_track_rms_m"], synced["clocks"])
+    print("ahead:", ahead["centroid_cross_track_rms_m"], c)
+    # boat 4 stepped its clock back by the 2 s; the others did not move; the supervisor sees them agree
+    assert c["4"]["correction_s"] == pytest.approx(-2.0, abs=0.05), c
+    for v in ("1", "2", "3"):
+        assert abs(c[v]["correction_s"]) < 0.05, c
+        assert c[v]["peers_offset_s"] and all(abs(o) < 0.05 for o in c[v]["peers_offset_s"].values()), c
+    assert all(abs(c[v]["offset_s"]) < 0.05 for v in c), c
+    assert all(abs(synced["clocks"][v]["correction_s"]) < 0.05 for v in synced["clocks"]), synced["clocks"]
+    # ... and the fleet flew as it does with the clocks right
+    assert ahead["collisions"] == 0 and ahead["path_progress"] == pytest.approx(synced["path_progress"], abs=0.02)
+    assert ahead["centroid_cross_track_rms_m"] <= 1.2 * synced["centroid_cross_track_rms_m"] + 0.01, (
+        ahead["centroid_cross_track_rms_m"], synced["centroid_cross_track_rms_m"])
