@@ -39,12 +39,13 @@ import zenoh
 
 from comms import timebase
 from comms.auth import Keyring
+from comms.clocksync import ClockSync, SyncedClock
 from comms.degradation import LatencyHistogram
 from comms.link import EmulatedClock, FleetLink, NeighbourView
 from comms.payload import FLAG_ARMED, FLAG_GUIDED, FLAG_NO_FIX, FLAG_OUT_OF_FORMATION, FLAG_PATH_DONE, uncertainty_m
 from fleetctl.fleet_protocol import Ack, Command, ProtocolAuth, Telemetry, ack_key, cmd_key, heartbeat_key, supervisor_key, telemetry_key
 from fleetctl.guidance.area import breached
-from fleetctl.guidance.decision import View, decide
+from fleetctl.guidance.decision import View, decide, own_target
 from fleetctl.guidance.paths import path_for
 from fleetctl.keys import mission_fleet_key
 from fleetctl.onboard import authority
@@ -134,11 +135,14 @@ class Agent:
         self.follow = m.path.kind != "course"
         self.period_s = 1.0 / m.guidance.rate_hz
         # a computer whose clock is δ ahead stamps its states as if its fleet clock's zero were δ
-        # earlier (--clock-offset-s simulates it for tests; fleetctl/ground/readiness.py catches it)
-        self.clock = EmulatedClock(cfg.epoch_wall_s - cfg.clock_offset_s, cfg.speedup)
+        # earlier (--clock-offset-s simulates it for tests); in real time the clock exchange
+        # (comms/clocksync.py) steps it onto the fleet's, fleetctl/ground/readiness.py refuses what it cannot
+        self.clock: EmulatedClock = (EmulatedClock if cfg.lockstep else SyncedClock)(cfg.epoch_wall_s - cfg.clock_offset_s, cfg.speedup)
+        self.clocksync: ClockSync | None = None
         self.phase = "connecting"
         self.t0_s: float | None = None
-        self.s: float | None = None
+        self.s: float | None = None  # the own virtual target decided at the fleet time _s_t
+        self._s_t: float | None = None
         self.s_dot = 0.0
         self.speed_ref = math.nan
         self.heading_ref = math.nan
@@ -189,6 +193,9 @@ class Agent:
             lockstep=cfg.lockstep,
         )
         session = self.link._session  # one Zenoh session per boat carries both protocols
+        if isinstance(self.clock, SyncedClock):  # in lockstep every process has the step's clock
+            self.clocksync = ClockSync(session, cfg.fleet, cfg.boat, self.clock, self.fleet_key,
+                                       0.5 * self.mission.security.fleet_time_window_s)
         self._cmd_sub = session.declare_subscriber(cmd_key(cfg.fleet, cfg.boat), self._on_command)
         self._ack_pub = session.declare_publisher(ack_key(cfg.fleet, cfg.boat))
         if self.report_sink is None:  # else the process sends its boats' telemetry together
@@ -243,6 +250,8 @@ class Agent:
             self.log.append(f"{self.clock.now_s():.2f} {why}: {exc}")
 
     def close(self) -> None:
+        if self.clocksync is not None:
+            self.clocksync.close()
         for ent in (self._sup_sub, self._hb_sub, self._cmd_sub, self._ack_pub, self._tel_pub):
             if ent is not None:
                 try:
@@ -300,6 +309,8 @@ class Agent:
         while not self._commands.empty() and not self._stop.is_set():
             self._handle(self._commands.get_nowait())
         self.dead_man(timebase.wall_s())
+        if self.clocksync is not None:
+            self.clocksync.tick()  # may step the clock onto the fleet's: before now is read
         now = self.clock.now_s()
         ok = self.autopilot_ok()
         if self.phase == "connecting" and ok:
@@ -322,6 +333,7 @@ class Agent:
         # the supervisor's go carries a mission start a little ahead, so that every boat
         # starts at the same instant of the fleet clock rather than when the command arrives
         flying = self.phase == "flying" and (self.t0_s is None or now >= self.t0_s)
+        s_now = self._s_now(now)
         if ok:
             own = ap.own
             assert own is not None
@@ -329,13 +341,13 @@ class Agent:
             self._last_fix_speed_mps = math.hypot(own.vn_mps, own.ve_mps)
             self.no_fix = False
             flags = (FLAG_ARMED if ap.armed else 0) | (FLAG_GUIDED if flying and ap.mode == MODE_GUIDED and not self._fell_behind else 0)
-            if self.s is not None and self.s >= self.path.length_m:
+            if s_now is not None and s_now >= self.path.length_m:
                 flags |= FLAG_PATH_DONE
             if self.phase in ("yielded", "aborted") or self._fell_behind:
                 flags |= FLAG_OUT_OF_FORMATION  # its real state: the neighbours avoid it where it is
             link.publish_if_due(
                 x_m=own.x_m, y_m=own.y_m, vn_mps=own.vn_mps, ve_mps=own.ve_mps, heading_rad=own.heading_rad,
-                s_m=self.s if self.s is not None else 0.0, s_dot_mps=self.s_dot, flags=flags, t_s=now,
+                s_m=s_now if s_now is not None else 0.0, s_dot_mps=self.s_dot, flags=flags, t_s=now,
             )
         elif self._last_fix is not None and self.phase != "connecting" and ap.autopilot_age_wall_s() * self.cfg.speedup < 3.0:
             # degraded, not silent: no usable fix, the autopilot alive: the last fix, and the disc
@@ -346,14 +358,22 @@ class Agent:
             r = uncertainty_m(now - t_fix, self._no_fix_speed_mps())
             link.publish_if_due(
                 x_m=x, y_m=y, vn_mps=r, ve_mps=0.0, heading_rad=ap.own.heading_rad if ap.own else 0.0,
-                s_m=self.s if self.s is not None else 0.0, s_dot_mps=0.0,
+                s_m=s_now if s_now is not None else 0.0, s_dot_mps=0.0,
                 flags=FLAG_NO_FIX | FLAG_OUT_OF_FORMATION | (FLAG_ARMED if ap.armed else 0), t_s=now,
             )
         if flying and ok:
-            self._guide(now, view)
+            self._guide(now, view, s_now)
         else:
             self.heard = self._fresh_ids(view)
         self._report(now)
+
+    def _s_now(self, now: float) -> float | None:
+        """The own target at fleet time ``now``: while flying, the last tick's s advanced by its ṡ
+        over the measured time since (fleetctl.guidance.decision.own_target: a late or skipped
+        tick loses nothing); otherwise it stays where the last tick left it. None before any."""
+        if self.s is None or self._s_t is None or self.phase != "flying":
+            return self.s
+        return float(own_target(np.asarray(self.s), np.asarray(self.s_dot), now - self._s_t, self.path.length_m))
 
     def _no_fix_speed_mps(self) -> float:
         """How fast a boat without a fix may be moving away from its last one: its top speed while
@@ -369,7 +389,7 @@ class Agent:
         """The neighbours heard lately (not the remembered ones)."""
         return tuple(view.ids[view.age_s <= self.mission.network.stale_after_s].tolist())
 
-    def _guide(self, now: float, view: NeighbourView) -> None:
+    def _guide(self, now: float, view: NeighbourView, s_now: float | None) -> None:
         ap = self.ap
         own = ap.own
         assert own is not None
@@ -387,7 +407,7 @@ class Agent:
                 (own.x_m, own.y_m), (own.vn_mps, own.ve_mps), own_age, view, self.mission.network.stale_after_s,
                 own.heading_rad,
             ),
-            np.asarray(math.nan if self.s is None else self.s), self.path, self.mission.swarm, self.mission.guidance,
+            np.asarray(math.nan if s_now is None else s_now), self.path, self.mission.swarm, self.mission.guidance,
             period_s=self.period_s, follow=self.follow,
         )
         self.speed_ref = float(d.speed_mps)
@@ -395,7 +415,7 @@ class Agent:
         ap.send_speed_heading(self.speed_ref, self.heading_ref, own.time_boot_ms)
         self.setpoint_latency.add((timebase.wall_s() - own.received_wall_s) * 1000.0)  # 0 in lockstep: the clock stands still
         self.s_dot = float(d.s_dot_mps)
-        self.s = float(d.s_next_m)
+        self.s, self._s_t = float(d.s_m), now  # advanced from here by the time to the next tick
         self._check_behind(now, own.x_m, own.y_m)
 
     def _check_behind(self, now: float, x_m: float, y_m: float) -> None:
@@ -580,6 +600,8 @@ class Agent:
         if slot != self._last_stats_slot and self.link is not None:
             self._last_stats_slot = slot
             link_stats = self.link.stats_dict()
+            if self.clocksync is not None:
+                link_stats["clock"] = self.clocksync.report()
         age = math.inf if own is None else (timebase.wall_s() - own.received_wall_s) * self.cfg.speedup
         t = Telemetry(
             vehicle_id=self.cfg.boat, t_s=now, phase=self.phase,
@@ -587,7 +609,7 @@ class Agent:
             vn_mps=own.vn_mps if own else math.nan, ve_mps=own.ve_mps if own else math.nan,
             heading_rad=own.heading_rad if own else math.nan,
             speed_ref_mps=self.speed_ref, heading_ref_rad=self.heading_ref,
-            s_m=self.s if self.s is not None else math.nan, s_dot_mps=self.s_dot, heard=self.heard,
+            s_m=s if (s := self._s_now(now)) is not None else math.nan, s_dot_mps=self.s_dot, heard=self.heard,
             armed=self.ap.reported_armed, mode=self.ap.reported_mode,  # what its autopilot's HEARTBEAT says
             setpoints_sent=self.ap.setpoints_sent,
             autopilot_age_s=age, link=link_stats, detail=self.detail, no_fix=self.no_fix, seq=self._tel_seq,
@@ -633,6 +655,7 @@ def write_agent_stats(agent: Agent, stats_file: FsPath) -> None:
         "use_latency": agent.use_latency.to_dict(), "setpoint_latency": agent.setpoint_latency.to_dict(),
         "commands_rejected": dict(agent.protocol.rejected) if agent.protocol is not None else {},
         "heartbeats_rejected": dict(agent.protocol.heartbeats_rejected) if agent.protocol is not None else {},
+        **({"clock": agent.clocksync.report()} if agent.clocksync is not None else {}),
     }
     write_json_atomic(stats_file, doc)
 
