@@ -23,6 +23,8 @@ REAL_TIME_MODULES = {
     "tests/comms/test_netns_kernel.py",
     # flights in lockstep: real processes, fleet time as fast as the CPU allows (a minute or two)
     "tests/ground/test_lockstep.py",
+    # clocks: agents' clock exchange over real sessions, a short flight with one computer 2 s ahead
+    "tests/onboard/test_clock_sync.py",
     # before sailing, through the command line (a process a check): seconds each
     "tests/ground/test_operating_area.py",
 }
