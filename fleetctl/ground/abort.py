@@ -422,7 +422,8 @@ def direct(run_dir: Path, verb: str, vids: list[int] | None, action: str | None,
     from comms.link import EmulatedClock
     from comms.zenoh_config import fleet_config
     from fleetctl.fleet_protocol import Command, ProtocolAuth, ack_key, cmd_key, key_id
-    from fleetctl.keys import KeyFileError, mission_fleet_key
+    from fleetctl.ground.security import direct_keys
+    from fleetctl.keys import KeyFileError
     from missionfile import parse_mission
     from missionfile.reader import load_yaml
 
@@ -432,8 +433,8 @@ def direct(run_dir: Path, verb: str, vids: list[int] | None, action: str | None,
     if not path.exists():
         path = run_dir / "mission.yaml"
     mission = parse_mission(load_yaml(path.read_text(encoding="utf-8"), str(path)), str(path))
-    try:
-        key = mission_fleet_key(mission)
+    try:  # the supervisor's keyrings and Zenoh configuration (fleetctl pki), else the mission's fleet key
+        key, zenoh_config = direct_keys(doc, mission)
     except KeyFileError as exc:
         raise OperatorError(str(exc)) from None
     if key is None:
@@ -458,7 +459,7 @@ def direct(run_dir: Path, verb: str, vids: list[int] | None, action: str | None,
                 got[vid] = a
 
     session = zenoh.open(fleet_config(listen=[], connect=list(doc.get("zenoh_endpoints") or []), mode="peer",
-                                      lease_s=mission.network.lease_s))
+                                      lease_s=mission.network.lease_s, overrides=zenoh_config))
     try:
         sub = session.declare_subscriber(ack_key(fleet, "*"), on_ack)
         pubs = {v: session.declare_publisher(cmd_key(fleet, v)) for v in vids}

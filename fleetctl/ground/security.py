@@ -29,7 +29,7 @@ from fleetctl.fleet_protocol import PROTOCOL_REJECT_REASONS
 from fleetctl.keys import KeyringFile, generate_key, mission_fleet_key, read_key_file
 from missionfile import Mission
 
-__all__ = ["EMULATOR_COUNTERS", "RunKeys", "check_keys", "command_keyrings", "memory_key_file", "provision", "security_summary"]
+__all__ = ["EMULATOR_COUNTERS", "RunKeys", "check_keys", "command_keyrings", "direct_keys", "memory_key_file", "provision", "security_summary"]
 
 EMULATOR_COUNTERS = ("unsigned_rejected", "bad_signature", "replayed")
 _SEALS = fcntl.F_SEAL_SHRINK | fcntl.F_SEAL_GROW | fcntl.F_SEAL_WRITE | fcntl.F_SEAL_SEAL
@@ -114,6 +114,16 @@ def command_keyrings(folder: str | Path, vehicle_ids: Iterable[int]) -> dict[int
     ``supervisor/keys/``), each following its file (a rotation in flight); KeyFileError if one is
     missing or readable by others."""
     return {v: KeyringFile(Path(folder) / f"boat-{v}.keys") for v in vehicle_ids}
+
+
+def direct_keys(fleet_doc: dict[str, Any], mission: Mission) -> tuple[bytes | dict[int, Keyring] | None, str | None]:
+    """What `fleetctl abort --direct` seals with and connects by, from a run's ``fleet.json``:
+    the supervisor's ``command_keys`` folder (`fleetctl pki`'s keyrings) and ``zenoh_config``
+    when it had them, else the mission's fleet key and no configuration. Raises KeyFileError."""
+    folder = fleet_doc.get("command_keys")
+    if folder:
+        return command_keyrings(folder, range(1, mission.count + 1)), fleet_doc.get("zenoh_config")
+    return mission_fleet_key(mission), fleet_doc.get("zenoh_config")
 
 
 def provision(mission: Mission, vehicle_ids: Iterable[int], launch: bool = True, command_keys: str | Path | None = None) -> RunKeys:

@@ -275,7 +275,10 @@ class Supervisor:
             "epoch_wall_s": self.clock.epoch_wall_s, "speedup": self.speedup,
             "mavlink": {str(b.vid): b.mavlink for b in self.boats.values()},
             "mission_file": str(FsPath(self.mission.source).resolve()),
-            "command_key": self.keys.command_source,  # fleet_key, per_run or None (unauthenticated); never the key
+            "command_key": self.keys.command_source,  # per_boat, fleet_key, per_run or None (unauthenticated); never a key
+            # `fleetctl abort --direct` seals and connects as this supervisor would (paths, never keys)
+            "command_keys": None if self.command_keys is None else str(FsPath(self.command_keys).resolve()),
+            "zenoh_config": None if self.zenoh_config is None else str(FsPath(self.zenoh_config).resolve()),
             # every process (pid, start time, role, boats): `fleetctl stop RUN_DIR` (fleetctl/ground/processes.py)
             "supervisor": ProcessEntry(me, start_ticks(me) or 0, "supervisor").to_dict(),
             "processes": [e.to_dict() for e in self.processes],

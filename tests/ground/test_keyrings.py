@@ -64,3 +64,21 @@ def test_a_keyring_file_follows_its_file_and_must_be_owner_only(tmp_path: Path, 
     os.chmod(tmp_path / "bad.keys", 0o600)
     with pytest.raises(KeyFileError, match="line 2"):
         read_keyring(tmp_path / "bad.keys")
+
+
+def test_abort_direct_takes_the_supervisors_keyrings_from_fleet_json(tmp_path: Path) -> None:
+    """`fleetctl abort --direct` of a secured deployment: the keyrings and Zenoh configuration the
+    supervisor named in fleet.json (paths, never keys), else the mission's fleet key."""
+    from fleetctl.ground.pki import write_pki
+    from fleetctl.ground.security import direct_keys
+    from missionfile import parse_mission
+
+    pki = write_pki(tmp_path / "pki", 2, "tls/127.0.0.1:7447")
+    m = parse_mission({"name": "d", "fleet": {"count": 2}, "path": {"kind": "line", "start_m": [0, 0], "end_m": [50, 0]}}, str(tmp_path / "m.yaml"))
+    doc = {"command_keys": str(pki.root / "supervisor" / "keys"), "zenoh_config": str(pki.configs["supervisor"])}
+    keys, cfg = direct_keys(doc, m)
+    assert isinstance(keys, dict) and sorted(keys) == [1, 2] and cfg == doc["zenoh_config"]
+    boat2 = read_keyring(pki.root / "boat-2" / "command.keys")
+    c = ProtocolAuth(keys, "default").seal_command(2, Command(seq=1, verb="abort", t_s=1.0, action="hold"))
+    assert ProtocolAuth(boat2, "default").open_command(2, c, 1.0)[1] is None  # boat 2 opens it with its own keys
+    assert direct_keys({}, m) == (None, None)
