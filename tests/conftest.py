@@ -20,7 +20,7 @@ REAL_TIME_MODULES = {
     # the emulator and the network as processes
     "tests/vehicle_sim/test_emulator.py", "tests/vehicle_sim/test_gcs_clients.py", "tests/vehicle_sim/test_rover_protocols.py",
     "tests/vehicle_sim/test_pilot_and_failsafes.py", "tests/vehicle_sim/test_fence.py", "tests/comms/test_link_processes.py",
-    "tests/comms/test_netns_kernel.py",
+    "tests/comms/test_netns_kernel.py", "tests/comms/test_pki_acl.py",
     # before sailing, through the command line (a process a check): seconds each
     "tests/ground/test_operating_area.py",
 }
