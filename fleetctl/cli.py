@@ -413,6 +413,8 @@ def _check_command_keys(args: argparse.Namespace, mission: Mission) -> None:
     from fleetctl.ground.security import command_keyrings
     from fleetctl.keys import KeyFileError
 
+    if args.command_keys and not args.no_launch:
+        raise BadInput("--command-keys: for --no-launch (agents started by hand, each with its bundle); a launched fleet gets keys of its own")
     if args.command_keys:
         try:
             command_keyrings(args.command_keys, range(1, mission.count + 1))
