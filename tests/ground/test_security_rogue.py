@@ -25,11 +25,12 @@ ROGUE = TESTS / "_security_rogue.py"
 SPEEDUP = 5
 ATTACK_FROM_S = 5.0  # the rogue's FAKE_FROM_S; the fleet settles onto the path before
 # issue 23's targets for a flood are a gap below 3 periods and 95 % of the ticks kept. This open mesh (no
-# TLS, every agent a peer the stranger reaches) meets them on a quiet machine: gaps 1.6-2.1 periods, kept
-# 0.91-1.01 (2026-12-20, load 4); under other test runs (load 9.5) the agents' share of 2 cores falls to
+# TLS, every agent a peer the stranger reaches) nearly meets them on a quiet machine: gaps 1.6-3.9 periods,
+# kept 0.91-1.01 (2026-12-20, load 4, two runs); under other test runs (load 9.5) the agents' share of 2 cores falls to
 # gaps 4-7 periods, kept 0.71-0.78. Asserted at the busy figures with a margin: a stall or a lock in the MAC
 # check shows as a gap of seconds. The secured deployment keeps the flood at the router (its access control
 # and rate limits): tests/ground/test_key_rotation.py asserts the targets there.
+FLOOD_AT_S = 25.0  # the rogue's, emulated after the first flying state
 GAP_PERIODS_MAX = 10.0
 KEPT_MIN = 0.6
 
@@ -85,9 +86,11 @@ def centroid_track(run: Path, n: int = 3) -> dict[float, np.ndarray]:
 
 
 def lateral_shift(run: Path, reference: Path) -> float:
-    """Largest |East difference| of the centroid from the reference run's, under attack."""
+    """Largest |East difference| of the centroid from the reference run's, under the fake boat and
+    before the flood (2 s of 10,000 forged states a second shift every agent's ticks, and so the
+    tracks of two flights, by a few tenths of a metre: not the fake boat's doing)."""
     a, b = centroid_track(run), centroid_track(reference)
-    common = [t for t in a if t in b and t >= ATTACK_FROM_S + 5.0]
+    common = [t for t in a if t in b and ATTACK_FROM_S + 5.0 <= t < FLOOD_AT_S]
     assert len(common) > 100, "too few common samples to compare tracks"
     return float(max(abs(a[t][1] - b[t][1]) for t in common))
 
