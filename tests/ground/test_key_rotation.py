@@ -9,7 +9,7 @@ supervisor's certificate and every boat's keyring, at 3×. Two seconds into the 
 switch. After the window an insider holding the supervisor's certificate and the *old* keys
 sends boat 1 a `hold`: refused (``unknown_key``), the boat flies on; then, from that session,
 a flood of 10,000 messages a second for 2 s at the router (commands: its rate limit per key;
-states: its access control): every agent keeps its guidance ticks (the longest gap between two
+states: its access control), the router's memory bounded, and every agent keeps its guidance ticks (the longest gap between two
 below 3 periods, ≥ 95 % of the ticks it had just before, from the supervisor's telemetry record). Boat 1's link to the router
 passes through a relay that keeps every byte: no key expression in the capture.
 """
@@ -21,6 +21,7 @@ import subprocess
 import time
 from pathlib import Path
 
+import psutil
 import yaml
 from _deployment import Procs, events, start_boats, wait_for
 from _support import PYTHON, REPO, TESTS, cli_env
@@ -95,12 +96,15 @@ def test_a_rotation_in_flight_keeps_the_fleet_flying_and_the_old_key_is_refused_
         # limit per key) and states (its access control: the supervisor puts none)
         flood_keys = [cmd_key("default", v) for v in (1, 2, 3)] + [state_key("default", v) for v in (1, 2, 3, 9)]
         pubs = [insider.declare_publisher(k) for k in flood_keys]
+        router_rss = psutil.Process(procs.procs["router"].pid).memory_info().rss
         t_flood = time.time()
         for k in range(20_000):
             pubs[k % len(pubs)].put(b"\x01" * 84)
             if k % 100 == 99:
                 time.sleep(max(0.0, t_flood + (k + 1) / 10_000 - time.time()))
         flood = (t_flood, time.time())
+        time.sleep(0.5)
+        router_growth_mb = (psutil.Process(procs.procs["router"].pid).memory_info().rss - router_rss) / 2**20
         for p in pubs:
             p.undeclare()
         code = sup.wait(timeout=60)
@@ -148,5 +152,7 @@ def test_a_rotation_in_flight_keeps_the_fleet_flying_and_the_old_key_is_refused_
         # test runs, load 5-13): gaps 1.5-2.3 periods, kept 0.93-1.00 of a rate that itself wanders by ±5 %
         # from one 2 s window to the next under that load; asserted at 0.90 for that noise
         assert len(around) > 30 and gap < 3.0 and kept >= 0.90, (v, len(around), gap, kept)
+    print(f"router memory over the flood: {router_growth_mb:+.1f} MB")
+    assert router_growth_mb < 20.0, router_growth_mb  # bounded: nothing of the flood is kept
     cap = (tmp_path / "capture.bin").read_bytes()
     assert len(cap) > 20_000 and b"usvfleet/" not in cap, len(cap)
