@@ -82,3 +82,23 @@ def test_abort_direct_takes_the_supervisors_keyrings_from_fleet_json(tmp_path: P
     c = ProtocolAuth(keys, "default").seal_command(2, Command(seq=1, verb="abort", t_s=1.0, action="hold"))
     assert ProtocolAuth(boat2, "default").open_command(2, c, 1.0)[1] is None  # boat 2 opens it with its own keys
     assert direct_keys({}, m) == (None, None)
+
+
+def test_every_process_refuses_a_key_others_can_read(tmp_path: Path) -> None:
+    """The agent and vehicle-sim check a MAVLink key file's mode as `fleetctl` does (exit 2, one
+    line), and vehicle-sim takes no key on its command line (issue 23)."""
+    import subprocess
+
+    from _support import CONFIGS, PYTHON, REPO, cli_env
+
+    from fleetctl.keys import write_key_file
+
+    key = write_key_file(tmp_path / "k" / "boat_1.key", bytes(range(32)))
+    os.chmod(key, 0o644)
+    m = str(CONFIGS / "deployment.yaml")
+    for args in (["-m", "fleetctl", "agent", "--mission", m, "--boat", "1", "--mavlink", "udpout:127.0.0.1:14560", "--signing-key-file", str(key)],
+                 ["-m", "vehicle_sim", "--sysid", "1", "--signing-key-file", str(key)],
+                 ["-m", "vehicle_sim", "--sysid", "1", "--signing-key", bytes(range(32)).hex()]):
+        r = subprocess.run([PYTHON, *args], capture_output=True, text=True, timeout=60, cwd=REPO, env=cli_env())
+        assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, (args, r.stderr)
+        assert "chmod 600" in r.stderr or "command line" in r.stderr, r.stderr
