@@ -20,7 +20,7 @@ REAL_TIME_MODULES = {
     # the emulator and the network as processes
     "tests/vehicle_sim/test_emulator.py", "tests/vehicle_sim/test_gcs_clients.py", "tests/vehicle_sim/test_rover_protocols.py",
     "tests/vehicle_sim/test_pilot_and_failsafes.py", "tests/vehicle_sim/test_fence.py", "tests/comms/test_link_processes.py",
-    "tests/comms/test_netns_kernel.py",
+    "tests/comms/test_netns_kernel.py", "tests/comms/test_pki_acl.py",
     # flights in lockstep: real processes, fleet time as fast as the CPU allows (a minute or two)
     "tests/ground/test_lockstep.py",
     # clocks: agents' clock exchange over real sessions, a short flight with one computer 2 s ahead
