@@ -16,6 +16,7 @@ from fleetctl.evaluation.metrics import fleet_metrics
 from fleetctl.evaluation.truth import true_pair_figures
 from fleetctl.ground.inbox import Inbox
 from fleetctl.ground.readiness import clocks_summary
+from fleetctl.ground.rig import rig_summary
 from fleetctl.ground.security import security_summary
 from fleetctl.guidance.paths import Path, path_for
 from fleetctl.guidance.swarm import algebraic_connectivity
@@ -193,6 +194,15 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         # a fleet that flew on without hearing itself did not fly as a swarm (fleetctl/ground/readiness.py)
         fails.append(f"network: no state delivered between boats (sent {network.get('sent', 0)}, "
                      f"invalid payloads {network.get('invalid_payloads', 0)})")
+    # in real time: could the machine keep up (fleetctl/ground/rig.py)? If not, its figures are the rig's
+    rig = None
+    if (extra_fields or {}).get("clock") == "real time" and sup.t0_s is not None:
+        with sup.inbox.lock:
+            ticks = {v: ls["ticks"] for v, ls in sup.inbox.link_stats.items() if isinstance(ls.get("ticks"), dict)}
+        ticks.update({v: d["ticks"] for v, d in agent_stats.items() if isinstance(d.get("ticks"), dict)})
+        rig = rig_summary(out, sup.boats, float(setpoints["rate_hz"]), m.guidance.rate_hz, ticks)  # type: ignore[arg-type]
+        if rig["verdict"] is not None:
+            fails.insert(0, rig["verdict"])
     tlogs = sorted(p.name for p in out.glob("*.tlog"))
     # each boat's clock: as the supervisor measured it, and what its agent's exchange corrected (comms/clocksync.py)
     snap = sup.inbox.snapshot()
@@ -204,6 +214,7 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         "failures": fails,
         "events": sup.events,
         "network": network,
+        **({"rig": rig} if rig is not None else {}),
         "clocks": clocks_summary(snap.offsets, clock_reports),
         "setpoints": setpoints,
         "lost_boats": lost_at_end,

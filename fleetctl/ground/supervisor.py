@@ -679,6 +679,8 @@ def run_mission(
                 sup.error = error
                 sup.views.close()
                 outcome = write_run_folder(sup.flight(), time.perf_counter() - t_wall, command, sup.clock_summary())
+                if (rig := outcome.summary.get("rig")) and rig.get("verdict"):
+                    log_line(rig["verdict"])  # said as it is found, before the failures' list
                 from fleetctl.recording.html_report import write_report_html
 
                 write_report_html(out)

@@ -142,6 +142,10 @@ class Agent:
         # (comms/clocksync.py) steps it onto the fleet's, fleetctl/ground/readiness.py refuses what it cannot
         self.clock: EmulatedClock = (EmulatedClock if cfg.lockstep else SyncedClock)(cfg.epoch_wall_s - cfg.clock_offset_s, cfg.speedup)
         self.clocksync: ClockSync | None = None
+        # the rig watching itself (fleetctl/ground/rig.py): consecutive guidance ticks, the longest
+        # gap between two and how many came later than 1.5 periods (fleet time)
+        self._last_guide_t: float | None = None
+        self.tick_gaps = {"ticks": 0, "late": 0, "max_gap_s": 0.0}
         self.phase = "connecting"
         self.t0_s: float | None = None
         self.s: float | None = None  # the own virtual target decided at the fleet time _s_t
@@ -370,6 +374,7 @@ class Agent:
         if flying and ok:
             self._guide(now, view, s_now)
         else:
+            self._last_guide_t = None  # a gap while not steering is not the rig's
             self.heard = self._fresh_ids(view)
         self._report(now)
 
@@ -422,6 +427,12 @@ class Agent:
         self.setpoint_latency.add((timebase.wall_s() - own.received_wall_s) * 1000.0)  # 0 in lockstep: the clock stands still
         self.s_dot = float(d.s_dot_mps)
         self.s, self._s_t = float(d.s_m), now  # advanced from here by the time to the next tick
+        if self._last_guide_t is not None:
+            gap, g = now - self._last_guide_t, self.tick_gaps
+            g["ticks"] += 1
+            g["late"] += gap > 1.5 * self.period_s
+            g["max_gap_s"] = max(g["max_gap_s"], round(gap, 4))
+        self._last_guide_t = now
         self._check_behind(now, own.x_m, own.y_m)
 
     def _check_behind(self, now: float, x_m: float, y_m: float) -> None:
@@ -608,6 +619,7 @@ class Agent:
             link_stats = self.link.stats_dict()
             if self.clocksync is not None:
                 link_stats["clock"] = self.clocksync.report()
+            link_stats["ticks"] = dict(self.tick_gaps)
         age = math.inf if own is None else (timebase.wall_s() - own.received_wall_s) * self.cfg.speedup
         t = Telemetry(
             vehicle_id=self.cfg.boat, t_s=now, phase=self.phase,
@@ -655,7 +667,7 @@ def write_agent_stats(agent: Agent, stats_file: FsPath) -> None:
         "vehicle_id": agent.cfg.boat, "setpoints_sent": agent.ap.setpoints_sent, "log": agent.log.lines(), **agent.link.stats_dict(),
         "use_latency": agent.use_latency.to_dict(), "setpoint_latency": agent.setpoint_latency.to_dict(),
         "commands_rejected": dict(agent.protocol.rejected) if agent.protocol is not None else {},
-        **({"clock": agent.clocksync.report()} if agent.clocksync is not None else {}),
+        **({"clock": agent.clocksync.report()} if agent.clocksync is not None else {}), "ticks": dict(agent.tick_gaps),
     }
     write_json_atomic(stats_file, doc)
 

@@ -36,6 +36,8 @@ def test_a_computer_2_s_ahead_flies_as_if_synchronised(tmp_path: Path) -> None:
         assert c[v]["peers_offset_s"] and all(abs(o) < 0.05 for o in c[v]["peers_offset_s"].values()), c
     assert all(abs(c[v]["offset_s"]) < 0.05 for v in c), c
     assert all(abs(synced["clocks"][v]["correction_s"]) < 0.05 for v in synced["clocks"]), synced["clocks"]
+    # the rig kept up with both flights (fleetctl/ground/rig.py): no verdict
+    assert synced["rig"]["verdict"] is None and ahead["rig"]["verdict"] is None, (synced["rig"], ahead["rig"])
     # ... and the fleet flew as it does with the clocks right
     assert ahead["collisions"] == 0 and ahead["path_progress"] == pytest.approx(synced["path_progress"], abs=0.02)
     assert ahead["centroid_cross_track_rms_m"] <= 1.2 * synced["centroid_cross_track_rms_m"] + 0.01, (

@@ -1,0 +1,86 @@
+"""The rig watching itself: could the machine keep up with a real-time flight? (issue 27)
+
+A HIL flight in real time is only the fleet's when the rig keeps its clock: every agent ticking
+at the guidance rate, every emulator stepping its physics on time. On a machine that cannot
+(too many boats for its cores, a speedup beyond it, other load), the agents' ticks come late or
+not at all and the emulators fall behind; the flight that results says what the *rig* did, and
+its collisions are the rig's, not the fleet's. So after a real-time flight the supervisor reads
+what the processes measured of themselves and names the rig when it could not keep up:
+
+- **setpoints**: the agents' setpoints per emulated second, against ``guidance.rate_hz``;
+- **ticks**: per agent, the longest gap between two consecutive guidance ticks and the share
+  of ticks later than 1.5 periods (fleetctl/onboard/agent.py, its telemetry's ``ticks``);
+- **emulators**: each emulator's largest lag of its physics behind its deadline
+  (``vehicle_<i>.stats.json`` ``max_lag_s``, emulated s; vehicle_sim/sim_loop.py).
+
+The thresholds (docs/benchmarks.md, "The rig watching itself", measured quiet, beside two CPU
+hogs and starved) sit between what a loaded rig that still flies the fleet's flight shows and
+what a starved one does. In lockstep the clock is the supervisor's step and none of this
+applies (fleetctl/ground/lockstep.py).
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
+
+__all__ = ["MAX_LATE_SHARE", "MAX_TICK_GAP_PERIODS", "MIN_SETPOINT_SHARE", "MAX_EMULATOR_LAG_PERIODS", "rig_summary"]
+
+MIN_SETPOINT_SHARE = 0.90  # setpoints per emulated second / guidance.rate_hz
+MAX_TICK_GAP_PERIODS = 10.0  # the longest gap between two ticks of one agent, in guidance periods
+MAX_LATE_SHARE = 0.05  # ticks later than 1.5 periods, share of all (the fleet's worst agent)
+# an emulator's physics behind its deadline, in guidance periods: its largest lag over the whole
+# run, start-up included, so one stall shows (1.36 s at 5× in a flight that flew well): only a
+# gross one counts
+MAX_EMULATOR_LAG_PERIODS = 20.0
+
+
+def _emulator_lags(out: Path, boats: tuple[int, ...]) -> dict[int, float]:
+    lags: dict[int, float] = {}
+    for vid in boats:
+        f = out / f"vehicle_{vid}.stats.json"
+        try:
+            doc = json.loads(f.read_text())
+        except (OSError, ValueError):
+            continue
+        if isinstance(doc.get("max_lag_s"), (int, float)):
+            lags[vid] = float(doc["max_lag_s"])
+    return lags
+
+
+def rig_summary(out: Path, boats: tuple[int, ...], rate_hz: float, nominal_rate_hz: float,
+                ticks: Mapping[int, Mapping[str, Any]]) -> dict[str, Any]:
+    """The summary's ``rig`` block: the figures above and ``verdict`` (None: the rig kept up;
+    else one line naming what it could not keep up with, suggesting --lockstep)."""
+    period = 1.0 / nominal_rate_hz
+    gaps = {v: float(t.get("max_gap_s", 0.0)) for v, t in ticks.items()}
+    late = {v: int(t.get("late", 0)) / max(int(t.get("ticks", 0)), 1) for v, t in ticks.items()}
+    lags = _emulator_lags(out, boats)
+    share = rate_hz / nominal_rate_hz if nominal_rate_hz > 0 else 1.0
+    why: list[str] = []
+    if rate_hz > 0 and share < MIN_SETPOINT_SHARE:
+        why.append(f"setpoints at {rate_hz:.1f} Hz of {nominal_rate_hz:g}")
+    if gaps and max(gaps.values()) > MAX_TICK_GAP_PERIODS * period:
+        v = max(gaps, key=lambda k: gaps[k])
+        why.append(f"boat {v}'s agent went {gaps[v]:.2f} s without a tick ({gaps[v] / period:.0f} periods)")
+    if late and max(late.values()) > MAX_LATE_SHARE:
+        v = max(late, key=lambda k: late[k])
+        why.append(f"{late[v]:.0%} of boat {v}'s ticks late")
+    if lags and max(lags.values()) > MAX_EMULATOR_LAG_PERIODS * period:
+        v = max(lags, key=lambda k: lags[k])
+        why.append(f"boat {v}'s emulator {lags[v]:.2f} s behind its physics")
+    verdict = None
+    if why:
+        verdict = ("the rig could not keep up: " + "; ".join(why)
+                   + ": the flight's figures are the rig's, not the fleet's; fly it with --lockstep")
+    return {
+        "verdict": verdict,
+        "setpoint_share": round(share, 3),
+        "max_tick_gap_s": round(max(gaps.values()), 4) if gaps else None,
+        "late_tick_share": round(max(late.values()), 4) if late else None,
+        "emulator_max_lag_s": round(max(lags.values()), 4) if lags else None,
+        "thresholds": {"setpoint_share_min": MIN_SETPOINT_SHARE, "tick_gap_max_s": MAX_TICK_GAP_PERIODS * period,
+                       "late_tick_share_max": MAX_LATE_SHARE, "emulator_lag_max_s": MAX_EMULATOR_LAG_PERIODS * period},
+    }
