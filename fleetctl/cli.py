@@ -224,13 +224,9 @@ def cmd_simulate(args: argparse.Namespace) -> int:
             information=args.information,
         )
     s = outcome.summary
-    print(
-        f"{mission.name}: collisions {s['collisions']}, centroid cross-track RMS {s['centroid_cross_track_rms_m']:.3f} m "
-        f"(max {s['centroid_cross_track_max_m']:.3f}), progress {s['path_progress']:.3f}, "
-        f"min distance {s['min_pair_distance_m']:.2f} m, duration {s['duration_s']:.1f} s"
-        if s["min_pair_distance_m"] is not None
-        else f"{mission.name}: progress {s['path_progress']:.3f}, duration {s['duration_s']:.1f} s"
-    )
+    from fleetctl.evaluation.metrics import headline
+
+    print(f"{mission.name}: {headline(s)}")
     print(f"report: {out}/report.html, {out}/summary.json, {out}/trajectory.png, {out}/profiles.png, {out}/telemetry.csv, {out}/fleet.mcap")
     for why in outcome.failures:
         print(f"FAILED: {why}", file=sys.stderr)
@@ -358,11 +354,12 @@ def cmd_mission(args: argparse.Namespace) -> int:
             mission, out, speedup=args.speedup, gcs=args.gcs, launch=not args.no_launch, live=args.live,
             zenoh_connect=tuple(args.zenoh_connect), progress=live.update, log=live.log, layout=layout, supervisor=kind,
         )
+    from fleetctl.evaluation.metrics import headline
+
     s = outcome.summary
     net = s["network"]
     print(
-        f"{mission.name}: collisions {s['collisions']}, centroid cross-track RMS {_fmt(s['centroid_cross_track_rms_m'])} m, "
-        f"progress {_fmt(s['path_progress'])}, min distance {_fmt(s['min_pair_distance_m'])} m, "
+        f"{mission.name}: {headline(s)}, "
         f"network delivered {net.get('delivered', 0)}/{net.get('sent', 0)}, setpoints {s['setpoints']['rate_hz']:.1f} Hz per boat"
         + (" (partial)" if s["partial"] else "")
     )
@@ -475,7 +472,7 @@ def cmd_report(args: argparse.Namespace) -> int:
             raise
         raise BadInput(f"{run}: cannot rebuild from its files: {exc}") from None
     s = outcome.summary
-    print(f"{run}: rebuilt from disk: {s['samples_on_disk']} telemetry samples, progress {_fmt(s['path_progress'])}, "
+    print(f"{run}: rebuilt from disk: {s['samples_on_disk']} telemetry samples, progress {_fmt(s.get('path_progress'))}, "
           f"collisions {s['collisions']}{' (partial)' if s['partial'] else ''}")
     print(f"report: {run}/summary.json, {run}/telemetry.csv")
     return EXIT_OK

@@ -2,6 +2,11 @@
 
 Input arrays are sampled at the guidance rate: ``t (T,)``, positions ``(T, n, 2)``, target
 ``s (T,)``. Metres and seconds throughout.
+
+A ``course`` (experiment 1: the fleet gathers and holds a heading) has no path: its line is only
+a carrier for the target law, so it gets no path length, progress, cross-track or convergence.
+What a course means is reported instead (:func:`course_figures`): how well the boats agree on
+the course and the speed, and how they are spaced.
 """
 
 from __future__ import annotations
@@ -45,10 +50,12 @@ def fleet_metrics(
     collisions: int | None = None,
     min_pair_distance_m: float | None = None,
     alive: np.ndarray | None = None,
+    course: bool = False,
 ) -> dict[str, Any]:
     """summary.json's figures for one run. ``alive (T, n)`` masks boats not in the fleet at a
     sample (a killed boat); ``collisions`` and ``min_pair_distance_m`` may come from the
-    simulator's finer physics-step check instead of these samples."""
+    simulator's finer physics-step check instead of these samples. ``course``: the mission is a
+    course (module doc): no path figures, the course's instead."""
     T, n = positions_m.shape[:2]
     live = np.ones((T, n), bool) if alive is None else alive.astype(bool)
     w = live.astype(float)
@@ -65,6 +72,14 @@ def fleet_metrics(
         min_pair_distance_m = float(dp.min()) if n > 1 and np.isfinite(dp).any() else None
     final = d[-1] + np.where(np.eye(n, dtype=bool) | ~(live[-1][:, None] & live[-1][None, :]), np.inf, 0.0)
     nearest = final.min(axis=1)[live[-1]]
+    if course:
+        return {
+            "min_pair_distance_m": _f(min_pair_distance_m),
+            "collisions": int(collisions),
+            "final_mean_neighbour_distance_m": _f(np.mean(nearest[np.isfinite(nearest)])) if np.isfinite(nearest).any() else None,
+            **course_figures(t_s, positions_m, live, float(path.tangent_angle(0.0))),
+            "duration_s": _f(float(t_s[-1])) if T else 0.0,
+        }
     return {
         "centroid_cross_track_rms_m": _f(np.sqrt(np.mean(xt[half] ** 2))) if half.any() else None,
         "centroid_cross_track_max_m": _f(np.max(np.abs(xt[half]))) if half.any() else None,
@@ -75,6 +90,61 @@ def fleet_metrics(
         "path_progress": _f(float(s_m[-1]) / path.length_m) if len(s_m) else 0.0,
         "duration_s": _f(float(t_s[-1])) if T else 0.0,
     }
+
+
+def course_figures(t_s: np.ndarray, positions_m: np.ndarray, live: np.ndarray, course_rad: float) -> dict[str, Any]:
+    """A course's figures over the run's second half (as the path's cross-track is), from the
+    boats' velocities over ground (positions differenced between samples):
+
+    - ``course_error_rms_deg``: the fleet's (centroid's) course over ground against the commanded one;
+    - ``heading_spread_deg``: the boats' courses about their mean (circular standard deviation,
+      mean over the samples): do they agree on where to go;
+    - ``centroid_speed_mps`` and ``speed_spread_mps``: the centroid's mean speed, and the boats'
+      speeds' standard deviation about their mean (mean over the samples).
+    Spacing is ``min_pair_distance_m`` and ``final_mean_neighbour_distance_m`` beside them."""
+    T = len(t_s)
+    none = {"course_error_rms_deg": None, "heading_spread_deg": None, "centroid_speed_mps": None, "speed_spread_mps": None}
+    if T < 3:
+        return none
+    dt = np.diff(t_s)[:, None, None]
+    v = np.diff(positions_m, axis=0) / np.where(dt > 0, dt, np.nan)  # (T-1, n, 2), at the later sample
+    ok = live[1:] & live[:-1] & np.isfinite(v).all(-1)
+    half = (t_s[1:] >= t_s[0] + (t_s[-1] - t_s[0]) / 2) & ok.any(1)
+    if not half.any():
+        return none
+    v, ok = v[half], ok[half]
+    w = ok.astype(float)
+    vc = np.nansum(np.where(ok[..., None], v, 0.0), axis=1) / np.maximum(w.sum(1), 1)[:, None]
+    err = np.angle(np.exp(1j * (np.arctan2(vc[:, 1], vc[:, 0]) - course_rad)))
+    ang = np.arctan2(v[..., 1], v[..., 0])
+    r = np.abs((np.exp(1j * np.where(ok, ang, 0.0)) * w).sum(1)) / np.maximum(w.sum(1), 1)
+    spread = np.sqrt(-2.0 * np.log(np.clip(r, 1e-12, 1.0)))
+    speed = np.hypot(v[..., 0], v[..., 1])
+    mean_speed = (np.where(ok, speed, 0.0)).sum(1) / np.maximum(w.sum(1), 1)
+    speed_sd = np.sqrt((np.where(ok, (speed - mean_speed[:, None]) ** 2, 0.0)).sum(1) / np.maximum(w.sum(1), 1))
+    return {
+        "course_error_rms_deg": _f(np.degrees(np.sqrt(np.mean(err**2)))),
+        "heading_spread_deg": _f(np.degrees(np.mean(spread))),
+        "centroid_speed_mps": _f(np.mean(np.hypot(vc[:, 0], vc[:, 1]))),
+        "speed_spread_mps": _f(np.mean(speed_sd)),
+    }
+
+
+def headline(s: dict[str, Any]) -> str:
+    """The console's one line of a run's figures: a path's (cross-track, progress) or a course's
+    (course error, heading and speed spread), then the spacing."""
+    def f(key: str, fmt: str = ".3f") -> str:
+        v = s.get(key)
+        return "n/a" if v is None else format(v, fmt)
+
+    if "course_error_rms_deg" in s:
+        what = (f"course error RMS {f('course_error_rms_deg', '.2f')} deg, heading spread {f('heading_spread_deg', '.2f')} deg, "
+                f"centroid speed {f('centroid_speed_mps')} m/s (spread {f('speed_spread_mps')})")
+    else:
+        what = (f"centroid cross-track RMS {f('centroid_cross_track_rms_m')} m (max {f('centroid_cross_track_max_m')}), "
+                f"progress {f('path_progress')}")
+    return (f"collisions {s.get('collisions', 0)}, {what}, min distance {f('min_pair_distance_m', '.2f')} m, "
+            f"duration {f('duration_s', '.1f')} s")
 
 
 def _f(v: Any) -> float | None:

@@ -152,7 +152,8 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
     s_fly = np.where(flying & np.isfinite(r["s_m"]), r["s_m"], -np.inf).max(axis=1)
     s_fleet = np.maximum.accumulate(np.where(np.isfinite(s_fly), s_fly, 0.0)) if len(s_fly) else np.zeros(0)
     if ok_rows.any():
-        figures = fleet_metrics(r["t_s"][ok_rows], np.nan_to_num(pos[ok_rows]), s_fleet[ok_rows], sup.path, m.swarm.eta_m, alive=flying[ok_rows])
+        figures = fleet_metrics(r["t_s"][ok_rows], np.nan_to_num(pos[ok_rows]), s_fleet[ok_rows], sup.path, m.swarm.eta_m,
+                                alive=flying[ok_rows], course=m.path.kind == "course")
     else:
         figures = {k: None for k in ("centroid_cross_track_rms_m", "centroid_cross_track_max_m", "convergence_time_s",
                                      "min_pair_distance_m", "final_mean_neighbour_distance_m")}
@@ -222,7 +223,7 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         "tlogs": tlogs,
         "collisions_from": f"emulators' {truth['source']}" if truth is not None else "agent telemetry",
         "truth": truth,
-        "path_length_m": round(sup.path.length_m, 3),
+        "path_length_m": None if m.path.kind == "course" else round(sup.path.length_m, 3),
         "fleet": sup.fleet,
         "zenoh_endpoint": sup.zenoh_listen,
         "processes": [{"name": name, "pid": pid} for name, pid in sup.processes],

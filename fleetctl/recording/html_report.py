@@ -34,6 +34,9 @@ SUMMARY_KEYS = (
     ("collisions", "collisions", ""), ("centroid_cross_track_rms_m", "centroid cross-track RMS", "m"),
     ("centroid_cross_track_max_m", "centroid cross-track max", "m"), ("convergence_time_s", "convergence time", "s"),
     ("min_pair_distance_m", "min pair distance", "m"), ("path_progress", "path progress", ""),
+    ("course_error_rms_deg", "course error RMS (course)", "deg"), ("heading_spread_deg", "heading spread (course)", "deg"),
+    ("centroid_speed_mps", "centroid speed (course)", "m/s"), ("speed_spread_mps", "speed spread (course)", "m/s"),
+    ("final_mean_neighbour_distance_m", "final nearest-neighbour distance", "m"),
     ("duration_s", "duration", "s"), ("algebraic_connectivity_min", "λ2 min", ""),
 )
 

@@ -50,8 +50,10 @@ def summarise(mission: Mission, r: BatchResult, run: int = 0) -> dict[str, Any]:
         mission.swarm.eta_m,
         collisions=int(r.collisions[run]),
         min_pair_distance_m=float(r.min_pair_distance_m[run]) if mission.count > 1 else None,
+        course=mission.path.kind == "course",
     )
-    fig["path_done"] = bool(np.isfinite(r.done_s[run]))
+    if mission.path.kind != "course":  # a course has no path to be done
+        fig["path_done"] = bool(np.isfinite(r.done_s[run]))
     if r.sent is not None and r.delivered is not None:
         fig["delivered_share"] = round(float(r.delivered[run] / max(r.sent[run], 1)), 4)
     assert r.speed_mps is not None and r.heading_rad is not None
@@ -77,7 +79,8 @@ def run_simulation(
     plot_trajectory(out, r.positions_m[:, 0], r.path, title, area=mission.area)
     plot_profiles(out, r.t_s, r.speed_mps[:, 0], r.heading_rad[:, 0], r.speed_ref_mps[:, 0], r.heading_ref_rad[:, 0], title)
     fails = failures_of(fig, mission.path.kind)
-    extra = {"mode": "simulate", "information": r.information, "partial": False, "failures": fails, "path_length_m": round(r.path.length_m, 3)}
+    extra = {"mode": "simulate", "information": r.information, "partial": False, "failures": fails,
+             "path_length_m": None if mission.path.kind == "course" else round(r.path.length_m, 3)}  # a course has none
     write_summary(out, fig, mission, command=command, wall_time_s=time.perf_counter() - t0, extra=extra)
     from fleetctl.recording.views import write_views  # fleet.mcap and report.html (docs/visualisation.md)
 
