@@ -51,11 +51,13 @@ def fleet_metrics(
     min_pair_distance_m: float | None = None,
     alive: np.ndarray | None = None,
     course: bool = False,
+    velocities_mps: np.ndarray | None = None,
 ) -> dict[str, Any]:
     """summary.json's figures for one run. ``alive (T, n)`` masks boats not in the fleet at a
     sample (a killed boat); ``collisions`` and ``min_pair_distance_m`` may come from the
     simulator's finer physics-step check instead of these samples. ``course``: the mission is a
-    course (module doc): no path figures, the course's instead."""
+    course (module doc): no path figures, the course's instead, from ``velocities_mps (T, n, 2)``
+    where given (a mission's reported velocities), else from the positions differenced."""
     T, n = positions_m.shape[:2]
     live = np.ones((T, n), bool) if alive is None else alive.astype(bool)
     w = live.astype(float)
@@ -77,7 +79,7 @@ def fleet_metrics(
             "min_pair_distance_m": _f(min_pair_distance_m),
             "collisions": int(collisions),
             "final_mean_neighbour_distance_m": _f(np.mean(nearest[np.isfinite(nearest)])) if np.isfinite(nearest).any() else None,
-            **course_figures(t_s, positions_m, live, float(path.tangent_angle(0.0))),
+            **course_figures(t_s, positions_m, live, float(path.tangent_angle(0.0)), velocities_mps),
             "duration_s": _f(float(t_s[-1])) if T else 0.0,
         }
     return {
@@ -92,9 +94,12 @@ def fleet_metrics(
     }
 
 
-def course_figures(t_s: np.ndarray, positions_m: np.ndarray, live: np.ndarray, course_rad: float) -> dict[str, Any]:
+def course_figures(t_s: np.ndarray, positions_m: np.ndarray, live: np.ndarray, course_rad: float,
+                   velocities_mps: np.ndarray | None = None) -> dict[str, Any]:
     """A course's figures over the run's second half (as the path's cross-track is), from the
-    boats' velocities over ground (positions differenced between samples):
+    boats' velocities over ground: ``velocities_mps (T, n, 2)`` (a mission's telemetry: a
+    difference of its resampled, quantised positions would be noise), else the positions
+    differenced between samples (a simulation's exact track):
 
     - ``course_error_rms_deg``: the fleet's (centroid's) course over ground against the commanded one;
     - ``heading_spread_deg``: the boats' courses about their mean (circular standard deviation,
@@ -106,8 +111,11 @@ def course_figures(t_s: np.ndarray, positions_m: np.ndarray, live: np.ndarray, c
     none = {"course_error_rms_deg": None, "heading_spread_deg": None, "centroid_speed_mps": None, "speed_spread_mps": None}
     if T < 3:
         return none
-    dt = np.diff(t_s)[:, None, None]
-    v = np.diff(positions_m, axis=0) / np.where(dt > 0, dt, np.nan)  # (T-1, n, 2), at the later sample
+    if velocities_mps is not None:
+        v = np.asarray(velocities_mps, float)[1:]  # at the later sample, as the differences are
+    else:
+        dt = np.diff(t_s)[:, None, None]
+        v = np.diff(positions_m, axis=0) / np.where(dt > 0, dt, np.nan)  # (T-1, n, 2), at the later sample
     ok = live[1:] & live[:-1] & np.isfinite(v).all(-1)
     half = (t_s[1:] >= t_s[0] + (t_s[-1] - t_s[0]) / 2) & ok.any(1)
     if not half.any():

@@ -153,7 +153,8 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
     s_fleet = np.maximum.accumulate(np.where(np.isfinite(s_fly), s_fly, 0.0)) if len(s_fly) else np.zeros(0)
     if ok_rows.any():
         figures = fleet_metrics(r["t_s"][ok_rows], np.nan_to_num(pos[ok_rows]), s_fleet[ok_rows], sup.path, m.swarm.eta_m,
-                                alive=flying[ok_rows], course=m.path.kind == "course")
+                                alive=flying[ok_rows], course=m.path.kind == "course",
+                                velocities_mps=np.stack([r["vn_mps"], r["ve_mps"]], axis=-1)[ok_rows])
     else:
         figures = {k: None for k in ("centroid_cross_track_rms_m", "centroid_cross_track_max_m", "convergence_time_s",
                                      "min_pair_distance_m", "final_mean_neighbour_distance_m")}
