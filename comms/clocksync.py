@@ -6,7 +6,7 @@ and theirs δ older to it. Real boats' clocks are synchronised by NTP or GPS, bu
 (docs/deployment.md, "The fleet clock"). So each boat measures its clock against every peer's
 and steers its own fleet clock onto the fleet's:
 
-- **The exchange.** A boat publishes a small *clock message* on ``usvfleet/<fleet>/clock/<id>``
+- **The exchange.** A boat publishes a small *clock message* on ``usvfleet/<fleet>/clocksync/<id>``
   every :data:`PERIOD_WALL_S`: its fleet time at the send (T3), and for every peer it heard
   the peer's last clock message: that message's number, its send time in the peer's clock (T1)
   and its arrival in its own clock (T2). The peer, receiving it at T4 (its clock), has NTP's
@@ -20,11 +20,12 @@ and steers its own fleet clock onto the fleet's:
 - **The fleet's clock** is the median of the boats' clocks (as the supervisor's readiness check
   takes it, fleetctl/ground/readiness.py): from one boat's view, the median of 0 (itself) and
   its peers' offsets. When that is further than :data:`STEP_S` from its own, the boat steps its
-  clock onto it (:class:`SyncedClock`): one boat 2 s ahead steps back 2 s once, the others see
+  clock onto it (:class:`SyncedClock`), once it knows every peer's offset (a majority's after
+  :data:`WHOLE_FLEET_WAIT_WALL_S`): one boat 2 s ahead steps back 2 s once, the others see
   it as the outlier it is and do not move. After a step the samples are dropped and only
   exchanges begun after it count (a round trip straddling the step would mix two clocks).
 - **What it cannot correct.** An offset beyond ``limit_s`` (half the fleet's time window,
-  ``security.fleet_time_window_s``) is not stepped over: a clock that far off is a fault to
+  ``security.fleet_time_window_s``), to the median of its peers or in all, is not stepped over: a clock that far off is a fault to
   repair (NTP, GPS), and the supervisor refuses ``go`` naming it; nor is a boat that hears no
   peer's clock (it has nothing to estimate from).
 
@@ -43,6 +44,7 @@ from collections import deque
 from dataclasses import dataclass, field
 from typing import Any
 
+import numpy as np
 import zenoh
 
 from .auth import MessageAuthenticator
@@ -55,11 +57,12 @@ PERIOD_WALL_S = 0.5  # a clock message this often (wall): a few samples per peer
 SAMPLES = 8  # per peer, the newest samples the least-delay filter chooses from
 MIN_SAMPLES = 3  # per peer before its offset counts
 STEP_S = 0.02  # emulated: a median further than this from the own clock is stepped onto
+WHOLE_FLEET_WAIT_WALL_S = 10.0  # how long a step waits for every peer's estimate, before a majority's will do
 
 
 def clock_key(fleet: str, vehicle_id: int | str) -> str:
-    """``usvfleet/<fleet>/clock/<id>`` (``"*"``: all)."""
-    return f"{KEY_ROOT}/{fleet}/clock/{vehicle_id}"
+    """``usvfleet/<fleet>/clocksync/<id>`` (``"*"``: all; apart from lockstep's ``clock/...`` keys)."""
+    return f"{KEY_ROOT}/{fleet}/clocksync/{vehicle_id}"
 
 
 @dataclass(frozen=True)
@@ -89,8 +92,9 @@ class ClockSync:
     agent's tick sends when due and steps the clock; the Zenoh thread receives."""
 
     def __init__(self, session: zenoh.Session, fleet: str, vehicle_id: int, clock: SyncedClock,
-                 key: bytes | None, limit_s: float) -> None:
-        self.fleet, self.vehicle_id, self.clock, self.limit_s = fleet, vehicle_id, clock, limit_s
+                 key: bytes | None, limit_s: float, fleet_size: int) -> None:
+        self.fleet, self.vehicle_id, self.clock, self.limit_s, self.fleet_size = fleet, vehicle_id, clock, limit_s, fleet_size
+        self._first_estimate_wall: float | None = None
         self._auth = MessageAuthenticator(key, fleet, DOMAIN)
         self._lock = threading.Lock()
         self._peers: dict[int, _Peer] = {}
@@ -124,11 +128,23 @@ class ClockSync:
         self._pub.put(self._auth.seal(self.vehicle_id, body))
 
     def _step(self) -> None:
+        # only on the whole fleet's clocks (a synchronised boat that has heard only the one off
+        # would step half way towards it), or, once WHOLE_FLEET_WAIT_WALL_S has passed without
+        # every peer (one lost, or out of range), on a majority of them
+        known = len(self.offsets_s())
+        if known and self._first_estimate_wall is None:
+            self._first_estimate_wall = time.monotonic()
+        waited = self._first_estimate_wall is not None and time.monotonic() - self._first_estimate_wall >= WHOLE_FLEET_WAIT_WALL_S
+        if known < (max(1, self.fleet_size // 2) if waited else self.fleet_size - 1):
+            return
         m = self.fleet_offset_s()
         if m is None or abs(m) <= STEP_S:
             return
-        if abs(m) > self.limit_s:
-            self.beyond_limit_s = m
+        # the limit holds for the offset to the others (their median, without itself: with one
+        # peer heard so far the fleet's median is only half way) and for the whole correction
+        peers = float(np.median([o for o, _ in self.offsets_s().values()]))
+        if max(abs(peers), abs(self.clock.correction_s + m)) > self.limit_s:
+            self.beyond_limit_s = peers
             return
         with self._lock:
             self.clock.cell[0] += m

@@ -8,8 +8,10 @@ its collisions are the rig's, not the fleet's. So after a real-time flight the s
 what the processes measured of themselves and names the rig when it could not keep up:
 
 - **setpoints**: the agents' setpoints per emulated second, against ``guidance.rate_hz``;
-- **ticks**: per agent, the longest gap between two consecutive guidance ticks and the share
-  of ticks later than 1.5 periods (fleetctl/onboard/agent.py, its telemetry's ``ticks``);
+- **ticks**: per agent, the longest gap between two consecutive guidance ticks, the share of
+  ticks that missed one (a gap over 1.9 periods) and, reported only, the share later than 1.5
+  periods (fleetctl/onboard/agent.py, its telemetry's ``ticks``): a loaded machine makes ticks
+  late at any speedup (6 % at 1× with the flight as good as ever), a starved one skips them;
 - **emulators**: each emulator's largest lag of its physics behind its deadline
   (``vehicle_<i>.stats.json`` ``max_lag_s``, emulated s; vehicle_sim/sim_loop.py).
 
@@ -26,11 +28,11 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["MAX_LATE_SHARE", "MAX_TICK_GAP_PERIODS", "MIN_SETPOINT_SHARE", "MAX_EMULATOR_LAG_PERIODS", "rig_summary"]
+__all__ = ["MAX_MISSED_SHARE", "MAX_TICK_GAP_PERIODS", "MIN_SETPOINT_SHARE", "MAX_EMULATOR_LAG_PERIODS", "rig_summary"]
 
 MIN_SETPOINT_SHARE = 0.90  # setpoints per emulated second / guidance.rate_hz
 MAX_TICK_GAP_PERIODS = 10.0  # the longest gap between two ticks of one agent, in guidance periods
-MAX_LATE_SHARE = 0.05  # ticks later than 1.5 periods, share of all (the fleet's worst agent)
+MAX_MISSED_SHARE = 0.02  # ticks that missed one (gap > 1.9 periods), share of all (the fleet's worst agent)
 # an emulator's physics behind its deadline, in guidance periods: its largest lag over the whole
 # run, start-up included, so one stall shows (1.36 s at 5× in a flight that flew well): only a
 # gross one counts
@@ -57,6 +59,7 @@ def rig_summary(out: Path, boats: tuple[int, ...], rate_hz: float, nominal_rate_
     period = 1.0 / nominal_rate_hz
     gaps = {v: float(t.get("max_gap_s", 0.0)) for v, t in ticks.items()}
     late = {v: int(t.get("late", 0)) / max(int(t.get("ticks", 0)), 1) for v, t in ticks.items()}
+    missed = {v: int(t.get("missed", 0)) / max(int(t.get("ticks", 0)), 1) for v, t in ticks.items()}
     lags = _emulator_lags(out, boats)
     share = rate_hz / nominal_rate_hz if nominal_rate_hz > 0 else 1.0
     why: list[str] = []
@@ -65,9 +68,9 @@ def rig_summary(out: Path, boats: tuple[int, ...], rate_hz: float, nominal_rate_
     if gaps and max(gaps.values()) > MAX_TICK_GAP_PERIODS * period:
         v = max(gaps, key=lambda k: gaps[k])
         why.append(f"boat {v}'s agent went {gaps[v]:.2f} s without a tick ({gaps[v] / period:.0f} periods)")
-    if late and max(late.values()) > MAX_LATE_SHARE:
-        v = max(late, key=lambda k: late[k])
-        why.append(f"{late[v]:.0%} of boat {v}'s ticks late")
+    if missed and max(missed.values()) > MAX_MISSED_SHARE:
+        v = max(missed, key=lambda k: missed[k])
+        why.append(f"boat {v}'s agent missed {missed[v]:.1%} of its ticks")
     if lags and max(lags.values()) > MAX_EMULATOR_LAG_PERIODS * period:
         v = max(lags, key=lambda k: lags[k])
         why.append(f"boat {v}'s emulator {lags[v]:.2f} s behind its physics")
@@ -80,7 +83,8 @@ def rig_summary(out: Path, boats: tuple[int, ...], rate_hz: float, nominal_rate_
         "setpoint_share": round(share, 3),
         "max_tick_gap_s": round(max(gaps.values()), 4) if gaps else None,
         "late_tick_share": round(max(late.values()), 4) if late else None,
+        "missed_tick_share": round(max(missed.values()), 4) if missed else None,
         "emulator_max_lag_s": round(max(lags.values()), 4) if lags else None,
         "thresholds": {"setpoint_share_min": MIN_SETPOINT_SHARE, "tick_gap_max_s": MAX_TICK_GAP_PERIODS * period,
-                       "late_tick_share_max": MAX_LATE_SHARE, "emulator_lag_max_s": MAX_EMULATOR_LAG_PERIODS * period},
+                       "missed_tick_share_max": MAX_MISSED_SHARE, "emulator_lag_max_s": MAX_EMULATOR_LAG_PERIODS * period},
     }

@@ -143,9 +143,9 @@ class Agent:
         self.clock: EmulatedClock = (EmulatedClock if cfg.lockstep else SyncedClock)(cfg.epoch_wall_s - cfg.clock_offset_s, cfg.speedup)
         self.clocksync: ClockSync | None = None
         # the rig watching itself (fleetctl/ground/rig.py): consecutive guidance ticks, the longest
-        # gap between two and how many came later than 1.5 periods (fleet time)
+        # gap between two, how many came later than 1.5 periods and how many missed one (fleet time)
         self._last_guide_t: float | None = None
-        self.tick_gaps = {"ticks": 0, "late": 0, "max_gap_s": 0.0}
+        self.tick_gaps = {"ticks": 0, "late": 0, "missed": 0, "max_gap_s": 0.0}
         self.phase = "connecting"
         self.t0_s: float | None = None
         self.s: float | None = None  # the own virtual target decided at the fleet time _s_t
@@ -202,7 +202,7 @@ class Agent:
         session = self.link._session  # one Zenoh session per boat carries both protocols
         if isinstance(self.clock, SyncedClock):  # in lockstep every process has the step's clock
             self.clocksync = ClockSync(session, cfg.fleet, cfg.boat, self.clock, self.fleet_key,
-                                       0.5 * self.mission.security.fleet_time_window_s)
+                                       0.5 * self.mission.security.fleet_time_window_s, self.mission.count)
         self._cmd_sub = session.declare_subscriber(cmd_key(cfg.fleet, cfg.boat), self._on_command)
         self._ack_pub = session.declare_publisher(ack_key(cfg.fleet, cfg.boat))
         if self.report_sink is None:  # else the process sends its boats' telemetry together
@@ -431,6 +431,7 @@ class Agent:
             gap, g = now - self._last_guide_t, self.tick_gaps
             g["ticks"] += 1
             g["late"] += gap > 1.5 * self.period_s
+            g["missed"] += gap > 1.9 * self.period_s  # a whole tick missed (0.1 of a period for jitter)
             g["max_gap_s"] = max(g["max_gap_s"], round(gap, 4))
         self._last_guide_t = now
         self._check_behind(now, own.x_m, own.y_m)

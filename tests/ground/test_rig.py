@@ -1,8 +1,9 @@
 """The rig watching itself in real time (issue 27; fleetctl/ground/rig.py).
 
-Experiment 2 flown in real time at 10× beside two CPU hogs (started here, ended by pid): far
-beyond what two cores can keep (docs/benchmarks.md, "The rig watching itself": setpoints at
-6.4 Hz of 10, an agent 2.4 s without a tick, 12 collisions). The supervisor must say so first,
+Experiment 2 flown in real time at 15× beside four CPU hogs (started here, ended by pid): far
+beyond what two cores can keep (docs/benchmarks.md, "The rig watching itself": agents missing
+5.8–6.1 % of their ticks against the 2 % allowed; at 10× beside two hogs the rig was at the
+edge, 1.6–2.8 %). The supervisor must say so first,
 exit 1 naming the rig and suggesting --lockstep, with the figures it measured in the summary's
 ``rig`` block, rather than report the rig's lag as the fleet's collisions. A flight the rig
 keeps up with has no verdict (tests/onboard/test_clock_sync.py asserts it of its two flights).
@@ -25,9 +26,9 @@ pytestmark = pytest.mark.slow
 
 
 def test_a_starved_real_time_flight_names_the_rig(tmp_path: Path) -> None:
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(2)]
+    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(4)]
     try:
-        r = fleetctl("mission", str(CONFIGS / "paper" / "exp2_path_following.yaml"), "--speedup", "10",
+        r = fleetctl("mission", str(CONFIGS / "paper" / "exp2_path_following.yaml"), "--speedup", "15",
                      "--out", str(tmp_path / "run"), timeout=400)
     finally:
         for h in hogs:
@@ -40,9 +41,6 @@ def test_a_starved_real_time_flight_names_the_rig(tmp_path: Path) -> None:
     assert rig["verdict"] is not None and s["failures"][0] == rig["verdict"], s["failures"]
     assert s["failures"][0].startswith("the rig could not keep up: ") and s["failures"][0].endswith("fly it with --lockstep")
     assert "the rig could not keep up" in r.stdout + r.stderr
-    # at least two of its measures say so (setpoints, ticks, emulators)
-    t = rig["thresholds"]
-    said = [rig["setpoint_share"] < t["setpoint_share_min"], rig["max_tick_gap_s"] > t["tick_gap_max_s"],
-            rig["late_tick_share"] > t["late_tick_share_max"], rig["emulator_max_lag_s"] > t["emulator_lag_max_s"]]
-    assert sum(said) >= 2, rig
+    # the agents missed ticks (the measure that separates a starved rig from a loaded one)
+    assert rig["missed_tick_share"] > rig["thresholds"]["missed_tick_share_max"], rig
     assert_all_reaped(s)
