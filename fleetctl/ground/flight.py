@@ -198,7 +198,8 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
                      f"invalid payloads {network.get('invalid_payloads', 0)})")
     # in real time: could the machine keep up (fleetctl/ground/rig.py)? If not, its figures are the rig's
     rig = None
-    if (extra_fields or {}).get("clock") == "real time" and sup.t0_s is not None:
+    real_time = (extra_fields or {}).get("clock") == "real time"
+    if real_time and sup.t0_s is not None:
         with sup.inbox.lock:
             ticks = {v: ls["ticks"] for v, ls in sup.inbox.link_stats.items() if isinstance(ls.get("ticks"), dict)}
         ticks.update({v: d["ticks"] for v, d in agent_stats.items() if isinstance(d.get("ticks"), dict)})
@@ -217,7 +218,8 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         "events": sup.events,
         "network": network,
         **({"rig": rig} if rig is not None else {}),
-        "clocks": clocks_summary(snap.offsets, clock_reports),
+        # in lockstep every process has the step's clock: nothing to report
+        **({"clocks": clocks_summary(snap.offsets, clock_reports)} if real_time else {}),
         "setpoints": setpoints,
         "lost_boats": lost_at_end,
         "algebraic_connectivity_min": round(float(np.min(lambda2[ok_rows])), 4) if ok_rows.any() else None,
