@@ -16,6 +16,7 @@ from fleetctl.evaluation.metrics import fleet_metrics
 from fleetctl.evaluation.truth import true_pair_figures
 from fleetctl.ground.inbox import Inbox
 from fleetctl.ground.readiness import clocks_summary
+from fleetctl.ground.rig import rig_summary
 from fleetctl.ground.security import security_summary
 from fleetctl.guidance.paths import Path, path_for
 from fleetctl.guidance.swarm import algebraic_connectivity
@@ -153,7 +154,9 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
     s_fly = np.where(flying & np.isfinite(r["s_m"]), r["s_m"], -np.inf).max(axis=1)
     s_fleet = np.maximum.accumulate(np.where(np.isfinite(s_fly), s_fly, 0.0)) if len(s_fly) else np.zeros(0)
     if ok_rows.any():
-        figures = fleet_metrics(r["t_s"][ok_rows], np.nan_to_num(pos[ok_rows]), s_fleet[ok_rows], sup.path, m.swarm.eta_m, alive=flying[ok_rows])
+        figures = fleet_metrics(r["t_s"][ok_rows], np.nan_to_num(pos[ok_rows]), s_fleet[ok_rows], sup.path, m.swarm.eta_m,
+                                alive=flying[ok_rows], course=m.path.kind == "course",
+                                velocities_mps=np.stack([r["vn_mps"], r["ve_mps"]], axis=-1)[ok_rows])
     else:
         figures = {k: None for k in ("centroid_cross_track_rms_m", "centroid_cross_track_max_m", "convergence_time_s",
                                      "min_pair_distance_m", "final_mean_neighbour_distance_m")}
@@ -198,6 +201,16 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         # a fleet that flew on without hearing itself did not fly as a swarm (fleetctl/ground/readiness.py)
         fails.append(f"network: no state delivered between boats (sent {network.get('sent', 0)}, "
                      f"invalid payloads {network.get('invalid_payloads', 0)})")
+    # in real time: could the machine keep up (fleetctl/ground/rig.py)? If not, its figures are the rig's
+    rig = None
+    real_time = (extra_fields or {}).get("clock") == "real time"
+    if real_time and sup.t0_s is not None:
+        with sup.inbox.lock:
+            ticks = {v: ls["ticks"] for v, ls in sup.inbox.link_stats.items() if isinstance(ls.get("ticks"), dict)}
+        ticks.update({v: d["ticks"] for v, d in agent_stats.items() if isinstance(d.get("ticks"), dict)})
+        rig = rig_summary(out, sup.boats, float(setpoints["rate_hz"]), m.guidance.rate_hz, ticks)  # type: ignore[arg-type]
+        if rig["verdict"] is not None:
+            fails.insert(0, rig["verdict"])
     tlogs = sorted(p.name for p in out.glob("*.tlog"))
     # each boat's clock: as the supervisor measured it, and what its agent's exchange corrected (comms/clocksync.py)
     snap = sup.inbox.snapshot()
@@ -209,14 +222,16 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         "failures": fails,
         "events": sup.events,
         "network": network,
-        "clocks": clocks_summary(snap.offsets, clock_reports),
+        **({"rig": rig} if rig is not None else {}),
+        # in lockstep every process has the step's clock: nothing to report
+        **({"clocks": clocks_summary(snap.offsets, clock_reports)} if real_time else {}),
         "setpoints": setpoints,
         "lost_boats": lost_at_end,
         "algebraic_connectivity_min": round(float(np.min(lambda2[ok_rows])), 4) if ok_rows.any() else None,
         "tlogs": tlogs,
         "collisions_from": f"emulators' {truth['source']}" if truth is not None else "agent telemetry",
         "truth": truth,
-        "path_length_m": round(sup.path.length_m, 3),
+        "path_length_m": None if m.path.kind == "course" else round(sup.path.length_m, 3),
         "fleet": sup.fleet,
         "zenoh_endpoint": sup.zenoh_listen,
         "processes": [{"name": name, "pid": pid} for name, pid in sup.processes],

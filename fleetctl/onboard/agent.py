@@ -139,6 +139,10 @@ class Agent:
         # (comms/clocksync.py) steps it onto the fleet's, fleetctl/ground/readiness.py refuses what it cannot
         self.clock: EmulatedClock = (EmulatedClock if cfg.lockstep else SyncedClock)(cfg.epoch_wall_s - cfg.clock_offset_s, cfg.speedup)
         self.clocksync: ClockSync | None = None
+        # the rig watching itself (fleetctl/ground/rig.py): consecutive guidance ticks, the longest
+        # gap between two, how many came later than 1.5 periods and how many missed one (fleet time)
+        self._last_guide_t: float | None = None
+        self.tick_gaps = {"ticks": 0, "late": 0, "missed": 0, "max_gap_s": 0.0}
         self.phase = "connecting"
         self.t0_s: float | None = None
         self.s: float | None = None  # the own virtual target decided at the fleet time _s_t
@@ -195,7 +199,7 @@ class Agent:
         session = self.link._session  # one Zenoh session per boat carries both protocols
         if isinstance(self.clock, SyncedClock):  # in lockstep every process has the step's clock
             self.clocksync = ClockSync(session, cfg.fleet, cfg.boat, self.clock, self.fleet_key,
-                                       0.5 * self.mission.security.fleet_time_window_s)
+                                       0.5 * self.mission.security.fleet_time_window_s, self.mission.count)
         self._cmd_sub = session.declare_subscriber(cmd_key(cfg.fleet, cfg.boat), self._on_command)
         self._ack_pub = session.declare_publisher(ack_key(cfg.fleet, cfg.boat))
         if self.report_sink is None:  # else the process sends its boats' telemetry together
@@ -364,6 +368,7 @@ class Agent:
         if flying and ok:
             self._guide(now, view, s_now)
         else:
+            self._last_guide_t = None  # a gap while not steering is not the rig's
             self.heard = self._fresh_ids(view)
         self._report(now)
 
@@ -416,6 +421,13 @@ class Agent:
         self.setpoint_latency.add((timebase.wall_s() - own.received_wall_s) * 1000.0)  # 0 in lockstep: the clock stands still
         self.s_dot = float(d.s_dot_mps)
         self.s, self._s_t = float(d.s_m), now  # advanced from here by the time to the next tick
+        if self._last_guide_t is not None:
+            gap, g = now - self._last_guide_t, self.tick_gaps
+            g["ticks"] += 1
+            g["late"] += gap > 1.5 * self.period_s
+            g["missed"] += gap > 1.9 * self.period_s  # a whole tick missed (0.1 of a period for jitter)
+            g["max_gap_s"] = max(g["max_gap_s"], round(gap, 4))
+        self._last_guide_t = now
         self._check_behind(now, own.x_m, own.y_m)
 
     def _check_behind(self, now: float, x_m: float, y_m: float) -> None:
@@ -602,6 +614,7 @@ class Agent:
             link_stats = self.link.stats_dict()
             if self.clocksync is not None:
                 link_stats["clock"] = self.clocksync.report()
+            link_stats["ticks"] = dict(self.tick_gaps)
         age = math.inf if own is None else (timebase.wall_s() - own.received_wall_s) * self.cfg.speedup
         t = Telemetry(
             vehicle_id=self.cfg.boat, t_s=now, phase=self.phase,
@@ -655,7 +668,7 @@ def write_agent_stats(agent: Agent, stats_file: FsPath) -> None:
         "use_latency": agent.use_latency.to_dict(), "setpoint_latency": agent.setpoint_latency.to_dict(),
         "commands_rejected": dict(agent.protocol.rejected) if agent.protocol is not None else {},
         "heartbeats_rejected": dict(agent.protocol.heartbeats_rejected) if agent.protocol is not None else {},
-        **({"clock": agent.clocksync.report()} if agent.clocksync is not None else {}),
+        **({"clock": agent.clocksync.report()} if agent.clocksync is not None else {}), "ticks": dict(agent.tick_gaps),
     }
     write_json_atomic(stats_file, doc)
 
