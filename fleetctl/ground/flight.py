@@ -115,6 +115,10 @@ class MissionOutcome:
     out: FsPath
 
 
+# events after which a boat is no longer steered in the formation (its setpoints stop or thin out on purpose)
+OUT_OF_FORMATION_EVENTS = ("yielded", "fell_behind", "lost", "no_fix", "area_breach")
+
+
 def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dict[str, Any] | None = None,
                      plots: bool = True) -> MissionOutcome:
     """summary.json, telemetry.csv and the plots of one flight (as flown, or replayed from disk).
@@ -208,7 +212,15 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         with sup.inbox.lock:
             ticks = {v: ls["ticks"] for v, ls in sup.inbox.link_stats.items() if isinstance(ls.get("ticks"), dict)}
         ticks.update({v: d["ticks"] for v, d in agent_stats.items() if isinstance(d.get("ticks"), dict)})
-        rig = rig_summary(out, sup.boats, float(setpoints["rate_hz"]), m.guidance.rate_hz, ticks)  # type: ignore[arg-type]
+        # the setpoint rate of the boats that flew the formation throughout: a boat its pilot,
+        # autopilot or the operator took (or that fell behind, lost its fix, went silent) stops
+        # being steered on purpose, and its silence says nothing of the rig
+        left = {e.get("boat") for e in sup.events if e.get("kind") in OUT_OF_FORMATION_EVENTS}
+        with sup.inbox.lock:
+            left |= {v for v, t in sup.inbox.latest.items() if t.phase in ("yielded", "aborted")}
+        kept = [v / fly_time for vid, v in sent.items() if vid not in left]
+        rig_rate = float(np.mean(kept)) if kept else 0.0  # 0: no boat to judge by (the criterion is skipped)
+        rig = rig_summary(out, sup.boats, rig_rate, m.guidance.rate_hz, ticks)
         if rig["verdict"] is not None:
             fails.insert(0, rig["verdict"])
     tlogs = sorted(p.name for p in out.glob("*.tlog"))
