@@ -20,3 +20,36 @@ def cli_env() -> dict[str, str]:
 
 
 PYTHON = sys.executable
+
+
+def alive(pid: int) -> bool:
+    """A process of ours still runs (a zombie does not count: the supervisor reaps its children)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    try:
+        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
+    except OSError:
+        return False
+
+
+def assert_all_reaped(summary: dict) -> None:
+    """Every process the supervisor recorded in summary.json has ended and been reaped."""
+    assert summary["processes"], "the supervisor recorded no processes"
+    left = [p for p in summary["processes"] if alive(p["pid"])]
+    assert not left, f"left running: {left}"
+
+
+def centroid_track(run: Path):  # -> tuple[np.ndarray, np.ndarray]: (t (k,), centroid (k, 2)) from telemetry.csv
+    import csv
+
+    import numpy as np
+
+    with (run / "telemetry.csv").open() as fh:
+        rows = list(csv.DictReader(fh))
+    by_t: dict[float, list[tuple[float, float]]] = {}
+    for r in rows:
+        by_t.setdefault(round(float(r["t_s"]), 2), []).append((float(r["x_m"]), float(r["y_m"])))
+    t = np.array(sorted(by_t))
+    return t, np.array([np.mean(by_t[k], axis=0) for k in t])

@@ -8,7 +8,6 @@ and telemetry.csv byte for byte, beside two processes that eat both cores or not
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import signal
@@ -20,7 +19,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from _support import CONFIGS, PYTHON, REPO, cli_env
+from _support import CONFIGS, PYTHON, REPO, assert_all_reaped, centroid_track, cli_env
 
 from fleetctl.ground.lockstep import check_lockstep
 from missionfile import load_mission
@@ -51,29 +50,6 @@ def fleetctl_together(*commands: list[str], timeout: float = 180) -> list[int]:
 def flight(summary: dict) -> dict:
     """The summary without what says where and when it ran."""
     return {k: v for k, v in summary.items() if k not in NOT_THE_FLIGHT}
-
-
-def alive(pid: int) -> bool:
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
-    except OSError:
-        return False
-
-
-def assert_all_reaped(summary: dict) -> None:
-    assert summary["processes"], "the supervisor recorded no processes"
-    left = [p for p in summary["processes"] if alive(p["pid"])]
-    assert not left, f"left running: {left}"
-
-
-def centroid_track(run: Path) -> tuple[np.ndarray, np.ndarray]:
-    with (run / "telemetry.csv").open() as fh:
-        rows = list(csv.DictReader(fh))
-    by_t: dict[float, list[tuple[float, float]]] = {}
-    for r in rows:
-        by_t.setdefault(round(float(r["t_s"]), 2), []).append((float(r["x_m"]), float(r["y_m"])))
-    t = np.array(sorted(by_t))
-    return t, np.array([np.mean(by_t[k], axis=0) for k in t])
 
 
 def track_rms_m(a: Path, b: Path) -> float:

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from _support import CONFIGS, PYTHON, REPO, cli_env
+from _support import CONFIGS, PYTHON, REPO, assert_all_reaped, centroid_track, cli_env
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -33,35 +33,6 @@ FLIGHT_SPEEDUP = 3
 
 def fleetctl(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
     return subprocess.run([PYTHON, "-m", "fleetctl", *args], capture_output=True, text=True, timeout=timeout, cwd=REPO, env=cli_env())
-
-
-def alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    # a zombie of ours would still answer kill(0); the supervisor reaps, so check the state
-    try:
-        return Path(f"/proc/{pid}/stat").read_text().split()[2] != "Z"
-    except OSError:
-        return False
-
-
-def assert_all_reaped(summary: dict) -> None:
-    assert summary["processes"], "the supervisor recorded no processes"
-    left = [p for p in summary["processes"] if alive(p["pid"])]
-    assert not left, f"left running: {left}"
-
-
-def centroid_track(run: Path) -> tuple[np.ndarray, np.ndarray]:
-    with (run / "telemetry.csv").open() as fh:
-        rows = list(csv.DictReader(fh))
-    by_t: dict[float, list[tuple[float, float]]] = {}
-    for r in rows:
-        by_t.setdefault(round(float(r["t_s"]), 2), []).append((float(r["x_m"]), float(r["y_m"])))
-    t = np.array(sorted(by_t))
-    c = np.array([np.mean(by_t[k], axis=0) for k in t])
-    return t, c
 
 
 def tlog_types(path: Path) -> dict[str, int]:
