@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from _support import CONFIGS
+from _support import CONFIGS, fly_on_a_rig_that_keeps_up
 from test_mission_hil import assert_all_reaped, fleetctl
 
 
@@ -22,8 +22,8 @@ def test_six_default_boats_lossy_radio_waypoints(tmp_path: Path) -> None:
     raw["duration_s"] = 160
     f = tmp_path / "m.yaml"
     f.write_text(yaml.safe_dump(raw, sort_keys=False))
-    run = tmp_path / "run"
-    r = fleetctl("mission", str(f), "--speedup", "3", "--out", str(run), "--no-plots", timeout=240)
+    r, run = fly_on_a_rig_that_keeps_up(
+        lambda run: fleetctl("mission", str(f), "--speedup", "3", "--out", str(run), "--no-plots", timeout=240), tmp_path / "run")
     s = json.loads((run / "summary.json").read_text())
     assert r.returncode == 0, (s.get("failures"), r.stdout[-2000:], r.stderr[-2000:])
     assert s["collisions"] == 0

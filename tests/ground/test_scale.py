@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from _support import CONFIGS
+from _support import CONFIGS, fly_on_a_rig_that_keeps_up
 from test_mission_hil import assert_all_reaped, centroid_track, fleetctl
 
 from fleetctl.ground.launch import auto_boats_per_process, group_command, groups_of, resolve_topology
@@ -34,8 +34,9 @@ def test_six_boats_in_two_processes(tmp_path: Path, topology: str) -> None:
     raw["duration_s"] = 40
     f = tmp_path / "six.yaml"
     f.write_text(yaml.safe_dump(raw, sort_keys=False))
-    run = tmp_path / "run"
-    r = fleetctl("mission", str(f), "--speedup", "3", "--boats-per-process", "3", "--zenoh-topology", topology, "--out", str(run), "--no-plots")
+    r, run = fly_on_a_rig_that_keeps_up(lambda run: fleetctl(
+        "mission", str(f), "--speedup", "3", "--boats-per-process", "3", "--zenoh-topology", topology, "--out", str(run), "--no-plots"),
+        tmp_path / "run")
     s = json.loads((run / "summary.json").read_text())
     assert r.returncode in (0, 1), r.stderr[-2000:]
     assert s["collisions"] == 0 and not s["lost_boats"], s["failures"]
