@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 import yaml
 from _ground_station import GroundStation
-from _support import PYTHON, REPO, cli_env
+from _support import PYTHON, REPO, cli_env, rig_verdict
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -84,14 +84,22 @@ def flying(f: Path, run: Path, gs: GroundStation, count: int = 5, stdin: int | N
 def fly_with_ground_station(f: Path, run: Path, act, count: int = 5, stdin: int | None = subprocess.DEVNULL,
                             timeout_s: float = 150) -> tuple[subprocess.Popen, str, str, GroundStation]:
     """The mission flying with a ground station on its --gcs port; ``act(gs, p)`` once every boat
-    flies; then to its end. Returns the process, its stdout and stderr, and the ground station."""
-    gs = GroundStation()
-    try:
-        p = flying(f, run, gs, count=count, stdin=stdin)
-        act(gs, p)
-        out, err = p.communicate(timeout=timeout_s)
-    finally:
-        gs.close()
+    flies; then to its end. Returns the process, its stdout and stderr, and the ground station.
+    A flight the supervisor says the rig could not keep up with (its figures are the machine's,
+    not the fleet's: docs/benchmarks.md, "The rig watching itself") is set aside as
+    ``<run>-lagged`` and flown once more; a second lagged flight is judged as it is."""
+    for attempt in range(2):
+        gs = GroundStation()
+        try:
+            p = flying(f, run, gs, count=count, stdin=stdin)
+            act(gs, p)
+            out, err = p.communicate(timeout=timeout_s)
+        finally:
+            gs.close()
+        if attempt == 0 and rig_verdict(run) is not None:
+            run.rename(run.with_name(f"{run.name}-lagged"))
+            continue
+        break
     return p, out, err, gs
 
 
