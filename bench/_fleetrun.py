@@ -16,6 +16,7 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 CLK_TCK = os.sysconf("SC_CLK_TCK")
 PAGE = os.sysconf("SC_PAGE_SIZE")
+PSS_EVERY = 5  # PSS / USS every this many samples
 sys.path.insert(0, str(REPO))
 
 from comms.degradation import LatencyHistogram  # noqa: E402
@@ -37,6 +38,20 @@ def _children(pid: int) -> list[int]:
     return out
 
 
+def _pss_uss(pid: int) -> tuple[int, int] | None:
+    """(PSS, USS) [bytes] of one process (psutil, from /proc/<pid>/smaps_rollup), None if it is
+    gone or unreadable. RSS counts the pages shared between the boats' processes (the
+    interpreter, numpy, zenoh's library) once in every process; PSS shares them out, USS is
+    what the process alone holds (what ending it would free)."""
+    import psutil
+
+    try:
+        m = psutil.Process(pid).memory_full_info()
+        return int(m.pss), int(m.uss)
+    except (psutil.Error, AttributeError, OSError):
+        return None
+
+
 def _cpu_rss(pid: int) -> tuple[float, int] | None:
     """(utime + stime [s], RSS [bytes]) of one process, None if it is gone."""
     try:
@@ -55,15 +70,25 @@ class ProcSampler:
     rss_peak_b: int = 0  # peak of the summed RSS of the children (the boats' processes)
     root_cpu_s: float = 0.0
     root_rss_peak_b: int = 0
+    pss_peak_b: int = 0  # peaks of the summed PSS and USS of the children (every PSS_EVERY-th sample:
+    uss_peak_b: int = 0  # reading smaps costs a few ms a process)
+    samples: int = 0
 
     def sample(self) -> None:
-        total_rss = 0
+        total_rss = total_pss = total_uss = 0
+        smaps = self.samples % PSS_EVERY == 0
+        self.samples += 1
         for pid in _children(self.root):
             got = _cpu_rss(pid)
             if got is not None:
                 self.cpu_s[pid] = got[0]
                 total_rss += got[1]
+            mem = _pss_uss(pid) if smaps else None
+            if mem is not None:
+                total_pss += mem[0]
+                total_uss += mem[1]
         self.rss_peak_b = max(self.rss_peak_b, total_rss)
+        self.pss_peak_b, self.uss_peak_b = max(self.pss_peak_b, total_pss), max(self.uss_peak_b, total_uss)
         got = _cpu_rss(self.root)
         if got is not None:
             self.root_cpu_s, self.root_rss_peak_b = got[0], max(self.root_rss_peak_b, got[1])

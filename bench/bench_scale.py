@@ -15,7 +15,7 @@ one-process-per-boat layout (peer mesh) at a size it still manages. Figures per 
   reported too (``late_half_period``; it was the deadline when positions came at twice the
   rate);
 - CPU per boat: CPU seconds of every process the supervisor started (emulators and agents),
-  per wall second and boat; the supervisor's own CPU apart; peak RSS summed, per boat.
+  per wall second and boat; the supervisor's own CPU apart; peak RSS summed, per boat (and PSS, USS: shared pages counted once, or not at all).
 """
 
 from __future__ import annotations
@@ -68,6 +68,8 @@ def figures(n: int, k: int, out: Path, summary: dict, sampler, wall_s: float) ->
         "cpu_per_boat_pct": round(100 * sampler.children_cpu_s / wall_s / n, 2),
         "cpu_supervisor_cores": round(sampler.root_cpu_s / wall_s, 3),
         "rss_per_boat_mb": round(sampler.rss_peak_b / n / 2**20, 1),
+        # shared pages counted once (PSS) or not at all (USS): RSS counts them in every process
+        "pss_per_boat_mb": round(sampler.pss_peak_b / n / 2**20, 1), "uss_per_boat_mb": round(sampler.uss_peak_b / n / 2**20, 1),
         "rss_supervisor_mb": round(sampler.root_rss_peak_b / 2**20, 1),
         "processes": len(sampler.cpu_s), "loadavg_after": loadavg(),
     }
