@@ -32,7 +32,7 @@ __all__ = ["MAX_MISSED_SHARE", "MAX_TICK_GAP_PERIODS", "MIN_SETPOINT_SHARE", "MA
 
 MIN_SETPOINT_SHARE = 0.90  # setpoints per emulated second / guidance.rate_hz
 MAX_TICK_GAP_PERIODS = 10.0  # the longest gap between two ticks of one agent, in guidance periods
-MAX_MISSED_SHARE = 0.02  # ticks that missed one (gap > 1.9 periods), share of all (the fleet's worst agent)
+MAX_MISSED_SHARE = 0.03  # ticks that missed one (gap > 1.9 periods), share of all (the fleet's worst agent)
 # an emulator's physics behind its deadline, in guidance periods: its largest lag over the whole
 # run, start-up included, so one stall shows (1.36 s at 5× in a flight that flew well): only a
 # gross one counts

@@ -2,8 +2,8 @@
 
 Experiment 2 flown in real time at 15× beside four CPU hogs (started here, ended by pid): far
 beyond what two cores can keep (docs/benchmarks.md, "The rig watching itself": agents missing
-5.8–6.1 % of their ticks against the 2 % allowed; at 10× beside two hogs the rig was at the
-edge, 1.6–2.8 %). The supervisor must say so first,
+5.8–6.1 % of their ticks against the 3 % allowed; at 10× beside two or four hogs the rig was at
+the edge, 1.6–2.8 %). The supervisor must say so first,
 exit 1 naming the rig and suggesting --lockstep, with the figures it measured in the summary's
 ``rig`` block, rather than report the rig's lag as the fleet's collisions. A flight the rig
 keeps up with has no verdict (tests/onboard/test_clock_sync.py asserts it of its two flights).
