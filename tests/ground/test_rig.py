@@ -1,12 +1,15 @@
 """The rig watching itself in real time (issue 27; fleetctl/ground/rig.py).
 
-Experiment 2 flown in real time at 15× beside four CPU hogs (started here, ended by pid): far
-beyond what two cores can keep (docs/benchmarks.md, "The rig watching itself": agents missing
-5.8–6.1 % of their ticks against the 3 % allowed; at 10× beside two or four hogs the rig was at
-the edge, 1.6–2.8 %). The supervisor must say so first,
-exit 1 naming the rig and suggesting --lockstep, with the figures it measured in the summary's
-``rig`` block, rather than report the rig's lag as the fleet's collisions. A flight the rig
-keeps up with has no verdict (tests/onboard/test_clock_sync.py asserts it of its two flights).
+A starved rig is a process the machine does not run when its time comes. That is made here on
+purpose, the same every time: boat 2's agent (a process our supervisor started, found by its pid
+in fleet.json) is stopped for 0.5 s of wall time (SIGSTOP, then SIGCONT) in the middle of exp2 at
+5×: 2.5 s of the boats' time, 25 guidance periods without a tick, against the 10 allowed. (Four
+CPU hogs beside a 15× flight starved it too, but not the same way twice: sometimes ticks were
+missed, sometimes an agent went silent first; docs/benchmarks.md, "The rig watching itself".)
+The supervisor must say so first, exit 1 naming the rig and suggesting --lockstep, with the
+figures it measured in the summary's ``rig`` block, rather than report the rig's lag as the
+fleet's collisions. A flight the rig keeps up with has no verdict
+(tests/onboard/test_clock_sync.py asserts it of its two flights).
 """
 
 from __future__ import annotations
@@ -16,31 +19,50 @@ import os
 import signal
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 import pytest
-from _support import CONFIGS
-from test_mission_hil import assert_all_reaped, fleetctl
+from _support import CONFIGS, REPO, cli_env
+from test_mission_hil import assert_all_reaped
 
 pytestmark = pytest.mark.slow
 
 
 def test_a_starved_real_time_flight_names_the_rig(tmp_path: Path) -> None:
-    hogs = [subprocess.Popen([sys.executable, "-c", "while True: pass"]) for _ in range(4)]
+    run = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "fleetctl", "mission", str(CONFIGS / "paper" / "exp2_path_following.yaml"),
+                          "--speedup", "5", "--no-plots", "--out", str(run)],
+                         cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        r = fleetctl("mission", str(CONFIGS / "paper" / "exp2_path_following.yaml"), "--speedup", "15",
-                     "--out", str(tmp_path / "run"), timeout=400)
+        def gone() -> bool:
+            ev = run / "events.jsonl"
+            return ev.exists() and '"kind":"go"' in ev.read_text().replace(" ", "")
+
+        end = time.time() + 90
+        while not gone():
+            assert p.poll() is None and time.time() < end, "the flight never went"
+            time.sleep(0.1)
+        time.sleep(2.0)  # 10 s into the flight
+        agent = next(q for q in json.loads((run / "fleet.json").read_text())["processes"] if q["role"] == "agent" and q["boats"] == [2])
+        os.kill(agent["pid"], signal.SIGSTOP)
+        try:
+            time.sleep(0.5)
+        finally:
+            os.kill(agent["pid"], signal.SIGCONT)
+        out, err = p.communicate(timeout=180)
     finally:
-        for h in hogs:
-            os.kill(h.pid, signal.SIGKILL)
-            h.wait(timeout=10)
-    s = json.loads((tmp_path / "run" / "summary.json").read_text())
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    s = json.loads((run / "summary.json").read_text())
     print(json.dumps(s.get("rig")), s["failures"])
-    assert r.returncode == 1, r.stderr[-2000:]
+    assert p.returncode == 1, err[-2000:]
     rig = s["rig"]
     assert rig["verdict"] is not None and s["failures"][0] == rig["verdict"], s["failures"]
     assert s["failures"][0].startswith("the rig could not keep up: ") and s["failures"][0].endswith("fly it with --lockstep")
-    assert "the rig could not keep up" in r.stdout + r.stderr
-    # the agents missed ticks (the measure that separates a starved rig from a loaded one)
-    assert rig["missed_tick_share"] > rig["thresholds"]["missed_tick_share_max"], rig
+    assert "boat 2's agent went" in rig["verdict"] and "without a tick" in rig["verdict"], rig["verdict"]
+    assert "the rig could not keep up" in out + err
+    # the gap it measured: the stop (2.5 s of the boats' time at 5×), not less
+    assert 2.0 <= rig["max_tick_gap_s"] <= 4.0, rig
     assert_all_reaped(s)
