@@ -218,8 +218,13 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         left = {e.get("boat") for e in sup.events if e.get("kind") in OUT_OF_FORMATION_EVENTS}
         with sup.inbox.lock:
             left |= {v for v, t in sup.inbox.latest.items() if t.phase in ("yielded", "aborted")}
+        # an operator's abort ends the flight early for every boat (the rate's time base is the mission's)
+        aborted = bool((sup.operator_summary or {}).get("abort"))
         kept = [v / fly_time for vid, v in sent.items() if vid not in left]
-        rig_rate = float(np.mean(kept)) if kept else 0.0  # 0: no boat to judge by (the criterion is skipped)
+        rig_rate = float(np.mean(kept)) if kept and not aborted else 0.0  # 0: no boat to judge by (the criterion is skipped)
+        # and the ticks of the boats that flew the formation throughout: an agent whose boat was
+        # taken ticks on what its autopilot sends in the new mode, not on the guidance's clock
+        ticks = {v: t for v, t in ticks.items() if v not in left}
         rig = rig_summary(out, sup.boats, rig_rate, m.guidance.rate_hz, ticks)
         if rig["verdict"] is not None:
             fails.insert(0, rig["verdict"])
