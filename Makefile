@@ -17,12 +17,18 @@ $(STAMP): $(BIN)/python pyproject.toml constraints.txt
 
 venv: $(STAMP)
 
-# the paper's experiment 2 flown over MAVLink and Zenoh: 4 emulator + 4 agent processes
-# (SPEEDUP=1 for real time; the in-process reference is `fleetctl simulate` of the same file)
-SPEEDUP ?= 5
+# the paper's experiment 2 flown over MAVLink and Zenoh: 4 emulator + 4 agent processes, in
+# lockstep (the supervisor drives fleet time: the same flight every time, whatever the machine's
+# load, as fast as it allows); SPEEDUP=1 (or 5...) flies it against the wall clock instead.
+# The in-process reference is `fleetctl simulate` of the same file.
 MISSION ?= configs/paper/exp2_path_following.yaml
+ifdef SPEEDUP
+CLOCK := --speedup $(SPEEDUP)
+else
+CLOCK := --lockstep
+endif
 mission: $(STAMP)
-	$(BIN)/fleetctl mission $(MISSION) --speedup $(SPEEDUP) --out runs/paper-exp2-mission
+	$(BIN)/fleetctl mission $(MISSION) $(CLOCK) --out runs/paper-exp2-mission
 
 test: $(STAMP)
 	$(BIN)/python -m pytest -q

@@ -188,7 +188,7 @@ def test_deployment_plan_flies_in_namespaces(tmp_path: Path, hosts: dict[str, st
 # and commands are in docs/benchmarks.md and the Makefile
 NOT_HERE = {
     "make test": "the test suite itself",
-    "make mission": "installs the venv first; its command is `fleetctl mission configs/paper/exp2... --speedup 5` below",
+    "make mission": "installs the venv first; its command is `fleetctl mission configs/paper/exp2... --lockstep` below",
     "configs/scale_64.yaml": "64 boats at 1x: minutes (docs/benchmarks.md, \"Big fleets at 1x\")",
     "--runs 1000": "5000 runs: docs/benchmarks.md",
 }

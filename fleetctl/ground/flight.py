@@ -115,10 +115,6 @@ class MissionOutcome:
     out: FsPath
 
 
-# events after which a boat is no longer steered in the formation (its setpoints stop or thin out on purpose)
-OUT_OF_FORMATION_EVENTS = ("yielded", "fell_behind", "lost", "no_fix", "area_breach")
-
-
 def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dict[str, Any] | None = None,
                      plots: bool = True) -> MissionOutcome:
     """summary.json, telemetry.csv and the plots of one flight (as flown, or replayed from disk).
@@ -212,22 +208,12 @@ def write_run_folder(sup: Flight, wall_s: float, command: str, extra_fields: dic
         with sup.inbox.lock:
             ticks = {v: ls["ticks"] for v, ls in sup.inbox.link_stats.items() if isinstance(ls.get("ticks"), dict)}
         ticks.update({v: d["ticks"] for v, d in agent_stats.items() if isinstance(d.get("ticks"), dict)})
-        # the setpoint rate of the boats that flew the formation throughout: a boat its pilot,
-        # autopilot or the operator took (or that fell behind, lost its fix, went silent) stops
-        # being steered on purpose, and its silence says nothing of the rig
-        left = {e.get("boat") for e in sup.events if e.get("kind") in OUT_OF_FORMATION_EVENTS}
-        with sup.inbox.lock:
-            left |= {v for v, t in sup.inbox.latest.items() if t.phase in ("yielded", "aborted")}
-        # an operator's abort ends the flight early for every boat (the rate's time base is the mission's)
-        aborted = bool((sup.operator_summary or {}).get("abort"))
-        kept = [v / fly_time for vid, v in sent.items() if vid not in left]
-        rig_rate = float(np.mean(kept)) if kept and not aborted else 0.0  # 0: no boat to judge by (the criterion is skipped)
-        # and the ticks of the boats that flew the formation throughout: an agent whose boat was
-        # taken ticks on what its autopilot sends in the new mode, not on the guidance's clock
-        ticks = {v: t for v, t in ticks.items() if v not in left}
-        rig = rig_summary(out, sup.boats, rig_rate, m.guidance.rate_hz, ticks)
+        # each agent counts its ticks only while it steers its boat in the formation (a boat held,
+        # taken, aborted or without a fix is not steered on purpose): fleetctl/ground/rig.py
+        rig = rig_summary(out, sup.boats, m.guidance.rate_hz, ticks)
         if rig["verdict"] is not None:
-            fails.insert(0, rig["verdict"])
+            # first, unless the flight was stopped: then the reason it stopped comes first
+            fails.insert(0 if error is None else 1, rig["verdict"])
     tlogs = sorted(p.name for p in out.glob("*.tlog"))
     # each boat's clock: as the supervisor measured it, and what its agent's exchange corrected (comms/clocksync.py)
     snap = sup.inbox.snapshot()

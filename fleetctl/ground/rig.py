@@ -7,7 +7,10 @@ not at all and the emulators fall behind; the flight that results says what the 
 its collisions are the rig's, not the fleet's. So after a real-time flight the supervisor reads
 what the processes measured of themselves and names the rig when it could not keep up:
 
-- **setpoints**: the agents' setpoints per emulated second, against ``guidance.rate_hz``;
+- **setpoints**: the agents' ticks (one setpoint each) per emulated second of steering, against
+  ``guidance.rate_hz``, the fleet's mean: each agent counts only while it steers its boat in the
+  formation, so a boat held, taken by its pilot or autopilot, aborted or without a fix, and the
+  seconds before the go and after a stop, say nothing of the rig;
 - **ticks**: per agent, the longest gap between two consecutive guidance ticks, the share of
   ticks that missed one (a gap over 1.9 periods) and, reported only, the share later than 1.5
   periods (fleetctl/onboard/agent.py, its telemetry's ``ticks``): a loaded machine makes ticks
@@ -52,11 +55,16 @@ def _emulator_lags(out: Path, boats: tuple[int, ...]) -> dict[int, float]:
     return lags
 
 
-def rig_summary(out: Path, boats: tuple[int, ...], rate_hz: float, nominal_rate_hz: float,
+def rig_summary(out: Path, boats: tuple[int, ...], nominal_rate_hz: float,
                 ticks: Mapping[int, Mapping[str, Any]]) -> dict[str, Any]:
     """The summary's ``rig`` block: the figures above and ``verdict`` (None: the rig kept up;
-    else one line naming what it could not keep up with, suggesting --lockstep)."""
+    else one line naming what it could not keep up with, suggesting --lockstep). ``ticks``: per
+    boat, its agent's own count (fleetctl/onboard/agent.py ``tick_gaps``)."""
     period = 1.0 / nominal_rate_hz
+    # agents that steered at least a second: a shorter chain's rate is its first ticks' jitter
+    rates = [int(t.get("ticks", 0)) / float(t["steered_s"]) for t in ticks.values()
+             if float(t.get("steered_s") or 0.0) >= 1.0]
+    rate_hz = float(sum(rates) / len(rates)) if rates else 0.0
     gaps = {v: float(t.get("max_gap_s", 0.0)) for v, t in ticks.items()}
     late = {v: int(t.get("late", 0)) / max(int(t.get("ticks", 0)), 1) for v, t in ticks.items()}
     missed = {v: int(t.get("missed", 0)) / max(int(t.get("ticks", 0)), 1) for v, t in ticks.items()}
@@ -80,7 +88,7 @@ def rig_summary(out: Path, boats: tuple[int, ...], rate_hz: float, nominal_rate_
                    + ": the flight's figures are the rig's, not the fleet's; fly it with --lockstep")
     return {
         "verdict": verdict,
-        "setpoint_share": round(share, 3),
+        "setpoint_share": round(share, 3) if rates else None,
         "max_tick_gap_s": round(max(gaps.values()), 4) if gaps else None,
         "late_tick_share": round(max(late.values()), 4) if late else None,
         "missed_tick_share": round(max(missed.values()), 4) if missed else None,

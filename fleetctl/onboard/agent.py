@@ -139,10 +139,12 @@ class Agent:
         # (comms/clocksync.py) steps it onto the fleet's, fleetctl/ground/readiness.py refuses what it cannot
         self.clock: EmulatedClock = (EmulatedClock if cfg.lockstep else SyncedClock)(cfg.epoch_wall_s - cfg.clock_offset_s, cfg.speedup)
         self.clocksync: ClockSync | None = None
-        # the rig watching itself (fleetctl/ground/rig.py): consecutive guidance ticks, the longest
-        # gap between two, how many came later than 1.5 periods and how many missed one (fleet time)
+        # the rig watching itself (fleetctl/ground/rig.py): consecutive guidance ticks while the
+        # agent steers its boat in the formation, the time they span, the longest gap between two,
+        # how many came later than 1.5 periods and how many missed one (fleet time). Not steering
+        # (before go, held, taken, aborted, no fix) breaks the chain: those gaps are not the rig's
         self._last_guide_t: float | None = None
-        self.tick_gaps = {"ticks": 0, "late": 0, "missed": 0, "max_gap_s": 0.0}
+        self.tick_gaps = {"ticks": 0, "steered_s": 0.0, "late": 0, "missed": 0, "max_gap_s": 0.0}
         self.phase = "connecting"
         self.t0_s: float | None = None
         self.s: float | None = None  # the own virtual target decided at the fleet time _s_t
@@ -399,9 +401,13 @@ class Agent:
         own = ap.own
         assert own is not None
         if self.mission.area is not None and self._area_breach(own.x_m, own.y_m, now):
+            self._last_guide_t = None  # not steered from here: its gaps are not the rig's
             return
         if authority.taken_over(ap.armed, ap.mode):
-            return  # never taken back: _check_authority has yielded (docs/agent.md)
+            # never taken back: _check_authority has yielded (docs/agent.md); and the gap until a
+            # rejoin is the pilot's, not the rig's
+            self._last_guide_t = None
+            return
         wall = timebase.wall_s()
         own_age = (wall - own.received_wall_s) * self.cfg.speedup
         self._note_first_use(view, wall)
@@ -424,6 +430,7 @@ class Agent:
         if self._last_guide_t is not None:
             gap, g = now - self._last_guide_t, self.tick_gaps
             g["ticks"] += 1
+            g["steered_s"] = round(g["steered_s"] + gap, 4)
             g["late"] += gap > 1.5 * self.period_s
             g["missed"] += gap > 1.9 * self.period_s  # a whole tick missed (0.1 of a period for jitter)
             g["max_gap_s"] = max(g["max_gap_s"], round(gap, 4))
