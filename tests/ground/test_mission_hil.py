@@ -94,17 +94,23 @@ def test_exp2_flown_over_mavlink_and_zenoh_matches_simulate(tmp_path: Path) -> N
 
 @pytest.mark.parametrize("network", [{"dropout": 0.3}, {"latency_ms": 200, "jitter_ms": 50}], ids=["dropout30", "latency200"])
 def test_safe_link_degradation_has_no_collision(tmp_path: Path, network: dict) -> None:
+    # in lockstep (the link's model applied in fleet time): what is tested is the fleet's logic
+    # over a degraded link, not whether the machine keeps up (issue 27)
     f = mission_file(tmp_path, network=network)
-    r = fleetctl("mission", str(f), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(tmp_path / "run"), "--no-plots")
+    r = fleetctl("mission", str(f), "--lockstep", "--out", str(tmp_path / "run"), "--no-plots")
     s = json.loads((tmp_path / "run/summary.json").read_text())
     assert s["collisions"] == 0, s["failures"]
-    assert s["path_progress"] >= 0.95
+    assert s["path_progress"] >= 0.99
+    # measured (lockstep: the same every time): min distance 6.78 m both; cross-track RMS 0.046 m
+    # (dropout) and 0.078 m (latency) against 0.041 m with a perfect link (`simulate`)
+    assert s["min_pair_distance_m"] > 6.5
+    assert s["centroid_cross_track_rms_m"] < (0.07 if "dropout" in network else 0.10)
     net = s["network"]
     if "dropout" in network:
         lost = 1 - net["delivered"] / net["sent"]
-        assert 0.25 < lost < 0.35
+        assert 0.28 < lost < 0.32  # measured 0.303: binomial over ≈ 8600 states, σ ≈ 0.5 %
     else:
-        assert 150 < net["latency_p50_ms"] < 260
+        assert 190 < net["latency_p50_ms"] < 215  # measured 201.8: 200 ms ± 50, the states used a step after they arrive
     assert r.returncode == 0, s["failures"]
     assert_all_reaped(s)
 

@@ -221,13 +221,15 @@ def test_mission_flies_the_qgc_plan_over_mavlink_and_zenoh(tmp_path: Path) -> No
     # five default boats abreast just short of the first waypoint, heading along the first leg
     fleet = {"count": 5, "start": {"kind": "parallel", "spacing_m": 8, "center_m": [8.0, 18.0], "heading_deg": 20}}
     f = plan_mission(tmp_path, duration_s=200, fleet=fleet)  # done at ≈ 113 s emulated
-    # --speedup 3: ten processes on a shared 2-core machine keep their 10 Hz (at 5, with a load average of 12, agents fell
-    # behind and two pairs came to 4.75 m; the batch simulator flies the same mission at 7.01 m)
-    r = fleetctl("mission", str(f), "--speedup", "3", "--out", str(tmp_path / "run"), "--no-plots")
+    # in lockstep: ten processes on a shared 2-core machine fly the fleet's flight whatever the load
+    # (in real time at 5×, with a load average of 12, agents fell behind and two pairs came to
+    # 4.75 m; the batch simulator flies the same mission at 7.01 m)
+    r = fleetctl("mission", str(f), "--lockstep", "--out", str(tmp_path / "run"), "--no-plots")
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads((tmp_path / "run/summary.json").read_text())
     assert s["collisions"] == 0 and s["path_progress"] >= 0.95, s
-    assert s["centroid_cross_track_rms_m"] < 2.0
+    # measured in lockstep: cross-track RMS 0.262 m, min distance 7.50 m (the batch: 7.01 m)
+    assert s["centroid_cross_track_rms_m"] < 0.4 and s["min_pair_distance_m"] > 6.8, s
     assert not [e for e in s["events"] if e["kind"] == "area_breach"]
     # every position of every boat (the emulators' truth, at the physics rate) inside the plan's fence, by the margin
     m = load_mission(f)
