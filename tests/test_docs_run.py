@@ -190,6 +190,8 @@ NOT_HERE = {
     "make test": "the test suite itself",
     "make mission": "installs the venv first; its command is `fleetctl mission configs/paper/exp2... --lockstep` below",
     "configs/scale_64.yaml": "64 boats at 1x: minutes (docs/benchmarks.md, \"Big fleets at 1x\")",
+    "--gcs udpout": "the flight of the line above in real time, for a ground station to watch: 40 s of the suite; "
+                    "tests/ground/test_mission_hil.py::test_ctrl_c_external_autopilot_and_gcs_forwarding flies --gcs",
     "--runs 1000": "5000 runs: docs/benchmarks.md",
 }
 README_COMMANDS = [c for b in sh_blocks(REPO / "README.md") for c in commands(b)]

@@ -11,7 +11,7 @@ from pathlib import Path
 
 import pytest
 import yaml
-from _support import CONFIGS, fly_on_a_rig_that_keeps_up
+from _support import CONFIGS
 from test_mission_hil import assert_all_reaped, centroid_track, fleetctl
 
 from fleetctl.ground.launch import auto_boats_per_process, group_command, groups_of, resolve_topology
@@ -34,14 +34,15 @@ def test_six_boats_in_two_processes(tmp_path: Path, topology: str) -> None:
     raw["duration_s"] = 40
     f = tmp_path / "six.yaml"
     f.write_text(yaml.safe_dump(raw, sort_keys=False))
-    r, run = fly_on_a_rig_that_keeps_up(lambda run: fleetctl(
-        "mission", str(f), "--speedup", "3", "--boats-per-process", "3", "--zenoh-topology", topology, "--out", str(run), "--no-plots"),
-        tmp_path / "run")
+    # in lockstep: the processes' grouping and the topology are logic, not the machine's speed (issue 27)
+    run = tmp_path / "run"
+    r = fleetctl("mission", str(f), "--lockstep", "--boats-per-process", "3", "--zenoh-topology", topology, "--out", str(run), "--no-plots")
     s = json.loads((run / "summary.json").read_text())
     assert r.returncode in (0, 1), r.stderr[-2000:]
     assert s["collisions"] == 0 and not s["lost_boats"], s["failures"]
     assert {p["name"] for p in s["processes"]} == {"vehicle-sim 1-3", "vehicle-sim 4-6", "agent 1-3", "agent 4-6"}
-    assert s["network"]["delivered"] == s["network"]["sent"] > 0
+    # every state delivered but those of the last step (one from each boat to each other), still on the wire at the end
+    assert s["network"]["sent"] > 10_000 and s["network"]["sent"] - s["network"]["delivered"] == 6 * 5
     assert 9.0 <= s["setpoints"]["rate_hz"] <= 10.5
     for i in range(1, 7):  # every boat keeps its own recordings
         assert (run / f"vehicle_{i}.tlog").stat().st_size > 10_000
