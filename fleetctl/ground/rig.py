@@ -8,11 +8,11 @@ its collisions are the rig's, not the fleet's. So after a real-time flight the s
 what the processes measured of themselves and names the rig when it could not keep up:
 
 - **setpoints**: the agents' ticks (one setpoint each) per emulated second of steering, against
-  ``guidance.rate_hz``, the fleet's mean: each agent counts only while it steers its boat in the
+  ``guidance.rate_hz``, pooled over the fleet: each agent counts only while it steers its boat in the
   formation, so a boat held, taken by its pilot or autopilot, aborted or without a fix, and the
   seconds before the go and after a stop, say nothing of the rig;
-- **ticks**: per agent, the longest gap between two consecutive guidance ticks, the share of
-  ticks that missed one (a gap over 1.9 periods) and, reported only, the share later than 1.5
+- **ticks**: per agent, the longest gap between two consecutive guidance ticks; pooled over the
+  fleet, the share of ticks that missed one (a gap over 1.9 periods) and, reported only, the share later than 1.5
   periods (fleetctl/onboard/agent.py, its telemetry's ``ticks``): a loaded machine makes ticks
   late at any speedup (6 % at 1× with the flight as good as ever), a starved one skips them;
 - **emulators**: each emulator's largest lag of its physics behind its deadline
@@ -35,11 +35,12 @@ __all__ = ["MAX_MISSED_SHARE", "MAX_TICK_GAP_PERIODS", "MIN_SETPOINT_SHARE", "MA
 
 MIN_SETPOINT_SHARE = 0.90  # setpoints per emulated second / guidance.rate_hz
 MAX_TICK_GAP_PERIODS = 10.0  # the longest gap between two ticks of one agent, in guidance periods
-MAX_MISSED_SHARE = 0.03  # ticks that missed one (gap > 1.9 periods), share of all (the fleet's worst agent)
+MAX_MISSED_SHARE = 0.03  # ticks that missed one (gap > 1.9 periods), share of all the agents' ticks
 # an emulator's physics behind its deadline, in guidance periods: its largest lag over the whole
-# run, start-up included, so one stall shows (1.36 s at 5× in a flight that flew well): only a
-# gross one counts
-MAX_EMULATOR_LAG_PERIODS = 20.0
+# run, start-up included, so one stall shows. Flights that flew well had 1.3–3.3 s (one stall of a
+# loaded machine), a flight with 2 collisions 2.3 s, a starved one 69 s: below tens of seconds the
+# lag does not tell them apart (the ticks do), so only a gross one counts (docs/benchmarks.md)
+MAX_EMULATOR_LAG_PERIODS = 50.0
 
 
 def _emulator_lags(out: Path, boats: tuple[int, ...]) -> dict[int, float]:
@@ -61,13 +62,19 @@ def rig_summary(out: Path, boats: tuple[int, ...], nominal_rate_hz: float,
     else one line naming what it could not keep up with, suggesting --lockstep). ``ticks``: per
     boat, its agent's own count (fleetctl/onboard/agent.py ``tick_gaps``)."""
     period = 1.0 / nominal_rate_hz
-    # agents that steered at least a second: a shorter chain's rate is its first ticks' jitter
-    rates = [int(t.get("ticks", 0)) / float(t["steered_s"]) for t in ticks.values()
-             if float(t.get("steered_s") or 0.0) >= 1.0]
-    rate_hz = float(sum(rates) / len(rates)) if rates else 0.0
+    # pooled over the agents that steered at least a second (a shorter chain's rate is its first
+    # ticks' jitter): every tick is one setpoint
+    judged = [t for t in ticks.values() if float(t.get("steered_s") or 0.0) >= 1.0]
+    steered_s = sum(float(t["steered_s"]) for t in judged)
+    rate_hz = sum(int(t.get("ticks", 0)) for t in judged) / steered_s if judged else 0.0
     gaps = {v: float(t.get("max_gap_s", 0.0)) for v, t in ticks.items()}
     late = {v: int(t.get("late", 0)) / max(int(t.get("ticks", 0)), 1) for v, t in ticks.items()}
     missed = {v: int(t.get("missed", 0)) / max(int(t.get("ticks", 0)), 1) for v, t in ticks.items()}
+    # the fleet's share, pooled over every agent's ticks: an agent that steered 10 s (100 ticks,
+    # a boat taken early) reads 3 % for 3 missed ticks, which says nothing; a starved agent among
+    # four still shows (18 % of its own: 4.5 % of the fleet's), and one stalled shows by its gap
+    all_ticks = sum(int(t.get("ticks", 0)) for t in ticks.values())
+    missed_fleet = sum(int(t.get("missed", 0)) for t in ticks.values()) / all_ticks if all_ticks else 0.0
     lags = _emulator_lags(out, boats)
     share = rate_hz / nominal_rate_hz if nominal_rate_hz > 0 else 1.0
     why: list[str] = []
@@ -76,9 +83,9 @@ def rig_summary(out: Path, boats: tuple[int, ...], nominal_rate_hz: float,
     if gaps and max(gaps.values()) > MAX_TICK_GAP_PERIODS * period:
         v = max(gaps, key=lambda k: gaps[k])
         why.append(f"boat {v}'s agent went {gaps[v]:.2f} s without a tick ({gaps[v] / period:.0f} periods)")
-    if missed and max(missed.values()) > MAX_MISSED_SHARE:
+    if missed_fleet > MAX_MISSED_SHARE:
         v = max(missed, key=lambda k: missed[k])
-        why.append(f"boat {v}'s agent missed {missed[v]:.1%} of its ticks")
+        why.append(f"the agents missed {missed_fleet:.1%} of their ticks (boat {v}'s {missed[v]:.1%})")
     if lags and max(lags.values()) > MAX_EMULATOR_LAG_PERIODS * period:
         v = max(lags, key=lambda k: lags[k])
         why.append(f"boat {v}'s emulator {lags[v]:.2f} s behind its physics")
@@ -88,10 +95,11 @@ def rig_summary(out: Path, boats: tuple[int, ...], nominal_rate_hz: float,
                    + ": the flight's figures are the rig's, not the fleet's; fly it with --lockstep")
     return {
         "verdict": verdict,
-        "setpoint_share": round(share, 3) if rates else None,
+        "setpoint_share": round(share, 3) if judged else None,
         "max_tick_gap_s": round(max(gaps.values()), 4) if gaps else None,
         "late_tick_share": round(max(late.values()), 4) if late else None,
-        "missed_tick_share": round(max(missed.values()), 4) if missed else None,
+        "missed_tick_share": round(missed_fleet, 4) if all_ticks else None,
+        "missed_tick_share_worst_agent": round(max(missed.values()), 4) if missed else None,
         "emulator_max_lag_s": round(max(lags.values()), 4) if lags else None,
         "thresholds": {"setpoint_share_min": MIN_SETPOINT_SHARE, "tick_gap_max_s": MAX_TICK_GAP_PERIODS * period,
                        "missed_tick_share_max": MAX_MISSED_SHARE, "emulator_lag_max_s": MAX_EMULATOR_LAG_PERIODS * period},

@@ -66,6 +66,10 @@ async def watch(port: int, run: Path, deadline: float) -> dict:
         topics = [f"/boat/{v}/{k}" for v in (1, 2, 3) for k in ("fix", "state")]
         subs = {k + 1: channels[t] for k, t in enumerate(topics)}
         await ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": sid, "channelId": c["id"]} for sid, c in subs.items()]}))
+        # fleet.json is written once every process has started, which may come after the live
+        # server's first advertisements (a loaded machine): wait for it, within the deadline
+        while not (run / "fleet.json").exists() and time.time() < deadline:
+            await asyncio.sleep(0.05)
         epoch = json.loads((run / "fleet.json").read_text())["epoch_wall_s"]
         counts: dict[str, int] = defaultdict(int)
         ages, mission_t = [], []
