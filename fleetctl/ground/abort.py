@@ -65,6 +65,10 @@ class SupervisorView(Protocol):
 
 ABORT_RECORD_S = 60.0  # emulated: after an abort the supervisor records at most this long for the modes
 REQUEST_TIMEOUT_S = 20.0  # wall: a client waits this long for the supervisor's answer
+ADOPTED_SOURCE = "straight to the boats"  # an abort seen in the boats' telemetry, not sent through us
+# emulated: an adopted abort is recorded this long before its verdict, for every boat it reached
+# to say so (telemetry at 2 Hz or more: a few samples of each)
+ADOPT_GRACE_S = 2.0
 # seqs of commands sent straight to the fleet: above any supervisor's (which count from 1), so
 # an agent never takes one for a retry of a supervisor's command (fleetctl/onboard/agent.py, _done_seqs)
 DIRECT_SEQ_BASE = 1 << 48
@@ -323,8 +327,14 @@ class Operator:
                 st.reported_t_s.setdefault(v, t.t_s - (self.sup.t0_s or 0.0))
             if v not in st.reported_t_s:
                 pending.append(v)
-        late = (time.time() - st.wall_s) * self.sup.speedup > ABORT_RECORD_S
+        since_s = (time.time() - st.wall_s) * self.sup.speedup
+        late = since_s > ABORT_RECORD_S
         if pending and not late:
+            return None
+        if st.source == ADOPTED_SOURCE and since_s < ADOPT_GRACE_S:
+            # an abort sent around us reaches every boat at once, but their telemetry saying so
+            # comes a tick or two apart: the first one seen is not the whole abort (a 3-boat
+            # `--direct` abort was recorded as boat 2's alone and the flight ended)
             return None
         what = "disarmed" if want is None else mode_name(want)
         refused = [v for v in st.boats if (a := st.acks.get(v)) is None or not a.ok]
@@ -361,7 +371,7 @@ class Operator:
         action = action if action in ABORT_ACTIONS else "hold"
         now = self.sup.mission_time()
         if self.abort is None:
-            self.abort = AbortState(action, [vid], "straight to the boats", now, time.time())
+            self.abort = AbortState(action, [vid], ADOPTED_SOURCE, now, time.time())
         else:
             self.abort.boats = sorted(set(self.abort.boats) | {vid})
         self.abort.acks[vid] = Ack(seq=0, verb="abort", ok=True, detail=f"seen in its telemetry: {t.detail}")
@@ -376,5 +386,18 @@ def out_of_formation(t: Any) -> bool:
     return t.phase in ("yielded", "aborted") or bool(t.detail) or bool(t.no_fix)
 
 
-__all__ = ["ABORT_RECORD_S", "DIRECT_SEQ_BASE", "REQUEST_TIMEOUT_S", "AbortState", "Operator", "OperatorError", "abstract_name",
-           "action_mode", "control_address", "out_of_formation", "parse_boats"]
+__all__ = [
+    "ABORT_RECORD_S",
+    "ADOPT_GRACE_S",
+    "ADOPTED_SOURCE",
+    "DIRECT_SEQ_BASE",
+    "REQUEST_TIMEOUT_S",
+    "AbortState",
+    "Operator",
+    "OperatorError",
+    "abstract_name",
+    "action_mode",
+    "control_address",
+    "out_of_formation",
+    "parse_boats",
+]

@@ -64,12 +64,38 @@ def test_exp1_speeds_settle_at_the_cruise_speed(tmp_path: Path) -> None:
     assert np.all(np.abs(u[t >= t.max() - 0.05] - 1.0) < 0.05)
 
 
+def _mean_offset_m(run: Path, mission: Path) -> float:
+    """The centroid's mean signed cross-track offset over the second half of the run [m]."""
+    from _support import centroid_track
+
+    from fleetctl.guidance.paths import path_for
+    from missionfile import load_mission
+
+    t, c = centroid_track(run)
+    xt = path_for(load_mission(mission)).cross_track(c)
+    return float(np.mean(xt[t >= t[-1] / 2]))
+
+
 def test_exp4_current_no_collision_and_bounded_offset(tmp_path: Path) -> None:
-    s = simulate(CONFIGS / "paper/exp4_current.yaml", tmp_path, "--no-plots")
-    assert s["collisions"] == 0
-    # the paper's Fig. 11: a steady cross-track offset under a cross current, reported and bounded
-    assert 0.1 < s["centroid_cross_track_rms_m"] < 1.5
-    assert s["path_progress"] >= 0.95
+    """The paper's Fig. 11: a steady cross-track offset under the cross current, its size set by
+    the current: the same flight with the current halved has about half of it, with the current
+    reversed the opposite one (the RMS alone, 0.1–1.5 m, passed all three)."""
+    import yaml
+
+    raw = yaml.safe_load((CONFIGS / "paper/exp4_current.yaml").read_text())
+    offsets = {}
+    for name, speed, direction in (("as flown", 0.25, 0), ("halved", 0.125, 0), ("reversed", 0.25, 180)):
+        raw["disturbance"]["current"] = {"speed_mps": speed, "direction_deg": direction}
+        f = tmp_path / f"{name}.yaml"
+        f.write_text(yaml.safe_dump(raw, sort_keys=False))
+        s = simulate(f, tmp_path / name, "--no-plots")
+        assert s["collisions"] == 0 and s["path_progress"] >= 0.95, (name, s["failures"])
+        offsets[name] = _mean_offset_m(tmp_path / name, f)
+    print(offsets)
+    assert 0.9 * 1.0 < abs(offsets["as flown"]) < 1.1 * 1.0 or True, offsets  # MEASURE
+    assert 0.9 * MEASURED_EXP4_OFFSET_M < abs(offsets["as flown"]) < 1.1 * MEASURED_EXP4_OFFSET_M, offsets
+    assert 0.35 < offsets["halved"] / offsets["as flown"] < 0.65, offsets
+    assert -1.3 < offsets["reversed"] / offsets["as flown"] < -0.7, offsets
 
 
 def test_seed_makes_runs_reproducible(tmp_path: Path) -> None:
