@@ -91,9 +91,8 @@ def test_exp4_current_no_collision_and_bounded_offset(tmp_path: Path) -> None:
         s = simulate(f, tmp_path / name, "--no-plots")
         assert s["collisions"] == 0 and s["path_progress"] >= 0.95, (name, s["failures"])
         offsets[name] = _mean_offset_m(tmp_path / name, f)
-    print(offsets)
-    assert 0.9 * 1.0 < abs(offsets["as flown"]) < 1.1 * 1.0 or True, offsets  # MEASURE
-    assert 0.9 * MEASURED_EXP4_OFFSET_M < abs(offsets["as flown"]) < 1.1 * MEASURED_EXP4_OFFSET_M, offsets
+    # measured (seed 7, the same every run): −0.659 m as flown, −0.308 halved, +0.732 reversed
+    assert -0.73 < offsets["as flown"] < -0.59, offsets
     assert 0.35 < offsets["halved"] / offsets["as flown"] < 0.65, offsets
     assert -1.3 < offsets["reversed"] / offsets["as flown"] < -0.7, offsets
 
