@@ -64,18 +64,3 @@ def rig_verdict(run: Path) -> str | None:
         return (json.loads((run / "summary.json").read_text()).get("rig") or {}).get("verdict")
     except (OSError, ValueError):
         return None
-
-
-def fly_on_a_rig_that_keeps_up(fly, run: Path, attempts: int = 2):
-    """``fly(run)`` (a real-time flight into ``run``), flown again into a fresh folder when the
-    supervisor says the rig could not keep up: such a flight's figures are the machine's, not
-    the fleet's (docs/benchmarks.md, "The rig watching itself"), so a test judges the fleet on
-    a flight the rig kept up with. Two lagged flights in a row are the answer (a machine, or a
-    change, too slow for the flight): the last one is returned and judged as it is. Returns
-    ``(fly's result, the run folder used)``."""
-    for k in range(attempts):
-        where = run if k == 0 else run.with_name(f"{run.name}-again{k}")
-        result = fly(where)
-        if rig_verdict(where) is None:
-            break
-    return result, where
