@@ -22,10 +22,13 @@ import os
 
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 framing; must precede the import of mavutil
 
+import errno
 import hashlib
 import hmac
 import re
 import socket
+import struct
+import sys
 import time
 import types
 from collections.abc import Callable
@@ -53,6 +56,8 @@ __all__ = [
     "parse_datagram",
     "restrict_to_peer",
     "parse_key_hex",
+    "enable_kernel_timestamps",
+    "recv_stamped",
     "setup_signing",
     "signature_matches",
     "signing_timestamp",
@@ -157,6 +162,51 @@ def restrict_to_peer(conn: mavutil.mavfile) -> None:
     if dest is None or getattr(conn, "udp_server", True):
         raise ValueError("restrict_to_peer needs a udpout connection")
     conn.port.connect((socket.gethostbyname(dest[0]), int(dest[1])))
+
+
+# Linux's SO_TIMESTAMPNS (asm-generic/socket.h; the same on x86-64 and arm64); Python's socket
+# module does not export it. The kernel stamps each datagram when it arrives, CLOCK_REALTIME in
+# a struct timespec: the time a message waited in the socket's buffer is then in its age.
+_SO_TIMESTAMPNS = 35
+
+
+def enable_kernel_timestamps(conn: mavutil.mavfile) -> bool:
+    """Ask the kernel to stamp each datagram of a UDP connection on arrival (SO_TIMESTAMPNS);
+    False where it cannot (not Linux, not UDP): :func:`recv_stamped` then gives no stamp."""
+    sock = getattr(conn, "port", None)
+    if not sys.platform.startswith("linux") or not isinstance(sock, socket.socket) or sock.type != socket.SOCK_DGRAM:
+        return False
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, _SO_TIMESTAMPNS, 1)
+    except OSError:
+        return False
+    return True
+
+
+def recv_stamped(conn: mavutil.mavfile) -> tuple[bytes, float | None]:
+    """One datagram of a UDP connection and the kernel's time of its arrival (Unix s; None when
+    the socket was not set up by :func:`enable_kernel_timestamps`); ``b""`` when none is waiting.
+    Does what pymavlink's ``mavudp.recv`` does with the sender (a ``udpin`` answers every client)."""
+    try:
+        data, anc, _flags, addr = conn.port.recvmsg(_UDP_MAX, socket.CMSG_SPACE(16))
+    except OSError as e:
+        if e.errno in (errno.EAGAIN, errno.EWOULDBLOCK, errno.ECONNREFUSED):
+            return b"", None
+        raise
+    if getattr(conn, "udp_server", False):
+        conn.clients.add(addr)
+        conn.clients_last_alive[addr] = time.time()
+    elif getattr(conn, "broadcast", False):
+        conn.last_address = addr
+    stamp = None
+    for level, kind, raw in anc:
+        if level == socket.SOL_SOCKET and kind == _SO_TIMESTAMPNS and len(raw) >= 8:
+            sec, nsec = struct.unpack("qq", raw[:16]) if len(raw) >= 16 else struct.unpack("ii", raw[:8])
+            stamp = sec + nsec * 1e-9
+    return data, stamp
+
+
+_UDP_MAX = 65535
 
 
 def parse_datagram(mav: object, data: bytes) -> tuple[list, bool]:

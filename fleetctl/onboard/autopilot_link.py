@@ -39,9 +39,11 @@ from comms.mavlink import (
     COMP_ONBOARD,
     MASK_VELOCITY,
     MASK_YAW,
+    enable_kernel_timestamps,
     open_connection,
     parse_connection,
     parse_datagram,
+    recv_stamped,
     restrict_to_peer,
     setup_signing,
 )
@@ -79,7 +81,9 @@ class OwnState:
     ve_mps: float
     heading_rad: float
     time_boot_ms: int
-    received_wall_s: float  # comms.timebase.wall_s() at receipt (time.time() in real time)
+    # its datagram's arrival: the kernel's stamp in real time (SO_TIMESTAMPNS, time.time()'s
+    # clock), the step's time in lockstep (comms.timebase.wall_s())
+    received_wall_s: float
 
 
 class CommandFailed(RunFailed):
@@ -94,6 +98,10 @@ class AutopilotLink:
         self.home = home
         self.speedup = speedup
         self.mav = open_connection(conn, source_system=sysid, source_component=COMP_ONBOARD)
+        # each datagram stamped by the kernel on arrival (issue 27): a position's age then counts
+        # the time it waited in the socket while the agent was busy (a parse-time stamp hid it)
+        self._kernel_stamps = enable_kernel_timestamps(self.mav)
+        self._rx_wall_s = 0.0  # the arrival of the datagram being parsed
         if parse_connection(conn)[0] == "udpout":
             restrict_to_peer(self.mav)  # only our autopilot's datagrams reach us
         if signing_key is not None:
@@ -132,11 +140,16 @@ class AutopilotLink:
         count = 0
         for _ in range(max_datagrams):
             try:
-                data = self.mav.recv()
+                if self._kernel_stamps:
+                    data, stamp = recv_stamped(self.mav)
+                else:
+                    data, stamp = self.mav.recv(), None
             except OSError:
                 break
             if not data:
                 break
+            # in lockstep the logic's clock is the step's, not the kernel's
+            self._rx_wall_s = stamp if stamp is not None and not timebase.in_lockstep() else timebase.wall_s()
             self.datagrams += 1
             msgs, truncated = parse_datagram(self.mav.mav, bytes(data))
             self.truncated += truncated
@@ -169,7 +182,7 @@ class AutopilotLink:
             self.own = OwnState(
                 x_m=float(n), y_m=float(e), vn_mps=m.vx / 100.0, ve_mps=m.vy / 100.0,  # type: ignore[attr-defined]
                 heading_rad=math.atan2(math.sin(hdg), math.cos(hdg)), time_boot_ms=int(m.time_boot_ms),  # type: ignore[attr-defined]
-                received_wall_s=timebase.wall_s(),
+                received_wall_s=self._rx_wall_s,
             )
         elif kind == "SYSTEM_TIME":
             self.system_time_ms = int(msg.time_boot_ms)  # type: ignore[attr-defined]
