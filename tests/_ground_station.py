@@ -33,7 +33,10 @@ class GroundStation:
         self.texts: list[tuple[int, str]] = []
         self._stop = threading.Event()
         self.heartbeat_to: set[int] = set()  # boats this station sends its 1 Hz HEARTBEAT to
+        # in the boats' time (their time_boot_ms), as a ground station's 1 Hz is at sea: a fleet in
+        # lockstep or at a speedup runs its clock faster than the wall's
         self.heartbeat_period_s = 1.0
+        self.boat_s = 0.0  # the latest time_boot_ms heard from any boat's autopilot [s]
         self._thread = threading.Thread(target=self._run, daemon=True)
         self._thread.start()
 
@@ -42,7 +45,7 @@ class GroundStation:
         return f"udpout:127.0.0.1:{self.port}"
 
     def _run(self) -> None:
-        last_hb = 0.0
+        last_hb = -1e9
         while not self._stop.is_set():
             try:
                 data, addr = self.sock.recvfrom(65536)
@@ -60,14 +63,25 @@ class GroundStation:
                     self.acks.append((sid, msg.command, msg.result))
                 elif kind == "STATUSTEXT":
                     self.texts.append((sid, msg.text))
-            if time.time() - last_hb >= self.heartbeat_period_s:
-                last_hb = time.time()
+                if msg.get_srcComponent() == 1 and hasattr(msg, "time_boot_ms"):
+                    self.boat_s = max(self.boat_s, msg.time_boot_ms / 1000.0)
+            if self.boat_s - last_hb >= self.heartbeat_period_s or self.boat_s < last_hb:
+                last_hb = self.boat_s
                 for sid in list(self.heartbeat_to):
                     self._send(sid, self.mav.heartbeat_encode(6, 8, 0, 0, 4))  # MAV_TYPE_GCS, MAV_AUTOPILOT_INVALID
 
     def _send(self, sysid: int, msg) -> None:
         if sysid in self.addr:
             self.sock.sendto(msg.pack(self.mav), self.addr[sysid])
+
+    def sleep_boat_s(self, dt_s: float, timeout_wall_s: float = 60.0) -> None:
+        """Wait until the boats' clock has advanced ``dt_s`` (whatever the fleet's pace: real
+        time, a speedup or lockstep); AssertionError after ``timeout_wall_s`` of wall time."""
+        until = self.boat_s + dt_s
+        end = time.time() + timeout_wall_s
+        while self.boat_s < until:
+            assert time.time() < end, f"the boats' clock stood at {self.boat_s:.1f} s, waiting for {until:.1f} s"
+            time.sleep(0.01)
 
     def wait_boats(self, ids: set[int], timeout_s: float) -> bool:
         end = time.time() + timeout_s

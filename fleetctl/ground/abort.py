@@ -327,7 +327,7 @@ class Operator:
                 st.reported_t_s.setdefault(v, t.t_s - (self.sup.t0_s or 0.0))
             if v not in st.reported_t_s:
                 pending.append(v)
-        since_s = (time.time() - st.wall_s) * self.sup.speedup
+        since_s = self.sup.mission_time() - st.t_s  # fleet time: the step's in lockstep, not the wall's
         late = since_s > ABORT_RECORD_S
         if pending and not late:
             return None

@@ -1,9 +1,12 @@
 """The pilot and the autopilot outrank the agent; the operator can stop the fleet (issue 22).
 
-Real processes: `fleetctl mission --speedup 5` (emulators, agents, supervisor), a ground station
+Real processes: `fleetctl mission --lockstep` (emulators, agents, supervisor), a ground station
 outside the fleet on the `--gcs` port (tests/_ground_station.py, sysid 255), `fleetctl abort`
-from a second process. Each mission is short (an 80 m line or less, ≈ 10–25 s wall); the HOLD,
-RC-switch and GCS-failsafe takeovers share one flight (fixture ``takeovers``)."""
+from a second process. In lockstep (issue 27): who commands a boat is logic, not the machine's
+speed, and a loaded machine made these flights the rig's (late ticks, "no autopilot heard");
+the ground station acts at times of the boats' clock (``sleep_boat_s``), whatever its pace. Each
+mission is short (an 80 m line or less, ≈ 10–15 s wall); the HOLD, RC-switch and GCS-failsafe
+takeovers share one flight (fixture ``takeovers``)."""
 
 from __future__ import annotations
 
@@ -20,36 +23,18 @@ import numpy as np
 import pytest
 import yaml
 from _ground_station import GroundStation
-from _support import PYTHON, REPO, cli_env, rig_verdict
+from _support import PYTHON, REPO, cli_env
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
 
 MODE_HOLD, MODE_LOITER, MODE_RTL, MODE_GUIDED = 4, 5, 11, 15
 MAV_CMD_DO_SET_MODE, MAV_CMD_ARM = 176, 400
-SPEEDUP = 5.0
 FIVE = {
     "name": "yield5", "duration_s": 90, "seed": 3,
     "fleet": {"count": 5, "start": {"kind": "parallel", "center_m": [0, 0], "spacing_m": 8, "heading_deg": 0}},
     "path": {"kind": "line", "start_m": [0, 0], "end_m": [80, 0]},
 }
-
-
-def starved(summary: dict) -> bool:
-    """The agents were starved of CPU (setpoints under 9 Hz of the nominal 10: measured 7.3–7.5 Hz
-    at load 10–17 on this 2-core machine, 9.3 Hz at load 6). Then the lattice's 2 m margin over
-    2η is eaten by late setpoints whatever the fault (entries between boats that never met the
-    faulty one, before and after it), and the figures below are checked against looser bounds.
-    The rate is the boats' that flew to the end: a yielded boat's agent stops its setpoints, and
-    summary.json's mean over every boat (one yielded of 5 at 12 s: 8.0 Hz on an idle machine; three
-    of 5: 4.5 Hz) would call every flight with a takeover starved."""
-    sp = summary["setpoints"]
-    per = {int(k): v for k, v in sp["per_boat"].items()}
-    if not per or not sum(per.values()):
-        return True
-    fly_time_s = sum(per.values()) / (sp["rate_hz"] * len(per))  # summary.json's rate_hz = mean(sent / fly time)
-    flew = [v for k, v in per.items() if str(k) not in summary.get("yielded", {})] or list(per.values())
-    return sum(flew) / len(flew) / fly_time_s < 9.0
 
 
 def mission(tmp: Path, **over: object) -> Path:
@@ -59,9 +44,15 @@ def mission(tmp: Path, **over: object) -> Path:
     return f
 
 
-def start(f: Path, run: Path, *extra: str, stdin: int | None = subprocess.DEVNULL) -> subprocess.Popen:
+LOCKSTEP = ("--lockstep",)
+# `fleetctl abort --direct` is the way round a supervisor that does not answer: in lockstep
+# there is no flight without it (its steps are the fleet's clock), so that one flies in real time
+REAL_TIME = ("--speedup", "5")
+
+
+def start(f: Path, run: Path, *extra: str, stdin: int | None = subprocess.DEVNULL, clock: tuple[str, ...] = LOCKSTEP) -> subprocess.Popen:
     # --no-plots: no test here looks at the PNGs (test_no_plots_leaves_the_pngs_to_fleetctl_report checks the option)
-    return subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(f), "--speedup", str(SPEEDUP), "--out", str(run), "--no-plots", *extra],
+    return subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(f), *clock, "--out", str(run), "--no-plots", *extra],
                             cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, stdin=stdin)
 
 
@@ -72,9 +63,10 @@ def wait_flying(gs: GroundStation, ids: set[int], timeout_s: float = 40.0) -> No
     assert all(gs.mode.get(i) == MODE_GUIDED and gs.armed.get(i) for i in ids), (gs.mode, gs.armed)
 
 
-def flying(f: Path, run: Path, gs: GroundStation, count: int = 5, stdin: int | None = subprocess.DEVNULL) -> subprocess.Popen:
+def flying(f: Path, run: Path, gs: GroundStation, count: int = 5, stdin: int | None = subprocess.DEVNULL,
+           clock: tuple[str, ...] = LOCKSTEP) -> subprocess.Popen:
     """The mission started with the ground station on its --gcs port, once every boat flies."""
-    p = start(f, run, "--gcs", gs.endpoint, stdin=stdin)
+    p = start(f, run, "--gcs", gs.endpoint, stdin=stdin, clock=clock)
     ids = set(range(1, count + 1))
     assert gs.wait_boats(ids, 40)
     wait_flying(gs, ids)
@@ -82,24 +74,16 @@ def flying(f: Path, run: Path, gs: GroundStation, count: int = 5, stdin: int | N
 
 
 def fly_with_ground_station(f: Path, run: Path, act, count: int = 5, stdin: int | None = subprocess.DEVNULL,
-                            timeout_s: float = 150) -> tuple[subprocess.Popen, str, str, GroundStation]:
+                            timeout_s: float = 150, clock: tuple[str, ...] = LOCKSTEP) -> tuple[subprocess.Popen, str, str, GroundStation]:
     """The mission flying with a ground station on its --gcs port; ``act(gs, p)`` once every boat
-    flies; then to its end. Returns the process, its stdout and stderr, and the ground station.
-    A flight the supervisor says the rig could not keep up with (its figures are the machine's,
-    not the fleet's: docs/benchmarks.md, "The rig watching itself") is set aside as
-    ``<run>-lagged`` and flown once more; a second lagged flight is judged as it is."""
-    for attempt in range(2):
-        gs = GroundStation()
-        try:
-            p = flying(f, run, gs, count=count, stdin=stdin)
-            act(gs, p)
-            out, err = p.communicate(timeout=timeout_s)
-        finally:
-            gs.close()
-        if attempt == 0 and rig_verdict(run) is not None:
-            run.rename(run.with_name(f"{run.name}-lagged"))
-            continue
-        break
+    flies; then to its end. Returns the process, its stdout and stderr, and the ground station."""
+    gs = GroundStation()
+    try:
+        p = flying(f, run, gs, count=count, stdin=stdin, clock=clock)
+        act(gs, p)
+        out, err = p.communicate(timeout=timeout_s)
+    finally:
+        gs.close()
     return p, out, err, gs
 
 
@@ -162,16 +146,14 @@ def takeovers(tmp_path_factory: pytest.TempPathFactory) -> Takeovers:
     rc_switch = _emulator_has("MODE_CH", "MODE1")
 
     def act(gs: GroundStation, p: subprocess.Popen) -> None:
-        t_fly = time.time()
+        t_fly = gs.boat_s
 
-        def at(t_s: float) -> None:  # t_s of the flight (emulated) after every boat flies
-            time.sleep(max(0.0, t_fly + t_s / SPEEDUP - time.time()))
+        def at(t_s: float) -> None:  # t_s of the flight (the boats' clock) after every boat flies
+            gs.sleep_boat_s(max(0.0, t_fly + t_s - gs.boat_s))
 
-        # sysid 255 = SYSID_MYGCS: the failsafe counts these. 1 Hz of the boats' clock (a GCS's
-        # rate), not of the wall's: 1 Hz wall is one every 5 s emulated, and the 4 s (0.8 s wall)
-        # below could pass without one, the failsafe then never armed (boat 5 flew on, and the
-        # three flying boats closed on the stopped boat 2 to 5.1–6.0 m)
-        gs.heartbeat_period_s = 1.0 / SPEEDUP
+        # sysid 255 = SYSID_MYGCS: the failsafe counts these, at 1 Hz of the boats' clock (a GCS's
+        # rate: tests/_ground_station.py; 1 Hz of the wall's at 5× was one every 5 s emulated,
+        # and the 4 s below could pass without one, the failsafe then never armed)
         gs.heartbeat_to.add(5)
         gs.set_param(5, "FS_ACTION", 2)
         gs.set_param(5, "FS_GCS_ENABLE", 1)
@@ -181,9 +163,10 @@ def takeovers(tmp_path_factory: pytest.TempPathFactory) -> Takeovers:
         gs.heartbeat_to.clear()  # the link to the ground station lost
         at(6.0)
         if rc_switch:
-            for _ in range(20):  # the pilot holds the switch (overrides time out on Rover: RC_OVERRIDE_TIME 3 s)
+            end = gs.boat_s + 2.0
+            while gs.boat_s < end:  # the pilot holds the switch 2 s (overrides time out on Rover: RC_OVERRIDE_TIME 3 s)
                 gs._send(1, gs.mav.rc_channels_override_encode(1, 1, *([65535] * 7 + [1000]), *([0] * 10)))
-                time.sleep(0.05)
+                gs.sleep_boat_s(0.1)
         at(12.0)
         assert gs.set_mode(2, MODE_HOLD) == 0
 
@@ -206,8 +189,7 @@ def test_only_the_three_boats_taken_over_yielded_and_the_others_finished(takeove
     assert list(s["yielded"]) == [str(b) for b in boats]
     assert any(e["kind"] == "end" and e["detail"] == "path done" for e in s["events"])
     assert s["path_progress"] > 0.99 and not s["lost_boats"] and s["collisions_from"].startswith("emulators'")
-    if not starved(s):
-        assert takeovers.returncode == 0 and not s["failures"] and s["collisions"] == 0, s["failures"]
+    assert takeovers.returncode == 0 and not s["failures"] and s["collisions"] == 0, s["failures"]
     # the two boats still flying ended in failsafe.end_action, LOITER by default (their agents' last DO_SET_MODE)
     for vid in (3, 4):
         b = after_takeover(takeovers.run / f"vehicle_{vid}.tlog", vid, lambda m: m.get_type() == "SET_POSITION_TARGET_LOCAL_NED")
@@ -241,7 +223,7 @@ def test_a_ground_station_sets_boat_2_to_hold_and_its_agent_yields(takeovers: Ta
     # formation, never boat 2)
     t, pos = _true_tracks(run, 5, _t0(run))
     d2 = np.linalg.norm(pos[:, [0, 2, 3, 4], :] - pos[:, [1], :], axis=-1)
-    assert d2.min() > (2 * 3.0 if not starved(s) else 2 * 3.0 - 1.0), f"min distance to boat 2: {d2.min():.2f} m"
+    assert d2.min() > 2 * 3.0, f"min distance to boat 2: {d2.min():.2f} m"
     # boat 2 stayed in HOLD to the end: its agent sent no mode, no arming after the ground
     # station's DO_SET_MODE (the old agent set GUIDED and re-armed within 2 s), and its setpoints
     # stopped at the autopilot's next HEARTBEAT (1 Hz: at most 10 at 10 Hz; measured 4)
@@ -255,7 +237,7 @@ def test_fleetctl_abort_rtl_from_another_terminal(tmp_path: Path) -> None:
     cli: dict = {}
 
     def act(gs: GroundStation, p: subprocess.Popen) -> None:
-        time.sleep(10.0 / SPEEDUP)
+        gs.sleep_boat_s(10.0)
         t_abort = time.time()
         cli["r"] = subprocess.run([PYTHON, "-m", "fleetctl", "abort", str(run), "--action", "rtl"], capture_output=True, text=True,
                                   timeout=60, cwd=REPO, env=cli_env())
@@ -274,7 +256,7 @@ def test_fleetctl_abort_rtl_from_another_terminal(tmp_path: Path) -> None:
     assert all(a["ok"] and a["detail"] == "RTL" for a in ab["acks"].values()), ab["acks"]
     # every boat in RTL within 1 s emulated of the command: its agent acked after its autopilot's
     # COMMAND_ACK (measured 0.12–0.22 s), and the autopilot's next HEARTBEAT (1 Hz) said RTL
-    assert max(ab["ack_after_s"].values()) <= (1.0 if not starved(s) else 2.0), ab  # measured 1.28 s starved
+    assert max(ab["ack_after_s"].values()) <= 1.0, ab
     assert len(ab["reported_after_s"]) == 5 and max(ab["reported_after_s"].values()) <= 2.0, ab
     kinds = [e["kind"] for e in s["events"]]
     assert "abort" in kinds and "abort_done" in kinds and "end" not in kinds
@@ -291,7 +273,7 @@ def test_abort_hold_typed_on_the_supervisors_console(tmp_path: Path) -> None:
     run = tmp_path / "run"
 
     def act(gs: GroundStation, p: subprocess.Popen) -> None:
-        time.sleep(8.0 / SPEEDUP)
+        gs.sleep_boat_s(8.0)
         assert p.stdin is not None
         p.stdin.write("abort hold 2-3\n")
         p.stdin.flush()
@@ -351,9 +333,9 @@ def test_a_20_s_gps_loss_of_one_boat_of_6(tmp_path: Path) -> None:
     run = tmp_path / "run"
 
     def act(gs: GroundStation, p: subprocess.Popen) -> None:
-        time.sleep(30.0 / SPEEDUP)  # the formation settled
+        gs.sleep_boat_s(30.0)  # the formation settled
         gs.set_param(3, "SIM_GPS_DISABLE", 1)
-        time.sleep(20.0 / SPEEDUP)
+        gs.sleep_boat_s(20.0)
         gs.set_param(3, "SIM_GPS_DISABLE", 0)
 
     p, out, err, gs = fly_with_ground_station(f, run, act, count=6)
@@ -366,7 +348,7 @@ def test_a_20_s_gps_loss_of_one_boat_of_6(tmp_path: Path) -> None:
     # nobody came within 2η of boat 3 where it truly was (measured min 6.4–8 m; on the 60 m line 7.08, 7.36, 7.39 m; 2η = 6 m)
     t, pos = _true_tracks(run, 6, _t0(run))
     d3 = np.linalg.norm(pos[:, [0, 1, 3, 4, 5], :] - pos[:, [2], :], axis=-1)
-    assert d3.min() > (2 * 3.0 if not starved(s) else 2 * 3.0 - 1.0), f"min distance to boat 3: {d3.min():.2f} m"
+    assert d3.min() > 2 * 3.0, f"min distance to boat 3: {d3.min():.2f} m"
     # no pair entered 2η from the loss on (entries before it are the 6-boat lattice's own on a
     # loaded machine: measured 0–2 in runs without any fault, 2η − 2.2 m at worst; docs/agent.md)
     t_loss = ev[("yielded", 3)]["t_s"]
@@ -375,8 +357,7 @@ def test_a_20_s_gps_loss_of_one_boat_of_6(tmp_path: Path) -> None:
     entries = int(((d[1:] <= 6.0) & (d[:-1] > 6.0)).sum())
     print(f"GPS loss: min distance to boat 3 {d3.min():.2f} m; entries after the loss {entries}; "
           f"whole flight: collisions {s['collisions']}, min {s['min_pair_distance_m']} m")
-    if not starved(s):
-        assert entries == 0, f"{entries} entries into 2η after the loss"
+    assert entries == 0, f"{entries} entries into 2η after the loss"
 
 
 def test_a_boat_at_half_the_top_speed_falls_behind_and_the_fleet_goes_on(tmp_path: Path) -> None:
@@ -409,14 +390,14 @@ def test_rejoin_is_refused_in_the_pilots_hold_and_taken_once_he_hands_back_guide
 
     def act(gs: GroundStation, p: subprocess.Popen) -> None:
         assert p.stdin is not None
-        time.sleep(8.0 / SPEEDUP)
+        gs.sleep_boat_s(8.0)
         assert gs.set_mode(2, MODE_HOLD) == 0
-        time.sleep(3.0 / SPEEDUP)
+        gs.sleep_boat_s(3.0)
         p.stdin.write("rejoin 2\n")
         p.stdin.flush()
-        time.sleep(2.0 / SPEEDUP)
+        gs.sleep_boat_s(2.0)
         assert gs.set_mode(2, MODE_GUIDED) == 0  # the pilot hands the boat back
-        time.sleep(1.0 / SPEEDUP)
+        gs.sleep_boat_s(1.0)
         p.stdin.write("rejoin 2\n")
         p.stdin.flush()
 
@@ -448,11 +429,11 @@ def test_abort_straight_to_the_boats_with_the_fleet_key(tmp_path: Path) -> None:
     cli: dict = {}
 
     def act(gs: GroundStation, p: subprocess.Popen) -> None:
-        time.sleep(6.0 / SPEEDUP)
+        gs.sleep_boat_s(6.0)
         cli["r"] = subprocess.run([PYTHON, "-m", "fleetctl", "abort", str(run), "--direct", "--action", "loiter"],
                                   capture_output=True, text=True, timeout=60, cwd=REPO, env=cli_env())
 
-    p, out, err, gs = fly_with_ground_station(f, run, act, count=3)
+    p, out, err, gs = fly_with_ground_station(f, run, act, count=3, clock=REAL_TIME)
     r = cli["r"]
     assert r.returncode == 0 and "(sent straight to the fleet)" in r.stdout and r.stdout.count(": LOITER") == 3, r.stdout + r.stderr
     assert p.returncode == 1 and "FAILED: aborted by the operator (straight to the boats): loiter" in err, err[-2000:]
@@ -499,7 +480,7 @@ def test_the_battery_failsafes_rtl_is_yielded_to(tmp_path: Path) -> None:
 
     def act(gs: GroundStation, p: subprocess.Popen) -> None:
         gs.set_param(2, "BATT_FS_LOW_ACT", 1)
-        time.sleep(8.0 / SPEEDUP)
+        gs.sleep_boat_s(8.0)
         gs.set_param(2, "BATT_LOW_VOLT", 60.0)
 
     # 45 s, not the path's 81: the failsafe fires at ≈ 19 s (8 s + BATT_LOW_TIMER 10 s) and nothing
