@@ -128,9 +128,11 @@ def test_speed_band_of_every_boat(tmp_path: Path) -> None:
 
 
 def test_mixed_fleet_mission_hil(tmp_path: Path) -> None:
-    """The same fleet over MAVLink and Zenoh (five emulators, five agents) at --speedup 5: no
-    entry into 2η, the path done (measured: 0 collisions, min distance 7.39 m, 20 s wall)."""
-    r = _fleetctl("mission", str(MIXED), "--speedup", "5", "--out", str(tmp_path / "run"), "--no-plots", timeout=120)
+    """The same fleet over MAVLink and Zenoh (five emulators, five agents) in lockstep (its boats'
+    logic, whatever the machine's load: issue 27): no entry into 2η, the path done."""
+    r = _fleetctl("mission", str(MIXED), "--lockstep", "--out", str(tmp_path / "run"), "--no-plots", timeout=120)
     assert r.returncode == 0, r.stderr
     s = json.loads((tmp_path / "run" / "summary.json").read_text())
     assert s["collisions"] == 0 and s["path_progress"] > 0.99
+    # measured in lockstep: min distance 7.37 m (7.39 in real time at 5×), cross-track RMS 0.049 m
+    assert s["min_pair_distance_m"] > 7.0 and s["centroid_cross_track_rms_m"] < 0.08, s["failures"]
