@@ -64,6 +64,11 @@ def direct(run_dir: Path, verb: str, vids: list[int] | None, action: str | None,
     from missionfile.reader import load_yaml
 
     doc = _fleet_doc(run_dir)
+    if doc.get("clock") == "lockstep":
+        # the fleet's clock is the supervisor's steps: a command from here has no clock to be
+        # stamped with (it would be refused as stale), and without the supervisor nothing flies
+        raise OperatorError(f"{run_dir}: flies in lockstep, on its supervisor's steps: abort through the supervisor "
+                            "(without --direct); a lockstep fleet without its supervisor does not move")
     # the mission as the supervisor read it (its key paths are relative to its own folder)
     path = Path(str(doc.get("mission_file") or run_dir / "mission.yaml"))
     if not path.exists():

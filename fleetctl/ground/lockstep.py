@@ -227,12 +227,14 @@ class LockstepSupervisor(Supervisor):
             self._status = cached = (now, super().status())
         return cached[1]
 
+    clock_name = "lockstep"
+
     def clock_summary(self) -> dict[str, Any]:
         steps = self.k + 1
         fleet_s = steps * self.step_s
         wall = self.step_wall_s
         return {
-            "clock": "lockstep",
+            "clock": self.clock_name,
             "lockstep": {
                 "step_s": self.step_s, "steps": steps,
                 "steps_per_wall_s": round(steps / wall, 1) if wall > 0 else None,

@@ -278,6 +278,7 @@ class Supervisor:
         doc = {
             "fleet": self.fleet, "zenoh_endpoints": [self.zenoh_listen] + [b.zenoh_listen for b in self.boats.values()],
             "epoch_wall_s": self.clock.epoch_wall_s, "speedup": self.speedup,
+            "clock": self.clock_name,  # "real time" or "lockstep" (the supervisor's steps)
             "mavlink": {str(b.vid): b.mavlink for b in self.boats.values()},
             "mission_file": str(FsPath(self.mission.source).resolve()),
             "command_key": self.keys.command_source,  # per_boat, fleet_key, per_run or None (unauthenticated); never a key
@@ -443,9 +444,11 @@ class Supervisor:
         """Between two looks at the flight: a wall-clock pause in real time (lockstep: a step)."""
         self._stop.wait(max(0.02, 0.25 / self.speedup))
 
+    clock_name = "real time"  # fleet.json's and the summary's word on the clock (lockstep: "lockstep")
+
     def clock_summary(self) -> dict[str, Any]:
         """The summary's word on the clock (fleetctl/ground/lockstep.py adds its rates)."""
-        return {"clock": "real time"}
+        return {"clock": self.clock_name}
 
     def apply_fault(self, f: Any) -> None:
         b = self.boats[f.target]

@@ -188,3 +188,14 @@ def test_lockstep_refuses_what_it_cannot_fly(tmp_path: Path) -> None:
     (tmp_path / "faults.yaml").write_text(yaml.safe_dump(raw))
     with pytest.raises(BadInput, match="faults: not flown in lockstep yet"):
         check_lockstep(load_mission(tmp_path / "faults.yaml"), 1.0, launch=True)
+
+
+def test_a_direct_abort_of_a_lockstep_fleet_is_refused_naming_why(exp2_run: tuple[Path, dict]) -> None:
+    """`fleetctl abort --direct` goes round the supervisor, stamping its commands with the wall's
+    fleet clock; a lockstep fleet's clock is the supervisor's steps, so its agents would refuse
+    them as stale and the client would report "no answer" from every boat. Refused, one line."""
+    out, _ = exp2_run
+    assert json.loads((out / "fleet.json").read_text())["clock"] == "lockstep"
+    r = fleetctl("abort", str(out), "--direct", timeout=60)
+    assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1, (r.returncode, r.stdout, r.stderr)
+    assert "flies in lockstep" in r.stderr and "without --direct" in r.stderr, r.stderr
