@@ -386,7 +386,8 @@ def _layout(args: argparse.Namespace, mission: Mission):
     if args.boats_per_process == "auto" and getattr(args, "lockstep", False):
         from fleetctl.ground.lockstep import lockstep_boats_per_process
 
-        k = lockstep_boats_per_process(mission.count)
+        # faults kill and restart one boat's processes: one boat a process
+        k = 1 if mission.faults else lockstep_boats_per_process(mission.count)
     elif args.boats_per_process == "auto":
         k = auto_boats_per_process(mission.count, bool(mission.faults))
     else:

@@ -77,6 +77,10 @@ def run_lockstep(
         if ready:
             on_readable(ready)
         target_k = round(step.t_s / dt)
+        if st.steps == 0 and plant.k == 0 and target_k > 0:
+            # started mid-flight (a fault's restart): the boat boots at this step's fleet time,
+            # where it is, instead of living the seconds before its start in one step
+            plant.k = target_k
         while plant.k < target_k and not (until_t_s is not None and plant.t_s >= until_t_s - 1e-9):
             speed_ref, heading_ref = control(plant.t_s)
             plant.step(speed_ref, heading_ref)

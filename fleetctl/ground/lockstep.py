@@ -18,8 +18,10 @@ same mission and seed fly the same flight whatever the load. A process that does
 step (it died, it hangs) stops the flight with one line naming it (exit 1, the recordings
 kept, every process reaped).
 
-Faults (``faults:``) kill and restart processes mid-flight; in lockstep they are refused for
-now (a restarted process would have to join the step protocol mid-flight).
+Faults (``faults:``) kill and restart processes at a step: a process killed on purpose is no
+longer waited for; a restarted one is waited for from the step it was started at (the step is
+re-published until it answers, as at the start), and a restarted emulator boots at that step's
+fleet time (vehicle_sim/lockstep.py). So a fault flight, too, is the same every time.
 """
 
 from __future__ import annotations
@@ -70,8 +72,6 @@ def check_lockstep(mission: Mission, speedup: float, launch: bool) -> None:
         raise BadInput("--lockstep: needs the fleet's processes launched here (not --no-launch): real boats fly in real time")
     if speedup != 1.0:
         raise BadInput(f"--lockstep: fleet time runs as fast as the machine allows, --speedup means nothing; got {speedup:g}")
-    if mission.faults:
-        raise BadInput(f"{mission.source}: faults: not flown in lockstep yet (they restart processes mid-flight); fly them in real time")
     if any(v.mavlink for v in mission.vehicles):
         raise BadInput(f"{mission.source}: vehicles: a boat's own MAVLink connection is a real autopilot; lockstep steps emulators only")
 
@@ -88,6 +88,7 @@ class LockstepSupervisor(Supervisor):
         self.step_wall_s = 0.0  # wall time spent in steps
         self.phase_wall_s = {"step": 0.0, "telemetry": 0.0}  # ... the round trip, the telemetry's wait
         self.late_telemetry = 0
+        self._killed: set[int] = set()  # id() of the processes a fault killed: not waited for
         timebase.enter_lockstep(self.clock.epoch_wall_s)  # this process's clock: the step
 
     # ------------------------------------------------------------------ the launch
@@ -113,9 +114,18 @@ class LockstepSupervisor(Supervisor):
         for vid in sorted(self.boats):
             b = self.boats[vid]
             p = b.emulator if role == "vehicle-sim" else b.agent
-            if p is not None:
+            if p is not None and id(p) not in self._killed:
                 out.setdefault(id(p), (p, []))[1].append(vid)
         return {proc_name(role, vids[0]): (p, vids) for p, vids in out.values()}
+
+    def apply_fault(self, f: Any) -> None:
+        """As in real time (Supervisor.apply_fault), at this step; a process it kills is no
+        longer waited for, and one it starts is, from the next step on."""
+        b = self.boats[f.target]
+        victim = b.emulator if f.action == "kill_vehicle" else b.agent if f.action == "kill_agent" else None
+        if victim is not None:
+            self._killed.add(id(victim))
+        super().apply_fault(f)
 
     def _dead(self, procs: dict[str, tuple[subprocess.Popen, list[int]]]) -> Callable[[], str | None]:
         def dead() -> str | None:

@@ -184,10 +184,10 @@ def test_lockstep_refuses_what_it_cannot_fly(tmp_path: Path) -> None:
     with pytest.raises(BadInput, match="--speedup means nothing; got 5"):
         check_lockstep(mission, 5.0, launch=True)
     raw = yaml.safe_load(EXP2.read_text())
-    raw["faults"] = [{"at_s": 5, "kill_agent": 2}]
-    (tmp_path / "faults.yaml").write_text(yaml.safe_dump(raw))
-    with pytest.raises(BadInput, match="faults: not flown in lockstep yet"):
-        check_lockstep(load_mission(tmp_path / "faults.yaml"), 1.0, launch=True)
+    raw["vehicles"] = [{"id": 2, "mavlink": "udpin:127.0.0.1:14571"}]
+    (tmp_path / "own.yaml").write_text(yaml.safe_dump(raw))
+    with pytest.raises(BadInput, match="a boat's own MAVLink connection is a real autopilot"):
+        check_lockstep(load_mission(tmp_path / "own.yaml"), 1.0, launch=True)
 
 
 def test_a_direct_abort_of_a_lockstep_fleet_is_refused_naming_why(exp2_run: tuple[Path, dict]) -> None:

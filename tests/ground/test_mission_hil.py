@@ -141,8 +141,10 @@ def _fault_mission(tmp: Path) -> Path:
 
 
 def test_faults_boats_lost_and_rejoined(tmp_path: Path) -> None:
+    # in lockstep: processes killed and restarted at steps (fleetctl/ground/lockstep.py), the same
+    # flight whatever the load (in real time at 5× a noisy host failed it: issue 27)
     run = tmp_path / "run"
-    r = fleetctl("mission", str(_fault_mission(tmp_path)), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(run), "--no-plots")
+    r = fleetctl("mission", str(_fault_mission(tmp_path)), "--lockstep", "--out", str(run), "--no-plots")
     s = json.loads((run / "summary.json").read_text())
     assert r.returncode == 1  # boat 4 is lost at the end
     assert s["lost_boats"] == [4]

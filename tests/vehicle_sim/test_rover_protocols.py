@@ -125,6 +125,40 @@ def download(g, mission_type: int = 0) -> list:
     return out
 
 
+def test_a_lost_mission_request_is_asked_again_and_the_upload_completes(emulator) -> None:
+    """ArduPilot's MissionItemProtocol asks again for the item it wants every second until the
+    upload's 8 s timeout: a MISSION_REQUEST_INT lost on the way (here: ignored by the ground
+    station) does not end the upload (a ground station's full socket ended one in a fleet test)."""
+    e = emulator(speedup=10)
+    g = e.gcs()
+    assert g.wait("HEARTBEAT", timeout=10) is not None
+    fence = [(5001, 444056000 + dy, 89463000 + dx, (4, 0, 0, 0)) for dy, dx in ((-900, -900), (900, -900), (900, 900), (-900, 900))]
+    g.mav.mission_count_send(1, 1, len(fence), 1)
+    first = g.wait("MISSION_REQUEST_INT", lambda m: m.mission_type == 1, 3)
+    assert first is not None and first.seq == 0
+    t_first = g.t_boot_ms
+    again = g.wait("MISSION_REQUEST_INT", lambda m: m.mission_type == 1, 3)  # not answered: asked again
+    assert again is not None and again.seq == 0
+    assert 0.8 <= (g.t_boot_ms - t_first) / 1000.0 <= 1.5, g.t_boot_ms - t_first  # ≈ 1 s of the boat's time later
+    assert upload_answering(g, fence, 1, first=again) == 0  # MAV_MISSION_ACCEPTED
+
+
+def upload_answering(g, items: list[tuple[int, int, int, tuple]], mission_type: int, first) -> int:
+    """The rest of an upload from its request ``first`` on: the MISSION_ACK type."""
+    pending = [first]
+    end = time.monotonic() + 5
+    while time.monotonic() < end:
+        for m in pending + g.poll():
+            if m.get_type() == "MISSION_REQUEST_INT" and m.mission_type == mission_type:
+                cmd, lat, lon, params = items[m.seq]
+                g.mav.mission_item_int_send(1, 1, m.seq, 0, cmd, 0, 1, *params, lat, lon, 0.0, mission_type)
+            elif m.get_type() == "MISSION_ACK" and m.mission_type == mission_type:
+                return m.type
+        pending = []
+        g.conn.select(0.02)
+    raise AssertionError("no MISSION_ACK")
+
+
 def test_mission_upload_download_and_auto_flies_it_then_rtl_goes_home(emulator) -> None:
     e = emulator(speedup=10)
     g = e.gcs()

@@ -45,6 +45,8 @@ MAV_MISSION_ACCEPTED, MAV_MISSION_ERROR, MAV_MISSION_UNSUPPORTED, MAV_MISSION_IN
 
 
 UPLOAD_TIMEOUT_S = 8.0  # emulated s without the next item: the upload is abandoned (ArduPilot: 8 s)
+# emulated s: the item wanted is asked for again (ArduPilot: 1 s plus the link's stream slowdown)
+REREQUEST_S = 1.0
 
 
 FTP_OPEN_FILE_RO, FTP_TERMINATE_SESSION, FTP_RESET_SESSIONS = 4, 1, 3
@@ -80,6 +82,7 @@ class _Upload:
     ep: Endpoint
     last_s: float
     items: list[MissionItem] = field(default_factory=list)
+    requested_s: float = -1e9  # when the item wanted was last asked for
 
 
 class MissionProtocol:
@@ -103,6 +106,7 @@ class MissionProtocol:
 
     def _request(self, up: _Upload, t_s: float) -> None:
         seq = len(up.items)
+        up.requested_s = t_s
         up.ep.send(up.ep.mav.mission_request_int_encode(up.src[0], up.src[1], seq, up.mission_type), t_s)
 
     def handle(self, msg: mavlink.MAVLink_message, ep: Endpoint, t_s: float) -> bool:
@@ -188,9 +192,16 @@ class MissionProtocol:
         return False
 
     def expire(self, t_s: float) -> None:
-        """Abandon an upload whose next item has not come for UPLOAD_TIMEOUT_S."""
-        if self.upload is not None and t_s - self.upload.last_s > UPLOAD_TIMEOUT_S:
+        """Abandon an upload whose next item has not come for UPLOAD_TIMEOUT_S; until then ask
+        again for it every REREQUEST_S, as ArduPilot's MissionItemProtocol::update does (a
+        request lost on the way, a ground station's full socket, no longer ends the upload)."""
+        up = self.upload
+        if up is None:
+            return
+        if t_s - up.last_s > UPLOAD_TIMEOUT_S:
             self.upload = None
+        elif t_s - up.requested_s >= REREQUEST_S:
+            self._request(up, t_s)
 
     def _commit(self, mission_type: int, items: list[MissionItem]) -> None:
         if mission_type == MISSION:
