@@ -60,15 +60,18 @@ class Step:
     k: int
     t_s: float  # fleet time to advance to [emulated s]
     seqs: Mapping[int, int] = field(default_factory=dict)  # boat → its last published state's seq (agents)
+    # boats whose autopilot is not stepped (a fault killed its emulator): their agents wait for no mark
+    down: tuple[int, ...] = ()
 
     def encode(self) -> bytes:
-        return json.dumps({"k": self.k, "t": self.t_s, "q": {str(v): s for v, s in self.seqs.items()}}).encode()
+        return json.dumps({"k": self.k, "t": self.t_s, "q": {str(v): s for v, s in self.seqs.items()}, "d": list(self.down)}).encode()
 
     @classmethod
     def decode(cls, buf: bytes) -> Step | None:
         try:
             d = json.loads(buf)
-            return cls(int(d["k"]), float(d["t"]), {int(v): int(s) for v, s in d.get("q", {}).items()})
+            return cls(int(d["k"]), float(d["t"]), {int(v): int(s) for v, s in d.get("q", {}).items()},
+                       tuple(int(v) for v in d.get("d", ())))
         except (ValueError, KeyError, TypeError, AttributeError):
             return None
 

@@ -60,6 +60,7 @@ def run_lockstep(
     gc.freeze()  # what start-up allocated lives as long as the process (sim_loop.run says why)
     dt = plant.dt_s
     wake = follower.fileno()
+    first = True  # the first step this process answers: step 0, or a restart's mid-flight one
     while not should_stop():
         mav = list(fds())
         readable, _, _ = select.select(mav + [wake], [], [], SELECT_WALL_S)
@@ -77,10 +78,11 @@ def run_lockstep(
         if ready:
             on_readable(ready)
         target_k = round(step.t_s / dt)
-        if st.steps == 0 and plant.k == 0 and target_k > 0:
+        if first and plant.k == 0 and target_k > 0:
             # started mid-flight (a fault's restart): the boat boots at this step's fleet time,
             # where it is, instead of living the seconds before its start in one step
             plant.k = target_k
+        first = False
         while plant.k < target_k and not (until_t_s is not None and plant.t_s >= until_t_s - 1e-9):
             speed_ref, heading_ref = control(plant.t_s)
             plant.step(speed_ref, heading_ref)

@@ -146,7 +146,8 @@ class LockstepSupervisor(Supervisor):
             self.heartbeat.beat_if_due(t, self.mission.failsafe.supervisor_timeout_s / PER_TIMEOUT)
         try:
             procs = {**self._procs("vehicle-sim"), **self._procs("agent")}
-            dones = self._driver.step(Step(k, t, dict(self.seqs)), procs, timeout_wall_s, self._dead(procs))
+            down = tuple(v for v, b in sorted(self.boats.items()) if b.emulator is None or id(b.emulator) in self._killed)
+            dones = self._driver.step(Step(k, t, dict(self.seqs), down), procs, timeout_wall_s, self._dead(procs))
             for d in dones.values():
                 self.seqs.update(d.seqs)
             self.phase_wall_s["step"] += time.perf_counter() - start
@@ -161,9 +162,12 @@ class LockstepSupervisor(Supervisor):
     def _await_telemetry(self, t: float) -> None:
         """Every agent's telemetry of step t is in (it left before the agent's done, on the same session)."""
         end = time.monotonic() + TELEMETRY_WAIT_WALL_S
+        # not the boats whose agent a fault killed: they have nothing to send (each step would
+        # wait out the bound for them)
+        boats = [v for v, b in self.boats.items() if b.agent is not None and id(b.agent) not in self._killed]
         while True:
             with self.inbox.lock:
-                behind = [v for v in self.boats if (x := self.inbox.latest.get(v)) is None or x.t_s < t - 1e-9]
+                behind = [v for v in boats if (x := self.inbox.latest.get(v)) is None or x.t_s < t - 1e-9]
             if not behind:
                 return
             if time.monotonic() >= end:

@@ -72,6 +72,13 @@ class SupervisorWatch:
             last, lost = self.last_alive_s, self.token_lost_s
         return last is not None and now_s - last < self.timeout_s and lost is None
 
+    def gone(self) -> bool:
+        """The supervisor was heard (a verified heartbeat) and its token has gone since: in
+        lockstep, where no step means no fleet time for a heartbeat to be overdue in, this is
+        how its death shows (fleetctl/onboard/lockstep.py)."""
+        with self._lock:
+            return self.last_alive_s is not None and self.token_lost_s is not None
+
     def overdue(self, now_s: float, wall_s: float, speedup: float) -> float | None:
         """How long the supervisor has been silent [emulated s] once the failsafe is due, else None."""
         with self._lock:

@@ -41,7 +41,11 @@ __all__ = ["NEIGHBOUR_WAIT_WALL_S", "lockstep_loop"]
 # out would let the load into the flight, and says so in the agent's log)
 NEIGHBOUR_WAIT_WALL_S = 10.0
 MARK_WAIT_WALL_S = 10.0
-SUPERVISOR_GONE_WALL_S = 2.0  # no step this long and the supervisor's token gone: the dead-man acts
+# no step this long and the supervisor's token gone: the dead-man acts. Longer than the
+# supervisor's own bound on a step (10 s: fleetctl/ground/lockstep.py STEP_TIMEOUT_WALL_S), within
+# which a step may wait for a restarted process to start; and a token's loss alone can be a route
+# lost in a mesh (a killed peer), not the supervisor's death
+SUPERVISOR_GONE_WALL_S = 12.0
 SELECT_WALL_S = 0.2
 
 
@@ -103,6 +107,7 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
     # emulator costs one wait, not one a step; the supervisor names it and stops the flight)
     silent_since: dict[int, int | None] = {a.cfg.boat: None for a in agents}
     last_step_wall = time.monotonic()
+    first_step = True
     try:
         while not stop.is_set():
             live = [a for a in agents if not a.stopped()]
@@ -115,7 +120,7 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
             if step is None:
                 if time.monotonic() - last_step_wall > SUPERVISOR_GONE_WALL_S:
                     for a in live:
-                        if not a._supervisor_present and a._supervisor_seen_wall is not None and not a.failsafe_done:
+                        if a.watch is not None and a.watch.gone() and not a.failsafe_done:
                             a.failsafe_done = True
                             a.log.append(f"{a.clock.now_s():.2f} supervisor lost (lockstep: no step): failsafe")
                             a.failsafe("supervisor lost")
@@ -128,7 +133,9 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
                 b = a.cfg.boat
                 if silent_since[b] is not None and a.ap.datagrams > silent_since[b]:
                     silent_since[b] = None  # it speaks again
-                if talking[b] and silent_since[b] is None and not _await_mark(a.ap, round(step.t_s * 1000), MARK_WAIT_WALL_S, stop):
+                # an autopilot the supervisor does not step (a fault killed it) sends no mark: not waited for
+                if talking[b] and silent_since[b] is None and (
+                        b in step.down or not _await_mark(a.ap, round(step.t_s * 1000), MARK_WAIT_WALL_S, stop)):
                     silent_since[b] = a.ap.datagrams
                     a.ap.forget()  # a step without its mark: the autopilot is gone
                     if a.phase not in ("connecting", "yielded", "aborted", "lost_autopilot"):
@@ -136,12 +143,17 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
                         # dead autopilot is refused at once, not retried for seconds
                         a._resume_phase, a.phase = a.phase, "lost_autopilot"
                         a.log.append(f"{step.t_s:.2f} autopilot lost")
-                    late[b] += 1
-                    if late[b] <= 5:
-                        a.log.append(f"{step.t_s:.2f} lockstep: no step mark from the autopilot after {MARK_WAIT_WALL_S:g} s")
+                    if b in step.down:
+                        a.log.append(f"{step.t_s:.2f} lockstep: the autopilot is not stepped (gone)")
+                    else:
+                        late[b] += 1
+                        if late[b] <= 5:
+                            a.log.append(f"{step.t_s:.2f} lockstep: no step mark from the autopilot after {MARK_WAIT_WALL_S:g} s")
                 talking[b] = a.ap.heartbeats_sent > 0
                 link = a.link
-                missing = _await_states(link, step.seqs, NEIGHBOUR_WAIT_WALL_S, stop)
+                # the first step this process answers names states sent before it existed (a
+                # fault's restart mid-flight): none of them can come; from the next one on, all do
+                missing = [] if first_step else _await_states(link, step.seqs, NEIGHBOUR_WAIT_WALL_S, stop)
                 if missing:
                     late[a.cfg.boat] += len(missing)
                     if late[a.cfg.boat] <= 5:
@@ -151,5 +163,6 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
             if after_round is not None:
                 after_round()
             follower.done(step.k, {a.cfg.boat: a.link.last_seq for a in agents})
+            first_step = False
     finally:
         follower.close()

@@ -142,7 +142,8 @@ def _fault_mission(tmp: Path) -> Path:
 
 def test_faults_boats_lost_and_rejoined(tmp_path: Path) -> None:
     # in lockstep: processes killed and restarted at steps (fleetctl/ground/lockstep.py), the same
-    # flight whatever the load (in real time at 5× a noisy host failed it: issue 27)
+    # flight whatever the load (in real time at 5× a noisy host failed it: issue 27); two flights
+    # of it gave byte-identical telemetry.csv (2026-12-20)
     run = tmp_path / "run"
     r = fleetctl("mission", str(_fault_mission(tmp_path)), "--lockstep", "--out", str(run), "--no-plots")
     s = json.loads((run / "summary.json").read_text())
