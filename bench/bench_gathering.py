@@ -64,7 +64,7 @@ def duration_s(count: int, start: str) -> float:
     return 60.0 + reach / 0.3 * 1.1
 
 
-def mission(count: int, start: str, path: str, band: str) -> object:
+def mission(count: int, start: str, path: str, band: str, swarm: dict | None = None) -> object:
     raw: dict = {"name": f"gather-{count}-{start.replace(' ', '')}-{path}", "seed": 11, "fleet": {"count": count}}
     if start.startswith("disc"):
         raw["fleet"]["start"] = {"kind": "random", "radius_m": float(start.split()[1])}
@@ -77,7 +77,7 @@ def mission(count: int, start: str, path: str, band: str) -> object:
         raw["path"] = copy.deepcopy(EXP2)
         raw["fleet"]["start"]["heading_deg"] = 90
         raw["duration_s"] = 200
-    raw["swarm"] = {"cohesion_band": band}
+    raw["swarm"] = {"cohesion_band": band, **(swarm or {})}
     return parse_mission(raw, raw["name"])
 
 
@@ -98,8 +98,8 @@ def line_poses(count: int):
         batch.initial_poses = original
 
 
-def cell(count: int, start: str, path: str, runs: int, band: str) -> dict:
-    m = mission(count, start, path, band)
+def cell(count: int, start: str, path: str, runs: int, band: str, swarm: dict | None = None) -> dict:
+    m = mission(count, start, path, band, swarm)
     p = m.swarm
     seeds = batch.run_seeds_for(m, runs)
     samples = int(m.duration_s * m.guidance.rate_hz) + 1
@@ -134,7 +134,7 @@ def cell(count: int, start: str, path: str, runs: int, band: str) -> dict:
     wall = time.perf_counter() - t0
     r_c = compact_radius_m(count, p)
     return {
-        "n": count, "start": start, "path": path, "band": band, "runs": runs, "duration_s": m.duration_s,
+        "n": count, "start": start, "path": path, "band": band, "swarm": swarm_label(swarm), "runs": runs, "duration_s": m.duration_s,
         "gathered_share": float(np.mean(ok_window)),
         "connected_share": float(np.mean(conn)),
         "nearest_min_m": float(np.min(nn_lo)), "nearest_max_m": float(np.max(nn_hi)),
@@ -146,6 +146,19 @@ def cell(count: int, start: str, path: str, runs: int, band: str) -> dict:
         "done_share": float(np.mean(done)),
         "wall_s": round(wall, 1),
     }
+
+
+def parse_swarm(text: str) -> dict:
+    """``"key=value,key=value"`` → the mission's ``swarm:`` keys (values read as YAML)."""
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        k, v = item.split("=", 1)
+        out[k.strip()] = yaml.safe_load(v)
+    return out
+
+
+def swarm_label(swarm: dict | None) -> str:
+    return ",".join(f"{k}={v}" for k, v in sorted((swarm or {}).items()))
 
 
 def runs_for(count: int, start: str, path: str, runs: int, budget: float) -> int:
@@ -228,6 +241,7 @@ def markdown(rows: list[dict]) -> str:
         gt = "–" if r["gather_s_mean"] is None else f"{r['gather_s_mean']:.0f} / {r['gather_s_max']:.0f}"
         done = f"{r['done_share']:.2f}" if r["path"] != "course" else "–"
         band = "" if r["band"] == "compact" else f" ({r['band']})"
+        band += f" [{r['swarm']}]" if r.get("swarm") else ""
         out.append(
             f"| {r['n']} | {r['start']}{band} | {r['path']} | {r['runs']} | {r['gathered_share']:.2f} | {r['connected_share']:.2f} | "
             f"{r['nearest_min_m']:.2f}–{r['nearest_max_m']:.2f} | {r['radius_ratio_min']:.2f}–{r['radius_ratio_max']:.2f} | "
@@ -241,6 +255,7 @@ def main() -> int:
     ap.add_argument("--runs", type=int, default=200, help="runs a cell")
     ap.add_argument("--boat-seconds", type=float, default=2.0e6, help="cap on runs × n × duration a cell (fewer runs past it, ≥ 20)")
     ap.add_argument("--band", choices=("compact", "packing"), default="compact")
+    ap.add_argument("--swarm", default="", help="swarm: keys for every cell, e.g. \"cohesion_slide=true,cohesion_share=true\"")
     ap.add_argument("--counts", default=",".join(map(str, COUNTS)))
     ap.add_argument("--starts", default=",".join(STARTS))
     ap.add_argument("--paths", default=",".join(PATHS))
@@ -252,20 +267,22 @@ def main() -> int:
         save_rows(candidates([int(c) for c in args.counts.split(",")], per_kind=2), args.json, None, markdown)
         return 0
     rows = json.loads(args.json.read_text()) if args.json and args.json.exists() else []
-    have = {(r["n"], r["start"], r["path"], r["band"]) for r in rows}
+    swarm = parse_swarm(args.swarm)
+    label = swarm_label(swarm)
+    have = {(r["n"], r["start"], r["path"], r["band"], r.get("swarm", "")) for r in rows}
     for path in args.paths.split(","):
         for start in args.starts.split(","):
             for count in map(int, args.counts.split(",")):
-                if (count, start, path, args.band) in have:
+                if (count, start, path, args.band, label) in have:
                     continue
                 runs = runs_for(count, start, path, args.runs, args.boat_seconds)
                 try:
-                    row = cell(count, start, path, runs, args.band)
+                    row = cell(count, start, path, runs, args.band, swarm)
                 except Exception as exc:  # noqa: BLE001 - a disc that does not hold the fleet: say so, go on
                     print(f"{count:3d} {start:11s} {path:6s} skipped: {exc}", flush=True)
                     continue
                 rows.append(row)
-                print(f"{count:3d} {start:11s} {path:6s} {args.band:7s} runs {runs:4d} gathered {row['gathered_share']:.2f} "
+                print(f"{count:3d} {start:11s} {path:6s} {args.band:7s} {label} runs {runs:4d} gathered {row['gathered_share']:.2f} "
                       f"conn {row['connected_share']:.2f} nn {row['nearest_min_m']:.2f}-{row['nearest_max_m']:.2f} "
                       f"R/Rc {row['radius_ratio_min']:.2f}-{row['radius_ratio_max']:.2f} entries {row['entries']} "
                       f"min {row['min_distance_m']:.2f} t {row['gather_s_mean']} / {row['gather_s_max']} ({row['wall_s']} s)", flush=True)

@@ -199,6 +199,27 @@ class SwarmParams:
                                           "as that boat comes from d_eq to this × d_eq, so the cohesion cannot squeeze a pair below it")
     cohesion_margin_m: float = key(0.0, unit="m", ge=0, le=1000, source="docs/formation-safety.md",
                                    doc="beyond the compact lattice's radius, where the pull starts (> 0 lets sparse rests exist)")
+    # eq. L2'': the blocked part of the pull turns into a slide round the nearest boat (issue 28: lines)
+    cohesion_slide: bool = key(False, source="docs/formation-safety.md, \"Gathering\" (issue 28: lines of 3 or more boats)",
+                               doc="eq. L2'': the part of the pull towards the nearest boat that eq. L2' takes away turns into a slide "
+                                   "across that boat (the pull keeps its magnitude, < c), on the side of the centroid, so a blocked "
+                                   "boat goes round its neighbour instead of stopping behind it; false = L2' alone")
+    cohesion_slide_bias: float = key(0.1, ge=0, le=1, source="docs/formation-safety.md (a tie-break, not tuned)",
+                                     doc="eq. L2'': the across part of the pull is moved this × ‖uc‖ towards "
+                                         "`cohesion_slide_side_deg` before its side is read, so that a boat right behind its "
+                                         "neighbour (a straight line) picks the same side as every other")
+    cohesion_slide_side_rad: float = key(math.radians(60.0), unit="deg", yaml="cohesion_slide_side_deg", deg=True, ge=-360, le=360,
+                                         source="docs/formation-safety.md (a tie-break, not tuned)",
+                                         doc="eq. L2'': the world direction (from North towards East) that breaks the tie of the slide's "
+                                             "side: the slide goes to the side of the line through the two boats that it points to")
+    # eq. L2''': eq. 30's band k + c shared by need: a boat with nobody within r pulls with up to k + c
+    cohesion_share: str = key("off", choices=("off", "lone", "far"), source="docs/formation-safety.md, \"Gathering\" (issue 28: sparse discs)",
+                              doc="eq. L2''': eq. 30's band k + c shared by need, c_eff = min(c + k σ, k + c − ‖us_i‖): `lone` σ fades in "
+                                  "(smoothstep over `cohesion_share_ramp_m`) as the nearest boat (heard or remembered) goes beyond "
+                                  "r = `lattice_range_factor` · d_eq, so a boat next to any other keeps c; `far` also as the boat goes more "
+                                  "than r beyond the dead band; `off` c_eff = c")
+    cohesion_share_ramp_m: float = key(4.0, unit="m", gt=0, le=1000, source="docs/formation-safety.md (d_eq / 2)",
+                                       doc="eq. L2''': the distance beyond r over which the shared pull fades in")
     # remembered obstacles (docs/formation-safety.md, eq. L3)
     memory_s: float = key(30.0, unit="s", ge=0, le=3600, source="docs/formation-safety.md (a 20 s partition)",
                           doc="eq. L3: a boat not heard for longer than `network.stale_after_s` stays a repulsive obstacle and in "

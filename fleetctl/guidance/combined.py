@@ -115,7 +115,9 @@ def command(
         # eq. L2: boats outside the formation's radius are pulled towards the centroid they see
         own = positions_m if rows is None else positions_m[..., rows, :]
         nearest = nearest_offset_m(positions_m, swarm, mask, rows, obstacles)  # eq. L2': yield to the nearest boat
-        us = us + cohesion_velocity(own, centroid, count[..., 0], swarm, nearest)
+        # eqs L2'' (the blocked pull slides round the nearest boat) and L2''' (the band shared by need: us is
+        # the repulsion's use of it) when the mission turns them on
+        us = us + cohesion_velocity(own, centroid, count[..., 0], swarm, nearest, us)
     if guidance.area is not None:
         # eq. A1: the operating area's barrier inside its margin (fleetctl/guidance/area.py)
         us = us + area_velocity(positions_m if rows is None else positions_m[..., rows, :], guidance.area)

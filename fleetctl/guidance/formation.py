@@ -62,7 +62,7 @@ def formation_velocity(positions_m: np.ndarray, p: SwarmParams) -> np.ndarray:
     if p.law == "lattice":
         n = positions_m.shape[-2]
         count = np.full(positions_m.shape[:-2], n)
-        u = u + cohesion_velocity(positions_m, positions_m.mean(-2), count, p, nearest_offset_m(positions_m, p))
+        u = u + cohesion_velocity(positions_m, positions_m.mean(-2), count, p, nearest_offset_m(positions_m, p), u)
     return u
 
 

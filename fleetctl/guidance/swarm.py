@@ -156,34 +156,92 @@ def cohesion_gate(nearest_m: np.ndarray, p: SwarmParams) -> np.ndarray:
     return z * z * (3.0 - 2.0 * z)
 
 
+def share_weight(distance_m: np.ndarray, p: SwarmParams) -> np.ndarray:
+    """σ of eq. L2''' for a distance ``distance_m (...)`` m (to the nearest boat, inf: none; or how
+    far a boat is beyond the dead band), same shape: 0 up to the lattice's cut-off r = f d_eq (next
+    to another boat L1 may need all of k), a smoothstep to 1 at r + ``cohesion_share_ramp_m``
+    (nobody within L1's reach: us = 0 from L1 there)."""
+    r = p.lattice_range_factor * p.d_eq_m
+    z = np.clip((np.asarray(distance_m, float) - r) / p.cohesion_share_ramp_m, 0.0, 1.0)
+    return z * z * (3.0 - 2.0 * z)
+
+
 def cohesion_velocity(
     positions_m: np.ndarray,
     centroid_m: np.ndarray,
     count: np.ndarray,
     p: SwarmParams,
     nearest_m: np.ndarray | None = None,
+    swarm_mps: np.ndarray | None = None,
 ) -> np.ndarray:
     """uc_i of the lattice law (eq. L2), ``(..., m, 2)`` m/s, for boats ``(..., m, 2)`` around the
     centroid ``(..., 2)`` of ``count (...)`` boats:
 
-        uc_i = −c tanh(max(‖x_i − x̄‖ − R_f(n), 0) / w) (x_i − x̄)/‖x_i − x̄‖
+        uc_i = −c tanh(max(‖x_i − x̄‖ − R_c(n), 0) / w) (x_i − x̄)/‖x_i − x̄‖
 
-    Zero inside the formation's radius R_f, so it never squeezes a formed lattice (a pull
-    towards the centroid everywhere compresses the fleet as the paper's attraction does); up to
-    c outside it, so boats beyond the lattice's range r still gather. ‖uc_i‖ < c."""
+    Zero inside the dead band R_c (:func:`cohesion_radius_m`), so it never squeezes a formed
+    lattice (a pull towards the centroid everywhere compresses the fleet as the paper's attraction
+    does); up to c outside it, so boats beyond the lattice's range r still gather. ‖uc_i‖ < c.
+
+    ``nearest_m (..., m, 2)``: x_j − x_i to each boat's nearest boat (:func:`nearest_offset_m`, inf:
+    none). With it (``cohesion_band: compact``):
+
+    - eq. L2': the part of uc_i towards j yields to j (:func:`cohesion_gate`);
+    - eq. L2'' (``cohesion_slide``): that yielded part β turns into a slide across j, on the side
+      the centroid lies (the across part of uc_i, biased by ``cohesion_slide_bias`` ‖uc_i‖ towards
+      ``cohesion_slide_side_deg`` to break a straight line's tie), the result no longer than uc_i;
+    - eq. L2''' (``cohesion_share``): c becomes c_eff = min(c + k σ, k + c − ‖us_i‖), σ =
+      :func:`share_weight` of the nearest boat's distance (``lone``), or the larger of that and of
+      the distance beyond the dead band (``far``); ``swarm_mps (..., m, 2)`` = us_i, the
+      repulsion's own use of the band (None: taken as 0), so ‖us_i + uc_i‖ < k + c (eq. 30) holds."""
     e = positions_m - centroid_m[..., None, :]
     dist = np.sqrt(np.einsum("...k,...k->...", e, e))
     excess = np.maximum(dist - cohesion_radius_m(count, p)[..., None], 0.0)
-    mag = p.cohesion_mps * np.tanh(excess / p.cohesion_ramp_m)
+    compact = nearest_m is not None and p.cohesion_band == "compact"
+    c: np.ndarray | float = p.cohesion_mps
+    if nearest_m is not None and compact and p.cohesion_share != "off":
+        dn_all = np.sqrt(np.einsum("...k,...k->...", nearest_m, nearest_m))  # inf: nobody near
+        # eq. L2''': lone (nobody within r), or with `far` also far out (more than r beyond the band:
+        # a piece of the fleet still on its way in), the pull may take what the repulsion leaves of the band
+        sigma = share_weight(dn_all, p)
+        if p.cohesion_share == "far":
+            sigma = np.maximum(sigma, share_weight(excess, p))
+        c = p.cohesion_mps + p.k_mps * sigma
+        if swarm_mps is not None:
+            us_norm = np.sqrt(np.einsum("...k,...k->...", swarm_mps, swarm_mps))
+            c = np.minimum(c, np.maximum(p.k_mps + p.cohesion_mps - us_norm, 0.0))
+    mag = c * np.tanh(excess / p.cohesion_ramp_m)
     uc = -(mag / np.maximum(dist, _D_MIN_M))[..., None] * e
-    if nearest_m is None or p.cohesion_band != "compact":
+    if nearest_m is None or not compact:
         return uc
     # eq. L2': the part of the pull towards the nearest boat yields to it; the part across stays
     dn = np.sqrt(np.einsum("...k,...k->...", nearest_m, nearest_m))  # inf: nobody near
     close = np.isfinite(dn) & (dn > _D_MIN_M)
     u_n = np.where(close[..., None], nearest_m, 0.0) / np.where(close, dn, 1.0)[..., None]
     toward = np.maximum(np.einsum("...k,...k->...", uc, u_n), 0.0)
-    return uc - ((1.0 - cohesion_gate(np.where(close, dn, np.inf), p)) * toward)[..., None] * u_n
+    if p.cohesion_share == "far":
+        # eq. L2''' (far): the shared pull closes on a nearest boat within r at no more than a
+        # lone boat's c + k σ(d_n) (c next to it): a file of boats on its way in does not run
+        # into the one ahead at k + c, only across it (measured without: 6.12 m, 16 boats in a line)
+        cap = p.cohesion_mps + p.k_mps * share_weight(np.where(close, dn, np.inf), p)
+        over = np.maximum(toward - cap, 0.0)
+        uc = uc - over[..., None] * u_n
+        toward = toward - over
+    blocked = (1.0 - cohesion_gate(np.where(close, dn, np.inf), p)) * toward  # β ≥ 0
+    out = uc - blocked[..., None] * u_n
+    if not p.cohesion_slide:
+        return out
+    # eq. L2'': β turns into a slide across j, on the centroid's side of the line i–j
+    t0 = np.stack([-u_n[..., 1], u_n[..., 0]], axis=-1)  # u_n turned a quarter
+    w = np.array([math.cos(p.cohesion_slide_side_rad), math.sin(p.cohesion_slide_side_rad)])
+    side_w = np.where(np.einsum("...k,k->...", t0, w) >= 0.0, 1.0, -1.0)  # the same for i–j and j–i
+    norm = np.sqrt(np.einsum("...k,...k->...", uc, uc))
+    across = np.einsum("...k,...k->...", uc, t0) + p.cohesion_slide_bias * norm * side_w
+    side = np.where(across >= 0.0, 1.0, -1.0)
+    out = out + (side * blocked)[..., None] * t0
+    # no longer than the pull itself: ‖uc_i‖ < c_eff stays the bound of eq. 30's band
+    out_norm = np.sqrt(np.einsum("...k,...k->...", out, out))
+    return out * np.minimum(1.0, norm / np.maximum(out_norm, _D_MIN_M))[..., None]
 
 
 def neighbour_mask(
