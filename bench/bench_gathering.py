@@ -201,10 +201,13 @@ def candidates(counts: list[int], per_kind: int) -> list[dict]:
     from fleetctl.guidance.gathering import sparse_starts
     from fleetctl.guidance.swarm import swarm_velocity
 
-    base = SwarmParams()
+    base = SwarmParams(cohesion_slide="off", cohesion_share="off")
     laws = {
         "P: dead band R_f (former default)": (replace(base, cohesion_band="packing"), None),
-        "A: dead band R_c, compact (default)": (base, None),
+        "A: dead band R_c, compact, L2'": (base, None),
+        "D: A + L2''' far (default)": (replace(base, cohesion_share="far"), None),
+        "E: A + L2'' ends + L2''' far": (replace(base, cohesion_share="far", cohesion_slide="ends"), None),
+        "E': A + L2'' all + L2''' far": (replace(base, cohesion_share="far", cohesion_slide="all"), None),
         "A + 1 m: dead band R_c + 1 m": (replace(base, cohesion_margin_m=1.0), None),
         "B: R_f + towards the nearest other component": (base, _connectivity),
         "C: fading in everywhere, c ρ²/(1 + ρ²)": (base, _fade_in),
@@ -213,8 +216,11 @@ def candidates(counts: list[int], per_kind: int) -> list[dict]:
     for name, (p, extra) in laws.items():
         for n in counts:
             _, starts = sparse_starts(n, p, 5, per_kind)
+            early = None
             if extra is None:
                 x = equilibrium(starts, p, max_steps=20000)
+                # the same flow stopped after 300 s (1500 steps of 0.2 s): how many have gathered by then
+                early = float(gathered(equilibrium(starts, p, max_steps=1500), p).ok.mean())
             else:
                 x = np.array(starts, float)
                 for _ in range(20000):
@@ -226,10 +232,11 @@ def candidates(counts: list[int], per_kind: int) -> list[dict]:
             rows.append({"law": name, "n": n, "starts": len(starts), "gathered_share": float(g.ok.mean()),
                          "connected_share": float(g.connected.mean()), "nearest_min_m": float(g.nearest_min_m.min()),
                          "nearest_max_m": float(g.nearest_max_m.max()),
-                         "radius_ratio_max": float(g.radius_m.max() / compact_radius_m(n, p))})
+                         "radius_ratio_max": float(g.radius_m.max() / compact_radius_m(n, p)), "gathered_300s": early})
             r = rows[-1]
             print(f"{name:48s} n {n:2d} gathered {r['gathered_share']:.2f} connected {r['connected_share']:.2f} "
-                  f"nearest {r['nearest_min_m']:.2f}-{r['nearest_max_m']:.2f} radius/compact max {r['radius_ratio_max']:.2f}", flush=True)
+                  f"nearest {r['nearest_min_m']:.2f}-{r['nearest_max_m']:.2f} radius/compact max {r['radius_ratio_max']:.2f} "
+                  f"gathered by 300 s {early}", flush=True)
     return rows
 
 

@@ -13,7 +13,7 @@ from missionfile import GuidanceParams, SwarmParams
 from .area import area_velocity
 from .path_following import TargetLaw, guidance_velocity, target_law
 from .paths import Path
-from .swarm import Obstacles, cohesion_velocity, nearest_offset_m, swarm_velocity
+from .swarm import Obstacles, cohesion_velocity, nearest_offset_m, second_nearest_m, swarm_velocity
 
 
 @dataclass(frozen=True)
@@ -117,7 +117,8 @@ def command(
         nearest = nearest_offset_m(positions_m, swarm, mask, rows, obstacles)  # eq. L2': yield to the nearest boat
         # eqs L2'' (the blocked pull slides round the nearest boat) and L2''' (the band shared by need: us is
         # the repulsion's use of it) when the mission turns them on
-        us = us + cohesion_velocity(own, centroid, count[..., 0], swarm, nearest, us)
+        second = second_nearest_m(positions_m, swarm, mask, rows, obstacles) if swarm.cohesion_slide == "ends" else None
+        us = us + cohesion_velocity(own, centroid, count[..., 0], swarm, nearest, us, second)
     if guidance.area is not None:
         # eq. A1: the operating area's barrier inside its margin (fleetctl/guidance/area.py)
         us = us + area_velocity(positions_m if rows is None else positions_m[..., rows, :], guidance.area)

@@ -122,6 +122,28 @@ def cohesion_radius_m(count: np.ndarray, p: SwarmParams) -> np.ndarray:
     return (p.d_eq_m * radii + p.cohesion_margin_m)[where].reshape(c.shape)
 
 
+def _offsets_to_others(
+    positions_m: np.ndarray,
+    p: SwarmParams,
+    mask: np.ndarray | None,
+    rows: np.ndarray | None,
+    obstacles: Obstacles | None,
+) -> tuple[np.ndarray, np.ndarray]:
+    """x_j − x_i ``(..., m, n + k, 2)`` and distances ``(..., m, n + k)`` (inf: not heard, nor
+    remembered) from boats ``rows`` to every boat they hear and every obstacle they remember."""
+    own = positions_m if rows is None else positions_m[..., rows, :]
+    y = positions_m[..., None, :, :] - own[..., :, None, :]  # (..., m, n, 2) x_j − x_i
+    d = np.sqrt(np.einsum("...k,...k->...", y, y))
+    d = np.where(neighbour_mask(d, p.range_m, mask, rows), d, np.inf)
+    if obstacles is not None:
+        yo = obstacles.position_m[..., None, :, :] - own[..., :, None, :]  # (..., m, k, 2)
+        do = np.where(obstacles.mask[..., None, :], np.sqrt(np.einsum("...k,...k->...", yo, yo)), np.inf)
+        y, d = np.concatenate([y, np.broadcast_to(yo, d.shape[:-1] + yo.shape[-2:])], axis=-2), np.concatenate(
+            [d, np.broadcast_to(do, d.shape[:-1] + do.shape[-1:])], axis=-1
+        )
+    return y, d
+
+
 def nearest_offset_m(
     positions_m: np.ndarray,
     p: SwarmParams,
@@ -133,19 +155,26 @@ def nearest_offset_m(
     within R, and-ed with ``mask (..., n, n)``) or remembers (``obstacles``, eq. L3), ``(..., m, 2)``
     m; inf when there is none. From positions ``(..., n, 2)``. Dense: the gate of eq. L2' needs
     it only for the boats nearer than d_eq."""
-    own = positions_m if rows is None else positions_m[..., rows, :]
-    y = positions_m[..., None, :, :] - own[..., :, None, :]  # (..., m, n, 2) x_j − x_i
-    d = np.sqrt(np.einsum("...k,...k->...", y, y))
-    d = np.where(neighbour_mask(d, p.range_m, mask, rows), d, np.inf)
-    if obstacles is not None:
-        yo = obstacles.position_m[..., None, :, :] - own[..., :, None, :]  # (..., m, k, 2)
-        do = np.where(obstacles.mask[..., None, :], np.sqrt(np.einsum("...k,...k->...", yo, yo)), np.inf)
-        y, d = np.concatenate([y, np.broadcast_to(yo, d.shape[:-1] + yo.shape[-2:])], axis=-2), np.concatenate(
-            [d, np.broadcast_to(do, d.shape[:-1] + do.shape[-1:])], axis=-1
-        )
+    y, d = _offsets_to_others(positions_m, p, mask, rows, obstacles)
     j = np.argmin(d, axis=-1)[..., None]  # (..., m, 1)
     near = np.take_along_axis(y, j[..., None], axis=-2)[..., 0, :]
     return np.where(np.isfinite(np.take_along_axis(d, j, axis=-1)), near, np.inf)
+
+
+def second_nearest_m(
+    positions_m: np.ndarray,
+    p: SwarmParams,
+    mask: np.ndarray | None = None,
+    rows: np.ndarray | None = None,
+    obstacles: Obstacles | None = None,
+) -> np.ndarray:
+    """The distance to the second nearest boat heard or remembered, ``(..., m)`` m (inf: fewer
+    than two), as :func:`nearest_offset_m` finds the nearest. Eq. L2'' (``cohesion_slide: ends``)
+    slides only the boats with one neighbour within r: the ends of a chain."""
+    _, d = _offsets_to_others(positions_m, p, mask, rows, obstacles)
+    if d.shape[-1] < 2:
+        return np.full(d.shape[:-1], np.inf)
+    return np.partition(d, 1, axis=-1)[..., 1]
 
 
 def cohesion_gate(nearest_m: np.ndarray, p: SwarmParams) -> np.ndarray:
@@ -173,6 +202,7 @@ def cohesion_velocity(
     p: SwarmParams,
     nearest_m: np.ndarray | None = None,
     swarm_mps: np.ndarray | None = None,
+    second_m: np.ndarray | None = None,
 ) -> np.ndarray:
     """uc_i of the lattice law (eq. L2), ``(..., m, 2)`` m/s, for boats ``(..., m, 2)`` around the
     centroid ``(..., 2)`` of ``count (...)`` boats:
@@ -190,6 +220,9 @@ def cohesion_velocity(
     - eq. L2'' (``cohesion_slide``): that yielded part β turns into a slide across j, on the side
       the centroid lies (the across part of uc_i, biased by ``cohesion_slide_bias`` ‖uc_i‖ towards
       ``cohesion_slide_side_deg`` to break a straight line's tie), the result no longer than uc_i;
+      ``all``: every blocked boat; ``ends``: times :func:`share_weight` of ``second_m (..., m)``,
+      the distance to the second nearest boat (:func:`second_nearest_m`; None: inf), so only a
+      boat with one neighbour within r (a chain's end) slides;
     - eq. L2''' (``cohesion_share``): c becomes c_eff = min(c + k σ, k + c − ‖us_i‖), σ =
       :func:`share_weight` of the nearest boat's distance (``lone``), or the larger of that and of
       the distance beyond the dead band (``far``); ``swarm_mps (..., m, 2)`` = us_i, the
@@ -229,8 +262,10 @@ def cohesion_velocity(
         toward = toward - over
     blocked = (1.0 - cohesion_gate(np.where(close, dn, np.inf), p)) * toward  # β ≥ 0
     out = uc - blocked[..., None] * u_n
-    if not p.cohesion_slide:
+    if p.cohesion_slide == "off":
         return out
+    if p.cohesion_slide == "ends" and second_m is not None:
+        blocked = blocked * share_weight(second_m, p)  # eq. L2'' (ends): one neighbour within r
     # eq. L2'': β turns into a slide across j, on the centroid's side of the line i–j
     t0 = np.stack([-u_n[..., 1], u_n[..., 0]], axis=-1)  # u_n turned a quarter
     w = np.array([math.cos(p.cohesion_slide_side_rad), math.sin(p.cohesion_slide_side_rad)])

@@ -16,8 +16,9 @@ from fleetctl.guidance.gathering import (
     compact_radius_m,
     connected,
     gathered,
+    line_start,
 )
-from fleetctl.guidance.swarm import cohesion_radius_m, compact_lattice_radius
+from fleetctl.guidance.swarm import cohesion_radius_m, cohesion_velocity, compact_lattice_radius
 from fleetctl.sim.batch import simulate
 from missionfile import SwarmParams, parse_mission
 from missionfile.start import random_disc
@@ -102,3 +103,93 @@ def test_check_says_whether_every_start_gathers(count: int) -> None:
     assert ok.compact_radius_m == pytest.approx(compact_radius_m(count, DEFAULT))
     bad = check_gathering(dataclasses.replace(m, swarm=FORMER), per_kind=2)
     assert bad is not None and not bad.every_start and any("islands" in f or "nearest" in f for f in bad.failed)
+
+
+# --- the open part of issue 28: lines of boats, and sparse fleets fast (eqs L2'' and L2''') ---
+
+ONLY_L2P = SwarmParams(cohesion_slide="off", cohesion_share="off")  # eq. L2' alone: the law before
+SLIDE = SwarmParams(cohesion_slide="ends")  # eq. L2'' (opt-in) with the default eq. L2'''
+SLIDE_ALL = SwarmParams(cohesion_slide="all", cohesion_share="off")
+
+
+def test_slide_turns_the_blocked_pull_across_the_nearest_boat() -> None:
+    # boat i 20 m south of the centroid of 3, its nearest boat 7.4 m north of it (inside L2''s ramp)
+    x = np.array([[[-20.0, 0.0]], [[20.0, 0.0]]])  # the two ends of a straight North-South line
+    near = np.array([[[7.4, 0.0]], [[-7.4, 0.0]]])
+    count = np.array([3, 3])
+    # c only (no share): nearest within r
+    full = cohesion_velocity(x, np.zeros((2, 2)), count, SLIDE_ALL)
+    gated = cohesion_velocity(x, np.zeros((2, 2)), count, ONLY_L2P, near)
+    slid = cohesion_velocity(x, np.zeros((2, 2)), count, SLIDE_ALL, near)
+    # L2' takes most of the pull away (only its part towards j yields; nothing is across: a line)
+    assert np.linalg.norm(gated, axis=-1).max() < 0.2 * np.linalg.norm(full, axis=-1).min()
+    # L2'': the same part towards j as L2', the part it took away (β) turned across, no longer than the pull
+    np.testing.assert_allclose(slid[..., 0], gated[..., 0], atol=1e-12)
+    np.testing.assert_allclose(np.abs(slid[..., 1]), np.abs(full[..., 0] - gated[..., 0]), rtol=1e-9)
+    assert (np.linalg.norm(slid, axis=-1) <= np.linalg.norm(full, axis=-1)).all()
+    assert np.abs(slid[..., 1]).min() > 0.8 * np.linalg.norm(full, axis=-1).min()  # 0.84 of it at 7.4 m
+    # both ends of the line go to the same side (60°: East), so the line folds instead of turning
+    assert (slid[..., 1] > 0).all()
+    # a boat whose centroid lies off the line goes round on the centroid's side (West here)
+    off = cohesion_velocity(x[:1], np.array([[0.0, -3.0]]), count[:1], SLIDE_ALL, near[:1])
+    assert off[0, 0, 1] < 0
+
+
+def test_shared_band_pulls_a_lone_boat_with_k_plus_c_and_a_near_one_with_c() -> None:
+    p = DEFAULT
+    r = p.lattice_range_factor * p.d_eq_m
+    band = p.k_mps + p.cohesion_mps
+    # 20 m south of the centroid of 8 (9.4 m beyond the dead band, less than r): the share is by the nearest boat
+    x = np.array([[[-20.0, 0.0]]] * 4)
+    near = np.array([[[np.inf, np.inf]], [[r + p.cohesion_share_ramp_m + 1.0, 0.0]], [[r - 0.5, 0.0]], [[0.0, 9.0]]])
+    mag = np.linalg.norm(cohesion_velocity(x, np.zeros((4, 2)), np.full(4, 8), p, near), axis=-1)[:, 0]
+    np.testing.assert_allclose(mag[:2], band, rtol=1e-3)  # nobody within r: the whole band
+    np.testing.assert_allclose(mag[2:], p.cohesion_mps, rtol=1e-3)  # next to a boat: c, the law before
+    assert mag[:2].min() > 3 * cohesion_velocity(x[:2], np.zeros((2, 2)), np.full(2, 8), ONLY_L2P, near[:2]).max()
+    # 100 m south (far out, `far`): the whole band beside a boat, but at most c towards the boat ahead
+    x = np.array([[[-100.0, 0.0]]] * 2)
+    near = np.array([[[0.0, 9.0]], [[9.0, 0.0]]])
+    uc = cohesion_velocity(x, np.zeros((2, 2)), np.full(2, 8), p, near)[:, 0]
+    assert np.linalg.norm(uc[0]) == pytest.approx(band, rel=1e-3)
+    assert uc[1, 0] <= p.cohesion_mps + 1e-12
+    # the repulsion's own use of the band comes first: ‖us + uc‖ ≤ k + c (eq. 30) for any us
+    rng = np.random.default_rng(3)
+    us = rng.normal(size=(200, 1, 2))
+    us *= (rng.uniform(0, p.k_mps, (200, 1)) / np.linalg.norm(us, axis=-1))[..., None]
+    xs = rng.uniform(-80, 80, (200, 1, 2))
+    nears = np.where(rng.uniform(size=(200, 1, 1)) < 0.5, np.inf, rng.uniform(-30, 30, (200, 1, 2)))
+    total = us + cohesion_velocity(xs, np.zeros((200, 2)), np.full(200, 5), p, nears, us)
+    assert np.linalg.norm(total, axis=-1).max() <= p.k_mps + p.cohesion_mps + 1e-12
+
+
+def _line_course(count: int, seed: int, duration_s: float, swarm: SwarmParams) -> object:
+    start = line_start(np.random.default_rng([seed, 0x11E]), count, 20.0, 40.0)  # bench_gathering's lines
+    m = _course(count, start.tolist(), duration_s)
+    return dataclasses.replace(m, swarm=swarm)
+
+
+def _time_to_gather(r: object, p: SwarmParams) -> float:
+    """The first 1 Hz sample from which the three criteria hold to the end; inf if they do not at the end."""
+    every = 10
+    g = gathered(r.positions_m[::every, 0], p)
+    if not g.ok[-1]:
+        return math.inf
+    bad = np.flatnonzero(~g.ok)
+    return float(r.t_s[::every][bad[-1] + 1]) if len(bad) else 0.0
+
+
+@pytest.mark.parametrize(("count", "duration_s", "bound_s"), [(3, 200.0, 175.0), (5, 300.0, 265.0)])
+def test_lines_of_boats_20_to_40_m_apart_gather_on_a_course(count: int, duration_s: float, bound_s: float) -> None:
+    # bench_gathering's lines (gaps uniform in 20-40 m), 4 seeds: with eq. L2'' (`cohesion_slide: ends`, opt-in)
+    # and the default L2''' each one gathers within the bound; with L2' alone none does in the same time
+    # (a chain 1.6-1.8 R_c, or still apart); the default (L2''' without L2'') leaves the chain too
+    times = []
+    for seed in range(4):
+        r = simulate(_line_course(count, seed, duration_s, SLIDE), 1, stop_when_done=False)
+        assert r.collisions.sum() == 0 and r.min_pair_distance_m.min() > 7.0
+        times.append(_time_to_gather(r, SLIDE))
+        chain = simulate(_line_course(count, seed, duration_s, DEFAULT), 1, record=False, stop_when_done=False)
+        assert not gathered(chain.final_positions_m[0], DEFAULT).ok
+        before = simulate(_line_course(count, seed, duration_s, ONLY_L2P), 1, stop_when_done=False)
+        assert not gathered(before.final_positions_m[0], ONLY_L2P).ok
+    assert max(times) < bound_s, times
