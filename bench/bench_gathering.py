@@ -201,7 +201,7 @@ def candidates(counts: list[int], per_kind: int) -> list[dict]:
     from fleetctl.guidance.gathering import sparse_starts
     from fleetctl.guidance.swarm import swarm_velocity
 
-    base = SwarmParams(cohesion_slide="off", cohesion_share="off")
+    base = SwarmParams(cohesion_slide="none", cohesion_share="none")
     laws = {
         "P: dead band R_f (former default)": (replace(base, cohesion_band="packing"), None),
         "A: dead band R_c, compact, L2'": (base, None),

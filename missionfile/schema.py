@@ -200,13 +200,13 @@ class SwarmParams:
     cohesion_margin_m: float = key(0.0, unit="m", ge=0, le=1000, source="docs/formation-safety.md",
                                    doc="beyond the compact lattice's radius, where the pull starts (> 0 lets sparse rests exist)")
     # eq. L2'': the blocked part of the pull turns into a slide round the nearest boat (issue 28: lines)
-    cohesion_slide: str = key("off", choices=("off", "ends", "all"),
+    cohesion_slide: str = key("none", choices=("none", "ends", "all"),
                               source="docs/formation-safety.md, \"Gathering\" (issue 28: lines of 3 or more boats)",
                               doc="eq. L2'': the part of the pull towards the nearest boat that eq. L2' takes away turns into a slide "
                                   "across that boat (no longer than the pull), on the side of the centroid, so a blocked boat goes "
                                   "round its neighbour instead of stopping behind it: `all` every blocked boat, `ends` only a boat "
                                   "with one neighbour within r (fading in over `cohesion_share_ramp_m` as the second goes beyond r: "
-                                  "a chain's end); `off` = L2' alone")
+                                  "a chain's end); `none` = L2' alone")
     cohesion_slide_bias: float = key(0.1, ge=0, le=1, source="docs/formation-safety.md (a tie-break, not tuned)",
                                      doc="eq. L2'': the across part of the pull is moved this × ‖uc‖ towards "
                                          "`cohesion_slide_side_deg` before its side is read, so that a boat right behind its "
@@ -216,11 +216,12 @@ class SwarmParams:
                                          doc="eq. L2'': the world direction (from North towards East) that breaks the tie of the slide's "
                                              "side: the slide goes to the side of the line through the two boats that it points to")
     # eq. L2''': eq. 30's band k + c shared by need: a boat with nobody within r pulls with up to k + c
-    cohesion_share: str = key("far", choices=("off", "lone", "far"), source="docs/formation-safety.md, \"Gathering\" (issue 28: sparse discs)",
+    cohesion_share: str = key("far", choices=("none", "lone", "far"), source="docs/formation-safety.md, \"Gathering\" (issue 28: sparse discs)",
                               doc="eq. L2''': eq. 30's band k + c shared by need, c_eff = min(c + k σ, k + c − ‖us_i‖): `lone` σ fades in "
                                   "(smoothstep over `cohesion_share_ramp_m`) as the nearest boat (heard or remembered) goes beyond "
                                   "r = `lattice_range_factor` · d_eq, so a boat next to any other keeps c; `far` also as the boat goes more "
-                                  "than r beyond the dead band; `off` c_eff = c")
+                                  "than r beyond the dead band (a piece of the fleet on its way in; it closes on a nearest boat within r at no more than c); "
+                                  "`none` c_eff = c (not `off`: YAML reads that as false)")
     cohesion_share_ramp_m: float = key(4.0, unit="m", gt=0, le=1000, source="docs/formation-safety.md (d_eq / 2)",
                                        doc="eq. L2''': the distance beyond r over which the shared pull fades in")
     # remembered obstacles (docs/formation-safety.md, eq. L3)

@@ -232,7 +232,7 @@ def cohesion_velocity(
     excess = np.maximum(dist - cohesion_radius_m(count, p)[..., None], 0.0)
     compact = nearest_m is not None and p.cohesion_band == "compact"
     c: np.ndarray | float = p.cohesion_mps
-    if nearest_m is not None and compact and p.cohesion_share != "off":
+    if nearest_m is not None and compact and p.cohesion_share != "none":
         dn_all = np.sqrt(np.einsum("...k,...k->...", nearest_m, nearest_m))  # inf: nobody near
         # eq. L2''': lone (nobody within r), or with `far` also far out (more than r beyond the band:
         # a piece of the fleet still on its way in), the pull may take what the repulsion leaves of the band
@@ -262,7 +262,7 @@ def cohesion_velocity(
         toward = toward - over
     blocked = (1.0 - cohesion_gate(np.where(close, dn, np.inf), p)) * toward  # β ≥ 0
     out = uc - blocked[..., None] * u_n
-    if p.cohesion_slide == "off":
+    if p.cohesion_slide == "none":
         return out
     if p.cohesion_slide == "ends" and second_m is not None:
         blocked = blocked * share_weight(second_m, p)  # eq. L2'' (ends): one neighbour within r

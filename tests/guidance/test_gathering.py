@@ -107,9 +107,9 @@ def test_check_says_whether_every_start_gathers(count: int) -> None:
 
 # --- the open part of issue 28: lines of boats, and sparse fleets fast (eqs L2'' and L2''') ---
 
-ONLY_L2P = SwarmParams(cohesion_slide="off", cohesion_share="off")  # eq. L2' alone: the law before
+ONLY_L2P = SwarmParams(cohesion_slide="none", cohesion_share="none")  # eq. L2' alone: the law before
 SLIDE = SwarmParams(cohesion_slide="ends")  # eq. L2'' (opt-in) with the default eq. L2'''
-SLIDE_ALL = SwarmParams(cohesion_slide="all", cohesion_share="off")
+SLIDE_ALL = SwarmParams(cohesion_slide="all", cohesion_share="none")
 
 
 def test_slide_turns_the_blocked_pull_across_the_nearest_boat() -> None:
