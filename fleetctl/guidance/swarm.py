@@ -211,7 +211,8 @@ def cohesion_velocity(
 
     Zero inside the dead band R_c (:func:`cohesion_radius_m`), so it never squeezes a formed
     lattice (a pull towards the centroid everywhere compresses the fleet as the paper's attraction
-    does); up to c outside it, so boats beyond the lattice's range r still gather. ‖uc_i‖ < c.
+    does); up to c outside it, so boats beyond the lattice's range r still gather. ‖uc_i‖ < c
+    (< c_eff ≤ k + c with eq. L2''').
 
     ``nearest_m (..., m, 2)``: x_j − x_i to each boat's nearest boat (:func:`nearest_offset_m`, inf:
     none). With it (``cohesion_band: compact``):
