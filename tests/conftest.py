@@ -33,6 +33,7 @@ LONG_TESTS = {
     "tests/guidance/test_lattice.py::test_remembered_boats_keep_a_partitioned_fleet_apart",
     "tests/guidance/test_lattice.py::test_equilibrium_spacing_does_not_shrink_with_the_fleet",
     "tests/guidance/test_lattice.py::test_check_exits_2_for_the_paper_law_on_the_default_boat",
+    "tests/guidance/test_gathering.py::test_eight_boats_from_a_60_m_disc_gather_in_time_with_the_shared_band",
 }
 
 

@@ -193,3 +193,19 @@ def test_lines_of_boats_20_to_40_m_apart_gather_on_a_course(count: int, duration
     for law in (DEFAULT, ONLY_L2P):
         chain = simulate(_line_course(count, 0, duration_s, law), 1, record=False, stop_when_done=False)
         assert not gathered(chain.final_positions_m[0], law).ok
+
+
+def test_eight_boats_from_a_60_m_disc_gather_in_time_with_the_shared_band() -> None:
+    # issue 28's "8 boats from a 60 m disc" flown on a course for 280 s (bench_gathering's duration): the default
+    # (eq. L2''') gathers both seeded starts (measured 197, 154 s; seeds 0-5: all 6, 112-234 s), L2' alone
+    # (c = 0.15 everywhere) leaves them apart (seeds 0-5: 4 of 6 apart at the end)
+    times, former = [], []
+    for seed in (0, 3):
+        start = random_disc(np.random.default_rng([seed, 0x60]), 8, 60.0, 7.0).tolist()
+        r = simulate(dataclasses.replace(_course(8, start, 280.0), swarm=DEFAULT), 1, stop_when_done=False)
+        assert r.collisions.sum() == 0 and r.min_pair_distance_m.min() > 7.0  # measured 7.49-7.60 m
+        times.append(_time_to_gather(r, DEFAULT))
+        f = simulate(dataclasses.replace(_course(8, start, 280.0), swarm=ONLY_L2P), 1, record=False, stop_when_done=False)
+        former.append(bool(gathered(f.final_positions_m[0], ONLY_L2P).ok))
+    assert max(times) < 240.0, times
+    assert not any(former), former
