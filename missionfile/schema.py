@@ -4,6 +4,11 @@ Every package reads missions through :func:`load_mission` (or :func:`parse_missi
 already-loaded mapping): ``fleetctl`` for the whole mission, ``vehicle_sim`` for its boat and
 disturbances, ``comms`` for the network model. Angles are degrees in YAML and radians here
 (fields ending in ``_rad``). Every key, its default, unit and source is in docs/mission-file.md.
+
+Why this module is long: it is the one table of the mission's keys (issue 26: each key declared
+once, with its default, unit, bounds, meaning and source, from which the parser, `fleetctl
+schema` and docs/mission-file.md come); the parsing that is not a key's lives in parse.py and
+checks.py.
 """
 
 from __future__ import annotations

@@ -3,6 +3,12 @@
 All functions are pure numpy and vectorised over leading batch dimensions: positions are
 ``(..., n, 2)`` (North, East in metres), neighbour masks ``(..., n, n)`` with ``mask[..., i, j]``
 True when boat i hears boat j. Nothing here knows about sockets or clocks.
+
+Why this module is long: it is the one swarm law, the paper's (eqs 9–12) and the lattice law's
+terms (L1–L3; the cohesion L2 with its yield L2', its slide L2'' and its shared band L2''', issue
+28), each one function over one shared neighbour geometry (`pairwise`, `_offsets_to_others`);
+split, a term and the geometry it needs would live apart. The neighbour search is its own module
+(neighbours.py).
 """
 
 from __future__ import annotations
