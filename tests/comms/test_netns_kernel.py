@@ -125,8 +125,10 @@ def test_kernel_loss_and_partition_match_the_in_app_model(netns_pair, nodes, por
             # partition: stale within the stale timeout of the last state through (under 20 %
             # loss that one may be a few samples before the cut)
             # (over the kernel, a TCP back-off already under way when the cut comes makes the
-            # last state through older, so the stale can come up to the stale timeout early)
-            early = STALE_S if kind == "real" else 0.5
+            # last state through older, so the stale can come before the cut itself, up to the
+            # stale timeout: a fresh clone's CI run saw it at 7.74 s for a cut at 8 s; the list
+            # `cut` above already takes stales from PART_FROM - STALE_S)
+            early = 2 * STALE_S if kind == "real" else 0.5
             assert cut and PART_FROM + STALE_S - early <= cut[0] <= PART_FROM + STALE_S + 0.5, (kind, stale)
             # heal: fresh again (the kernel path first has to reconnect the TCP session)
             back = [t for t in fresh if t >= PART_TO]
