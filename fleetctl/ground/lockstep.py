@@ -114,9 +114,13 @@ class LockstepSupervisor(Supervisor):
         for vid in sorted(self.boats):
             b = self.boats[vid]
             p = b.emulator if role == "vehicle-sim" else b.agent
-            if p is not None and id(p) not in self._killed:
+            if p is not None and self._stepped(p):
                 out.setdefault(id(p), (p, []))[1].append(vid)
         return {proc_name(role, vids[0]): (p, vids) for p, vids in out.values()}
+
+    def _stepped(self, p: subprocess.Popen | None) -> bool:
+        """Whether process ``p`` takes part in the steps (it exists and no fault killed it)."""
+        return p is not None and id(p) not in self._killed
 
     def apply_fault(self, f: Any) -> None:
         """As in real time (Supervisor.apply_fault), at this step; a process it kills is no
@@ -146,7 +150,7 @@ class LockstepSupervisor(Supervisor):
             self.heartbeat.beat_if_due(t, self.mission.failsafe.supervisor_timeout_s / PER_TIMEOUT)
         try:
             procs = {**self._procs("vehicle-sim"), **self._procs("agent")}
-            down = tuple(v for v, b in sorted(self.boats.items()) if b.emulator is None or id(b.emulator) in self._killed)
+            down = tuple(v for v, b in sorted(self.boats.items()) if not self._stepped(b.emulator))
             dones = self._driver.step(Step(k, t, dict(self.seqs), down), procs, timeout_wall_s, self._dead(procs))
             for d in dones.values():
                 self.seqs.update(d.seqs)
@@ -164,7 +168,7 @@ class LockstepSupervisor(Supervisor):
         end = time.monotonic() + TELEMETRY_WAIT_WALL_S
         # not the boats whose agent a fault killed: they have nothing to send (each step would
         # wait out the bound for them)
-        boats = [v for v, b in self.boats.items() if b.agent is not None and id(b.agent) not in self._killed]
+        boats = [v for v, b in self.boats.items() if self._stepped(b.agent)]
         while True:
             with self.inbox.lock:
                 behind = [v for v in boats if (x := self.inbox.latest.get(v)) is None or x.t_s < t - 1e-9]
