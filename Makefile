@@ -30,8 +30,14 @@ endif
 mission: $(STAMP)
 	$(BIN)/fleetctl mission $(MISSION) $(CLOCK) --out runs/paper-exp2-mission
 
+# two passes: everything whose answer does not hang on the wall clock two at a time (pytest-xdist:
+# unit tests, batches, lockstep flights), then the real-time flights and timing tests alone, so no
+# threshold of theirs meets the other pass's load (tests/conftest.py, WALL_CLOCK_*); both always run
+XDIST ?= 2
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	@$(BIN)/python -m pytest -q -m "not wall_clock" -n $(XDIST) --dist loadgroup; a=$$?; \
+	$(BIN)/python -m pytest -q -m wall_clock; b=$$?; \
+	test $$a -eq 0 -a $$b -eq 0
 
 # the inner loop: everything but the real-time scenarios (@pytest.mark.slow), well under 2 minutes
 test-fast: $(STAMP)

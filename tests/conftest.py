@@ -37,8 +37,49 @@ LONG_TESTS = {
 }
 
 
+# Tests whose figures depend on the machine keeping up with the wall clock: flights in real time
+# (`--speedup`, `--no-launch`), and the process tests that measure rates, latencies or timeouts.
+# `make test` runs them alone (`-m wall_clock`), after everything else has run two at a time
+# (pytest-xdist, `-m "not wall_clock"`): a lockstep flight, a batch or a unit test gives the same
+# answer beside another, a real-time flight does not (docs/architecture.md, "Tests").
+WALL_CLOCK_MODULES = {
+    "tests/vehicle_sim/test_emulator.py", "tests/vehicle_sim/test_gcs_clients.py", "tests/vehicle_sim/test_rover_protocols.py",
+    "tests/vehicle_sim/test_pilot_and_failsafes.py", "tests/vehicle_sim/test_fence.py", "tests/vehicle_sim/test_agent_link.py",
+    "tests/comms/test_link_processes.py", "tests/comms/test_netns_kernel.py", "tests/comms/test_pki_acl.py",
+    "tests/onboard/test_clock.py", "tests/onboard/test_clock_sync.py", "tests/onboard/test_command_auth.py",
+    "tests/onboard/test_deadman_auth.py", "tests/onboard/test_failsafe.py", "tests/onboard/test_arrival_stamps.py",
+    "tests/ground/test_security_rogue.py", "tests/ground/test_key_rotation.py",
+    "tests/ground/test_run_keys.py", "tests/ground/test_rig.py", "tests/ground/test_security_units.py",
+    "tests/recording/test_live.py", "tests/test_deploy_netns.py",
+}
+WALL_CLOCK_TESTS = {
+    "tests/ground/test_mission_hil.py::test_exp2_flown_over_mavlink_and_zenoh_matches_simulate",
+    "tests/ground/test_mission_hil.py::test_ctrl_c_external_autopilot_and_gcs_forwarding",
+    "tests/ground/test_operating_area.py::test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it",
+    "tests/ground/test_scale.py::test_emulators_bind_their_own_ports",
+    "tests/onboard/test_yield_abort.py::test_abort_straight_to_the_boats_with_the_fleet_key",
+    "tests/identify/test_identify.py::test_emulator_loops_recovered_within_10_percent",
+    "tests/missionfile/test_hostile_missions.py::test_real_processes_on_a_sample",
+    "tests/missionfile/test_hostile_missions.py::test_out_under_a_file_is_bad_input_in_one_line",
+    "tests/test_docs_run.py::test_deployment_doc_flies_as_written",
+    "tests/test_docs_run.py::test_deployment_plan_flies_in_namespaces",
+}
+
+
+def _module_scoped(item: pytest.Item) -> bool:
+    """Whether the test uses a fixture set up once a module (a flight its tests share)."""
+    defs = getattr(item, "_fixtureinfo", None)
+    return defs is not None and any(d.scope == "module" for ds in defs.name2fixturedefs.values() for d in ds)
+
+
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
     for item in items:
         where = item.nodeid.split("::", 1)[0]
-        if where in REAL_TIME_MODULES or item.nodeid.split("[", 1)[0] in LONG_TESTS:
+        test = item.nodeid.split("[", 1)[0]
+        if where in REAL_TIME_MODULES or test in LONG_TESTS:
             item.add_marker(pytest.mark.slow)
+        if where in WALL_CLOCK_MODULES or test in WALL_CLOCK_TESTS:
+            item.add_marker(pytest.mark.wall_clock)
+        if _module_scoped(item):
+            # one worker for the module, so its shared flight flies once (xdist's --dist loadgroup)
+            item.add_marker(pytest.mark.xdist_group(where))

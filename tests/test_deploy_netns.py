@@ -106,7 +106,9 @@ def test_fleet_over_three_hosts_and_a_router(tmp_path: Path, hosts: dict[str, st
     import numpy as np
 
     pos, head = initial_poses(m, np.array([m.seed]))
-    speedup, fleet, epoch = "5", "netns", f"{time.time():.3f}"
+    # 2x: thirteen processes on the 2-core CI host at 5x left the rig behind (setpoints at 7.8 Hz,
+    # 7 % of the ticks missed: fleetctl/ground/rig.py's verdict, exit 1); this test is the deployment's
+    speedup, fleet, epoch = "2", "netns", f"{time.time():.3f}"
     router = f"tcp/{ROUTER_IP}:{PORT}"
     procs: list[subprocess.Popen] = []
     try:
@@ -127,7 +129,7 @@ def test_fleet_over_three_hosts_and_a_router(tmp_path: Path, hosts: dict[str, st
             ["ip", "netns", "exec", hosts["g"], PYTHON, "-m", "fleetctl", "mission", str(mission), "--no-launch", "--out", str(run),
              "--speedup", speedup, "--fleet", fleet, "--epoch", epoch, "--zenoh-connect", router,
              "--insecure"],  # plain tcp/ between hosts and no keys: the bench's choice (docs/security.md)
-            cwd=REPO, env=cli_env(), capture_output=True, text=True, timeout=60,
+            cwd=REPO, env=cli_env(), capture_output=True, text=True, timeout=90,
         )
         assert (run / "summary.json").exists(), sup.stderr[-2000:] + sup.stdout[-2000:]
         s = json.loads((run / "summary.json").read_text())

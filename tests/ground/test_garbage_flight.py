@@ -1,6 +1,8 @@
 """20,000 pieces of garbage at a flying fleet (issue 15): datagrams at the agents' MAVLink
 sockets, puts on the fleet's Zenoh keys, junk TCP connections to its endpoints. The mission must
-not notice: exit 0, no entry into 2η, every boat flying to the end."""
+not notice: exit 0, no entry into 2η, every boat flying to the end. Flown in lockstep (issue 27):
+what is asserted is the fleet's logic under garbage, not the rig's speed, so the same flight
+whatever the load; the garbage arrives while the steps run, as on a radio."""
 
 from __future__ import annotations
 
@@ -18,7 +20,7 @@ EXP2 = CONFIGS / "paper" / "exp2_path_following.yaml"
 def test_garbage_at_the_agents_and_at_zenoh_during_exp2(tmp_path: Path) -> None:
     run = tmp_path / "run"
     mission = subprocess.Popen(
-        [PYTHON, "-m", "fleetctl", "mission", str(EXP2), "--speedup", "3", "--out", str(run)],
+        [PYTHON, "-m", "fleetctl", "mission", str(EXP2), "--lockstep", "--out", str(run)],
         cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     spec = {"run": str(run), "datagrams": 10000, "puts": 10000, "max_wall_s": 90}
