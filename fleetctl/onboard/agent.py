@@ -74,6 +74,10 @@ NO_FIX_REPORT_S = 2.0  # emulated: a fix gone this long is reported (no_fix), no
 # every 2 s × n / 8 above (their JSON grows with n: docs/benchmarks.md, "Scale and latency"); the agents'
 # stats files have the final ones
 LINK_STATS_EVERY_S = 2.0
+# fleet time between two looks at how far behind the target the boat is: the closest path point
+# costs about a fifth of a tick, and a lag of failsafe.fell_behind_m (30 m by default) does not
+# build up in a second (docs/agent.md, "Falling behind")
+BEHIND_CHECK_S = 1.0
 LINK_STATS_BOATS = 8
 
 
@@ -182,6 +186,7 @@ class Agent:
         self._restarts_seen = 0
         self._autopilot_silent = False
         self._fell_behind = False
+        self._behind_checked_s = -math.inf
         self.no_fix = False  # no usable fix for NO_FIX_REPORT_S: publishing the last one and its disc
         self._last_fix_speed_mps = 0.0
         self._last_fix: tuple[float, float, float] | None = None  # x, y [m] and fleet time of the last good fix
@@ -441,8 +446,9 @@ class Agent:
         """A boat whose along-path position lags the shared target by more than
         ``failsafe.fell_behind_m`` leaves the formation (flag, event): the fleet's centroid and
         target no longer wait for it; it keeps steering and comes back at half the bound."""
-        if self.s is None or not self.follow:
+        if self.s is None or not self.follow or now - self._behind_checked_s < BEHIND_CHECK_S:
             return
+        self._behind_checked_s = now
         lag = self.s - float(self.path.closest_s(np.array([[x_m, y_m]]))[0])
         bound = self.mission.failsafe.fell_behind_m
         if not self._fell_behind and lag > bound:
