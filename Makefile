@@ -34,14 +34,17 @@ mission: $(STAMP)
 # unit tests, batches, lockstep flights), then the real-time flights and timing tests alone, so no
 # threshold of theirs meets the other pass's load (tests/conftest.py, WALL_CLOCK_*); both always run
 XDIST ?= 2
+define two_passes
+@$(BIN)/python -m pytest -q -m "not wall_clock $(1)" -n $(XDIST) --dist loadgroup; a=$$?; \
+$(BIN)/python -m pytest -q -m "wall_clock $(1)"; b=$$?; \
+test $$a -eq 0 -a $$b -eq 0
+endef
 test: $(STAMP)
-	@$(BIN)/python -m pytest -q -m "not wall_clock" -n $(XDIST) --dist loadgroup; a=$$?; \
-	$(BIN)/python -m pytest -q -m wall_clock; b=$$?; \
-	test $$a -eq 0 -a $$b -eq 0
+	$(call two_passes,)
 
 # the inner loop: everything but the real-time scenarios (@pytest.mark.slow), well under 2 minutes
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(call two_passes,and not slow)
 
 # ruff (lint, import order) and mypy, configured in pyproject.toml; .ci/run runs it first
 lint: $(STAMP)
