@@ -47,12 +47,13 @@ WALL_CLOCK_MODULES = {
     "tests/vehicle_sim/test_pilot_and_failsafes.py", "tests/vehicle_sim/test_fence.py", "tests/vehicle_sim/test_agent_link.py",
     "tests/comms/test_link_processes.py", "tests/comms/test_netns_kernel.py", "tests/comms/test_pki_acl.py",
     "tests/onboard/test_clock.py", "tests/onboard/test_clock_sync.py", "tests/onboard/test_command_auth.py",
-    "tests/onboard/test_deadman_auth.py", "tests/onboard/test_failsafe.py", "tests/onboard/test_arrival_stamps.py",
+    "tests/onboard/test_deadman_auth.py", "tests/onboard/test_arrival_stamps.py",
     "tests/ground/test_security_rogue.py", "tests/ground/test_key_rotation.py",
     "tests/ground/test_run_keys.py", "tests/ground/test_rig.py", "tests/ground/test_security_units.py",
     "tests/recording/test_live.py", "tests/test_deploy_netns.py",
 }
 WALL_CLOCK_TESTS = {
+    "tests/onboard/test_failsafe.py::test_kill_9_of_the_supervisor_leaves_every_boat_holding_and_nothing_running",
     "tests/ground/test_mission_hil.py::test_exp2_flown_over_mavlink_and_zenoh_matches_simulate",
     "tests/ground/test_mission_hil.py::test_ctrl_c_external_autopilot_and_gcs_forwarding",
     "tests/ground/test_operating_area.py::test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it",
