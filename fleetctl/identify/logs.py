@@ -183,6 +183,7 @@ def _read_dataflash(p: Path) -> FlightLog:
             sp_speed.append((t, math.hypot(m.vX, m.vY)))
         elif kind == "STER":
             rate.append((t, math.radians(float(m.TurnRate))))
+    conn.close()  # DFReader holds the file and its mmap open until told
     return _finish(p, speed or gps_speed, heading, sp_speed, sp_heading, rate)
 
 
