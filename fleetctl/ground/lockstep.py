@@ -31,7 +31,7 @@ import subprocess
 import time
 from collections.abc import Callable
 from dataclasses import replace
-from typing import Any
+from typing import Any, TypeGuard
 
 from comms import timebase
 from comms.stepclock import Step, StepDriver, StepTimeout, proc_name
@@ -114,11 +114,11 @@ class LockstepSupervisor(Supervisor):
         for vid in sorted(self.boats):
             b = self.boats[vid]
             p = b.emulator if role == "vehicle-sim" else b.agent
-            if p is not None and self._stepped(p):
+            if self._stepped(p):
                 out.setdefault(id(p), (p, []))[1].append(vid)
         return {proc_name(role, vids[0]): (p, vids) for p, vids in out.values()}
 
-    def _stepped(self, p: subprocess.Popen | None) -> bool:
+    def _stepped(self, p: subprocess.Popen | None) -> TypeGuard[subprocess.Popen]:
         """Whether process ``p`` takes part in the steps (it exists and no fault killed it)."""
         return p is not None and id(p) not in self._killed
 

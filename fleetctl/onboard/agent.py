@@ -74,11 +74,11 @@ NO_FIX_REPORT_S = 2.0  # emulated: a fix gone this long is reported (no_fix), no
 # every 2 s × n / 8 above (their JSON grows with n: docs/benchmarks.md, "Scale and latency"); the agents'
 # stats files have the final ones
 LINK_STATS_EVERY_S = 2.0
-# fleet time between two looks at how far behind the target the boat is: the closest path point
-# costs about a fifth of a tick, and a lag of failsafe.fell_behind_m (30 m by default) does not
-# build up in a second (docs/agent.md, "Falling behind")
-BEHIND_CHECK_S = 1.0
 LINK_STATS_BOATS = 8
+# fleet time between two looks at how far behind the target the boat is: the closest path point
+# is a costly part of a tick, and a lag of failsafe.fell_behind_m does not build up in a second
+# (docs/agent.md, "Falling behind")
+BEHIND_CHECK_S = 1.0
 
 
 @dataclass(frozen=True)
