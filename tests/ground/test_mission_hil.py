@@ -27,8 +27,9 @@ EXP2 = CONFIGS / "paper/exp2_path_following.yaml"
 
 # the flights whose figures are the fleet's, not the rig's: at 3× (not 5×) a 2-core machine whose host
 # is busy still keeps up (a fresh clone failed exp2 and the faults at 5× on a noisy host; issue 27's
-# lockstep is the real cure)
-FLIGHT_SPEEDUP = 3
+# lockstep is the real cure); at 2× since a fresh clone's run of 2026-12-21 had one agent stall
+# 0.63 s of wall at 3× (1.89 s of fleet time: the rig's verdict) on the shared host
+FLIGHT_SPEEDUP = 2
 
 
 def fleetctl(*args: str, timeout: float = 240) -> subprocess.CompletedProcess:
@@ -89,7 +90,7 @@ def test_exp2_flown_over_mavlink_and_zenoh_matches_simulate(tmp_path: Path) -> N
     ci = np.stack([np.interp(t, th, ch[:, k]) for k in range(2)], axis=1)
     cj = np.stack([np.interp(t, ts, cs[:, k]) for k in range(2)], axis=1)
     rms = float(np.sqrt(np.mean(np.sum((ci - cj) ** 2, axis=1))))
-    # real time at 3×: the tracks apart by 0.28 m in an earlier session and by 1.51 m in a fresh
+    # real time (at 3×, since then 2×): the tracks apart by 0.28 m in an earlier session and by 1.51 m in a fresh
     # clone's CI run of 2026-12-21 (nothing else running; the flight itself as good as simulate's,
     # cross-track RMS 0.046 m): along the path, the real-time start and ticks shift the fleet by
     # a second or so (best shift −1.5 s: 0.88 m). The tight comparison is lockstep's
