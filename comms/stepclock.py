@@ -5,7 +5,8 @@ Key expressions (``<fleet>`` as in comms.link):
 - ``usvfleet/<fleet>/clock/step`` — the supervisor's :class:`Step`: step number ``k``, fleet
   time ``t_s`` and the sequence number of every boat's last published state (``seqs``);
 - ``usvfleet/<fleet>/clock/done/<proc>`` — a process's :class:`Done` of step ``k`` (with, from
-  an agent process, the last state sequence number of each of its boats).
+  an agent process, the last state sequence number of each of its boats and the boats it sent a
+  setpoint to in the step).
 
 One step, one round trip (docs/architecture.md, "The clock"): every process gets the step at
 once. The emulators drain their sockets (the setpoints of the last step are in them), advance
@@ -13,8 +14,12 @@ their physics to ``t_s``, send the telemetry that fell due and then a SYSTEM_TIM
 ``t_s``, the step's mark, and report done. Each agent waits for its autopilot's mark (so every
 message of the step is in its socket: one UDP socket keeps its order) and for every neighbour
 state the step's ``seqs`` name, then ticks, publishes, sends its setpoint and reports done. A
-done is sent only after everything the step produced has left the process, so the next step
-finds it in place: the flight does not depend on which process ran first.
+done is sent only after everything the step produced has left the process — but a datagram that
+has left is not yet in its receiver's socket: on a loaded machine the kernel hands loopback
+traffic on later (its softirq deferred to ksoftirqd). So the next step names the boats whose
+agent sent a setpoint (``setpoints``), and each emulator waits for that setpoint before it
+advances, as the agent waits for the emulator's mark: the flight does not depend on which
+process ran first, nor on when the kernel delivered.
 
 A step is re-published until every expected process has answered (a step sent before a
 process's subscription was up is not lost), and a process that sees a step again answers it
@@ -62,16 +67,19 @@ class Step:
     seqs: Mapping[int, int] = field(default_factory=dict)  # boat → its last published state's seq (agents)
     # boats whose autopilot is not stepped (a fault killed its emulator): their agents wait for no mark
     down: tuple[int, ...] = ()
+    # boats whose agent sent its autopilot a setpoint in the last step: their emulators wait for it
+    setpoints: tuple[int, ...] = ()
 
     def encode(self) -> bytes:
-        return json.dumps({"k": self.k, "t": self.t_s, "q": {str(v): s for v, s in self.seqs.items()}, "d": list(self.down)}).encode()
+        return json.dumps({"k": self.k, "t": self.t_s, "q": {str(v): s for v, s in self.seqs.items()}, "d": list(self.down),
+                           "s": list(self.setpoints)}).encode()
 
     @classmethod
     def decode(cls, buf: bytes) -> Step | None:
         try:
             d = json.loads(buf)
             return cls(int(d["k"]), float(d["t"]), {int(v): int(s) for v, s in d.get("q", {}).items()},
-                       tuple(int(v) for v in d.get("d", ())))
+                       tuple(int(v) for v in d.get("d", ())), tuple(int(v) for v in d.get("s", ())))
         except (ValueError, KeyError, TypeError, AttributeError):
             return None
 
@@ -81,15 +89,17 @@ class Done:
     proc: str
     k: int
     seqs: Mapping[int, int] = field(default_factory=dict)
+    setpoints: tuple[int, ...] = ()  # an agent process's boats that sent their autopilot a setpoint in the step
 
     def encode(self) -> bytes:
-        return json.dumps({"p": self.proc, "k": self.k, "q": {str(v): s for v, s in self.seqs.items()}}).encode()
+        return json.dumps({"p": self.proc, "k": self.k, "q": {str(v): s for v, s in self.seqs.items()}, "s": list(self.setpoints)}).encode()
 
     @classmethod
     def decode(cls, buf: bytes) -> Done | None:
         try:
             d = json.loads(buf)
-            return cls(str(d["p"]), int(d["k"]), {int(v): int(s) for v, s in d.get("q", {}).items()})
+            return cls(str(d["p"]), int(d["k"]), {int(v): int(s) for v, s in d.get("q", {}).items()},
+                       tuple(int(v) for v in d.get("s", ())))
         except (ValueError, KeyError, TypeError, AttributeError):
             return None
 
@@ -155,8 +165,8 @@ class StepFollower:
                 self._pending = [s for s in pending if s.k > nxt.k] + self._pending
         return nxt
 
-    def done(self, k: int, seqs: Mapping[int, int] | None = None) -> None:
-        self.last_done = Done(self.proc, k, dict(seqs or {}))
+    def done(self, k: int, seqs: Mapping[int, int] | None = None, setpoints: Iterable[int] = ()) -> None:
+        self.last_done = Done(self.proc, k, dict(seqs or {}), tuple(setpoints))
         self._pub.put(self.last_done.encode())
 
     def close(self) -> None:
@@ -173,11 +183,16 @@ class StepFollower:
 
 
 class StepTimeout(Exception):
-    """Some processes did not finish a step in time: ``missing`` names them."""
+    """Some processes did not finish a step: ``missing`` names them; ``dead``, what exited (the
+    cause, said first: the one that died may have sent its done just before, while another was
+    still computing) or ``why`` the wait ended."""
 
-    def __init__(self, k: int, missing: list[str], why: str = "") -> None:
+    def __init__(self, k: int, missing: list[str], why: str = "", dead: str | None = None) -> None:
         self.k, self.missing = k, missing
-        super().__init__(f"step {k}: no done from {', '.join(missing)}{': ' + why if why else ''}")
+        if dead is not None:
+            super().__init__(f"step {k}: {dead}" + (f" (no done yet from {', '.join(missing)})" if missing else ""))
+        else:
+            super().__init__(f"step {k}: no done from {', '.join(missing)}{': ' + why if why else ''}")
 
 
 class StepDriver:
@@ -218,7 +233,7 @@ class StepDriver:
                 why = dead() if now - start > 0.1 else None  # a slow step only: a poll of every process costs
                 if why is not None or now - start >= timeout_wall_s:
                     missing = sorted(want - set(got))
-                    raise StepTimeout(st.k, missing, why or f"silent for {timeout_wall_s:g} s")
+                    raise StepTimeout(st.k, missing, f"silent for {timeout_wall_s:g} s", dead=why)
                 if now - last_sent >= RESEND_WALL_S:
                     self._pub.put(payload)
                     last_sent = now

@@ -70,6 +70,13 @@ MAX_GROUP_ITEMS = 256  # boats in one group telemetry message (a process holds a
 PHASES = ("connecting", "ready", "arming", "armed", "flying", "holding", "disarmed", "lost_autopilot", "yielded", "aborted")
 
 
+def held_by_failsafe(phase: str, detail: str) -> bool:
+    """A boat its own agent's failsafe stopped (the dead-man, an area breach): holding or disarmed
+    with the failsafe's reason in ``detail`` ("supervisor lost: LOITER"). The end of a mission
+    holds boats with no reason (docs/agent.md, "Who commands a boat")."""
+    return phase in ("holding", "disarmed") and bool(detail)
+
+
 def cmd_key(fleet: str, vehicle_id: int | str) -> str:
     return f"{KEY_ROOT}/{fleet}/cmd/{vehicle_id}"
 

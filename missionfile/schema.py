@@ -430,7 +430,8 @@ class Failsafe:
 
     supervisor_timeout_s: float = key(3.0, unit="s (emulated)", gt=0, le=3600, source="just above the Zenoh lease (2.5 s)",
                                       doc="an agent that has not seen the supervisor this long puts its boat in `action`; an agent launched by "
-                                          "`fleetctl mission` (`--exit-without-supervisor`) then exits")
+                                          "`fleetctl mission` (`--exit-without-supervisor`) exits once that supervisor is gone (its token, or its process), "
+                                          "not while it is only late")
     disarm: bool = key(False, doc="after the failsafe's HOLD, also disarm (needs `action: hold`)")
     # docs/agent.md, "Who commands a boat"
     action: str = key("loiter", choices=FAILSAFE_ACTIONS, source="Rover boats station-keep in LOITER (docs/agent.md)",

@@ -18,6 +18,9 @@ endpoint, records every genuine command the supervisor sends (``cmd/*``) and:
   claiming the path's end (at its end point, s = its length, flying), bare and with a random
   tag, on each boat's key and as a group message: believed, it would end the mission there.
 
+Its clock is the fleet's (tests/_fleet_clock.py): the wall's in real time, the supervisor's
+steps in lockstep, so the attacks land at the same time of the boats' clock whatever the load.
+
 Prints one JSON line with what it sent and saw, then exits; bounded by ``max_wall_s``.
 """
 
@@ -31,6 +34,7 @@ import time
 from pathlib import Path
 
 import zenoh
+from _fleet_clock import FleetClock
 
 from comms.auth import KID_BYTES, split_sealed
 from comms.zenoh_config import fleet_config
@@ -48,11 +52,8 @@ def main(spec: dict) -> dict:
         time.sleep(0.05)
     time.sleep(0.1)
     fleet = json.loads((run / "fleet.json").read_text())
-    name, epoch, speedup = fleet["fleet"], fleet["epoch_wall_s"], fleet["speedup"]
+    name = fleet["fleet"]
     vids = sorted(int(v) for v in fleet["mavlink"])
-
-    def now() -> float:
-        return (time.time() - epoch) * speedup
 
     lock = threading.Lock()
     recorded: list[tuple[int, bytes]] = []  # (boat, genuine sealed command) as heard
@@ -88,6 +89,8 @@ def main(spec: dict) -> dict:
                 flying_since.append(now())
 
     session = zenoh.open(fleet_config(connect=fleet["zenoh_endpoints"]))
+    clock = FleetClock(session, fleet)
+    now = clock.now
     subs = [
         session.declare_subscriber(cmd_key(name, "*"), on_cmd, allowed_origin=zenoh.Locality.REMOTE),  # the supervisor's, not ours
         # telemetry is sealed, not encrypted: the body before the tag reads as it is
@@ -144,7 +147,7 @@ def main(spec: dict) -> dict:
                     if other != v:
                         pubs[other][0].put(buf)
                         sent["cross_boat"] += 1
-            time.sleep(0.1)
+            clock.wait(0.1)
         with lock:
             verbs = sorted({(Command.decode(b.split(b"\x00")[0]) or Command(0, "arm")).verb for _, b in recorded})
             return {"sent": sent, "recorded": len(recorded), "recorded_verbs": verbs, "saw_flying": bool(flying_since),
@@ -157,6 +160,7 @@ def main(spec: dict) -> dict:
             a.undeclare()
         for p in [*tel_pubs.values(), group_pub]:
             p.undeclare()
+        clock.close()
         session.close()
 
 

@@ -15,7 +15,7 @@ from pathlib import Path
 import numpy as np
 
 from fleetctl.identify.plan import Manoeuvre, schedule, schedule_duration_s
-from fleetctl.onboard.autopilot_link import MODE_GUIDED, AutopilotLink
+from fleetctl.onboard.autopilot_link import MODE_GUIDED, MODE_INITIALISING, AutopilotLink
 from missionfile import load_mission
 
 REPO = Path(__file__).resolve().parent.parent
@@ -32,8 +32,10 @@ def fly_manoeuvre(mission_file: Path, tmp: Path, m: Manoeuvre = Manoeuvre(), spe
     try:
         port = _ready_port(proc)
         link = AutopilotLink(f"udpout:127.0.0.1:{port}", 1, load_mission(mission_file).home, speedup=speedup)
+        # ready for GUIDED as Rover is: past INITIALISING, with an EKF position (a first position
+        # alone is not enough: on a busy machine GUIDED was refused, COMMAND_ACK FAILED, before it)
         end = time.monotonic() + 10
-        while link.own is None and time.monotonic() < end:
+        while not (link.own is not None and link.mode not in (-1, MODE_INITIALISING) and link.position_healthy) and time.monotonic() < end:
             link.heartbeat(0.2)
             link.pump()
             time.sleep(0.01)

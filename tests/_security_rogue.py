@@ -16,10 +16,13 @@ first sees a boat flying (GUIDED flag):
   setpoints, setpoints signed with a wrong key, one forged frame with a far-future signing
   timestamp (it would lock the agent out with pymavlink's own check), and the agent's genuine
   signed setpoints replayed from the emulator's tlog;
-- ``flood``: FLOOD_RATE_HZ forged states a second for FLOOD_S, while recording every agent's
-  telemetry (one per guidance tick): per agent the longest gap between two ticks during the
-  flood (in guidance periods), the share of its ticks it kept, and the rates in equal windows
-  before and during.
+- ``flood``: FLOOD_RATE_HZ forged states a second (of the wall) for FLOOD_S, while recording
+  every agent's telemetry (one per guidance tick, stamped with the tick's fleet time): per agent
+  the longest gap between two ticks during the flood (in guidance periods), the share of its
+  ticks it kept, and the rates in equal windows of fleet time before and during.
+
+Its clock is the fleet's (tests/_fleet_clock.py): the wall's in real time, the supervisor's
+steps in lockstep, so every attack lands at the same time of the boats' clock whatever the load.
 
 Prints one JSON line with what it sent and measured, then exits; bounded by ``max_wall_s``.
 """
@@ -38,6 +41,7 @@ from pathlib import Path
 os.environ.setdefault("MAVLINK20", "1")
 
 import zenoh  # noqa: E402
+from _fleet_clock import FleetClock  # noqa: E402
 from pymavlink import mavutil  # noqa: E402
 
 from comms.auth import split_sealed  # noqa: E402
@@ -45,7 +49,7 @@ from comms.link import state_key  # noqa: E402
 from comms.mavlink import setup_signing  # noqa: E402
 from comms.payload import FLAG_GUIDED, PayloadError, StateMsg, decode, encode  # noqa: E402
 from comms.zenoh_config import fleet_config  # noqa: E402
-from fleetctl.fleet_protocol import Telemetry, telemetry_key  # noqa: E402
+from fleetctl.fleet_protocol import Telemetry, telemetry_group_key, telemetry_key  # noqa: E402
 
 FAKE_ID = 9
 FAKE_OFFSET_M = (0.0, 20.0)  # (North, East) from the fleet's centroid
@@ -56,7 +60,8 @@ SETPOINTS_FROM_S, SETPOINTS_TO_S = 10.0, 20.0
 FLOOD_AT_S = 25.0
 FLOOD_RATE_HZ = 10_000  # forged states a second (issue 23's flood), for FLOOD_S
 FLOOD_S = 2.0
-RATE_WINDOW_MIN_WALL_S = 2.0
+RATE_WINDOW_MIN_S = 10.0  # fleet time: the windows before and during the flood
+STATE_PERIOD_S = 0.1  # the fleet's state rate (10 Hz of fleet time): the fake boat's and the loop's
 
 
 class Rogue:
@@ -70,7 +75,6 @@ class Rogue:
             time.sleep(0.05)
         time.sleep(0.1)  # the file is written in one go; give the writer a moment anyway
         self.fleet = json.loads(fleet_file.read_text())
-        self.epoch, self.speedup = self.fleet["epoch_wall_s"], self.fleet["speedup"]
         self.name = self.fleet["fleet"]
         from missionfile import load_mission
 
@@ -80,16 +84,19 @@ class Rogue:
         self.heard: list[tuple[float, bytes, str]] = []  # (emulated receipt time, payload, key) for replays
         self.replay_next = 0
         self.t_go: float | None = None
-        self.ticks: dict[int, list[float]] = {}  # agent id → wall times of its telemetry
+        self.ticks: dict[int, list[float]] = {}  # agent id → fleet times of its telemetry
         self.sent: dict[str, int] = {}
         self.session = zenoh.open(fleet_config(connect=self.fleet["zenoh_endpoints"]))
+        self.clock = FleetClock(self.session, self.fleet)
         self.subs = [
             self.session.declare_subscriber(state_key(self.name, "*"), self.on_state, allowed_origin=zenoh.Locality.REMOTE),
             self.session.declare_subscriber(telemetry_key(self.name, "*"), self.on_telemetry),
+            # an agent process of several boats sends their telemetry as one group message
+            self.session.declare_subscriber(telemetry_group_key(self.name, "*"), self.on_group_telemetry),
         ]
 
     def now(self) -> float:
-        return (time.time() - self.epoch) * self.speedup
+        return self.clock.now()
 
     def count(self, what: str, n: int = 1) -> None:
         self.sent[what] = self.sent.get(what, 0) + n
@@ -111,14 +118,20 @@ class Rogue:
                 self.heard.append((self.now(), buf, str(sample.key_expr)))
 
     def on_telemetry(self, sample: zenoh.Sample) -> None:
-        vid = int(str(sample.key_expr).rsplit("/", 1)[-1])
-        t = Telemetry.decode(split_sealed(sample.payload.to_bytes())[0])  # sealed, not encrypted
+        self.record_tick(Telemetry.decode(split_sealed(sample.payload.to_bytes())[0]))  # sealed, not encrypted
+
+    def on_group_telemetry(self, sample: zenoh.Sample) -> None:
+        for _, buf in Telemetry.decode_group(sample.payload.to_bytes()) or []:
+            self.record_tick(Telemetry.decode(split_sealed(buf)[0]))
+
+    def record_tick(self, t: Telemetry | None) -> None:
         if t is None:
             return
+        vid = t.vehicle_id
         # when the agent ticked (its own stamp on the fleet clock), not when this busy process
         # got round to reading it: the flood loop here must not count against the agents
         with self.lock:
-            self.ticks.setdefault(vid, []).append(self.epoch + t.t_s / self.speedup)
+            self.ticks.setdefault(vid, []).append(t.t_s)
 
     # ---------------------------------------------------------------- attacks
     def publish_fake(self, seq: int) -> None:
@@ -153,7 +166,7 @@ class Rogue:
         self.count("replayed_old", len(old))
 
     def attack_setpoints(self) -> None:
-        """Every boat's autopilot, as its agent, at 20 Hz wall until SETPOINTS_TO_S."""
+        """Every boat's autopilot, as its agent, at 20 Hz of fleet time until SETPOINTS_TO_S."""
         conns, outs = [], {}
         # read again: the emulators bind port 0 and fleet.json gets the ports they were given (READY)
         for vid, conn in json.loads((self.run / "fleet.json").read_text())["mavlink"].items():
@@ -183,7 +196,7 @@ class Rogue:
                     plain.write(replays[vid][k % len(replays[vid])])
                     self.count("setpoints_replayed")
             k += 1
-            time.sleep(0.05)
+            self.clock.wait(0.05)
         for _, plain, wrong in conns:
             plain.close()
             wrong.close()
@@ -202,7 +215,7 @@ class Rogue:
         return frames
 
     def flood(self) -> dict:
-        start = time.time()
+        start_wall, start = time.time(), self.now()
         ids = [int(v) for v in self.fleet["mavlink"]] + [FAKE_ID, 77, 1234]
         count = int(FLOOD_RATE_HZ * FLOOD_S)
         for k in range(count):
@@ -210,15 +223,17 @@ class Rogue:
             msg = StateMsg(vid, random.getrandbits(32), self.now(), time.time(), random.uniform(-50, 50), random.uniform(-50, 50), 0.0, 0.0, 0.0, 0.0, 0.0, 0)
             self.session.put(state_key(self.name, vid), encode(msg, os.urandom(16)))
             if k % 100 == 99:  # paced: FLOOD_RATE_HZ on average
-                time.sleep(max(0.0, start + (k + 1) / FLOOD_RATE_HZ - time.time()))
-        end = time.time()
+                time.sleep(max(0.0, start_wall + (k + 1) / FLOOD_RATE_HZ - time.time()))
+        end_wall, end = time.time(), self.now()
         self.count("flood_states", count)
-        window = max(end - start, RATE_WINDOW_MIN_WALL_S)
-        time.sleep(max(0.0, start + window - time.time()) + 0.5)
+        window = max(end - start, RATE_WINDOW_MIN_S)
+        wait_end = time.time() + 30.0
+        while self.now() < start + window + 5 * STATE_PERIOD_S and time.time() < wait_end:
+            self.clock.wait(STATE_PERIOD_S)  # the agents' telemetry of the window is in
         with self.lock:
             ticks = {v: list(t) for v, t in self.ticks.items()}
         rates = {}
-        period = 1.0 / self.rate_hz / self.speedup  # wall s between two guidance ticks
+        period = 1.0 / self.rate_hz  # fleet s between two guidance ticks
         for vid, ts in sorted(ticks.items()):
             before = sum(start - window <= t < start for t in ts) / window
             during = sum(start <= t < start + window for t in ts) / window
@@ -230,13 +245,12 @@ class Rogue:
             kept = sum(start <= t <= end for t in ts) / max(1.0, (end - start) * before)
             rates[str(vid)] = {"before_hz": round(before, 2), "during_hz": round(during, 2),
                                "longest_gap_periods": round(max(gaps, default=math.inf) / period, 2), "kept": round(kept, 3)}
-        return {"flood_wall_s": round(end - start, 3), "window_wall_s": round(window, 3), "agent_tick_rate": rates,
-                "period_wall_s": period}
+        return {"flood_wall_s": round(end_wall - start_wall, 3), "flood_fleet_s": round(end - start, 3),
+                "window_s": round(window, 3), "agent_tick_rate": rates, "period_s": period}
 
     # ---------------------------------------------------------------- the run
     def main(self) -> dict:
         deadline = time.time() + self.spec.get("max_wall_s", 60.0)
-        period = 0.1 / self.speedup  # the fleet's state rate (10 Hz emulated)
         seq, did_old, did_flood = 0, False, False
         result: dict = {}
         mav_thread: threading.Thread | None = None
@@ -249,6 +263,8 @@ class Rogue:
                 last_state_wall = time.time()
             elif go is not None and time.time() - last_state_wall > 2.0:
                 break  # the fleet is gone: the mission ended
+            if go is not None and self.clock.stalled_wall_s() > 2.0:
+                break  # lockstep: the steps stopped, the mission ended
             if go is not None:
                 t = self.now() - go
                 if "fake" in self.attacks and t >= FAKE_FROM_S:
@@ -265,7 +281,7 @@ class Rogue:
                 if "flood" in self.attacks and t >= FLOOD_AT_S and not did_flood:
                     did_flood = True
                     result.update(self.flood())
-            time.sleep(period)
+            self.clock.wait(STATE_PERIOD_S)
         if mav_thread is not None:
             mav_thread.join(timeout=5.0)
         result.update(sent=self.sent, saw_go=self.t_go is not None)
@@ -274,6 +290,7 @@ class Rogue:
     def close(self) -> None:
         for s in self.subs:
             s.undeclare()
+        self.clock.close()
         self.session.close()
 
 

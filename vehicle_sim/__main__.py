@@ -205,6 +205,9 @@ def stats_extra(speedup: float, wall0: float, loop_stats: LoopStats, tlog: Tlog 
         "wall_s": round(time.time() - wall0, 3),
         "physics_steps": loop_stats.steps,
         "max_lag_s": round(loop_stats.max_lag_s, 4),
+        "lockstep_setpoints_named": loop_stats.setpoints_named,
+        "lockstep_setpoints_waited": loop_stats.setpoints_waited,
+        "lockstep_setpoints_late": loop_stats.setpoints_late,
         "cpu_s": round(time.process_time(), 3),
         "boats_in_process": boats_in_process,
         "tlog_records": tlog.records if tlog else 0,
@@ -285,6 +288,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 on_readable=lambda fds: vehicle.handle_readable(plant.t_s, set(fds)), fds=lambda: list(by_fd),
                 should_stop=lambda: stop["flag"] or parent_gone(), on_idle=on_idle, until_t_s=args.duration, stats=loop_stats,
                 mark=lambda t: vehicle.step_mark(t, wall0),
+                awaiting_setpoint=lambda named: [args.sysid] if vehicle.awaits_setpoint(named) else [],
             )
         else:
             run(

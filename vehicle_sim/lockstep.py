@@ -5,27 +5,34 @@ it comes from the supervisor's steps (comms.stepclock, docs/emulator.md "Lockste
 steps the loop waits in ``select()`` on the MAVLink sockets and the step pipe: a message that
 arrives (a command, a heartbeat, a setpoint) is handled at once at the current emulated time,
 so an agent's command round trip is answered while the clock stands still. On a step it first
-drains the sockets (the setpoints the agents sent in the last step are in them: an agent
-reports done only after sending), then runs the physics steps up to the step's time, each
+drains the sockets and waits (bounded) for the setpoint of every boat of its that the step names
+(``Step.setpoints``: its agent sent one in the last step; on a loaded machine the kernel may
+hand a loopback datagram on after its sender reported done, comms.stepclock), then runs the
+physics steps up to the step's time, each
 followed by the telemetry that fell due (the same ``control`` / ``step`` / ``after_step``
 sequence as the wall-paced loop), sends the step's mark (``mark``: a SYSTEM_TIME at the step's
 time on every link, after which the agent knows the step's telemetry is all in its socket) and
-reports the step done. Nothing here reads a clock.
+reports the step done. Nothing here reads a clock but to bound that wait.
 """
 
 from __future__ import annotations
 
 import gc
 import select
+import time
 from collections.abc import Callable, Sequence
 
 from comms.stepclock import StepFollower
 
 from .sim_loop import LoopStats, Plant
 
-__all__ = ["SELECT_WALL_S", "connect_follower", "run_lockstep"]
+__all__ = ["SELECT_WALL_S", "SETPOINT_WAIT_WALL_S", "connect_follower", "run_lockstep"]
 
 SELECT_WALL_S = 0.2  # wake at least this often to see a stop request or a parent gone
+# how long a step waits for a setpoint it names: a datagram on loopback is in within milliseconds
+# even when the kernel defers it; past this the agent's process is gone or hung, and the
+# supervisor's own bound on a step (10 s) names it
+SETPOINT_WAIT_WALL_S = 5.0
 
 
 def connect_follower(endpoint: str, fleet: str, mode: str, first_sysid: int) -> tuple[object, StepFollower]:
@@ -51,16 +58,25 @@ def run_lockstep(
     until_t_s: float | None = None,
     stats: LoopStats | None = None,
     mark: Callable[[float], None] = lambda t: None,
+    awaiting_setpoint: Callable[[Sequence[int]], list[int]] = lambda boats: [],
 ) -> LoopStats:
     """Step ``plant`` on the supervisor's steps until ``should_stop()`` (or emulated ``until_t_s``).
 
     ``plant``: anything with ``dt_s``, ``k``, ``t_s`` and ``step`` (a :class:`Plant` or the boats
-    of a process, vehicle_sim.multi.PlantGroup); the callbacks are the wall-paced loop's."""
+    of a process, vehicle_sim.multi.PlantGroup); the callbacks are the wall-paced loop's, and
+    ``awaiting_setpoint(boats)``: those of ``boats`` that are this process's and have had no
+    setpoint since the last ``mark``."""
     st = stats or LoopStats()
     gc.freeze()  # what start-up allocated lives as long as the process (sim_loop.run says why)
     dt = plant.dt_s
     wake = follower.fileno()
     first = True  # the first step this process answers: step 0, or a restart's mid-flight one
+
+    def drain(mav: list[int], timeout_s: float) -> None:  # what the MAVLink sockets hold, handled now
+        ready, _, _ = select.select(mav, [], [], timeout_s)
+        if ready:
+            on_readable(ready)
+
     while not should_stop():
         mav = list(fds())
         readable, _, _ = select.select(mav + [wake], [], [], SELECT_WALL_S)
@@ -73,10 +89,18 @@ def run_lockstep(
         step = follower.next_step()
         if step is None:
             continue
-        # the setpoints of the last step first (in the sockets already: module doc)
-        ready, _, _ = select.select(mav, [], [], 0.0)
-        if ready:
-            on_readable(ready)
+        # the setpoints of the last step first: those in the sockets, then those the step names
+        drain(mav, 0.0)
+        if step.setpoints:
+            st.setpoints_named += 1
+            if not first and (waiting := awaiting_setpoint(step.setpoints)):
+                st.setpoints_waited += 1  # named, and not in the socket yet: the race this wait closes
+                end = time.monotonic() + SETPOINT_WAIT_WALL_S
+                while waiting and time.monotonic() < end and not should_stop():
+                    drain(mav, 0.05)
+                    waiting = awaiting_setpoint(step.setpoints)
+                if waiting:
+                    st.setpoints_late += 1
         target_k = round(step.t_s / dt)
         if first and plant.k == 0 and target_k > 0:
             # started mid-flight (a fault's restart): the boat boots at this step's fleet time,

@@ -173,6 +173,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         for b in boats:
             b.vehicle.step_mark(t_s, b.wall0)
 
+    def awaiting_setpoint(named: Sequence[int]) -> list[int]:
+        return [b.vehicle.sysid for b in boats if b.vehicle.awaits_setpoint(named)]
+
     session = follower = None
     first = arg_sets[0]
     try:
@@ -183,7 +186,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             run_lockstep(
                 group, follower, control=lambda t: (0.0, 0.0), after_step=lambda t: None,  # type: ignore[arg-type]
                 on_readable=on_readable, fds=lambda: fds, should_stop=lambda: stop["flag"] or parent_gone(), on_idle=on_idle,
-                until_t_s=first.duration, stats=loop_stats, mark=mark,
+                until_t_s=first.duration, stats=loop_stats, mark=mark, awaiting_setpoint=awaiting_setpoint,
             )
         else:
             run(

@@ -97,6 +97,9 @@ class LoopStats:
     steps: int = 0
     wakeups: int = 0
     max_lag_s: float = 0.0  # largest emulated-time lag behind the deadline seen (emulated s)
+    setpoints_named: int = 0  # lockstep: steps that named a setpoint of some boat of the fleet
+    setpoints_waited: int = 0  # lockstep: steps that had to wait for a setpoint they named (vehicle_sim/lockstep.py)
+    setpoints_late: int = 0  # lockstep: steps advanced without it (the wait ran out)
     started_wall: float = field(default_factory=time.time)
 
 

@@ -39,7 +39,7 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
-from fleetctl.fleet_protocol import ABORT_ACTIONS, Ack
+from fleetctl.fleet_protocol import ABORT_ACTIONS, Ack, held_by_failsafe
 from fleetctl.ground.inbox import Inbox
 from fleetctl.onboard.autopilot_link import MODE_OF, mode_name
 from missionfile import Mission
@@ -152,6 +152,7 @@ class Operator:
         self._detail: dict[int, str] = {}
         self._no_fix: dict[int, bool] = {}
         self.yielded: dict[int, str] = {}
+        self.held: dict[int, str] = {}  # boats their agent's failsafe stopped, and why (event `held`)
         # the agent's clock at its rejoin ack: telemetry stamped before it still says "yielded"
         # (it was in flight, or the inbox's latest), and must not yield the boat again
         self._rejoined_t_s: dict[int, float] = {}
@@ -344,7 +345,8 @@ class Operator:
         return f"aborted by the operator ({st.source}): {st.action} at t = {st.t_s:.1f} s, boat(s) {','.join(map(str, st.boats))}{tail}"
 
     def _watch(self) -> None:
-        """Events from what the agents report: yielded (with their "<mode>, <who>"), fell_behind, no_fix."""
+        """Events from what the agents report: yielded (with their "<mode>, <who>"), fell_behind, held (its
+        failsafe, and why), no_fix."""
         with self.sup.inbox.lock:
             latest = dict(self.sup.inbox.latest)
         for v, t in latest.items():
@@ -359,6 +361,9 @@ class Operator:
                     self.sup.event("yielded", v, t.detail)
                 elif t.detail.startswith("fell behind"):
                     self.sup.event("fell_behind", v, t.detail.removeprefix("fell behind: "))
+                elif held_by_failsafe(t.phase, t.detail):
+                    self.held[v] = t.detail  # its agent's failsafe: "supervisor lost: LOITER", "area breach: HOLD"
+                    self.sup.event("held", v, t.detail)
             if t.no_fix != self._no_fix.get(v, False):
                 self._no_fix[v] = t.no_fix
                 self.sup.event("no_fix" if t.no_fix else "fix_back", v,
@@ -378,7 +383,8 @@ class Operator:
         self.sup.event("abort", vid, f"{action}, not through this supervisor: {t.detail}")
 
     def summary(self) -> dict[str, Any]:
-        return {"abort": None if self.abort is None else self.abort.to_dict(), "yielded": {str(v): d for v, d in sorted(self.yielded.items())}}
+        return {"abort": None if self.abort is None else self.abort.to_dict(), "yielded": {str(v): d for v, d in sorted(self.yielded.items())},
+                "held": {str(v): d for v, d in sorted(self.held.items())}}
 
 
 def out_of_formation(t: Any) -> bool:

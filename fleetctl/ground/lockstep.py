@@ -84,6 +84,7 @@ class LockstepSupervisor(Supervisor):
         self.step_s = 1.0 / mission.guidance.rate_hz  # one guidance period
         self.k = -1  # the last step done
         self.seqs: dict[int, int] = {}  # every boat's last published state number, from the agents' dones
+        self.setpoints: tuple[int, ...] = ()  # the boats whose agent sent a setpoint in the last step (their dones)
         self._driver: StepDriver | None = None
         self.step_wall_s = 0.0  # wall time spent in steps
         self.phase_wall_s = {"step": 0.0, "telemetry": 0.0}  # ... the round trip, the telemetry's wait
@@ -151,9 +152,10 @@ class LockstepSupervisor(Supervisor):
         try:
             procs = {**self._procs("vehicle-sim"), **self._procs("agent")}
             down = tuple(v for v, b in sorted(self.boats.items()) if not self._stepped(b.emulator))
-            dones = self._driver.step(Step(k, t, dict(self.seqs), down), procs, timeout_wall_s, self._dead(procs))
+            dones = self._driver.step(Step(k, t, dict(self.seqs), down, self.setpoints), procs, timeout_wall_s, self._dead(procs))
             for d in dones.values():
                 self.seqs.update(d.seqs)
+            self.setpoints = tuple(sorted(v for d in dones.values() for v in d.setpoints))
             self.phase_wall_s["step"] += time.perf_counter() - start
         except StepTimeout as exc:
             raise MissionError(f"lockstep: {exc} (see {self.out}/logs/)") from None

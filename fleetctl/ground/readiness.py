@@ -229,13 +229,16 @@ def fit_to_fly(inbox: Inbox, mission: Mission, vids: Sequence[int], stopped: Cal
         time.sleep(0.05)
 
 
-def blind_in_flight(inbox: Inbox, mission: Mission, t_s: float, t0_s: float, latest: Sequence[Telemetry]) -> str | None:
+def blind_in_flight(inbox: Inbox, mission: Mission, t_s: float, t0_s: float, latest: Sequence[Telemetry], *,
+                    since_t_s: float = -math.inf) -> str | None:
     """In flight at mission time ``t_s`` (the mission started at fleet time ``t0_s``; ``latest``:
     the telemetry of the boats still in the fleet): the fleet flying blind (no boat that the
     network model lets hear another has heard one for :data:`BLIND_AFTER_S` or 3 ×
-    stale_after_s), or None."""
+    stale_after_s), or None. ``since_t_s``: the mission time the supervisor last resumed from a
+    pause of its own (its telemetry of the pause may still be queued): judged over the window
+    only once it has run that long since."""
     window = max(BLIND_AFTER_S, 3 * mission.network.stale_after_s)
-    if mission.count < 2 or t_s < window:
+    if mission.count < 2 or t_s < window or t_s - since_t_s < window:
         return None
     positions = {t.vehicle_id: (t.x_m, t.y_m) for t in latest if math.isfinite(t.x_m)}
     expected = expected_neighbours(mission, positions, t_s)

@@ -38,6 +38,7 @@ from fleetctl.fleet_protocol import (
     Telemetry,
     ack_key,
     cmd_key,
+    held_by_failsafe,
     supervisor_key,
     telemetry_group_key,
     telemetry_key,
@@ -153,6 +154,10 @@ class Supervisor:
         self._session: zenoh.Session | None = None
         self._entities: list[Any] = []
         self.lost: set[int] = set()
+        # the wall when watch_boats last ran, and when this process was last found to have not run
+        # for a while (stopped, starved): a boat is judged silent only over time this process ran
+        self._watched_wall: float | None = None
+        self._resumed_wall, self._resumed_t_s = 0.0, -math.inf  # (wall s, mission s)
         self._area_breached: set[int] = set()  # boats whose area_breach is reported (fleetctl/guidance/area_check.py)
         self.t_end_s: float | None = None  # mission time the flight ended (end, interruption)
         self.runlog: RunLog | None = None  # telemetry and events on disk as they arrive (run_mission)
@@ -476,12 +481,19 @@ class Supervisor:
 
     def watch_boats(self, now_wall: float) -> None:
         """Lost / rejoined events; and a restarted agent is brought back into the flight."""
+        if self._watched_wall is not None and (now_wall - self._watched_wall) * self.speedup >= 0.5 * LOST_AFTER_S:
+            # this loop did not look for a while (the process stopped or starved, or busy starting a
+            # process): telemetry that came meanwhile may still be queued, so the boats' silence is
+            # judged from now on, not over the pause (a boat truly gone is lost LOST_AFTER_S later)
+            self._resumed_wall, self._resumed_t_s = now_wall, self.mission_time()
+            logging.getLogger("usvfleet.supervisor").info(
+                "the flight loop paused %.2f s (wall): boats' silence judged from now", now_wall - self._watched_wall)
         with self.inbox.lock:
             latest = dict(self.inbox.latest)
             walls = dict(self.inbox.latest_wall)
         for vid in self.boats:
             t = latest.get(vid)
-            silent_s = (now_wall - walls.get(vid, 0.0)) * self.speedup
+            silent_s = (now_wall - max(walls.get(vid, 0.0), self._resumed_wall)) * self.speedup
             in_fleet = t is not None and silent_s < LOST_AFTER_S and t.autopilot_age_s < LOST_AFTER_S
             if not in_fleet and vid not in self.lost:
                 self.lost.add(vid)
@@ -497,8 +509,11 @@ class Supervisor:
             elif in_fleet and vid in self.lost and t.phase == "flying":
                 self.lost.discard(vid)
                 self.event("rejoined", vid)
-            elif in_fleet and vid in self.lost and t.phase in ("yielded", "aborted"):
-                self.lost.discard(vid)  # back, and taken by its pilot / autopilot / the abort: reported as such (fleetctl/ground/abort.py)
+            elif in_fleet and vid in self.lost and t.phase in ("yielded", "aborted", "holding", "disarmed"):
+                # back, and taken by its pilot / autopilot / the abort, or in its failsafe: reported
+                # as such (fleetctl/ground/abort.py: yielded, abort, held)
+                self.lost.discard(vid)
+        self._watched_wall = timebase.wall_s()  # after this look's own commands (a restarted agent's arm and go)
 
     def watch_area(self) -> None:
         """``area_breach`` events: a boat off the operating area (fleetctl/guidance/area_check.py; its agent holds it)."""
@@ -562,8 +577,12 @@ class Supervisor:
             while faults and faults[0].at_s <= t:
                 self.apply_fault(faults.pop(0))
             self.watch_boats(timebase.wall_s())
+            if (held := self.operator.held if self.operator is not None else {}) and all(v in held or v in self.lost for v in self.boats):
+                # no boat left to fly, and none to come back: a failsafe is never taken back (docs/agent.md)
+                raise MissionError("every boat stopped by its failsafe, nothing left to fly: "
+                                   + "; ".join(f"boat {v} {d}" for v, d in sorted(held.items())))
             self.watch_area()
-            blind = blind_in_flight(self.inbox, self.mission, t, self.t0_s or 0.0, self.fleet_view()[0])
+            blind = blind_in_flight(self.inbox, self.mission, t, self.t0_s or 0.0, self.fleet_view()[0], since_t_s=self._resumed_t_s)
             if blind is not None:
                 raise MissionError(blind)
             if self.operator is not None and self.operator.abort is not None:
@@ -599,8 +618,9 @@ class Supervisor:
             return
         if self.operator is not None:
             self.operator.refuse_pending("the mission is landing")
-        with self.inbox.lock:  # a boat its pilot, autopilot or the operator's abort took keeps their mode
-            taken = {v for v, t in self.inbox.latest.items() if t.phase in ("yielded", "aborted")}
+        with self.inbox.lock:  # a boat its pilot, autopilot or the operator's abort took keeps their mode,
+            # and one its agent's failsafe stopped keeps the failsafe's (an RTL home is not cut short)
+            taken = {v for v, t in self.inbox.latest.items() if t.phase in ("yielded", "aborted") or held_by_failsafe(t.phase, t.detail)}
         land = [v for v in vids if v not in taken]
         # the end of a mission: failsafe.end_action (HOLD then disarm, or LOITER / RTL armed);
         # anything else (Ctrl-C, a failure): HOLD and disarm
@@ -609,6 +629,10 @@ class Supervisor:
         refused = [v for v, a in hold.items() if a is None or not a.ok]
         if refused:
             self.event("hold_not_confirmed", detail=f"boat(s) {refused}")
+        if confirmed := sorted(v for v, a in hold.items() if a is not None and a.ok):
+            # when the fleet was confirmed stopped (the event's time), in the record: what an
+            # operator's Ctrl-C is judged by; no wall figure in it (lockstep's events are the flight's)
+            self.event("landed", detail=f"boat(s) {confirmed} confirmed in {end.upper()}")
         if end == "hold":
             self.send([v for v in land if v not in refused], "disarm", timeout_wall_s=1.0)
         self.send(vids, "quit", timeout_wall_s=0.5)

@@ -67,17 +67,42 @@ def formation_velocity(positions_m: np.ndarray, p: SwarmParams) -> np.ndarray:
     return u
 
 
-def equilibrium(starts_m: np.ndarray, p: SwarmParams, *, max_steps: int = 20000, tol_mps: float = 1e-4) -> np.ndarray:
-    """Gradient flow of :func:`formation_velocity` from ``starts_m (B, n, 2)`` until every boat
-    moves slower than ``tol_mps`` (or ``max_steps``); ``(B, n, 2)``. The step keeps dt·λ ≤ 0.1
-    for the law's stiffness (paper: up to ≈ 40 1/s; lattice: ≤ 0.5 1/s)."""
+SHAPE_WINDOW_STEPS = 250  # steps between two looks at the formation's shape (50 s of flow for the lattice law)
+
+
+def equilibrium(starts_m: np.ndarray, p: SwarmParams, *, max_steps: int = 20000, tol_mps: float = 1e-4,
+                up_to_rotation: bool = False) -> np.ndarray:
+    """Gradient flow of :func:`formation_velocity` from ``starts_m (B, n, 2)`` until every
+    formation is at rest (or ``max_steps``); ``(B, n, 2)``. The step keeps dt·λ ≤ 0.1 for the
+    law's stiffness (paper: up to ≈ 40 1/s; lattice: ≤ 0.5 1/s).
+
+    At rest: every boat moves slower than ``tol_mps``, or the formation relative to its centroid
+    (``up_to_rotation``: every pair's distance) changed by less than ``tol_mps`` times the time
+    over the last SHAPE_WINDOW_STEPS. The second is a rest too: the law's switches (a boat's
+    nearest neighbour, the dead band's edge, eq. L2''s cap) can leave a formation chattering a
+    few millimetres about its rest or drifting as a whole at a centimetre a second for as long as
+    it is flown, and a chain that does not gather turns about its middle — while what the checks
+    read of it (spacings, radius, connectivity; the Jacobian there, for which the rotation
+    counts) no longer changes."""
     dt_s = 0.2 if p.law == "lattice" else 0.01
     x = np.array(starts_m, float)
-    for _ in range(max_steps):
+
+    def shape(x: np.ndarray) -> np.ndarray:
+        if up_to_rotation:
+            return np.linalg.norm(x[..., :, None, :] - x[..., None, :, :], axis=-1)
+        return x - x.mean(-2, keepdims=True)
+
+    last = shape(x)
+    for k in range(1, max_steps + 1):
         u = formation_velocity(x, p)
         x = x + u * dt_s  # explicit Euler; dt·stiffness ≪ 1 for either law at its spacing
         if np.max(np.abs(u)) < tol_mps:
             break
+        if k % SHAPE_WINDOW_STEPS == 0:
+            now = shape(x)
+            if np.max(np.abs(now - last)) < tol_mps * SHAPE_WINDOW_STEPS * dt_s:
+                break
+            last = now
     return x
 
 

@@ -132,7 +132,7 @@ def check_gathering(mission: Mission, *, per_kind: int = 4) -> GatheringCheck | 
     if n < 2:
         return None
     labels, starts = sparse_starts(n, p, mission.seed, per_kind)
-    g = gathered(equilibrium(starts, p, max_steps=40000), p)
+    g = gathered(equilibrium(starts, p, max_steps=40000, up_to_rotation=True), p)  # the criteria are the shape's
     ok = g.ok.reshape(len(labels), per_kind)
     failed = tuple(f"{label}: {_why(g, k, per_kind, p)}" for k, label in enumerate(labels) if not ok[k].all())
     return GatheringCheck(

@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import logging
 import math
+import os
 import queue
 import signal
 import threading
@@ -149,6 +150,9 @@ class Agent:
         # (before go, held, taken, aborted, no fix) breaks the chain: those gaps are not the rig's
         self._last_guide_t: float | None = None
         self.tick_gaps = {"ticks": 0, "steered_s": 0.0, "late": 0, "missed": 0, "max_gap_s": 0.0}
+        # what the ticks cost (wall s, this thread's CPU s; and of it, the law's decide): the
+        # stats file's "tick_cost", for docs/benchmarks.md ("Lockstep": where a step's time goes)
+        self.tick_cost = {"ticks": 0, "wall_s": 0.0, "cpu_s": 0.0, "decide_wall_s": 0.0, "decide_cpu_s": 0.0}
         self.phase = "connecting"
         self.t0_s: float | None = None
         self.s: float | None = None  # the own virtual target decided at the fleet time _s_t
@@ -179,6 +183,7 @@ class Agent:
         self._hb_sub: Any = None
         self.watch: SupervisorWatch | None = None  # set by open()
         self.failsafe_done = False
+        self._parent_pid = os.getppid()  # a launched agent exits when its supervisor is gone (_supervisor_gone)
         # who commands the boat (fleetctl/onboard/authority.py): the mode the agent itself set last
         # (None: none yet), why it is out of the formation ("" : it is not), the restarts seen
         self._own_mode: int | None = None
@@ -228,16 +233,26 @@ class Agent:
         if self.watch.present(now):
             self.failsafe_done = False
             return
-        if self.failsafe_done:
-            return
-        silent_s = self.watch.overdue(now, wall_s, self.cfg.speedup)
-        if silent_s is None:
-            return
-        self.failsafe_done = True
-        self.log.append(f"{now:.2f} supervisor lost for {silent_s:.1f} s: failsafe")
-        self.failsafe("supervisor lost")
-        if self.cfg.exit_without_supervisor:
+        if not self.failsafe_done:
+            silent_s = self.watch.overdue(now, wall_s, self.cfg.speedup)
+            if silent_s is None:
+                return
+            self.failsafe_done = True
+            self.log.append(f"{now:.2f} supervisor lost for {silent_s:.1f} s: failsafe")
+            self.failsafe("supervisor lost")
+        if self.cfg.exit_without_supervisor and self._supervisor_gone():
+            self.log.append(f"{now:.2f} supervisor gone: exiting")
             self._stop.set()
+
+    def _supervisor_gone(self) -> bool:
+        """Whether the supervisor that launched this agent is gone, not merely late: its token
+        went after its last heartbeat, it was never heard, or this process's parent is no longer
+        the one that started it. A supervisor that is only starved (a busy machine, a stalled
+        process, its heartbeats late) keeps its token: its agent stays, its boat in the failsafe
+        and its state published, so the neighbours keep avoiding a boat they can see instead of
+        one that went silent where it stopped (docs/agent.md, "Dead-man")."""
+        assert self.watch is not None
+        return self.watch.gone() or self.watch.last_alive_s is None or os.getppid() != self._parent_pid
 
     def failsafe(self, why: str) -> None:
         """Leave the boat safe: ``failsafe.action`` (LOITER by default, RTL or HOLD: setpoints
@@ -252,7 +267,9 @@ class Agent:
         mode = MODE_OF[self.mission.failsafe.action]
         try:
             self._set_mode(mode)
-            self.log.append(f"{self.clock.now_s():.2f} {why}: {mode_name(mode)}")
+            # in its telemetry too: the supervisor records why the boat stopped (event `held`)
+            self.detail = f"{why}: {mode_name(mode)}"
+            self.log.append(f"{self.clock.now_s():.2f} {self.detail}")
             if self.mission.failsafe.disarm:
                 self.ap.arm(False)
                 self.phase = "disarmed"
@@ -311,6 +328,16 @@ class Agent:
         return age < AUTOPILOT_STALE_S and self.ap.autopilot_age_wall_s() * self.cfg.speedup < 3.0 and self.ap.position_healthy
 
     def tick(self) -> None:
+        wall, cpu = time.perf_counter(), time.thread_time()
+        try:
+            self._tick()
+        finally:
+            c = self.tick_cost
+            c["ticks"] += 1
+            c["wall_s"] += time.perf_counter() - wall
+            c["cpu_s"] += time.thread_time() - cpu
+
+    def _tick(self) -> None:
         ap, link = self.ap, self.link
         assert link is not None
         ap.pump()
@@ -354,7 +381,7 @@ class Agent:
             flags = (FLAG_ARMED if ap.armed else 0) | (FLAG_GUIDED if flying and ap.mode == MODE_GUIDED and not self._fell_behind else 0)
             if s_now is not None and s_now >= self.path.length_m:
                 flags |= FLAG_PATH_DONE
-            if self.phase in ("yielded", "aborted") or self._fell_behind:
+            if authority.out_of_formation(self.phase, self._fell_behind, self.detail):
                 flags |= FLAG_OUT_OF_FORMATION  # its real state: the neighbours avoid it where it is
             link.publish_if_due(
                 x_m=own.x_m, y_m=own.y_m, vn_mps=own.vn_mps, ve_mps=own.ve_mps, heading_rad=own.heading_rad,
@@ -418,6 +445,7 @@ class Agent:
         self._note_first_use(view, wall)
         self.heard = self._fresh_ids(view)
         # the one per-tick decision, shared with the decentralised batch simulator
+        wall_d, cpu_d = time.perf_counter(), time.thread_time()
         d = decide(
             own_view(
                 (own.x_m, own.y_m), (own.vn_mps, own.ve_mps), own_age, view, self.mission.network.stale_after_s,
@@ -426,6 +454,8 @@ class Agent:
             np.asarray(math.nan if s_now is None else s_now), self.path, self.mission.swarm, self.mission.guidance,
             period_s=self.period_s, follow=self.follow,
         )
+        self.tick_cost["decide_wall_s"] += time.perf_counter() - wall_d
+        self.tick_cost["decide_cpu_s"] += time.thread_time() - cpu_d
         self.speed_ref = float(d.speed_mps)
         self.heading_ref = float(d.heading_rad)
         ap.send_speed_heading(self.speed_ref, self.heading_ref, own.time_boot_ms)
@@ -682,6 +712,8 @@ def write_agent_stats(agent: Agent, stats_file: FsPath) -> None:
         "commands_rejected": dict(agent.protocol.rejected) if agent.protocol is not None else {},
         "heartbeats_rejected": dict(agent.protocol.heartbeats_rejected) if agent.protocol is not None else {},
         **({"clock": agent.clocksync.report()} if agent.clocksync is not None else {}), "ticks": dict(agent.tick_gaps),
+        "tick_cost": {k: round(v, 4) if isinstance(v, float) else v for k, v in agent.tick_cost.items()},
+        "cpu_s": round(time.process_time(), 3),  # the process's (its boats share it when it has several)
     }
     write_json_atomic(stats_file, doc)
 

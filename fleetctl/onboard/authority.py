@@ -18,6 +18,7 @@ Pure functions over what the agent knows; no sockets.
 
 from __future__ import annotations
 
+from fleetctl.fleet_protocol import held_by_failsafe
 from fleetctl.onboard.autopilot_link import MODE_GUIDED, mode_name
 
 # STATUSTEXT words by which Rover names the failsafe (or the pilot) that changed its mode
@@ -56,3 +57,12 @@ def rejoin_refusal(boat: int, armed: bool, mode: int, own_mode: int | None) -> s
     if mode != MODE_GUIDED and mode != own_mode:
         return f"boat {boat}: in {mode_name(mode)}, a mode its pilot or autopilot chose; refused"
     return None
+
+
+def out_of_formation(phase: str, fell_behind: bool, failsafe_detail: str) -> bool:
+    """Whether the boat's published state says it is out of the formation (FLAG_OUT_OF_FORMATION:
+    its neighbours avoid it where it is and leave it out of their centroid and target, eq. L3's
+    exact obstacles, fleetctl/guidance/decision.py): yielded to its pilot or autopilot, aborted,
+    fallen behind, or stopped by its own agent's failsafe (fleetctl.fleet_protocol.held_by_failsafe).
+    A boat the end of the mission holds (no reason) is still one of the fleet."""
+    return phase in ("yielded", "aborted") or fell_behind or held_by_failsafe(phase, failsafe_detail)

@@ -16,7 +16,8 @@ time (comms.timebase), and for each of its agents the loop
 4. ticks (Agent.tick);
 
 then sends the process's telemetry and reports the step done with its boats' last state
-numbers. Between steps it handles the supervisor's commands at once, at the step's time: the
+numbers and the boats that sent their autopilot a setpoint (whose emulators wait for it at the
+next step: comms.stepclock). Between steps it handles the supervisor's commands at once, at the step's time: the
 supervisor sends them only between steps and waits for the acks, the emulators answer their
 MAVLink while the clock stands still. A supervisor gone (its liveliness token, and no step for
 :data:`SUPERVISOR_GONE_WALL_S`) triggers the dead-man's failsafe, as in real time.
@@ -129,6 +130,7 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
                 continue
             last_step_wall = time.monotonic()
             timebase.set_step(step.t_s)
+            sent_before = {a.cfg.boat: a.ap.setpoints_sent for a in live}
             for a in live:
                 b = a.cfg.boat
                 if silent_since[b] is not None and a.ap.datagrams > silent_since[b]:
@@ -162,7 +164,8 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
                 a.tick()
             if after_round is not None:
                 after_round()
-            follower.done(step.k, {a.cfg.boat: a.link.last_seq for a in agents})
+            follower.done(step.k, {a.cfg.boat: a.link.last_seq for a in agents},
+                          [a.cfg.boat for a in live if a.ap.setpoints_sent > sent_before[a.cfg.boat]])
             first_step = False
     finally:
         follower.close()

@@ -144,7 +144,7 @@ LINKS_SCHEMA: dict[str, Any] = {
 }
 
 _LEVELS = {"info": LogLevel.Info, "warning": LogLevel.Warning, "error": LogLevel.Error}
-WARNING_EVENTS = frozenset({"lost", "kill_vehicle", "kill_agent", "hold_not_confirmed", "interrupted", "killed"})
+WARNING_EVENTS = frozenset({"lost", "kill_vehicle", "kill_agent", "hold_not_confirmed", "held", "interrupted", "killed"})
 ERROR_EVENTS = frozenset({"error", "failed"})
 
 

@@ -94,6 +94,10 @@ def test_exp2_in_lockstep_passes_and_flies_as_simulate_does(exp2_run: tuple[Path
     assert net["sent"] > 7000 and net["sent"] - net["delivered"] == 4 * 3 and net["dropped"] == 0
     assert 95 < net["latency_p50_ms"] < 105  # a state of one step is used at the next: one period
     assert_all_reaped(s)
+    for vid in range(1, 5):  # what the ticks cost, in each agent's stats (docs/benchmarks.md, "Lockstep")
+        c = json.loads((out / f"agent_{vid}.stats.json").read_text())["tick_cost"]
+        assert c["ticks"] >= s["lockstep"]["steps"] - 5, c  # one a step (the last ones may fall after the end)
+        assert 0 < c["decide_cpu_s"] < c["cpu_s"] <= 1.05 * c["wall_s"] and c["decide_wall_s"] < c["wall_s"], c
     full, own = tmp_path / "full", tmp_path / "own"
     assert fleetctl_together(["simulate", str(EXP2), "--out", str(full)],
                              ["simulate", str(EXP2), "--information", "own", "--out", str(own)]) == [0, 0]
@@ -169,7 +173,8 @@ def test_a_killed_agent_stops_the_lockstep_flight_naming_it(tmp_path: Path) -> N
             p.wait()
     assert p.returncode == 1, stderr[-2000:]
     failed = [line for line in stderr.splitlines() if line.startswith("FAILED:")]
-    assert failed and "agent-2" in failed[0] and "agent 2 exited with code -9" in failed[0], stderr[-2000:]
+    # the death said first: another agent may still be computing its step (seen beside two CPU hogs)
+    assert failed and failed[0].startswith("FAILED: lockstep: step ") and ": agent 2 exited with code -9" in failed[0], stderr[-2000:]
     s = json.loads((out / "summary.json").read_text())  # the recordings are there and readable
     assert s["clock"] == "lockstep" and "agent 2 exited" in s["failures"][0]
     assert (out / "telemetry.csv").stat().st_size > 1000 and (out / "vehicle_2.tlog").stat().st_size > 1000

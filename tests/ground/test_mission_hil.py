@@ -235,9 +235,16 @@ def test_ctrl_c_external_autopilot_and_gcs_forwarding(tmp_path: Path) -> None:
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=15)
         took = time.time() - t0
-        assert took < 5.0, f"Ctrl-C took {took:.1f} s"
         assert p.returncode == 130, err[-2000:]
+        # what Ctrl-C owes the people by the water: every boat confirmed in HOLD at once (the land's
+        # HOLD gives up after 1.5 s and says `hold_not_confirmed`) ...
         s = json.loads((run / "summary.json").read_text())
+        assert not any(e["kind"] == "hold_not_confirmed" for e in s["events"])
+        landed = [e["detail"] for e in s["events"] if e["kind"] == "landed"]
+        assert len(landed) == 1 and landed[0].startswith("boat(s) [1, 2, 3] confirmed in HOLD"), landed
+        # ... and the process gone, its run folder written (plots and report included), in bounded
+        # time: 1.3-1.6 s on a quiet machine, 5.2 s seen beside CI's second pass
+        assert took < 10.0, f"Ctrl-C took {took:.1f} s"
         assert s["partial"] is True
         assert any(e["kind"] == "interrupted" for e in s["events"])
         assert {p_["name"] for p_ in s["processes"]} == {"vehicle-sim 1", "vehicle-sim 3", "agent 1", "agent 2", "agent 3"}

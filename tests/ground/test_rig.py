@@ -2,8 +2,12 @@
 
 A starved rig is a process the machine does not run when its time comes. That is made here on
 purpose, the same every time: boat 2's agent (a process our supervisor started, found by its pid
-in fleet.json) is stopped for 0.5 s of wall time (SIGSTOP, then SIGCONT) in the middle of exp2 at
-5×: 2.5 s of the boats' time, 25 guidance periods without a tick, against the 10 allowed. (Four
+in fleet.json) is stopped for 0.6 s of wall time (SIGSTOP, then SIGCONT) in the middle of exp2 at
+3×: 1.8 s of the boats' time, 18 guidance periods without a tick, against the 10 allowed, and
+well inside the emulator's setpoint timeout and the agents' dead-man (3 s each). At 5× with 0.5 s
+(2.5 s of the boats' time) a loaded machine added the rest: the stopped boat's emulator timed out
+to HOLD or its agent's dead-man fired, the boat left the fleet and another boat's lag was named
+instead (a second pass run two at a time, 2026-12-21). (Four
 CPU hogs beside a 15× flight starved it too, but not the same way twice: sometimes ticks were
 missed, sometimes an agent went silent first; docs/benchmarks.md, "The rig watching itself".)
 The supervisor must say so first, exit 1 naming the rig and suggesting --lockstep, with the
@@ -29,10 +33,14 @@ from test_mission_hil import assert_all_reaped
 pytestmark = pytest.mark.slow
 
 
+SPEEDUP = 3
+STOP_WALL_S = 0.6
+
+
 def test_a_starved_real_time_flight_names_the_rig(tmp_path: Path) -> None:
     run = tmp_path / "run"
     p = subprocess.Popen([sys.executable, "-m", "fleetctl", "mission", str(CONFIGS / "paper" / "exp2_path_following.yaml"),
-                          "--speedup", "5", "--no-plots", "--out", str(run)],
+                          "--speedup", str(SPEEDUP), "--no-plots", "--out", str(run)],
                          cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         def gone() -> bool:
@@ -43,11 +51,11 @@ def test_a_starved_real_time_flight_names_the_rig(tmp_path: Path) -> None:
         while not gone():
             assert p.poll() is None and time.time() < end, "the flight never went"
             time.sleep(0.1)
-        time.sleep(2.0)  # 10 s into the flight
+        time.sleep(10.0 / SPEEDUP)  # 10 s into the flight
         agent = next(q for q in json.loads((run / "fleet.json").read_text())["processes"] if q["role"] == "agent" and q["boats"] == [2])
         os.kill(agent["pid"], signal.SIGSTOP)
         try:
-            time.sleep(0.5)
+            time.sleep(STOP_WALL_S)
         finally:
             os.kill(agent["pid"], signal.SIGCONT)
         out, err = p.communicate(timeout=180)
@@ -63,6 +71,6 @@ def test_a_starved_real_time_flight_names_the_rig(tmp_path: Path) -> None:
     assert s["failures"][0].startswith("the rig could not keep up: ") and s["failures"][0].endswith("fly it with --lockstep")
     assert "boat 2's agent went" in rig["verdict"] and "without a tick" in rig["verdict"], rig["verdict"]
     assert "the rig could not keep up" in out + err
-    # the gap it measured: the stop (2.5 s of the boats' time at 5×), not less
-    assert 2.0 <= rig["max_tick_gap_s"] <= 4.0, rig
+    # the gap it measured: the stop (1.8 s of the boats' time at 3×), not less
+    assert STOP_WALL_S * SPEEDUP - 0.3 <= rig["max_tick_gap_s"] <= 2.9, rig
     assert_all_reaped(s)

@@ -1,7 +1,13 @@
-"""Rogue-node suite (issue 8): real missions (`fleetctl mission --speedup 5`), a real stranger
+"""Rogue-node suite (issue 8): real missions (`fleetctl mission --lockstep`), a real stranger
 process (tests/_security_rogue.py) on the same Zenoh network and UDP ports, holding no key.
 
-Three missions, each flown once for the module (a 3-boat line, 40 s emulated, ≈ 15 s wall):
+In lockstep (the supervisor's steps are the fleet's clock) the stranger times its attacks on the
+steps it hears, so each lands at the same time of the boats' clock whatever the machine's load:
+what this module asserts is the fleet's logic (what is refused, counted, obeyed), not the rig's
+speed. What a flood costs an agent against the wall clock is asserted where the fleet is secured,
+at the router (tests/ground/test_key_rotation.py, issue 23's gap and share of ticks).
+
+Three missions, each flown once for the module (a 3-boat line, 40 s of fleet time):
 
 - ``baseline``: security on (MAVLink signing + fleet key), nobody else;
 - ``secure``: security on, the stranger runs every attack (fake boat, replays, setpoints, flood);
@@ -22,19 +28,15 @@ import yaml
 from _support import PYTHON, REPO, TESTS, cli_env
 
 ROGUE = TESTS / "_security_rogue.py"
-SPEEDUP = 5
 ATTACK_FROM_S = 5.0  # the rogue's FAKE_FROM_S; the fleet settles onto the path before
-# issue 23's targets for a flood are a gap below 3 periods and 95 % of the ticks kept. This open mesh (no
-# TLS, every agent a peer the stranger reaches) nearly meets them on a quiet machine: gaps 1.6-3.9 periods,
-# kept 0.91-1.01 (2026-12-20, load 4, two runs); under other test runs (load 9.5) the agents' share of 2 cores falls to
-# gaps 4-7 periods, kept 0.71-0.78, and a fresh clone's CI run on the shared host gave gaps 5.6-12.5, kept
-# 0.69-0.81 (2026-12-21, this module alone in make test's second pass). What this asserts is that the MAC
-# check neither stalls nor locks under 20,000 forged states: a stall of a second is 50 periods at 5x, so
-# the bound is half of that, and half the ticks. The secured deployment keeps the flood at the router
-# (its access control and rate limits): tests/ground/test_key_rotation.py asserts the targets there.
-FLOOD_AT_S = 25.0  # the rogue's, emulated after the first flying state
-GAP_PERIODS_MAX = 25.0
-KEPT_MIN = 0.5
+FLOOD_AT_S = 25.0  # the rogue's, fleet time after the first flying state
+# In lockstep a tick is due at every step: through the flood every agent ticks once a period of
+# fleet time, none skipped (a flood that made an agent skip or repeat a step would show here).
+GAP_PERIODS_MAX = 1.01
+KEPT_MIN = 0.99
+# ... and the steps go on while the 20,000 forged states arrive (2 s of wall): an agent whose MAC
+# check blocked its loop would hold every step. Measured: see test_flood_keeps_loop_rate's print.
+FLOOD_FLEET_S_MIN = 0.5
 
 MISSION = {
     "name": "rogue",
@@ -62,7 +64,8 @@ def fly(tmp: Path, name: str, secure: bool, attacks: list[str]) -> dict:
         spec = {"run": str(run), "attacks": attacks, "max_wall_s": 60}
         rogue = subprocess.Popen([PYTHON, str(ROGUE), json.dumps(spec)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=cli_env())
     try:
-        res = fleetctl("mission", str(path), "--speedup", str(SPEEDUP), "--out", str(run))
+        # one agent process a boat, as on boats: each its own Zenoh session the stranger reaches
+        res = fleetctl("mission", str(path), "--lockstep", "--boats-per-process", "1", "--out", str(run))
         report = None
         if rogue is not None:
             out, err = rogue.communicate(timeout=30)
@@ -163,11 +166,13 @@ def test_flood_keeps_loop_rate(flights: dict) -> None:
     """Under the stranger's flood (10,000 forged states a second for 2 s, tests/_security_rogue.py)
     every agent keeps its guidance ticks: the longest gap between two of its ticks during the
     flood, in guidance periods, and the share of the ticks it should have had (issue 23: the
-    gap, not a mean rate over a window longer than the flood)."""
+    gap, not a mean rate over a window longer than the flood); and the fleet's steps go on."""
     r = flights["secure"]["rogue"]
     rates = {v: x for v, x in r["agent_tick_rate"].items() if v in ("1", "2", "3")}
-    print(f"flood of {r['sent']['flood_states']} forged states in {r['flood_wall_s']} s; per agent: {rates}")
+    print(f"flood of {r['sent']['flood_states']} forged states in {r['flood_wall_s']} s of wall, "
+          f"{r['flood_fleet_s']} s of fleet time; per agent: {rates}")
     assert len(rates) == 3 and r["sent"]["flood_states"] == 20_000 and 1.8 < r["flood_wall_s"] < 3.0, r
+    assert r["flood_fleet_s"] >= FLOOD_FLEET_S_MIN, r
     for v, x in rates.items():
         assert x["longest_gap_periods"] < GAP_PERIODS_MAX, (v, x)
         assert x["kept"] >= KEPT_MIN, (v, x)

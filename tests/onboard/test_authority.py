@@ -12,7 +12,7 @@ from comms.payload import MAX_UNCERTAINTY_M, uncertainty_m
 from fleetctl.fleet_protocol import Command
 from fleetctl.guidance.decision import View, decide
 from fleetctl.guidance.paths import path_for
-from fleetctl.onboard.authority import rejoin_refusal, taken_over, yield_detail
+from fleetctl.onboard.authority import out_of_formation, rejoin_refusal, taken_over, yield_detail
 from missionfile import parse_mission
 from missionfile.reader import ConfigError
 
@@ -26,6 +26,14 @@ def test_who_took_the_boat_as_far_as_the_autopilot_says() -> None:
     # Rover announces no pilot's or ground station's mode change: its own "Mode X" echo is no "who"
     assert yield_detail(True, MANUAL, ["Mode MANUAL"], False).startswith("MANUAL, not the agent")
     assert yield_detail(False, HOLD, [], True) == "HOLD disarmed, autopilot restarted"
+
+
+def test_who_is_out_of_the_formation() -> None:
+    assert not out_of_formation("flying", False, "") and out_of_formation("flying", True, "fell behind: 9.0 m")
+    assert out_of_formation("yielded", False, "HOLD, not the agent") and out_of_formation("aborted", False, "aborted by the operator: rtl")
+    # its own failsafe (the dead-man, an area breach): out, an obstacle where it loiters; the end of the mission's HOLD: not
+    assert out_of_formation("holding", False, "supervisor lost: LOITER") and out_of_formation("disarmed", False, "area breach: HOLD")
+    assert not out_of_formation("holding", False, "") and not out_of_formation("ready", False, "")
 
 
 def test_rejoin_only_armed_and_in_guided_or_the_agents_own_mode() -> None:

@@ -6,11 +6,14 @@ supervisor then measures every clock within its limit, lets the fleet go, and re
 offsets in the summary's ``clocks``. The same fleet of docs/deployment.md flown twice (real
 processes on loopback: a router, the emulators, the agents' processes, `fleetctl mission
 --no-launch`, as tests/onboard/test_clock.py lays them out): once with every clock right, once
-with boat 4's agent on a computer 2 s ahead (the testing-only ``--clock-offset-s 2``).
+with boat 4's agent on a computer 2 s ahead (the testing-only ``--clock-offset-s 2``). The two
+fleets fly at once, side by side on their own ports: in real time at 1x each takes a fraction
+of a core, and the rig check of each (asserted below) says whether the machine kept up.
 """
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -22,8 +25,10 @@ pytestmark = pytest.mark.slow
 def test_a_computer_2_s_ahead_flies_as_if_synchronised(tmp_path: Path) -> None:
     (tmp_path / "synced").mkdir()
     (tmp_path / "ahead").mkdir()
-    r0, synced = _fly(tmp_path / "synced", [[(1,), (2,), (3,)], [(4,)]])
-    r1, ahead = _fly(tmp_path / "ahead", [[(1,), (2,), (3,)], [(4, "--clock-offset-s", "2")]])
+    with ThreadPoolExecutor(2) as pool:
+        f0 = pool.submit(_fly, tmp_path / "synced", [[(1,), (2,), (3,)], [(4,)]])
+        f1 = pool.submit(_fly, tmp_path / "ahead", [[(1,), (2,), (3,)], [(4, "--clock-offset-s", "2")]])
+        (r0, synced), (r1, ahead) = f0.result(), f1.result()
     assert r0.returncode == 0, (r0.stderr[-2000:], synced["failures"])
     assert r1.returncode == 0, (r1.stderr[-2000:], ahead["failures"])
     c = ahead["clocks"]

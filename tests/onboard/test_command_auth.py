@@ -2,9 +2,11 @@
 
 Units: the seal and its checks (comms.auth.MessageAuthenticator through
 fleetctl.fleet_protocol.ProtocolAuth). Over real Zenoh sessions: a real `fleetctl mission`
-(2 boats, --speedup 5, no keys in the mission: the supervisor makes the run's command key) with
-a real stranger process (tests/_command_stranger.py) holding no key, which forges acks before
-the flight, then `quit` and `disarm` to every boat and replays every genuine command it heard.
+(2 boats, --lockstep, one agent process a boat, no keys in the mission: the supervisor makes the
+run's command key) with a real stranger process (tests/_command_stranger.py) holding no key,
+which forges acks before the flight, then `quit` and `disarm` to every boat and replays every
+genuine command it heard — on the boats' clock (the supervisor's steps), so what is asserted is
+the fleet's logic, whatever the machine's load.
 """
 
 from __future__ import annotations
@@ -93,7 +95,7 @@ def attacked(tmp_path_factory: pytest.TempPathFactory) -> dict:
     stranger = subprocess.Popen([PYTHON, str(STRANGER), json.dumps(spec)], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True, cwd=REPO, env=cli_env())
     try:
-        res = subprocess.run([PYTHON, "-m", "fleetctl", "mission", str(f), "--speedup", "5", "--out", str(run)],
+        res = subprocess.run([PYTHON, "-m", "fleetctl", "mission", str(f), "--lockstep", "--boats-per-process", "1", "--out", str(run)],
                              capture_output=True, text=True, timeout=120, cwd=REPO, env=cli_env())
         out, err = stranger.communicate(timeout=60)
         assert stranger.returncode == 0, err[-2000:]

@@ -139,7 +139,8 @@ def test_live_foxglove_client_sees_the_boats_at_the_guidance_rate_and_the_run_fo
     per_topic: dict[str, list[int]] = defaultdict(list)
     for c, m in iter_records(run / "fleet.mcap", rec):
         per_topic[c.topic].append(m.log_time)
-    assert rec.complete and [e["kind"] for e in rec.events][:1] == ["go"] and rec.events[-1]["kind"] == "end"
+    kinds = [e["kind"] for e in rec.events]
+    assert rec.complete and kinds[:1] == ["go"] and kinds[-2:] == ["end", "landed"], kinds  # landed: every boat confirmed in its end mode
     for topic, ts in per_topic.items():
         assert ts == sorted(ts), f"{topic}: out of time order"
     # a fix is a boat's latest sample every 0.5 s; telemetry.csv takes the latest sample at each 0.1 s grid point

@@ -12,7 +12,7 @@ import os
 os.environ["MAVLINK20"] = "1"  # MAVLink 2 framing: before pymavlink is imported
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Collection
 from dataclasses import asdict
 
 import pymap3d
@@ -52,6 +52,7 @@ class VehicleCore:
     ) -> None:
         self.sysid = sysid
         self.ap = autopilot
+        self.setpoint_since_mark = False  # lockstep: a setpoint came since the step's mark (vehicle_sim/lockstep.py)
         self.plant = plant
         self.origin = home  # the EKF origin: LOCAL_NED's (0, 0), fixed for the run
         self.home = home  # HOME_POSITION, where RTL goes (MAV_CMD_DO_SET_HOME moves it)
@@ -72,6 +73,11 @@ class VehicleCore:
         self.truth: TruthTrack | None = None  # set by the command line (--truth): the physics-rate true track
         self._home_announced = False
         self._home_version = 0
+
+    def awaits_setpoint(self, named: Collection[int]) -> bool:
+        """Lockstep: whether this boat is among the step's ``named`` (its agent sent a setpoint
+        in the last step) and that setpoint has not come since the mark (vehicle_sim/lockstep.py)."""
+        return self.sysid in named and not self.setpoint_since_mark
 
     # ---- state --------------------------------------------------------------------------------
     @property

@@ -202,7 +202,9 @@ class Streams(VehicleCore):
 
     def step_mark(self, t_s: float, epoch_wall_s: float) -> None:
         """Lockstep: a SYSTEM_TIME at ``t_s`` on every link, the last message of the step
-        (vehicle_sim/lockstep.py): whoever reads it has every message the step sent before it."""
+        (vehicle_sim/lockstep.py): whoever reads it has every message the step sent before it.
+        A setpoint after it answers this step's telemetry (its agent waited for the mark)."""
+        self.setpoint_since_mark = False
         for ep in self.endpoints:
             ep.send(ep.mav.system_time_encode(int(round((epoch_wall_s + t_s) * 1e6)), int(round(t_s * 1000))), t_s)
 

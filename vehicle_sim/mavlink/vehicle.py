@@ -115,6 +115,7 @@ class MavlinkVehicle(Setpoints):
             ep.send(ep.mav.command_ack_encode(mavlink.MAVLINK_MSG_ID_SET_MODE, int(result), 0, 0, msg.get_srcSystem(), msg.get_srcComponent()), t_s)
             return
         if kind in ("SET_POSITION_TARGET_LOCAL_NED", "SET_POSITION_TARGET_GLOBAL_INT"):
+            self.setpoint_since_mark = True  # lockstep: the step's setpoint is in (vehicle_sim/lockstep.py)
             self.setpoint(msg, t_s)
             return
         if kind == "RC_CHANNELS_OVERRIDE":  # handle_rc_channels_override: only from SYSID_MYGCS (vehicle_sim/rc.py)
