@@ -340,8 +340,21 @@ def test_speedup_10_runs_60_s_of_emulated_time_in_under_7_s(emulator) -> None:
     assert s["t_emulated_s"] == pytest.approx(60, abs=0.05)
     ms = [m.time_boot_ms for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
     assert ms == sorted(ms) and len(ms) > 400
-    steps = {b - a for a, b in zip(ms, ms[1:])}
-    assert steps <= {100, 200, 300}, sorted(steps)[:10]  # 10 Hz in emulated time (a lost datagram at most)
+    # what the emulator sent, from its own tlog: 10 Hz in emulated time, none skipped. What this
+    # process received may miss a run of datagrams (a stall of the test process on a shared host
+    # overflows its socket's buffer at 10x: CI saw a 3.8 s hole), so the received ones are only
+    # checked to be among those sent.
+    from pymavlink import mavutil
+
+    log = mavutil.mavlink_connection(str(e.tlog_path))
+    sent = []
+    while (m := log.recv_msg()) is not None:
+        if m.get_type() == "GLOBAL_POSITION_INT" and m.get_srcSystem() == 1:
+            sent.append(m.time_boot_ms)
+    assert sent == sorted(sent) and len(sent) >= 595, len(sent)  # 60 s at 10 Hz
+    steps = {b - a for a, b in zip(sent, sent[1:])}
+    assert steps == {100}, sorted(steps)[:10]
+    assert set(ms) <= set(sent)
     us = [m.time_usec for m in msgs if m.get_type() == "GPS_RAW_INT"]
     assert us == sorted(us) and abs(us[-1] / 1000 - ms[-1]) < 300
 
