@@ -21,6 +21,9 @@ from __future__ import annotations
 import os
 
 os.environ.setdefault("MAVLINK20", "1")  # MAVLink 2 framing; must precede the import of mavutil
+# the dialect every connection here names (Rover's); without it mavutil loads its "all" dialect at
+# import as well, start-up time of every process for messages no boat sends
+os.environ.setdefault("MAVLINK_DIALECT", "ardupilotmega")
 
 import errno
 import hashlib

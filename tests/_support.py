@@ -14,7 +14,12 @@ CONFIGS = REPO / "configs"
 
 
 def cli_env() -> dict[str, str]:
-    env = dict(os.environ)
+    """The environment of a command a test runs: this checkout first on the path, and maths on
+    one thread, as the supervisor gives its fleet's processes (fleetctl.ground.launch.child_env):
+    two workers on two cores, each command single-threaded."""
+    from fleetctl.ground.launch import child_env
+
+    env = child_env()
     env["PYTHONPATH"] = str(REPO) + os.pathsep + env.get("PYTHONPATH", "")
     return env
 

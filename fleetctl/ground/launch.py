@@ -23,6 +23,7 @@
 
 from __future__ import annotations
 
+import os
 import re
 import sys
 import time
@@ -43,6 +44,22 @@ MESH_MAX_PARTICIPANTS = 16
 AUTO_ONE_PER_PROCESS_MAX = 16
 AUTO_GROUPS = 4
 TOPOLOGIES = ("auto", "mesh", "router")
+
+
+# Every process the supervisor starts runs one thread of guidance or physics; numpy's OpenBLAS
+# would start a thread per core at import, in each of a fleet's processes, for no matrix large
+# enough to use them (docs/benchmarks.md, "The test suite": the start-up CPU this saves). A value
+# the user set is kept.
+SINGLE_THREADED_MATHS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1"}
+
+
+def child_env(base: Mapping[str, str] | None = None) -> dict[str, str]:
+    """The environment of a fleet process: ``base`` (default: this process's) with
+    :data:`SINGLE_THREADED_MATHS` where it does not say otherwise."""
+    env = dict(os.environ if base is None else base)
+    for key, value in SINGLE_THREADED_MATHS.items():
+        env.setdefault(key, value)
+    return env
 
 
 @dataclass(frozen=True)

@@ -53,6 +53,7 @@ from fleetctl.ground.launch import (
     ProcessPlan,
     agent_plan,
     agent_plans,
+    child_env,
     emulator_plan,
     emulator_plans,
     group_listen,
@@ -194,7 +195,7 @@ class Supervisor:
             # every boat in HOLD before ending the processes in order; the run's in-memory keys
             # as inherited descriptors (fleetctl/ground/security.py): none on disk
             p = subprocess.Popen(list(plan.argv), stdout=logf, stderr=subprocess.STDOUT, stdin=subprocess.DEVNULL,
-                                 start_new_session=True, pass_fds=self.keys.pass_fds(plan.role, plan.boats))
+                                 start_new_session=True, pass_fds=self.keys.pass_fds(plan.role, plan.boats), env=child_env())
         # in fleet.json at once: a later `fleetctl stop` finds it even if this supervisor dies now
         self.processes.append(ProcessEntry(p.pid, start_ticks(p.pid) or 0, plan.role, plan.boats))
         self.write_fleet_file()

@@ -58,9 +58,20 @@ def mission_file(tmp: Path, **overrides: object) -> Path:
     return f
 
 
+RIG_VERDICT = "the rig could not keep up"
+
+
 def test_exp2_flown_over_mavlink_and_zenoh_matches_simulate(tmp_path: Path) -> None:
     hil, sim = tmp_path / "hil", tmp_path / "sim"
     r = fleetctl("mission", str(EXP2), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(hil))
+    if r.returncode == 1 and RIG_VERDICT in r.stderr:
+        # a host that stalls a process for half a second (a shared VM's steal: seen in a fresh
+        # clone with nothing else running) gets the rig check's answer, exit 1 naming the stall:
+        # the designed outcome (tests/ground/test_rig.py), and what a user does then is fly
+        # again. Once: a second stall fails the test.
+        print(f"first flight judged by the rig check, flown again: {r.stderr.strip().splitlines()[-1]}")
+        hil = tmp_path / "hil-again"
+        r = fleetctl("mission", str(EXP2), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(hil))
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads((hil / "summary.json").read_text())
     assert s["collisions"] == 0
