@@ -335,9 +335,13 @@ def test_speedup_10_runs_60_s_of_emulated_time_in_under_7_s(emulator) -> None:
         g.heartbeat()
     wall = time.monotonic() - e.t_ready
     assert e.proc.wait(5) == 0
-    assert wall <= 7.0, wall
     s = e.stats()
     assert s["t_emulated_s"] == pytest.approx(60, abs=0.05)
+    # the emulator's own wall, set-up to exit (6 s at 10x plus its start and its files); seen
+    # from here the end is noticed only between two 0.5 s collects (7.12 s once, the loop on time)
+    print(f"emulator wall {s['wall_s']} s, seen from here {wall:.2f} s")
+    assert s["wall_s"] <= 7.0, s["wall_s"]
+    assert wall <= 8.0, wall
     ms = [m.time_boot_ms for m in msgs if m.get_type() == "GLOBAL_POSITION_INT"]
     assert ms == sorted(ms) and len(ms) > 400
     # what the emulator sent, from its own tlog: 10 Hz in emulated time, none skipped. What this
