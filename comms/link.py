@@ -267,7 +267,10 @@ class FleetLink:
                 self._entities.append(s.declare_subscriber(state_key(fleet, "*"), self._on_state, allowed_origin=origin))
             self._entities.append(s.liveliness().declare_subscriber(alive_key(fleet, "*"), self._on_alive, history=True))
             self._entities.append(s.liveliness().declare_token(alive_key(fleet, vehicle_id)))
-            self._worker.start()
+            if not lockstep:
+                # the worker releases delayed states on the wall clock; in lockstep the tick does
+                # (settle), and a worker would only be woken by every arrival for nothing
+                self._worker.start()
         except BaseException:
             self.close()
             raise
