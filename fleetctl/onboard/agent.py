@@ -237,8 +237,18 @@ class Agent:
             silent_s = self.watch.overdue(now, wall_s, self.cfg.speedup)
             if silent_s is None:
                 return
+            self.lose_supervisor(now, f"for {silent_s:.1f} s")
+        else:
+            self.lose_supervisor(now, "")
+
+    def lose_supervisor(self, now: float, how: str) -> None:
+        """The dead-man's answer, in real time (:meth:`dead_man`) and in lockstep (no step and the
+        supervisor's token gone: fleetctl/onboard/lockstep.py): the failsafe once, until the
+        supervisor is heard again; then, for an agent its supervisor launched, stop once that
+        supervisor is gone (:meth:`_supervisor_gone`)."""
+        if not self.failsafe_done:
             self.failsafe_done = True
-            self.log.append(f"{now:.2f} supervisor lost for {silent_s:.1f} s: failsafe")
+            self.log.append(f"{now:.2f} supervisor lost {how}: failsafe")
             self.failsafe("supervisor lost")
         if self.cfg.exit_without_supervisor and self._supervisor_gone():
             self.log.append(f"{now:.2f} supervisor gone: exiting")

@@ -121,12 +121,8 @@ def lockstep_loop(agents: Sequence[Any], stop: threading.Event, session: Any,
             if step is None:
                 if time.monotonic() - last_step_wall > SUPERVISOR_GONE_WALL_S:
                     for a in live:
-                        if a.watch is not None and a.watch.gone() and not a.failsafe_done:
-                            a.failsafe_done = True
-                            a.log.append(f"{a.clock.now_s():.2f} supervisor lost (lockstep: no step): failsafe")
-                            a.failsafe("supervisor lost")
-                            if a.cfg.exit_without_supervisor:
-                                a.stop()
+                        if a.watch is not None and a.watch.gone():
+                            a.lose_supervisor(a.clock.now_s(), "(lockstep: no step)")
                 continue
             last_step_wall = time.monotonic()
             timebase.set_step(step.t_s)
