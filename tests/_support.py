@@ -10,7 +10,27 @@ REPO = Path(__file__).resolve().parent.parent
 TESTS = REPO / "tests"  # the shared helpers and the strangers' scripts (tests/_*.py), the data
 CONFIGS = REPO / "configs"
 
+# the first words of the rig check's verdict (fleetctl/ground/rig.py): a real-time flight on a
+# machine that could not keep its clock ends with exit 1 and this failure alone
+RIG_VERDICT = "the rig could not keep up"
 
+
+def rig_only(summary: dict) -> bool:
+    """Whether a real-time flight's only failure is the rig check's verdict: the machine (a shared
+    VM's steal, another test's load) fell behind, and said so, while the fleet flew the mission."""
+    failures = summary.get("failures") or []
+    return bool(failures) and all(str(f).startswith(RIG_VERDICT) for f in failures)
+
+
+def assert_flown(code: int | None, summary: dict, context: str = "") -> None:
+    """A real-time flight ended well: exit 0, or exit 1 with the rig check's verdict its only
+    failure (its designed answer on a loaded host, tests/ground/test_rig.py) in a test whose
+    subject is not the flight's figures (a key rotation, a deployment, a failsafe): the caller
+    goes on to assert its subject on the same flight. Any other failure fails the test."""
+    if code == 1 and rig_only(summary):
+        print(f"judged by the rig check (the subject is asserted still): {summary['failures'][0]}")
+        return
+    assert code == 0, (summary.get("failures"), context[-3000:])
 
 
 def cli_env() -> dict[str, str]:

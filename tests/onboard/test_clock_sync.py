@@ -17,18 +17,28 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
+from _support import rig_only
 from test_clock import _fly
 
 pytestmark = pytest.mark.slow
 
 
 def test_a_computer_2_s_ahead_flies_as_if_synchronised(tmp_path: Path) -> None:
-    (tmp_path / "synced").mkdir()
-    (tmp_path / "ahead").mkdir()
-    with ThreadPoolExecutor(2) as pool:
-        f0 = pool.submit(_fly, tmp_path / "synced", [[(1,), (2,), (3,)], [(4,)]])
-        f1 = pool.submit(_fly, tmp_path / "ahead", [[(1,), (2,), (3,)], [(4, "--clock-offset-s", "2")]])
-        (r0, synced), (r1, ahead) = f0.result(), f1.result()
+    def both(tag: str) -> tuple:
+        (tmp_path / tag / "synced").mkdir(parents=True)
+        (tmp_path / tag / "ahead").mkdir()
+        with ThreadPoolExecutor(2) as pool:
+            f0 = pool.submit(_fly, tmp_path / tag / "synced", [[(1,), (2,), (3,)], [(4,)]])
+            f1 = pool.submit(_fly, tmp_path / tag / "ahead", [[(1,), (2,), (3,)], [(4, "--clock-offset-s", "2")]])
+            return f0.result() + f1.result()
+
+    r0, synced, r1, ahead = both("first")
+    if rig_only(synced) or rig_only(ahead):
+        # the figures compared below are the fleet's only where the rig kept up: a host that fell
+        # behind (its designed answer, exit 1 naming it) gets both flights flown again, as a user
+        # would. Once: a second verdict fails the test
+        print("judged by the rig check, flown again:", synced["failures"] or ahead["failures"])
+        r0, synced, r1, ahead = both("again")
     assert r0.returncode == 0, (r0.stderr[-2000:], synced["failures"])
     assert r1.returncode == 0, (r1.stderr[-2000:], ahead["failures"])
     c = ahead["clocks"]
