@@ -9,6 +9,7 @@ from __future__ import annotations
 import asyncio
 import base64
 import json
+import os
 import shutil
 import subprocess
 import tempfile
@@ -48,6 +49,8 @@ class Chromium:
              "--host-resolver-rules=MAP * ~NOTFOUND", "--proxy-server=127.0.0.1:9", "--remote-debugging-port=0",
              f"--user-data-dir={self.profile}", f"--window-size={self.width},{self.height}", "about:blank"],
             stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, stdin=subprocess.DEVNULL,
+            # its singleton socket dir (org.chromium.Chromium.*) goes under the profile, removed with it, not left in /tmp
+            env={**os.environ, "TMPDIR": self.profile},
         )
         port_file = Path(self.profile) / "DevToolsActivePort"
         end = time.time() + 30
