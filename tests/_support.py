@@ -25,7 +25,7 @@ def rig_only(summary: dict) -> bool:
 def assert_flown(code: int | None, summary: dict, context: str = "") -> None:
     """A real-time flight ended well: exit 0, or exit 1 with the rig check's verdict its only
     failure (its designed answer on a loaded host, tests/ground/test_rig.py) in a test whose
-    subject is not the flight's figures (a key rotation, a deployment, a failsafe): the caller
+    subject is not the flight's figures (a key rotation, a deployment): the caller
     goes on to assert its subject on the same flight. Any other failure fails the test."""
     if code == 1 and rig_only(summary):
         print(f"judged by the rig check (the subject is asserted still): {summary['failures'][0]}")

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from _support import CONFIGS, PYTHON, REPO, assert_all_reaped, centroid_track, cli_env
+from _support import CONFIGS, PYTHON, REPO, RIG_VERDICT, assert_all_reaped, centroid_track, cli_env
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -56,9 +56,6 @@ def mission_file(tmp: Path, **overrides: object) -> Path:
     f = tmp / "mission.yaml"
     f.write_text(yaml.safe_dump(raw, sort_keys=False))
     return f
-
-
-RIG_VERDICT = "the rig could not keep up"
 
 
 def test_exp2_flown_over_mavlink_and_zenoh_matches_simulate(tmp_path: Path) -> None:

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 import pytest
-from _support import CONFIGS, REPO, cli_env
+from _support import CONFIGS, REPO, cli_env, rig_only
 from test_mission_hil import assert_all_reaped
 
 pytestmark = pytest.mark.slow
@@ -74,3 +74,18 @@ def test_a_starved_real_time_flight_names_the_rig(tmp_path: Path) -> None:
     # the gap it measured: the stop (1.8 s of the boats' time at 3×), not less
     assert STOP_WALL_S * SPEEDUP - 0.3 <= rig["max_tick_gap_s"] <= 2.9, rig
     assert_all_reaped(s)
+
+
+def test_the_tests_read_the_verdict_as_the_rig_check_words_it(tmp_path: Path) -> None:
+    """tests/_support.rig_only, which lets a real-time test whose subject is not the figures take
+    the verdict alone as flown (docs/architecture.md, "Tests"), matches the verdict the code
+    gives, and only a summary whose every failure is that verdict."""
+    from fleetctl.ground.rig import rig_summary
+
+    starved = {v: {"steered_s": 30.0, "ticks": 240, "max_gap_s": 0.12, "missed": 0, "late": 0} for v in (1, 2)}
+    verdict = rig_summary(tmp_path, (1, 2), 10.0, starved)["verdict"]
+    assert verdict is not None and "setpoints at 8.0 Hz of 10" in verdict
+    assert rig_only({"failures": [verdict]})
+    assert not rig_only({"failures": [verdict, "path not done: progress 0.50"]})
+    assert not rig_only({"failures": []}) and not rig_only({})
+    assert rig_summary(tmp_path, (1, 2), 10.0, {v: {**t, "ticks": 300} for v, t in starved.items()})["verdict"] is None
