@@ -60,8 +60,10 @@ PROGRESS_EVERY_WALL_S = 0.25
 def lockstep_boats_per_process(n: int, cores: int | None = None) -> int:
     """K for ``--boats-per-process auto`` in lockstep: the fleet in one group per core. Nothing
     waits on the wall clock, so the fewer processes the less each step costs (wake-ups, Zenoh
-    messages: exp2 on 2 cores, 62.7 steps/s one boat per process, 92.3 in two groups, 83.6 in
-    one: docs/benchmarks.md); one group per core keeps both cores busy."""
+    messages); one group per core keeps every core busy, the fastest flight from 8 boats and as
+    fast as one group below (docs/benchmarks.md, "Lockstep": "What the protocol costs" and
+    "One group or one per core"). One group costs less CPU for a small fleet: ask for it with
+    ``--boats-per-process N`` on a machine shared with other work."""
     groups = max(1, min(n, cores if cores is not None else len(os.sched_getaffinity(0))))  # the cores this process may use
     return -(-n // groups)
 
