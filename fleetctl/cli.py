@@ -617,7 +617,8 @@ def build_parser() -> argparse.ArgumentParser:
                    "(`fleetctl pki`'s supervisor/keys/; each boat holds its own only; re-read when rotated)")
     m.add_argument("--boats-per-process", default="auto", metavar="K",
                    help="K boats' emulators in one process and their agents in another (default auto: 1 up to 16 boats "
-                        "or with faults, else the fleet in 4 groups; docs/benchmarks.md)")
+                        "or with faults, else the fleet in 4 groups; in --lockstep the fleet in one group up to 4 boats, "
+                        "else one group per core; docs/benchmarks.md)")
     m.add_argument("--zenoh-topology", choices=("auto", "mesh", "router"), default="auto",
                    help="agents as peers in a full mesh, or clients of the supervisor's router (auto: router above 16 agent processes)")
     m.add_argument("--fleet", help="fleet name in the key expressions (default: <mission>-<pid>; 'default' with --no-launch)")

@@ -57,13 +57,20 @@ READY_LIMIT_S = 60.0  # fleet time for every agent to be ready, hear its neighbo
 PROGRESS_EVERY_WALL_S = 0.25
 
 
+# up to this many boats a lockstep fleet flies in one group (one emulator process, one agent
+# process): as fast as one group per core and cheaper in CPU; above it one per core is faster
+# (docs/benchmarks.md, "Lockstep", "One group or one per core")
+ONE_GROUP_MAX_BOATS = 4
+
+
 def lockstep_boats_per_process(n: int, cores: int | None = None) -> int:
-    """K for ``--boats-per-process auto`` in lockstep: the fleet in one group per core. Nothing
-    waits on the wall clock, so the fewer processes the less each step costs (wake-ups, Zenoh
-    messages); one group per core keeps every core busy, the fastest flight from 8 boats and as
-    fast as one group below (docs/benchmarks.md, "Lockstep": "What the protocol costs" and
-    "One group or one per core"). One group costs less CPU for a small fleet: ask for it with
-    ``--boats-per-process N`` on a machine shared with other work."""
+    """K for ``--boats-per-process auto`` in lockstep. Nothing waits on the wall clock, so the
+    fewer processes the less each step costs (wake-ups, Zenoh messages): a small fleet
+    (:data:`ONE_GROUP_MAX_BOATS`) in one group, a bigger one in one group per core, which keeps
+    every core busy once a step's ticks are enough to share. On a machine shared with other
+    work, ``--boats-per-process N`` (N ≥ the fleet) spends the least CPU at any size."""
+    if n <= ONE_GROUP_MAX_BOATS:
+        return max(n, 1)
     groups = max(1, min(n, cores if cores is not None else len(os.sched_getaffinity(0))))  # the cores this process may use
     return -(-n // groups)
 

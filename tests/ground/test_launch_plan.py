@@ -94,3 +94,14 @@ def test_agent_and_launch_plan_import_no_simulator_and_no_supervisor() -> None:
     from fleetctl.sim.batch import path_for as batch_path_for
 
     assert batch_path_for is path_for  # the re-export
+
+
+def test_lockstep_auto_layout_one_group_for_a_small_fleet_one_per_core_above() -> None:
+    """`--boats-per-process auto` in lockstep (docs/benchmarks.md, "One group or one per core"):
+    up to ONE_GROUP_MAX_BOATS the whole fleet in one group, above it one group per core."""
+    from fleetctl.ground.lockstep import ONE_GROUP_MAX_BOATS, lockstep_boats_per_process
+
+    assert ONE_GROUP_MAX_BOATS == 4
+    assert [lockstep_boats_per_process(n, cores=2) for n in (1, 2, 3, 4)] == [1, 2, 3, 4]
+    assert [lockstep_boats_per_process(n, cores=2) for n in (5, 6, 8, 16, 64)] == [3, 3, 4, 8, 32]
+    assert lockstep_boats_per_process(8, cores=4) == 2 and lockstep_boats_per_process(5, cores=8) == 1
