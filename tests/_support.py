@@ -4,22 +4,56 @@ from __future__ import annotations
 
 import os
 import sys
+from collections.abc import Callable
 from pathlib import Path
+from typing import TypeVar
+
+from fleetctl.ground.rig import VERDICT as RIG_VERDICT  # the rig check's first words
 
 REPO = Path(__file__).resolve().parent.parent
 TESTS = REPO / "tests"  # the shared helpers and the strangers' scripts (tests/_*.py), the data
 CONFIGS = REPO / "configs"
 
-# the first words of the rig check's verdict (fleetctl/ground/rig.py): a real-time flight on a
-# machine that could not keep its clock ends with exit 1 and this failure alone
-RIG_VERDICT = "the rig could not keep up"
+
+def failures_but_the_rig(summary: dict) -> list[str]:
+    """A flight's failures other than the rig check's verdict: a real-time flight on a machine that
+    could not keep its clock (a shared VM's steal, another test's load) has that one alone."""
+    return [str(f) for f in summary.get("failures") or [] if not str(f).startswith(RIG_VERDICT)]
+
+
+def rig_judged(summary: dict) -> bool:
+    """Whether the rig check's verdict is among a flight's failures (its figures are the rig's)."""
+    return any(str(f).startswith(RIG_VERDICT) for f in summary.get("failures") or [])
 
 
 def rig_only(summary: dict) -> bool:
-    """Whether a real-time flight's only failure is the rig check's verdict: the machine (a shared
-    VM's steal, another test's load) fell behind, and said so, while the fleet flew the mission."""
-    failures = summary.get("failures") or []
-    return bool(failures) and all(str(f).startswith(RIG_VERDICT) for f in failures)
+    """Whether the rig check's verdict is a flight's only failure: the machine fell behind, and
+    said so, while the fleet flew the mission."""
+    return rig_judged(summary) and not failures_but_the_rig(summary)
+
+
+def summaries(*runs: Path) -> list[dict]:
+    """The summary.json of each run folder that has one."""
+    import json
+
+    return [json.loads((r / "summary.json").read_text()) for r in runs if (r / "summary.json").exists()]
+
+
+T = TypeVar("T")
+
+
+def fly_again_if_rig_judged(fly: Callable[[str], T], summaries: Callable[[T], list[dict]]) -> T:
+    """``fly("first")``, and once more, ``fly("again")``, if the rig check judged any of its
+    flights (``summaries`` of what ``fly`` returned): for a test whose subject is the figures, which
+    are the fleet's only where the rig kept up, a host that fell behind (its designed answer, exit
+    1 naming it: a shared VM's steal) gets the flight flown again, as a user would. Once: a second
+    verdict fails the test on its own assertions."""
+    got = fly("first")
+    judged = [f for s in summaries(got) if rig_judged(s) for f in s["failures"]]
+    if judged:
+        print("judged by the rig check, flown again:", judged)
+        got = fly("again")
+    return got
 
 
 def assert_flown(code: int | None, summary: dict, context: str = "") -> None:

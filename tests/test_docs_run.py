@@ -12,7 +12,6 @@ docs/mission-file.md's required keys are the parser's.
 
 from __future__ import annotations
 
-import json
 import os
 import re
 import shlex
@@ -22,7 +21,7 @@ import time
 from pathlib import Path
 
 import pytest
-from _support import REPO, assert_flown, cli_env, rig_only
+from _support import REPO, assert_flown, cli_env, failures_but_the_rig, summaries
 from test_deploy_netns import hosts  # noqa: F401  (the namespace hosts fixture)
 
 BIN = REPO / ".venv" / "bin"
@@ -128,16 +127,17 @@ def _fly_blocks(term: Terminals, blocks: list[tuple[str, str]], run: Path) -> di
         text = log.read_text(errors="replace")
         # the doc's commands are the subject: a rig check's verdict alone (a loaded host) still
         # flew them, and _assert_flew asserts the flight
-        assert_flown(p.returncode, json.loads((run / "summary.json").read_text()) if (run / "summary.json").exists() else {}, text)
+        flown = summaries(run)
+        assert_flown(p.returncode, flown[0] if flown else {}, text)
         for q, qlog in started:  # up, or (a boat's terminal) its agent quit when the supervisor said so
             assert q.poll() in (None, 0), f"{qlog.name} failed: {qlog.read_text(errors='replace')[-1500:]}"
     finally:
         term.end()
-    return json.loads((run / "summary.json").read_text())
+    return flown[0]
 
 
 def _assert_flew(s: dict, n: int = 4) -> None:
-    assert s["partial"] is False and (rig_only(s) or not s["failures"]) and not s["lost_boats"], s["failures"]
+    assert s["partial"] is False and not failures_but_the_rig(s) and not s["lost_boats"], s["failures"]
     assert sorted(map(int, s["setpoints"]["per_boat"])) == list(range(1, n + 1))
     assert s["collisions"] == 0 and s["min_pair_distance_m"] > 6.0 and s["path_progress"] > 0.95
     net = s["network"]

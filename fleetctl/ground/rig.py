@@ -31,7 +31,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-__all__ = ["MAX_MISSED_SHARE", "MAX_TICK_GAP_PERIODS", "MIN_SETPOINT_SHARE", "MAX_EMULATOR_LAG_PERIODS", "rig_summary"]
+__all__ = ["MAX_MISSED_SHARE", "MAX_TICK_GAP_PERIODS", "MIN_SETPOINT_SHARE", "MAX_EMULATOR_LAG_PERIODS", "VERDICT", "rig_summary"]
+
+VERDICT = "the rig could not keep up"  # the verdict's first words (the summary's failure, the tests read it by them)
 
 MIN_SETPOINT_SHARE = 0.90  # setpoints per emulated second / guidance.rate_hz
 MAX_TICK_GAP_PERIODS = 10.0  # the longest gap between two ticks of one agent, in guidance periods
@@ -91,7 +93,7 @@ def rig_summary(out: Path, boats: tuple[int, ...], nominal_rate_hz: float,
         why.append(f"boat {v}'s emulator {lags[v]:.2f} s behind its physics")
     verdict = None
     if why:
-        verdict = ("the rig could not keep up: " + "; ".join(why)
+        verdict = (f"{VERDICT}: " + "; ".join(why)
                    + ": the flight's figures are the rig's, not the fleet's; fly it with --lockstep")
     return {
         "verdict": verdict,

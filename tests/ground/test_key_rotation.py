@@ -24,7 +24,7 @@ from pathlib import Path
 import psutil
 import yaml
 from _deployment import Procs, events, start_boats, wait_for
-from _support import PYTHON, REPO, TESTS, assert_flown, cli_env, rig_only
+from _support import PYTHON, REPO, TESTS, assert_flown, cli_env, failures_but_the_rig
 
 SPEEDUP = 3.0
 LEAD_S, WINDOW_S = 2.0, 2.0  # wall
@@ -123,7 +123,7 @@ def test_a_rotation_in_flight_keeps_the_fleet_flying_and_the_old_key_is_refused_
     ev = [(e["kind"], e.get("detail")) for e in s["events"]]
     print(f"rotation at go + 2 s (lead {LEAD_S} s, window {WINDOW_S} s): events {ev}; boat 1 refused {stats[1]['commands_rejected']}; "
           f"supervisor refused telemetry {s['security']['telemetry_rejected']}, acks {s['security']['acks_rejected']}")
-    assert s["partial"] is False and (rig_only(s) or not s["failures"]) and not s["lost_boats"] and s["path_progress"] > 0.95, s["failures"]
+    assert s["partial"] is False and not failures_but_the_rig(s) and not s["lost_boats"] and s["path_progress"] > 0.95, s["failures"]
     assert ("end", "path done") in ev and not any(k in ("lost", "error", "hold_not_confirmed") for k, _ in ev)
     assert s["security"]["command_key"] == "per_boat"
     assert stats[1]["commands_rejected"]["unknown_key"] >= 3, stats[1]["commands_rejected"]  # the old id, after the window

@@ -17,7 +17,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from _support import CONFIGS, PYTHON, REPO, RIG_VERDICT, assert_all_reaped, centroid_track, cli_env
+from _support import CONFIGS, PYTHON, REPO, assert_all_reaped, centroid_track, cli_env, fly_again_if_rig_judged, summaries
 
 os.environ.setdefault("MAVLINK20", "1")
 from pymavlink import mavutil  # noqa: E402
@@ -59,16 +59,15 @@ def mission_file(tmp: Path, **overrides: object) -> Path:
 
 
 def test_exp2_flown_over_mavlink_and_zenoh_matches_simulate(tmp_path: Path) -> None:
-    hil, sim = tmp_path / "hil", tmp_path / "sim"
-    r = fleetctl("mission", str(EXP2), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(hil))
-    if r.returncode == 1 and RIG_VERDICT in r.stderr:
-        # a host that stalls a process for half a second (a shared VM's steal: seen in a fresh
-        # clone with nothing else running) gets the rig check's answer, exit 1 naming the stall:
-        # the designed outcome (tests/ground/test_rig.py), and what a user does then is fly
-        # again. Once: a second stall fails the test.
-        print(f"first flight judged by the rig check, flown again: {r.stderr.strip().splitlines()[-1]}")
-        hil = tmp_path / "hil-again"
-        r = fleetctl("mission", str(EXP2), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(hil))
+    sim = tmp_path / "sim"
+
+    def fly(tag: str) -> tuple[subprocess.CompletedProcess, Path]:
+        out = tmp_path / f"hil-{tag}"
+        return fleetctl("mission", str(EXP2), "--speedup", str(FLIGHT_SPEEDUP), "--out", str(out)), out
+
+    # a host that stalls a process for half a second (a shared VM's steal: seen in a fresh clone
+    # with nothing else running) gets the rig check's answer, exit 1 naming the stall: flown again once
+    r, hil = fly_again_if_rig_judged(fly, lambda got: summaries(got[1]))
     assert r.returncode == 0, r.stderr[-2000:]
     s = json.loads((hil / "summary.json").read_text())
     assert s["collisions"] == 0

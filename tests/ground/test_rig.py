@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 import pytest
-from _support import CONFIGS, REPO, cli_env, rig_only
+from _support import CONFIGS, REPO, cli_env, fly_again_if_rig_judged, rig_judged, rig_only
 from test_mission_hil import assert_all_reaped
 
 pytestmark = pytest.mark.slow
@@ -78,8 +78,9 @@ def test_a_starved_real_time_flight_names_the_rig(tmp_path: Path) -> None:
 
 def test_the_tests_read_the_verdict_as_the_rig_check_words_it(tmp_path: Path) -> None:
     """tests/_support.rig_only, which lets a real-time test whose subject is not the figures take
-    the verdict alone as flown (docs/architecture.md, "Tests"), matches the verdict the code
-    gives, and only a summary whose every failure is that verdict."""
+    the verdict alone as flown (docs/architecture.md, "Tests"), matches the verdict rig_summary
+    gives, and only a summary whose every failure is that verdict; rig_judged (fly again once)
+    any summary that has it among others."""
     from fleetctl.ground.rig import rig_summary
 
     starved = {v: {"steered_s": 30.0, "ticks": 240, "max_gap_s": 0.12, "missed": 0, "late": 0} for v in (1, 2)}
@@ -87,5 +88,24 @@ def test_the_tests_read_the_verdict_as_the_rig_check_words_it(tmp_path: Path) ->
     assert verdict is not None and "setpoints at 8.0 Hz of 10" in verdict
     assert rig_only({"failures": [verdict]})
     assert not rig_only({"failures": [verdict, "path not done: progress 0.50"]})
+    assert rig_judged({"failures": ["path not done: progress 0.50", verdict]}) and not rig_judged({"failures": ["path not done"]})
     assert not rig_only({"failures": []}) and not rig_only({})
     assert rig_summary(tmp_path, (1, 2), 10.0, {v: {**t, "ticks": 300} for v, t in starved.items()})["verdict"] is None
+
+
+def test_a_flight_judged_by_the_rig_is_flown_once_more_and_only_once() -> None:
+    """tests/_support.fly_again_if_rig_judged: a second flight on the verdict, none otherwise, and
+    never a third (the second's own failures are the test's to assert)."""
+    verdict = "the rig could not keep up: setpoints at 8.0 Hz of 10: ...; fly it with --lockstep"
+    flown: list[str] = []
+
+    def fly(outcomes: list[list[str]]):
+        def one(tag: str) -> dict:
+            flown.append(tag)
+            return {"failures": outcomes[len(flown) - 1]}
+        return one
+
+    assert fly_again_if_rig_judged(fly([[], [verdict]]), lambda s: [s]) == {"failures": []} and flown == ["first"]
+    flown.clear()
+    assert fly_again_if_rig_judged(fly([[verdict], [verdict], []]), lambda s: [s]) == {"failures": [verdict]}
+    assert flown == ["first", "again"]

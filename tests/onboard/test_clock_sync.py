@@ -17,7 +17,7 @@ from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
-from _support import rig_only
+from _support import fly_again_if_rig_judged
 from test_clock import _fly
 
 pytestmark = pytest.mark.slow
@@ -32,13 +32,8 @@ def test_a_computer_2_s_ahead_flies_as_if_synchronised(tmp_path: Path) -> None:
             f1 = pool.submit(_fly, tmp_path / tag / "ahead", [[(1,), (2,), (3,)], [(4, "--clock-offset-s", "2")]])
             return f0.result() + f1.result()
 
-    r0, synced, r1, ahead = both("first")
-    if rig_only(synced) or rig_only(ahead):
-        # the figures compared below are the fleet's only where the rig kept up: a host that fell
-        # behind (its designed answer, exit 1 naming it) gets both flights flown again, as a user
-        # would. Once: a second verdict fails the test
-        print("judged by the rig check, flown again:", synced["failures"] or ahead["failures"])
-        r0, synced, r1, ahead = both("again")
+    # the figures compared below are the fleet's only where the rig kept up: both flown again once on its verdict
+    r0, synced, r1, ahead = fly_again_if_rig_judged(both, lambda got: [got[1], got[3]])
     assert r0.returncode == 0, (r0.stderr[-2000:], synced["failures"])
     assert r1.returncode == 0, (r1.stderr[-2000:], ahead["failures"])
     c = ahead["clocks"]
