@@ -37,7 +37,10 @@ KEPT_MIN = 0.99
 # ... and the steps go on while the 20,000 forged states arrive (2 s of wall): an agent whose MAC
 # check blocked its loop would hold every step. Measured: see test_flood_keeps_loop_rate's print.
 FLOOD_FLEET_S_MIN = 0.5
-FLOOD_WALL_S_MAX = 4.0  # the 20,000 sent within 4 s of wall: a flood of 5,000 a second at least
+# the 20,000 sent within 6 s of wall: a flood of 3,300 a second at least. The stranger paces it at
+# 10,000 a second; on a loaded host its own loop is slower: measured 2.79, 3.07, 3.42 and 4.31 s
+# in the first pass beside other lockstep flights (the agents' gaps 1.0 period in every one)
+FLOOD_WALL_S_MAX = 6.0
 
 MISSION = {
     "name": "rogue",
@@ -173,8 +176,8 @@ def test_flood_keeps_loop_rate(flights: dict) -> None:
     print(f"flood of {r['sent']['flood_states']} forged states in {r['flood_wall_s']} s of wall, "
           f"{r['flood_fleet_s']} s of fleet time; per agent: {rates}")
     # the flood is paced at 10,000 a second (2 s); a loaded host slows the stranger's own loop
-    # (a fresh clone beside another lockstep flight: 3.42 s), so what is asserted is a flood of
-    # at least half that rate, not the stranger's speed
+    # (FLOOD_WALL_S_MAX), so what is asserted is a flood of at least a third of that rate, not the
+    # stranger's speed
     assert len(rates) == 3 and r["sent"]["flood_states"] == 20_000 and 1.8 < r["flood_wall_s"] < FLOOD_WALL_S_MAX, r
     assert r["flood_fleet_s"] >= FLOOD_FLEET_S_MIN, r
     for v, x in rates.items():
