@@ -31,15 +31,14 @@ mission: $(STAMP)
 	$(BIN)/fleetctl mission $(MISSION) $(CLOCK) --out runs/paper-exp2-mission
 
 # two passes: everything whose answer does not hang on the wall clock two at a time (pytest-xdist:
-# unit tests, batches, lockstep flights), then the real-time flights and timing tests, three at a
-# time with the heavy ones (real-time flights at 2x and more, the three-host deployment) one after
-# another on one worker, so no threshold of theirs meets the first pass's load or another heavy test
+# unit tests, batches, lockstep flights), then the real-time flights and timing tests, also two at a
+# time but with the heavy ones (real-time flights at 2x and more, namespaces) one after another on
+# one worker, so no threshold of theirs meets the first pass's load or another heavy test
 # (tests/conftest.py, WALL_CLOCK_* and HEAVY_*); both passes always run
 XDIST ?= 2
-XDIST_WALL ?= 3
 define two_passes
 @$(BIN)/python -m pytest -q -m "not wall_clock $(1)" -n $(XDIST) --dist loadgroup; a=$$?; \
-$(BIN)/python -m pytest -q -m "wall_clock $(1)" -n $(XDIST_WALL) --dist loadgroup; b=$$?; \
+$(BIN)/python -m pytest -q -m "wall_clock $(1)" -n $(XDIST) --dist loadgroup; b=$$?; \
 test $$a -eq 0 -a $$b -eq 0
 endef
 test: $(STAMP)

@@ -70,21 +70,22 @@ WALL_CLOCK_TESTS = {
 
 
 # Of the wall-clock tests, those that each take a good part of a core against the wall clock (a
-# real-time flight at 2x or more, a live view, the three-host deployment; CPU over wall 0.5 or
-# more, measured with bench/_pytest_cpu.py): one worker flies them one after another, while the
-# other two run the rest (timeouts, rates of a single emulator or link, 1x flights, the
-# namespace tests that mostly wait: CPU over wall 0.03-0.47). So `make test`'s second pass runs
-# three at a time (-n 3) and no two of these ever meet (docs/architecture.md, "Tests").
+# real-time flight at 2x or more, a live view; measured: CPU over wall 0.5-1.2) or that make network
+# namespaces: one worker flies them one after another, while the other runs the rest (timeouts,
+# rates of a single emulator or link, 1x flights: CPU over wall 0.03-0.47). So `make test`'s second
+# pass runs two at a time too (-n 2) and no two of these ever meet (docs/architecture.md, "Tests").
 HEAVY_GROUP = "wall_clock_heavy"
 HEAVY_WALL_CLOCK_MODULES = {
     "tests/onboard/test_clock_sync.py", "tests/ground/test_key_rotation.py", "tests/test_deploy_netns.py",
-    "tests/recording/test_live.py",
+    "tests/comms/test_netns_kernel.py", "tests/recording/test_live.py",
 }
 HEAVY_WALL_CLOCK_TESTS = {
     "tests/ground/test_mission_hil.py::test_exp2_flown_over_mavlink_and_zenoh_matches_simulate",
     "tests/ground/test_mission_hil.py::test_ctrl_c_external_autopilot_and_gcs_forwarding",
     "tests/ground/test_operating_area.py::test_agents_upload_the_fence_and_a_boat_without_its_agent_stops_at_it",
     "tests/ground/test_rig.py::test_a_starved_real_time_flight_names_the_rig",
+    "tests/test_docs_run.py::test_deployment_plan_flies_in_namespaces",
+    "tests/identify/test_identify.py::test_emulator_loops_recovered_within_10_percent",
     "tests/onboard/test_yield_abort.py::test_abort_straight_to_the_boats_with_the_fleet_key",
     "tests/missionfile/test_hostile_missions.py::test_real_processes_on_a_sample",
     "tests/ground/test_scale.py::test_emulators_bind_their_own_ports",
