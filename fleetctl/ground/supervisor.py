@@ -407,6 +407,8 @@ class Supervisor:
                     if p is not None and p.poll() is not None:
                         raise MissionError(f"boat {b.vid}: its {name} process exited with code {p.returncode} before the mission (see {self.out}/logs/)")
             time.sleep(0.05)
+        if self._stop.is_set():
+            return  # Ctrl-C or SIGTERM, not a fleet that failed to get ready: run_mission says "interrupted"
         with self.inbox.lock:
             silent = [v for v in self.boats if self.inbox.latest.get(v) is None]
             no_ap = [v for v in self.boats if v not in silent and self.inbox.latest[v].phase == "connecting"]
@@ -715,7 +717,10 @@ def run_mission(
         sup.wait_ready()
         if not sup._stop.is_set():
             sup.arm_and_go()
-            sup.fly(progress)
+            sup.fly(progress)  # a stop from here on is said by fly itself ("interrupted")
+        else:
+            # Ctrl-C or SIGTERM while the fleet was getting ready: the run says so, as one in flight does
+            sup.event("interrupted", detail="stopped before go; every boat put in HOLD")
     except MissionError as exc:
         error = exc
         sup.event("error", detail=str(exc))

@@ -207,6 +207,26 @@ def test_faults_boats_lost_and_rejoined(tmp_path: Path) -> None:
     assert_all_reaped(s)
 
 
+def test_ctrl_c_while_the_fleet_gets_ready_is_an_interruption_not_a_fleet_that_failed(tmp_path: Path) -> None:
+    """A supervisor waiting for its boats (`--no-launch`, none started) and stopped by Ctrl-C: the run
+    says "interrupted" and exits 130, as one stopped in flight, instead of "fleet not ready" (the
+    readiness timeout's failure, 30 s later, with the cause wrong)."""
+    run = tmp_path / "run"
+    p = subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(EXP2), "--no-launch", "--insecure", "--no-plots", "--out", str(run)],
+                         cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    end = time.time() + 20  # the run log's first lines: the supervisor is up and waiting
+    while time.time() < end and not (run / "logs" / "supervisor.log").exists():
+        time.sleep(0.1)
+    time.sleep(1.0)
+    p.send_signal(signal.SIGINT)
+    out, err = p.communicate(timeout=30)
+    assert p.returncode == 130, err[-2000:]
+    s = json.loads((run / "summary.json").read_text())
+    kinds = [e["kind"] for e in s["events"]]
+    assert "interrupted" in kinds and "go" not in kinds and "error" not in kinds, s["events"]
+    assert s["partial"] is True and s["failures"] == [] and "not ready" not in err, err[-2000:]
+
+
 def test_ctrl_c_external_autopilot_and_gcs_forwarding(tmp_path: Path) -> None:
     """A boat with its own autopilot (started here, as a real boat would be), every boat's
     MAVLink pushed to a ground-station port, then Ctrl-C mid-flight."""
@@ -237,7 +257,12 @@ def test_ctrl_c_external_autopilot_and_gcs_forwarding(tmp_path: Path) -> None:
             if msg is not None:
                 seen.add(msg.get_srcSystem())
         assert seen == {1, 3}
-        time.sleep(4.0)  # fly a little (20 s emulated)
+        # fly a little (20 s emulated) once the fleet flies: a loaded machine takes longer to get ready (a
+        # stop before go is said too, "interrupted" without "go"; this test is about one in flight)
+        events = run / "events.jsonl"
+        while time.time() < end + 30 and not (events.exists() and '"go"' in events.read_text()):
+            time.sleep(0.1)
+        time.sleep(4.0)
         t0 = time.time()
         p.send_signal(signal.SIGINT)
         out, err = p.communicate(timeout=15)
