@@ -205,9 +205,10 @@ def candidates(counts: list[int], per_kind: int) -> list[dict]:
     laws = {
         "P: dead band R_f (former default)": (replace(base, cohesion_band="packing"), None),
         "A: dead band R_c, compact, L2'": (base, None),
-        "D: A + L2''' far (default)": (replace(base, cohesion_share="far"), None),
+        "D: A + L2''' far (default until 2026-12-21)": (replace(base, cohesion_share="far"), None),
         "E: A + L2'' ends + L2''' far": (replace(base, cohesion_share="far", cohesion_slide="ends"), None),
         "E': A + L2'' all + L2''' far": (replace(base, cohesion_share="far", cohesion_slide="all"), None),
+        "F: A + L2'' chains + L2''' far (default since 2026-12-21)": (replace(base, cohesion_share="far", cohesion_slide="chains"), None),
         "A + 1 m: dead band R_c + 1 m": (replace(base, cohesion_margin_m=1.0), None),
         "B: R_f + towards the nearest other component": (base, _connectivity),
         "C: fading in everywhere, c ρ²/(1 + ρ²)": (base, _fade_in),

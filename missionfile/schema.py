@@ -205,13 +205,15 @@ class SwarmParams:
     cohesion_margin_m: float = key(0.0, unit="m", ge=0, le=1000, source="docs/formation-safety.md",
                                    doc="beyond the compact lattice's radius, where the pull starts (> 0 lets sparse rests exist)")
     # eq. L2'': the blocked part of the pull turns into a slide round the nearest boat (issue 28: lines)
-    cohesion_slide: str = key("none", choices=("none", "ends", "all"),
-                              source="docs/formation-safety.md, \"Gathering\" (issue 28: lines of 3 or more boats)",
+    cohesion_slide: str = key("chains", choices=("none", "ends", "chains", "all"),
+                              source="docs/formation-safety.md, \"Gathering\" (issue 28: lines of 3 or more boats; `chains` since "
+                                     "it gathers as `all` does up to 12 boats without churning 64)",
                               doc="eq. L2'': the part of the pull towards the nearest boat that eq. L2' takes away turns into a slide "
                                   "across that boat (no longer than the pull), on the side of the centroid, so a blocked boat goes "
-                                  "round its neighbour instead of stopping behind it: `all` every blocked boat, `ends` only a boat "
-                                  "with one neighbour within r (fading in over `cohesion_share_ramp_m` as the second goes beyond r: "
-                                  "a chain's end); `none` = L2' alone")
+                                  "round its neighbour instead of stopping behind it: `chains` a boat with at most two neighbours within r "
+                                  "(fading in over `cohesion_share_ramp_m` as the third goes beyond r: any boat of a chain, not "
+                                  "the rim of a formed fleet), `ends` only a boat with one (a chain's end), `all` every blocked "
+                                  "boat (its rim too: it churns a big fleet's edge), `none` = L2' alone")
     cohesion_slide_bias: float = key(0.1, ge=0, le=1, source="docs/formation-safety.md (a tie-break, not tuned)",
                                      doc="eq. L2'': the across part of the pull is moved this × ‖uc‖ towards "
                                          "`cohesion_slide_side_deg` before its side is read, so that a boat right behind its "

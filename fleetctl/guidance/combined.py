@@ -13,7 +13,7 @@ from missionfile import GuidanceParams, SwarmParams
 from .area import area_velocity
 from .path_following import TargetLaw, guidance_velocity, target_law
 from .paths import Path
-from .swarm import Obstacles, cohesion_velocity, nearest_offset_m, second_nearest_m, swarm_velocity
+from .swarm import Obstacles, cohesion_velocity, nearest_offset_m, slide_stop_m, swarm_velocity
 
 
 @dataclass(frozen=True)
@@ -115,10 +115,10 @@ def command(
         # eq. L2: boats outside the formation's radius are pulled towards the centroid they see
         own = positions_m if rows is None else positions_m[..., rows, :]
         nearest = nearest_offset_m(positions_m, swarm, mask, rows, obstacles)  # eq. L2': yield to the nearest boat
-        # eqs L2'' (the blocked pull slides round the nearest boat) and L2''' (the band shared by need: us is
-        # the repulsion's use of it) when the mission turns them on
-        second = second_nearest_m(positions_m, swarm, mask, rows, obstacles) if swarm.cohesion_slide == "ends" else None
-        us = us + cohesion_velocity(own, centroid, count[..., 0], swarm, nearest, us, second)
+        # eqs L2'' (the blocked pull slides round the nearest boat; by default only in a chain, at most two
+        # boats within r) and L2''' (the band shared by need: us is the repulsion's use of it)
+        stop = slide_stop_m(positions_m, swarm, mask, rows, obstacles)
+        us = us + cohesion_velocity(own, centroid, count[..., 0], swarm, nearest, us, stop)
     if guidance.area is not None:
         # eq. A1: the operating area's barrier inside its margin (fleetctl/guidance/area.py)
         us = us + area_velocity(positions_m if rows is None else positions_m[..., rows, :], guidance.area)

@@ -167,20 +167,39 @@ def nearest_offset_m(
     return np.where(np.isfinite(np.take_along_axis(d, j, axis=-1)), near, np.inf)
 
 
-def second_nearest_m(
+# eq. L2'': which boat's coming within r stops a boat's slide (the second nearest for `ends`: a
+# chain's end slides; the third for `chains`: every boat of a chain, not one with three neighbours)
+SLIDE_STOP_RANK = {"ends": 2, "chains": 3}
+
+
+def kth_nearest_m(
+    positions_m: np.ndarray,
+    p: SwarmParams,
+    k: int,
+    mask: np.ndarray | None = None,
+    rows: np.ndarray | None = None,
+    obstacles: Obstacles | None = None,
+) -> np.ndarray:
+    """The distance to the ``k``-th nearest boat heard or remembered (k = 2: the second nearest),
+    ``(..., m)`` m (inf: fewer than k), as :func:`nearest_offset_m` finds the nearest. Eq. L2''
+    (``cohesion_slide: ends`` / ``chains``) slides only the boats with fewer than k neighbours
+    within r (:data:`SLIDE_STOP_RANK`)."""
+    _, d = _offsets_to_others(positions_m, p, mask, rows, obstacles)
+    if d.shape[-1] < k:
+        return np.full(d.shape[:-1], np.inf)
+    return np.partition(d, k - 1, axis=-1)[..., k - 1]
+
+
+def slide_stop_m(
     positions_m: np.ndarray,
     p: SwarmParams,
     mask: np.ndarray | None = None,
     rows: np.ndarray | None = None,
     obstacles: Obstacles | None = None,
-) -> np.ndarray:
-    """The distance to the second nearest boat heard or remembered, ``(..., m)`` m (inf: fewer
-    than two), as :func:`nearest_offset_m` finds the nearest. Eq. L2'' (``cohesion_slide: ends``)
-    slides only the boats with one neighbour within r: the ends of a chain."""
-    _, d = _offsets_to_others(positions_m, p, mask, rows, obstacles)
-    if d.shape[-1] < 2:
-        return np.full(d.shape[:-1], np.inf)
-    return np.partition(d, 1, axis=-1)[..., 1]
+) -> np.ndarray | None:
+    """What :func:`cohesion_velocity` takes as ``stop_m`` for ``p.cohesion_slide`` (None: `all`, `none`)."""
+    k = SLIDE_STOP_RANK.get(p.cohesion_slide)
+    return None if k is None else kth_nearest_m(positions_m, p, k, mask, rows, obstacles)
 
 
 def cohesion_gate(nearest_m: np.ndarray, p: SwarmParams) -> np.ndarray:
@@ -208,7 +227,7 @@ def cohesion_velocity(
     p: SwarmParams,
     nearest_m: np.ndarray | None = None,
     swarm_mps: np.ndarray | None = None,
-    second_m: np.ndarray | None = None,
+    stop_m: np.ndarray | None = None,
 ) -> np.ndarray:
     """uc_i of the lattice law (eq. L2), ``(..., m, 2)`` m/s, for boats ``(..., m, 2)`` around the
     centroid ``(..., 2)`` of ``count (...)`` boats:
@@ -227,9 +246,10 @@ def cohesion_velocity(
     - eq. L2'' (``cohesion_slide``): that yielded part β turns into a slide across j, on the side
       the centroid lies (the across part of uc_i, biased by ``cohesion_slide_bias`` ‖uc_i‖ towards
       ``cohesion_slide_side_deg`` to break a straight line's tie), the result no longer than uc_i;
-      ``all``: every blocked boat; ``ends``: times :func:`share_weight` of ``second_m (..., m)``,
-      the distance to the second nearest boat (:func:`second_nearest_m`; None: inf), so only a
-      boat with one neighbour within r (a chain's end) slides;
+      ``all``: every blocked boat; ``ends`` / ``chains``: times :func:`share_weight` of
+      ``stop_m (..., m)``, the distance to the second / third nearest boat (:func:`slide_stop_m`;
+      None: inf), so only a boat with one neighbour within r (a chain's end) / at most two (any
+      boat of a chain, not the rim of a formed fleet, which has three or more) slides;
     - eq. L2''' (``cohesion_share``): c becomes c_eff = min(c + k σ, k + c − ‖us_i‖), σ =
       :func:`share_weight` of the nearest boat's distance (``lone``), or the larger of that and of
       the distance beyond the dead band (``far``); ``swarm_mps (..., m, 2)`` = us_i, the
@@ -271,8 +291,8 @@ def cohesion_velocity(
     out = uc - blocked[..., None] * u_n
     if p.cohesion_slide == "none":
         return out
-    if p.cohesion_slide == "ends" and second_m is not None:
-        blocked = blocked * share_weight(second_m, p)  # eq. L2'' (ends): one neighbour within r
+    if p.cohesion_slide in SLIDE_STOP_RANK and stop_m is not None:
+        blocked = blocked * share_weight(stop_m, p)  # eq. L2'' (ends, chains): few neighbours within r
     # eq. L2'': β turns into a slide across j, on the centroid's side of the line i–j
     t0 = np.stack([-u_n[..., 1], u_n[..., 0]], axis=-1)  # u_n turned a quarter
     w = np.array([math.cos(p.cohesion_slide_side_rad), math.sin(p.cohesion_slide_side_rad)])

@@ -18,7 +18,7 @@ from fleetctl.guidance.gathering import (
     gathered,
     line_start,
 )
-from fleetctl.guidance.swarm import cohesion_radius_m, cohesion_velocity, compact_lattice_radius
+from fleetctl.guidance.swarm import cohesion_radius_m, cohesion_velocity, compact_lattice_radius, kth_nearest_m, nearest_offset_m, slide_stop_m
 from fleetctl.sim.batch import simulate
 from missionfile import SwarmParams, parse_mission
 from missionfile.start import random_disc
@@ -107,8 +107,8 @@ def test_check_says_whether_every_start_gathers(count: int) -> None:
 
 # --- the open part of issue 28: lines of boats, and sparse fleets fast (eqs L2'' and L2''') ---
 
-ONLY_L2P = SwarmParams(cohesion_slide="none", cohesion_share="none")  # eq. L2' alone: the law before
-SLIDE = SwarmParams(cohesion_slide="all")  # eq. L2'' (opt-in) with the default eq. L2'''
+ONLY_L2P = SwarmParams(cohesion_slide="none", cohesion_share="none")  # eq. L2' alone: the law before eq. L2'''
+NO_SLIDE = SwarmParams(cohesion_slide="none")  # eq. L2''' without L2'': the default before `chains`
 SLIDE_ALL = SwarmParams(cohesion_slide="all", cohesion_share="none")
 
 
@@ -133,6 +133,31 @@ def test_slide_turns_the_blocked_pull_across_the_nearest_boat() -> None:
     # a boat whose centroid lies off the line goes round on the centroid's side (West here)
     off = cohesion_velocity(x[:1], np.array([[0.0, -3.0]]), count[:1], SLIDE_ALL, near[:1])
     assert off[0, 0, 1] < 0
+
+
+def test_chains_slide_a_chain_and_leave_a_formed_fleets_rim_to_l2_prime() -> None:
+    """`cohesion_slide: chains` (the default): a boat slides only while at most two boats are
+    within r (kth_nearest_m, k = 3). A line of three slides as with `all`; the rim of a formed
+    fleet (three rows of seven on the lattice, squeezed to 0.95 d_eq so the rim is blocked) gets
+    exactly L2' alone, where `all` turns its blocked pull across: the churn that raised the worst
+    boat's steady speed std of 64 boats from 0.051 to 0.095 m/s (docs/formation-safety.md)."""
+    d = DEFAULT.d_eq_m
+
+    def pulls(x: np.ndarray, slide: str) -> np.ndarray:
+        p = SwarmParams(cohesion_slide=slide)
+        return cohesion_velocity(x, x.mean(0), np.array(len(x)), p, nearest_offset_m(x, p), None, slide_stop_m(x, p))
+
+    # a line of three 0.95 d_eq apart, and a fourth boat far south that pulls the centroid off the line's middle
+    line = np.array([[0.0, 40.0 - 0.95 * d], [0.0, 40.0], [0.0, 40.0 + 0.95 * d], [0.0, -60.0]])
+    np.testing.assert_array_equal(pulls(line, "chains"), pulls(line, "all"))
+    assert np.abs(pulls(line, "all") - pulls(line, "none")).max() > 0.01
+    strip = 0.95 * np.array([[d * (i + (row % 2) / 2), d * math.sqrt(3) / 2 * row] for row in (-1, 0, 1) for i in range(-3, 4)])
+    # every boat with three neighbours within r (all but the strip's two acute corners, which have two
+    # and may go round)
+    held = kth_nearest_m(strip, DEFAULT, 3) <= DEFAULT.lattice_range_factor * d
+    assert held.sum() == 19
+    np.testing.assert_array_equal(pulls(strip, "chains")[held], pulls(strip, "none")[held])
+    assert np.abs(pulls(strip, "all")[held] - pulls(strip, "none")[held]).max() > 0.01
 
 
 def test_shared_band_pulls_a_lone_boat_with_k_plus_c_and_a_near_one_with_c() -> None:
@@ -180,17 +205,17 @@ def _time_to_gather(r: object, p: SwarmParams) -> float:
 
 @pytest.mark.parametrize(("count", "duration_s", "bound_s"), [(3, 200.0, 150.0), (5, 300.0, 260.0)])
 def test_lines_of_boats_20_to_40_m_apart_gather_on_a_course(count: int, duration_s: float, bound_s: float) -> None:
-    # bench_gathering's lines (gaps uniform in 20-40 m): with eq. L2'' (`cohesion_slide: all`, opt-in) and the
-    # default L2''' each gathers within the bound (measured over seeds 0-7: 3 boats 115-127 s, 5 boats 183-228 s;
-    # min distance 7.40-7.56 m); with L2' alone it does not in the same time (a chain at 1.6-1.8 R_c, or still
-    # apart), nor with the default (L2''' without L2'': the chain)
+    # bench_gathering's lines (gaps uniform in 20-40 m): the default (eq. L2'' `chains`, with L2''') gathers each
+    # within the bound (measured over seeds 0-7: 3 boats 115-127 s, 5 boats 183-228 s, the same as `all`; min
+    # distance 7.40-7.56 m); with L2' alone it does not in the same time (a chain at 1.6-1.8 R_c, or still
+    # apart), nor with L2''' alone (the default before `chains`: the chain)
     times = []
     for seed in (0, 1):
-        r = simulate(_line_course(count, seed, duration_s, SLIDE), 1, stop_when_done=False)
+        r = simulate(_line_course(count, seed, duration_s, DEFAULT), 1, stop_when_done=False)
         assert r.collisions.sum() == 0 and r.min_pair_distance_m.min() > 7.0
-        times.append(_time_to_gather(r, SLIDE))
+        times.append(_time_to_gather(r, DEFAULT))
     assert max(times) < bound_s, times  # measured 125, 121 s (3 boats); 188, 187 s (5 boats)
-    for law in (DEFAULT, ONLY_L2P):
+    for law in (NO_SLIDE, ONLY_L2P):
         chain = simulate(_line_course(count, 0, duration_s, law), 1, record=False, stop_when_done=False)
         assert not gathered(chain.final_positions_m[0], law).ok
 
