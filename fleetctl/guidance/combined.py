@@ -13,7 +13,7 @@ from missionfile import GuidanceParams, SwarmParams
 from .area import area_velocity
 from .path_following import TargetLaw, guidance_velocity, target_law
 from .paths import Path
-from .swarm import Obstacles, cohesion_velocity, nearest_offset_m, slide_stop_m, swarm_velocity
+from .swarm import Obstacles, cohesion_velocity, nearest_and_slide_stop_m, swarm_velocity
 
 
 @dataclass(frozen=True)
@@ -114,10 +114,10 @@ def command(
     if swarm.law == "lattice":
         # eq. L2: boats outside the formation's radius are pulled towards the centroid they see
         own = positions_m if rows is None else positions_m[..., rows, :]
-        nearest = nearest_offset_m(positions_m, swarm, mask, rows, obstacles)  # eq. L2': yield to the nearest boat
-        # eqs L2'' (the blocked pull slides round the nearest boat; by default only in a chain, at most two
-        # boats within r) and L2''' (the band shared by need: us is the repulsion's use of it)
-        stop = slide_stop_m(positions_m, swarm, mask, rows, obstacles)
+        # eq. L2': yield to the nearest boat; eq. L2'': the blocked pull slides round it (by default only in a
+        # chain: at most two boats within r, the third's distance); eq. L2''': the band shared by need (us is
+        # the repulsion's use of it)
+        nearest, stop = nearest_and_slide_stop_m(positions_m, swarm, mask, rows, obstacles)
         us = us + cohesion_velocity(own, centroid, count[..., 0], swarm, nearest, us, stop)
     if guidance.area is not None:
         # eq. A1: the operating area's barrier inside its margin (fleetctl/guidance/area.py)

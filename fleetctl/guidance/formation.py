@@ -30,7 +30,7 @@ from missionfile import BoatParams, Mission, SwarmParams
 from missionfile.start import random_disc
 
 from .boat_loops import Loop, boat_loops, fleet_poles, slowest
-from .swarm import cohesion_velocity, nearest_offset_m, pairwise, slide_stop_m, swarm_velocity
+from .swarm import cohesion_velocity, nearest_and_slide_stop_m, pairwise, swarm_velocity
 
 LIGHT_DAMPING = 0.1  # ζ below which a mode rings for many periods (≈ 70 % overshoot)
 UNSTABLE_PS = 1e-3  # a pole this far right grows (slower ones are the free modes' rounding)
@@ -62,8 +62,8 @@ def formation_velocity(positions_m: np.ndarray, p: SwarmParams) -> np.ndarray:
     if p.law == "lattice":
         n = positions_m.shape[-2]
         count = np.full(positions_m.shape[:-2], n)
-        u = u + cohesion_velocity(positions_m, positions_m.mean(-2), count, p, nearest_offset_m(positions_m, p), u,
-                                  slide_stop_m(positions_m, p))
+        nearest, stop = nearest_and_slide_stop_m(positions_m, p)
+        u = u + cohesion_velocity(positions_m, positions_m.mean(-2), count, p, nearest, u, stop)
     return u
 
 

@@ -161,10 +161,21 @@ def nearest_offset_m(
     within R, and-ed with ``mask (..., n, n)``) or remembers (``obstacles``, eq. L3), ``(..., m, 2)``
     m; inf when there is none. From positions ``(..., n, 2)``. Dense: the gate of eq. L2' needs
     it only for the boats nearer than d_eq."""
-    y, d = _offsets_to_others(positions_m, p, mask, rows, obstacles)
+    return _nearest_of(*_offsets_to_others(positions_m, p, mask, rows, obstacles))
+
+
+def _nearest_of(y: np.ndarray, d: np.ndarray) -> np.ndarray:
+    """The offset to the nearest of :func:`_offsets_to_others`' ``y``, ``d`` (inf: none)."""
     j = np.argmin(d, axis=-1)[..., None]  # (..., m, 1)
     near = np.take_along_axis(y, j[..., None], axis=-2)[..., 0, :]
     return np.where(np.isfinite(np.take_along_axis(d, j, axis=-1)), near, np.inf)
+
+
+def _kth_of(d: np.ndarray, k: int) -> np.ndarray:
+    """The k-th smallest of the distances ``d (..., m, n)`` of each row, ``(..., m)`` (inf: fewer than k)."""
+    if d.shape[-1] < k:
+        return np.full(d.shape[:-1], np.inf)
+    return np.partition(d, k - 1, axis=-1)[..., k - 1]
 
 
 # eq. L2'': which boat's coming within r stops a boat's slide (the second nearest for `ends`: a
@@ -184,10 +195,7 @@ def kth_nearest_m(
     ``(..., m)`` m (inf: fewer than k), as :func:`nearest_offset_m` finds the nearest. Eq. L2''
     (``cohesion_slide: ends`` / ``chains``) slides only the boats with fewer than k neighbours
     within r (:data:`SLIDE_STOP_RANK`)."""
-    _, d = _offsets_to_others(positions_m, p, mask, rows, obstacles)
-    if d.shape[-1] < k:
-        return np.full(d.shape[:-1], np.inf)
-    return np.partition(d, k - 1, axis=-1)[..., k - 1]
+    return _kth_of(_offsets_to_others(positions_m, p, mask, rows, obstacles)[1], k)
 
 
 def slide_stop_m(
@@ -200,6 +208,20 @@ def slide_stop_m(
     """What :func:`cohesion_velocity` takes as ``stop_m`` for ``p.cohesion_slide`` (None: `all`, `none`)."""
     k = SLIDE_STOP_RANK.get(p.cohesion_slide)
     return None if k is None else kth_nearest_m(positions_m, p, k, mask, rows, obstacles)
+
+
+def nearest_and_slide_stop_m(
+    positions_m: np.ndarray,
+    p: SwarmParams,
+    mask: np.ndarray | None = None,
+    rows: np.ndarray | None = None,
+    obstacles: Obstacles | None = None,
+) -> tuple[np.ndarray, np.ndarray | None]:
+    """:func:`nearest_offset_m` and :func:`slide_stop_m` from one pass over the pairs: what eqs
+    L2' and L2'' need each tick (the offsets are its O(n²) part)."""
+    y, d = _offsets_to_others(positions_m, p, mask, rows, obstacles)
+    k = SLIDE_STOP_RANK.get(p.cohesion_slide)
+    return _nearest_of(y, d), None if k is None else _kth_of(d, k)
 
 
 def cohesion_gate(nearest_m: np.ndarray, p: SwarmParams) -> np.ndarray:
