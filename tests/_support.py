@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import json
 import os
 import sys
 from collections.abc import Callable
@@ -34,8 +35,6 @@ def rig_only(summary: dict) -> bool:
 
 def summaries(*runs: Path) -> list[dict]:
     """The summary.json of each run folder that has one."""
-    import json
-
     return [json.loads((r / "summary.json").read_text()) for r in runs if (r / "summary.json").exists()]
 
 

@@ -601,8 +601,7 @@ class Supervisor:
             if progress is not None:
                 progress(self.status())
             self.pace()
-        self.partial = True
-        self.event("interrupted", detail="stopped before the end; every boat put in HOLD")
+        self.partial = True  # stopped (Ctrl-C, SIGTERM): run_mission says "interrupted"
 
     def status(self) -> dict[str, Any]:
         latest, pts, s = self.fleet_view()
@@ -717,10 +716,11 @@ def run_mission(
         sup.wait_ready()
         if not sup._stop.is_set():
             sup.arm_and_go()
-            sup.fly(progress)  # a stop from here on is said by fly itself ("interrupted")
-        else:
-            # Ctrl-C or SIGTERM while the fleet was getting ready: the run says so, as one in flight does
-            sup.event("interrupted", detail="stopped before go; every boat put in HOLD")
+            sup.fly(progress)
+        if sup._stop.is_set() and not sup.ended:
+            # Ctrl-C or SIGTERM, in flight or while the fleet was getting ready: said once, here
+            before = "go" if sup.t0_s is None else "the end"
+            sup.event("interrupted", detail=f"stopped before {before}; every boat put in HOLD")
     except MissionError as exc:
         error = exc
         sup.event("error", detail=str(exc))

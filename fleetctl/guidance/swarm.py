@@ -171,43 +171,9 @@ def _nearest_of(y: np.ndarray, d: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(np.take_along_axis(d, j, axis=-1)), near, np.inf)
 
 
-def _kth_of(d: np.ndarray, k: int) -> np.ndarray:
-    """The k-th smallest of the distances ``d (..., m, n)`` of each row, ``(..., m)`` (inf: fewer than k)."""
-    if d.shape[-1] < k:
-        return np.full(d.shape[:-1], np.inf)
-    return np.partition(d, k - 1, axis=-1)[..., k - 1]
-
-
 # eq. L2'': which boat's coming within r stops a boat's slide (the second nearest for `ends`: a
 # chain's end slides; the third for `chains`: every boat of a chain, not one with three neighbours)
 SLIDE_STOP_RANK = {"ends": 2, "chains": 3}
-
-
-def kth_nearest_m(
-    positions_m: np.ndarray,
-    p: SwarmParams,
-    k: int,
-    mask: np.ndarray | None = None,
-    rows: np.ndarray | None = None,
-    obstacles: Obstacles | None = None,
-) -> np.ndarray:
-    """The distance to the ``k``-th nearest boat heard or remembered (k = 2: the second nearest),
-    ``(..., m)`` m (inf: fewer than k), as :func:`nearest_offset_m` finds the nearest. Eq. L2''
-    (``cohesion_slide: ends`` / ``chains``) slides only the boats with fewer than k neighbours
-    within r (:data:`SLIDE_STOP_RANK`)."""
-    return _kth_of(_offsets_to_others(positions_m, p, mask, rows, obstacles)[1], k)
-
-
-def slide_stop_m(
-    positions_m: np.ndarray,
-    p: SwarmParams,
-    mask: np.ndarray | None = None,
-    rows: np.ndarray | None = None,
-    obstacles: Obstacles | None = None,
-) -> np.ndarray | None:
-    """What :func:`cohesion_velocity` takes as ``stop_m`` for ``p.cohesion_slide`` (None: `all`, `none`)."""
-    k = SLIDE_STOP_RANK.get(p.cohesion_slide)
-    return None if k is None else kth_nearest_m(positions_m, p, k, mask, rows, obstacles)
 
 
 def nearest_and_slide_stop_m(
@@ -217,11 +183,16 @@ def nearest_and_slide_stop_m(
     rows: np.ndarray | None = None,
     obstacles: Obstacles | None = None,
 ) -> tuple[np.ndarray, np.ndarray | None]:
-    """:func:`nearest_offset_m` and :func:`slide_stop_m` from one pass over the pairs: what eqs
-    L2' and L2'' need each tick (the offsets are its O(n²) part)."""
+    """What eqs L2' and L2'' need each tick, from one pass over the pairs (its O(n²) part):
+    :func:`nearest_offset_m`, and the distance to the boat whose coming within r stops the slide,
+    ``(..., m)`` m (the ``SLIDE_STOP_RANK``-th nearest heard or remembered, inf: fewer; None for
+    ``cohesion_slide`` `all` and `none`), :func:`cohesion_velocity`'s ``stop_m``."""
     y, d = _offsets_to_others(positions_m, p, mask, rows, obstacles)
     k = SLIDE_STOP_RANK.get(p.cohesion_slide)
-    return _nearest_of(y, d), None if k is None else _kth_of(d, k)
+    if k is None:
+        return _nearest_of(y, d), None
+    stop = np.full(d.shape[:-1], np.inf) if d.shape[-1] < k else np.partition(d, k - 1, axis=-1)[..., k - 1]
+    return _nearest_of(y, d), stop
 
 
 def cohesion_gate(nearest_m: np.ndarray, p: SwarmParams) -> np.ndarray:
@@ -269,7 +240,7 @@ def cohesion_velocity(
       the centroid lies (the across part of uc_i, biased by ``cohesion_slide_bias`` ‖uc_i‖ towards
       ``cohesion_slide_side_deg`` to break a straight line's tie), the result no longer than uc_i;
       ``all``: every blocked boat; ``ends`` / ``chains``: times :func:`share_weight` of
-      ``stop_m (..., m)``, the distance to the second / third nearest boat (:func:`slide_stop_m`;
+      ``stop_m (..., m)``, the distance to the second / third nearest boat (:func:`nearest_and_slide_stop_m`;
       None: inf), so only a boat with one neighbour within r (a chain's end) / at most two (any
       boat of a chain, not the rim of a formed fleet, which has three or more) slides;
     - eq. L2''' (``cohesion_share``): c becomes c_eff = min(c + k σ, k + c − ‖us_i‖), σ =

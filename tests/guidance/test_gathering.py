@@ -18,7 +18,7 @@ from fleetctl.guidance.gathering import (
     gathered,
     line_start,
 )
-from fleetctl.guidance.swarm import cohesion_radius_m, cohesion_velocity, compact_lattice_radius, kth_nearest_m, nearest_offset_m, slide_stop_m
+from fleetctl.guidance.swarm import cohesion_radius_m, cohesion_velocity, compact_lattice_radius, nearest_and_slide_stop_m
 from fleetctl.sim.batch import simulate
 from missionfile import SwarmParams, parse_mission
 from missionfile.start import random_disc
@@ -137,15 +137,17 @@ def test_slide_turns_the_blocked_pull_across_the_nearest_boat() -> None:
 
 def test_chains_slide_a_chain_and_leave_a_formed_fleets_rim_to_l2_prime() -> None:
     """`cohesion_slide: chains` (the default): a boat slides only while at most two boats are
-    within r (kth_nearest_m, k = 3). A line of three slides as with `all`; the rim of a formed
-    fleet (three rows of seven on the lattice, squeezed to 0.95 d_eq so the rim is blocked) gets
+    within r (the third nearest's distance, nearest_and_slide_stop_m). A line of three slides as
+    with `all`; the rim of a formed fleet (three rows of seven on the lattice, squeezed to 0.95
+    d_eq so the rim is blocked) gets
     exactly L2' alone, where `all` turns its blocked pull across: the churn that raised the worst
     boat's steady speed std of 64 boats from 0.051 to 0.095 m/s (docs/formation-safety.md)."""
     d = DEFAULT.d_eq_m
 
     def pulls(x: np.ndarray, slide: str) -> np.ndarray:
         p = SwarmParams(cohesion_slide=slide)
-        return cohesion_velocity(x, x.mean(0), np.array(len(x)), p, nearest_offset_m(x, p), None, slide_stop_m(x, p))
+        nearest, stop = nearest_and_slide_stop_m(x, p)
+        return cohesion_velocity(x, x.mean(0), np.array(len(x)), p, nearest, None, stop)
 
     # a line of three 0.95 d_eq apart, and a fourth boat far south that pulls the centroid off the line's middle
     line = np.array([[0.0, 40.0 - 0.95 * d], [0.0, 40.0], [0.0, 40.0 + 0.95 * d], [0.0, -60.0]])
@@ -154,7 +156,9 @@ def test_chains_slide_a_chain_and_leave_a_formed_fleets_rim_to_l2_prime() -> Non
     strip = 0.95 * np.array([[d * (i + (row % 2) / 2), d * math.sqrt(3) / 2 * row] for row in (-1, 0, 1) for i in range(-3, 4)])
     # every boat with three neighbours within r (all but the strip's two acute corners, which have two
     # and may go round)
-    held = kth_nearest_m(strip, DEFAULT, 3) <= DEFAULT.lattice_range_factor * d
+    third_m = nearest_and_slide_stop_m(strip, DEFAULT)[1]  # the default, `chains`: the third nearest
+    assert third_m is not None
+    held = third_m <= DEFAULT.lattice_range_factor * d
     assert held.sum() == 19
     np.testing.assert_array_equal(pulls(strip, "chains")[held], pulls(strip, "none")[held])
     assert np.abs(pulls(strip, "all")[held] - pulls(strip, "none")[held]).max() > 0.01
