@@ -152,7 +152,7 @@ def test_chains_slide_a_chain_and_leave_a_formed_fleets_rim_to_l2_prime() -> Non
     # a line of three 0.95 d_eq apart, and a fourth boat far south that pulls the centroid off the line's middle
     line = np.array([[0.0, 40.0 - 0.95 * d], [0.0, 40.0], [0.0, 40.0 + 0.95 * d], [0.0, -60.0]])
     np.testing.assert_array_equal(pulls(line, "chains"), pulls(line, "all"))
-    assert np.abs(pulls(line, "all") - pulls(line, "none")).max() > 0.01
+    assert np.abs(pulls(line, "all") - pulls(line, "none")).max() > 0.06  # measured 0.075 m/s: the slide
     strip = 0.95 * np.array([[d * (i + (row % 2) / 2), d * math.sqrt(3) / 2 * row] for row in (-1, 0, 1) for i in range(-3, 4)])
     # every boat with three neighbours within r (all but the strip's two acute corners, which have two
     # and may go round)
@@ -161,7 +161,7 @@ def test_chains_slide_a_chain_and_leave_a_formed_fleets_rim_to_l2_prime() -> Non
     held = third_m <= DEFAULT.lattice_range_factor * d
     assert held.sum() == 19
     np.testing.assert_array_equal(pulls(strip, "chains")[held], pulls(strip, "none")[held])
-    assert np.abs(pulls(strip, "all")[held] - pulls(strip, "none")[held]).max() > 0.01
+    assert np.abs(pulls(strip, "all")[held] - pulls(strip, "none")[held]).max() > 0.01  # measured 0.012 m/s
 
 
 def test_shared_band_pulls_a_lone_boat_with_k_plus_c_and_a_near_one_with_c() -> None:
