@@ -30,23 +30,18 @@ endif
 mission: $(STAMP)
 	$(BIN)/fleetctl mission $(MISSION) $(CLOCK) --out runs/paper-exp2-mission
 
-# two passes: everything whose answer does not hang on the wall clock two at a time (pytest-xdist:
-# unit tests, batches, lockstep flights), then the real-time flights and timing tests, also two at a
-# time but with the heavy ones (real-time flights at 2x and more, namespaces) one after another on
-# one worker, so no threshold of theirs meets the first pass's load or another heavy test
-# (tests/conftest.py, WALL_CLOCK_* and HEAVY_*); both passes always run
+# two passes side by side (tests/run_passes.py): everything whose answer does not hang on the wall
+# clock (unit tests, batches, lockstep flights) two at a time under `nice`, and at once the real-time
+# flights and timing tests, also two at a time but with the heavy ones (real-time flights at 2x and
+# more, namespaces) one after another on one worker, so no threshold of theirs meets another heavy
+# test or anything of higher priority than itself (tests/conftest.py, WALL_CLOCK_* and HEAVY_*)
 XDIST ?= 2
-define two_passes
-@$(BIN)/python -m pytest -q -m "not wall_clock $(1)" -n $(XDIST) --dist loadgroup; a=$$?; \
-$(BIN)/python -m pytest -q -m "wall_clock $(1)" -n $(XDIST) --dist loadgroup; b=$$?; \
-test $$a -eq 0 -a $$b -eq 0
-endef
 test: $(STAMP)
-	$(call two_passes,)
+	@$(BIN)/python tests/run_passes.py -n $(XDIST)
 
 # the inner loop: everything but the real-time scenarios (@pytest.mark.slow), well under 2 minutes
 test-fast: $(STAMP)
-	$(call two_passes,and not slow)
+	@$(BIN)/python tests/run_passes.py --fast -n $(XDIST)
 
 # ruff (lint, import order) and mypy, configured in pyproject.toml; .ci/run runs it first
 lint: $(STAMP)

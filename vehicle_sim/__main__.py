@@ -103,6 +103,9 @@ def parser() -> argparse.ArgumentParser:
     ap.add_argument("--param", action="append", default=[], metavar="NAME=VALUE", help="set a Rover parameter at start (repeatable)")
     ap.add_argument("--gps", choices=sorted(GPS_PRESETS), default="ideal", help="position sensor: ideal (truth), plain (≈1.5 m), rtk (≈2 cm)")
     ap.add_argument("--die-with-parent", action="store_true", help="exit (cleanly) when the process that started this one ends")
+    ap.add_argument("--parent-pid", type=int, metavar="PID",
+                    help="with --die-with-parent: the launcher's pid, so a launcher that died while this one started "
+                         "(before it could read its parent) is noticed too")
     ap.add_argument("--lockstep-connect", metavar="ENDPOINT",
                     help="lockstep: emulated time advances only on the steps of the supervisor at this Zenoh endpoint "
                          "(fleetctl mission --lockstep; docs/emulator.md, \"Lockstep\"); --speedup is then ignored")
@@ -227,14 +230,18 @@ def stop_on_signals() -> dict[str, bool]:
     return stop
 
 
-def parent_gone_check(enabled: bool) -> Callable[[], bool]:
+def parent_gone_check(enabled: bool, parent_pid: int | None = None) -> Callable[[], bool]:
     """With ``--die-with-parent``: a check that turns True once the process that started this
     one has ended (we are re-parented, so getppid() changes). Polled by the loop at each wake-up
     (a system call, ~1 µs); unlike PR_SET_PDEATHSIG it does not fire when merely the *thread*
-    that spawned us ends, and the exit stays the clean one (tlog and stats flushed)."""
+    that spawned us ends, and the exit stays the clean one (tlog and stats flushed).
+    ``parent_pid`` (``--parent-pid``, what the supervisor passes): the launcher's pid as it knew
+    it. Without it the parent is whoever this process has when it gets here, so a launcher
+    killed in the half second this one takes to start left it running for good (an orphan
+    emulator, re-parented before it looked, never saw a change)."""
     if not enabled:
         return lambda: False
-    ppid = os.getppid()
+    ppid = os.getppid() if parent_pid is None else parent_pid
     return lambda: os.getppid() != ppid
 
 
@@ -256,7 +263,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
     stop = stop_on_signals()
-    parent_gone = parent_gone_check(args.die_with_parent)
+    parent_gone = parent_gone_check(args.die_with_parent, args.parent_pid)
 
     addresses = [e.address for e in endpoints]
     if args.ready_file:  # before the READY line, so whoever reads that line finds the file

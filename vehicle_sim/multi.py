@@ -137,7 +137,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
 
     stop = stop_on_signals()
-    parent_gone = parent_gone_check(any(a.die_with_parent for a in arg_sets))
+    parent_gone = parent_gone_check(any(a.die_with_parent for a in arg_sets), arg_sets[0].parent_pid)
     speedup = arg_sets[0].speedup
     loop_stats = LoopStats()
     fd_boat = {e.fileno(): b for b in boats for e in b.endpoints}

@@ -169,6 +169,7 @@ def emulator_argv(f: FleetArgs, b: BoatEndpoints, start: tuple[float, float, flo
         "--speedup", f"{f.speedup:g}", "--tlog", str(f.out / f"vehicle_{b.vid}{tag}.tlog"), "--truth",
         "--stats-file", str(f.out / f"vehicle_{b.vid}{tag}.stats.json"),
         "--die-with-parent",  # a launched emulator ends with its supervisor, its tlog flushed
+        "--parent-pid", str(os.getpid()),  # ... also if the supervisor dies while the emulator starts
     ] + keys.signing_args(b.vid)
     if f.gcs:
         cmd += ["--mavlink", f.gcs]

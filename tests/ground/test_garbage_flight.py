@@ -20,7 +20,7 @@ EXP2 = CONFIGS / "paper" / "exp2_path_following.yaml"
 def test_garbage_at_the_agents_and_at_zenoh_during_exp2(tmp_path: Path) -> None:
     run = tmp_path / "run"
     mission = subprocess.Popen(
-        [PYTHON, "-m", "fleetctl", "mission", str(EXP2), "--lockstep", "--out", str(run)],
+        [PYTHON, "-m", "fleetctl", "mission", str(EXP2), "--lockstep", "--no-plots", "--out", str(run)],
         cwd=REPO, env=cli_env(), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )
     spec = {"run": str(run), "datagrams": 10000, "puts": 10000, "max_wall_s": 90}

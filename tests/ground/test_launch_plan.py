@@ -4,6 +4,7 @@ free of the batch simulator, path_for with the paths."""
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from dataclasses import dataclass
@@ -45,6 +46,7 @@ def test_one_process_per_boat_plan() -> None:
     a = emus[1].argv
     assert a[:3] == ("py", "-m", "vehicle_sim") and a[a.index("--mavlink") + 1] == "udpin:127.0.0.1:14002"
     assert "--start=0.000,8.000,90.00" in a and "--die-with-parent" in a and a[a.index("--tlog") + 1] == "/run/vehicle_2.tlog"
+    assert a[a.index("--parent-pid") + 1] == str(os.getpid())  # the supervisor's own pid: an orphan at start ends too
     agents = agent_plans(FLEET, boats, 1, RunKeys(command_files={1: "/dev/fd/9", 2: "/dev/fd/10"}))
     assert [p.boats for p in agents] == [(1,), (2,), (3,)]
     a = agents[0].argv

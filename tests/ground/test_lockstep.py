@@ -78,7 +78,7 @@ class Hogs:
 @pytest.fixture(scope="module")
 def exp2_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, dict]:
     out = tmp_path_factory.mktemp("lockstep") / "exp2"
-    r = fleetctl("mission", str(EXP2), "--lockstep", "--out", str(out))
+    r = fleetctl("mission", str(EXP2), "--lockstep", "--no-plots", "--out", str(out))
     assert r.returncode == 0, r.stderr[-2000:]
     return out, json.loads((out / "summary.json").read_text())
 
@@ -99,8 +99,8 @@ def test_exp2_in_lockstep_passes_and_flies_as_simulate_does(exp2_run: tuple[Path
         assert c["ticks"] >= s["lockstep"]["steps"] - 5, c  # one a step (the last ones may fall after the end)
         assert 0 < c["decide_cpu_s"] < c["cpu_s"] <= 1.05 * c["wall_s"] and c["decide_wall_s"] < c["wall_s"], c
     full, own = tmp_path / "full", tmp_path / "own"
-    assert fleetctl_together(["simulate", str(EXP2), "--out", str(full)],
-                             ["simulate", str(EXP2), "--information", "own", "--out", str(own)]) == [0, 0]
+    assert fleetctl_together(["simulate", str(EXP2), "--no-plots", "--out", str(full)],
+                             ["simulate", str(EXP2), "--information", "own", "--no-plots", "--out", str(own)]) == [0, 0]
     sf = json.loads((full / "summary.json").read_text())
     # measured: the centroid tracks 0.031 m RMS apart (the own-view batch: 0.061 from full information);
     # cross-track RMS 0.0443 against 0.0409 m, min distance 6.7814 against 6.7817 m (real time at 3x: 1.5 m, 1.0 m asserted)
@@ -115,7 +115,7 @@ def test_exp2_in_lockstep_is_the_same_flight_beside_two_cpu_hogs(exp2_run: tuple
     first, s1 = exp2_run
     second = tmp_path / "again"
     with Hogs():
-        r = fleetctl("mission", str(EXP2), "--lockstep", "--out", str(second))
+        r = fleetctl("mission", str(EXP2), "--lockstep", "--no-plots", "--out", str(second))
     assert r.returncode == 0, r.stderr[-2000:]
     s2 = json.loads((second / "summary.json").read_text())
     assert flight(s2) == flight(s1)
@@ -137,7 +137,7 @@ def degraded_mission(tmp: Path) -> Path:
 def test_a_degraded_six_boat_mission_in_lockstep_flies_the_same_flight_twice(tmp_path: Path) -> None:
     """Two fleets of the same mission at once, on one machine: each is the other's load."""
     f = degraded_mission(tmp_path)
-    assert fleetctl_together(*(["mission", str(f), "--lockstep", "--out", str(tmp_path / name)] for name in ("one", "two"))) == [0, 0]
+    assert fleetctl_together(*(["mission", str(f), "--lockstep", "--no-plots", "--out", str(tmp_path / name)] for name in ("one", "two"))) == [0, 0]
     runs = [json.loads((tmp_path / name / "summary.json").read_text()) for name in ("one", "two")]
     s = runs[0]
     assert flight(runs[1]) == flight(s)
@@ -151,7 +151,7 @@ def test_a_degraded_six_boat_mission_in_lockstep_flies_the_same_flight_twice(tmp
 
 def test_a_killed_agent_stops_the_lockstep_flight_naming_it(tmp_path: Path) -> None:
     out = tmp_path / "run"
-    p = subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(EXP2), "--lockstep", "--boats-per-process", "1", "--out", str(out)],
+    p = subprocess.Popen([PYTHON, "-m", "fleetctl", "mission", str(EXP2), "--lockstep", "--boats-per-process", "1", "--no-plots", "--out", str(out)],
                          stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=cli_env())
     try:
         end = time.monotonic() + 90

@@ -69,7 +69,7 @@ def fly(tmp: Path, name: str, secure: bool, attacks: list[str]) -> dict:
         rogue = subprocess.Popen([PYTHON, str(ROGUE), json.dumps(spec)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=cli_env())
     try:
         # one agent process a boat, as on boats: each its own Zenoh session the stranger reaches
-        res = fleetctl("mission", str(path), "--lockstep", "--boats-per-process", "1", "--out", str(run))
+        res = fleetctl("mission", str(path), "--lockstep", "--boats-per-process", "1", "--no-plots", "--out", str(run))
         report = None
         if rogue is not None:
             out, err = rogue.communicate(timeout=30)

@@ -95,7 +95,7 @@ def attacked(tmp_path_factory: pytest.TempPathFactory) -> dict:
     stranger = subprocess.Popen([PYTHON, str(STRANGER), json.dumps(spec)], stdout=subprocess.PIPE,
                                 stderr=subprocess.PIPE, text=True, cwd=REPO, env=cli_env())
     try:
-        res = subprocess.run([PYTHON, "-m", "fleetctl", "mission", str(f), "--lockstep", "--boats-per-process", "1", "--out", str(run)],
+        res = subprocess.run([PYTHON, "-m", "fleetctl", "mission", str(f), "--lockstep", "--boats-per-process", "1", "--no-plots", "--out", str(run)],
                              capture_output=True, text=True, timeout=120, cwd=REPO, env=cli_env())
         out, err = stranger.communicate(timeout=60)
         assert stranger.returncode == 0, err[-2000:]

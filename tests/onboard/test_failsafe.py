@@ -162,7 +162,7 @@ def test_a_full_disk_lands_the_fleet_with_exit_1_and_one_clear_line(tmp_path: Pa
     # every file of the run may grow to 200 kB: the supervisor's telemetry log reaches it first
     # (≈ 14 kB a second of fleet time), long before any tlog (≈ 2.6 kB); in lockstep, since what
     # is asserted is the landing, not the rig's speed: the same flight whatever the load
-    r = subprocess.run([PYTHON, "-m", "fleetctl", "mission", str(EXP2), "--lockstep", "--out", str(run)], capture_output=True,
+    r = subprocess.run([PYTHON, "-m", "fleetctl", "mission", str(EXP2), "--lockstep", "--no-plots", "--out", str(run)], capture_output=True,
                        text=True, timeout=120, cwd=REPO, env=cli_env(), preexec_fn=_limit_file_size(200_000))
     assert r.returncode == 1, r.stderr[-2000:]
     assert "Traceback" not in r.stderr

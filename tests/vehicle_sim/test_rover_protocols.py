@@ -304,3 +304,20 @@ def test_die_with_parent_ends_the_emulator_cleanly_when_its_parent_dies(tmp_path
             os.kill(parent.pid, signal.SIGKILL)
             parent.wait(5)
         parent.stdout.close()
+
+
+def test_an_emulator_whose_launcher_died_while_it_started_ends_too(tmp_path: Path) -> None:
+    """The supervisor passes its pid (``--parent-pid``): an emulator re-parented before it could
+    look at its parent (its launcher killed in the half second it takes to start) ends at once,
+    cleanly, instead of running for good (seen: three emulators of a lockstep flight left
+    running after a Ctrl-C of the test suite)."""
+    gone = subprocess.Popen(["true"])
+    gone.wait(5)
+    stats, tlog = tmp_path / "stats.json", tmp_path / "b.tlog"
+    t0 = time.monotonic()
+    r = subprocess.run([sys.executable, "-m", "vehicle_sim", "--sysid", "1", "--mavlink", "udpin:127.0.0.1:0", "--die-with-parent",
+                        "--parent-pid", str(gone.pid), "--stats-file", str(stats), "--tlog", str(tlog)],
+                       capture_output=True, text=True, cwd=REPO, timeout=30)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert time.monotonic() - t0 < 10, "the emulator outlived its launcher"
+    assert r.stdout.startswith("READY") and stats.exists() and tlog.exists()  # the clean exit path

@@ -1,0 +1,98 @@
+"""`make test`'s two passes, run side by side (docs/architecture.md, "Tests").
+
+The suite has two kinds of tests (tests/conftest.py): those whose answer does not hang on the
+wall clock (unit tests, batches, command-line checks, lockstep flights: the *logic* pass, CPU-bound,
+both cores busy) and those marked ``wall_clock`` (real-time flights, rates, latencies, timeouts:
+bound by the wall clock, ≈ half a core on average). One after the other, the second left a core
+idle for its whole length. So both run at once: the wall-clock pass at normal priority, the logic
+pass at a lower one (``nice``), so the real-time tests get the CPU whenever they want it (they
+wake, run briefly, sleep: the scheduler lets a woken task of higher weight in at once) and the
+logic pass takes what they leave. A lockstep flight or a batch gives the same answer however
+little CPU it gets (tests/ground/test_lockstep.py flies one beside two CPU hogs); what a real-time
+test meets is a load of lower priority than the two hogs at normal priority the suite is also
+run beside (bench/beside_hogs.sh, docs/benchmarks.md "The test suite").
+
+The logic pass writes to the terminal as it goes; the wall-clock pass to ``--log`` (both at once
+on one terminal would interleave their progress), printed whole when both are done. The exit
+status is 0 only if both passes passed. Ctrl-C reaches both (one process group), each pytest
+ends its tests as it does alone, and this waits for them.
+
+    python tests/run_passes.py [--fast] [-n 2] [--log runs/tests/wall-clock.log] [-- pytest args]
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+# The logic pass's niceness: a weight about a third of the wall-clock pass's (CFS: 1024 at 0,
+# 335 at 5), so a woken real-time test wins the CPU; beside two CPU hogs at normal priority the
+# logic pass still gets a core's worth (its flights' timeouts are minutes, docs/benchmarks.md)
+LOGIC_NICE = 5
+
+
+def _pytest(marker: str, workers: int, extra: list[str], cache: str) -> list[str]:
+    return [sys.executable, "-m", "pytest", "-q", "-m", marker, "-n", str(workers), "--dist", "loadgroup",
+            "-o", f"cache_dir={cache}", *extra]
+
+
+def _nice() -> None:
+    os.nice(LOGIC_NICE)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("--fast", action="store_true", help="leave out the tests marked slow (make test-fast)")
+    ap.add_argument("-n", type=int, default=2, help="pytest-xdist workers of each pass (default 2)")
+    ap.add_argument("--log", type=Path, default=REPO / "runs" / "tests" / "wall-clock.log",
+                    help="where the wall-clock pass writes (printed at the end)")
+    ap.add_argument("pytest_args", nargs="*", help="after --: passed to both pytest runs")
+    a = ap.parse_args(argv)
+    more = " and not slow" if a.fast else ""
+    a.log.parent.mkdir(parents=True, exist_ok=True)
+    t0 = time.monotonic()
+    with a.log.open("w") as log:
+        wall = subprocess.Popen(_pytest(f"wall_clock{more}", a.n, a.pytest_args, ".pytest_cache/wall_clock"),
+                                cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
+        print(f"the wall-clock pass runs beside this one, its output in {a.log} (printed at the end)", flush=True)
+        logic = subprocess.Popen(_pytest(f"not wall_clock{more}", a.n, a.pytest_args, ".pytest_cache/logic"),
+                                 cwd=REPO, preexec_fn=_nice)
+        codes: dict[str, int] = {}
+
+        def _terminated(*_: object) -> None:
+            # a TERM for the runner (a CI's timeout) is an interruption of both: each ends as at Ctrl-C
+            for p in (logic, wall):
+                if p.poll() is None:
+                    p.send_signal(signal.SIGINT)
+            raise KeyboardInterrupt
+
+        signal.signal(signal.SIGTERM, _terminated)
+        try:
+            codes["logic"] = logic.wait()
+            print(f"logic pass: exit {codes['logic']} after {time.monotonic() - t0:.0f} s; waiting for the wall-clock pass",
+                  flush=True)
+            codes["wall-clock"] = wall.wait()
+        except KeyboardInterrupt:
+            # the terminal's Ctrl-C reached both pytests too: let them end their tests, then say so
+            for p in (logic, wall):
+                try:
+                    p.wait(timeout=60)
+                except subprocess.TimeoutExpired:
+                    p.send_signal(signal.SIGKILL)
+                    p.wait()
+            codes = {"logic": logic.returncode, "wall-clock": wall.returncode}
+    print(f"\n---- the wall-clock pass ({a.log}) ----", flush=True)
+    sys.stdout.write(a.log.read_text(errors="replace"))
+    print(f"---- both passes in {time.monotonic() - t0:.0f} s: logic exit {codes.get('logic')}, "
+          f"wall-clock exit {codes.get('wall-clock')} ----", flush=True)
+    return 0 if all(c == 0 for c in codes.values()) and len(codes) == 2 else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
