@@ -39,9 +39,10 @@ LONG_TESTS = {
 
 # Tests whose figures depend on the machine keeping up with the wall clock: flights in real time
 # (`--speedup`, `--no-launch`), and the process tests that measure rates, latencies or timeouts.
-# `make test` runs them alone (`-m wall_clock`), after everything else has run two at a time
-# (pytest-xdist, `-m "not wall_clock"`): a lockstep flight, a batch or a unit test gives the same
-# answer beside another, a real-time flight does not (docs/architecture.md, "Tests").
+# `make test` runs them as their own pass (`-m wall_clock`) at normal priority, beside the logic
+# pass (`-m "not wall_clock"`, pytest-xdist two at a time) under `nice` (tests/run_passes.py): a
+# lockstep flight, a batch or a unit test gives the same answer with less CPU, a real-time flight
+# does not (docs/architecture.md, "Tests").
 WALL_CLOCK_MODULES = {
     "tests/vehicle_sim/test_emulator.py", "tests/vehicle_sim/test_gcs_clients.py", "tests/vehicle_sim/test_rover_protocols.py",
     "tests/vehicle_sim/test_pilot_and_failsafes.py", "tests/vehicle_sim/test_fence.py", "tests/vehicle_sim/test_agent_link.py",
@@ -72,8 +73,8 @@ WALL_CLOCK_TESTS = {
 # Of the wall-clock tests, those that each take a good part of a core against the wall clock (a
 # real-time flight at 2x or more, a live view; measured: CPU over wall 0.5-1.2) or that make network
 # namespaces: one worker flies them one after another, while the other runs the rest (timeouts,
-# rates of a single emulator or link, 1x flights: CPU over wall 0.03-0.47). So `make test`'s second
-# pass runs two at a time too (-n 2) and no two of these ever meet (docs/architecture.md, "Tests").
+# rates of a single emulator or link, 1x flights: CPU over wall 0.03-0.47). So `make test`'s
+# wall-clock pass runs two at a time too (-n 2) and no two of these ever meet (docs/architecture.md, "Tests").
 HEAVY_GROUP = "wall_clock_heavy"
 HEAVY_WALL_CLOCK_MODULES = {
     "tests/onboard/test_clock_sync.py", "tests/ground/test_key_rotation.py", "tests/test_deploy_netns.py",
@@ -114,6 +115,6 @@ def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item
             # one worker for the module, so its shared flight flies once (xdist's --dist loadgroup)
             item.add_marker(pytest.mark.xdist_group(where))
     # the long first, so neither worker is left with one at the end while the other idles: xdist's
-    # loadgroup hands out its units biggest group first (the heavy group leads the second pass),
+    # loadgroup hands out its units biggest group first (the heavy group leads the wall-clock pass),
     # then the single tests in this order, which puts the slow ones (flights) before the rest
     items.sort(key=lambda it: it.get_closest_marker("slow") is None)

@@ -104,10 +104,16 @@ def test_range_cut(nodes, boats):
     assert stale and stale[-1]["t_s"] == pytest.approx(2.5 + 0.5, abs=0.4)  # 50 m at 20 m/s, + stale timeout
 
 
+# fleet time 0 this long after the nodes are started: every node is up and hears the others
+# before the partition at 2.5 s (beside two CPU hogs and the logic pass a node took more than
+# 2.5 s to start, and with the epoch at its start it never heard anyone before the cut)
+START_MARGIN_S = 4.0
+
+
 def test_partition_and_heal(nodes, boats):
-    epoch = time.time()
+    epoch = time.time() + START_MARGIN_S
     net = {"stale_after_s": 0.5, "partitions": [{"from_s": 2.5, "to_s": 5.0, "groups": [[1], [2, 3]]}]}
-    specs = boats([1, 2, 3], network=net, n=3, epoch=epoch, rate_hz=20, duration_s=7.0)
+    specs = boats([1, 2, 3], network=net, n=3, epoch=epoch, rate_hz=20, duration_s=START_MARGIN_S + 7.0)
     ns = {vid: nodes(s) for vid, s in specs.items()}
     finals = {vid: n.final(20) for vid, n in ns.items()}
     for other in (2, 3):
