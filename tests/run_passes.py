@@ -12,7 +12,9 @@ little CPU it gets (tests/ground/test_lockstep.py flies one beside two CPU hogs)
 test meets is a load of lower priority than the two hogs at normal priority the suite is also
 run beside (bench/beside_hogs.sh, docs/benchmarks.md "The test suite").
 
-The logic pass writes to the terminal as it goes; the wall-clock pass to ``--log`` (both at once
+Once the wall-clock pass is done the logic pass is put back at normal priority (it then meets
+only the machine's other work, against which it should have its fair share). The logic pass
+writes to the terminal as it goes; the wall-clock pass to ``--log`` (both at once
 on one terminal would interleave their progress), printed whole when both are done. The exit
 status is 0 only if both passes passed. Ctrl-C reaches both (one process group), each pytest
 ends its tests as it does alone, and this waits for them.
@@ -46,6 +48,29 @@ def _nice() -> None:
     os.nice(LOGIC_NICE)
 
 
+def _renice(pid: int) -> None:
+    """The logic pass back at normal priority once the wall-clock pass is done: from then on it
+    only meets the machine's other work (another session's suite, two CPU hogs), and against
+    that it should have its fair share, not a third of one. Every process of it, parents first
+    (a child started meanwhile inherits its parent's), twice for those started while this ran;
+    without the privilege to raise a priority (not root) it stays niced."""
+    import psutil
+
+    for _ in range(2):
+        try:
+            procs = [psutil.Process(pid), *psutil.Process(pid).children(recursive=True)]
+        except psutil.NoSuchProcess:
+            return
+        for p in procs:
+            try:
+                if p.nice() > 0:
+                    p.nice(0)
+            except psutil.NoSuchProcess:
+                continue
+            except psutil.AccessDenied:
+                return
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--fast", action="store_true", help="leave out the tests marked slow (make test-fast)")
@@ -74,10 +99,18 @@ def main(argv: list[str] | None = None) -> int:
 
         signal.signal(signal.SIGTERM, _terminated)
         try:
-            codes["logic"] = logic.wait()
-            print(f"logic pass: exit {codes['logic']} after {time.monotonic() - t0:.0f} s; waiting for the wall-clock pass",
-                  flush=True)
-            codes["wall-clock"] = wall.wait()
+            while logic.poll() is None or wall.poll() is None:
+                if wall.returncode is not None and "wall-clock" not in codes:
+                    codes["wall-clock"] = wall.returncode
+                    if logic.poll() is None:
+                        _renice(logic.pid)
+                if logic.returncode is not None and "logic" not in codes:
+                    codes["logic"] = logic.returncode
+                    if wall.poll() is None:
+                        print(f"logic pass: exit {logic.returncode} after {time.monotonic() - t0:.0f} s; "
+                              "waiting for the wall-clock pass", flush=True)
+                time.sleep(0.5)
+            codes = {"logic": logic.returncode, "wall-clock": wall.returncode}
         except KeyboardInterrupt:
             # the terminal's Ctrl-C reached both pytests too: let them end their tests, then say so
             for p in (logic, wall):
