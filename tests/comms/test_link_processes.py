@@ -108,18 +108,21 @@ def test_range_cut(nodes, boats):
 # before the partition at 2.5 s (beside two CPU hogs and the logic pass a node took more than
 # 2.5 s to start, and with the epoch at its start it never heard anyone before the cut)
 START_MARGIN_S = 4.0
+# a neighbour unheard this long is stale: 1 s, not 0.5, so that the only silence this long is the
+# partition's (beside two CPU hogs and the logic pass one node stalled 0.5 s before the cut)
+PARTITION_STALE_S = 1.0
 
 
 def test_partition_and_heal(nodes, boats):
     epoch = time.time() + START_MARGIN_S
-    net = {"stale_after_s": 0.5, "partitions": [{"from_s": 2.5, "to_s": 5.0, "groups": [[1], [2, 3]]}]}
+    net = {"stale_after_s": PARTITION_STALE_S, "partitions": [{"from_s": 2.5, "to_s": 5.0, "groups": [[1], [2, 3]]}]}
     specs = boats([1, 2, 3], network=net, n=3, epoch=epoch, rate_hz=20, duration_s=START_MARGIN_S + 7.0)
     ns = {vid: nodes(s) for vid, s in specs.items()}
     finals = {vid: n.final(20) for vid, n in ns.items()}
     for other in (2, 3):
         stale = ns[1].events("stale", other)
         fresh = ns[1].events("fresh", other)
-        assert len(stale) == 1 and stale[0]["t_s"] == pytest.approx(2.5 + 0.5, abs=0.3)
+        assert len(stale) == 1 and stale[0]["t_s"] == pytest.approx(2.5 + PARTITION_STALE_S, abs=0.3)
         assert len(fresh) == 2 and fresh[1]["t_s"] == pytest.approx(5.0, abs=0.3)
         assert link_from(finals[1], other)["dropped"]["partition"] > 30
     assert ns[2].events("stale", 3) == [] and ns[3].events("stale", 2) == []
