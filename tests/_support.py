@@ -80,6 +80,17 @@ def cli_env() -> dict[str, str]:
 PYTHON = sys.executable
 
 
+def normal_priority() -> None:
+    """``preexec_fn`` of a stranger's process (another computer on the fleet's network): back at
+    normal priority when the test runs in `make test`'s logic pass under ``nice``
+    (tests/run_passes.py), so how fast it attacks is its own, not the niced pass's share of the
+    machine; without the privilege to raise a priority it stays as it is."""
+    try:
+        os.nice(-os.nice(0))
+    except PermissionError:
+        pass
+
+
 def alive(pid: int) -> bool:
     """A process of ours still runs (a zombie does not count: the supervisor reaps its children)."""
     try:

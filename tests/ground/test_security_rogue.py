@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
-from _support import PYTHON, REPO, TESTS, cli_env
+from _support import PYTHON, REPO, TESTS, cli_env, normal_priority
 
 ROGUE = TESTS / "_security_rogue.py"
 ATTACK_FROM_S = 5.0  # the rogue's FAKE_FROM_S; the fleet settles onto the path before
@@ -41,6 +41,9 @@ FLOOD_FLEET_S_MIN = 0.5
 # 10,000 a second; on a loaded host its own loop is slower: measured 2.79, 3.07, 3.42 and 4.31 s
 # in the first pass beside other lockstep flights (the agents' gaps 1.0 period in every one)
 FLOOD_WALL_S_MAX = 6.0
+# how long the stranger may take to end after the flight (its own bound, max_wall_s, is 60 s from
+# its start): beside two CPU hogs its flood ran on for more than 30 s after a flight of 19 s
+ROGUE_WAIT_WALL_S = 90.0
 
 MISSION = {
     "name": "rogue",
@@ -66,13 +69,14 @@ def fly(tmp: Path, name: str, secure: bool, attacks: list[str]) -> dict:
     rogue = None
     if attacks:
         spec = {"run": str(run), "attacks": attacks, "max_wall_s": 60}
-        rogue = subprocess.Popen([PYTHON, str(ROGUE), json.dumps(spec)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO, env=cli_env())
+        rogue = subprocess.Popen([PYTHON, str(ROGUE), json.dumps(spec)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO,
+                                 env=cli_env(), preexec_fn=normal_priority)
     try:
         # one agent process a boat, as on boats: each its own Zenoh session the stranger reaches
         res = fleetctl("mission", str(path), "--lockstep", "--boats-per-process", "1", "--no-plots", "--out", str(run))
         report = None
         if rogue is not None:
-            out, err = rogue.communicate(timeout=30)
+            out, err = rogue.communicate(timeout=ROGUE_WAIT_WALL_S)
             assert rogue.returncode == 0, err[-2000:]
             report = json.loads(out.strip().splitlines()[-1])
     finally:
