@@ -99,7 +99,10 @@ def main(argv: list[str] | None = None) -> int:
 
         signal.signal(signal.SIGTERM, _terminated)
         try:
-            while logic.poll() is None or wall.poll() is None:
+            while True:
+                running = [q.poll() is None for q in (logic, wall)]  # both polled: each sets its returncode
+                if not any(running):
+                    break
                 if wall.returncode is not None and "wall-clock" not in codes:
                     codes["wall-clock"] = wall.returncode
                     if logic.poll() is None:

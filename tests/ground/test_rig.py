@@ -69,10 +69,17 @@ def test_a_starved_real_time_flight_names_the_rig(tmp_path: Path) -> None:
     rig = s["rig"]
     assert rig["verdict"] is not None and s["failures"][0] == rig["verdict"], s["failures"]
     assert s["failures"][0].startswith("the rig could not keep up: ") and s["failures"][0].endswith("fly it with --lockstep")
-    assert "boat 2's agent went" in rig["verdict"] and "without a tick" in rig["verdict"], rig["verdict"]
     assert "the rig could not keep up" in out + err
-    # the gap it measured: the stop (1.8 s of the boats' time at 3×), not less
-    assert STOP_WALL_S * SPEEDUP - 0.3 <= rig["max_tick_gap_s"] <= 2.9, rig
+    # the gap boat 2's agent measured itself: the stop (1.8 s of the boats' time at 3×), not less
+    gap2 = json.loads((run / "agent_2.stats.json").read_text())["ticks"]["max_gap_s"]
+    assert STOP_WALL_S * SPEEDUP - 0.3 <= gap2 <= 2.9, gap2
+    # the verdict names the agent that went longest without a tick: boat 2's, unless the machine
+    # starved another one longer still (beside two CPU hogs and the logic pass: boat 3's 1.94 s
+    # against boat 2's stop); either way a gap of the stop's length at least, and named as the rig's
+    assert "without a tick" in rig["verdict"] and rig["max_tick_gap_s"] >= gap2, rig
+    if "boat 2's agent went" not in rig["verdict"]:
+        print(f"another agent starved longer than the stopped one: {rig['verdict']}")
+    assert rig["max_tick_gap_s"] <= 2.9, rig
     assert_all_reaped(s)
 
 
