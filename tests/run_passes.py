@@ -88,7 +88,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"the wall-clock pass runs beside this one, its output in {a.log} (printed at the end)", flush=True)
         logic = subprocess.Popen(_pytest(f"not wall_clock{more}", a.n, a.pytest_args, ".pytest_cache/logic"),
                                  cwd=REPO, preexec_fn=_nice)
-        codes: dict[str, int] = {}
 
         def _terminated(*_: object) -> None:
             # a TERM for the runner (a CI's timeout) is an interruption of both: each ends as at Ctrl-C
@@ -98,22 +97,19 @@ def main(argv: list[str] | None = None) -> int:
             raise KeyboardInterrupt
 
         signal.signal(signal.SIGTERM, _terminated)
+        reniced = announced = False
         try:
-            while True:
-                running = [q.poll() is None for q in (logic, wall)]  # both polled: each sets its returncode
-                if not any(running):
-                    break
-                if wall.returncode is not None and "wall-clock" not in codes:
-                    codes["wall-clock"] = wall.returncode
-                    if logic.poll() is None:
-                        _renice(logic.pid)
-                if logic.returncode is not None and "logic" not in codes:
-                    codes["logic"] = logic.returncode
-                    if wall.poll() is None:
-                        print(f"logic pass: exit {logic.returncode} after {time.monotonic() - t0:.0f} s; "
-                              "waiting for the wall-clock pass", flush=True)
+            # both polled each round (each poll sets that pass's returncode)
+            while (running := [q.poll() is None for q in (logic, wall)]) != [False, False]:
+                logic_runs, wall_runs = running
+                if logic_runs and not wall_runs and not reniced:
+                    _renice(logic.pid)
+                    reniced = True
+                if wall_runs and not logic_runs and not announced:
+                    print(f"logic pass: exit {logic.returncode} after {time.monotonic() - t0:.0f} s; "
+                          "waiting for the wall-clock pass", flush=True)
+                    announced = True
                 time.sleep(0.5)
-            codes = {"logic": logic.returncode, "wall-clock": wall.returncode}
         except KeyboardInterrupt:
             # the terminal's Ctrl-C reached both pytests too: let them end their tests, then say so
             for p in (logic, wall):
@@ -122,12 +118,11 @@ def main(argv: list[str] | None = None) -> int:
                 except subprocess.TimeoutExpired:
                     p.send_signal(signal.SIGKILL)
                     p.wait()
-            codes = {"logic": logic.returncode, "wall-clock": wall.returncode}
     print(f"\n---- the wall-clock pass ({a.log}) ----", flush=True)
     sys.stdout.write(a.log.read_text(errors="replace"))
-    print(f"---- both passes in {time.monotonic() - t0:.0f} s: logic exit {codes.get('logic')}, "
-          f"wall-clock exit {codes.get('wall-clock')} ----", flush=True)
-    return 0 if all(c == 0 for c in codes.values()) and len(codes) == 2 else 1
+    print(f"---- both passes in {time.monotonic() - t0:.0f} s: logic exit {logic.returncode}, "
+          f"wall-clock exit {wall.returncode} ----", flush=True)
+    return 0 if logic.returncode == 0 and wall.returncode == 0 else 1
 
 
 if __name__ == "__main__":
