@@ -35,6 +35,10 @@ pytestmark = pytest.mark.slow
 
 SPEEDUP = 3
 STOP_WALL_S = 0.6
+# the longest gap the stop may show: 1.8–2.1 s of the boats' time alone (2.9 was the bound); a
+# loaded host adds its own starvation after SIGCONT, which is what the rig check is for: measured
+# 3.74 s for boat 2 (and 4.44 s for boat 4) beside the logic pass on a fresh clone in a slow hour
+GAP_MAX_S = 5.0
 
 
 def test_a_starved_real_time_flight_names_the_rig(tmp_path: Path) -> None:
@@ -72,14 +76,14 @@ def test_a_starved_real_time_flight_names_the_rig(tmp_path: Path) -> None:
     assert "the rig could not keep up" in out + err
     # the gap boat 2's agent measured itself: the stop (1.8 s of the boats' time at 3×), not less
     gap2 = json.loads((run / "agent_2.stats.json").read_text())["ticks"]["max_gap_s"]
-    assert STOP_WALL_S * SPEEDUP - 0.3 <= gap2 <= 2.9, gap2
+    assert STOP_WALL_S * SPEEDUP - 0.3 <= gap2 <= GAP_MAX_S, gap2
     # the verdict names the agent that went longest without a tick: boat 2's, unless the machine
     # starved another one longer still (beside two CPU hogs and the logic pass: boat 3's 1.94 s
     # against boat 2's stop); either way a gap of the stop's length at least, and named as the rig's
     assert "without a tick" in rig["verdict"] and rig["max_tick_gap_s"] >= gap2, rig
     if "boat 2's agent went" not in rig["verdict"]:
         print(f"another agent starved longer than the stopped one: {rig['verdict']}")
-    assert rig["max_tick_gap_s"] <= 2.9, rig
+    assert rig["max_tick_gap_s"] <= GAP_MAX_S, rig
     assert_all_reaped(s)
 
 
