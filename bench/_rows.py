@@ -13,3 +13,14 @@ def save_rows(rows: list[dict], json_path: Path | None, md_path: Path | None, ma
         if path is not None:
             path.parent.mkdir(parents=True, exist_ok=True)
             path.write_text(text())
+
+
+def parse_swarm(text: str) -> dict:
+    """``"key=value,key=value"`` (a bench's ``--swarm``) → the mission's ``swarm:`` keys, values read as YAML."""
+    import yaml
+
+    out = {}
+    for item in filter(None, (t.strip() for t in text.split(","))):
+        k, v = item.split("=", 1)
+        out[k.strip()] = yaml.safe_load(v)
+    return out

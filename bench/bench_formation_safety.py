@@ -32,7 +32,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _rows import save_rows  # noqa: E402
+from _rows import parse_swarm, save_rows  # noqa: E402
 
 from fleetctl.evaluation.metrics import convergence_time  # noqa: E402
 from fleetctl.sim.batch import simulate  # noqa: E402
@@ -49,12 +49,17 @@ LINKS = {
 }
 
 
+SWARM: dict = {}  # --swarm: keys for the lattice law's cells
+
+
 def mission(count: int, law: str, path: str, disturbance: bool, link: str) -> object:
     raw = copy.deepcopy(yaml.safe_load(BASE.read_text()))
     raw["name"] = f"fs-{law}-{count}-{path}"
     raw["fleet"]["count"] = count
     raw["fleet"]["start"]["radius_m"] = 7.5 * math.sqrt(count)
     raw["swarm"]["law"] = law
+    if law == "lattice":
+        raw["swarm"].update(SWARM)
     # the mission defaults of each law: the paper configs steer the heading, the default steers the course
     raw["guidance"]["course_control"] = law != "paper"
     if path == "line":
@@ -149,7 +154,9 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--md", type=Path, default=None)
     ap.add_argument("--only", default=None, help="a substring of 'law n path link' to run a subset")
+    ap.add_argument("--swarm", default="", help="swarm: keys for the lattice law's cells, e.g. \"cohesion_slide=all\"")
     args = ap.parse_args()
+    SWARM.update(parse_swarm(args.swarm))
     rows = []
     for c in plan(args.runs, args.paper_runs):
         label = f"{c[1]} {c[0]} {c[2]} {'exp4' if c[3] else 'calm'} {c[4]}"

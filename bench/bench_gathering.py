@@ -44,7 +44,7 @@ import yaml
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from _rows import save_rows  # noqa: E402
+from _rows import parse_swarm, save_rows  # noqa: E402
 
 from fleetctl.guidance.gathering import compact_radius_m, gathered, line_start  # noqa: E402
 from fleetctl.sim import batch  # noqa: E402
@@ -58,10 +58,14 @@ WINDOW_S = 20.0
 CHUNK_SAMPLES = 1_500_000  # recorded samples × runs × boats a chunk of runs (memory)
 
 
+DURATION_FACTOR = [1.0]  # --duration-factor: course runs this many times longer (is a miss time, or a rest?)
+
+
 def duration_s(count: int, start: str) -> float:
-    """Course runs long enough to gather: the farthest boat's way in at c = 0.3 m/s, plus 60 s."""
+    """Course runs long enough to gather: the farthest boat's way in at c = 0.3 m/s, plus 60 s
+    (times ``--duration-factor``)."""
     reach = float(start.split()[1]) if start.startswith("disc") else 0.5 * 30.0 * (count - 1)
-    return 60.0 + reach / 0.3 * 1.1
+    return (60.0 + reach / 0.3 * 1.1) * DURATION_FACTOR[0]
 
 
 def mission(count: int, start: str, path: str, band: str, swarm: dict | None = None) -> object:
@@ -146,15 +150,6 @@ def cell(count: int, start: str, path: str, runs: int, band: str, swarm: dict | 
         "done_share": float(np.mean(done)),
         "wall_s": round(wall, 1),
     }
-
-
-def parse_swarm(text: str) -> dict:
-    """``"key=value,key=value"`` → the mission's ``swarm:`` keys (values read as YAML)."""
-    out = {}
-    for item in filter(None, (t.strip() for t in text.split(","))):
-        k, v = item.split("=", 1)
-        out[k.strip()] = yaml.safe_load(v)
-    return out
 
 
 def swarm_label(swarm: dict | None) -> str:
@@ -267,6 +262,8 @@ def main() -> int:
     ap.add_argument("--counts", default=",".join(map(str, COUNTS)))
     ap.add_argument("--starts", default=",".join(STARTS))
     ap.add_argument("--paths", default=",".join(PATHS))
+    ap.add_argument("--duration-factor", type=float, default=1.0,
+                    help="course runs this many times longer than the default (misses by time or by rest)")
     ap.add_argument("--json", type=Path, default=None)
     ap.add_argument("--md", type=Path, default=None)
     ap.add_argument("--candidates", action="store_true", help="compare the candidate cohesions by gradient flow instead")
@@ -274,6 +271,7 @@ def main() -> int:
     if args.candidates:
         save_rows(candidates([int(c) for c in args.counts.split(",")], per_kind=2), args.json, None, markdown)
         return 0
+    DURATION_FACTOR[0] = args.duration_factor
     rows = json.loads(args.json.read_text()) if args.json and args.json.exists() else []
     swarm = parse_swarm(args.swarm)
     label = swarm_label(swarm)

@@ -222,6 +222,17 @@ class SwarmParams:
                                          source="docs/formation-safety.md (a tie-break, not tuned)",
                                          doc="eq. L2'': the world direction (from North towards East) that breaks the tie of the slide's "
                                              "side: the slide goes to the side of the line through the two boats that it points to")
+    # eq. L2'' (far out): a boat well beyond the dead band slides whatever its neighbours (issue 28: strips)
+    cohesion_slide_far_m: float | None = key(None, unit="m", ge=0, le=1000,
+                                             source="docs/formation-safety.md, \"Eq. L2'' far out\" (opt-in: 1 m gathers lines of 12 "
+                                                    "boats, 0.00 → 0.50, but doubles 32 boats' heading std)",
+                                             doc="eq. L2'' with `ends` / `chains`: a boat more than this beyond the dead band slides "
+                                                 "too, whatever its neighbours (fading in over `cohesion_slide_far_ramp_m`): nobody of a "
+                                                 "compact formation is beyond it, so what slides is the rim of a shape that is not "
+                                                 "compact (a strip, a folded chain); null = off")
+    cohesion_slide_far_ramp_m: float = key(3.0, unit="m", gt=0, le=1000, source="docs/formation-safety.md, \"Eq. L2'' far out\"",
+                                           doc="eq. L2'' far out: the distance over which the slide of a boat beyond "
+                                               "`cohesion_slide_far_m` fades in (smoothstep)")
     # eq. L2''': eq. 30's band k + c shared by need: a boat with nobody within r pulls with up to k + c
     cohesion_share: str = key("far", choices=("none", "lone", "far"), source="docs/formation-safety.md, \"Gathering\" (issue 28: sparse discs)",
                               doc="eq. L2''': eq. 30's band k + c shared by need, c_eff = min(c + k σ, k + c − ‖us_i‖): `lone` σ fades in "

@@ -213,6 +213,18 @@ def share_weight(distance_m: np.ndarray, p: SwarmParams) -> np.ndarray:
     return z * z * (3.0 - 2.0 * z)
 
 
+def far_out_weight(excess_m: np.ndarray, p: SwarmParams) -> np.ndarray:
+    """The slide's weight of eq. L2'' far out for a boat ``excess_m (...)`` m beyond the dead
+    band, same shape: 0 up to ``cohesion_slide_far_m``, a smoothstep to 1 over
+    ``cohesion_slide_far_ramp_m``. The dead band is the compact formation's radius, so no boat of
+    a compact formation is beyond it: a boat far out is on the rim of a shape that is not compact
+    (a strip, a folded chain), which only a slide compacts (docs/formation-safety.md)."""
+    if p.cohesion_slide_far_m is None:  # off (the default: docs/formation-safety.md says why)
+        return np.zeros(np.shape(excess_m))
+    z = np.clip((np.asarray(excess_m, float) - p.cohesion_slide_far_m) / p.cohesion_slide_far_ramp_m, 0.0, 1.0)
+    return z * z * (3.0 - 2.0 * z)
+
+
 def cohesion_velocity(
     positions_m: np.ndarray,
     centroid_m: np.ndarray,
@@ -242,7 +254,9 @@ def cohesion_velocity(
       ``all``: every blocked boat; ``ends`` / ``chains``: times :func:`share_weight` of
       ``stop_m (..., m)``, the distance to the second / third nearest boat (:func:`nearest_and_slide_stop_m`;
       None: inf), so only a boat with one neighbour within r (a chain's end) / at most two (any
-      boat of a chain, not the rim of a formed fleet, which has three or more) slides;
+      boat of a chain, not the rim of a formed fleet, which has three or more) slides; and, with
+      ``cohesion_slide_far_m`` set (opt-in), any boat that far beyond the dead band
+      (:func:`far_out_weight`: the rim of a strip or a folded chain);
     - eq. L2''' (``cohesion_share``): c becomes c_eff = min(c + k σ, k + c − ‖us_i‖), σ =
       :func:`share_weight` of the nearest boat's distance (``lone``), or the larger of that and of
       the distance beyond the dead band (``far``); ``swarm_mps (..., m, 2)`` = us_i, the
@@ -285,7 +299,8 @@ def cohesion_velocity(
     if p.cohesion_slide == "none":
         return out
     if p.cohesion_slide in SLIDE_STOP_RANK and stop_m is not None:
-        blocked = blocked * share_weight(stop_m, p)  # eq. L2'' (ends, chains): few neighbours within r
+        # eq. L2'' (ends, chains): few neighbours within r, or far out (a strip's end, not a formed rim)
+        blocked = blocked * np.maximum(share_weight(stop_m, p), far_out_weight(excess, p))
     # eq. L2'': β turns into a slide across j, on the centroid's side of the line i–j
     t0 = np.stack([-u_n[..., 1], u_n[..., 0]], axis=-1)  # u_n turned a quarter
     w = np.array([math.cos(p.cohesion_slide_side_rad), math.sin(p.cohesion_slide_side_rad)])

@@ -164,6 +164,34 @@ def test_chains_slide_a_chain_and_leave_a_formed_fleets_rim_to_l2_prime() -> Non
     assert np.abs(pulls(strip, "all")[held] - pulls(strip, "none")[held]).max() > 0.01  # measured 0.012 m/s
 
 
+def test_far_out_slides_a_strips_far_boats_and_nothing_inside_the_band() -> None:
+    """Eq. L2'' far out (`cohesion_slide_far_m`, opt-in): a boat more than that beyond the dead
+    band slides whatever its neighbours. A two-row strip of 12 boats (the rest lines of 12 reach,
+    docs/formation-safety.md): its far boats, four neighbours within r and so held by `chains`,
+    get `all`'s slide with it, boats inside the band nothing new; off (null, the default) it is
+    `chains` exactly."""
+    d = DEFAULT.d_eq_m
+
+    def pulls(x: np.ndarray, **kw: object) -> np.ndarray:
+        p = SwarmParams(**kw)  # type: ignore[arg-type]
+        nearest, stop = nearest_and_slide_stop_m(x, p)
+        return cohesion_velocity(x, x.mean(0), np.array(len(x)), p, nearest, None, stop)
+
+    strip = 0.97 * np.array([[d * (i + row / 2), d * math.sqrt(3) / 2 * row] for row in (0, 1) for i in range(6)])
+    excess = np.linalg.norm(strip - strip.mean(0), axis=1) - cohesion_radius_m(np.array(12), DEFAULT)
+    far = excess >= 1.0 + 3.0  # the weight is 1 from cohesion_slide_far_m + its ramp
+    inside = excess <= 1.0
+    third_m = nearest_and_slide_stop_m(strip, DEFAULT)[1]
+    assert third_m is not None
+    held = third_m <= DEFAULT.lattice_range_factor * d
+    assert (far & held).sum() == 2 and inside.sum() == 6  # boats 5 and 6 (5.6 m out) far and held; 2–4, 7–9 inside
+    on = pulls(strip, cohesion_slide_far_m=1.0)
+    np.testing.assert_array_equal(pulls(strip), pulls(strip, cohesion_slide_far_m=None))  # null is off
+    np.testing.assert_allclose(on[far], pulls(strip, cohesion_slide="all")[far], atol=1e-12)
+    assert np.abs(on[far & held] - pulls(strip)[far & held]).max() > 0.01  # 0.013 m/s: the slide `chains` holds back
+    np.testing.assert_array_equal(on[inside], pulls(strip)[inside])
+
+
 def test_shared_band_pulls_a_lone_boat_with_k_plus_c_and_a_near_one_with_c() -> None:
     p = DEFAULT
     r = p.lattice_range_factor * p.d_eq_m
