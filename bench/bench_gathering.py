@@ -62,8 +62,10 @@ DURATION_FACTOR = [1.0]  # --duration-factor: course runs this many times longer
 
 
 def duration_s(count: int, start: str) -> float:
-    """Course runs long enough to gather: the farthest boat's way in at c = 0.3 m/s, plus 60 s
-    (times ``--duration-factor``)."""
+    """A course run's length: the farthest boat's way in at 0.3 m/s, plus 60 s, times
+    ``--duration-factor``. At 1 (the tables of 2026-12-21) it ends many runs of 8–16 boats while
+    they still close at c = 0.15 m/s; 2.5 lets what does not gather be a rest, not the run's end
+    (docs/formation-safety.md, "Runs long enough")."""
     reach = float(start.split()[1]) if start.startswith("disc") else 0.5 * 30.0 * (count - 1)
     return (60.0 + reach / 0.3 * 1.1) * DURATION_FACTOR[0]
 
