@@ -206,7 +206,9 @@ def test_no_plots_leaves_the_pngs_to_fleetctl_report(takeovers: Takeovers, tmp_p
     assert (run / "report.html").stat().st_size > 1000 and (run / "telemetry.csv").stat().st_size > 1000
     copy = tmp_path / "run"
     shutil.copytree(run, copy)
-    r = subprocess.run([PYTHON, "-m", "fleetctl", "report", str(copy)], capture_output=True, text=True, timeout=60, cwd=REPO, env=cli_env())
+    # a bound against a hang, not a figure: three PNGs are seconds of CPU, and in the niced logic
+    # pass beside two CPU hogs they took more than 60 s (docs/benchmarks.md, "The test suite")
+    r = subprocess.run([PYTHON, "-m", "fleetctl", "report", str(copy)], capture_output=True, text=True, timeout=300, cwd=REPO, env=cli_env())
     assert r.returncode in (0, 1), r.stderr  # 1: the flight's own failures, if a loaded machine gave it any
     for png in ("trajectory.png", "profiles.png", "network.png"):
         assert (copy / png).stat().st_size > 1000, png
