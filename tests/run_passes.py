@@ -4,8 +4,8 @@ The suite has two kinds of tests (tests/conftest.py): those whose answer does no
 wall clock (unit tests, batches, command-line checks, lockstep flights: the *logic* pass, CPU-bound,
 both cores busy) and those marked ``wall_clock`` (real-time flights, rates, latencies, timeouts:
 bound by the wall clock, ≈ half a core on average). One after the other, the second left a core
-idle for its whole length. So both run at once: the wall-clock pass at normal priority (a little
-above where permitted: ``WALL_CLOCK_NICE``), the logic pass at a lower one (``nice``), so the real-time tests get the CPU whenever they want it (they
+idle for its whole length. So both run at once: the wall-clock pass at normal priority, the logic
+pass at a lower one (``nice``), so the real-time tests get the CPU whenever they want it (they
 wake, run briefly, sleep: the scheduler lets a woken task of higher weight in at once) and the
 logic pass takes what they leave. A lockstep flight or a batch gives the same answer however
 little CPU it gets (tests/ground/test_lockstep.py flies one beside two CPU hogs); what a real-time
@@ -37,13 +37,6 @@ REPO = Path(__file__).resolve().parent.parent
 # 335 at 5), so a woken real-time test wins the CPU; beside two CPU hogs at normal priority the
 # logic pass still gets a core's worth (its flights' timeouts are minutes, docs/benchmarks.md)
 LOGIC_NICE = 5
-# The wall-clock pass's, where the machine allows it (root, or CAP_SYS_NICE): a little above
-# normal, as a HIL rig runs its real-time processes, so that the machine's other work at normal
-# priority (two CPU hogs, another session's suite) does not starve a real-time flight of the
-# periods it is judged on (beside two hogs at 0: 4 of 103 failed, agents silent for seconds).
-# Weight 3121 against 1024 a hog; the pass uses about half a core, so the rest still gets the
-# machine. Without the privilege it runs at normal priority, as before.
-WALL_CLOCK_NICE = -5
 
 
 def _pytest(marker: str, workers: int, extra: list[str], cache: str) -> list[str]:
@@ -53,13 +46,6 @@ def _pytest(marker: str, workers: int, extra: list[str], cache: str) -> list[str
 
 def _nice() -> None:
     os.nice(LOGIC_NICE)
-
-
-def _raise() -> None:
-    try:
-        os.nice(WALL_CLOCK_NICE)
-    except PermissionError:  # not permitted here: normal priority (the wall-clock log says so)
-        pass
 
 
 def _renice(pid: int) -> None:
@@ -98,15 +84,8 @@ def main(argv: list[str] | None = None) -> int:
     t0 = time.monotonic()
     with a.log.open("w") as log:
         wall = subprocess.Popen(_pytest(f"wall_clock{more}", a.n, a.pytest_args, ".pytest_cache/wall_clock"),
-                                cwd=REPO, stdout=log, stderr=subprocess.STDOUT, preexec_fn=_raise)
-        try:
-            import psutil
-
-            prio = f"nice {psutil.Process(wall.pid).nice()}"
-        except Exception:  # noqa: BLE001 - the line only informs
-            prio = "priority unknown"
-        print(f"the wall-clock pass ({prio}) runs beside this one (nice {LOGIC_NICE}), its output in {a.log} "
-              "(printed at the end)", flush=True)
+                                cwd=REPO, stdout=log, stderr=subprocess.STDOUT)
+        print(f"the wall-clock pass runs beside this one, its output in {a.log} (printed at the end)", flush=True)
         logic = subprocess.Popen(_pytest(f"not wall_clock{more}", a.n, a.pytest_args, ".pytest_cache/logic"),
                                  cwd=REPO, preexec_fn=_nice)
 
