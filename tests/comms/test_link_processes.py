@@ -41,8 +41,10 @@ def test_delivery_and_fields(nodes, boats):
     assert a.proc.returncode == 0 and b.proc.returncode == 0
     for final, other in ((fa, 2), (fb, 1)):
         link = link_from(final, other)
-        # everything published after the connection came up is delivered, nothing dropped
-        assert link["delivered"] == link["arrived"] == link["sent"] >= 0.8 * 125
+        # everything published after the connection came up is delivered, nothing dropped (the
+        # equality is the subject; how many were sent after it came up depends on how late it came
+        # up: 97 of the 2.5 s's 125, 0.55 s late, in a slow hour beside the logic pass)
+        assert link["delivered"] == link["arrived"] == link["sent"] >= 0.6 * 125
         assert final["final"]["invalid"] == {}
         assert [e["id"] for e in (a if other == 2 else b).events("joined")] == [other]
     st = fa["neighbours"]["2"]

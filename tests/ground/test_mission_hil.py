@@ -265,7 +265,7 @@ def test_ctrl_c_external_autopilot_and_gcs_forwarding(tmp_path: Path) -> None:
         time.sleep(4.0)
         t0 = time.time()
         p.send_signal(signal.SIGINT)
-        out, err = p.communicate(timeout=15)
+        out, err = p.communicate(timeout=60)
         took = time.time() - t0
         assert p.returncode == 130, err[-2000:]
         # what Ctrl-C owes the people by the water: every boat confirmed in HOLD at once (the land's
@@ -275,8 +275,11 @@ def test_ctrl_c_external_autopilot_and_gcs_forwarding(tmp_path: Path) -> None:
         landed = [e["detail"] for e in s["events"] if e["kind"] == "landed"]
         assert len(landed) == 1 and landed[0].startswith("boat(s) [1, 2, 3] confirmed in HOLD"), landed
         # ... and the process gone, its run folder written (plots and report included), in bounded
-        # time: 1.3-1.6 s on a quiet machine, 5.2 s seen beside CI's second pass
-        assert took < 10.0, f"Ctrl-C took {took:.1f} s"
+        # time: 1.3-1.6 s on a quiet machine, 5.2 s seen beside CI's second pass, 12-15 s in a slow
+        # hour beside the logic pass (the three PNGs 10 s of it: docs/benchmarks.md, "The test
+        # suite"). The boats' part is the HOLD above, confirmed within the land's 1.5 s; this
+        # bound is the housekeeping's, against a hang
+        assert took < 30.0, f"Ctrl-C took {took:.1f} s"
         assert s["partial"] is True
         assert any(e["kind"] == "interrupted" for e in s["events"])
         assert {p_["name"] for p_ in s["processes"]} == {"vehicle-sim 1", "vehicle-sim 3", "agent 1", "agent 2", "agent 3"}
