@@ -49,17 +49,15 @@ LINKS = {
 }
 
 
-SWARM: dict = {}  # --swarm: keys for the lattice law's cells
-
-
-def mission(count: int, law: str, path: str, disturbance: bool, link: str) -> object:
+def mission(count: int, law: str, path: str, disturbance: bool, link: str, swarm: dict | None = None) -> object:
+    """The cell's mission; ``swarm``: more `swarm:` keys for the lattice law's cells (``--swarm``)."""
     raw = copy.deepcopy(yaml.safe_load(BASE.read_text()))
     raw["name"] = f"fs-{law}-{count}-{path}"
     raw["fleet"]["count"] = count
     raw["fleet"]["start"]["radius_m"] = 7.5 * math.sqrt(count)
     raw["swarm"]["law"] = law
     if law == "lattice":
-        raw["swarm"].update(SWARM)
+        raw["swarm"].update(swarm or {})
     # the mission defaults of each law: the paper configs steer the heading, the default steers the course
     raw["guidance"]["course_control"] = law != "paper"
     if path == "line":
@@ -76,8 +74,8 @@ def mission(count: int, law: str, path: str, disturbance: bool, link: str) -> ob
     return parse_mission(raw, raw["name"])
 
 
-def cell(count: int, law: str, path: str, disturbance: bool, link: str, runs: int) -> dict:
-    m = mission(count, law, path, disturbance, link)
+def cell(count: int, law: str, path: str, disturbance: bool, link: str, runs: int, swarm: dict | None = None) -> dict:
+    m = mission(count, law, path, disturbance, link, swarm)
     t0 = time.perf_counter()
     r = simulate(m, runs, stop_when_done=False)
     wall = time.perf_counter() - t0
@@ -156,13 +154,13 @@ def main() -> int:
     ap.add_argument("--only", default=None, help="a substring of 'law n path link' to run a subset")
     ap.add_argument("--swarm", default="", help="swarm: keys for the lattice law's cells, e.g. \"cohesion_slide=all\"")
     args = ap.parse_args()
-    SWARM.update(parse_swarm(args.swarm))
+    swarm = parse_swarm(args.swarm)
     rows = []
     for c in plan(args.runs, args.paper_runs):
         label = f"{c[1]} {c[0]} {c[2]} {'exp4' if c[3] else 'calm'} {c[4]}"
         if args.only and args.only not in label:
             continue
-        row = cell(*c)
+        row = cell(*c, swarm=swarm)
         rows.append(row)
         print(f"{label:50s} entries {row['entries']:5d} P {row['p_any_entry']:.2f} min {row['min_distance_m']:5.2f} "
               f"hdg {row['heading_std_deg_max']:5.1f}/{row['heading_std_deg_median']:4.1f} spd {row['speed_std_mps_max']:.3f} "

@@ -58,19 +58,16 @@ WINDOW_S = 20.0
 CHUNK_SAMPLES = 1_500_000  # recorded samples × runs × boats a chunk of runs (memory)
 
 
-DURATION_FACTOR = [1.0]  # --duration-factor: course runs this many times longer (is a miss time, or a rest?)
-
-
-def duration_s(count: int, start: str) -> float:
+def duration_s(count: int, start: str, factor: float = 1.0) -> float:
     """A course run's length: the farthest boat's way in at 0.3 m/s, plus 60 s, times
     ``--duration-factor``. At 1 (the tables of 2026-12-21) it ends many runs of 8–16 boats while
     they still close at c = 0.15 m/s; 2.5 lets what does not gather be a rest, not the run's end
     (docs/formation-safety.md, "Runs long enough")."""
     reach = float(start.split()[1]) if start.startswith("disc") else 0.5 * 30.0 * (count - 1)
-    return (60.0 + reach / 0.3 * 1.1) * DURATION_FACTOR[0]
+    return (60.0 + reach / 0.3 * 1.1) * factor
 
 
-def mission(count: int, start: str, path: str, band: str, swarm: dict | None = None) -> object:
+def mission(count: int, start: str, path: str, band: str, swarm: dict | None = None, duration_factor: float = 1.0) -> object:
     raw: dict = {"name": f"gather-{count}-{start.replace(' ', '')}-{path}", "seed": 11, "fleet": {"count": count}}
     if start.startswith("disc"):
         raw["fleet"]["start"] = {"kind": "random", "radius_m": float(start.split()[1])}
@@ -78,7 +75,7 @@ def mission(count: int, start: str, path: str, band: str, swarm: dict | None = N
         raw["fleet"]["start"] = {"kind": "parallel", "spacing_m": 30.0}  # replaced per run (line_poses)
     if path == "course":
         raw["path"] = {"kind": "course", "course_deg": 0}
-        raw["duration_s"] = duration_s(count, start)
+        raw["duration_s"] = duration_s(count, start, duration_factor)
     else:
         raw["path"] = copy.deepcopy(EXP2)
         raw["fleet"]["start"]["heading_deg"] = 90
@@ -104,8 +101,9 @@ def line_poses(count: int):
         batch.initial_poses = original
 
 
-def cell(count: int, start: str, path: str, runs: int, band: str, swarm: dict | None = None) -> dict:
-    m = mission(count, start, path, band, swarm)
+def cell(count: int, start: str, path: str, runs: int, band: str, swarm: dict | None = None,
+         duration_factor: float = 1.0) -> dict:
+    m = mission(count, start, path, band, swarm, duration_factor)
     p = m.swarm
     seeds = batch.run_seeds_for(m, runs)
     samples = int(m.duration_s * m.guidance.rate_hz) + 1
@@ -158,8 +156,8 @@ def swarm_label(swarm: dict | None) -> str:
     return ",".join(f"{k}={v}" for k, v in sorted((swarm or {}).items()))
 
 
-def runs_for(count: int, start: str, path: str, runs: int, budget: float) -> int:
-    dur = duration_s(count, start) if path == "course" else 200.0
+def runs_for(count: int, start: str, path: str, runs: int, budget: float, duration_factor: float = 1.0) -> int:
+    dur = duration_s(count, start, duration_factor) if path == "course" else 200.0
     return max(min(runs, 20), min(runs, int(budget / (count * dur))))
 
 
@@ -273,7 +271,6 @@ def main() -> int:
     if args.candidates:
         save_rows(candidates([int(c) for c in args.counts.split(",")], per_kind=2), args.json, None, markdown)
         return 0
-    DURATION_FACTOR[0] = args.duration_factor
     rows = json.loads(args.json.read_text()) if args.json and args.json.exists() else []
     swarm = parse_swarm(args.swarm)
     label = swarm_label(swarm)
@@ -283,9 +280,9 @@ def main() -> int:
             for count in map(int, args.counts.split(",")):
                 if (count, start, path, args.band, label) in have:
                     continue
-                runs = runs_for(count, start, path, args.runs, args.boat_seconds)
+                runs = runs_for(count, start, path, args.runs, args.boat_seconds, args.duration_factor)
                 try:
-                    row = cell(count, start, path, runs, args.band, swarm)
+                    row = cell(count, start, path, runs, args.band, swarm, args.duration_factor)
                 except Exception as exc:  # noqa: BLE001 - a disc that does not hold the fleet: say so, go on
                     print(f"{count:3d} {start:11s} {path:6s} skipped: {exc}", flush=True)
                     continue

@@ -195,12 +195,18 @@ def nearest_and_slide_stop_m(
     return _nearest_of(y, d), stop
 
 
+def smoothstep(x: np.ndarray, start: float, width: float) -> np.ndarray:
+    """0 up to ``start``, 1 from ``start + width``, 3z² − 2z³ between (z the share of the way),
+    same shape as ``x (...)``: the fade of the cohesion's gate, slide and shared band."""
+    z = np.clip((np.asarray(x, float) - start) / width, 0.0, 1.0)
+    return z * z * (3.0 - 2.0 * z)
+
+
 def cohesion_gate(nearest_m: np.ndarray, p: SwarmParams) -> np.ndarray:
     """The yield of eq. L2' for the nearest boat at ``nearest_m`` m, same shape: 1 at d_eq or
     farther, 0 at ``cohesion_gate_factor`` · d_eq or nearer, a smoothstep between."""
     lo = p.cohesion_gate_factor * p.d_eq_m
-    z = np.clip((np.asarray(nearest_m, float) - lo) / (p.d_eq_m - lo), 0.0, 1.0)
-    return z * z * (3.0 - 2.0 * z)
+    return smoothstep(nearest_m, lo, p.d_eq_m - lo)
 
 
 def share_weight(distance_m: np.ndarray, p: SwarmParams) -> np.ndarray:
@@ -208,9 +214,7 @@ def share_weight(distance_m: np.ndarray, p: SwarmParams) -> np.ndarray:
     far a boat is beyond the dead band), same shape: 0 up to the lattice's cut-off r = f d_eq (next
     to another boat L1 may need all of k), a smoothstep to 1 at r + ``cohesion_share_ramp_m``
     (nobody within L1's reach: us = 0 from L1 there)."""
-    r = p.lattice_range_factor * p.d_eq_m
-    z = np.clip((np.asarray(distance_m, float) - r) / p.cohesion_share_ramp_m, 0.0, 1.0)
-    return z * z * (3.0 - 2.0 * z)
+    return smoothstep(distance_m, p.lattice_range_factor * p.d_eq_m, p.cohesion_share_ramp_m)
 
 
 def far_out_weight(excess_m: np.ndarray, p: SwarmParams) -> np.ndarray:
@@ -221,8 +225,7 @@ def far_out_weight(excess_m: np.ndarray, p: SwarmParams) -> np.ndarray:
     (a strip, a folded chain), which only a slide compacts (docs/formation-safety.md)."""
     if p.cohesion_slide_far_m is None:  # off (the default: docs/formation-safety.md says why)
         return np.zeros(np.shape(excess_m))
-    z = np.clip((np.asarray(excess_m, float) - p.cohesion_slide_far_m) / p.cohesion_slide_far_ramp_m, 0.0, 1.0)
-    return z * z * (3.0 - 2.0 * z)
+    return smoothstep(excess_m, p.cohesion_slide_far_m, p.cohesion_slide_far_ramp_m)
 
 
 def cohesion_velocity(
@@ -299,8 +302,10 @@ def cohesion_velocity(
     if p.cohesion_slide == "none":
         return out
     if p.cohesion_slide in SLIDE_STOP_RANK and stop_m is not None:
-        # eq. L2'' (ends, chains): few neighbours within r, or far out (a strip's end, not a formed rim)
-        blocked = blocked * np.maximum(share_weight(stop_m, p), far_out_weight(excess, p))
+        slide = share_weight(stop_m, p)  # eq. L2'' (ends, chains): few neighbours within r
+        if p.cohesion_slide_far_m is not None:  # or far out (opt-in): a strip's end, not a formed rim
+            slide = np.maximum(slide, far_out_weight(excess, p))
+        blocked = blocked * slide
     # eq. L2'': β turns into a slide across j, on the centroid's side of the line i–j
     t0 = np.stack([-u_n[..., 1], u_n[..., 0]], axis=-1)  # u_n turned a quarter
     w = np.array([math.cos(p.cohesion_slide_side_rad), math.sin(p.cohesion_slide_side_rad)])
